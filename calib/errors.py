@@ -1,0 +1,25 @@
+"""The one error type for user mistakes.
+
+Anything the user can fix (a bad file, a bad value, a missing binary) raises :class:`CalibError`
+with one line that names the file, the field and what is wrong.  The CLI turns it into that line
+on stderr and exit code 2.  A simulation that ran and failed is *not* an error: it is data
+(``status`` and ``reason`` in its ``result.json``).
+"""
+
+from __future__ import annotations
+
+
+class CalibError(Exception):
+    """A user mistake, reported as one line and exit code 2."""
+
+    def __init__(self, message: str, *, path: object | None = None, field: str | None = None):
+        self.path = None if path is None else str(path)
+        self.field = field
+        self.detail = message
+        parts = []
+        if self.path:
+            parts.append(self.path)
+        if field:
+            parts.append(field)
+        prefix = ": ".join(parts)
+        super().__init__(f"{prefix}: {message}" if prefix else message)
