@@ -1,0 +1,129 @@
+"""The ``calib`` command line: parses arguments and calls the library, nothing else.
+
+Every user mistake is a :class:`~calib.errors.CalibError`: one line on stderr, exit code 2, no
+traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .errors import CalibError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Calibrate LIGGGHTS powder models against the FT4 rheometer, and run them.")
+run_app = typer.Typer(no_args_is_help=True, help="Designed studies (many runs).")
+app.add_typer(run_app, name="run")
+
+LiggghtsOpt = Annotated[Path | None, typer.Option("--liggghts", help="LIGGGHTS binary (else $CALIB_LIGGGHTS, else liggghts on PATH)")]
+WorkspaceOpt = Annotated[Path | None, typer.Option("--workspace", help="workspace directory (default: calib-runs/<experiment name>)")]
+
+
+def _workspace(ws: Path | None, name: str) -> Path:
+    return ws if ws is not None else Path("calib-runs") / name
+
+
+def _echo(text: str = "") -> None:
+    typer.echo(text)
+
+
+@app.command()
+def simulate(
+    experiment_dir: Annotated[Path, typer.Argument(help="experiment directory (or its experiment.toml)")],
+    set_: Annotated[list[str] | None, typer.Option("--set", help="NAME=VALUE, in the unit the experiment uses for NAME; repeatable")] = None,
+    preset: Annotated[str | None, typer.Option(help="tiny, quick or paper (default: the experiment's)")] = None,
+    workspace: WorkspaceOpt = None,
+    liggghts: LiggghtsOpt = None,
+    timeout: Annotated[float | None, typer.Option(help="time-out of the run (s)")] = None,
+    mpi: Annotated[int, typer.Option(help="MPI ranks for the run")] = 1,
+    templates: Annotated[Path | None, typer.Option(help="user template directory overriding the packaged templates")] = None,
+    force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
+) -> None:
+    """Render, run and parse one FT4 BFE simulation; print BFE and bulk density."""
+    from .experiment import load_experiment
+    from .runs.liggghts import find_liggghts
+    from .simulate import simulate as run_one
+
+    exp = load_experiment(experiment_dir)
+    overrides = exp.parse_set(set_ or [])
+    values = exp.values_at(overrides)
+    binary = find_liggghts(liggghts)
+    ws = _workspace(workspace, exp.name)
+    _echo(f"calib simulate: {exp.name}, preset {preset or exp.preset}, workspace {ws}")
+    run_dir, result = run_one(exp, values, ws, binary, preset=preset, timeout_s=timeout, mpi=mpi,
+                              template_dir=templates, force=force)
+    _print_result(run_dir, result)
+    if result.get("status") != "ok":
+        raise typer.Exit(1)
+
+
+def _print_result(run_dir: Path, r: dict) -> None:
+    deck = r.get("deck", {})
+    _echo(f"run directory   {run_dir}")
+    if deck:
+        _echo(f"particles       {r.get('particles', '?')} {deck.get('particle_shape')} (sphere radius {deck.get('sphere_radius_mm'):g} mm), contact model {deck.get('contact_model')}")
+        _echo(f"timestep        {deck.get('timestep_s'):.3g} s (limited by {deck.get('limited_by')}; Rayleigh time {deck.get('rayleigh_time_s'):.3g} s)")
+        _echo(f"blade           {deck.get('blade_diameter_mm'):g} mm, {deck.get('rotation_rpm'):.1f} rpm, descending {deck.get('descent_speed_mm_s'):.2f} mm/s "
+              f"from {deck.get('start_height_mm'):.2f} to {deck.get('stop_height_mm'):.2f} mm")
+    if r.get("status") == "ok":
+        _echo(f"BFE             {r['bfe_mJ']:.4g} mJ")
+        _echo(f"bulk density    {r['bulk_density_g_ml']:.4g} g/mL (solid fraction {r.get('solid_fraction', float('nan')):.3f})")
+        _echo(f"wall time       {r.get('wall_time_s', float('nan')):.1f} s")
+    else:
+        _echo(f"FAILED          {r.get('reason')}")
+
+
+@app.command()
+def bfe(
+    csv: Annotated[Path, typer.Argument(help="curve with columns height_mm, torque_mNm, force_N")],
+    blade_diameter_mm: Annotated[float, typer.Option(help="blade diameter (mm)")] = 23.5,
+    helix_angle_deg: Annotated[float, typer.Option(help="helix angle (deg)")] = -5.0,
+) -> None:
+    """Basic flowability energy (Eq. 1) of a torque and force curve, in mJ."""
+    import math
+
+    from .experiment import _read_curve
+    from .results.ft4 import bfe_from_curve
+
+    if not csv.is_file():
+        raise CalibError("no such file", path=csv)
+    if not blade_diameter_mm > 0:
+        raise CalibError("must be positive", field="--blade-diameter-mm")
+    if not 0 < abs(helix_angle_deg) < 90:
+        raise CalibError("must be between -90 and 90 deg and not zero", field="--helix-angle-deg")
+    curve = _read_curve(csv, "curve")
+    energy = bfe_from_curve(curve, blade_diameter_mm * 1e-3, math.radians(helix_angle_deg))
+    _echo(f"BFE = {energy * 1e3:.4f} mJ  ({len(curve)} samples, {curve['height_mm'].min():.2f} to "
+          f"{curve['height_mm'].max():.2f} mm, blade {blade_diameter_mm:g} mm, helix {helix_angle_deg:g} deg)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point: CalibError -> one line on stderr, exit code 2."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except CalibError as exc:
+        typer.echo(f"calib: error: {exc}", err=True)
+        return 2
+    except typer.Exit as exc:
+        return exc.exit_code
+    except typer.Abort:
+        typer.echo("calib: interrupted", err=True)
+        return 130
+    except KeyboardInterrupt:
+        typer.echo("calib: interrupted; finished runs are kept, run the command again to resume", err=True)
+        return 130
+    except Exception as exc:
+        # click's usage errors (typer vendors click, so recognise them by their interface)
+        if hasattr(exc, "show") and hasattr(exc, "exit_code"):
+            exc.show()
+            return int(exc.exit_code) or 2
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

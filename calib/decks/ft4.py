@@ -1,0 +1,259 @@
+"""The FT4 basic flowability energy (BFE) deck: settings, kinematics, and rendering.
+
+Kinematics (FT4 standard): the blade tip moves along a helix at ``tip_speed`` (100 mm/s) with
+helix angle ``helix_angle_deg`` (-5 deg: descending).  With r the blade radius and a the helix
+angle, the tip's horizontal speed is v cos a and its vertical speed v sin a, so the blade turns
+at omega = v cos a / r and descends at v sin |a|.  The blade turns counter-clockwise seen from
+above (positive about +z).
+
+Stages of the deck: fill (particles placed at random without overlap in the vessel's air space,
+raining down under gravity), settle until the kinetic energy per unit mass falls below
+``settle_speed^2 / 2``, split the bed at the split height (whole particles above it are
+deleted), write the split bed (``split.dump``) from which the poured bulk density is computed,
+then the descent from just above the bed to the stop height, writing time, blade height,
+force and torque every output interval to ``ft4_raw.txt``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from .. import __version__
+from ..errors import CalibError
+from .geometry import BladeSpec, VesselSpec, blade_for_vessel, blade_mesh, vessel_mesh, write_stl
+from .materials import Material, stable_timestep
+from .presets import Preset
+from .render import render, template_version
+
+TEMPLATE = "ft4_bfe.liggghts.j2"
+SHAPES = ("bisphere", "sphere")
+
+#: random close packing guess used to size the fill; the bed rises to fill_factor * 0.55 / phi
+#: of the split height, above it for every phi below 0.55 * fill_factor
+PACKING_GUESS = 0.55
+INSERT_VOLUME_FRACTION = 0.2
+
+
+@dataclass(frozen=True)
+class FT4Settings:
+    vessel_bore: float = 0.025  # m
+    tip_speed: float = 0.1  # m/s
+    helix_angle_deg: float = -5.0
+    particle_shape: str = "bisphere"
+    aspect_ratio: float = 1.25
+    contact_model: str = "eepa"
+    fill_factor: float = 1.5
+    settle_speed: float = 2e-3  # m/s, rms speed under which the bed counts as settled
+    start_clearance: float = 0.5e-3  # m between the bed surface and the blade's lowest point
+    stop_clearance: float | None = None  # m between the floor and the blade's lowest point
+
+    def validate(self, where: str = "ft4") -> None:
+        if self.vessel_bore not in (0.025, 0.050):
+            raise CalibError(f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}", field=f"{where}.vessel_bore_mm")
+        if not 0 < self.tip_speed <= 1.0:
+            raise CalibError(f"tip_speed_mm_s must be in (0, 1000], got {self.tip_speed * 1e3:g}", field=f"{where}.tip_speed_mm_s")
+        if not -45.0 <= self.helix_angle_deg < 0.0:
+            raise CalibError(
+                f"helix_angle_deg must be negative (a descending blade) and above -45, got {self.helix_angle_deg:g}",
+                field=f"{where}.helix_angle_deg",
+            )
+        if self.particle_shape not in SHAPES:
+            raise CalibError(f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}", field=f"{where}.particle_shape")
+        if not 1.0 < self.aspect_ratio < 2.0:
+            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field=f"{where}.aspect_ratio")
+        if not 1.0 <= self.fill_factor <= 3.0:
+            raise CalibError(f"fill_factor must be in [1, 3], got {self.fill_factor:g}", field=f"{where}.fill_factor")
+
+    @property
+    def helix_angle(self) -> float:
+        return math.radians(self.helix_angle_deg)
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    radius: float
+    omega: float  # rad/s
+    period: float  # s
+    descent_speed: float  # m/s
+
+    @classmethod
+    def of(cls, settings: FT4Settings, blade: BladeSpec) -> Kinematics:
+        a = abs(settings.helix_angle)
+        omega = settings.tip_speed * math.cos(a) / blade.radius
+        return cls(blade.radius, omega, 2 * math.pi / omega, settings.tip_speed * math.sin(a))
+
+
+def bisphere_offsets(radius: float, aspect_ratio: float) -> float:
+    """Centre distance d of two equal spheres of radius r with length/width = aspect ratio."""
+    return 2.0 * radius * (aspect_ratio - 1.0)
+
+
+def particle_volume(shape: str, radius: float, aspect_ratio: float) -> float:
+    """Solid volume (m3) of a sphere, or of a bi-sphere (two spheres minus their lens)."""
+    sphere = 4.0 / 3.0 * math.pi * radius**3
+    if shape == "sphere":
+        return sphere
+    d = bisphere_offsets(radius, aspect_ratio)
+    lens = math.pi * (4 * radius + d) * (2 * radius - d) ** 2 / 12.0
+    return 2 * sphere - lens
+
+
+@dataclass(frozen=True)
+class DeckPlan:
+    """Everything numeric that the FT4 template needs, in SI, derived from the inputs."""
+
+    settings: FT4Settings
+    preset: Preset
+    material: Material
+    seed: int
+    vessel: VesselSpec
+    blade: BladeSpec
+    kin: Kinematics
+    timestep: dict
+    n_particles: int
+    bounding_radius: float
+    start_height: float  # blade mid-plane at the start of the descent (m above the floor)
+    stop_height: float
+    output_every: int
+    traverse_steps: int
+
+    def summary(self) -> dict:
+        return {
+            "vessel_bore_mm": self.vessel.bore * 1e3,
+            "split_height_mm": self.vessel.split * 1e3,
+            "split_volume_ml": self.vessel.split_volume * 1e6,
+            "blade_diameter_mm": self.blade.diameter * 1e3,
+            "blade_twist_deg": self.blade.twist_deg,
+            "tip_speed_mm_s": self.settings.tip_speed * 1e3,
+            "helix_angle_deg": self.settings.helix_angle_deg,
+            "rotation_rpm": self.kin.omega * 60 / (2 * math.pi),
+            "descent_speed_mm_s": self.kin.descent_speed * 1e3,
+            "particle_shape": self.settings.particle_shape,
+            "sphere_radius_mm": self.preset.sphere_radius * 1e3,
+            "particles_inserted": self.n_particles,
+            "contact_model": self.material.model,
+            "start_height_mm": self.start_height * 1e3,
+            "stop_height_mm": self.stop_height * 1e3,
+            "traverse_steps": self.traverse_steps,
+            **self.timestep,
+        }
+
+
+def plan_ft4(settings: FT4Settings, material: Material, preset: Preset, seed: int) -> DeckPlan:
+    settings.validate()
+    r = preset.sphere_radius
+    shape = settings.particle_shape
+    blade = blade_for_vessel(settings.vessel_bore)
+    full = VesselSpec(bore=settings.vessel_bore)
+    split = full.split * preset.split_height_fraction
+    v_particle = particle_volume(shape, r, settings.aspect_ratio)
+    split_volume = math.pi * full.radius**2 * split
+    n = int(math.ceil(settings.fill_factor * PACKING_GUESS * split_volume / v_particle))
+    bounding = r if shape == "sphere" else r + 0.5 * bisphere_offsets(r, settings.aspect_ratio)
+    fill_radius = full.radius - bounding
+    fill_height = n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * fill_radius**2)
+    blade_half = 0.5 * _blade_vertical_extent(blade)
+    start = split + settings.start_clearance + blade_half
+    tube = max(fill_height + 2 * bounding, start + blade_half + 2 * bounding)
+    vessel = VesselSpec(bore=settings.vessel_bore, split_height=split, tube_height=tube)
+    stop_clear = settings.stop_clearance if settings.stop_clearance is not None else max(1e-3, 2 * bounding)
+    stop = stop_clear + blade_half
+    if stop >= start:
+        raise CalibError("the stop height is above the start of the descent; lower stop_clearance_mm", field="ft4.stop_clearance_mm")
+    kin = Kinematics.of(settings, blade)
+    ts = stable_timestep(material, r, multisphere=shape == "bisphere")
+    traverse = (start - stop) / kin.descent_speed
+    steps = int(math.ceil(traverse / ts.dt))
+    out_every = max(1, int(round(preset.output_interval / ts.dt)))
+    return DeckPlan(settings, preset, material, seed, vessel, blade, kin, ts.as_dict(), n, bounding, start, stop, out_every, steps)
+
+
+def _blade_vertical_extent(blade: BladeSpec) -> float:
+    mesh = blade_mesh(blade)
+    lo, hi = mesh.bounds[:, 2]
+    return float(hi - lo)
+
+
+def prime_seed(seed: int, stream: int) -> int:
+    """A prime above 10000 (LIGGGHTS requires one), distinct per (seed, stream)."""
+    n = 10007 + 1000 * stream + 7919 * seed
+    while not _is_prime(n):
+        n += 1
+    return n
+
+
+def _is_prime(n: int) -> bool:
+    if n < 2 or n % 2 == 0:
+        return n == 2
+    k = 3
+    while k * k <= n:
+        if n % k == 0:
+            return False
+        k += 2
+    return True
+
+
+def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
+    """The template's variables (numbers already formatted for a byte-stable deck)."""
+    s, p, v, m = plan.settings, plan.preset, plan.vessel, plan.material
+    dt = plan.timestep["timestep_s"]
+    r = p.sphere_radius
+    total_mass_guess = plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
+    check_steps = max(1, int(round(p.settle_check_interval / dt)))
+    margin = 2 * plan.bounding_radius
+    return {
+        "calib_version": __version__,
+        "template_version": template_version(TEMPLATE, user_templates),
+        "summary": plan.summary(),
+        "box": {
+            "xlo": -v.radius - margin, "xhi": v.radius + margin,
+            "ylo": -v.radius - margin, "yhi": v.radius + margin,
+            "zlo": -margin, "zhi": v.height + margin,
+        },
+        "skin": 0.4 * r,
+        "dt": dt,
+        "seeds": {name: prime_seed(plan.seed, i) for i, name in enumerate(("template", "distribution", "insert"))},
+        "material": m,
+        "property_lines": m.property_lines(),
+        "pair_model": m.pair_style(),
+        "multisphere": s.particle_shape == "bisphere",
+        "sphere_radius": r,
+        "sphere_offset": bisphere_offsets(r, s.aspect_ratio),
+        "density": m["density"],
+        "n_particles": plan.n_particles,
+        "fill": {
+            "radius": v.radius - plan.bounding_radius * 1.05,
+            "zlo": plan.bounding_radius * 1.05,
+            "zhi": v.height - plan.bounding_radius * 1.05,
+        },
+        "vessel_stl": "meshes/vessel.stl",
+        "blade_stl": "meshes/blade.stl",
+        "check_steps": check_steps,
+        "max_checks": max(1, int(math.ceil(p.max_settle_time / p.settle_check_interval))),
+        "ke_threshold": 0.5 * total_mass_guess * s.settle_speed**2,
+        "split_height": v.split,
+        "start_height": plan.start_height,
+        "period": plan.kin.period,
+        "descent_speed": plan.kin.descent_speed,
+        "traverse_steps": plan.traverse_steps,
+        "output_every": plan.output_every,
+        "thermo_every": max(plan.output_every, check_steps),
+        "margin": margin,
+    }
+
+
+def write_ft4_deck(run_dir: Path, plan: DeckPlan, user_templates: Path | None = None) -> Path:
+    """Write ``in.liggghts`` and the meshes into ``run_dir``; returns the deck path."""
+    run_dir = Path(run_dir)
+    write_stl(vessel_mesh(plan.vessel), run_dir / "meshes" / "vessel.stl")
+    write_stl(blade_mesh(plan.blade), run_dir / "meshes" / "blade.stl")
+    text = render(TEMPLATE, context(plan, user_templates), user_templates)
+    deck = run_dir / "in.liggghts"
+    deck.write_text(text)
+    return deck
+
+
+def settings_dict(settings: FT4Settings) -> dict:
+    return asdict(settings)

@@ -1,0 +1,70 @@
+"""Jinja rendering of LIGGGHTS decks.
+
+Templates are looked up first in the user's template directory (an override of any packaged
+template or partial, same file name), then in the packaged ``templates/``.  Undefined variables
+are errors (StrictUndefined), so a template never renders a silent blank into a deck.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import jinja2
+
+from ..errors import CalibError
+from ..resources import data_dir
+
+
+def environment(user_dir: Path | None = None) -> jinja2.Environment:
+    search = []
+    if user_dir is not None:
+        user_dir = Path(user_dir)
+        if not user_dir.is_dir():
+            raise CalibError("template directory does not exist", path=user_dir)
+        search.append(str(user_dir))
+    search.append(str(data_dir("templates")))
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(search),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        autoescape=False,
+    )
+    env.filters["g"] = _g
+    return env
+
+
+def _g(value: float) -> str:
+    """A number as LIGGGHTS reads it, stable to the byte: 9 significant digits."""
+    return f"{float(value):.9g}"
+
+
+def render(name: str, context: dict, user_dir: Path | None = None) -> str:
+    env = environment(user_dir)
+    try:
+        return env.get_template(name).render(**context)
+    except jinja2.TemplateNotFound as exc:
+        raise CalibError(f"template {exc.name!r} not found", path=user_dir or data_dir("templates")) from None
+    except jinja2.UndefinedError as exc:
+        raise CalibError(f"template {name}: {exc.message}", path=user_dir or data_dir("templates")) from None
+    except jinja2.TemplateSyntaxError as exc:
+        raise CalibError(f"template syntax error line {exc.lineno}: {exc.message}", path=exc.filename) from None
+
+
+def template_version(name: str, user_dir: Path | None = None) -> str:
+    """Hash of the template and all partials it may include (every *.j2 on the search path)."""
+    h = hashlib.sha256()
+    dirs = ([Path(user_dir)] if user_dir else []) + [data_dir("templates")]
+    seen: set[str] = set()
+    for d in dirs:
+        for path in sorted(d.rglob("*.j2")):
+            rel = path.relative_to(d).as_posix()
+            if rel in seen:
+                continue
+            seen.add(rel)
+            h.update(rel.encode())
+            h.update(path.read_bytes())
+    h.update(name.encode())
+    return h.hexdigest()[:16]

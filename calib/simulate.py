@@ -1,0 +1,190 @@
+"""One FT4 simulation: spec -> run directory -> ``result.json``.
+
+:func:`ft4_spec` turns an experiment and parameter values into the run's self-contained spec
+(everything that defines the run and nothing else: the hash of it names the run directory).
+:func:`execute` renders the deck from the spec, runs LIGGGHTS and parses the outputs; it never
+raises for a simulation that failed: the failure is the result (``status`` and ``reason``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .decks import ft4 as ft4_deck
+from .decks.materials import Material
+from .decks.presets import get_preset
+from .decks.render import template_version
+from .experiment import Experiment
+from .results import ft4 as ft4_results
+from .runs import liggghts
+from .runs.workspace import RESULT, SPEC, Workspace, atomic_write_json, read_result, run_id
+
+RAW = "ft4_raw.txt"
+CURVE = "ft4.csv"
+
+
+def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | None = None,
+             template_dir: Path | None = None) -> dict:
+    """The canonical spec of one FT4 run at the given parameter values (SI)."""
+    material = experiment.material(values)
+    preset_name = preset or experiment.preset
+    get_preset(preset_name)
+    return {
+        "deck": "ft4_bfe",
+        "template_version": template_version(ft4_deck.TEMPLATE, template_dir),
+        "template_dir": str(template_dir) if template_dir else None,
+        "preset": preset_name,
+        "seed": experiment.seed,
+        "ft4": asdict(experiment.ft4),
+        "contact_model": material.model,
+        "material": dict(sorted(material.values.items())),
+        "parameters": {k: values[k] for k in experiment.space.names if k in values},
+    }
+
+
+def plan_from_spec(spec: dict) -> ft4_deck.DeckPlan:
+    settings = ft4_deck.FT4Settings(**spec["ft4"])
+    material = Material.build(spec["contact_model"], spec["material"])
+    return ft4_deck.plan_ft4(settings, material, get_preset(spec["preset"]), int(spec["seed"]))
+
+
+def _calib_lines(run_dir: Path) -> dict[str, list[str]]:
+    """``CALIB key ...`` marker lines the deck prints, from the screen file."""
+    out: dict[str, list[str]] = {}
+    path = run_dir / liggghts.SCREEN
+    if not path.is_file():
+        return out
+    for line in path.read_text(errors="replace").splitlines():
+        if line.startswith("CALIB "):
+            parts = line.split()
+            out[parts[1]] = parts[2:]
+    return out
+
+
+def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, mpi: int = 1) -> dict:
+    """Render, run and parse; write ``result.json`` last (atomically) and return it."""
+    run_dir = Path(run_dir)
+    started = time.time()
+    plan = plan_from_spec(spec)
+    tdir = Path(spec["template_dir"]) if spec.get("template_dir") else None
+    ft4_deck.write_ft4_deck(run_dir, plan, tdir)
+    for stale in (RAW, CURVE, "split.dump"):
+        (run_dir / stale).unlink(missing_ok=True)
+    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi)
+    result = parse(run_dir, spec, plan)
+    if not outcome.ok:
+        result["status"] = "failed"
+        result["reason"] = outcome.error or result.get("reason") or "LIGGGHTS failed"
+    result.update({
+        "run_id": run_id(spec),
+        "wall_time_s": round(outcome.wall_time_s, 3),
+        "returncode": outcome.returncode,
+        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
+        "calib_version": __version__,
+        "mpi_ranks": mpi,
+    })
+    atomic_write_json(run_dir / RESULT, _finite_or_none(result))
+    return result
+
+
+def _finite_or_none(d: dict) -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            out[k] = None
+        elif isinstance(v, dict):
+            out[k] = _finite_or_none(v)
+        else:
+            out[k] = v
+    return out
+
+
+def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> dict:
+    """Read a finished run directory into its result (pure function of the files)."""
+    run_dir = Path(run_dir)
+    plan = plan or plan_from_spec(spec)
+    summary = plan.summary()
+    result: dict = {"status": "ok", "reason": None, "deck": summary}
+    marks = _calib_lines(run_dir)
+
+    def fail(reason: str) -> dict:
+        result["status"] = "failed"
+        result["reason"] = result["reason"] or reason
+        return result
+
+    if "done" not in marks:
+        fail("the deck did not reach its end")
+    inserted = int(marks["inserted_atoms"][0]) if "inserted_atoms" in marks else None
+    per_body = 2 if plan.settings.particle_shape == "bisphere" else 1
+    if inserted is not None and inserted < per_body * plan.n_particles:
+        fail(f"only {inserted // per_body} of {plan.n_particles} particles could be inserted")
+    if "settled" in marks:
+        result["settle_time_s"] = float(marks["settled"][2])
+        if marks["settled"][0] != "1":
+            fail(f"the bed did not settle within {plan.preset.max_settle_time:g} s")
+    if "bed_top" in marks:
+        top = float(marks["bed_top"][0])
+        result["bed_top_mm"] = top * 1e3
+        if top < plan.vessel.split:
+            fail(f"the poured bed ({top * 1e3:.2f} mm) did not reach the split height "
+                 f"({plan.vessel.split * 1e3:.2f} mm); raise ft4.fill_factor")
+    split_atoms = int(marks["split_atoms"][0]) if "split_atoms" in marks else None
+    final_atoms = int(marks["final_atoms"][0]) if "final_atoms" in marks else None
+    if split_atoms is not None and final_atoms is not None:
+        result["lost_particles"] = (split_atoms - final_atoms) // per_body
+        if final_atoms != split_atoms:
+            fail(f"{(split_atoms - final_atoms) // per_body} particles were lost during the descent")
+
+    split_path = run_dir / "split.dump"
+    if split_path.is_file():
+        frame = ft4_results.read_dump_frame(split_path)
+        rho, n = ft4_results.bulk_density(frame, plan.vessel.split_volume)
+        result["bulk_density_g_ml"] = rho * 1e-3
+        result["particles"] = n
+        result["solid_fraction"] = rho / plan.material["density"]
+    raw_path = run_dir / RAW
+    if raw_path.is_file():
+        raw = ft4_results.read_raw(raw_path)
+        if len(raw) >= 2:
+            curve = ft4_results.curve_from_raw(raw, plan.blade.radius, plan.settings.helix_angle)
+            values = curve[["torque_mNm", "force_N"]].to_numpy()
+            if not np.all(np.isfinite(values)):
+                fail("NaN or infinite force/torque in the outputs")
+            curve.to_csv(run_dir / CURVE, index=False, float_format="%.9g")
+            energy = ft4_results.bfe_from_curve(curve, plan.blade.diameter, plan.settings.helix_angle)
+            result["bfe_mJ"] = energy * 1e3
+            result["samples"] = len(curve)
+            result["torque_max_mNm"] = float(curve["torque_mNm"].max())
+            result["force_max_N"] = float(curve["force_N"].max())
+            result["torque_curve"] = ft4_results.torque_at_fractions(
+                curve, top=plan.start_height * 1e3, bottom=plan.stop_height * 1e3)
+        else:
+            fail("fewer than two samples of the blade's force and torque")
+    elif result["status"] == "ok":
+        fail("no force/torque output (ft4_raw.txt)")
+    return result
+
+
+def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, binary: str, *,
+             preset: str | None = None, timeout_s: float | None = None, mpi: int = 1,
+             template_dir: Path | None = None, force: bool = False) -> tuple[Path, dict]:
+    """Run one FT4 simulation in ``workspace`` (or reuse its finished result)."""
+    spec = ft4_spec(experiment, values, preset=preset, template_dir=template_dir)
+    ws = Workspace(workspace)
+    with ws:
+        run_dir = ws.prepare(spec)
+        done = read_result(run_dir)
+        if done is not None and not force:
+            return run_dir, done
+        return run_dir, execute(run_dir, spec, binary, timeout_s=timeout_s or experiment.timeout_s, mpi=mpi)
+
+
+def load_spec(run_dir: Path) -> dict:
+    return json.loads((Path(run_dir) / SPEC).read_text())
