@@ -101,10 +101,50 @@ def bfe(
           f"{curve['height_mm'].max():.2f} mm, blade {blade_diameter_mm:g} mm, helix {helix_angle_deg:g} deg)")
 
 
+@app.command("cg")
+def coarse_grain(
+    dumps: Annotated[list[Path], typer.Argument(help="LIGGGHTS particle dumps (dump custom; .gz too), in time order")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="HDF5 file to write")],
+    contacts: Annotated[list[Path] | None, typer.Option("--contacts", help="contact dumps (dump local of compute pair/gran/local); repeatable")] = None,
+    spacing_mm: Annotated[float | None, typer.Option("--spacing-mm", help="grid spacing (mm)")] = None,
+    cells: Annotated[tuple[int, int, int] | None, typer.Option("--cells", help="cell counts NX NY NZ")] = None,
+    width_factor: Annotated[float, typer.Option(help="kernel width w = K x mean particle radius")] = 3.0,
+    average: Annotated[bool, typer.Option("--average", help="also write the time average over all frames")] = False,
+    vtk: Annotated[Path | None, typer.Option("--vtk", help="directory for VTK rectilinear grids (.vtr)")] = None,
+    plots: Annotated[Path | None, typer.Option("--plots", help="directory for PNG slices")] = None,
+    contact_mode: Annotated[str, typer.Option(help="line (Eq. 2, weighted along the branch) or point (faster)")] = "line",
+) -> None:
+    """Coarse-grained continuum fields (Eqs. 2-6) from LIGGGHTS dumps."""
+    from .fields.command import coarse_grain_files
+
+    if (spacing_mm is None) == (cells is None):
+        raise CalibError("give exactly one of --spacing-mm or --cells", field="--spacing-mm/--cells")
+    if spacing_mm is not None and not spacing_mm > 0:
+        raise CalibError("must be positive", field="--spacing-mm")
+    if contact_mode not in ("line", "point"):
+        raise CalibError("must be line or point", field="--contact-mode")
+    for path in [*dumps, *(contacts or [])]:
+        if not path.is_file():
+            raise CalibError("no such dump file", path=path)
+    summary = coarse_grain_files(list(dumps), list(contacts) if contacts else None,
+                                 spacing=None if spacing_mm is None else spacing_mm * 1e-3,
+                                 cells=tuple(cells) if cells else None, width_factor=width_factor,
+                                 average=average, out=out, vtk_dir=vtk, plots_dir=plots,
+                                 contact_mode=contact_mode)
+    shape = "x".join(str(n) for n in summary["grid_shape"])
+    _echo(f"wrote {out}: {summary['frames']} frame(s) on a {shape} grid, spacing "
+          + " x ".join(f"{s * 1e3:.3g}" for s in summary["spacing_m"]) + " mm")
+    if summary["mass_total_kg"]:
+        kept = summary["mass_in_grid_kg"][-1] / summary["mass_total_kg"][-1] if summary["mass_total_kg"][-1] else float("nan")
+        _echo(f"mass in the grid / particle mass (last frame): {kept:.6f}; particles outside the box (max): {summary['particles_outside_max']}")
+    if contacts:
+        _echo(f"contacts used: {summary['contacts_used']}")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: CalibError -> one line on stderr, exit code 2."""
     try:
-        app(args=argv, standalone_mode=False)
+        code = app(args=argv, standalone_mode=False)
     except CalibError as exc:
         typer.echo(f"calib: error: {exc}", err=True)
         return 2
@@ -122,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
             exc.show()
             return int(exc.exit_code) or 2
         raise
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":

@@ -54,17 +54,22 @@ def render(name: str, context: dict, user_dir: Path | None = None) -> str:
 
 
 def template_version(name: str, user_dir: Path | None = None) -> str:
-    """Hash of the template and all partials it may include (every *.j2 on the search path)."""
+    """Hash of the template and of every template it includes, as resolved on the search path
+    (so a user override changes it, and an unrelated template does not)."""
+    from jinja2 import meta
+
+    env = environment(user_dir)
     h = hashlib.sha256()
-    dirs = ([Path(user_dir)] if user_dir else []) + [data_dir("templates")]
-    seen: set[str] = set()
-    for d in dirs:
-        for path in sorted(d.rglob("*.j2")):
-            rel = path.relative_to(d).as_posix()
-            if rel in seen:
-                continue
-            seen.add(rel)
-            h.update(rel.encode())
-            h.update(path.read_bytes())
-    h.update(name.encode())
+    todo, seen = [name], set()
+    while todo:
+        current = todo.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        try:
+            source, filename, _ = env.loader.get_source(env, current)
+        except jinja2.TemplateNotFound:
+            raise CalibError(f"template {current!r} not found", path=user_dir or data_dir("templates")) from None
+        h.update(current.encode() + b"\0" + source.encode())
+        todo.extend(sorted(t for t in meta.find_referenced_templates(env.parse(source)) if t))
     return h.hexdigest()[:16]

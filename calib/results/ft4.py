@@ -55,15 +55,16 @@ def cumulative_energy(height: np.ndarray, force: np.ndarray, torque: np.ndarray,
 
 
 def read_raw(path: Path) -> pd.DataFrame:
-    """``ft4_raw.txt`` written by the deck's ``fix print``."""
+    """``ft4_raw.txt`` written by the deck's ``fix ave/time``: step, then the interval averages of
+    time, blade height, force and torque (SI)."""
     cols = ["time_s", "blade_z_m", "fx_N", "fy_N", "fz_N", "tx_Nm", "ty_Nm", "tz_Nm"]
     rows = []
     for line in Path(path).read_text(errors="replace").splitlines():
         parts = line.split()
-        if not parts or parts[0].startswith("#") or len(parts) != len(cols):
-            continue  # the title, or a line cut short by a killed run
+        if not parts or parts[0].startswith("#") or len(parts) != len(cols) + 1:
+            continue  # the header, or a line cut short by a killed run
         try:
-            rows.append([float(x) for x in parts])
+            rows.append([float(x) for x in parts[1:]])
         except ValueError:
             continue
     return pd.DataFrame(np.array(rows, dtype=float).reshape(-1, len(cols)), columns=cols)

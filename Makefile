@@ -1,0 +1,45 @@
+# calib: `make demo` and `make test` each do the whole set-up on a fresh Debian machine.
+#   1. LIGGGHTS: kept if `liggghts` is on PATH (or CALIB_LIGGGHTS is set), else apt-get installs it
+#   2. a virtual environment in .venv with the package and its test extras (pip install ".[test]")
+#   3. demo: the main job on the embedded default experiment; test: pytest
+
+PYTHON ?= python3
+VENV   ?= .venv
+BIN     = $(VENV)/bin
+SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+DEMO_WORKSPACE ?= calib-runs/quickstart
+
+.PHONY: demo test setup liggghts venv clean
+
+demo: setup
+	$(BIN)/calib run plackett-burman experiments/quickstart --workspace $(DEMO_WORKSPACE)
+
+test: setup
+	$(BIN)/pytest -p no:cacheprovider --import-mode=importlib -q tests
+
+setup: liggghts venv
+
+liggghts:
+	@if [ -n "$$CALIB_LIGGGHTS" ]; then echo "LIGGGHTS: $$CALIB_LIGGGHTS (CALIB_LIGGGHTS)"; \
+	elif command -v liggghts >/dev/null 2>&1; then echo "LIGGGHTS: $$(command -v liggghts)"; \
+	elif command -v apt-get >/dev/null 2>&1; then \
+	  echo "LIGGGHTS not found: installing the Debian package liggghts"; \
+	  $(SUDO) apt-get update -q && $(SUDO) apt-get install -y --no-install-recommends liggghts; \
+	else \
+	  echo "LIGGGHTS is not installed and apt-get is not usable here. Install LIGGGHTS 3.8 another way" >&2; \
+	  echo "(your distribution's package, or a build of CFDEMproject/LIGGGHTS-PUBLIC) and run" >&2; \
+	  echo "  make test CALIB_LIGGGHTS=/path/to/liggghts" >&2; exit 1; \
+	fi
+
+$(BIN)/python:
+	@$(PYTHON) -m venv $(VENV) 2>/dev/null || { \
+	  echo "python3 -m venv failed: installing python3-venv"; \
+	  $(SUDO) apt-get update -q && $(SUDO) apt-get install -y --no-install-recommends python3-venv python3-pip && \
+	  rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); }
+	$(BIN)/python -m pip install -q --upgrade pip
+
+venv: $(BIN)/python
+	$(BIN)/python -m pip install -q ".[test]"
+
+clean:
+	rm -rf $(VENV) build dist calib-runs

@@ -1,0 +1,91 @@
+"""Real tiny FT4 runs with LIGGGHTS (never skipped in CI)."""
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib.cli import main
+
+pytestmark = pytest.mark.liggghts
+QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
+
+
+def check_run(run_dir: Path, solid_density: float):
+    result = json.loads((run_dir / "result.json").read_text())
+    assert result["status"] == "ok", result["reason"]
+    assert result["lost_particles"] == 0
+    # a poured bed of bi-spheres packs at a solid fraction between loose and dense random packing
+    assert 0.35 < result["bulk_density_g_ml"] * 1e3 / solid_density < 0.70
+    assert math.isfinite(result["bfe_mJ"]) and result["bfe_mJ"] > 0
+    curve = pd.read_csv(run_dir / "ft4.csv")
+    assert list(curve.columns) == ["time_s", "height_mm", "torque_mNm", "force_N", "energy_mJ"]
+    assert np.all(np.diff(curve["height_mm"]) < 0)  # the blade only descends
+    # the torque grows with depth: the deeper half of the traverse resists more than the upper half
+    half = len(curve) // 2
+    assert curve["torque_mNm"].iloc[half:].mean() > 1.5 * curve["torque_mNm"].iloc[:half].mean()
+    # the cumulative energy column ends at the BFE (Eq. 1)
+    assert curve["energy_mJ"].iloc[-1] == pytest.approx(result["bfe_mJ"], rel=1e-6)
+    return result
+
+
+def test_tiny_hertz_run_via_cli(liggghts_bin, tmp_path, capsys):
+    ws = tmp_path / "ws"
+    assert main(["simulate", str(QUICKSTART), "--workspace", str(ws), "--liggghts", liggghts_bin]) == 0
+    out = capsys.readouterr().out
+    assert "BFE" in out and "mJ" in out and "g/mL" in out and "timestep" in out
+    (run_dir,) = (ws / "runs").iterdir()
+    for name in ("spec.json", "in.liggghts", "meshes/vessel.stl", "meshes/blade.stl", "log.liggghts", "ft4.csv", "result.json"):
+        assert (run_dir / name).is_file(), name
+    result = check_run(run_dir, 2500.0)
+    assert f"{result['bfe_mJ']:.4g} mJ" in out
+    # asking again re-uses the finished run: nothing is simulated twice
+    before = (run_dir / "result.json").stat().st_mtime_ns
+    assert main(["simulate", str(QUICKSTART), "--workspace", str(ws), "--liggghts", liggghts_bin]) == 0
+    assert (run_dir / "result.json").stat().st_mtime_ns == before
+
+
+def test_tiny_eepa_spheres_run(liggghts_bin, tmp_path):
+    """The default contact model (EEPA, with adhesion), plain spheres."""
+    exp = tmp_path / "eepa"
+    exp.mkdir()
+    (exp / "experiment.toml").write_text("""
+name = "eepa"
+preset = "tiny"
+[ft4]
+contact_model = "eepa"
+particle_shape = "sphere"
+[material]
+youngs_modulus = 5e6
+restitution = 0.5
+plasticity_ratio = 5
+[parameters.surface_energy]
+low = 0.001
+high = 0.02
+unit = "J/m2"
+""")
+    assert main(["simulate", str(exp), "--workspace", str(tmp_path / "ws"), "--liggghts", liggghts_bin]) == 0
+    (run_dir,) = (tmp_path / "ws" / "runs").iterdir()
+    result = check_run(run_dir, 2500.0)
+    assert result["deck"]["limited_by"] == "eepa damping"
+
+
+def test_a_run_that_dies_shows_its_error(liggghts_bin, tmp_path, capsys):
+    templates = tmp_path / "templates"
+    (templates / "partials").mkdir(parents=True)
+    src = QUICKSTART.parents[1] / "templates" / "partials" / "settle.j2"
+    shutil.copy(src, templates / "partials" / "settle.j2")
+    with open(templates / "partials" / "settle.j2", "a") as fh:
+        fh.write("fix broken all no/such/style\n")
+    code = main(["simulate", str(QUICKSTART), "--workspace", str(tmp_path / "ws"), "--liggghts", liggghts_bin,
+                 "--templates", str(templates)])
+    assert code == 1
+    out = capsys.readouterr().out
+    assert "FAILED" in out and "ERROR" in out and "Invalid fix style" in out
+    (run_dir,) = (tmp_path / "ws" / "runs").iterdir()
+    result = json.loads((run_dir / "result.json").read_text())
+    assert result["status"] == "failed" and "Invalid fix style" in result["reason"]

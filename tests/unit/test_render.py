@@ -1,0 +1,118 @@
+"""Rendered decks against golden files; template overrides; the timestep rules.
+
+Regenerate the golden files after a deliberate template change with
+``CALIB_UPDATE_GOLDEN=1 pytest tests/unit/test_render.py``.
+"""
+
+import math
+import os
+from pathlib import Path
+
+import pytest
+
+from calib.decks import ft4 as deck
+from calib.decks.materials import Material, stable_timestep
+from calib.decks.presets import get_preset
+from calib.errors import CalibError
+from calib.experiment import load_experiment
+from calib.simulate import ft4_spec, plan_from_spec
+
+GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden"
+QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
+
+
+def rendered(tmp_path, spec):
+    path = deck.write_ft4_deck(tmp_path, plan_from_spec(spec))
+    return path.read_text()
+
+
+@pytest.mark.parametrize("name, model", [("ft4_tiny_hertz_sjkr2.liggghts", "hertz_sjkr2"), ("ft4_tiny_eepa.liggghts", "eepa")])
+def test_golden(tmp_path, name, model):
+    exp = load_experiment(QUICKSTART)
+    spec = ft4_spec(exp, exp.values_at())
+    if model == "eepa":
+        spec["contact_model"] = "eepa"
+        spec["ft4"]["contact_model"] = "eepa"
+        spec["material"] = Material.build("eepa", {"surface_energy": 0.01, "plasticity_ratio": 5.0}).values
+    text = rendered(tmp_path, spec)
+    golden = GOLDEN / name
+    if os.environ.get("CALIB_UPDATE_GOLDEN"):
+        golden.write_text(text)
+    assert text == golden.read_text()
+    # and it is byte-identical when rendered again
+    assert rendered(tmp_path / "again", spec) == text
+
+
+def test_deck_holds_the_ft4_kinematics(tmp_path):
+    exp = load_experiment(QUICKSTART)
+    plan = plan_from_spec(ft4_spec(exp, exp.values_at()))
+    v_rot = plan.kin.omega * plan.blade.radius
+    assert math.hypot(v_rot, plan.kin.descent_speed) == pytest.approx(0.1)  # tip speed 100 mm/s
+    assert math.degrees(math.atan2(plan.kin.descent_speed, v_rot)) == pytest.approx(5.0)
+    text = deck.write_ft4_deck(tmp_path, plan).read_text()
+    assert f"period {plan.kin.period:.9g}" in text
+    assert f"linear 0 0 {-plan.kin.descent_speed:.9g}" in text
+    assert "pair_style gran model hertz tangential history cohesion sjkr2 rolling_friction epsd2" in text
+    assert "particletemplate/multisphere" in text and "nspheres 2" in text
+
+
+def test_presets_scale_the_bed_not_the_kinematics():
+    exp = load_experiment(QUICKSTART)
+    plans = {p: plan_from_spec(ft4_spec(exp, exp.values_at(), preset=p)) for p in ("tiny", "quick", "paper")}
+    assert len({round(p.kin.period, 12) for p in plans.values()}) == 1
+    assert plans["tiny"].vessel.split < plans["quick"].vessel.split == plans["paper"].vessel.split
+    assert plans["tiny"].n_particles < plans["quick"].n_particles < plans["paper"].n_particles
+
+
+def test_user_template_overrides_a_partial(tmp_path):
+    (tmp_path / "partials").mkdir()
+    (tmp_path / "partials" / "settle.j2").write_text("# my own settling {{ check_steps }}\n")
+    exp = load_experiment(QUICKSTART)
+    spec = ft4_spec(exp, exp.values_at(), template_dir=tmp_path)
+    text = deck.write_ft4_deck(tmp_path / "run", plan_from_spec(spec), tmp_path).read_text()
+    assert "# my own settling" in text and "label settle_loop" not in text
+    assert spec["template_version"] != ft4_spec(exp, exp.values_at())["template_version"]
+
+
+def test_undefined_template_variable_is_an_error(tmp_path):
+    (tmp_path / "partials").mkdir()
+    (tmp_path / "partials" / "settle.j2").write_text("{{ no_such_variable }}\n")
+    exp = load_experiment(QUICKSTART)
+    with pytest.raises(CalibError, match="no_such_variable"):
+        deck.write_ft4_deck(tmp_path / "run", plan_from_spec(ft4_spec(exp, exp.values_at())), tmp_path)
+
+
+def test_parameter_out_of_physical_range_is_refused():
+    with pytest.raises(CalibError, match=r"restitution = 1.2 - is outside its physical range"):
+        Material.build("eepa", {"restitution": 1.2})
+
+
+def test_eepa_timestep_follows_the_damping_bound():
+    # ../shared/liggghts-notes.md: R = 0.8 mm, E = 5 MPa, nu = 0.3, rho = 2500, e = 0.5:
+    # spheres stable at 3e-6 s, bi-spheres at 2e-6 s, both unstable at 4e-6 s; e = 0.9 stable at 1e-5 s
+    base = {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0, "plasticity_ratio": 1.5}
+    sphere = stable_timestep(Material.build("eepa", {**base, "restitution": 0.5}), 0.8e-3, multisphere=False)
+    bi = stable_timestep(Material.build("eepa", {**base, "restitution": 0.5}), 0.8e-3, multisphere=True)
+    assert sphere.limited_by == "eepa damping" and 2.5e-6 <= sphere.dt <= 3e-6
+    assert 1.5e-6 <= bi.dt <= 2e-6
+    elastic = stable_timestep(Material.build("eepa", {**base, "restitution": 0.9}), 0.8e-3, multisphere=False)
+    assert elastic.dt >= 1e-5
+    # closed form of the bound: 0.2 m* / gamma_n
+    m = 2500 * 4 / 3 * math.pi * 0.8e-3**3 / 2
+    kn = 4 / 3 * 5e6 / (2 * (1 - 0.09)) * math.sqrt(0.4e-3)
+    gamma = math.sqrt(4 * m * kn / (1 + (math.pi / math.log(0.5)) ** 2))
+    assert sphere.damping_bound == pytest.approx(0.2 * m / gamma)
+
+
+def test_hertz_timestep_is_a_fraction_of_rayleigh():
+    mat = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0})
+    ts = stable_timestep(mat, 1e-3, multisphere=False)
+    g = 5e6 / 2.6
+    t_r = math.pi * 1e-3 * math.sqrt(2500 / g) / (0.1631 * 0.3 + 0.8766)
+    assert ts.rayleigh_time == pytest.approx(t_r)
+    assert ts.dt == pytest.approx(float(f"{0.15 * t_r:.2g}"))
+
+
+def test_preset_unknown():
+    with pytest.raises(CalibError, match="unknown preset"):
+        get_preset("huge")
