@@ -77,6 +77,73 @@ def _print_result(run_dir: Path, r: dict) -> None:
         _echo(f"FAILED          {r.get('reason')}")
 
 
+@run_app.command("plackett-burman")
+def plackett_burman(
+    experiment_dir: Annotated[Path, typer.Argument(help="experiment directory (or its experiment.toml)")],
+    workspace: WorkspaceOpt = None,
+    jobs: Annotated[int | None, typer.Option(help="LIGGGHTS processes at once (default: the number of cores)")] = None,
+    mpi: Annotated[int, typer.Option(help="MPI ranks per run (through mpirun)")] = 1,
+    timeout: Annotated[float | None, typer.Option(help="time-out per run (s; default: the experiment's timeout_s)")] = None,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="write the design and the rendered decks only")] = False,
+    preset: Annotated[str | None, typer.Option(help="tiny, quick or paper (default: the experiment's)")] = None,
+    liggghts: LiggghtsOpt = None,
+    templates: Annotated[Path | None, typer.Option(help="user template directory")] = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+) -> None:
+    """The 12-run Plackett-Burman screening study, its linear response model and first estimates."""
+    from .experiment import load_experiment
+    from .runs.backends import LocalBackend
+    from .runs.liggghts import find_liggghts
+    from .study import run_plackett_burman
+
+    exp = load_experiment(experiment_dir)
+    if jobs is not None and jobs < 1:
+        raise CalibError("must be at least 1", field="--jobs")
+    if mpi < 1:
+        raise CalibError("must be at least 1", field="--mpi")
+    binary = None if dry_run else find_liggghts(liggghts)
+    ws = _workspace(workspace, exp.name)
+    backend = None if dry_run else LocalBackend(jobs)
+    _echo(f"calib run plackett-burman: {exp.name}, {len(exp.space)} parameters, preset {preset or exp.preset}, "
+          f"workspace {ws}" + ("" if dry_run else f", {backend.jobs} job(s) at once"))
+    try:
+        study = run_plackett_burman(exp, ws, binary=binary, backend=backend, timeout_s=timeout, mpi=mpi,
+                                    dry_run=dry_run, preset=preset, template_dir=templates,
+                                    progress=not no_progress)
+    finally:
+        if backend is not None:
+            backend.close()
+    _print_study(study)
+    if study.responses is not None and (study.responses["status"] != "ok").any():
+        raise typer.Exit(1)
+
+
+def _print_study(study) -> None:
+    root = study.workspace
+    _echo(f"design          {root / 'design.csv'} ({len(study.design)} runs)")
+    if study.report is not None:
+        r = study.report
+        _echo(f"runs            {r.executed} run now, {r.reused} reused from earlier, {len(r.failed)} failed")
+        if r.failed:
+            _echo("failed runs:")
+            for run_dir, reason in r.failed:
+                _echo(f"  {run_dir.name}  {reason}")
+    if study.responses is not None:
+        _echo(f"responses       {root / 'responses.csv'}")
+    if study.effects is not None:
+        _echo(f"effects         {root / 'effects.csv'}, {root / 'effects.png'}, {root / 'main_effects.png'}")
+        top = study.effects[study.effects["rank"] == 1]
+        for _, row in top.iterrows():
+            _echo(f"  {row['response']:<24} most sensitive to {row['parameter']} (effect {row['effect']:+.4g}, R2 {row['r2']:.3f})")
+    if study.estimate is not None:
+        est = study.estimate
+        _echo(f"first estimate  {root / 'estimate.toml'}")
+        for name, value in est.values.items():
+            _echo(f"  {name:<28} {value:.4g}")
+    for note in study.notes:
+        _echo(f"note: {note}")
+
+
 @app.command()
 def bfe(
     csv: Annotated[Path, typer.Argument(help="curve with columns height_mm, torque_mNm, force_N")],

@@ -68,7 +68,8 @@ def _calib_lines(run_dir: Path) -> dict[str, list[str]]:
     return out
 
 
-def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, mpi: int = 1) -> dict:
+def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, mpi: int = 1,
+            cancel=None) -> dict:
     """Render, run and parse; write ``result.json`` last (atomically) and return it."""
     run_dir = Path(run_dir)
     started = time.time()
@@ -77,7 +78,7 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     ft4_deck.write_ft4_deck(run_dir, plan, tdir)
     for stale in (RAW, CURVE, "split.dump"):
         (run_dir / stale).unlink(missing_ok=True)
-    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi)
+    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
     result = parse(run_dir, spec, plan)
     if not outcome.ok:
         result["status"] = "failed"

@@ -14,6 +14,7 @@ import re
 import shutil
 import signal
 import subprocess
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,10 @@ def find_liggghts(explicit: str | os.PathLike | None = None) -> str:
     if found is None:
         raise CalibError(f"LIGGGHTS not found (no --liggghts, no CALIB_LIGGGHTS, no liggghts on PATH); {INSTALL_HINT}")
     return found
+
+
+class Cancelled(Exception):
+    """The run was stopped because the study was interrupted; it has no result."""
 
 
 @dataclass(frozen=True)
@@ -83,8 +88,12 @@ def extract_error(run_dir: Path) -> str | None:
 
 
 def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: float | None = None,
-        mpi: int = 1, mpirun: str = "mpirun") -> Outcome:
-    """Run LIGGGHTS in ``run_dir``; never raises for a failed simulation."""
+        mpi: int = 1, mpirun: str = "mpirun", cancel: threading.Event | None = None) -> Outcome:
+    """Run LIGGGHTS in ``run_dir``; never raises for a failed simulation.
+
+    ``cancel`` (set by another thread, e.g. on Ctrl-C) kills the process and raises
+    :class:`Cancelled`, so an interrupted run leaves no result behind.
+    """
     run_dir = Path(run_dir)
     argv = command(binary, deck, mpi, mpirun)
     start = time.monotonic()
@@ -99,11 +108,20 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
         except OSError as exc:
             raise CalibError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
         timed_out = False
+        deadline = None if timeout_s is None else start + timeout_s
         try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            timed_out = True
-            _kill(proc)
+            while True:
+                try:
+                    proc.wait(timeout=0.2)
+                    break
+                except subprocess.TimeoutExpired:
+                    if cancel is not None and cancel.is_set():
+                        _kill(proc)
+                        raise Cancelled(str(run_dir)) from None
+                    if deadline is not None and time.monotonic() > deadline:
+                        timed_out = True
+                        _kill(proc)
+                        break
         except BaseException:
             _kill(proc)  # Ctrl-C: take the simulation down with us
             raise
@@ -117,6 +135,8 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
 
 
 def _kill(proc: subprocess.Popen) -> None:
+    if proc.poll() is not None:
+        return
     try:
         os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(timeout=5)

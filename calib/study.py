@@ -1,0 +1,175 @@
+"""The Plackett-Burman sensitivity study (paper, section 2.2): design -> runs -> model -> estimate.
+
+Files in the workspace (all CSV columns carry their units):
+
+``design.csv``       one row per run: coded and physical values, the run id
+``runs/<id>/``       one FT4 run each (spec.json first, result.json last)
+``responses.csv``    per run: status, reason, BFE, bulk density, torque at fractions of the traverse
+``effects.csv``      per response, the parameters ranked by |effect| (coded units, -1 -> +1)
+``effects.png``      Pareto chart of the effects; ``main_effects.png`` the main-effects plot
+``estimate.toml``    first estimates of the parameters (bounded least squares on the model)
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from rich.console import Console
+
+from .decks import ft4 as ft4_deck
+from .designs import design_table, plackett_burman
+from .errors import CalibError
+from .experiment import Experiment
+from .fit.estimate import Estimate, first_estimate, write_estimate_toml
+from .fit.response import LinearResponseModel, ranking
+from .report import plot_effects_pareto, plot_main_effects
+from .results import ft4 as ft4_results
+from .runs.backends import Backend
+from .runs.runner import RunReport, run_specs
+from .runs.workspace import Workspace, atomic_write_text, run_id
+from .simulate import ft4_spec, plan_from_spec
+
+MAIN_RESPONSES = ("bfe_mJ", "bulk_density_g_ml")
+
+
+def response_names() -> list[str]:
+    return [*MAIN_RESPONSES, *ft4_results.torque_at_fractions(
+        pd.DataFrame({"height_mm": [1.0, 0.0], "torque_mNm": [0.0, 0.0]})).keys()]
+
+
+def responses_row(result: dict | None) -> dict:
+    """The responses of one run (NaN where it failed or is missing)."""
+    row: dict = {name: np.nan for name in response_names()}
+    if result is None:
+        row.update(status="missing", reason="not run")
+        return row
+    row["status"] = result.get("status", "failed")
+    row["reason"] = result.get("reason") or ""
+    row["wall_time_s"] = result.get("wall_time_s", np.nan)
+    if row["status"] == "ok":
+        row["bfe_mJ"] = result.get("bfe_mJ", np.nan)
+        row["bulk_density_g_ml"] = result.get("bulk_density_g_ml", np.nan)
+        row.update(result.get("torque_curve", {}))
+    return row
+
+
+def measured_targets(experiment: Experiment) -> dict[str, float]:
+    """The measured responses: BFE (given, else Eq. 1 on the measured curve), bulk density,
+    torque at fractions of the measured traverse."""
+    m = experiment.measured
+    targets: dict[str, float] = {}
+    if m.curve is not None:
+        blade = ft4_deck.blade_for_vessel(experiment.ft4.vessel_bore)
+        targets["bfe_mJ"] = ft4_results.bfe_from_curve(m.curve, blade.diameter, experiment.ft4.helix_angle) * 1e3
+        targets.update(ft4_results.torque_at_fractions(m.curve))
+    if m.bfe_mJ is not None:
+        targets["bfe_mJ"] = m.bfe_mJ
+    if m.bulk_density_g_ml is not None:
+        targets["bulk_density_g_ml"] = m.bulk_density_g_ml
+    return targets
+
+
+@dataclass
+class StudyResult:
+    workspace: Path
+    design: pd.DataFrame
+    responses: pd.DataFrame | None = None
+    report: RunReport | None = None
+    model: LinearResponseModel | None = None
+    effects: pd.DataFrame | None = None
+    estimate: Estimate | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+def pb_design(experiment: Experiment, *, smallest: bool | None = None, seed: int | None = None) -> pd.DataFrame:
+    if len(experiment.space) == 0:
+        raise CalibError("the experiment has no [parameters] to screen", path=experiment.path, field="parameters")
+    cal = experiment.raw.get("calibration", {})
+    smallest = bool(cal.get("smallest_design", False)) if smallest is None else smallest
+    design = plackett_burman(len(experiment.space), smallest=smallest,
+                             seed=experiment.seed if seed is None else seed)
+    return design_table(experiment.space, design)
+
+
+def specs_for(experiment: Experiment, table: pd.DataFrame, preset: str | None = None,
+              template_dir: Path | None = None) -> list[dict]:
+    coded = table[[f"coded_{n}" for n in experiment.space.names]].to_numpy()
+    physical = experiment.space.to_physical(coded)
+    return [ft4_spec(experiment, experiment.space.as_dict(row), preset=preset, template_dir=template_dir)
+            for row in physical]
+
+
+def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str | None,
+                        backend: Backend | None = None, timeout_s: float | None = None, mpi: int = 1,
+                        dry_run: bool = False, preset: str | None = None, template_dir: Path | None = None,
+                        progress: bool = True, console: Console | None = None) -> StudyResult:
+    console = console or Console(stderr=True)
+    ws = Workspace(workspace)
+    with ws:
+        table = pb_design(experiment)
+        specs = specs_for(experiment, table, preset, template_dir)
+        table.insert(1, "run_id", [run_id(s) for s in specs])
+        _write_csv(ws.root / "design.csv", table)
+        study = StudyResult(ws.root, table)
+        if dry_run:
+            for spec in specs:
+                run_dir = ws.prepare(spec)
+                ft4_deck.write_ft4_deck(run_dir, plan_from_spec(spec), template_dir)
+            study.notes.append(f"dry run: wrote design.csv and {len(specs)} rendered decks")
+            return study
+        assert binary is not None
+        report = run_specs(ws, specs, binary=binary, backend=backend, timeout_s=timeout_s or experiment.timeout_s,
+                           mpi=mpi, progress=progress, console=console, label="Plackett-Burman")
+        study.report = report
+        rows = []
+        for (_, design_row), result in zip(table.iterrows(), report.results, strict=True):
+            rows.append({"run": int(design_row["run"]), "run_id": design_row["run_id"], **responses_row(result)})
+        responses = pd.DataFrame(rows)
+        _write_csv(ws.root / "responses.csv", responses)
+        study.responses = responses
+        analyse(experiment, study)
+        return study
+
+
+def analyse(experiment: Experiment, study: StudyResult) -> None:
+    """Fit the model to the finished runs, rank, plot, estimate (writes into the workspace)."""
+    table, responses, root = study.design, study.responses, study.workspace
+    names = experiment.space.names
+    ok = responses["status"] == "ok"
+    n_ok, n = int(ok.sum()), len(responses)
+    if n_ok < n:
+        study.notes.append(f"{n - n_ok} of {n} runs failed; the model is fitted to the {n_ok} finished ones")
+    X = table[[f"coded_{p}" for p in names]]
+    dummy_cols = [c for c in table.columns if c.startswith("coded_dummy_")]
+    D = table[dummy_cols] if dummy_cols else None
+    Y = responses[response_names()].astype(float)
+    model = LinearResponseModel()
+    try:
+        model.fit(X, Y, dummies=D)
+    except CalibError as exc:
+        study.notes.append(f"no response model: {exc.detail}")
+        return
+    study.model = model
+    effects = ranking(model)
+    study.effects = effects
+    _write_csv(root / "effects.csv", effects)
+    plot_effects_pareto(effects, root / "effects.png", responses=[*MAIN_RESPONSES, "torque_mNm_at_50pct"])
+    plot_main_effects(X[ok.to_numpy()], Y[ok.to_numpy()], names, root / "main_effects.png",
+                      response_names=[*MAIN_RESPONSES, "torque_mNm_at_50pct"])
+    targets = measured_targets(experiment)
+    if not targets:
+        study.notes.append("no measured data in the experiment: no first estimate")
+        return
+    est = first_estimate(model, experiment.space, targets)
+    study.estimate = est
+    write_estimate_toml(root / "estimate.toml", est, experiment.space)
+
+
+def _write_csv(path: Path, df: pd.DataFrame) -> None:
+    buf = io.StringIO()
+    df.to_csv(buf, index=False, float_format="%.9g")
+    atomic_write_text(path, buf.getvalue())
