@@ -18,6 +18,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Calibrate LIGGGHTS powder models against the FT4 rheometer, and run them.")
 run_app = typer.Typer(no_args_is_help=True, help="Designed studies (many runs).")
 app.add_typer(run_app, name="run")
+dosing_app = typer.Typer(no_args_is_help=True, help="The dosing-wheel deck with a (calibrated) powder, and its analyses.")
+app.add_typer(dosing_app, name="dosing")
 
 LiggghtsOpt = Annotated[Path | None, typer.Option("--liggghts", help="LIGGGHTS binary (else $CALIB_LIGGGHTS, else liggghts on PATH)")]
 WorkspaceOpt = Annotated[Path | None, typer.Option("--workspace", help="workspace directory (default: calib-runs/<experiment name>)")]
@@ -206,6 +208,70 @@ def coarse_grain(
         _echo(f"mass in the grid / particle mass (last frame): {kept:.6f}; particles outside the box (max): {summary['particles_outside_max']}")
     if contacts:
         _echo(f"contacts used: {summary['contacts_used']}")
+
+
+@dosing_app.command("run")
+def dosing_run(
+    experiment_dir: Annotated[Path | None, typer.Argument(help="an experiment directory whose material to use")] = None,
+    material: Annotated[Path | None, typer.Option("--material", help="calibrated.toml (contact_model and [material])")] = None,
+    speed_rpm: Annotated[float | None, typer.Option(help="wheel speed (rpm; default: the preset's)")] = None,
+    time_s: Annotated[float | None, typer.Option(help="physical time of dosing (s; default: the preset's)")] = None,
+    preset: Annotated[str, typer.Option(help="tiny, quick or paper")] = "tiny",
+    workspace: Annotated[Path, typer.Option(help="workspace directory")] = Path("calib-runs/dosing"),
+    liggghts: LiggghtsOpt = None,
+    timeout: Annotated[float | None, typer.Option(help="time-out of the run (s)")] = None,
+    force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
+) -> None:
+    """Run the dosing wheel (hopper, wheel with dose units, vibrating floor)."""
+    from .dosing.run import run_dosing
+    from .runs.liggghts import find_liggghts
+
+    if (experiment_dir is None) == (material is None):
+        raise CalibError("give an EXPERIMENT_DIR or --material calibrated.toml (one of them)", field="EXPERIMENT_DIR/--material")
+    if speed_rpm is not None and not speed_rpm > 0:
+        raise CalibError("must be positive", field="--speed-rpm")
+    if time_s is not None and not time_s > 0:
+        raise CalibError("must be positive", field="--time-s")
+    binary = find_liggghts(liggghts)
+    run_dir, result = run_dosing(None, experiment_dir, material_toml=material, speed_rpm=speed_rpm, time_s=time_s,
+                                 preset=preset, workspace=workspace, binary=binary, timeout_s=timeout, force=force)
+    _echo(f"run directory   {run_dir}")
+    for key in ("status", "reason", "mass_inserted_g", "mass_out_g", "mass_sink_g", "mass_in_system_g", "mass_balance_error", "lost_particles", "wall_time_s"):
+        if key in result and result[key] is not None:
+            _echo(f"{key:<16}{result[key]}")
+    if result.get("status") != "ok":
+        raise typer.Exit(1)
+
+
+@dosing_app.command("analyse")
+def dosing_analyse(run_dir: Annotated[Path, typer.Argument(help="a dosing run directory")]) -> None:
+    """Mass per dose unit, mass flow rate, floor coverage, force profile: CSV and PNG in RUN_DIR/analysis."""
+    from .dosing.run import analyse_run
+
+    if not (run_dir / "result.json").is_file():
+        raise CalibError("not a finished dosing run directory (no result.json)", path=run_dir)
+    summary = analyse_run(run_dir)
+    _echo(f"analysis in {run_dir / 'analysis'}")
+    for key, value in summary.items():
+        if isinstance(value, (int, float, str)):
+            _echo(f"  {key:<32} {value}")
+
+
+@dosing_app.command("compare")
+def dosing_compare(
+    run_a: Annotated[Path, typer.Argument(help="first dosing run directory")],
+    run_b: Annotated[Path, typer.Argument(help="second dosing run directory")],
+    out: Annotated[Path, typer.Option("--out", help="output directory")] = Path("dosing-compare"),
+) -> None:
+    """Two powders side by side: one table and overlaid plots."""
+    from .dosing.run import compare_runs
+
+    for d in (run_a, run_b):
+        if not (d / "result.json").is_file():
+            raise CalibError("not a finished dosing run directory (no result.json)", path=d)
+    table = compare_runs(run_a, run_b, out)
+    _echo(table.to_string())
+    _echo(f"written to {out}")
 
 
 def main(argv: list[str] | None = None) -> int:

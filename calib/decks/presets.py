@@ -22,10 +22,10 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     "tiny": Preset("tiny", 1.25e-3, 0.40, 0.01, 0.02, 1.0,
                    "tests: ~250 bi-spheres, 8 mm bed, a whole run in well under a minute on one core"),
-    "quick": Preset("quick", 0.8e-3, 1.0, 0.005, 0.02, 1.5,
-                    "demo and laptops: ~2000 bi-spheres, full split height, minutes on one core"),
+    "quick": Preset("quick", 1.0e-3, 0.60, 0.005, 0.02, 1.5,
+                    "demo and laptops: ~900 bi-spheres, 12 mm bed, minutes on one core"),
     "paper": Preset("paper", 0.4e-3, 1.0, 0.002, 0.02, 2.0,
-                    "the full vessel at the meso scale: ~15000 bi-spheres, hours on one core"),
+                    "the full vessel at the meso scale: ~22000 bi-spheres, hours on one core"),
 }
 
 

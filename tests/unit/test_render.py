@@ -60,7 +60,7 @@ def test_presets_scale_the_bed_not_the_kinematics():
     exp = load_experiment(QUICKSTART)
     plans = {p: plan_from_spec(ft4_spec(exp, exp.values_at(), preset=p)) for p in ("tiny", "quick", "paper")}
     assert len({round(p.kin.period, 12) for p in plans.values()}) == 1
-    assert plans["tiny"].vessel.split < plans["quick"].vessel.split == plans["paper"].vessel.split
+    assert plans["tiny"].vessel.split < plans["quick"].vessel.split < plans["paper"].vessel.split
     assert plans["tiny"].n_particles < plans["quick"].n_particles < plans["paper"].n_particles
 
 

@@ -1,0 +1,56 @@
+"""Parallel efficiency of the local runner and the driver's own overhead per run.
+
+    python benchmarks/runner.py [--jobs 2]
+
+12 tiny FT4 runs (the quickstart's Plackett-Burman design) one after another, then the same 12
+with --jobs 2 in a fresh workspace.  Parallel efficiency = (sum of the runs' own LIGGGHTS wall
+times in the serial pass) / (wall time of the parallel pass x jobs).  The driver's overhead per
+run is the time spent outside LIGGGHTS (rendering, meshes, launching, parsing, result files),
+measured in the serial pass, against the tiny run's own time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from calib.experiment import load_experiment
+from calib.runs.backends import LocalBackend
+from calib.runs.liggghts import find_liggghts
+from calib.runs.runner import run_specs
+from calib.runs.workspace import Workspace
+from calib.study import pb_design, specs_for
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    exp = load_experiment(REPO / "experiments" / "quickstart")
+    specs = specs_for(exp, pb_design(exp))
+    unique = specs  # 12 rows; a repeated design point is one run directory, run once
+    binary = find_liggghts()
+    times = {}
+    for jobs in (1, args.jobs):
+        with tempfile.TemporaryDirectory() as tmp, Workspace(Path(tmp)) as ws:
+            t0 = time.monotonic()
+            report = run_specs(ws, unique, binary=binary, backend=LocalBackend(jobs), progress=False)
+            wall = time.monotonic() - t0
+            sim = sum(r["wall_time_s"] for r in report.results)
+            failed = sum(r["status"] != "ok" for r in report.results)
+            times[jobs] = (wall, sim)
+            print(f"jobs={jobs}: {len(unique)} runs in {wall:.1f} s (LIGGGHTS time {sim:.1f} s, {failed} failed)")
+    (serial_wall, serial_sim), (par_wall, _) = times[1], times[args.jobs]
+    overhead = (serial_wall - serial_sim) / len(unique)
+    per_run = serial_sim / len(unique)
+    print(f"parallel efficiency with {args.jobs} jobs: {serial_sim / (par_wall * args.jobs) * 100:.1f} % of ideal "
+          f"(speed-up {serial_wall / par_wall:.2f}x on {args.jobs} cores)")
+    print(f"driver overhead per run: {overhead * 1e3:.0f} ms = {overhead / per_run * 100:.2f} % of a tiny run ({per_run:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,282 @@
+"""One dosing-wheel simulation: spec -> run directory -> ``result.json``; and the analyses of
+finished runs (:func:`analyse_run`, :func:`compare_runs`).
+
+The material comes from exactly one of: a :class:`~calib.decks.materials.Material`, a
+``calibrated.toml`` (``material_toml``: a ``[material]`` table of SI values keyed by the names
+of :data:`calib.decks.materials.CATALOGUE` and a top-level ``contact_model``), or an experiment
+directory (its fixed material at the centre of its parameter space).  A failed simulation is
+data (``status``/``reason`` in ``result.json``), never an exception.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import __version__
+from ..decks.materials import CATALOGUE, CONTACT_MODELS, Material
+from ..decks.render import template_version
+from ..errors import CalibError
+from ..runs import liggghts
+from ..runs.workspace import RESULT, SPEC, Workspace, atomic_write_json, read_result, run_id
+from . import analyse
+from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, write_dosing_deck
+from .geometry import DosingGeometry
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+RAW = "dosing_raw.txt"
+OUTPUTS = (RAW, "particles.dump", "contacts_pp.dump", "contacts_pw.dump", "final.dump")
+_INSERTED = re.compile(r"^INFO: Particle insertion \S+: inserted (\d+) particle templates \(mass ([0-9.eE+-]+)\)", re.M)
+
+
+def load_material_toml(path: Path) -> Material:
+    """``calibrated.toml`` -> Material; a CalibError names the file and the field on bad input."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CalibError("file not found", path=path) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CalibError(f"not valid TOML: {exc}", path=path) from None
+    model = raw.get("contact_model")
+    if model not in CONTACT_MODELS:
+        raise CalibError(f"contact_model must be one of {CONTACT_MODELS}, got {model!r}", path=path, field="contact_model")
+    table = raw.get("material")
+    if not isinstance(table, dict) or not table:
+        raise CalibError("missing [material] table of SI property values", path=path, field="material")
+    values: dict[str, float] = {}
+    for name, value in table.items():
+        where = f"material.{name}"
+        if name not in CATALOGUE:
+            raise CalibError(f"unknown material property; known: {', '.join(sorted(CATALOGUE))}", path=path, field=where)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise CalibError(f"must be a finite number (SI, {CATALOGUE[name].unit}), got {value!r}", path=path, field=where)
+        values[name] = float(value)
+    try:
+        return Material.build(model, values, where="material")
+    except CalibError as exc:
+        raise CalibError(exc.detail, path=path, field=exc.field) from None
+
+
+def _resolve_material(material: Material | None, experiment_dir: Path | None,
+                      material_toml: Path | None) -> tuple[Material, int]:
+    given = [x is not None for x in (material, experiment_dir, material_toml)]
+    if sum(given) != 1:
+        raise CalibError("give exactly one of a material, an experiment directory or a calibrated.toml",
+                         field="material")
+    if material is not None:
+        return material, 1
+    if material_toml is not None:
+        return load_material_toml(material_toml), 1
+    from ..experiment import load_experiment
+
+    exp = load_experiment(experiment_dir)
+    return exp.material(exp.values_at()), exp.seed
+
+
+def dosing_spec(material: Material, *, speed_rpm: float, time_s: float, preset: str, seed: int = 1,
+                settings: DosingSettings | None = None, geometry: DosingGeometry | None = None,
+                template_dir: Path | None = None) -> dict:
+    """The canonical spec of one dosing run (its hash names the run directory)."""
+    get_preset(preset)
+    base = settings or DosingSettings()
+    s = DosingSettings(**{**asdict(base), "speed_rpm": float(speed_rpm), "time_s": float(time_s)})
+    s.validate()
+    return {
+        "deck": "dosing_wheel",
+        "template_version": template_version(TEMPLATE, template_dir),
+        "template_dir": str(template_dir) if template_dir else None,
+        "preset": preset,
+        "seed": int(seed),
+        "dosing": asdict(s),
+        "geometry": geometry.as_dict() if geometry else None,
+        "contact_model": material.model,
+        "material": dict(sorted(material.values.items())),
+    }
+
+
+def plan_from_spec(spec: dict):
+    material = Material.build(spec["contact_model"], spec["material"])
+    geometry = DosingGeometry(**spec["geometry"]) if spec.get("geometry") else None
+    return plan_dosing(DosingSettings(**spec["dosing"]), material, get_preset(spec["preset"]), int(spec["seed"]), geometry)
+
+
+def _calib_lines(run_dir: Path) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    path = run_dir / liggghts.SCREEN
+    if path.is_file():
+        for line in path.read_text(errors="replace").splitlines():
+            if line.startswith("CALIB "):
+                parts = line.split()
+                out[parts[1]] = parts[2:]
+    return out
+
+
+def parse(run_dir: Path, spec: dict) -> dict:
+    """Read a finished dosing run directory into its result (a pure function of the files)."""
+    run_dir = Path(run_dir)
+    plan = plan_from_spec(spec)
+    per_body = 2 if plan.settings.particle_shape == "bisphere" else 1
+    result: dict = {"status": "ok", "reason": None, "deck": plan.summary()}
+
+    def fail(reason: str) -> None:
+        result["status"] = "failed"
+        result["reason"] = result["reason"] or reason
+
+    marks = _calib_lines(run_dir)
+    screen = run_dir / liggghts.SCREEN
+    text = screen.read_text(errors="replace") if screen.is_file() else ""
+    inserted = [(int(n), float(m)) for n, m in _INSERTED.findall(text)]
+    if "done" not in marks:
+        fail("the deck did not reach its end")
+    n_ins = sum(n for n, _ in inserted)
+    m_ins = sum(m for _, m in inserted)
+    result["particles_planned"] = plan.n_particles
+    result["particles_inserted"] = n_ins
+    result["mass_inserted_g"] = m_ins * 1e3
+    if inserted and n_ins < 0.9 * plan.n_particles:
+        fail(f"only {n_ins} of {plan.n_particles} particles could be inserted")
+    if "settled" in marks:
+        result["settle_time_s"] = float(marks["settled"][2])
+        result["settled"] = marks["settled"][0] == "1"
+    if "outlet" in marks:
+        result["mass_out_g"] = float(marks["outlet"][0]) * 1e3
+        result["particles_out"] = float(marks["outlet"][1])
+    if "sink" in marks:
+        result["mass_sink_g"] = float(marks["sink"][0]) * 1e3
+        result["particles_sink"] = float(marks["sink"][1])
+    final = run_dir / "final.dump"
+    if final.is_file() and "done" in marks:
+        from ..results.dumps import read_dump
+
+        frames = read_dump(final)
+        if frames:
+            b = analyse.bodies(frames[-1].data)
+            result["particles_final"] = int(len(b["mass"]))
+            result["mass_in_system_g"] = float(b["mass"].sum()) * 1e3
+            if n_ins:
+                # massflow/mesh counts a bi-sphere by sphere fractions; its mass is exact, and every
+                # body has the same mass (one template), so the sink's body count is mass / body mass
+                sink_bodies = int(round(result.get("mass_sink_g", 0.0) / (result["mass_inserted_g"] / n_ins)))
+                result["particles_sink"] = sink_bodies
+                result["lost_particles"] = n_ins - result["particles_final"] - sink_bodies
+                balance = result["mass_in_system_g"] + result.get("mass_sink_g", 0.0)
+                result["mass_balance_error"] = (balance - result["mass_inserted_g"]) / result["mass_inserted_g"]
+                if result["lost_particles"] != 0:
+                    fail(f"{result['lost_particles']} particles left the domain other than through the sink")
+    raw = run_dir / RAW
+    if raw.is_file():
+        df = read_raw(raw)
+        result["samples"] = int(len(df))
+        if len(df) >= 2:
+            flow = analyse.flow_rate(df["time_s"].to_numpy(), df["outlet_mass_kg"].to_numpy())
+            result["mean_flow_rate_g_s"] = float(flow["flow_rate_g_s"].mean())
+            vals = df.drop(columns=["time_s"]).to_numpy()
+            if not np.all(np.isfinite(vals)):
+                fail("NaN or infinite values in the outputs")
+    elif result["status"] == "ok":
+        fail("no dosing_raw.txt output")
+    result["particles_per_body"] = per_body
+    return result
+
+
+def read_raw(path: Path) -> pd.DataFrame:
+    path = Path(path)
+    with path.open() as fh:
+        header = fh.readline().lstrip("#").split()
+    df = pd.read_csv(path, sep=r"\s+", comment="#", names=header, header=None)
+    return df
+
+
+def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None) -> dict:
+    run_dir = Path(run_dir)
+    started = time.time()
+    plan = plan_from_spec(spec)
+    tdir = Path(spec["template_dir"]) if spec.get("template_dir") else None
+    write_dosing_deck(run_dir, plan, tdir)
+    for stale in OUTPUTS:
+        (run_dir / stale).unlink(missing_ok=True)
+    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s)
+    result = parse(run_dir, spec)
+    if not outcome.ok:
+        result["status"] = "failed"
+        result["reason"] = outcome.error or result.get("reason") or "LIGGGHTS failed"
+    result.update({
+        "run_id": run_id(spec),
+        "wall_time_s": round(outcome.wall_time_s, 3),
+        "returncode": outcome.returncode,
+        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
+        "calib_version": __version__,
+    })
+    atomic_write_json(run_dir / RESULT, _finite_or_none(result))
+    return result
+
+
+def _finite_or_none(d):
+    if isinstance(d, dict):
+        return {k: _finite_or_none(v) for k, v in d.items()}
+    if isinstance(d, float) and not math.isfinite(d):
+        return None
+    return d
+
+
+def run_dosing(material: Material | None, experiment_dir: Path | None, *, material_toml: Path | None,
+               speed_rpm: float | None, time_s: float | None, preset: str, workspace: Path, binary: str,
+               timeout_s: float | None, force: bool = False) -> tuple[Path, dict]:
+    """Run one dosing-wheel simulation in ``workspace`` (or reuse its finished result).
+
+    ``speed_rpm`` and ``time_s`` of None take the preset's values (tiny: 60 rpm for 1 s).
+    """
+    mat, seed = _resolve_material(material, experiment_dir, material_toml)
+    p = get_preset(preset)
+    spec = dosing_spec(mat, speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
+                       time_s=p.time_s if time_s is None else time_s, preset=preset, seed=seed)
+    ws = Workspace(workspace)
+    with ws:
+        run_dir = ws.prepare(spec)
+        done = read_result(run_dir)
+        if done is not None and not force:
+            return run_dir, done
+        return run_dir, execute(run_dir, spec, binary, timeout_s=timeout_s)
+
+
+def load_spec(run_dir: Path) -> dict:
+    path = Path(run_dir) / SPEC
+    try:
+        spec = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CalibError("not a run directory (no spec.json)", path=run_dir) from None
+    if spec.get("deck") != "dosing_wheel":
+        raise CalibError(f"not a dosing-wheel run (deck {spec.get('deck')!r})", path=path, field="deck")
+    return spec
+
+
+def analyse_run(run_dir: Path) -> dict:
+    """Run the paper's four analyses on a finished run; CSVs and PNGs go to ``run_dir/analysis``."""
+    run_dir = Path(run_dir)
+    spec = load_spec(run_dir)
+    plan = plan_from_spec(spec)
+    marks = _calib_lines(run_dir)
+    if "discharge_start_step" not in marks:
+        raise CalibError("the run never reached its discharge (no CALIB discharge_start_step)", path=run_dir)
+    start_step = int(marks["discharge_start_step"][0])
+    return analyse.analyse_directory(run_dir, plan, start_step, run_dir / "analysis")
+
+
+def compare_runs(run_a: Path, run_b: Path, out_dir: Path) -> pd.DataFrame:
+    """Side-by-side summary of two analysed runs and overlaid plots in ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    sa, sb = analyse_run(run_a), analyse_run(run_b)
+    return analyse.compare(Path(run_a), Path(run_b), sa, sb, out_dir)

@@ -1,0 +1,52 @@
+"""A real tiny dosing-wheel run (about 25 s on one core)."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib.decks.materials import Material
+from calib.dosing.run import analyse_run, load_material_toml, read_raw, run_dosing
+from calib.errors import CalibError
+
+
+@pytest.mark.liggghts
+def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin):
+    material = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "restitution": 0.5})
+    run_dir, result = run_dosing(material, None, material_toml=None, speed_rpm=60.0, time_s=1.0, preset="tiny",
+                                 workspace=tmp_path, binary=liggghts_bin, timeout_s=85)
+    assert result["status"] == "ok", result["reason"]
+    assert result["particles_inserted"] >= 0.9 * result["particles_planned"]
+    # no particle is lost except through the outlet (and the sink below the floor, which counts them)
+    assert result["lost_particles"] == 0
+    # in the system + deleted by the sink = inserted
+    assert abs(result["mass_balance_error"]) < 1e-4
+    raw = read_raw(run_dir / "dosing_raw.txt")
+    out = raw["outlet_mass_kg"].to_numpy()
+    assert np.all(np.diff(out) >= 0)
+    assert out[-1] > out[0] and result["mass_out_g"] > 0.1 * result["mass_inserted_g"]
+    # what fell off the floor had passed the outlet first
+    assert raw["sink_mass_kg"].iloc[-1] <= raw["outlet_mass_kg"].iloc[-1]
+
+    summary = analyse_run(run_dir)
+    flow = pd.read_csv(run_dir / "analysis" / "flow_rate.csv")
+    dt = np.diff(np.r_[0.0, flow["time_s"]])
+    assert float((flow["flow_rate_g_s"] * dt).sum()) == pytest.approx(summary["mass_out_g"], rel=1e-6)
+    bins = pd.read_csv(run_dir / "analysis" / "bin_mass.csv")
+    assert bins.iloc[0, 2:].min() > 0  # every dose unit holds powder at the start of discharge
+    assert summary["floor_covered_area_mm2"] > 0
+    for name in ("bin_mass", "flow_rate", "floor_contacts", "layer_force"):
+        assert (run_dir / "analysis" / f"{name}.png").is_file()
+
+
+def test_material_toml_errors_name_file_and_field(tmp_path):
+    p = tmp_path / "calibrated.toml"
+    p.write_text('contact_model = "hertz_sjkr2"\n[material]\nfriction = 0.4\ndensity = "heavy"\n')
+    with pytest.raises(CalibError) as exc:
+        load_material_toml(p)
+    assert str(p) in str(exc.value) and "material.density" in str(exc.value)
+    p.write_text('contact_model = "eepa"\n[material]\nfriction = 9.0\n')
+    with pytest.raises(CalibError, match="friction"):
+        load_material_toml(p)
+    p.write_text('contact_model = "eepa"\n[material]\nfriction = 0.3\nplasticity_ratio = 4\n')
+    m = load_material_toml(p)
+    assert m.model == "eepa" and m["friction"] == 0.3 and m["plasticity_ratio"] == 4.0

@@ -1,0 +1,107 @@
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib.dosing import analyse
+from calib.dosing.geometry import DosingGeometry
+
+G = DosingGeometry()
+
+
+def _pocket_points(angle_rad: float, pockets: list[int], radius: float | None = None):
+    r = radius if radius is not None else G.wheel_radius - 0.5 * G.pocket_depth
+    c = np.radians(G.pocket_centres_deg()[pockets]) + angle_rad
+    return r * np.cos(c), r * np.sin(c)
+
+
+def test_bodies_count_bisphere_mass_once_and_centre_is_the_mean():
+    data = {"mol": np.array([7, 7, 3, 3]), "mass": np.array([2.0, 2.0, 5.0, 5.0]),
+            "x": np.array([0.0, 2.0, 1.0, 1.0]), "y": np.zeros(4), "z": np.array([0.0, 0.0, 4.0, 6.0])}
+    b = analyse.bodies(data)
+    assert b["id"].tolist() == [3, 7]
+    assert b["mass"].tolist() == [5.0, 2.0]
+    assert b["x"].tolist() == [1.0, 1.0]
+    assert b["z"].tolist() == [5.0, 0.0]
+    empty = analyse.bodies({})
+    assert len(empty["mass"]) == 0
+
+
+def test_bin_mass_known_bins_after_a_turn():
+    turn = math.radians(40.0)
+    # pockets 0..3 are Bins 4, 3, 1, 2; put 1 g in pocket 2 (Bin 1), 2 g + 3 g in pocket 3 (Bin 2)
+    x, z = _pocket_points(turn, [2, 3, 3])
+    b = {"x": np.r_[x, 0.0], "y": np.zeros(4), "z": np.r_[z, 0.03], "mass": np.array([1e-3, 2e-3, 3e-3, 9e-3])}
+    m = analyse.bin_mass(b, turn, G)
+    assert m.tolist() == pytest.approx([1e-3, 5e-3, 0.0, 0.0])
+    # the same bodies judged at the start angle are outside every pocket (the wheel turned 40 deg)
+    assert analyse.bin_mass(b, 0.0, G).sum() == 0.0
+
+
+def test_bin_series_empty_frame_and_reduction_rates():
+    x, z = _pocket_points(0.0, [2, 2, 2, 2])  # four bodies in Bin 1 at the start
+    full = {"x": x, "y": np.zeros(4), "z": z, "mass": np.full(4, 1e-3)}
+    x3, z3 = _pocket_points(0.5, [2, 2, 2])
+    three = {"x": x3, "y": np.zeros(3), "z": z3, "mass": np.full(3, 1e-3)}  # one body left the domain
+    series = analyse.bin_mass_series([(0.0, 0.0, full), (0.5, 0.5, three), (1.0, 1.0, analyse.bodies({}))], G)
+    assert series["bin_1_mass_g"].tolist() == pytest.approx([4.0, 3.0, 0.0])
+    red = analyse.reduction_rates(series.iloc[:2])
+    assert red.loc[red.bin == 1, "reduction_pct"].item() == pytest.approx(25.0)
+    assert math.isnan(red.loc[red.bin == 2, "reduction_pct"].item())  # started empty
+
+
+def test_pass_reduction_uses_the_outlet_window():
+    w = analyse.discharge_window_deg(G)
+    # Bin 1 (centre 235 deg) meets the opening (255 deg) after 5 deg and leaves it after 65 deg
+    assert w[0].tolist() == pytest.approx([5.0, 65.0])
+    series = pd.DataFrame({"time_s": [0, 1, 2], "angle_deg": [0.0, 35.0, 70.0],
+                           "bin_1_mass_g": [4.0, 4.0, 1.0], "bin_2_mass_g": [1.0, 1.0, 1.0],
+                           "bin_3_mass_g": [1.0] * 3, "bin_4_mass_g": [1.0] * 3})
+    red = analyse.reduction_rates(series, G)
+    row = red[red.bin == 1].iloc[0]
+    assert row.mass_before_pass_g == pytest.approx(4.0)
+    assert row.mass_after_pass_g == pytest.approx(4.0 - 3.0 * 30 / 35)
+    assert math.isnan(red[red.bin == 2].iloc[0].pass_reduction_pct)  # its pass is after the run
+
+
+def test_flow_rate_and_peakiness():
+    t = np.linspace(0, 1, 11)
+    flow = analyse.flow_rate(t, 2e-3 * t)  # 2 g/s steady
+    assert flow["flow_rate_g_s"].to_numpy() == pytest.approx(np.full(10, 2.0))
+    assert analyse.peakiness(flow["flow_rate_g_s"]) == pytest.approx(0.0, abs=1e-12)
+    # all the mass in one interval of ten: mean 1, std 3 -> CV 3
+    steps = np.r_[0.0, np.zeros(4), np.full(6, 1e-3)]
+    rate = analyse.flow_rate(np.arange(11) * 0.1, steps)["flow_rate_g_s"]
+    assert analyse.peakiness(rate) == pytest.approx(3.0)
+    assert math.isnan(analyse.peakiness(np.zeros(5)))
+    assert len(analyse.flow_rate(np.array([0.0]), np.array([0.0]))) == 0
+
+
+def test_covered_area_counts_occupied_cells():
+    cell = 1e-3
+    x = np.array([0.1e-3, 0.2e-3, 1.5e-3, -2.5e-3, 50e-3])  # last one off the floor
+    y = np.array([0.1e-3, 0.3e-3, 0.5e-3, -0.5e-3, 0.0])
+    area, grid = analyse.covered_area(x, y, cell, 5e-3, 4e-3)
+    assert area == pytest.approx(3 * cell**2)
+    assert grid.sum() == 4 and grid.shape == (8, 10)
+    assert analyse.covered_area(np.empty(0), np.empty(0), cell, 5e-3, 4e-3)[0] == 0.0
+
+
+def test_compressive_force_and_layers():
+    xi = np.array([[0.0, 0, -0.010], [0.0, 0, 0.010], [0.0, 0, 0.010]])
+    xj = xi + np.array([[1e-3, 0, 0], [1e-3, 0, 0], [1e-3, 0, 0]])
+    f = np.array([[-2.0, 0.5, 0], [-1.0, 0, 0], [3.0, 0, 0]])  # push, push, pull (tensile)
+    fc = analyse.compressive_normal_force(xi, xj, f)
+    assert fc.tolist() == pytest.approx([2.0, 1.0, 0.0])
+    edges = np.array([-0.018, 0.0, 0.018])
+    b = {"x": np.array([0.0, 0.0, 0.0, 0.5]), "z": np.array([-0.01, 0.01, 0.01, 0.0]),
+         "mass": np.array([0.5, 0.25, 0.25, 9.0])}  # the last body is outside the housing in x
+    force, mass = analyse.layer_force_mass(0.5 * (xi + xj), fc, b, edges, 0.018)
+    assert force.tolist() == pytest.approx([2.0, 1.0])
+    assert mass.tolist() == pytest.approx([0.5, 0.5])
+    empty = analyse.layer_force_mass(np.empty((0, 3)), np.empty(0), analyse.bodies({}), edges, 0.018)
+    prof = analyse.layer_profile([(force, mass), empty], edges)
+    assert prof["force_per_mass_N_kg"].tolist() == pytest.approx([4.0, 2.0])
+    assert prof["mean_mass_g"].tolist() == pytest.approx([250.0, 250.0])
+    assert math.isnan(analyse.layer_profile([empty], edges)["force_per_mass_N_kg"][0])
