@@ -7,12 +7,12 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import tomllib
 
 from calib.cli import main
 from calib.designs import plackett_burman
