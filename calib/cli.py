@@ -22,11 +22,32 @@ dosing_app = typer.Typer(no_args_is_help=True, help="The dosing-wheel deck with 
 app.add_typer(dosing_app, name="dosing")
 
 LiggghtsOpt = Annotated[Path | None, typer.Option("--liggghts", help="LIGGGHTS binary (else $CALIB_LIGGGHTS, else liggghts on PATH)")]
+BackendOpt = Annotated[str, typer.Option("--backend", help="local (processes here) or dask")]
+SchedulerOpt = Annotated[str | None, typer.Option("--scheduler", help="address of a running Dask scheduler (with --backend dask)")]
+ClusterOpt = Annotated[str | None, typer.Option("--cluster", help="slurm or pbs: start workers through dask-jobqueue (with --backend dask)")]
+ClusterConfigOpt = Annotated[Path | None, typer.Option("--cluster-config", help="TOML file with a [cluster.slurm] / [cluster.pbs] section")]
 WorkspaceOpt = Annotated[Path | None, typer.Option("--workspace", help="workspace directory (default: calib-runs/<experiment name>)")]
 
 
 def _workspace(ws: Path | None, name: str) -> Path:
     return ws if ws is not None else Path("calib-runs") / name
+
+
+def _backend(kind: str, jobs: int | None, scheduler: str | None, cluster: str | None,
+             cluster_config: Path | None, workspace: Path):
+    if kind not in ("local", "dask"):
+        raise CalibError(f"must be local or dask, got {kind!r}", field="--backend")
+    if kind == "local" and scheduler is None and cluster is None and cluster_config is None:
+        from .runs.backends import LocalBackend
+
+        return LocalBackend(jobs)
+    try:
+        from .runs.dask_backend import make_backend
+    except ImportError as exc:
+        raise CalibError(f"the dask backend needs the cluster extra: pip install 'calib[cluster]' ({exc})") from None
+    workspace.mkdir(parents=True, exist_ok=True)
+    return make_backend(kind, jobs=jobs, scheduler=scheduler, cluster=cluster, cluster_config=cluster_config,
+                        workspace=workspace)
 
 
 def _echo(text: str = "") -> None:
@@ -91,10 +112,13 @@ def plackett_burman(
     liggghts: LiggghtsOpt = None,
     templates: Annotated[Path | None, typer.Option(help="user template directory")] = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    backend_kind: BackendOpt = "local",
+    scheduler: SchedulerOpt = None,
+    cluster: ClusterOpt = None,
+    cluster_config: ClusterConfigOpt = None,
 ) -> None:
     """The 12-run Plackett-Burman screening study, its linear response model and first estimates."""
     from .experiment import load_experiment
-    from .runs.backends import LocalBackend
     from .runs.liggghts import find_liggghts
     from .study import run_plackett_burman
 
@@ -105,7 +129,7 @@ def plackett_burman(
         raise CalibError("must be at least 1", field="--mpi")
     binary = None if dry_run else find_liggghts(liggghts)
     ws = _workspace(workspace, exp.name)
-    backend = None if dry_run else LocalBackend(jobs)
+    backend = None if dry_run else _backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws)
     _echo(f"calib run plackett-burman: {exp.name}, {len(exp.space)} parameters, preset {preset or exp.preset}, "
           f"workspace {ws}" + ("" if dry_run else f", {backend.jobs} job(s) at once"))
     try:
@@ -144,6 +168,83 @@ def _print_study(study) -> None:
             _echo(f"  {name:<28} {value:.4g}")
     for note in study.notes:
         _echo(f"note: {note}")
+
+
+@app.command("optimise")
+def optimise_cmd(
+    experiment_dir: Annotated[Path, typer.Argument(help="experiment directory (or its experiment.toml)")],
+    workspace: WorkspaceOpt = None,
+    jobs: Annotated[int | None, typer.Option(help="runs at once; above 1 the loop proposes several points per iteration")] = None,
+    max_runs: Annotated[int | None, typer.Option(help="budget of simulations, screening included (default 24)")] = None,
+    timeout: Annotated[float | None, typer.Option(help="time-out per run (s)")] = None,
+    liggghts: LiggghtsOpt = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    backend_kind: BackendOpt = "local",
+    scheduler: SchedulerOpt = None,
+    cluster: ClusterOpt = None,
+    cluster_config: ClusterConfigOpt = None,
+) -> None:
+    """Calibrate: the screening study, then iterations until BFE, bulk density and torque curve match."""
+    from .calibrate import optimise
+    from .experiment import load_experiment
+    from .runs.liggghts import find_liggghts
+
+    exp = load_experiment(experiment_dir)
+    if jobs is not None and jobs < 1:
+        raise CalibError("must be at least 1", field="--jobs")
+    binary = find_liggghts(liggghts)
+    ws = _workspace(workspace, exp.name)
+    _echo(f"calib optimise: {exp.name}, {len(exp.space)} parameters, preset {exp.preset}, workspace {ws}")
+    backend = _backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws)
+    try:
+        cal = optimise(exp, ws, binary=binary, jobs=jobs, max_runs=max_runs, timeout_s=timeout, backend=backend,
+                       progress=not no_progress)
+    finally:
+        backend.close()
+    h = cal.history
+    n = h["run_id"].nunique()
+    tol = cal.tolerances
+    if cal.best is not None:
+        b = cal.best
+        verdict = f"converged after {n} runs" if cal.converged else f"not converged: the budget ran out after {n} runs"
+        _echo(verdict + f"; best run {b['run']} ({b['run_id']}, {b['source']})")
+        for col, key, label in (("bfe_error", "bfe", "BFE"), ("bulk_density_error", "bulk_density", "bulk density"),
+                                ("torque_nrmse", "torque_nrmse", "torque curve NRMSE")):
+            v = b[col]
+            mark = "ok" if v <= tol[key] else "MISSED"
+            _echo(f"  {label:<20} error {v * 100:6.2f} %   tolerance {tol[key] * 100:g} %   {mark}")
+        _echo(f"calibrated      {cal.workspace / 'calibrated.toml'}")
+        for name, (lo, hi) in cal.uncertainty.items():
+            _echo(f"  {name:<28} 95 % band [{lo:.4g}, {hi:.4g}] (SI)")
+        if cal.poorly_determined:
+            _echo("not pinned down by these targets: " + ", ".join(cal.poorly_determined))
+    _echo(f"history         {cal.workspace / 'history.csv'}")
+    for note in cal.notes:
+        _echo(f"note: {note}")
+    raise typer.Exit(cal.exit_code)
+
+
+@app.command("twin")
+def twin_cmd(
+    experiment_dir: Annotated[Path, typer.Argument(help="experiment directory (or its experiment.toml)")],
+    out: Annotated[Path, typer.Option("--out", help="the new experiment directory")],
+    set_: Annotated[list[str] | None, typer.Option("--set", help="NAME=VALUE; the others are drawn with --seed")] = None,
+    seed: Annotated[int, typer.Option(help="seed of the drawn parameters")] = 0,
+    workspace: WorkspaceOpt = None,
+    liggghts: LiggghtsOpt = None,
+) -> None:
+    """A twin experiment: one simulation whose outputs become the measured data (truth in truth.toml)."""
+    from .experiment import load_experiment
+    from .runs.liggghts import find_liggghts
+    from .twin import draw_values, make_twin
+
+    exp = load_experiment(experiment_dir)
+    values = draw_values(exp, exp.parse_set(set_ or []), seed)
+    binary = find_liggghts(liggghts)
+    path, result = make_twin(exp, out, values, _workspace(workspace, exp.name), binary)
+    _echo(f"twin experiment {path}: BFE {result['bfe_mJ']:.4g} mJ, bulk density {result['bulk_density_g_ml']:.4g} g/mL")
+    for p in exp.space:
+        _echo(f"  {p.name:<28} {values[p.name] / p.display_factor:.4g} {p.display_unit or p.unit}")
 
 
 @app.command()

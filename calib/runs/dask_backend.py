@@ -16,8 +16,8 @@ workspace, resume and failure handling are the runner's.  The contract on the cl
   connected scheduler uses its own setting).  When it dies again the run is recorded as failed
   (``worker died twice: ...``) and its ``result.json`` is written by the client; the study goes
   on.  A LIGGGHTS process runs in its own session, so it would outlive a killed worker and race
-  the retry in the same directory: a small reaper process per worker (a worker plugin) kills the
-  process groups of the worker's LIGGGHTS children as soon as the worker is gone.
+  the retry in the same directory: a reaper process per worker (:class:`LiggghtsReaper`) kills
+  them as soon as the worker is gone.
 * **Cancel (Ctrl-C).**  ``cancel()`` sets, on every worker, a worker-local ``threading.Event``
   named by this backend's token (``client.run``, no polling), which the running
   ``liggghts.run`` calls watch: they kill their process group within 0.2 s and raise
@@ -74,8 +74,8 @@ def _set_cancel(token: str) -> None:
     _cancel_event(token).set()
 
 
-def _visible(path: Path, content: str | None = None, wait_s: float = VISIBILITY_WAIT_S) -> bool:
-    deadline = time.monotonic() + wait_s
+def _visible(path: Path, content: str | None = None) -> bool:
+    deadline = time.monotonic() + VISIBILITY_WAIT_S
     while True:
         try:
             if content is None:
@@ -107,45 +107,55 @@ def run_on_worker(run_dir: str, spec: dict, binary: str, timeout_s: float | None
     return execute(path, spec, binary, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
 
 
+REAPER_ENV = "CALIB_REAPER_TOKEN"
 _REAPER = r"""
-import os, signal, sys, time
+import os, signal, sys
 import psutil
-worker = int(sys.argv[1])
-groups = set()
-while True:
+name, token = sys.argv[1:3]
+sys.stdin.buffer.read()  # EOF exactly when the worker process is gone
+own = os.getpgid(0)
+for proc in psutil.process_iter():
     try:
-        proc = psutil.Process(worker)
-        if proc.status() == psutil.STATUS_ZOMBIE:
-            break
-        groups = set()
-        for child in proc.children():
-            try:
-                if child.pid != os.getpid() and os.getsid(child.pid) == child.pid:
-                    groups.add(child.pid)
-            except OSError:
-                pass
-    except psutil.NoSuchProcess:
-        break
-    time.sleep(0.2)
-for group in groups:
-    try:
-        os.killpg(group, signal.SIGKILL)
-    except OSError:
+        if proc.environ().get(name) != token:
+            continue
+        group = os.getpgid(proc.pid)
+        if group != own:
+            os.killpg(group, signal.SIGKILL)
+        else:
+            proc.kill()
+    except (psutil.Error, OSError):
         pass
 """
 
 
 class LiggghtsReaper(_WorkerPlugin):
-    """Worker plugin: a process that kills the worker's LIGGGHTS process groups once it dies."""
+    """Worker plugin: kill the worker's LIGGGHTS process groups as soon as the worker is gone.
+
+    The worker's environment gets a token that every process it starts inherits; a reaper process
+    holds the read end of a pipe only the worker writes to, and on end-of-file (the worker died,
+    however) kills the process group of every process carrying the token.  The setup also imports
+    :mod:`calib.simulate` once, so the first run does not pay for it.
+    """
 
     name = "calib-liggghts-reaper"
 
     def setup(self, worker: Any) -> None:
-        self._proc = subprocess.Popen([sys.executable, "-c", _REAPER, str(os.getpid())],
-                                      stdin=subprocess.DEVNULL, start_new_session=True)
+        import calib.simulate  # noqa: F401
+
+        if os.environ.get(REAPER_ENV, "").startswith(f"{os.getpid()}-"):
+            return  # this worker process has its reaper
+        token = f"{os.getpid()}-{uuid.uuid4().hex}"
+        env = {k: v for k, v in os.environ.items() if k != REAPER_ENV}
+        self._proc = subprocess.Popen([sys.executable, "-c", _REAPER, REAPER_ENV, token], stdin=subprocess.PIPE,
+                                      stdout=subprocess.DEVNULL, start_new_session=True, env=env)
+        os.environ[REAPER_ENV] = token
+        _REAPERS.append(self._proc)  # the write end stays open for the worker's lifetime
 
     def teardown(self, worker: Any) -> None:
         """The reaper ends by itself when the worker process is gone."""
+
+
+_REAPERS: list[subprocess.Popen] = []
 
 
 # --- client side ---------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import shlex
 import shutil
 import signal
 import subprocess
@@ -57,10 +58,14 @@ class Outcome:
         return self.returncode == 0 and not self.timed_out and self.error is None
 
 
-def command(binary: str, deck: str, mpi: int = 1, mpirun: str = "mpirun") -> list[str]:
+def command(binary: str, deck: str, mpi: int = 1, mpirun: str | None = None) -> list[str]:
+    """argv of one run; ``mpirun`` (else ``$CALIB_MPIRUN``, else ``mpirun``) may carry arguments."""
     argv = [binary, "-in", deck, "-log", LOG]
     if mpi > 1:
-        argv = [mpirun, "--oversubscribe", "-np", str(mpi), *argv] if _is_openmpi(mpirun) else [mpirun, "-np", str(mpi), *argv]
+        launcher = shlex.split(mpirun or os.environ.get("CALIB_MPIRUN", "mpirun"))
+        flag = "-n" if os.path.basename(launcher[0]) == "srun" else "-np"
+        extra = ["--oversubscribe"] if _is_openmpi(launcher[0]) else []
+        argv = [*launcher, *extra, flag, str(mpi), *argv]
     stdbuf = shutil.which("stdbuf")
     if stdbuf:
         argv = [stdbuf, "-o0", "-e0", *argv]
@@ -88,7 +93,7 @@ def extract_error(run_dir: Path) -> str | None:
 
 
 def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: float | None = None,
-        mpi: int = 1, mpirun: str = "mpirun", cancel: threading.Event | None = None) -> Outcome:
+        mpi: int = 1, mpirun: str | None = None, cancel: threading.Event | None = None) -> Outcome:
     """Run LIGGGHTS in ``run_dir``; never raises for a failed simulation.
 
     ``cancel`` (set by another thread, e.g. on Ctrl-C) kills the process and raises

@@ -24,6 +24,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from ..errors import CalibError
 from .backends import Backend, LocalBackend
 from .liggghts import Cancelled
 from .workspace import Workspace, read_result
@@ -77,6 +78,8 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
                         result = fut.result()
                     except Cancelled:
                         continue
+                    except CalibError:  # a user mistake (e.g. workers cannot see the workspace): stop
+                        raise
                     except Exception as exc:  # a bug or a broken worker: recorded, the study goes on
                         result = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
                     for i in idx:

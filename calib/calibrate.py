@@ -1,0 +1,387 @@
+"""``calib optimise``: from the Plackett-Burman study to a calibrated material.
+
+The loop (paper, section 2.2, and beyond it): the screening study first (run or resumed), then
+repeatedly fit the response model to every finished run (weighted around the best run: a trust
+region), propose the next parameter set(s) by bounded least squares on the measured targets, run
+them, check the tolerances.  The whole state is in the workspace: ``proposals.json`` lists the
+proposed runs in order, and each run directory holds its result, so an interrupted calibration
+continues the same history.
+
+Outputs: ``history.csv`` (one row per run in order), ``calibrated.toml`` (the best run's parameters
+with the full material, ready for the dosing deck, an uncertainty band and the identifiability
+report), ``calibration_curves.png``, ``calibration_bfe.png``, ``calibration_convergence.png``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from rich.console import Console
+
+from .errors import CalibError
+from .experiment import Experiment
+from .fit.optimise import (
+    DEFAULT_TOLERANCES,
+    Residuals,
+    errors,
+    identifiability,
+    propose,
+    score,
+    trust_weights,
+)
+from .fit.response import LinearResponseModel
+from .runs.backends import Backend, LocalBackend
+from .runs.runner import run_specs
+from .runs.workspace import Workspace, atomic_write_text, read_result, run_id
+from .simulate import ft4_spec
+from .study import measured_targets, pb_design, response_names, responses_row, specs_for
+
+PROPOSALS = "proposals.json"
+CONVERGED, BUDGET = 0, 3
+
+
+@dataclass
+class Calibration:
+    workspace: Path
+    history: pd.DataFrame
+    converged: bool
+    best: pd.Series | None
+    tolerances: dict[str, float]
+    notes: list[str] = field(default_factory=list)
+    uncertainty: dict[str, tuple[float, float]] = field(default_factory=dict)
+    poorly_determined: list[str] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        return CONVERGED if self.converged else BUDGET
+
+
+def tolerances_of(experiment: Experiment) -> dict[str, float]:
+    raw = experiment.raw.get("targets", {})
+    if not isinstance(raw, dict):
+        raise CalibError("must be a table", path=experiment.path, field="targets")
+    keys = {"bfe_tolerance": "bfe", "bulk_density_tolerance": "bulk_density", "torque_nrmse_tolerance": "torque_nrmse"}
+    tol = dict(DEFAULT_TOLERANCES)
+    for k, v in raw.items():
+        if k not in keys:
+            raise CalibError(f"unknown field; known: {', '.join(keys)}", path=experiment.path, field=f"targets.{k}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 10:
+            raise CalibError(f"must be a fraction in (0, 10), e.g. 0.05 for 5 %, got {v!r}", path=experiment.path, field=f"targets.{k}")
+        tol[keys[k]] = float(v)
+    return tol
+
+
+def max_runs_of(experiment: Experiment, override: int | None) -> int:
+    if override is not None:
+        value = override
+        where = "--max-runs"
+    else:
+        value = experiment.raw.get("calibration", {}).get("max_runs", 24)
+        where = "calibration.max_runs"
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise CalibError(f"must be a positive integer, got {value!r}", path=None if override else experiment.path, field=where)
+    return value
+
+
+def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int | None = None,
+             max_runs: int | None = None, timeout_s: float | None = None, backend: Backend | None = None,
+             progress: bool = True, console: Console | None = None, seed: int = 0) -> Calibration:
+    console = console or Console(stderr=True)
+    targets = measured_targets(experiment)
+    if "bfe_mJ" not in targets and "bulk_density_g_ml" not in targets:
+        raise CalibError("the experiment has no [measured] data to calibrate against", path=experiment.path, field="measured")
+    tol = tolerances_of(experiment)
+    budget = max_runs_of(experiment, max_runs)
+    names = experiment.space.names
+    own_backend = backend is None
+    backend = backend or LocalBackend(jobs)
+    rng = np.random.default_rng(seed)
+    ws = Workspace(workspace)
+    notes: list[str] = []
+    try:
+        with ws:
+            table = pb_design(experiment)
+            pb_specs = specs_for(experiment, table)
+            table.insert(1, "run_id", [run_id(s) for s in pb_specs])
+            _write_csv(ws.root / "design.csv", table)
+            # the screening runs (resumed when done); budget counts unique simulations
+            pb_unique = list({run_id(s): s for s in pb_specs}.values())
+            if len(pb_unique) > budget:
+                raise CalibError(f"the budget ({budget} runs) is smaller than the screening design ({len(pb_unique)} runs)",
+                                 field="--max-runs")
+            run_specs(ws, pb_unique, binary=binary, backend=backend, timeout_s=timeout_s or experiment.timeout_s,
+                      progress=progress, console=console, label="screening")
+            proposals = _load_proposals(ws.root)
+            radius = float(proposals[-1]["radius"]) if proposals else 1.0
+            noise = None
+            while True:
+                entries = _entries(ws, experiment, table, pb_specs, proposals)
+                done = [e for e in entries if e["result"] is not None]
+                pending = [e for e in entries if e["result"] is None]
+                if pending:  # proposed before an interruption: run them first
+                    run_specs(ws, [e["spec"] for e in pending], binary=binary, backend=backend,
+                              timeout_s=timeout_s or experiment.timeout_s, progress=progress, console=console,
+                              label="calibration")
+                    continue
+                history = _history(done, names, targets, tol)
+                ok = history[history["status"] == "ok"]
+                if (ok["score"] <= 1.0).any():
+                    break
+                n_unique = history["run_id"].nunique()
+                if n_unique >= budget:
+                    break
+                if len(ok) < len(names) + 1:
+                    notes.append(f"only {len(ok)} finished runs: too few to fit the model; stopping")
+                    break
+                X = np.array([e["coded"] for e in done])[history["status"].to_numpy() == "ok"]
+                Y = pd.DataFrame([responses_row(e["result"]) for e in done])[response_names()].astype(float)
+                Y = Y[history["status"].to_numpy() == "ok"].reset_index(drop=True)
+                best_i = int(ok["score"].to_numpy().argmin())
+                centre = X[best_i]
+                if noise is None:
+                    noise = _run_noise(table, done, names)
+                radius = _update_radius(history, radius)
+                model = LinearResponseModel().fit(X, Y, sample_weight=trust_weights(X, centre, radius))
+                residuals = Residuals.build(targets, tol, model)
+                n_new = min(backend.jobs, budget - n_unique)
+                existing = np.array([e["coded"] for e in done])
+                points = propose(model, residuals, centre, radius, n_new, existing, rng)
+                iteration = 1 + max([p["iteration"] for p in proposals], default=0)
+                for x in points:
+                    spec = ft4_spec(experiment, experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0]))
+                    proposals.append({"iteration": iteration, "run_id": run_id(spec), "coded": [float(v) for v in x],
+                                      "radius": radius})
+                atomic_write_text(ws.root / PROPOSALS, json.dumps(proposals, indent=1) + "\n")
+                if len(_entries(ws, experiment, table, pb_specs, proposals)) == len(entries):
+                    notes.append("the model proposes only points already run; stopping")
+                    break
+            cal = _finish(experiment, ws.root, history, done, tol, targets, noise, notes)
+    finally:
+        if own_backend:
+            backend.close()
+    return cal
+
+
+def _update_radius(history: pd.DataFrame, radius: float) -> float:
+    """Shrink the trust box when the last iteration did not improve the best score, grow it when it did."""
+    it = history[history["source"] != "screening"]
+    if it.empty:
+        return 1.0
+    last = it["iteration"].max()
+    before = history[(history["source"] == "screening") | (history["iteration"] < last)]["score"].min()
+    now = it[it["iteration"] == last]["score"].min()
+    return min(1.0, radius * 1.5) if now < before else max(0.1, radius * 0.5)
+
+
+def _run_noise(table: pd.DataFrame, done: list[dict], names: list[str]) -> dict[str, float]:
+    """Run-to-run noise (response units) of each response, from the screening model's dummy columns:
+    the standard error of an effect is 2 sigma / sqrt(n)."""
+    by_id = {e["run_id"]: e["result"] for e in done if e["source"] == "screening"}
+    Y = pd.DataFrame([responses_row(by_id.get(rid)) for rid in table["run_id"]])[response_names()].astype(float)
+    X = table[[f"coded_{n}" for n in names]].to_numpy()
+    D = table[[c for c in table.columns if c.startswith("coded_dummy_")]].to_numpy()
+    if D.shape[1] == 0:
+        return {}
+    try:
+        model = LinearResponseModel().fit(X, Y, dummies=D)
+    except CalibError:
+        return {}
+    return {n: float(s) * math.sqrt(int(k)) / 2 for n, s, k in zip(model.response_names_, model.noise_, model.n_used_, strict=True)}
+
+
+def _load_proposals(root: Path) -> list[dict]:
+    path = root / PROPOSALS
+    if not path.is_file():
+        return []
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        raise CalibError("corrupt calibration state; delete it to restart the iterations", path=path) from None
+    return data
+
+
+def _entries(ws: Workspace, experiment: Experiment, table: pd.DataFrame, pb_specs: list[dict], proposals: list[dict]) -> list[dict]:
+    """Every run of the calibration in order: the screening design's rows, then the proposals."""
+    names = experiment.space.names
+    out, seen = [], set()
+    coded = table[[f"coded_{n}" for n in names]].to_numpy()
+    for i, spec in enumerate(pb_specs):
+        rid = run_id(spec)
+        if rid in seen:
+            continue
+        seen.add(rid)
+        out.append({"source": "screening", "iteration": 0, "run_id": rid, "spec": spec, "coded": coded[i],
+                    "result": read_result(ws.runs / rid)})
+    for p in proposals:
+        x = np.array(p["coded"])
+        spec = ft4_spec(experiment, experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0]))
+        if run_id(spec) in seen:
+            continue
+        seen.add(run_id(spec))
+        out.append({"source": f"iteration {p['iteration']}", "iteration": p["iteration"], "run_id": run_id(spec),
+                    "spec": spec, "coded": x, "result": read_result(ws.runs / run_id(spec))})
+    return out
+
+
+def _history(done: list[dict], names: list[str], targets: dict, tol: dict) -> pd.DataFrame:
+    rows = []
+    for order, e in enumerate(done, start=1):
+        r = responses_row(e["result"])
+        errs = errors(r, targets) if r["status"] == "ok" else {"bfe_error": np.nan, "bulk_density_error": np.nan, "torque_nrmse": np.nan}
+        s = score(errs, tol) if r["status"] == "ok" else math.inf
+        row = {"run": order, "run_id": e["run_id"], "source": e["source"], "iteration": e["iteration"]}
+        row.update({f"coded_{n}": float(v) for n, v in zip(names, e["coded"], strict=True)})
+        row.update({"status": r["status"], "reason": r["reason"], "bfe_mJ": r["bfe_mJ"],
+                    "bulk_density_g_ml": r["bulk_density_g_ml"], **errs, "score": s, "meets_targets": s <= 1.0})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: list[dict], tol: dict,
+            targets: dict, noise: dict | None, notes: list[str]) -> Calibration:
+    space = experiment.space
+    coded = history[[f"coded_{n}" for n in space.names]].to_numpy()
+    physical = space.to_physical(coded)
+    for j, p in enumerate(space):
+        history.insert(4 + len(space) + j, p.label, physical[:, j] / p.display_factor)
+    _write_csv(root / "history.csv", history)
+    ok = history[history["status"] == "ok"]
+    converged = bool((ok["score"] <= 1.0).any())
+    best = ok.loc[ok["score"].idxmin()] if len(ok) else None
+    cal = Calibration(root, history, converged, best, tol, notes)
+    if best is None:
+        notes.append("no run finished: nothing to calibrate")
+        return cal
+    # noise floor against the tolerances: say when a tolerance is below the run-to-run noise
+    if noise:
+        for key, resp, name in (("bfe", "bfe_mJ", "BFE"), ("bulk_density", "bulk_density_g_ml", "bulk density")):
+            if resp in noise and resp in targets and math.isfinite(noise[resp]):
+                rel = noise[resp] / abs(targets[resp])
+                if rel > tol[key]:
+                    notes.append(f"the run-to-run noise of the {name} at this preset (~{rel * 100:.0f} %, from the "
+                                 f"screening design's dummy columns) is above its tolerance ({tol[key] * 100:g} %): "
+                                 "meeting it is luck; loosen [targets] or use a larger preset")
+    # uncertainty band and identifiability from a model weighted around the best run
+    ok_mask = history["status"].to_numpy() == "ok"
+    X = coded[ok_mask]
+    Y = pd.DataFrame([responses_row(e["result"]) for e in done])[response_names()].astype(float)[ok_mask].reset_index(drop=True)
+    x_best = coded[int(best["run"]) - 1]
+    unc: dict[str, tuple[float, float]] = {}
+    poor: list[str] = []
+    try:
+        model = LinearResponseModel().fit(X, Y, sample_weight=trust_weights(X, x_best, 0.5))
+        res = Residuals.build(targets, tol, model)
+        sigma = np.array([noise.get(n, math.nan) if noise else math.nan for n in res.names])
+        sigma = np.where(np.isfinite(sigma), sigma, res.scale)
+        ident = identifiability(model, res, space.names, sigma)
+        poor = ident.poorly_determined
+        for p, x, s in zip(space, x_best, ident.std_coded, strict=True):
+            lo = p.to_physical(max(-1.0, x - 1.96 * s))
+            hi = p.to_physical(min(1.0, x + 1.96 * s))
+            unc[p.name] = (float(lo), float(hi))
+        rows = [{"parameter": n, "std_coded": float(s), "band95_low": unc[n][0] / space[n].display_factor,
+                 "band95_high": unc[n][1] / space[n].display_factor, "pinned_down": n not in poor}
+                for n, s in zip(space.names, ident.std_coded, strict=True)]
+        _write_csv(root / "identifiability.csv", pd.DataFrame(rows))
+    except CalibError as exc:
+        notes.append(f"no uncertainty band: {exc.detail}")
+    cal.uncertainty, cal.poorly_determined = unc, poor
+    best_result = next(e["result"] for e in done if e["run_id"] == best["run_id"])
+    _write_calibrated(root / "calibrated.toml", experiment, best, best_result, converged, unc, poor, tol)
+    _plots(root, history, best_result, best["run_id"], experiment, targets, tol)
+    return cal
+
+
+def _write_calibrated(path: Path, experiment: Experiment, best: pd.Series, result: dict, converged: bool,
+                      unc: dict, poor: list[str], tol: dict) -> None:
+    spec = json.loads((path.parent / "runs" / best["run_id"] / "spec.json").read_text())
+    lines = [
+        "# calibrated by calib optimise: the best run of the calibration and its full material",
+        f"# experiment {experiment.path}",
+        f'contact_model = "{spec["contact_model"]}"',
+        f'run_id = "{best["run_id"]}"',
+        f"converged = {'true' if converged else 'false'}",
+        f'preset = "{spec["preset"]}"',
+        "",
+        "[material]  # SI units (see the README), every property of the contact model",
+    ]
+    lines += [f"{k} = {float(v)!r}" for k, v in sorted(spec["material"].items())]
+    lines += ["", "[parameters]  # the calibrated parameters, in the experiment's units"]
+    for p in experiment.space:
+        lines.append(f"{p.name} = {float(spec['material'][p.name]) / p.display_factor!r}  # {p.display_unit or p.unit}")
+    lines += ["", "[uncertainty]  # 95 % band of each parameter from the local response model [low, high], experiment's units"]
+    for p in experiment.space:
+        if p.name in unc:
+            lo, hi = unc[p.name]
+            lines.append(f"{p.name} = [{lo / p.display_factor!r}, {hi / p.display_factor!r}]")
+    lines += ["", "[identifiability]", "not_pinned_down = [" + ", ".join(f'"{n}"' for n in poor) + "]", "",
+              "[fit]  # errors of the best run against the measured targets, and the tolerances"]
+    for k in ("bfe_error", "bulk_density_error", "torque_nrmse"):
+        v = best[k]
+        lines.append(f"{k} = {float(v)!r}" if math.isfinite(v) else f"# {k}: no target")
+    lines += [f"tolerance_{k} = {v!r}" for k, v in tol.items()]
+    lines += [f"bfe_mJ = {float(result['bfe_mJ'])!r}", f"bulk_density_g_ml = {float(result['bulk_density_g_ml'])!r}"]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _plots(root: Path, history: pd.DataFrame, best_result: dict, best_id: str, experiment: Experiment,
+           targets: dict, tol: dict) -> None:
+    from matplotlib.figure import Figure
+
+    # curves of the best run over the measured ones, against the fraction of the traverse
+    curve = pd.read_csv(root / "runs" / best_id / "ft4.csv")
+    fig = Figure(figsize=(9, 3.5), dpi=120)
+    axes = fig.subplots(1, 2)
+    meas = experiment.measured.curve
+
+    def frac(h):
+        return (h.max() - h) / (h.max() - h.min())
+
+    for ax, col, label in ((axes[0], "torque_mNm", "Torque (mN·m)"), (axes[1], "force_N", "Vertical force (N)")):
+        ax.plot(frac(curve["height_mm"]), curve[col], label=f"simulated (best run {best_id[:8]})")
+        if meas is not None:
+            ax.plot(frac(meas["height_mm"]), meas[col], "k--", label="measured")
+        ax.set_xlabel("fraction of the traverse (0 = top)")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(root / "calibration_curves.png")
+    # BFE of every run against the target
+    fig = Figure(figsize=(6, 3.5), dpi=120)
+    ax = fig.subplots()
+    ok = history["status"] == "ok"
+    ax.plot(history["run"][ok], history["bfe_mJ"][ok], "o", label="runs")
+    ax.plot(history["run"][~ok], np.zeros((~ok).sum()), "rx", label="failed")
+    if "bfe_mJ" in targets:
+        t = targets["bfe_mJ"]
+        ax.axhline(t, color="k", label="target")
+        ax.axhspan(t * (1 - tol["bfe"]), t * (1 + tol["bfe"]), color="0.85", label=f"±{tol['bfe'] * 100:g} %")
+    ax.set_xlabel("run")
+    ax.set_ylabel("BFE (mJ)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(root / "calibration_bfe.png")
+    # convergence of each error
+    fig = Figure(figsize=(6, 3.5), dpi=120)
+    ax = fig.subplots()
+    for col, key, label in (("bfe_error", "bfe", "BFE"), ("bulk_density_error", "bulk_density", "bulk density"),
+                            ("torque_nrmse", "torque_nrmse", "torque NRMSE")):
+        line, = ax.semilogy(history["run"], history[col].clip(lower=1e-4), "o-", label=label)
+        ax.axhline(tol[key], color=line.get_color(), ls="--", lw=0.8)
+    ax.set_xlabel("run")
+    ax.set_ylabel("error (fraction; dashed: tolerance)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(root / "calibration_convergence.png")
+
+
+def _write_csv(path: Path, df: pd.DataFrame) -> None:
+    buf = io.StringIO()
+    df.to_csv(buf, index=False, float_format="%.9g")
+    atomic_write_text(path, buf.getvalue())

@@ -1,0 +1,164 @@
+"""The pure parts of the calibration loop: errors against the targets, a trust-region proposal
+from a weighted linear response model, identifiability and an uncertainty band.
+
+Errors (the experiment's ``[targets]``, defaults in :data:`DEFAULT_TOLERANCES`):
+
+- ``bfe_error`` = |BFE - BFE*| / BFE*
+- ``bulk_density_error`` = |rho - rho*| / rho*
+- ``torque_nrmse`` = RMS over the traverse fractions of (T - T*) / RMS of T*
+
+A run meets the targets when every error is within its tolerance; its *score* is the largest
+error / tolerance (<= 1 means converged), the one number every search method is judged by.
+
+Proposal: the response model is refitted to every finished run with Gaussian weights around the
+best run so far (length ``radius * sqrt(k)`` in coded units), so it is good where the search is;
+the next point minimises the model's residuals in units of tolerance inside the trust box
+``|x - x_best| <= radius`` (and the design box [-1, 1]).  The radius shrinks when an iteration
+brings no improvement and grows back when it does.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .response import LinearResponseModel
+
+DEFAULT_TOLERANCES = {"bfe": 0.05, "bulk_density": 0.02, "torque_nrmse": 0.10}
+TORQUE_PREFIX = "torque_mNm_at_"
+
+
+def torque_keys(targets: Mapping[str, float]) -> list[str]:
+    return sorted((k for k in targets if k.startswith(TORQUE_PREFIX)), key=lambda k: int(k[len(TORQUE_PREFIX):-3]))
+
+
+def errors(responses: Mapping[str, float], targets: Mapping[str, float]) -> dict[str, float]:
+    """The three target errors of one run (NaN where a response or target is missing)."""
+    out = {"bfe_error": math.nan, "bulk_density_error": math.nan, "torque_nrmse": math.nan}
+    if "bfe_mJ" in targets and _finite(responses.get("bfe_mJ")):
+        out["bfe_error"] = abs(responses["bfe_mJ"] - targets["bfe_mJ"]) / abs(targets["bfe_mJ"])
+    if "bulk_density_g_ml" in targets and _finite(responses.get("bulk_density_g_ml")):
+        out["bulk_density_error"] = abs(responses["bulk_density_g_ml"] - targets["bulk_density_g_ml"]) / targets["bulk_density_g_ml"]
+    keys = torque_keys(targets)
+    if keys and all(_finite(responses.get(k)) for k in keys):
+        sim = np.array([responses[k] for k in keys])
+        ref = np.array([targets[k] for k in keys])
+        out["torque_nrmse"] = float(np.sqrt(np.mean((sim - ref) ** 2)) / max(np.sqrt(np.mean(ref**2)), 1e-30))
+    return out
+
+
+def score(errs: Mapping[str, float], tolerances: Mapping[str, float]) -> float:
+    """Largest error / tolerance over the targets that exist (inf when a run has none)."""
+    pairs = [(errs["bfe_error"], tolerances["bfe"]), (errs["bulk_density_error"], tolerances["bulk_density"]),
+             (errs["torque_nrmse"], tolerances["torque_nrmse"])]
+    present = [e / t for e, t in pairs if not math.isnan(e)]
+    return max(present) if present else math.inf
+
+
+def _finite(v) -> bool:
+    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """Model residuals in units of tolerance for the targets that the model knows."""
+
+    names: list[str]
+    target: np.ndarray
+    scale: np.ndarray  # tolerance in response units (a torque point also divided by sqrt(n))
+
+    @classmethod
+    def build(cls, targets: Mapping[str, float], tolerances: Mapping[str, float], model: LinearResponseModel) -> Residuals:
+        known = set(model.response_names_)
+        names, target, scale = [], [], []
+        if "bfe_mJ" in targets and "bfe_mJ" in known:
+            names.append("bfe_mJ")
+            target.append(targets["bfe_mJ"])
+            scale.append(tolerances["bfe"] * abs(targets["bfe_mJ"]))
+        if "bulk_density_g_ml" in targets and "bulk_density_g_ml" in known:
+            names.append("bulk_density_g_ml")
+            target.append(targets["bulk_density_g_ml"])
+            scale.append(tolerances["bulk_density"] * targets["bulk_density_g_ml"])
+        keys = [k for k in torque_keys(targets) if k in known]
+        if keys:
+            rms = max(float(np.sqrt(np.mean([targets[k] ** 2 for k in keys]))), 1e-30)
+            for k in keys:
+                names.append(k)
+                target.append(targets[k])
+                scale.append(tolerances["torque_nrmse"] * rms * math.sqrt(len(keys)))
+        return cls(names, np.array(target), np.array(scale))
+
+    def matrix(self, model: LinearResponseModel) -> tuple[np.ndarray, np.ndarray]:
+        """(A, b) with residual(x) = A x + b, in tolerance units."""
+        idx = [model.response_names_.index(n) for n in self.names]
+        A = model.coef_[idx] / self.scale[:, None]
+        b = (model.intercept_[idx] - self.target) / self.scale
+        return A, b
+
+
+def trust_weights(X: np.ndarray, centre: np.ndarray, radius: float, floor: float = 0.05) -> np.ndarray:
+    k = X.shape[1]
+    length = max(radius, 0.3) * math.sqrt(k)
+    d = np.linalg.norm(X - centre[None, :], axis=1)
+    return np.maximum(np.exp(-0.5 * (d / length) ** 2), floor)
+
+
+def propose(model: LinearResponseModel, residuals: Residuals, centre: np.ndarray, radius: float, n: int,
+            existing: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``n`` distinct coded points minimising the model residuals inside the trust box."""
+    A, b = residuals.matrix(model)
+    lo = np.maximum(-1.0, centre - radius)
+    hi = np.minimum(1.0, centre + radius)
+    lo, hi = np.minimum(lo, hi - 1e-9), np.maximum(hi, lo + 1e-9)
+    starts = [np.clip(centre, lo, hi)] + [rng.uniform(lo, hi) for _ in range(8)]
+    sols = []
+    for x0 in starts:
+        res = least_squares(lambda x: A @ x + b, x0, jac=lambda x: A, bounds=(lo, hi), method="trf",
+                            xtol=1e-10, ftol=1e-10, gtol=1e-10)
+        sols.append((float(res.cost), res.x))
+    sols.sort(key=lambda t: t[0])
+    chosen: list[np.ndarray] = []
+    taken = np.array(existing, dtype=float).reshape(-1, centre.size)
+    min_sep = 0.05
+    for _, x in sols:
+        if len(chosen) == n:
+            break
+        pool = np.vstack([taken, *chosen]) if chosen else taken
+        if pool.size == 0 or np.min(np.linalg.norm(pool - x, axis=1)) > min_sep:
+            chosen.append(x)
+    while len(chosen) < n:  # explore around the best point where the model cannot tell points apart
+        x = np.clip(centre + rng.normal(0.0, 0.5 * radius, size=centre.size), lo, hi)
+        pool = np.vstack([taken, *chosen]) if chosen else taken
+        if pool.size == 0 or np.min(np.linalg.norm(pool - x, axis=1)) > min_sep:
+            chosen.append(x)
+    return np.array(chosen)
+
+
+@dataclass(frozen=True)
+class Identifiability:
+    names: list[str]
+    std_coded: np.ndarray  # 1-sigma of each parameter in coded units
+    singular_values: np.ndarray
+    poorly_determined: list[str]
+
+
+def identifiability(model: LinearResponseModel, residuals: Residuals, parameter_names: Sequence[str],
+                    noise: np.ndarray) -> Identifiability:
+    """How well the targets pin the parameters down, from the model's sensitivity matrix.
+
+    ``noise`` is the run-to-run standard deviation of each residual's response (response units).
+    Cov(x) = (J^T J)^-1 with J = d response / d coded parameter divided by that noise; a parameter
+    whose 95 % band (1.96 sigma) covers more than half of its range (1 coded unit) is reported as
+    not pinned down by these targets.
+    """
+    idx = [model.response_names_.index(n) for n in residuals.names]
+    J = model.coef_[idx] / np.maximum(noise, 1e-30)[:, None]
+    sv = np.linalg.svd(J, compute_uv=False)
+    cov = np.linalg.pinv(J.T @ J)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    poor = [n for n, s in zip(parameter_names, std, strict=True) if 1.96 * s > 1.0]
+    return Identifiability(list(parameter_names), std, sv, poor)
