@@ -12,7 +12,7 @@ DEMO_WORKSPACE ?= calib-runs/quickstart
 .PHONY: demo test setup liggghts venv clean
 
 demo: setup
-	$(BIN)/calib run plackett-burman experiments/quickstart --workspace $(DEMO_WORKSPACE)
+	$(BIN)/calib optimise experiments/quickstart --workspace $(DEMO_WORKSPACE) --jobs 2 || [ $$? -eq 3 ]
 
 test: setup
 	$(BIN)/pytest -p no:cacheprovider --import-mode=importlib -q tests

@@ -1,9 +1,11 @@
 """``calib optimise``: from the Plackett-Burman study to a calibrated material.
 
-The loop (paper, section 2.2, and beyond it): the screening study first (run or resumed), then
-repeatedly fit the response model to every finished run (weighted around the best run: a trust
-region), propose the next parameter set(s) by bounded least squares on the measured targets, run
-them, check the tolerances.  The whole state is in the workspace: ``proposals.json`` lists the
+The loop (paper, section 2.2, and beyond it): the screening study first (run or resumed); the
+first estimate by bounded least squares on the screening's linear model (the paper's step); then
+repeatedly fit a response surface to every finished run (a Gaussian process per response: good
+where the runs are, and it absorbs run-to-run scatter), propose the next parameter set(s) by
+minimising its squared residuals to the measured targets in units of tolerance, run them, check
+the tolerances.  The whole state is in the workspace: ``proposals.json`` lists the
 proposed runs in order, and each run directory holds its result, so an interrupted calibration
 continues the same history.
 
@@ -29,9 +31,11 @@ from .experiment import Experiment
 from .fit.optimise import (
     DEFAULT_TOLERANCES,
     Residuals,
+    Surrogate,
     errors,
     identifiability,
     propose,
+    propose_surrogate,
     score,
     trust_weights,
 )
@@ -118,7 +122,6 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             run_specs(ws, pb_unique, binary=binary, backend=backend, timeout_s=timeout_s or experiment.timeout_s,
                       progress=progress, console=console, label="screening")
             proposals = _load_proposals(ws.root)
-            radius = float(proposals[-1]["radius"]) if proposals else 1.0
             noise = None
             while True:
                 entries = _entries(ws, experiment, table, pb_specs, proposals)
@@ -142,21 +145,28 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 X = np.array([e["coded"] for e in done])[history["status"].to_numpy() == "ok"]
                 Y = pd.DataFrame([responses_row(e["result"]) for e in done])[response_names()].astype(float)
                 Y = Y[history["status"].to_numpy() == "ok"].reset_index(drop=True)
-                best_i = int(ok["score"].to_numpy().argmin())
-                centre = X[best_i]
                 if noise is None:
                     noise = _run_noise(table, done, names)
-                radius = _update_radius(history, radius)
-                model = LinearResponseModel().fit(X, Y, sample_weight=trust_weights(X, centre, radius))
-                residuals = Residuals.build(targets, tol, model)
                 n_new = min(backend.jobs, budget - n_unique)
                 existing = np.array([e["coded"] for e in done])
-                points = propose(model, residuals, centre, radius, n_new, existing, rng)
+                linear = LinearResponseModel().fit(X, Y)
+                residuals = Residuals.build(targets, tol, linear)
+                scales = dict(zip(residuals.names, residuals.scale, strict=True))
+                used = {n: targets[n] for n in residuals.names}
+                if not proposals:
+                    # the paper's step: first estimates from the screening's linear model ...
+                    points = propose(linear, residuals, np.zeros(len(names)), 1.0, 1, existing, rng)
+                    if n_new > 1:  # ... and, with more than one job, the surrogate's best guesses
+                        surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+                        more = propose_surrogate(surrogate, used, scales, n_new - 1, np.vstack([existing, points]), rng)
+                        points = np.vstack([points, more])
+                else:
+                    surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+                    points = propose_surrogate(surrogate, used, scales, n_new, existing, rng)
                 iteration = 1 + max([p["iteration"] for p in proposals], default=0)
                 for x in points:
                     spec = ft4_spec(experiment, experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0]))
-                    proposals.append({"iteration": iteration, "run_id": run_id(spec), "coded": [float(v) for v in x],
-                                      "radius": radius})
+                    proposals.append({"iteration": iteration, "run_id": run_id(spec), "coded": [float(v) for v in x]})
                 atomic_write_text(ws.root / PROPOSALS, json.dumps(proposals, indent=1) + "\n")
                 if len(_entries(ws, experiment, table, pb_specs, proposals)) == len(entries):
                     notes.append("the model proposes only points already run; stopping")
@@ -166,17 +176,6 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
         if own_backend:
             backend.close()
     return cal
-
-
-def _update_radius(history: pd.DataFrame, radius: float) -> float:
-    """Shrink the trust box when the last iteration did not improve the best score, grow it when it did."""
-    it = history[history["source"] != "screening"]
-    if it.empty:
-        return 1.0
-    last = it["iteration"].max()
-    before = history[(history["source"] == "screening") | (history["iteration"] < last)]["score"].min()
-    now = it[it["iteration"] == last]["score"].min()
-    return min(1.0, radius * 1.5) if now < before else max(0.1, radius * 0.5)
 
 
 def _run_noise(table: pd.DataFrame, done: list[dict], names: list[str]) -> dict[str, float]:
@@ -264,9 +263,10 @@ def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: lis
             if resp in noise and resp in targets and math.isfinite(noise[resp]):
                 rel = noise[resp] / abs(targets[resp])
                 if rel > tol[key]:
-                    notes.append(f"the run-to-run noise of the {name} at this preset (~{rel * 100:.0f} %, from the "
-                                 f"screening design's dummy columns) is above its tolerance ({tol[key] * 100:g} %): "
-                                 "meeting it is luck; loosen [targets] or use a larger preset")
+                    notes.append(f"the scatter of the {name} that the screening model cannot explain (~{rel * 100:.0f} % "
+                                 f"of the target, from the design's dummy columns: run-to-run noise plus curvature) is "
+                                 f"above its tolerance ({tol[key] * 100:g} %): a match within it may be chance; "
+                                 "use a larger preset, or loosen [targets] if that is all the preset resolves")
     # uncertainty band and identifiability from a model weighted around the best run
     ok_mask = history["status"].to_numpy() == "ok"
     X = coded[ok_mask]

@@ -215,7 +215,9 @@ def optimise_cmd(
             _echo(f"  {label:<20} error {v * 100:6.2f} %   tolerance {tol[key] * 100:g} %   {mark}")
         _echo(f"calibrated      {cal.workspace / 'calibrated.toml'}")
         for name, (lo, hi) in cal.uncertainty.items():
-            _echo(f"  {name:<28} 95 % band [{lo:.4g}, {hi:.4g}] (SI)")
+            p = exp.space[name]
+            value = b[p.label]
+            _echo(f"  {name:<28} {value:.4g}  95 % band [{lo / p.display_factor:.4g}, {hi / p.display_factor:.4g}] {p.display_unit or p.unit}")
         if cal.poorly_determined:
             _echo("not pinned down by these targets: " + ", ".join(cal.poorly_determined))
     _echo(f"history         {cal.workspace / 'history.csv'}")

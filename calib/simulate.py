@@ -27,6 +27,7 @@ from .runs import liggghts
 from .runs.workspace import RESULT, SPEC, Workspace, atomic_write_json, read_result, run_id
 
 RAW = "ft4_raw.txt"
+RESULT_VERSION = 2  # bump when the parsed responses change meaning (it renames every run)
 CURVE = "ft4.csv"
 
 
@@ -38,6 +39,7 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | 
     get_preset(preset_name)
     return {
         "deck": "ft4_bfe",
+        "result_version": RESULT_VERSION,
         "template_version": template_version(ft4_deck.TEMPLATE, template_dir),
         "template_dir": str(template_dir) if template_dir else None,
         "preset": preset_name,

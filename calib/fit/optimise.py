@@ -157,8 +157,101 @@ def identifiability(model: LinearResponseModel, residuals: Residuals, parameter_
     """
     idx = [model.response_names_.index(n) for n in residuals.names]
     J = model.coef_[idx] / np.maximum(noise, 1e-30)[:, None]
-    sv = np.linalg.svd(J, compute_uv=False)
-    cov = np.linalg.pinv(J.T @ J)
-    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    _, sv, vt = np.linalg.svd(J, full_matrices=True)
+    k = J.shape[1]
+    s_full = np.zeros(k)
+    s_full[: sv.size] = sv
+    null = s_full <= 1e-9 * max(float(s_full.max()), 1e-300)
+    inv_s2 = np.where(null, 0.0, 1.0 / np.where(null, 1.0, s_full) ** 2)
+    var = (vt.T**2) @ inv_s2
+    # a direction the targets do not see at all: every parameter in it is undetermined
+    unseen = (vt[null] ** 2).sum(axis=0) > 1e-12 if null.any() else np.zeros(k, bool)
+    std = np.where(unseen, np.inf, np.sqrt(var))
     poor = [n for n, s in zip(parameter_names, std, strict=True) if 1.96 * s > 1.0]
-    return Identifiability(list(parameter_names), std, sv, poor)
+    return Identifiability(list(parameter_names), std, s_full, poor)
+
+
+class Surrogate:
+    """Gaussian-process response surfaces (scikit-learn), one per response, for the iterations.
+
+    The screening's linear model ranks the parameters and gives the first estimate; after it the
+    responses are far from linear over the box (cohesion acts like a threshold on the bulk density),
+    so the iterations model each response with a GP (anisotropic RBF plus a white-noise term that
+    absorbs the run-to-run scatter) fitted to every finished run: it is good where the runs are.
+    """
+
+    def __init__(self, seed: int = 0):
+        self.seed = seed
+
+    def fit(self, X: np.ndarray, Y: np.ndarray, names: Sequence[str]) -> Surrogate:
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+        k = X.shape[1]
+        self.names_ = list(names)
+        self.models_ = {}
+        for j, name in enumerate(names):
+            y = Y[:, j]
+            ok = np.isfinite(y)
+            if ok.sum() < 3:
+                continue
+            kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(k), (0.05, 20.0)) + WhiteKernel(0.1, (1e-6, 1.0))
+            gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=2, random_state=self.seed)
+            with _quiet():
+                gp.fit(X[ok], y[ok])
+            self.models_[name] = gp
+        return self
+
+    def predict(self, X: np.ndarray, names: Sequence[str]) -> np.ndarray:
+        X = np.atleast_2d(X)
+        return np.column_stack([self.models_[n].predict(X) for n in names])
+
+
+class _quiet:
+    def __enter__(self):
+        import warnings
+
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter("ignore")
+
+    def __exit__(self, *exc):
+        self._w.__exit__(*exc)
+
+
+def propose_surrogate(surrogate: Surrogate, targets: Mapping[str, float], scales: Mapping[str, float], n: int,
+                      existing: np.ndarray, rng: np.random.Generator, min_sep: float = 0.05) -> np.ndarray:
+    """``n`` distinct coded points minimising the surrogate's squared residuals (tolerance units).
+
+    A chosen point repels the next ones (a Gaussian bump of width 0.15), so a batch spreads over the
+    promising region instead of repeating one point.
+    """
+    from scipy.optimize import minimize
+
+    names = [r for r in targets if r in surrogate.models_]
+    t = np.array([targets[r] for r in names])
+    s = np.array([scales[r] for r in names])
+    k = existing.shape[1]
+    chosen: list[np.ndarray] = []
+
+    def objective(x):
+        r = (surrogate.predict(x[None, :], names)[0] - t) / s
+        value = float(r @ r)
+        for c in chosen:
+            value += 10.0 * np.exp(-0.5 * np.sum((x - c) ** 2) / 0.15**2)
+        return value
+
+    for _ in range(n):
+        starts = [existing[i] for i in rng.choice(len(existing), size=min(4, len(existing)), replace=False)]
+        starts += [rng.uniform(-1, 1, size=k) for _ in range(8)]
+        best = None
+        for x0 in starts:
+            res = minimize(objective, np.clip(x0, -1, 1), method="L-BFGS-B", bounds=[(-1.0, 1.0)] * k)
+            if best is None or res.fun < best.fun:
+                best = res
+        x = best.x
+        pool = np.vstack([existing, *chosen]) if chosen else existing
+        if np.min(np.linalg.norm(pool - x, axis=1)) <= min_sep:
+            x = np.clip(x + rng.normal(0.0, 0.1, size=k), -1, 1)  # already run: look next to it
+        chosen.append(x)
+    return np.array(chosen)

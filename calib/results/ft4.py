@@ -93,8 +93,11 @@ def bfe_from_curve(curve: pd.DataFrame, blade_diameter: float, helix_angle: floa
 
 
 def torque_at_fractions(curve: pd.DataFrame, fractions=TORQUE_FRACTIONS, *, top: float | None = None,
-                        bottom: float | None = None) -> dict[str, float]:
-    """Torque (mN m) at fixed fractions of the traverse, 0 = top (start) and 1 = bottom (stop).
+                        bottom: float | None = None, half_window: float = 0.05) -> dict[str, float]:
+    """Torque (mN m) at fixed fractions of the traverse, 0 = top (start) and 1 = bottom (stop):
+    the mean over the window f +- ``half_window`` of the traverse (the default tiles the traverse
+    with the default fractions), so that one torque spike does not make the point.  A window with
+    no sample takes the linear interpolation at its centre.
 
     ``top`` and ``bottom`` (mm) default to the curve's own extent; pass the deck's start and stop
     heights to compare curves of different lengths on the same axis.
@@ -103,11 +106,17 @@ def torque_at_fractions(curve: pd.DataFrame, fractions=TORQUE_FRACTIONS, *, top:
     t = curve["torque_mNm"].to_numpy(dtype=float)
     hi = float(np.max(h)) if top is None else top
     lo = float(np.min(h)) if bottom is None else bottom
+    span = hi - lo
+    pos = (hi - h) / span if span > 0 else np.zeros_like(h)
     order = np.argsort(h)
     out = {}
     for f in fractions:
-        target = hi - f * (hi - lo)
-        out[f"torque_mNm_at_{round(f * 100):d}pct"] = float(np.interp(target, h[order], t[order]))
+        inside = np.abs(pos - f) <= half_window + 1e-12
+        if inside.any():
+            value = float(np.mean(t[inside]))
+        else:
+            value = float(np.interp(hi - f * span, h[order], t[order]))
+        out[f"torque_mNm_at_{round(f * 100):d}pct"] = value
     return out
 
 

@@ -64,6 +64,15 @@ def test_torque_at_fractions_interpolates_on_the_traverse():
     assert out == pytest.approx({"torque_mNm_at_10pct": 1.0, "torque_mNm_at_50pct": 5.0, "torque_mNm_at_90pct": 9.0})
 
 
+def test_torque_at_fractions_averages_its_window():
+    h = np.linspace(20.0, 10.0, 101)  # every 0.1 mm, 1 % of the traverse
+    t = np.where(np.isclose(h, 15.0), 100.0, 1.0)  # one spike at mid-traverse
+    out = ft4.torque_at_fractions(pd.DataFrame({"height_mm": h, "torque_mNm": t}), (0.1, 0.5, 0.9))
+    # the window of the 50 % point holds 11 samples (45 % to 55 %): the spike counts 1/11
+    assert out["torque_mNm_at_50pct"] == pytest.approx((10 * 1.0 + 100.0) / 11)
+    assert out["torque_mNm_at_10pct"] == pytest.approx(1.0)
+
+
 def test_cli_bfe(tmp_path, capsys):
     path = tmp_path / "curve.csv"
     pd.DataFrame({"height_mm": [40.0, 20.0, 0.0], "torque_mNm": [0.0, 0.0, 0.0], "force_N": [2.0, 2.0, 2.0]}).to_csv(path, index=False)

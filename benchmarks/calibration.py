@@ -1,0 +1,152 @@
+"""Simulations needed to calibrate, on twin targets: calib optimise against CMA-ES and random search.
+
+    python benchmarks/calibration.py [--targets 5] [--budget 24] [--jobs 2] [--seed 0]
+
+Twin targets are drawn uniformly in the quickstart's parameter space (tiny preset, real LIGGGHTS
+runs).  Each method gets the same budget of simulations and is judged by the same rule: the first
+run whose BFE, bulk density and torque curve are all within the experiment's tolerances (its
+score, the largest error / tolerance, is <= 1).  calib optimise counts its screening runs (PB
+included).  CMA-ES (the ``cma`` package) searches the coded box [-1, 1]^k from its centre with
+sigma0 = 0.5 and a population of ``--jobs`` x 2; random search draws uniformly.  Runs are shared
+through one workspace (a point that two methods both ask for is simulated once, but counted by
+both).  The output is one line per target and method, then the median and worst per method.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from calib.calibrate import optimise, tolerances_of
+from calib.experiment import load_experiment
+from calib.fit.optimise import errors, score
+from calib.runs.backends import LocalBackend
+from calib.runs.liggghts import find_liggghts
+from calib.runs.runner import run_specs
+from calib.runs.workspace import Workspace
+from calib.simulate import ft4_spec
+from calib.study import measured_targets, responses_row
+from calib.twin import draw_values, make_twin
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def evaluate(ws: Workspace, exp, points: np.ndarray, binary: str, backend) -> list[dict]:
+    specs = [ft4_spec(exp, exp.space.as_dict(exp.space.to_physical(x[None, :])[0])) for x in points]
+    with ws:
+        report = run_specs(ws, specs, binary=binary, backend=backend, progress=False)
+    return report.results
+
+
+def run_score(result: dict, targets: dict, tol: dict) -> float:
+    row = responses_row(result)
+    return score(errors(row, targets), tol) if row["status"] == "ok" else math.inf
+
+
+def random_search(ws, exp, targets, tol, budget, binary, backend, rng) -> int | None:
+    k = len(exp.space)
+    used = 0
+    while used < budget:
+        batch = rng.uniform(-1, 1, size=(min(backend.jobs, budget - used), k))
+        for result in evaluate(ws, exp, batch, binary, backend):
+            used += 1
+            if run_score(result, targets, tol) <= 1.0:
+                return used
+    return None
+
+
+def cma_search(ws, exp, targets, tol, budget, binary, backend, seed) -> int | None:
+    import cma
+
+    k = len(exp.space)
+    es = cma.CMAEvolutionStrategy(np.zeros(k), 0.5, {"bounds": [-1, 1], "popsize": 2 * backend.jobs,
+                                                     "seed": seed + 1, "verbose": -9})
+    used = 0
+    while used < budget:
+        xs = es.ask()[: budget - used]
+        results = evaluate(ws, exp, np.array(xs), binary, backend)
+        scores = []
+        for result in results:
+            used += 1
+            s = run_score(result, targets, tol)
+            if s <= 1.0:
+                return used
+            scores.append(min(s, 1e6))
+        if len(xs) == es.popsize:
+            es.tell(xs, scores)
+    return None
+
+
+def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend) -> int | None:
+    exp = load_experiment(twin_dir)
+    cal = optimise(exp, ws_root, binary=binary, max_runs=budget, backend=backend, progress=False)
+    h = cal.history
+    hits = h.index[h["meets_targets"]]
+    return int(h.loc[hits[0], "run"]) if len(hits) else None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--targets", type=int, default=5)
+    ap.add_argument("--budget", type=int, default=24)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    binary = find_liggghts()
+    base = load_experiment(REPO / "experiments" / "quickstart")
+    tol = tolerances_of(base)
+    print(f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, budget {args.budget}, "
+          f"tolerances BFE {tol['bfe'] * 100:g} %, bulk density {tol['bulk_density'] * 100:g} %, "
+          f"torque NRMSE {tol['torque_nrmse'] * 100:g} %")
+    counts: dict[str, list[int | None]] = {"calib optimise": [], "CMA-ES": [], "random search": []}
+    backend = LocalBackend(args.jobs)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        shared = tmp / "runs-shared"
+        for t in range(args.targets):
+            twin_dir = tmp / f"twin{t}"
+            values = draw_values(base, {}, seed=1000 + args.seed * 100 + t)
+            try:
+                make_twin(base, twin_dir, values, shared, binary)
+            except Exception as exc:  # a twin whose run failed is drawn again
+                print(f"target {t}: twin run failed ({exc}); skipped")
+                continue
+            exp = load_experiment(twin_dir)
+            targets = measured_targets(exp)
+            ws = Workspace(shared)
+            # calib optimise keeps its proposals in its workspace: give each target its own, sharing runs
+            own = tmp / f"opt{t}"
+            (own / "runs").mkdir(parents=True)
+            for d in (shared / "runs").iterdir():
+                (own / "runs" / d.name).symlink_to(d)
+            n_ours = ours(twin_dir, own, args.budget, binary, backend)
+            n_cma = cma_search(ws, exp, targets, tol, args.budget, binary, backend, args.seed + t)
+            n_rand = random_search(ws, exp, targets, tol, args.budget, binary, backend,
+                                   np.random.default_rng(args.seed * 100 + t))
+            for name, n in (("calib optimise", n_ours), ("CMA-ES", n_cma), ("random search", n_rand)):
+                counts[name].append(n)
+            truth = ", ".join(f"{p.name}={values[p.name] / p.display_factor:.3g}" for p in base.space)
+            print(f"target {t} ({truth}): " + "; ".join(
+                f"{name} {n if n is not None else f'not within {args.budget}'}" for name, n in
+                (("calib optimise", n_ours), ("CMA-ES", n_cma), ("random search", n_rand))), flush=True)
+    backend.close()
+    print()
+    for name, ns in counts.items():
+        reached = [n for n in ns if n is not None]
+        failed = len(ns) - len(reached)
+        penalised = [n if n is not None else args.budget + 1 for n in ns]
+        median = statistics.median(penalised) if penalised else float("nan")
+        worst = max(penalised) if penalised else float("nan")
+        med = f"{median:g}" if median <= args.budget else f">{args.budget}"
+        wst = f"{worst:g}" if worst <= args.budget else f">{args.budget}"
+        print(f"{name:<15} median {med:>4} simulations, worst {wst:>4}; reached the tolerances on "
+              f"{len(reached)} of {len(ns)} targets ({failed} not within the budget)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,141 @@
+"""The calibration loop with the real tiny deck: a twin target, an unreachable target, resume."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import tomllib
+
+from calib.cli import main
+from calib.experiment import load_experiment
+
+pytestmark = pytest.mark.liggghts
+QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
+
+# What the tiny deck resolves (benchmarks/noise.py; README): the poured bulk density to ~2 %, the
+# BFE to ~40 % (run-to-run scatter of replicates), the torque curve not at all.  The test targets
+# what it resolves.
+TARGETS = """
+[targets]
+bfe_tolerance = 0.5
+bulk_density_tolerance = 0.02
+torque_nrmse_tolerance = 5.0
+
+[calibration]
+smallest_design = true
+"""
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory, liggghts_bin):
+    """A 3-parameter quickstart (4 screening runs) and a twin target made by `calib twin`."""
+    root = tmp_path_factory.mktemp("opt")
+    exp = root / "exp"
+    shutil.copytree(QUICKSTART, exp)
+    text = (exp / "experiment.toml").read_text()
+    text = text.replace("[parameters.rolling_friction]\nlow = 0.02\nhigh = 0.3\nscale = \"log\"\n", "")
+    text = text.split("[targets]")[0].split("[calibration]")[0] + TARGETS
+    (exp / "experiment.toml").write_text(text)
+    twin = root / "twin"
+    code = main(["twin", str(exp), "--out", str(twin), "--seed", "3", "--workspace", str(root / "ws"),
+                 "--liggghts", liggghts_bin])
+    assert code == 0
+    return root, exp, twin
+
+
+def test_twin_experiment_is_well_formed(base):
+    root, exp, twin = base
+    truth = tomllib.loads((twin / "truth.toml").read_text())
+    loaded = load_experiment(twin)
+    assert loaded.measured.bulk_density_g_ml == pytest.approx(truth["responses"]["bulk_density_g_ml"])
+    assert set(truth["parameters"]) == set(loaded.space.names)
+    for name, value in truth["parameters"].items():
+        p = loaded.space[name]
+        assert p.low / p.display_factor <= value <= p.high / p.display_factor
+    assert "TWIN TARGET" in (twin / "measured_ft4.csv").read_text().splitlines()[0]
+
+
+def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys):
+    root, exp, twin = base
+    ws = root / "ws"  # the twin's own run is in this workspace too: reused, never re-run
+    code = main(["optimise", str(twin), "--workspace", str(ws), "--jobs", "2", "--max-runs", "20",
+                 "--liggghts", liggghts_bin, "--no-progress"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "converged after" in out
+    history = pd.read_csv(ws / "history.csv")
+    assert history["run_id"].nunique() <= 20
+    best = history[history["meets_targets"]].iloc[0]
+    # the verdict is recomputed from the run's own result, against the measured targets
+    result = json.loads((ws / "runs" / best["run_id"] / "result.json").read_text())
+    measured = load_experiment(twin).measured
+    assert abs(result["bulk_density_g_ml"] / measured.bulk_density_g_ml - 1) <= 0.02
+    cal = tomllib.loads((ws / "calibrated.toml").read_text())
+    assert cal["converged"] is True and cal["contact_model"] == "hertz_sjkr2"
+    spec = json.loads((ws / "runs" / best["run_id"] / "spec.json").read_text())
+    assert cal["material"] == pytest.approx(spec["material"])  # the full material of the best run
+    for png in ("calibration_curves.png", "calibration_bfe.png", "calibration_convergence.png"):
+        assert (ws / png).stat().st_size > 5000
+
+
+def test_unreachable_target_stops_honestly(base, liggghts_bin, tmp_path, capsys):
+    root, exp, twin = base
+    impossible = tmp_path / "impossible"
+    shutil.copytree(twin, impossible)
+    path = impossible / "experiment.toml"
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("bulk_density_g_ml")]
+    path.write_text("\n".join(lines).replace("[measured]", "[measured]\nbulk_density_g_ml = 2.4") + "\n")
+    ws = tmp_path / "ws"
+    shutil.copytree(root / "ws" / "runs", ws / "runs")  # the screening runs are the same specs
+    code = main(["optimise", str(impossible), "--workspace", str(ws), "--jobs", "2", "--max-runs", "6",
+                 "--liggghts", liggghts_bin, "--no-progress"])
+    out = capsys.readouterr().out
+    assert code == 3
+    assert "not converged: the budget ran out after 6 runs" in out
+    assert "bulk density" in out and "MISSED" in out
+    history = pd.read_csv(ws / "history.csv")
+    assert history["run_id"].nunique() == 6 and not history["meets_targets"].any()
+    assert (ws / "calibrated.toml").exists()
+    assert tomllib.loads((ws / "calibrated.toml").read_text())["converged"] is False
+
+
+def test_resume_continues_the_same_history(base, liggghts_bin, tmp_path):
+    root, exp, twin = base
+    strict = tmp_path / "strict"
+    shutil.copytree(twin, strict)
+    (strict / "experiment.toml").write_text((strict / "experiment.toml").read_text()
+                                            .replace("bulk_density_tolerance = 0.02", "bulk_density_tolerance = 0.0001"))
+    ws = tmp_path / "ws"
+    shutil.copytree(root / "ws" / "runs", ws / "runs")
+    argv = [sys.executable, "-m", "calib.cli", "optimise", str(strict), "--workspace", str(ws), "--jobs", "1",
+            "--max-runs", "7", "--liggghts", liggghts_bin, "--no-progress"]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 180
+    def iteration_results():
+        if not (ws / "proposals.json").exists():
+            return 0
+        ids = [p["run_id"] for p in json.loads((ws / "proposals.json").read_text())]
+        return sum((ws / "runs" / i / "result.json").exists() for i in ids)
+    while time.monotonic() < deadline and iteration_results() < 1:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = json.loads((ws / "proposals.json").read_text())
+    done_before = {p["run_id"]: (ws / "runs" / p["run_id"] / "result.json").stat().st_mtime_ns
+                   for p in before if (ws / "runs" / p["run_id"] / "result.json").exists()}
+    assert done_before
+    code = main(["optimise", str(strict), "--workspace", str(ws), "--jobs", "1", "--max-runs", "7",
+                 "--liggghts", liggghts_bin, "--no-progress"])
+    assert code == 3
+    after = json.loads((ws / "proposals.json").read_text())
+    assert after[: len(before)] == before  # the same history, continued
+    for rid, mtime in done_before.items():
+        assert (ws / "runs" / rid / "result.json").stat().st_mtime_ns == mtime
+    assert pd.read_csv(ws / "history.csv")["run_id"].nunique() == 7

@@ -1,0 +1,70 @@
+"""Pure parts of the calibration loop: errors, score, proposals, identifiability."""
+
+import math
+
+import numpy as np
+import pytest
+
+from calib.designs import plackett_burman
+from calib.fit.optimise import Residuals, Surrogate, errors, identifiability, propose, propose_surrogate, score
+from calib.fit.response import LinearResponseModel
+
+TOL = {"bfe": 0.05, "bulk_density": 0.02, "torque_nrmse": 0.10}
+
+
+def test_errors_and_score_closed_form():
+    targets = {"bfe_mJ": 10.0, "bulk_density_g_ml": 1.0, "torque_mNm_at_10pct": 1.0, "torque_mNm_at_20pct": 3.0}
+    run = {"bfe_mJ": 11.0, "bulk_density_g_ml": 0.99, "torque_mNm_at_10pct": 2.0, "torque_mNm_at_20pct": 3.0}
+    e = errors(run, targets)
+    assert e["bfe_error"] == pytest.approx(0.1)
+    assert e["bulk_density_error"] == pytest.approx(0.01)
+    assert e["torque_nrmse"] == pytest.approx(math.sqrt(0.5) / math.sqrt(5.0))
+    assert score(e, TOL) == pytest.approx(max(0.1 / 0.05, 0.01 / 0.02, e["torque_nrmse"] / 0.10))
+    # a target that is absent does not count; a run with none scores inf
+    assert math.isnan(errors(run, {"bfe_mJ": 10.0})["torque_nrmse"])
+    assert score(errors({}, {}), TOL) == math.inf
+
+
+def linear_truth(x):
+    return np.column_stack([5 + 2 * x[:, 0] - x[:, 1], 1.2 - 0.1 * x[:, 2], 0.5 + 0.2 * x[:, 0]])
+
+
+NAMES = ["bfe_mJ", "bulk_density_g_ml", "torque_mNm_at_50pct"]
+
+
+def test_propose_finds_the_point_of_a_linear_world():
+    X = plackett_burman(3, smallest=True).factors.astype(float)
+    model = LinearResponseModel().fit(X, linear_truth(X))
+    model.response_names_ = NAMES
+    truth = np.array([[0.3, -0.2, 0.5]])
+    t = dict(zip(NAMES, linear_truth(truth)[0], strict=True))
+    res = Residuals.build(t, TOL, model)
+    x = propose(model, res, np.zeros(3), 1.0, 1, X, np.random.default_rng(0))[0]
+    np.testing.assert_allclose(linear_truth(x[None, :]), linear_truth(truth), atol=1e-6)
+
+
+def test_surrogate_proposal_approaches_a_curved_optimum():
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-1, 1, size=(20, 2))
+
+    def f(x):  # a threshold in x1, like cohesion on the bulk density
+        return np.column_stack([1.3 - 0.3 / (1 + np.exp(-6 * (x[:, 1] - 0.3))), 2 + x[:, 0]])
+
+    s = Surrogate(0).fit(X, f(X), ["bulk_density_g_ml", "bfe_mJ"])
+    target = {"bulk_density_g_ml": float(f(np.array([[0.0, 0.6]]))[0, 0]), "bfe_mJ": 2.0}
+    pts = propose_surrogate(s, target, {"bulk_density_g_ml": 0.02, "bfe_mJ": 0.1}, 2, X, rng)
+    assert pts.shape == (2, 2) and np.linalg.norm(pts[0] - pts[1]) > 0.05
+    got = f(pts[:1])[0]
+    assert abs(got[0] - target["bulk_density_g_ml"]) < 0.03 and abs(got[1] - 2.0) < 0.15
+
+
+def test_identifiability_flags_a_parameter_without_influence():
+    X = plackett_burman(3, smallest=True).factors.astype(float)
+    Y = np.column_stack([5 + 2 * X[:, 0], 1.2 - 0.1 * X[:, 1]])  # x2 acts on nothing
+    model = LinearResponseModel().fit(X, Y)
+    model.response_names_ = NAMES[:2]
+    res = Residuals.build({"bfe_mJ": 5.0, "bulk_density_g_ml": 1.2}, TOL, model)
+    ident = identifiability(model, res, ["a", "b", "c"], noise=np.array([0.1, 0.01]))
+    assert ident.poorly_determined == ["c"]
+    # sigma of a = noise / slope = 0.1 / 2
+    assert ident.std_coded[0] == pytest.approx(0.05, rel=1e-6)
