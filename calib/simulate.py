@@ -81,7 +81,15 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     for stale in (RAW, CURVE, "split.dump"):
         (run_dir / stale).unlink(missing_ok=True)
     outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
-    result = parse(run_dir, spec, plan)
+    return record(run_dir, spec, outcome, parse(run_dir, spec, plan), started, mpi_ranks=mpi)
+
+
+def record(run_dir: Path, spec: dict, outcome: liggghts.Outcome, result: dict, started: float, **extra) -> dict:
+    """Merge the process outcome into the parsed result and write ``result.json`` last, atomically.
+
+    A run that failed as a process is failed whatever its outputs say; its reason is the ERROR
+    line (or the time-out), else the parser's own reason.
+    """
     if not outcome.ok:
         result["status"] = "failed"
         result["reason"] = outcome.error or result.get("reason") or "LIGGGHTS failed"
@@ -91,9 +99,9 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
         "returncode": outcome.returncode,
         "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
         "calib_version": __version__,
-        "mpi_ranks": mpi,
+        **extra,
     })
-    atomic_write_json(run_dir / RESULT, _finite_or_none(result))
+    atomic_write_json(Path(run_dir) / RESULT, _finite_or_none(result))
     return result
 
 

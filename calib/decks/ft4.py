@@ -195,6 +195,22 @@ def _is_prime(n: int) -> bool:
     return True
 
 
+def partials_context(material: Material, *, shape: str, sphere_radius: float, aspect_ratio: float,
+                     seed: int, n_particles: int) -> dict:
+    """The variables of the shared material and particle partials (every deck that includes them)."""
+    return {
+        "seeds": {name: prime_seed(seed, i) for i, name in enumerate(("template", "distribution", "insert"))},
+        "material": material,
+        "property_lines": material.property_lines(),
+        "pair_model": material.pair_style(),
+        "multisphere": shape == "bisphere",
+        "sphere_radius": sphere_radius,
+        "sphere_offset": bisphere_offsets(sphere_radius, aspect_ratio),
+        "density": material["density"],
+        "n_particles": n_particles,
+    }
+
+
 def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
     """The template's variables (numbers already formatted for a byte-stable deck)."""
     s, p, v, m = plan.settings, plan.preset, plan.vessel, plan.material
@@ -214,15 +230,8 @@ def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
         },
         "skin": 0.4 * r,
         "dt": dt,
-        "seeds": {name: prime_seed(plan.seed, i) for i, name in enumerate(("template", "distribution", "insert"))},
-        "material": m,
-        "property_lines": m.property_lines(),
-        "pair_model": m.pair_style(),
-        "multisphere": s.particle_shape == "bisphere",
-        "sphere_radius": r,
-        "sphere_offset": bisphere_offsets(r, s.aspect_ratio),
-        "density": m["density"],
-        "n_particles": plan.n_particles,
+        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
+                           seed=plan.seed, n_particles=plan.n_particles),
         "fill": {
             "radius": v.radius - plan.bounding_radius * 1.05,
             "zlo": plan.bounding_radius * 1.05,

@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from .. import __version__
-from ..decks.ft4 import bisphere_offsets, particle_volume, prime_seed
+from ..decks.ft4 import bisphere_offsets, partials_context, particle_volume, prime_seed
 from ..decks.materials import Material, stable_timestep
 from ..decks.render import render, template_version
 from ..errors import CalibError
@@ -194,16 +194,8 @@ def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
                 "zlo": g.sink_z - margin, "zhi": g.top_z + margin},
         "skin": 0.4 * r,
         "dt": dt,
-        "seeds": {name: prime_seed(plan.seed, i) for i, name in
-                  enumerate(("template", "distribution", "insert"))},
-        "material": m,
-        "property_lines": m.property_lines(),
-        "pair_model": m.pair_style(),
-        "multisphere": s.particle_shape == "bisphere",
-        "sphere_radius": r,
-        "sphere_offset": bisphere_offsets(r, s.aspect_ratio),
-        "density": m["density"],
-        "n_particles": plan.n_particles,
+        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
+                           seed=plan.seed, n_particles=plan.n_particles),
         "n_hopper": plan.n_hopper,
         "n_per_pocket": plan.n_per_pocket,
         "mesh_files": {name: f"meshes/{name}.stl" for name in MESHES},

@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .. import __version__
 from ..decks.materials import CATALOGUE, CONTACT_MODELS, Material
 from ..decks.render import template_version
 from ..errors import CalibError
 from ..runs import liggghts
-from ..runs.workspace import RESULT, SPEC, Workspace, atomic_write_json, read_result, run_id
+from ..runs.workspace import SPEC, Workspace, read_result
+from ..simulate import record
 from . import analyse
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, write_dosing_deck
 from .geometry import DosingGeometry
@@ -208,19 +208,7 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     for stale in OUTPUTS:
         (run_dir / stale).unlink(missing_ok=True)
     outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s)
-    result = parse(run_dir, spec)
-    if not outcome.ok:
-        result["status"] = "failed"
-        result["reason"] = outcome.error or result.get("reason") or "LIGGGHTS failed"
-    result.update({
-        "run_id": run_id(spec),
-        "wall_time_s": round(outcome.wall_time_s, 3),
-        "returncode": outcome.returncode,
-        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
-        "calib_version": __version__,
-    })
-    atomic_write_json(run_dir / RESULT, _finite_or_none(result))
-    return result
+    return record(run_dir, spec, outcome, parse(run_dir, spec), started)
 
 
 def _finite_or_none(d):
