@@ -401,14 +401,15 @@ def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path) -> pd.DataF
     table = pd.DataFrame({"metric": keys, "run_a": [fa.get(k) for k in keys], "run_b": [fb.get(k) for k in keys]})
     table.to_csv(out / "compare.csv", index=False)
     plt = _plt()
-    for name, x, ys, xlabel in (("flow_rate", "time_s", ["flow_rate_g_s"], "time (s)"),
-                                 ("bin_mass", "time_s", None, "time (s)")):
+    for name, x, ys, xlabel, ylabel in (("flow_rate", "time_s", ["flow_rate_g_s"], "time (s)", "outlet mass flow rate (g/s)"),
+                                         ("bin_mass", "time_s", None, "time (s)", "mass in the dose-unit bin (g)")):
         fig, ax = plt.subplots(figsize=(6, 4))
         for run, style in ((run_a, "-"), (run_b, "--")):
             df = pd.read_csv(Path(run) / "analysis" / f"{name}.csv")
             for c in ys or [c for c in df.columns if c.startswith("bin_")]:
                 ax.plot(df[x], df[c], style, label=f"{Path(run).name}: {c}")
         ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
         ax.legend(fontsize=6)
         fig.tight_layout()
         fig.savefig(out / f"compare_{name}.png", dpi=110)
