@@ -65,6 +65,7 @@ def simulate(
     mpi: Annotated[int, typer.Option(help="MPI ranks for the run")] = 1,
     templates: Annotated[Path | None, typer.Option(help="user template directory overriding the packaged templates")] = None,
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
 ) -> None:
     """Render, run and parse one FT4 BFE simulation; print BFE and bulk density."""
     from .experiment import load_experiment
@@ -78,7 +79,7 @@ def simulate(
     ws = _workspace(workspace, exp.name)
     _echo(f"calib simulate: {exp.name}, preset {preset or exp.preset}, workspace {ws}")
     run_dir, result = run_one(exp, values, ws, binary, preset=preset, timeout_s=timeout, mpi=mpi,
-                              template_dir=templates, force=force)
+                              template_dir=templates, force=force, progress=not no_progress)
     _print_result(run_dir, result)
     if result.get("status") != "ok":
         raise typer.Exit(1)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -185,8 +186,9 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
 
 def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, binary: str, *,
              preset: str | None = None, timeout_s: float | None = None, mpi: int = 1,
-             template_dir: Path | None = None, force: bool = False) -> tuple[Path, dict]:
-    """Run one FT4 simulation in ``workspace`` (or reuse its finished result)."""
+             template_dir: Path | None = None, force: bool = False, progress: bool = False) -> tuple[Path, dict]:
+    """Run one FT4 simulation in ``workspace`` (or reuse its finished result); with ``progress``
+    a status line on stderr follows the run's stages and the blade's descent."""
     spec = ft4_spec(experiment, values, preset=preset, template_dir=template_dir)
     ws = Workspace(workspace)
     with ws:
@@ -194,7 +196,45 @@ def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, 
         done = read_result(run_dir)
         if done is not None and not force:
             return run_dir, done
-        return run_dir, execute(run_dir, spec, binary, timeout_s=timeout_s or experiment.timeout_s, mpi=mpi)
+        timeout = timeout_s or experiment.timeout_s
+        if not progress:
+            return run_dir, execute(run_dir, spec, binary, timeout_s=timeout, mpi=mpi)
+        from concurrent.futures import ThreadPoolExecutor
+
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        plan = plan_from_spec(spec)
+        samples = max(1, plan.traverse_steps // plan.output_every)
+        columns = [TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[stage]}"), TimeElapsedColumn()]
+        with ThreadPoolExecutor(1) as pool, Progress(*columns, console=Console(stderr=True)) as bar:
+            task = bar.add_task("FT4 run", total=samples, stage="rendering")
+            cancel = threading.Event()
+            future = pool.submit(execute, run_dir, spec, binary, timeout_s=timeout, mpi=mpi, cancel=cancel)
+            try:
+                while not future.done():
+                    stage, done_samples = watch(run_dir)
+                    bar.update(task, completed=done_samples, stage=stage)
+                    time.sleep(0.5)
+            except BaseException:
+                cancel.set()  # Ctrl-C: stop LIGGGHTS; the run keeps no result and runs again next time
+                raise
+            bar.update(task, completed=samples, stage="done")
+            return run_dir, future.result()
+
+
+def watch(run_dir: Path) -> tuple[str, int]:
+    """The stage a running FT4 deck has reached, and the force/torque samples written so far."""
+    marks = _calib_lines(Path(run_dir))
+    raw = Path(run_dir) / RAW
+    if "split_atoms" in marks:
+        n = sum(1 for line in raw.open() if line[:1].isdigit()) if raw.exists() else 0
+        return "blade descending", n
+    if "bed_top" in marks or "settled" in marks:
+        return "splitting the bed", 0
+    if "inserted_atoms" in marks:
+        return "settling", 0
+    return "filling", 0
 
 
 def load_spec(run_dir: Path) -> dict:
