@@ -96,11 +96,15 @@ def main() -> None:
     ap.add_argument("--budget", type=int, default=24)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--smallest-design", action="store_true",
+                    help="calib optimise screens with the smallest Plackett-Burman design (8 runs for 4 parameters)")
+    ap.add_argument("--methods", nargs="+", default=["calib optimise", "CMA-ES", "random search"])
     args = ap.parse_args()
     binary = find_liggghts()
     base = load_experiment(REPO / "experiments" / "quickstart")
     tol = tolerances_of(base)
     print(f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, budget {args.budget}, "
+          f"screening {'smallest' if args.smallest_design else '12-run'} Plackett-Burman, "
           f"tolerances BFE {tol['bfe'] * 100:g} %, bulk density {tol['bulk_density'] * 100:g} %, "
           f"torque NRMSE {tol['torque_nrmse'] * 100:g} %")
     counts: dict[str, list[int | None]] = {"calib optimise": [], "CMA-ES": [], "random search": []}
@@ -116,6 +120,9 @@ def main() -> None:
             except Exception as exc:  # a twin whose run failed is drawn again
                 print(f"target {t}: twin run failed ({exc}); skipped")
                 continue
+            if args.smallest_design:
+                path = twin_dir / "experiment.toml"
+                path.write_text(path.read_text() + "\n[calibration]\nsmallest_design = true\n")
             exp = load_experiment(twin_dir)
             targets = measured_targets(exp)
             ws = Workspace(shared)
@@ -124,19 +131,24 @@ def main() -> None:
             (own / "runs").mkdir(parents=True)
             for d in (shared / "runs").iterdir():
                 (own / "runs" / d.name).symlink_to(d)
-            n_ours = ours(twin_dir, own, args.budget, binary, backend)
-            n_cma = cma_search(ws, exp, targets, tol, args.budget, binary, backend, args.seed + t)
-            n_rand = random_search(ws, exp, targets, tol, args.budget, binary, backend,
-                                   np.random.default_rng(args.seed * 100 + t))
-            for name, n in (("calib optimise", n_ours), ("CMA-ES", n_cma), ("random search", n_rand)):
+            found = {}
+            if "calib optimise" in args.methods:
+                found["calib optimise"] = ours(twin_dir, own, args.budget, binary, backend)
+            if "CMA-ES" in args.methods:
+                found["CMA-ES"] = cma_search(ws, exp, targets, tol, args.budget, binary, backend, args.seed + t)
+            if "random search" in args.methods:
+                found["random search"] = random_search(ws, exp, targets, tol, args.budget, binary, backend,
+                                                       np.random.default_rng(args.seed * 100 + t))
+            for name, n in found.items():
                 counts[name].append(n)
             truth = ", ".join(f"{p.name}={values[p.name] / p.display_factor:.3g}" for p in base.space)
             print(f"target {t} ({truth}): " + "; ".join(
-                f"{name} {n if n is not None else f'not within {args.budget}'}" for name, n in
-                (("calib optimise", n_ours), ("CMA-ES", n_cma), ("random search", n_rand))), flush=True)
+                f"{name} {n if n is not None else f'not within {args.budget}'}" for name, n in found.items()), flush=True)
     backend.close()
     print()
     for name, ns in counts.items():
+        if not ns:
+            continue
         reached = [n for n in ns if n is not None]
         failed = len(ns) - len(reached)
         penalised = [n if n is not None else args.budget + 1 for n in ns]
