@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 
 from calib.designs import plackett_burman
-from calib.fit.optimise import Residuals, Surrogate, errors, identifiability, propose, propose_surrogate, score
+from calib.fit.optimise import (
+    Residuals,
+    Surrogate,
+    errors,
+    identifiability,
+    propose,
+    propose_surrogate,
+    score,
+)
 from calib.fit.response import LinearResponseModel
 
 TOL = {"bfe": 0.05, "bulk_density": 0.02, "torque_nrmse": 0.10}
