@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from .decks.ft4 import FT4Settings
@@ -294,7 +293,3 @@ def load_experiment(location: str | Path) -> Experiment:
     except CalibError as exc:
         raise CalibError(exc.detail, path=path, field=exc.field) from None
     return exp
-
-
-def curve_array(df: pd.DataFrame) -> np.ndarray:
-    return df[list(CURVE_COLUMNS)].to_numpy(dtype=float)

@@ -8,7 +8,6 @@ raises for a simulation that failed: the failure is the result (``status`` and `
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -25,7 +24,7 @@ from .decks.render import template_version
 from .experiment import Experiment
 from .results import ft4 as ft4_results
 from .runs import liggghts
-from .runs.workspace import RESULT, SPEC, Workspace, atomic_write_json, read_result, run_id
+from .runs.workspace import RESULT, Workspace, atomic_write_json, read_result, run_id
 
 RAW = "ft4_raw.txt"
 RESULT_VERSION = 2  # bump when the parsed responses change meaning (it renames every run)
@@ -58,7 +57,7 @@ def plan_from_spec(spec: dict) -> ft4_deck.DeckPlan:
     return ft4_deck.plan_ft4(settings, material, get_preset(spec["preset"]), int(spec["seed"]))
 
 
-def _calib_lines(run_dir: Path) -> dict[str, list[str]]:
+def calib_lines(run_dir: Path) -> dict[str, list[str]]:
     """``CALIB key ...`` marker lines the deck prints, from the screen file."""
     out: dict[str, list[str]] = {}
     path = run_dir / liggghts.SCREEN
@@ -124,7 +123,7 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
     plan = plan or plan_from_spec(spec)
     summary = plan.summary()
     result: dict = {"status": "ok", "reason": None, "deck": summary}
-    marks = _calib_lines(run_dir)
+    marks = calib_lines(run_dir)
 
     def fail(reason: str) -> dict:
         result["status"] = "failed"
@@ -225,7 +224,7 @@ def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, 
 
 def watch(run_dir: Path) -> tuple[str, int]:
     """The stage a running FT4 deck has reached, and the force/torque samples written so far."""
-    marks = _calib_lines(Path(run_dir))
+    marks = calib_lines(Path(run_dir))
     raw = Path(run_dir) / RAW
     if "split_atoms" in marks:
         n = sum(1 for line in raw.open() if line[:1].isdigit()) if raw.exists() else 0
@@ -235,7 +234,3 @@ def watch(run_dir: Path) -> tuple[str, int]:
     if "inserted_atoms" in marks:
         return "settling", 0
     return "filling", 0
-
-
-def load_spec(run_dir: Path) -> dict:
-    return json.loads((Path(run_dir) / SPEC).read_text())

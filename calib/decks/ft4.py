@@ -17,7 +17,7 @@ force and torque every output interval to ``ft4_raw.txt``.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 from .. import __version__
@@ -262,7 +262,3 @@ def write_ft4_deck(run_dir: Path, plan: DeckPlan, user_templates: Path | None = 
     deck = run_dir / "in.liggghts"
     deck.write_text(text)
     return deck
-
-
-def settings_dict(settings: FT4Settings) -> dict:
-    return asdict(settings)

@@ -25,7 +25,7 @@ from ..decks.render import template_version
 from ..errors import CalibError
 from ..runs import liggghts
 from ..runs.workspace import SPEC, Workspace, read_result
-from ..simulate import record
+from ..simulate import calib_lines, record
 from . import analyse
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, write_dosing_deck
 from .geometry import DosingGeometry
@@ -112,17 +112,6 @@ def plan_from_spec(spec: dict):
     return plan_dosing(DosingSettings(**spec["dosing"]), material, get_preset(spec["preset"]), int(spec["seed"]), geometry)
 
 
-def _calib_lines(run_dir: Path) -> dict[str, list[str]]:
-    out: dict[str, list[str]] = {}
-    path = run_dir / liggghts.SCREEN
-    if path.is_file():
-        for line in path.read_text(errors="replace").splitlines():
-            if line.startswith("CALIB "):
-                parts = line.split()
-                out[parts[1]] = parts[2:]
-    return out
-
-
 def parse(run_dir: Path, spec: dict) -> dict:
     """Read a finished dosing run directory into its result (a pure function of the files)."""
     run_dir = Path(run_dir)
@@ -134,7 +123,7 @@ def parse(run_dir: Path, spec: dict) -> dict:
         result["status"] = "failed"
         result["reason"] = result["reason"] or reason
 
-    marks = _calib_lines(run_dir)
+    marks = calib_lines(run_dir)
     screen = run_dir / liggghts.SCREEN
     text = screen.read_text(errors="replace") if screen.is_file() else ""
     inserted = [(int(n), float(m)) for n, m in _INSERTED.findall(text)]
@@ -211,14 +200,6 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     return record(run_dir, spec, outcome, parse(run_dir, spec), started)
 
 
-def _finite_or_none(d):
-    if isinstance(d, dict):
-        return {k: _finite_or_none(v) for k, v in d.items()}
-    if isinstance(d, float) and not math.isfinite(d):
-        return None
-    return d
-
-
 def run_dosing(material: Material | None, experiment_dir: Path | None, *, material_toml: Path | None,
                speed_rpm: float | None, time_s: float | None, preset: str, workspace: Path, binary: str,
                timeout_s: float | None, force: bool = False) -> tuple[Path, dict]:
@@ -255,7 +236,7 @@ def analyse_run(run_dir: Path) -> dict:
     run_dir = Path(run_dir)
     spec = load_spec(run_dir)
     plan = plan_from_spec(spec)
-    marks = _calib_lines(run_dir)
+    marks = calib_lines(run_dir)
     if "discharge_start_step" not in marks:
         raise CalibError("the run never reached its discharge (no CALIB discharge_start_step)", path=run_dir)
     start_step = int(marks["discharge_start_step"][0])
