@@ -16,7 +16,6 @@ report), ``calibration_curves.png``, ``calibration_bfe.png``, ``calibration_conv
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -42,7 +41,7 @@ from .fit.optimise import (
 from .fit.response import LinearResponseModel
 from .runs.backends import Backend, LocalBackend
 from .runs.runner import run_specs
-from .runs.workspace import Workspace, atomic_write_text, read_result, run_id
+from .runs.workspace import Workspace, atomic_write_csv, atomic_write_text, read_result, run_id
 from .simulate import ft4_spec
 from .study import measured_targets, pb_design, response_names, responses_row, specs_for
 
@@ -113,7 +112,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             table = pb_design(experiment)
             pb_specs = specs_for(experiment, table)
             table.insert(1, "run_id", [run_id(s) for s in pb_specs])
-            _write_csv(ws.root / "design.csv", table)
+            atomic_write_csv(ws.root / "design.csv", table)
             # the screening runs (resumed when done); budget counts unique simulations
             pb_unique = list({run_id(s): s for s in pb_specs}.values())
             if len(pb_unique) > budget:
@@ -249,7 +248,7 @@ def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: lis
     physical = space.to_physical(coded)
     for j, p in enumerate(space):
         history.insert(4 + len(space) + j, p.label, physical[:, j] / p.display_factor)
-    _write_csv(root / "history.csv", history)
+    atomic_write_csv(root / "history.csv", history)
     ok = history[history["status"] == "ok"]
     converged = bool((ok["score"] <= 1.0).any())
     best = ok.loc[ok["score"].idxmin()] if len(ok) else None
@@ -288,7 +287,7 @@ def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: lis
         rows = [{"parameter": n, "std_coded": float(s), "band95_low": unc[n][0] / space[n].display_factor,
                  "band95_high": unc[n][1] / space[n].display_factor, "pinned_down": n not in poor}
                 for n, s in zip(space.names, ident.std_coded, strict=True)]
-        _write_csv(root / "identifiability.csv", pd.DataFrame(rows))
+        atomic_write_csv(root / "identifiability.csv", pd.DataFrame(rows))
     except CalibError as exc:
         notes.append(f"no uncertainty band: {exc.detail}")
     cal.uncertainty, cal.poorly_determined = unc, poor
@@ -381,9 +380,3 @@ def _plots(root: Path, history: pd.DataFrame, best_result: dict, best_id: str, e
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(root / "calibration_convergence.png")
-
-
-def _write_csv(path: Path, df: pd.DataFrame) -> None:
-    buf = io.StringIO()
-    df.to_csv(buf, index=False, float_format="%.9g")
-    atomic_write_text(path, buf.getvalue())

@@ -12,7 +12,6 @@ Files in the workspace (all CSV columns carry their units):
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,7 +29,7 @@ from .report import plot_effects_pareto, plot_main_effects
 from .results import ft4 as ft4_results
 from .runs.backends import Backend
 from .runs.runner import RunReport, run_specs
-from .runs.workspace import Workspace, atomic_write_text, run_id
+from .runs.workspace import Workspace, atomic_write_csv, run_id
 from .simulate import ft4_spec, plan_from_spec
 
 MAIN_RESPONSES = ("bfe_mJ", "bulk_density_g_ml")
@@ -113,7 +112,7 @@ def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str 
         table = pb_design(experiment)
         specs = specs_for(experiment, table, preset, template_dir)
         table.insert(1, "run_id", [run_id(s) for s in specs])
-        _write_csv(ws.root / "design.csv", table)
+        atomic_write_csv(ws.root / "design.csv", table)
         study = StudyResult(ws.root, table)
         if dry_run:
             for spec in specs:
@@ -129,7 +128,7 @@ def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str 
         for (_, design_row), result in zip(table.iterrows(), report.results, strict=True):
             rows.append({"run": int(design_row["run"]), "run_id": design_row["run_id"], **responses_row(result)})
         responses = pd.DataFrame(rows)
-        _write_csv(ws.root / "responses.csv", responses)
+        atomic_write_csv(ws.root / "responses.csv", responses)
         study.responses = responses
         analyse(experiment, study)
         return study
@@ -156,7 +155,7 @@ def analyse(experiment: Experiment, study: StudyResult) -> None:
     study.model = model
     effects = ranking(model)
     study.effects = effects
-    _write_csv(root / "effects.csv", effects)
+    atomic_write_csv(root / "effects.csv", effects)
     plot_effects_pareto(effects, root / "effects.png", responses=[*MAIN_RESPONSES, "torque_mNm_at_50pct"])
     plot_main_effects(X[ok.to_numpy()], Y[ok.to_numpy()], names, root / "main_effects.png",
                       response_names=[*MAIN_RESPONSES, "torque_mNm_at_50pct"])
@@ -167,9 +166,3 @@ def analyse(experiment: Experiment, study: StudyResult) -> None:
     est = first_estimate(model, experiment.space, targets)
     study.estimate = est
     write_estimate_toml(root / "estimate.toml", est, experiment.space)
-
-
-def _write_csv(path: Path, df: pd.DataFrame) -> None:
-    buf = io.StringIO()
-    df.to_csv(buf, index=False, float_format="%.9g")
-    atomic_write_text(path, buf.getvalue())

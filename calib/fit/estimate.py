@@ -15,7 +15,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ from scipy.optimize import least_squares
 
 from ..errors import CalibError
 from ..parameters import ParameterSpace
+from ..runs.workspace import atomic_write_text
 from .response import CODED_PREFIX, LinearResponseModel
 
 BOUND_TOL = 1e-6
@@ -271,15 +271,5 @@ def write_estimate_toml(
     """Write ``estimate.toml`` atomically (temporary file in the same directory, then replace)."""
     path = Path(path)
     text = estimate_toml(estimate, space)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, text)
     return path

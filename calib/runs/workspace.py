@@ -70,6 +70,11 @@ def atomic_write_text(path: Path, text: str) -> None:
         raise
 
 
+def atomic_write_csv(path: Path, df) -> None:
+    """A pandas table as CSV (9 significant digits), atomically."""
+    atomic_write_text(path, df.to_csv(index=False, float_format="%.9g"))
+
+
 def atomic_write_json(path: Path, data: Any) -> None:
     atomic_write_text(path, json.dumps(data, indent=2, sort_keys=True, allow_nan=True) + "\n")
 
