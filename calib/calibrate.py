@@ -121,7 +121,6 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             run_specs(ws, pb_unique, binary=binary, backend=backend, timeout_s=timeout_s or experiment.timeout_s,
                       progress=progress, console=console, label="screening")
             proposals = _load_proposals(ws.root)
-            noise = None
             while True:
                 entries = _entries(ws, experiment, table, pb_specs, proposals)
                 done = [e for e in entries if e["result"] is not None]
@@ -141,13 +140,11 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 if len(ok) < len(names) + 1:
                     notes.append(f"only {len(ok)} finished runs: too few to fit the model; stopping")
                     break
-                X = np.array([e["coded"] for e in done])[history["status"].to_numpy() == "ok"]
-                Y = pd.DataFrame([responses_row(e["result"]) for e in done])[response_names()].astype(float)
-                Y = Y[history["status"].to_numpy() == "ok"].reset_index(drop=True)
-                if noise is None:
-                    noise = _run_noise(table, done, names)
-                n_new = min(backend.jobs, budget - n_unique)
                 existing = np.array([e["coded"] for e in done])
+                finished = history["status"].to_numpy() == "ok"
+                X = existing[finished]
+                Y = _responses([e["result"] for e in done])[finished].reset_index(drop=True)
+                n_new = min(backend.jobs, budget - n_unique)
                 linear = LinearResponseModel().fit(X, Y)
                 residuals = Residuals.build(targets, tol, linear)
                 scales = dict(zip(residuals.names, residuals.scale, strict=True))
@@ -163,25 +160,33 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                     surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
                     points = propose_surrogate(surrogate, used, scales, n_new, existing, rng)
                 iteration = 1 + max([p["iteration"] for p in proposals], default=0)
+                known = {e["run_id"] for e in entries}
+                new = []
                 for x in points:
                     spec = ft4_spec(experiment, experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0]))
-                    proposals.append({"iteration": iteration, "run_id": run_id(spec), "coded": [float(v) for v in x]})
+                    new.append({"iteration": iteration, "run_id": run_id(spec), "coded": [float(v) for v in x]})
+                proposals.extend(new)
                 atomic_write_text(ws.root / PROPOSALS, json.dumps(proposals, indent=1) + "\n")
-                if len(_entries(ws, experiment, table, pb_specs, proposals)) == len(entries):
+                if all(p["run_id"] in known for p in new):
                     notes.append("the model proposes only points already run; stopping")
                     break
-            cal = _finish(experiment, ws.root, history, done, tol, targets, noise, notes)
+            cal = _finish(experiment, ws.root, history, done, tol, targets, _run_noise(table, done, names), notes)
     finally:
         if own_backend:
             backend.close()
     return cal
 
 
+def _responses(results: list[dict | None]) -> pd.DataFrame:
+    """The modelled responses of these runs, one row each (NaN where a run failed or is missing)."""
+    return pd.DataFrame([responses_row(r) for r in results])[response_names()].astype(float)
+
+
 def _run_noise(table: pd.DataFrame, done: list[dict], names: list[str]) -> dict[str, float]:
     """Run-to-run noise (response units) of each response, from the screening model's dummy columns:
     the standard error of an effect is 2 sigma / sqrt(n)."""
     by_id = {e["run_id"]: e["result"] for e in done if e["source"] == "screening"}
-    Y = pd.DataFrame([responses_row(by_id.get(rid)) for rid in table["run_id"]])[response_names()].astype(float)
+    Y = _responses([by_id.get(rid) for rid in table["run_id"]])
     X = table[[f"coded_{n}" for n in names]].to_numpy()
     D = table[[c for c in table.columns if c.startswith("coded_dummy_")]].to_numpy()
     if D.shape[1] == 0:
@@ -269,7 +274,7 @@ def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: lis
     # uncertainty band and identifiability from a model weighted around the best run
     ok_mask = history["status"].to_numpy() == "ok"
     X = coded[ok_mask]
-    Y = pd.DataFrame([responses_row(e["result"]) for e in done])[response_names()].astype(float)[ok_mask].reset_index(drop=True)
+    Y = _responses([e["result"] for e in done])[ok_mask].reset_index(drop=True)
     x_best = coded[int(best["run"]) - 1]
     unc: dict[str, tuple[float, float]] = {}
     poor: list[str] = []
