@@ -15,6 +15,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from . import __version__
 from .decks import ft4 as ft4_deck
@@ -23,6 +24,7 @@ from .decks.presets import get_preset
 from .decks.render import template_version
 from .experiment import Experiment
 from .results import ft4 as ft4_results
+from .results.dumps import read_dump
 from .runs import liggghts
 from .runs.workspace import RESULT, Workspace, atomic_write_json, read_result, run_id
 
@@ -155,8 +157,8 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
 
     split_path = run_dir / "split.dump"
     if split_path.is_file():
-        frame = ft4_results.read_dump_frame(split_path)
-        rho, n = ft4_results.bulk_density(frame, plan.vessel.split_volume)
+        (frame,) = read_dump(split_path, strict=True)
+        rho, n = ft4_results.bulk_density(pd.DataFrame(frame.data), plan.vessel.split_volume)
         result["bulk_density_g_ml"] = rho * 1e-3
         result["particles"] = n
         result["solid_fraction"] = rho / plan.material["density"]

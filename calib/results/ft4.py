@@ -120,20 +120,6 @@ def torque_at_fractions(curve: pd.DataFrame, fractions=TORQUE_FRACTIONS, *, top:
     return out
 
 
-def read_dump_frame(path: Path) -> pd.DataFrame:
-    """The single frame of a small LIGGGHTS ``dump custom`` file (``split.dump``)."""
-    lines = Path(path).read_text().splitlines()
-    try:
-        i = next(k for k, line in enumerate(lines) if line.startswith("ITEM: ATOMS"))
-    except StopIteration:
-        raise CalibError("no ITEM: ATOMS section", path=path) from None
-    cols = lines[i].split()[2:]
-    rows = [line.split() for line in lines[i + 1:] if line.strip()]
-    if not rows:
-        return pd.DataFrame(columns=cols)
-    return pd.DataFrame(np.array(rows, dtype=float), columns=cols)
-
-
 def bulk_density(split: pd.DataFrame, split_volume: float) -> tuple[float, int]:
     """Poured bulk density (kg/m3) = mass of the split bed / vessel volume, and the particle count.
 
