@@ -233,6 +233,9 @@ def twin_cmd(
     out: Annotated[Path, typer.Option("--out", help="the new experiment directory")],
     set_: Annotated[list[str] | None, typer.Option("--set", help="NAME=VALUE; the others are drawn with --seed")] = None,
     seed: Annotated[int, typer.Option(help="seed of the drawn parameters")] = 0,
+    insertion_seed: Annotated[int | None, typer.Option(
+        help="particle insertion seed of the twin run (default: the experiment's seed + 1, so the "
+             "target is another realisation than the calibration's runs)")] = None,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
 ) -> None:
@@ -244,7 +247,8 @@ def twin_cmd(
     exp = load_experiment(experiment_dir)
     values = draw_values(exp, exp.parse_set(set_ or []), seed)
     binary = find_liggghts(liggghts)
-    path, result = make_twin(exp, out, values, _workspace(workspace, exp.name), binary)
+    path, result = make_twin(exp, out, values, _workspace(workspace, exp.name), binary,
+                             insertion_seed=insertion_seed)
     _echo(f"twin experiment {path}: BFE {result['bfe_mJ']:.4g} mJ, bulk density {result['bulk_density_g_ml']:.4g} g/mL")
     for p in exp.space:
         _echo(f"  {p.name:<28} {values[p.name] / p.display_factor:.4g} {p.display_unit or p.unit}")

@@ -20,6 +20,7 @@ import pandas as pd
 from rich.console import Console
 
 from .decks import ft4 as ft4_deck
+from .decks.presets import get_preset
 from .designs import design_table, plackett_burman
 from .errors import CalibError
 from .experiment import Experiment
@@ -56,13 +57,15 @@ def responses_row(result: dict | None) -> dict:
     return row
 
 
-def measured_targets(experiment: Experiment) -> dict[str, float]:
+def measured_targets(experiment: Experiment, preset: str | None = None) -> dict[str, float]:
     """The measured responses: BFE (given, else Eq. 1 on the measured curve), bulk density,
     torque at fractions of the measured traverse."""
     m = experiment.measured
     targets: dict[str, float] = {}
     if m.curve is not None:
-        blade = ft4_deck.blade_for_vessel(experiment.ft4.vessel_bore)
+        # the blade the simulations use (the coarse presets narrow it), so that measured and
+        # simulated BFE go through Eq. 1 with the same radius
+        blade = ft4_deck.deck_blade(experiment.ft4, get_preset(preset or experiment.preset))
         targets["bfe_mJ"] = ft4_results.bfe_from_curve(m.curve, blade.diameter, experiment.ft4.helix_angle) * 1e3
         targets.update(ft4_results.torque_at_fractions(m.curve))
     if m.bfe_mJ is not None:
@@ -130,11 +133,11 @@ def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str 
         responses = pd.DataFrame(rows)
         atomic_write_csv(ws.root / "responses.csv", responses)
         study.responses = responses
-        analyse(experiment, study)
+        analyse(experiment, study, preset)
         return study
 
 
-def analyse(experiment: Experiment, study: StudyResult) -> None:
+def analyse(experiment: Experiment, study: StudyResult, preset: str | None = None) -> None:
     """Fit the model to the finished runs, rank, plot, estimate (writes into the workspace)."""
     table, responses, root = study.design, study.responses, study.workspace
     names = experiment.space.names
@@ -159,7 +162,7 @@ def analyse(experiment: Experiment, study: StudyResult) -> None:
     plot_effects_pareto(effects, root / "effects.png", responses=[*MAIN_RESPONSES, "torque_mNm_at_50pct"])
     plot_main_effects(X[ok.to_numpy()], Y[ok.to_numpy()], names, root / "main_effects.png",
                       response_names=[*MAIN_RESPONSES, "torque_mNm_at_50pct"])
-    targets = measured_targets(experiment)
+    targets = measured_targets(experiment, preset)
     if not targets:
         study.notes.append("no measured data in the experiment: no first estimate")
         return

@@ -17,7 +17,7 @@ force and torque every output interval to ``ft4_raw.txt``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .. import __version__
@@ -145,13 +145,13 @@ def plan_ft4(settings: FT4Settings, material: Material, preset: Preset, seed: in
     settings.validate()
     r = preset.sphere_radius
     shape = settings.particle_shape
-    blade = blade_for_vessel(settings.vessel_bore)
+    blade = deck_blade(settings, preset)
     full = VesselSpec(bore=settings.vessel_bore)
     split = full.split * preset.split_height_fraction
     v_particle = particle_volume(shape, r, settings.aspect_ratio)
     split_volume = math.pi * full.radius**2 * split
     n = int(math.ceil(settings.fill_factor * PACKING_GUESS * split_volume / v_particle))
-    bounding = r if shape == "sphere" else r + 0.5 * bisphere_offsets(r, settings.aspect_ratio)
+    bounding = bounding_radius(shape, r, settings.aspect_ratio)
     fill_radius = full.radius - bounding
     fill_height = n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * fill_radius**2)
     blade_half = 0.5 * _blade_vertical_extent(blade)
@@ -168,6 +168,25 @@ def plan_ft4(settings: FT4Settings, material: Material, preset: Preset, seed: in
     steps = int(math.ceil(traverse / ts.dt))
     out_every = max(1, int(round(preset.output_interval / ts.dt)))
     return DeckPlan(settings, preset, material, seed, vessel, blade, kin, ts.as_dict(), n, bounding, start, stop, out_every, steps)
+
+
+def bounding_radius(shape: str, radius: float, aspect_ratio: float) -> float:
+    """Half the particle's length: its sphere radius, or a bi-sphere's radius plus half its offset."""
+    return radius if shape == "sphere" else radius + 0.5 * bisphere_offsets(radius, aspect_ratio)
+
+
+def deck_blade(settings: FT4Settings, preset: Preset) -> BladeSpec:
+    """The blade a deck uses: the FT4 blade of the vessel, narrowed when the preset asks for a
+    blade-to-wall gap of ``min_blade_gap`` particle lengths (see presets)."""
+    blade = blade_for_vessel(settings.vessel_bore)
+    if preset.min_blade_gap is None:
+        return blade
+    length = 2.0 * bounding_radius(settings.particle_shape, preset.sphere_radius, settings.aspect_ratio)
+    widest = settings.vessel_bore - 2.0 * preset.min_blade_gap * length
+    if widest < 0.5 * settings.vessel_bore:
+        raise CalibError(f"the {preset.name} preset's particles ({length * 1e3:.2g} mm long) leave no room "
+                         f"for a blade in a {settings.vessel_bore * 1e3:g} mm vessel", field="preset")
+    return replace(blade, diameter=widest) if widest < blade.diameter else blade
 
 
 def _blade_vertical_extent(blade: BladeSpec) -> float:

@@ -19,9 +19,8 @@ from calib.experiment import load_experiment
 pytestmark = pytest.mark.liggghts
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 
-# What the tiny deck resolves (benchmarks/noise.py; README): the poured bulk density to ~2 %, the
-# BFE to ~40 % (run-to-run scatter of replicates), the torque curve not at all.  The test targets
-# what it resolves.
+# Loose tolerances (the tiny deck resolves the BFE to ~25 % and the torque curve to ~60 % NRMSE,
+# benchmarks/replicates.py): the test checks the loop's logic on real runs in few simulations.
 TARGETS = """
 [targets]
 bfe_tolerance = 0.5
@@ -60,6 +59,8 @@ def test_twin_experiment_is_well_formed(base):
         p = loaded.space[name]
         assert p.low / p.display_factor <= value <= p.high / p.display_factor
     assert "TWIN TARGET" in (twin / "measured_ft4.csv").read_text().splitlines()[0]
+    # the target is another realisation of the powder than the calibration's runs
+    assert truth["responses"]["insertion_seed"] != loaded.seed
 
 
 def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys):

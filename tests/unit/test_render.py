@@ -59,9 +59,26 @@ def test_deck_holds_the_ft4_kinematics(tmp_path):
 def test_presets_scale_the_bed_not_the_kinematics():
     exp = load_experiment(QUICKSTART)
     plans = {p: plan_from_spec(ft4_spec(exp, exp.values_at(), preset=p)) for p in ("tiny", "quick", "paper")}
-    assert len({round(p.kin.period, 12) for p in plans.values()}) == 1
+    for plan in plans.values():  # the tip keeps the FT4 speed and helix angle on every blade
+        v_rot = plan.kin.omega * plan.blade.radius
+        assert math.hypot(v_rot, plan.kin.descent_speed) == pytest.approx(0.1)
+        assert math.degrees(math.atan2(plan.kin.descent_speed, v_rot)) == pytest.approx(5.0)
     assert plans["tiny"].vessel.split < plans["quick"].vessel.split < plans["paper"].vessel.split
     assert plans["tiny"].n_particles < plans["quick"].n_particles < plans["paper"].n_particles
+
+
+def test_coarse_presets_narrow_the_blade_until_the_longest_particle_passes_the_gap():
+    exp = load_experiment(QUICKSTART)
+    for name in ("tiny", "quick", "paper"):
+        plan = plan_from_spec(ft4_spec(exp, exp.values_at(), preset=name))
+        gap = 0.5 * (plan.vessel.bore - plan.blade.diameter)
+        length = 2 * plan.bounding_radius
+        if name == "paper":  # the FT4 blade itself
+            assert plan.blade.diameter == pytest.approx(0.0235)
+        else:
+            assert gap == pytest.approx(1.1 * length)
+            assert gap > 0.75e-3
+        assert plan.summary()["blade_diameter_mm"] == pytest.approx(plan.blade.diameter * 1e3)
 
 
 def test_user_template_overrides_a_partial(tmp_path):
