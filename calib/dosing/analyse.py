@@ -4,9 +4,12 @@ PNG per analysis.
 
 1. Mass per dose unit (Figure 7): a body is in bin k when its centre lies in pocket k, the
    pockets turning with the wheel (:func:`calib.dosing.geometry.pocket_index`); bins are numbered
-   1 (lowest) to n (highest) by the pockets' heights at the start of discharge.  The reduction
-   rate of a bin is (m_start - m_end) / m_start x 100 %, m at the first and last frame of the
-   discharge (NaN for a bin that starts empty).
+   1 (lowest) to n (highest) by the pockets' heights at the start of discharge.  The paper does
+   not define its "reduction rate"; both figures here are signed like its Figure 7 (negative:
+   the bin lost mass).  The *reduction rate* of a bin is its change over its first pass across
+   the outlet, (m_after - m_before) / m_before x 100 %: how much of its dose a unit delivers,
+   independent of how long the run is.  The *net change* is the same between the first and the
+   last frame; it can be positive, because a pocket that has emptied refills under the hopper.
 2. Mass flow rate through the outlet (Figure 8): the time derivative of the mass counted by
    ``fix massflow/mesh``; its peakiness is the coefficient of variation (std / mean) of the
    rate over the discharge.
@@ -106,11 +109,11 @@ def discharge_window_deg(g: DosingGeometry) -> np.ndarray:
 
 
 def reduction_rates(series: pd.DataFrame, g: DosingGeometry | None = None) -> pd.DataFrame:
-    """Per bin: mass at the first and the last frame (g) and (m_start - m_end)/m_start (%).
-
-    With the geometry also the reduction through the bin's first pass over the outlet:
-    m before = mass when its leading edge reaches the opening, m after = when its trailing edge
-    leaves it (linear in the frames' angles; NaN when the run ends before the pass is over).
+    """Per bin: mass at the first and the last frame (g) and the net change (%), and with the
+    geometry the reduction rate over the bin's first pass across the outlet: m before = mass when
+    its leading edge reaches the opening, m after = when its trailing edge leaves it (linear in the
+    frames' angles; NaN when the run ends before the pass is over).  Both are signed: negative
+    when the bin loses mass; NaN for a bin that was empty before.
     """
     cols = [c for c in series.columns if c.startswith("bin_")]
     windows = discharge_window_deg(g) if g is not None else None
@@ -119,8 +122,8 @@ def reduction_rates(series: pd.DataFrame, g: DosingGeometry | None = None) -> pd
     for i, c in enumerate(cols):
         start = float(series[c].iloc[0]) if len(series) else math.nan
         end = float(series[c].iloc[-1]) if len(series) else math.nan
-        pct = (start - end) / start * 100 if start > 0 else math.nan
-        row = {"bin": int(c.split("_")[1]), "mass_start_g": start, "mass_end_g": end, "reduction_pct": pct}
+        row = {"bin": int(c.split("_")[1]), "mass_start_g": start, "mass_end_g": end,
+               "net_change_pct": _change_pct(start, end)}
         if windows is not None:
             a0, a1 = windows[i]
             if len(ang) and ang[0] <= a0 and ang[-1] >= a1:
@@ -129,10 +132,13 @@ def reduction_rates(series: pd.DataFrame, g: DosingGeometry | None = None) -> pd
             else:
                 before = after = math.nan
             row.update({"pass_start_deg": a0, "pass_end_deg": a1, "mass_before_pass_g": before,
-                        "mass_after_pass_g": after,
-                        "pass_reduction_pct": (before - after) / before * 100 if before > 0 else math.nan})
+                        "mass_after_pass_g": after, "reduction_rate_pct": _change_pct(before, after)})
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _change_pct(before: float, after: float) -> float:
+    return (after - before) / before * 100 if before > 0 else math.nan
 
 
 # --- 2. mass flow --------------------------------------------------------------------------
@@ -294,8 +300,8 @@ def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_laye
     fig.tight_layout()
     fig.savefig(out / "bin_mass.png", dpi=110)
     plt.close(fig)
-    summary["bin_reduction_pct"] = {f"bin_{int(r.bin)}": r.reduction_pct for r in red.itertuples()}
-    summary["bin_pass_reduction_pct"] = {f"bin_{int(r.bin)}": r.pass_reduction_pct for r in red.itertuples()}
+    summary["bin_reduction_rate_pct"] = {f"bin_{int(r.bin)}": r.reduction_rate_pct for r in red.itertuples()}
+    summary["bin_net_change_pct"] = {f"bin_{int(r.bin)}": r.net_change_pct for r in red.itertuples()}
     summary["bin_mass_start_g"] = {f"bin_{int(r.bin)}": r.mass_start_g for r in red.itertuples()}
 
     # flow

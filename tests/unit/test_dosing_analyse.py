@@ -47,8 +47,8 @@ def test_bin_series_empty_frame_and_reduction_rates():
     series = analyse.bin_mass_series([(0.0, 0.0, full), (0.5, 0.5, three), (1.0, 1.0, analyse.bodies({}))], G)
     assert series["bin_1_mass_g"].tolist() == pytest.approx([4.0, 3.0, 0.0])
     red = analyse.reduction_rates(series.iloc[:2])
-    assert red.loc[red.bin == 1, "reduction_pct"].item() == pytest.approx(25.0)
-    assert math.isnan(red.loc[red.bin == 2, "reduction_pct"].item())  # started empty
+    assert red.loc[red.bin == 1, "net_change_pct"].item() == pytest.approx(-25.0)  # signed like the paper
+    assert math.isnan(red.loc[red.bin == 2, "net_change_pct"].item())  # started empty
 
 
 def test_pass_reduction_uses_the_outlet_window():
@@ -62,7 +62,8 @@ def test_pass_reduction_uses_the_outlet_window():
     row = red[red.bin == 1].iloc[0]
     assert row.mass_before_pass_g == pytest.approx(4.0)
     assert row.mass_after_pass_g == pytest.approx(4.0 - 3.0 * 30 / 35)
-    assert math.isnan(red[red.bin == 2].iloc[0].pass_reduction_pct)  # its pass is after the run
+    assert row.reduction_rate_pct == pytest.approx(-100 * 3.0 * 30 / 35 / 4.0)
+    assert math.isnan(red[red.bin == 2].iloc[0].reduction_rate_pct)  # its pass is after the run
 
 
 def test_flow_rate_and_peakiness():
