@@ -1,6 +1,6 @@
 """Simulations needed to calibrate, on twin targets: calib optimise against CMA-ES and random search.
 
-    python benchmarks/calibration.py [--targets 5] [--budget 24] [--jobs 2] [--seed 0]
+    python benchmarks/calibration.py [--targets 5] [--first-target 0] [--budget 24] [--jobs 2] [--seed 0]
 
 Twin targets are drawn uniformly in the quickstart's parameter space (tiny preset, real LIGGGHTS
 runs).  Each method gets the same budget of simulations and is judged by the same rule: the first
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import statistics
 import tempfile
 from pathlib import Path
@@ -93,6 +94,7 @@ def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend) -> in
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--targets", type=int, default=5)
+    ap.add_argument("--first-target", type=int, default=0, help="number of the first target (to extend a run)")
     ap.add_argument("--budget", type=int, default=24)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
@@ -112,13 +114,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         shared = tmp / "runs-shared"
-        for t in range(args.targets):
+        for t in range(args.first_target, args.first_target + args.targets):
             twin_dir = tmp / f"twin{t}"
-            values = draw_values(base, {}, seed=1000 + args.seed * 100 + t)
-            try:
-                make_twin(base, twin_dir, values, shared, binary)
-            except Exception as exc:  # a twin whose run failed is drawn again
-                print(f"target {t}: twin run failed ({exc}); skipped")
+            for attempt in range(3):  # a twin whose run failed is drawn again (another point)
+                values = draw_values(base, {}, seed=1000 + args.seed * 100 + t + 10_000 * attempt)
+                try:
+                    make_twin(base, twin_dir, values, shared, binary)
+                    break
+                except Exception as exc:
+                    print(f"target {t}: twin run failed ({exc}); drawn again", flush=True)
+                    shutil.rmtree(twin_dir, ignore_errors=True)
+            else:
                 continue
             if args.smallest_design:
                 path = twin_dir / "experiment.toml"
