@@ -140,12 +140,12 @@ def plackett_burman(
     finally:
         if backend is not None:
             backend.close()
-    _print_study(study)
+    _print_study(study, exp)
     if study.responses is not None and (study.responses["status"] != "ok").any():
         raise typer.Exit(1)
 
 
-def _print_study(study) -> None:
+def _print_study(study, exp) -> None:
     root = study.workspace
     _echo(f"design          {root / 'design.csv'} ({len(study.design)} runs)")
     if study.report is not None:
@@ -166,7 +166,8 @@ def _print_study(study) -> None:
         est = study.estimate
         _echo(f"first estimate  {root / 'estimate.toml'}")
         for name, value in est.values.items():
-            _echo(f"  {name:<28} {value:.4g}")
+            par = exp.space[name]
+            _echo(f"  {name:<28} {value / par.display_factor:.4g} {par.display_unit or par.unit}")
     for note in study.notes:
         _echo(f"note: {note}")
 
@@ -343,10 +344,15 @@ def dosing_run(
     binary = find_liggghts(liggghts)
     run_dir, result = run_dosing(None, experiment_dir, material_toml=material, speed_rpm=speed_rpm, time_s=time_s,
                                  preset=preset, workspace=workspace, binary=binary, timeout_s=timeout, force=force)
-    _echo(f"run directory   {run_dir}")
-    for key in ("status", "reason", "mass_inserted_g", "mass_out_g", "mass_sink_g", "mass_in_system_g", "mass_balance_error", "lost_particles", "wall_time_s"):
-        if key in result and result[key] is not None:
-            _echo(f"{key:<16}{result[key]}")
+    _echo(f"run directory     {run_dir}")
+    shown = (("status", "{}", ""), ("reason", "{}", ""), ("mass inserted", "{:.4g}", " g"), ("mass out", "{:.4g}", " g"),
+             ("mass in the sink", "{:.4g}", " g"), ("mass in system", "{:.4g}", " g"),
+             ("mass balance error", "{:.2g}", " (relative)"), ("lost particles", "{}", ""), ("wall time", "{:.1f}", " s"))
+    for (label, fmt, unit), key in zip(shown, ("status", "reason", "mass_inserted_g", "mass_out_g", "mass_sink_g",
+                                               "mass_in_system_g", "mass_balance_error", "lost_particles", "wall_time_s"),
+                                       strict=True):
+        if result.get(key) is not None:
+            _echo(f"{label:<18}{fmt.format(result[key])}{unit}")
     if result.get("status") != "ok":
         raise typer.Exit(1)
 
