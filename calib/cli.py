@@ -344,7 +344,7 @@ def dosing_run(
     binary = find_liggghts(liggghts)
     run_dir, result = run_dosing(None, experiment_dir, material_toml=material, speed_rpm=speed_rpm, time_s=time_s,
                                  preset=preset, workspace=workspace, binary=binary, timeout_s=timeout, force=force)
-    _echo(f"run directory     {run_dir}")
+    _echo(f"run directory       {run_dir}")
     shown = (("status", "{}", ""), ("reason", "{}", ""), ("mass inserted", "{:.4g}", " g"), ("mass out", "{:.4g}", " g"),
              ("mass in the sink", "{:.4g}", " g"), ("mass in system", "{:.4g}", " g"),
              ("mass balance error", "{:.2g}", " (relative)"), ("lost particles", "{}", ""), ("wall time", "{:.1f}", " s"))
@@ -352,7 +352,7 @@ def dosing_run(
                                                "mass_in_system_g", "mass_balance_error", "lost_particles", "wall_time_s"),
                                        strict=True):
         if result.get(key) is not None:
-            _echo(f"{label:<18}{fmt.format(result[key])}{unit}")
+            _echo(f"{label:<20}{fmt.format(result[key])}{unit}")
     if result.get("status") != "ok":
         raise typer.Exit(1)
 
