@@ -32,6 +32,7 @@ from .fit.optimise import (
     Residuals,
     Surrogate,
     errors,
+    fill_points,
     identifiability,
     propose,
     propose_surrogate,
@@ -137,34 +138,39 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 n_unique = history["run_id"].nunique()
                 if n_unique >= budget:
                     break
-                if len(ok) < len(names) + 1:
-                    notes.append(f"only {len(ok)} finished runs: too few to fit the model; stopping")
-                    break
                 existing = np.array([e["coded"] for e in done])
-                finished = history["status"].to_numpy() == "ok"
-                X = existing[finished]
-                Y = _responses([e["result"] for e in done])[finished].reset_index(drop=True)
                 n_new = min(backend.jobs, budget - n_unique)
-                linear = LinearResponseModel().fit(X, Y)
-                residuals = Residuals.build(targets, tol, linear)
-                scales = dict(zip(residuals.names, residuals.scale, strict=True))
-                used = {n: targets[n] for n in residuals.names}
-                if not proposals:
-                    # the paper's step: first estimates from the screening's linear model ...
-                    points = propose(linear, residuals, np.zeros(len(names)), 1.0, 1, existing, rng)
-                    if n_new > 1:  # ... and, with more than one job, the surrogate's best guesses
-                        surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
-                        more = propose_surrogate(surrogate, used, scales, n_new - 1, np.vstack([existing, points]), rng)
-                        points = np.vstack([points, more])
+                kind = "model"
+                if len(ok) < len(names) + 1:
+                    # failed screening runs leave too few to fit a model: fill the space first
+                    kind = "fill"
+                    notes.append(f"only {len(ok)} finished runs, too few to fit the model: "
+                                 f"{n_new} space-filling run(s) added")
+                    points = fill_points(n_new, existing, rng)
                 else:
-                    surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
-                    points = propose_surrogate(surrogate, used, scales, n_new, existing, rng)
+                    finished = history["status"].to_numpy() == "ok"
+                    X = existing[finished]
+                    Y = _responses([e["result"] for e in done])[finished].reset_index(drop=True)
+                    linear = LinearResponseModel().fit(X, Y)
+                    residuals = Residuals.build(targets, tol, linear)
+                    scales = dict(zip(residuals.names, residuals.scale, strict=True))
+                    used = {n: targets[n] for n in residuals.names}
+                    if not any(p.get("kind", "model") == "model" for p in proposals):
+                        # the paper's step: first estimates from the screening's linear model ...
+                        points = propose(linear, residuals, np.zeros(len(names)), 1.0, 1, existing, rng)
+                        if n_new > 1:  # ... and, with more than one job, the surrogate's best guesses
+                            surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+                            more = propose_surrogate(surrogate, used, scales, n_new - 1, np.vstack([existing, points]), rng)
+                            points = np.vstack([points, more])
+                    else:
+                        surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+                        points = propose_surrogate(surrogate, used, scales, n_new, existing, rng)
                 iteration = 1 + max([p["iteration"] for p in proposals], default=0)
                 known = {e["run_id"] for e in entries}
                 new = []
                 for x in points:
                     spec = ft4_spec(experiment, experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0]))
-                    new.append({"iteration": iteration, "run_id": run_id(spec), "coded": [float(v) for v in x]})
+                    new.append({"iteration": iteration, "kind": kind, "run_id": run_id(spec), "coded": [float(v) for v in x]})
                 proposals.extend(new)
                 atomic_write_text(ws.root / PROPOSALS, json.dumps(proposals, indent=1) + "\n")
                 if all(p["run_id"] in known for p in new):

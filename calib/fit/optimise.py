@@ -255,3 +255,19 @@ def propose_surrogate(surrogate: Surrogate, targets: Mapping[str, float], scales
             x = np.clip(x + rng.normal(0.0, 0.1, size=k), -1, 1)  # already run: look next to it
         chosen.append(x)
     return np.array(chosen)
+
+
+def fill_points(n: int, existing: np.ndarray, rng: np.random.Generator, candidates: int = 256) -> np.ndarray:
+    """``n`` coded points in [-1, 1]^k far from the existing ones (greedy max-min distance over
+    Latin-hypercube candidates): runs that replace failed ones where no model can be fitted yet."""
+    from scipy.stats import qmc
+
+    existing = np.atleast_2d(np.asarray(existing, dtype=float))
+    k = existing.shape[1]
+    pool = 2.0 * qmc.LatinHypercube(d=k, seed=rng).random(candidates) - 1.0
+    chosen: list[np.ndarray] = []
+    for _ in range(n):
+        ref = np.vstack([existing, *chosen]) if chosen else existing
+        d = np.min(np.linalg.norm(pool[:, None, :] - ref[None, :, :], axis=2), axis=1)
+        chosen.append(pool[int(np.argmax(d))])
+    return np.array(chosen)

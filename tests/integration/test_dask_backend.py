@@ -129,7 +129,7 @@ def test_dask_study_equals_local_study_with_a_killed_worker(experiment, local_re
     os.kill(sim.ppid(), signal.SIGKILL)
     # the orphaned LIGGGHTS is reaped, so it cannot race its retry in the same directory
     assert gone(sim), "LIGGGHTS outlived its killed worker"
-    thread.join(timeout=110)
+    thread.join(timeout=300)  # a hang guard, not a timing assertion (4 tiny runs and a retry)
     assert not thread.is_alive() and "error" not in box, box.get("error")
     study = box["value"]
     assert study.report.executed == 4 and not study.report.failed

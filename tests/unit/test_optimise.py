@@ -10,6 +10,7 @@ from calib.fit.optimise import (
     Residuals,
     Surrogate,
     errors,
+    fill_points,
     identifiability,
     propose,
     propose_surrogate,
@@ -76,3 +77,17 @@ def test_identifiability_flags_a_parameter_without_influence():
     assert ident.poorly_determined == ["c"]
     # sigma of a = noise / slope = 0.1 / 2
     assert ident.std_coded[0] == pytest.approx(0.05, rel=1e-6)
+
+
+def test_fill_points_replace_failed_runs_far_from_the_finished_ones():
+    rng = np.random.default_rng(0)
+    existing = np.array([[1.0, 1.0, 1.0], [-1.0, -1.0, 1.0], [1.0, -1.0, -1.0]])
+    pts = fill_points(2, existing, rng)
+    assert pts.shape == (2, 3) and np.all(np.abs(pts) <= 1.0)
+    # each new point is farther from the existing ones than a random candidate typically is
+    def nearest(x, ref):
+        return np.min(np.linalg.norm(ref - x, axis=1))
+    random = 2 * rng.random((500, 3)) - 1
+    typical = np.median([nearest(x, existing) for x in random])
+    assert nearest(pts[0], existing) > typical
+    assert nearest(pts[1], np.vstack([existing, pts[:1]])) > 0.5  # the two do not crowd each other
