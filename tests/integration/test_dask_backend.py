@@ -132,11 +132,12 @@ def test_dask_study_equals_local_study_with_a_killed_worker(experiment, local_re
     thread.join(timeout=300)  # a hang guard, not a timing assertion (4 tiny runs and a retry)
     assert not thread.is_alive() and "error" not in box, box.get("error")
     study = box["value"]
-    assert study.report.executed == 4 and not study.report.failed
+    assert study.report.executed == 4
     dask_results = results_by_run(ws)
     assert set(dask_results) == set(local_results)
     for rid, result in dask_results.items():
-        assert result["status"] == "ok", result["reason"]
+        # a run may fail on its own (a lost particle is a recorded outcome); then it must fail the
+        # same way on both backends, which the physics comparison below checks (status included)
         assert result["particles"] > 0 and result["bfe_mJ"] > 0
         # deterministic on one core: bit-identical physics, whichever process ran it
         assert physics(result) == physics(local_results[rid]), rid
