@@ -345,12 +345,12 @@ def dosing_run(
     run_dir, result = run_dosing(None, experiment_dir, material_toml=material, speed_rpm=speed_rpm, time_s=time_s,
                                  preset=preset, workspace=workspace, binary=binary, timeout_s=timeout, force=force)
     _echo(f"run directory       {run_dir}")
-    shown = (("status", "{}", ""), ("reason", "{}", ""), ("mass inserted", "{:.4g}", " g"), ("mass out", "{:.4g}", " g"),
-             ("mass in the sink", "{:.4g}", " g"), ("mass in system", "{:.4g}", " g"),
-             ("mass balance error", "{:.2g}", " (relative)"), ("lost particles", "{}", ""), ("wall time", "{:.1f}", " s"))
-    for (label, fmt, unit), key in zip(shown, ("status", "reason", "mass_inserted_g", "mass_out_g", "mass_sink_g",
-                                               "mass_in_system_g", "mass_balance_error", "lost_particles", "wall_time_s"),
-                                       strict=True):
+    shown = (("status", "status", "{}", ""), ("reason", "reason", "{}", ""),
+             ("mass_inserted_g", "mass inserted", "{:.4g}", " g"), ("mass_out_g", "mass out", "{:.4g}", " g"),
+             ("mass_sink_g", "mass in the sink", "{:.4g}", " g"), ("mass_in_system_g", "mass in system", "{:.4g}", " g"),
+             ("mass_balance_error", "mass balance error", "{:.2g}", " (relative)"),
+             ("lost_particles", "lost particles", "{}", ""), ("wall_time_s", "wall time", "{:.1f}", " s"))
+    for key, label, fmt, unit in shown:
         if result.get(key) is not None:
             _echo(f"{label:<20}{fmt.format(result[key])}{unit}")
     if result.get("status") != "ok":

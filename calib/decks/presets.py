@@ -29,7 +29,7 @@ class Preset:
 
 PRESETS: dict[str, Preset] = {
     "tiny": Preset("tiny", 1.0e-3, 0.40, 0.01, 0.02, 1.0,
-                   "tests and the quickstart: ~560 bi-spheres, 8 mm bed, 19.5 mm blade, "
+                   "tests and the quickstart: ~580 bi-spheres inserted, 8 mm bed, 19.5 mm blade, "
                    "a hertz run in about 20 s on one core", min_blade_gap=1.1),
     "quick": Preset("quick", 1.0e-3, 0.60, 0.005, 0.02, 1.5,
                     "demo and laptops: ~840 bi-spheres, 12 mm bed, 19.5 mm blade, minutes on one core",
