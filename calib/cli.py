@@ -376,6 +376,8 @@ def dosing_compare(
     run_a: Annotated[Path, typer.Argument(help="first dosing run directory")],
     run_b: Annotated[Path, typer.Argument(help="second dosing run directory")],
     out: Annotated[Path, typer.Option("--out", help="output directory")] = Path("dosing-compare"),
+    label_a: Annotated[str | None, typer.Option("--label-a", help="name of the first powder (default: its run id)")] = None,
+    label_b: Annotated[str | None, typer.Option("--label-b", help="name of the second powder (default: its run id)")] = None,
 ) -> None:
     """Two powders side by side: one table and overlaid plots."""
     from .dosing.run import compare_runs
@@ -383,7 +385,7 @@ def dosing_compare(
     for d in (run_a, run_b):
         if not (d / "result.json").is_file():
             raise CalibError("not a finished dosing run directory (no result.json)", path=d)
-    table = compare_runs(run_a, run_b, out)
+    table = compare_runs(run_a, run_b, out, (label_a or run_a.name, label_b or run_b.name))
     _echo(table.to_string())
     _echo(f"written to {out}")
 

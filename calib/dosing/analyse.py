@@ -391,8 +391,12 @@ def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_laye
     return summary
 
 
-def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path) -> pd.DataFrame:
-    """Side-by-side table of two summaries (flattened) and overlaid plots of their CSVs."""
+def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path,
+            labels: tuple[str, str] | None = None) -> pd.DataFrame:
+    """Side-by-side table of two summaries (flattened) and overlaid plots of their CSVs.
+
+    ``labels`` name the two powders in the table's columns and the plots' legends (default: the
+    run directories' names)."""
     def flat(d: dict, prefix: str = "") -> dict:
         o = {}
         for k, v in d.items():
@@ -402,18 +406,21 @@ def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path) -> pd.DataF
                 o[f"{prefix}{k}"] = v
         return o
 
+    la, lb = labels or (Path(run_a).name, Path(run_b).name)
+    if la == lb:
+        la, lb = f"{la} (a)", f"{lb} (b)"
     fa, fb = flat(sa), flat(sb)
     keys = list(dict.fromkeys([*fa, *fb]))
-    table = pd.DataFrame({"metric": keys, "run_a": [fa.get(k) for k in keys], "run_b": [fb.get(k) for k in keys]})
+    table = pd.DataFrame({"metric": keys, la: [fa.get(k) for k in keys], lb: [fb.get(k) for k in keys]})
     table.to_csv(out / "compare.csv", index=False)
     plt = _plt()
     for name, x, ys, xlabel, ylabel in (("flow_rate", "time_s", ["flow_rate_g_s"], "time (s)", "outlet mass flow rate (g/s)"),
                                          ("bin_mass", "time_s", None, "time (s)", "mass in the dose-unit bin (g)")):
         fig, ax = plt.subplots(figsize=(6, 4))
-        for run, style in ((run_a, "-"), (run_b, "--")):
+        for run, label, style in ((run_a, la, "-"), (run_b, lb, "--")):
             df = pd.read_csv(Path(run) / "analysis" / f"{name}.csv")
             for c in ys or [c for c in df.columns if c.startswith("bin_")]:
-                ax.plot(df[x], df[c], style, label=f"{Path(run).name}: {c}")
+                ax.plot(df[x], df[c], style, label=f"{label}: {c}" if ys is None else label)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=6)
@@ -421,9 +428,9 @@ def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path) -> pd.DataF
         fig.savefig(out / f"compare_{name}.png", dpi=110)
         plt.close(fig)
     fig, ax = plt.subplots(figsize=(5, 4))
-    for run, style in ((run_a, "o-"), (run_b, "s--")):
+    for run, label, style in ((run_a, la, "o-"), (run_b, lb, "s--")):
         df = pd.read_csv(Path(run) / "analysis" / "layer_force.csv")
-        ax.plot(df["force_per_mass_N_kg"], 0.5 * (df["z_low_mm"] + df["z_high_mm"]), style, label=Path(run).name)
+        ax.plot(df["force_per_mass_N_kg"], 0.5 * (df["z_low_mm"] + df["z_high_mm"]), style, label=label)
     ax.set_xlabel("compressive force / mass (N/kg)")
     ax.set_ylabel("layer height (mm)")
     ax.legend(fontsize=7)

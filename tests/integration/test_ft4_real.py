@@ -61,7 +61,7 @@ contact_model = "eepa"
 particle_shape = "sphere"
 [material]
 youngs_modulus = 5e6
-restitution = 0.5
+restitution = 0.7  # still limited by the EEPA damping bound, at twice the step of 0.5
 plasticity_ratio = 5
 [parameters.surface_energy]
 low = 0.001

@@ -106,3 +106,35 @@ def test_compressive_force_and_layers():
     assert prof["force_per_mass_N_kg"].tolist() == pytest.approx([4.0, 2.0])
     assert prof["mean_mass_g"].tolist() == pytest.approx([250.0, 250.0])
     assert math.isnan(analyse.layer_profile([empty], edges)["force_per_mass_N_kg"][0])
+
+
+def _analysis_dir(root, name, rate, bins):
+    run = root / name
+    (run / "analysis").mkdir(parents=True)
+    t = np.linspace(0.0, 1.0, 5)
+    pd.DataFrame({"time_s": t, "flow_rate_g_s": rate}).to_csv(run / "analysis" / "flow_rate.csv", index=False)
+    pd.DataFrame({"time_s": t, **{f"bin_{k + 1}_g": b for k, b in enumerate(bins)}}).to_csv(
+        run / "analysis" / "bin_mass.csv", index=False)
+    pd.DataFrame({"z_low_mm": [0.0, 5.0], "z_high_mm": [5.0, 10.0], "force_per_mass_N_kg": [3.0, 1.0]}).to_csv(
+        run / "analysis" / "layer_force.csv", index=False)
+    return run
+
+
+def test_compare_puts_both_powders_side_by_side_under_their_labels(tmp_path):
+    a = _analysis_dir(tmp_path, "1111", np.full(5, 2.0), [np.full(5, 1.0)])
+    b = _analysis_dir(tmp_path, "2222", np.array([0.0, 5.0, 0.0, 5.0, 0.0]), [np.full(5, 0.5)])
+    sa = {"dosed_mass_g": 2.0, "flow": {"cv": 0.1}}
+    sb = {"dosed_mass_g": 1.5, "flow": {"cv": 1.2}, "only_b": 7}
+    out = tmp_path / "out"
+    out.mkdir()
+    table = analyse.compare(a, b, sa, sb, out, ("free-flowing", "cohesive"))
+    assert list(table.columns) == ["metric", "free-flowing", "cohesive"]
+    rows = table.set_index("metric")
+    assert rows.loc["flow.cv", "free-flowing"] == 0.1 and rows.loc["flow.cv", "cohesive"] == 1.2
+    assert pd.isna(rows.loc["only_b", "free-flowing"]) and rows.loc["only_b", "cohesive"] == 7
+    assert pd.read_csv(out / "compare.csv").columns.tolist() == ["metric", "free-flowing", "cohesive"]
+    for name in ("flow_rate", "bin_mass", "layer_force"):
+        assert (out / f"compare_{name}.png").stat().st_size > 0
+    # without labels the run directories name the columns; equal names are told apart
+    assert list(analyse.compare(a, b, sa, sb, out).columns) == ["metric", "1111", "2222"]
+    assert list(analyse.compare(a, b, sa, sb, out, ("x", "x")).columns) == ["metric", "x (a)", "x (b)"]
