@@ -368,7 +368,15 @@ def dosing_analyse(run_dir: Annotated[Path, typer.Argument(help="a dosing run di
     _echo(f"analysis in {run_dir / 'analysis'}")
     for key, value in summary.items():
         if isinstance(value, (int, float, str)):
-            _echo(f"  {key:<32} {value}")
+            _echo(f"  {key:<32} {value:.4g}" if isinstance(value, float) else f"  {key:<32} {value}")
+    import pandas as pd
+
+    bins = pd.read_csv(run_dir / "analysis" / "bin_reduction.csv")
+    _echo("  dose-unit bins (1 bottom .. 4 top at the start of discharge):")
+    _echo(f"  {'bin':>5} {'start g':>9} {'end g':>9} {'first pass %':>13} {'start to end %':>15}")
+    for row in bins.itertuples():
+        _echo(f"  {row.bin:>5} {row.mass_start_g:>9.3f} {row.mass_end_g:>9.3f} {row.reduction_rate_pct:>13.1f} "
+              f"{row.net_change_pct:>15.1f}")
 
 
 @dosing_app.command("compare")

@@ -29,8 +29,14 @@ from .runs import liggghts
 from .runs.workspace import RESULT, Workspace, atomic_write_json, read_result, run_id
 
 RAW = "ft4_raw.txt"
+SPEED = "ft4_speed.txt"
 RESULT_VERSION = 2  # bump when the parsed responses change meaning (it renames every run)
 CURVE = "ft4.csv"
+# A particle faster than this many blade tip speeds during the descent means the contact model went
+# unstable: the blade moves at the tip speed, and a bed 8-25 mm deep cannot drop anything much
+# faster than 0.5 m/s.  Healthy tiny EEPA descents peak at ~3 tip speeds; unstable ones threw
+# bodies at 50 and out of the vessel (README, "Unstable runs").
+MAX_SPEED_TIP_SPEEDS = 10.0
 
 
 def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | None = None,
@@ -39,7 +45,7 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | 
     material = experiment.material(values)
     preset_name = preset or experiment.preset
     get_preset(preset_name)
-    return {
+    spec = {
         "deck": "ft4_bfe",
         "result_version": RESULT_VERSION,
         "template_version": template_version(ft4_deck.TEMPLATE, template_dir),
@@ -51,6 +57,10 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | 
         "material": dict(sorted(material.values.items())),
         "parameters": {k: values[k] for k in experiment.space.names if k in values},
     }
+    # every number the deck is built from (time step, particle count, blade, steps) is part of the
+    # run's identity: a change in how calib derives them must not reuse results of the old decks
+    spec["plan"] = plan_from_spec(spec).summary()
+    return spec
 
 
 def plan_from_spec(spec: dict) -> ft4_deck.DeckPlan:
@@ -80,7 +90,7 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     plan = plan_from_spec(spec)
     tdir = Path(spec["template_dir"]) if spec.get("template_dir") else None
     ft4_deck.write_ft4_deck(run_dir, plan, tdir)
-    for stale in (RAW, CURVE, "split.dump"):
+    for stale in (RAW, SPEED, CURVE, "split.dump"):
         (run_dir / stale).unlink(missing_ok=True)
     outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
     return record(run_dir, spec, outcome, parse(run_dir, spec, plan), started, mpi_ranks=mpi)
@@ -148,6 +158,21 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
         if top < plan.vessel.split:
             fail(f"the poured bed ({top * 1e3:.2f} mm) did not reach the split height "
                  f"({plan.vessel.split * 1e3:.2f} mm); raise ft4.fill_factor")
+    speed_path = run_dir / SPEED
+    if speed_path.is_file():
+        speeds = ft4_results.read_columns(speed_path, 2)
+        if len(speeds):
+            vmax = float(np.nanmax(speeds[:, 1]))
+            tip = plan.settings.tip_speed
+            result["max_speed_m_s"] = vmax
+            if vmax > MAX_SPEED_TIP_SPEEDS * tip:
+                fail(f"a particle reached {vmax:.2g} m/s, {vmax / tip:.0f} times the blade's tip speed: the "
+                     f"contact model went unstable at this time step")
+    if "escaped_atoms" in marks:
+        escaped = int(float(marks["escaped_atoms"][0]))
+        result["escaped_spheres"] = escaped
+        if escaped:
+            fail(f"{escaped} sphere(s) ended the descent outside the vessel (pushed through its wall)")
     split_atoms = int(marks["split_atoms"][0]) if "split_atoms" in marks else None
     final_atoms = int(marks["final_atoms"][0]) if "final_atoms" in marks else None
     if split_atoms is not None and final_atoms is not None:

@@ -262,6 +262,8 @@ def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
         "max_checks": max(1, int(math.ceil(p.max_settle_time / p.settle_check_interval))),
         "ke_threshold": 0.5 * total_mass_guess * s.settle_speed**2,
         "split_height": v.split,
+        "vessel_radius": v.radius,
+        "vessel_height": v.height,
         "start_height": plan.start_height,
         "period": plan.kin.period,
         "descent_speed": plan.kin.descent_speed,

@@ -206,6 +206,13 @@ class TimestepReport:
 
 RAYLEIGH_FRACTION = 0.15
 EEPA_DAMPING_LIMIT = 0.2  # gamma_n dt / m*
+# The damping limit was found in trials with UnloadingStiffness k2/k1 of 1.5 and 5.  Above that the
+# unloading branch is stiffer than any trial, and the bound shrinks like the Rayleigh bound, by
+# sqrt(5 / (k2/k1)).  Measured on the tiny FT4 deck at k2/k1 = 10 (friction 0.8, wall friction 0.6):
+# at the unscaled step two descents threw bodies at up to 4.8 m/s (48 tip speeds), out of the top
+# of the vessel and through its wall; at the scaled step (x 0.71) the same beds ran clean, fastest
+# particle 0.52 and 0.31 m/s.
+EEPA_DAMPING_TRIAL_PLASTICITY = 5.0
 MULTISPHERE_SAFETY = 0.7  # bi-spheres needed about 2/3 of the sphere step in the trials
 
 
@@ -227,6 +234,7 @@ def stable_timestep(material: Material, sphere_radius: float, *, multisphere: bo
         e = material["restitution"]
         gamma_n = math.sqrt(4.0 * m_eff * kn / (1.0 + (math.pi / math.log(e)) ** 2))
         damping_bound = EEPA_DAMPING_LIMIT * m_eff / gamma_n
+        damping_bound *= math.sqrt(min(1.0, EEPA_DAMPING_TRIAL_PLASTICITY / material["plasticity_ratio"]))
         if damping_bound < dt:
             dt = damping_bound
             limited_by = "eepa damping"

@@ -50,8 +50,10 @@ class DosingPreset:
 PRESETS: dict[str, DosingPreset] = {
     "tiny": DosingPreset("tiny", 1.0e-3, 300, 1.0, 1.0, 60.0, 0.02, 0.6,
                          "tests: 300 bi-spheres of 2 mm, 1 s at 60 rpm, well under a minute on one core"),
-    "quick": DosingPreset("quick", 0.7e-3, 3000, 1.5, 4.0, 30.0, 0.05, 1.0,
-                          "demo: 3000 bi-spheres, a 52 mm wheel, 4 s at 30 rpm, tens of minutes on one core"),
+    # quick turns once: a pocket holds ~380 bodies, so two turns (4 s) emptied the hopper (99.8 % of the
+    # powder dosed); one turn doses about half of it and the hopper still feeds the last pocket
+    "quick": DosingPreset("quick", 0.7e-3, 3000, 1.5, 2.0, 30.0, 0.05, 1.0,
+                          "demo: 3000 bi-spheres, a 52 mm wheel, one turn (2 s at 30 rpm), about 10 minutes on one core"),
     "paper": DosingPreset("paper", 0.5e-3, 120000, 5.0, 22.0, 10.0, 0.1, 2.0,
                           "the paper: 1.2e5 bi-spheres, a 175 mm wheel, 22 s (a GPU-scale run; days on one core)"),
 }

@@ -93,7 +93,7 @@ def dosing_spec(material: Material, *, speed_rpm: float, time_s: float, preset: 
     base = settings or DosingSettings()
     s = DosingSettings(**{**asdict(base), "speed_rpm": float(speed_rpm), "time_s": float(time_s)})
     s.validate()
-    return {
+    spec = {
         "deck": "dosing_wheel",
         "template_version": template_version(TEMPLATE, template_dir),
         "template_dir": str(template_dir) if template_dir else None,
@@ -104,6 +104,9 @@ def dosing_spec(material: Material, *, speed_rpm: float, time_s: float, preset: 
         "contact_model": material.model,
         "material": dict(sorted(material.values.items())),
     }
+    # the derived deck numbers (time step, particle counts, steps) are part of the run's identity
+    spec["plan"] = plan_from_spec(spec).summary()
+    return spec
 
 
 def plan_from_spec(spec: dict):

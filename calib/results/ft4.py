@@ -54,20 +54,26 @@ def cumulative_energy(height: np.ndarray, force: np.ndarray, torque: np.ndarray,
     return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * dh)])
 
 
+def read_columns(path: Path, n: int) -> np.ndarray:
+    """The numeric rows of a LIGGGHTS text output with exactly ``n`` columns (comment lines, and a
+    line cut short by a killed run, are skipped), as an array of shape (rows, n)."""
+    rows = []
+    for line in Path(path).read_text(errors="replace").splitlines():
+        parts = line.split()
+        if len(parts) != n or parts[0].startswith("#"):
+            continue
+        try:
+            rows.append([float(x) for x in parts])
+        except ValueError:
+            continue
+    return np.array(rows, dtype=float).reshape(-1, n)
+
+
 def read_raw(path: Path) -> pd.DataFrame:
     """``ft4_raw.txt`` written by the deck's ``fix ave/time``: step, then the interval averages of
     time, blade height, force and torque (SI)."""
     cols = ["time_s", "blade_z_m", "fx_N", "fy_N", "fz_N", "tx_Nm", "ty_Nm", "tz_Nm"]
-    rows = []
-    for line in Path(path).read_text(errors="replace").splitlines():
-        parts = line.split()
-        if not parts or parts[0].startswith("#") or len(parts) != len(cols) + 1:
-            continue  # the header, or a line cut short by a killed run
-        try:
-            rows.append([float(x) for x in parts[1:]])
-        except ValueError:
-            continue
-    return pd.DataFrame(np.array(rows, dtype=float).reshape(-1, len(cols)), columns=cols)
+    return pd.DataFrame(read_columns(path, len(cols) + 1)[:, 1:], columns=cols)
 
 
 def curve_from_raw(raw: pd.DataFrame, radius: float, helix_angle: float) -> pd.DataFrame:

@@ -4,13 +4,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from calib.cli import main
 from calib.decks.materials import Material
 from calib.dosing.run import analyse_run, load_material_toml, read_raw, run_dosing
 from calib.errors import CalibError
 
 
 @pytest.mark.liggghts
-def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin):
+def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin, capsys):
     material = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "restitution": 0.5})
     run_dir, result = run_dosing(material, None, material_toml=None, speed_rpm=60.0, time_s=1.0, preset="tiny",
                                  workspace=tmp_path, binary=liggghts_bin, timeout_s=85)
@@ -36,6 +37,13 @@ def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin):
     assert summary["floor_covered_area_mm2"] > 0
     for name in ("bin_mass", "flow_rate", "floor_contacts", "layer_force"):
         assert (run_dir / "analysis" / f"{name}.png").is_file()
+    # the command prints each bin's reduction rates, as bin_reduction.csv holds them
+    capsys.readouterr()
+    assert main(["dosing", "analyse", str(run_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "first pass %" in out
+    for row in pd.read_csv(run_dir / "analysis" / "bin_reduction.csv").itertuples():
+        assert f"{row.reduction_rate_pct:.1f}" in out and f"{row.net_change_pct:.1f}" in out
 
 
 def test_material_toml_errors_name_file_and_field(tmp_path):

@@ -1,0 +1,61 @@
+"""The FT4 result parser on hand-written run directories: the descent's sanity checks."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.experiment import load_experiment
+from calib.runs import liggghts
+from calib.simulate import MAX_SPEED_TIP_SPEEDS, ft4_spec, parse, plan_from_spec
+
+QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
+
+
+@pytest.fixture
+def run(tmp_path):
+    exp = load_experiment(QUICKSTART)
+    spec = ft4_spec(exp, exp.values_at())
+    plan = plan_from_spec(spec)
+    atoms = 2 * plan.n_particles
+
+    def write(max_speed: float, escaped: int = 0) -> dict:
+        lines = [f"CALIB inserted_atoms {atoms}", "CALIB settled 1 time 0.3 ke 1e-9",
+                 f"CALIB bed_top {plan.vessel.split * 1.2}", "CALIB split_atoms 700", "CALIB final_atoms 700",
+                 f"CALIB escaped_atoms {escaped}", "CALIB done"]
+        (tmp_path / liggghts.SCREEN).write_text("\n".join(lines) + "\n")
+        z = np.linspace(plan.start_height, plan.stop_height, 20)
+        raw = ["# TimeStep v_t v_zb v_fx v_fy v_fz v_tx v_ty v_tz"]
+        raw += [f"{k} {0.01 * k} {zk} 0 0 {0.01 * k} 0 0 {-1e-4 * k}" for k, zk in enumerate(z, 1)]
+        (tmp_path / "ft4_raw.txt").write_text("\n".join(raw) + "\n")
+        speeds = np.full(20, 0.05)
+        speeds[12] = max_speed
+        (tmp_path / "ft4_speed.txt").write_text(
+            "# time_s max_particle_speed_m_s\n" + "".join(f"{0.01 * k} {v}\n" for k, v in enumerate(speeds, 1))
+            + "0.21\n")  # a line cut short by a killed run is skipped
+        return parse(tmp_path, spec, plan)
+
+    return write, plan.settings.tip_speed
+
+
+def test_a_healthy_descent_records_its_fastest_particle(run):
+    write, tip = run
+    result = write(3 * tip)
+    assert result["status"] == "ok", result["reason"]
+    assert result["max_speed_m_s"] == pytest.approx(3 * tip)
+    assert result["escaped_spheres"] == 0 and result["lost_particles"] == 0
+
+
+def test_a_particle_thrown_at_many_tip_speeds_fails_the_run(run):
+    write, tip = run
+    result = write(1.2 * MAX_SPEED_TIP_SPEEDS * tip)
+    assert result["status"] == "failed"
+    assert "times the blade's tip speed" in result["reason"] and "unstable" in result["reason"]
+    assert "bfe_mJ" in result  # the outputs are still parsed, for whoever looks into the failure
+
+
+def test_spheres_outside_the_vessel_fail_the_run(run):
+    write, tip = run
+    result = write(tip, escaped=3)
+    assert result["status"] == "failed"
+    assert "3 sphere(s) ended the descent outside the vessel" in result["reason"]
