@@ -33,10 +33,10 @@ SPEED = "ft4_speed.txt"
 RESULT_VERSION = 2  # bump when the parsed responses change meaning (it renames every run)
 CURVE = "ft4.csv"
 # A particle faster than this many blade tip speeds during the descent means the contact model went
-# unstable: the blade moves at the tip speed, and a bed 8-25 mm deep cannot drop anything much
-# faster than 0.5 m/s.  Healthy tiny EEPA descents peak at ~3 tip speeds; unstable ones threw
-# bodies at 50 and out of the vessel (README, "Unstable runs").
-MAX_SPEED_TIP_SPEEDS = 10.0
+# unstable: the blade moves at the tip speed, and a bed 8-25 mm deep cannot drop anything faster
+# than ~0.5 m/s.  Healthy tiny descents peak at 3-5 tip speeds (EEPA) and up to 7 (hertz, bodies
+# squeezed out by the blade's edge); unstable EEPA ones threw bodies at 48, out of the vessel.
+MAX_SPEED_TIP_SPEEDS = 20.0
 
 
 def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | None = None,

@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from calib.cli import main
+from calib.simulate import MAX_SPEED_TIP_SPEEDS
 
 pytestmark = pytest.mark.liggghts
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
@@ -19,6 +20,10 @@ def check_run(run_dir: Path, solid_density: float):
     result = json.loads((run_dir / "result.json").read_text())
     assert result["status"] == "ok", result["reason"]
     assert result["lost_particles"] == 0
+    # the descent's sanity checks ran: every sphere is in the vessel, nothing moved wildly faster
+    # than the blade (the parser fails a run above MAX_SPEED_TIP_SPEEDS)
+    assert result["escaped_spheres"] == 0
+    assert 0 < result["max_speed_m_s"] < MAX_SPEED_TIP_SPEEDS * result["deck"]["tip_speed_mm_s"] * 1e-3
     # a poured bed of bi-spheres packs at a solid fraction between loose and dense random packing
     assert 0.35 < result["bulk_density_g_ml"] * 1e3 / solid_density < 0.70
     assert math.isfinite(result["bfe_mJ"]) and result["bfe_mJ"] > 0
