@@ -9,8 +9,8 @@ Stages of ``templates/dosing_wheel.liggghts.j2``:
    (``partials/settle.j2``);
 3. discharge: the wheel turns at ``speed_rpm`` for ``time_s`` (in the sense of increasing x-z
    angle, i.e. about -y), the floor vibrates (``wiggle`` in z), the outlet plane counts the
-   mass that leaves (``fix massflow/mesh``), the sink below the floor deletes and counts what
-   falls off it.  Dumps every output interval: particles, particle-particle contacts,
+   mass that leaves (``fix massflow/mesh``), the sink below the floor catches what falls off it
+   (a wall: nothing is deleted, so the final dump accounts for every body).  Dumps every output interval: particles, particle-particle contacts,
    particle-wall contacts, and a line of wheel/floor forces and outlet/sink mass.
 """
 
@@ -31,7 +31,7 @@ TEMPLATE = "dosing_wheel.liggghts.j2"
 SHAPES = ("bisphere", "sphere")
 POCKET_FILL_FRACTION = 0.22  # solid fraction placed in each pocket by insert/pack
 INSERT_VOLUME_FRACTION = 0.18  # solid fraction of the rainfall space in the chimney
-MESH_IDS = {"wheel": 0, "housing": 1, "hopper": 2, "floor": 3}  # order in fix wall/gran
+MESH_IDS = {"wheel": 0, "housing": 1, "hopper": 2, "floor": 3, "sink": 4}  # order in fix wall/gran
 
 
 @dataclass(frozen=True)
@@ -214,7 +214,14 @@ def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
         "output_every": plan.output_every,
         "thermo_every": plan.output_every,
         "floor_z": g.floor_z,
+        "sink_level": sink_level(plan),
+        "spheres_per_body": 2 if s.particle_shape == "bisphere" else 1,
     }
+
+
+def sink_level(plan: DosingPlan) -> float:
+    """Height under which a body's centre is on the sink: below the floor's lowest position."""
+    return plan.geometry.floor_z - plan.settings.vibration_amplitude - plan.bounding_radius
 
 
 def write_dosing_deck(run_dir: Path, plan: DosingPlan, user_templates: Path | None = None) -> Path:

@@ -27,7 +27,7 @@ from ..runs import liggghts
 from ..runs.workspace import SPEC, Workspace, read_result
 from ..simulate import calib_lines, record
 from . import analyse
-from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, write_dosing_deck
+from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level, write_dosing_deck
 from .geometry import DosingGeometry
 
 try:
@@ -145,28 +145,26 @@ def parse(run_dir: Path, spec: dict) -> dict:
     if "outlet" in marks:
         result["mass_out_g"] = float(marks["outlet"][0]) * 1e3
         result["particles_out"] = float(marks["outlet"][1])
-    if "sink" in marks:
-        result["mass_sink_g"] = float(marks["sink"][0]) * 1e3
-        result["particles_sink"] = float(marks["sink"][1])
     final = run_dir / "final.dump"
     if final.is_file() and "done" in marks:
         from ..results.dumps import read_dump
 
         frames = read_dump(final)
         if frames:
+            # nothing is deleted (the sink is a catch plate): every body inserted is in the final
+            # dump unless it left the domain, and the sink holds those below the floor
             b = analyse.bodies(frames[-1].data)
+            on_sink = b["z"] < sink_level(plan)
             result["particles_final"] = int(len(b["mass"]))
-            result["mass_in_system_g"] = float(b["mass"].sum()) * 1e3
+            result["particles_sink"] = int(on_sink.sum())
+            result["mass_sink_g"] = float(b["mass"][on_sink].sum()) * 1e3
+            result["mass_in_system_g"] = float(b["mass"][~on_sink].sum()) * 1e3
             if n_ins:
-                # massflow/mesh counts a bi-sphere by sphere fractions; its mass is exact, and every
-                # body has the same mass (one template), so the sink's body count is mass / body mass
-                sink_bodies = int(round(result.get("mass_sink_g", 0.0) / (result["mass_inserted_g"] / n_ins)))
-                result["particles_sink"] = sink_bodies
-                result["lost_particles"] = n_ins - result["particles_final"] - sink_bodies
-                balance = result["mass_in_system_g"] + result.get("mass_sink_g", 0.0)
+                result["lost_particles"] = n_ins - result["particles_final"]
+                balance = result["mass_in_system_g"] + result["mass_sink_g"]
                 result["mass_balance_error"] = (balance - result["mass_inserted_g"]) / result["mass_inserted_g"]
                 if result["lost_particles"] != 0:
-                    fail(f"{result['lost_particles']} particles left the domain other than through the sink")
+                    fail(f"{result['lost_particles']} particles left the domain")
     raw = run_dir / RAW
     if raw.is_file():
         df = read_raw(raw)
