@@ -28,8 +28,8 @@ x-z plane are measured from +x towards +z (so the top of the wheel is at 90 deg,
     A horizontal rectangle at the chute exit, the counting plane of ``fix massflow/mesh`` (not a
     wall).
 ``sink``
-    A horizontal rectangle ``sink_drop`` below the floor, wider than the floor: particles that
-    fall off the floor cross it and are deleted and counted (not a wall).
+    A tray ``sink_drop`` below the floor, wider than the floor, its rims up to the floor's level: a
+    wall that catches what falls off the floor (nothing is deleted during a run).
 
 Defaults: a 35 mm wheel, 12 mm wide, four 30 deg pockets 6 mm deep (0.55 mL each), 0.5 mm
 clearances (smaller than a particle radius, so no particle wedges into them at the default
@@ -297,8 +297,15 @@ def outlet_mesh(g: DosingGeometry) -> trimesh.Trimesh:
 
 
 def sink_mesh(g: DosingGeometry) -> trimesh.Trimesh:
+    """A tray: the rectangle ``sink_drop`` below the floor, with rims up to the floor's level, so that
+    what falls off the floor stays on it instead of sliding off its edge out of the domain."""
     hx, hy = sink_half_extent(g)
-    return _rect_z(g.sink_z, hx, hy)
+    z0, z1 = g.sink_z, g.floor_z
+    corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+    parts = [_rect_z(z0, hx, hy)]
+    for (xa, ya), (xb, yb) in zip(corners, corners[1:] + corners[:1]):
+        parts.append(_quad((xa, ya, z0), (xb, yb, z0), (xb, yb, z1), (xa, ya, z1)))
+    return trimesh.util.concatenate(parts)
 
 
 def sink_half_extent(g: DosingGeometry) -> tuple[float, float]:

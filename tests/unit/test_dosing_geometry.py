@@ -79,3 +79,17 @@ def test_bad_geometry_is_refused():
         DosingGeometry(pocket_depth=0.02).validate()
     with pytest.raises(CalibError, match="pocket_angle_deg"):
         DosingGeometry(pocket_angle_deg=100.0).validate()
+
+
+def test_the_sink_is_a_tray_under_the_floor_with_rims_to_its_level():
+    g = DosingGeometry()
+    sink = meshes(g)["sink"]
+    lo, hi = sink.bounds
+    assert lo[2] == pytest.approx(g.sink_z) and hi[2] == pytest.approx(g.floor_z)
+    # wider than the floor on every side, so what falls off the floor lands in it
+    assert -lo[0] > 0.5 * g.floor_x and hi[0] > 0.5 * g.floor_x
+    assert -lo[1] > 0.5 * g.floor_y and hi[1] > 0.5 * g.floor_y
+    # a bottom and four rims: every face is horizontal (bottom) or vertical (rim)
+    nz = np.abs(sink.face_normals[:, 2])
+    assert np.all(np.isclose(nz, 1.0) | np.isclose(nz, 0.0))
+    assert np.isclose(nz, 1.0).sum() == 2 and np.isclose(nz, 0.0).sum() == 8
