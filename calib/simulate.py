@@ -19,6 +19,7 @@ import pandas as pd
 
 from . import __version__
 from .decks import ft4 as ft4_deck
+from .decks.geometry import blade_mesh, mesh_digest, vessel_mesh
 from .decks.materials import Material
 from .decks.presets import get_preset
 from .decks.render import template_version
@@ -59,7 +60,9 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | 
     }
     # every number the deck is built from (time step, particle count, blade, steps) is part of the
     # run's identity: a change in how calib derives them must not reuse results of the old decks
-    spec["plan"] = plan_from_spec(spec).summary()
+    plan = plan_from_spec(spec)
+    spec["plan"] = plan.summary()
+    spec["meshes"] = mesh_digest([vessel_mesh(plan.vessel), blade_mesh(plan.blade)])
     return spec
 
 

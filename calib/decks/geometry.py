@@ -13,6 +13,7 @@ the split (conditioned) volume is 10 mL and 85 mL respectively.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,6 +136,15 @@ def blade_mesh(spec: BladeSpec) -> trimesh.Trimesh:
     if mesh.volume < 0:  # outward normals
         mesh.invert()
     return mesh
+
+
+def mesh_digest(meshes) -> str:
+    """Hash of the ASCII STL text of each mesh (what LIGGGHTS reads): part of a run's spec, so that
+    a change in how calib builds its geometry never reuses results of the old meshes."""
+    h = hashlib.sha256()
+    for mesh in meshes:
+        h.update(trimesh.exchange.stl.export_stl_ascii(mesh).encode())
+    return h.hexdigest()[:16]
 
 
 def write_stl(mesh: trimesh.Trimesh, path: Path) -> Path:

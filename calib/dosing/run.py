@@ -28,7 +28,8 @@ from ..runs.workspace import SPEC, Workspace, read_result
 from ..simulate import calib_lines, record
 from . import analyse
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level, write_dosing_deck
-from .geometry import DosingGeometry
+from ..decks.geometry import mesh_digest
+from .geometry import DosingGeometry, meshes
 
 try:
     import tomllib
@@ -105,7 +106,9 @@ def dosing_spec(material: Material, *, speed_rpm: float, time_s: float, preset: 
         "material": dict(sorted(material.values.items())),
     }
     # the derived deck numbers (time step, particle counts, steps) are part of the run's identity
-    spec["plan"] = plan_from_spec(spec).summary()
+    plan = plan_from_spec(spec)
+    spec["plan"] = plan.summary()
+    spec["meshes"] = mesh_digest(meshes(plan.geometry).values())
     return spec
 
 
