@@ -10,8 +10,9 @@ Stages of ``templates/dosing_wheel.liggghts.j2``:
 3. discharge: the wheel turns at ``speed_rpm`` for ``time_s`` (in the sense of increasing x-z
    angle, i.e. about -y), the floor vibrates (``wiggle`` in z), the outlet plane counts the
    mass that leaves (``fix massflow/mesh``), the sink below the floor catches what falls off it
-   (a wall: nothing is deleted, so the final dump accounts for every body).  Dumps every output interval: particles, particle-particle contacts,
-   particle-wall contacts, and a line of wheel/floor forces and outlet/sink mass.
+   (a wall: nothing is deleted, so the final dump accounts for every body).  Dumps every output
+   interval: particles, particle-particle contacts, particle-wall contacts, and a line of
+   wheel/floor forces and outlet/sink mass.
 """
 
 from __future__ import annotations

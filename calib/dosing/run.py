@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..decks.geometry import mesh_digest
 from ..decks.materials import CATALOGUE, CONTACT_MODELS, Material
 from ..decks.render import template_version
 from ..errors import CalibError
@@ -28,7 +29,6 @@ from ..runs.workspace import SPEC, Workspace, read_result
 from ..simulate import calib_lines, record
 from . import analyse
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level, write_dosing_deck
-from ..decks.geometry import mesh_digest
 from .geometry import DosingGeometry, meshes
 
 try:
