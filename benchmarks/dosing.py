@@ -2,7 +2,7 @@
 synthetic paper-size frame set (1.2e5 bi-spheres, 50 frames, in memory: the dump reading is
 benchmarked in benchmarks/coarse_grain.py).
 
-    python benchmarks/dosing.py [--quick] [--no-run] [--frames 50] [--bodies 120000]
+    python benchmarks/dosing.py [--quick] [--no-run] [--frames 50] [--bodies 120000] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -22,14 +22,14 @@ from calib.dosing.geometry import DosingGeometry
 from calib.runs.liggghts import find_liggghts
 
 
-def run_preset(name: str, binary: str) -> None:
+def run_preset(name: str, binary: str, keep: Path | None = None) -> None:
     from calib.dosing.run import analyse_run, run_dosing
 
     material = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6})
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         run_dir, r = run_dosing(material, None, material_toml=None, speed_rpm=None, time_s=None, preset=name,
-                                workspace=Path(tmp), binary=binary, timeout_s=None)
+                                workspace=keep or Path(tmp), binary=binary, timeout_s=None, force=True)
         t1 = time.perf_counter()
         s = analyse_run(run_dir)
         t2 = time.perf_counter()
@@ -98,12 +98,14 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--bodies", type=int, default=120_000)
     ap.add_argument("--liggghts", default=None)
+    ap.add_argument("--keep", type=Path, default=None,
+                    help="workspace that keeps the run directories (default: a temporary one)")
     args = ap.parse_args()
     if not args.no_run:
         binary = find_liggghts(args.liggghts)
-        run_preset("tiny", binary)
+        run_preset("tiny", binary, args.keep)
         if args.quick:
-            run_preset("quick", binary)
+            run_preset("quick", binary, args.keep)
     synthetic(args.bodies, args.frames)
 
 

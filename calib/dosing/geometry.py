@@ -28,8 +28,9 @@ x-z plane are measured from +x towards +z (so the top of the wheel is at 90 deg,
     A horizontal rectangle at the chute exit, the counting plane of ``fix massflow/mesh`` (not a
     wall).
 ``sink``
-    A tray ``sink_drop`` below the floor, wider than the floor, its rims up to the floor's level: a
-    wall that catches what falls off the floor (nothing is deleted during a run).
+    A tray ``sink_drop`` below the floor, a quarter of the floor's width wider on every side, its
+    rims ``floor_drop`` above the floor: a wall that catches what falls or hops off the floor
+    (nothing is deleted during a run).
 
 Defaults: a 35 mm wheel, 12 mm wide, four 30 deg pockets 6 mm deep (0.55 mL each), 0.5 mm
 clearances (smaller than a particle radius, so no particle wedges into them at the default
@@ -297,10 +298,11 @@ def outlet_mesh(g: DosingGeometry) -> trimesh.Trimesh:
 
 
 def sink_mesh(g: DosingGeometry) -> trimesh.Trimesh:
-    """A tray: the rectangle ``sink_drop`` below the floor, with rims up to the floor's level, so that
-    what falls off the floor stays on it instead of sliding off its edge out of the domain."""
+    """A tray: the rectangle ``sink_drop`` below the floor, a quarter of the floor's width wider on
+    every side, with rims up to the chute's exit (``floor_drop`` above the floor), so that what
+    falls, slides or hops off the vibrating floor stays in it instead of leaving the domain."""
     hx, hy = sink_half_extent(g)
-    z0, z1 = g.sink_z, g.floor_z
+    z0, z1 = g.sink_z, g.floor_z + g.floor_drop
     corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
     parts = [_rect_z(z0, hx, hy)]
     for (xa, ya), (xb, yb) in zip(corners, corners[1:] + corners[:1]):
@@ -309,7 +311,8 @@ def sink_mesh(g: DosingGeometry) -> trimesh.Trimesh:
 
 
 def sink_half_extent(g: DosingGeometry) -> tuple[float, float]:
-    return 0.5 * g.floor_x + 0.01, 0.5 * g.floor_y + 0.01
+    margin = 0.25 * min(g.floor_x, g.floor_y)
+    return 0.5 * g.floor_x + margin, 0.5 * g.floor_y + margin
 
 
 def meshes(g: DosingGeometry) -> dict[str, trimesh.Trimesh]:

@@ -81,11 +81,11 @@ def test_bad_geometry_is_refused():
         DosingGeometry(pocket_angle_deg=100.0).validate()
 
 
-def test_the_sink_is_a_tray_under_the_floor_with_rims_to_its_level():
+def test_the_sink_is_a_tray_under_the_floor_with_rims_up_to_the_chute():
     g = DosingGeometry()
     sink = meshes(g)["sink"]
     lo, hi = sink.bounds
-    assert lo[2] == pytest.approx(g.sink_z) and hi[2] == pytest.approx(g.floor_z)
+    assert lo[2] == pytest.approx(g.sink_z) and hi[2] == pytest.approx(g.floor_z + g.floor_drop)
     # wider than the floor on every side, so what falls off the floor lands in it
     assert -lo[0] > 0.5 * g.floor_x and hi[0] > 0.5 * g.floor_x
     assert -lo[1] > 0.5 * g.floor_y and hi[1] > 0.5 * g.floor_y
