@@ -54,7 +54,7 @@ PRESETS: dict[str, DosingPreset] = {
     # quick turns once: a pocket holds ~380 bodies, so two turns (4 s) emptied the hopper (99.8 % of the
     # powder dosed); one turn doses about half of it and the hopper still feeds the last pocket
     "quick": DosingPreset("quick", 0.7e-3, 3000, 1.5, 2.0, 30.0, 0.05, 1.0,
-                          "demo: 3000 bi-spheres, a 52 mm wheel, one turn (2 s at 30 rpm), about 10 minutes on one core"),
+                          "demo: 3000 bi-spheres, a 52 mm wheel, one turn (2 s at 30 rpm), ~10 min on one core (Hertz)"),
     "paper": DosingPreset("paper", 0.5e-3, 120000, 5.0, 22.0, 10.0, 0.1, 2.0,
                           "the paper: 1.2e5 bi-spheres, a 175 mm wheel, 22 s (a GPU-scale run; days on one core)"),
 }
