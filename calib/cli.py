@@ -393,7 +393,7 @@ def dosing_compare(
     for d in (run_a, run_b):
         if not (d / "result.json").is_file():
             raise CalibError("not a finished dosing run directory (no result.json)", path=d)
-    table = compare_runs(run_a, run_b, out, (label_a or run_a.name, label_b or run_b.name))
+    table = compare_runs(run_a, run_b, out, (label_a, label_b))
     _echo(table.to_string())
     _echo(f"written to {out}")
 

@@ -392,11 +392,11 @@ def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_laye
 
 
 def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path,
-            labels: tuple[str, str] | None = None) -> pd.DataFrame:
+            labels: tuple[str | None, str | None] = (None, None)) -> pd.DataFrame:
     """Side-by-side table of two summaries (flattened) and overlaid plots of their CSVs.
 
-    ``labels`` name the two powders in the table's columns and the plots' legends (default: the
-    run directories' names)."""
+    ``labels`` name the two powders in the table's columns and the plots' legends (a missing one:
+    the run directory's name)."""
     def flat(d: dict, prefix: str = "") -> dict:
         o = {}
         for k, v in d.items():
@@ -406,7 +406,7 @@ def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path,
                 o[f"{prefix}{k}"] = v
         return o
 
-    la, lb = labels or (Path(run_a).name, Path(run_b).name)
+    la, lb = (label or Path(run).name for label, run in zip(labels, (run_a, run_b), strict=True))
     if la == lb:
         la, lb = f"{la} (a)", f"{lb} (b)"
     fa, fb = flat(sa), flat(sb)

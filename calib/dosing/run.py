@@ -247,7 +247,8 @@ def analyse_run(run_dir: Path) -> dict:
     return analyse.analyse_directory(run_dir, plan, start_step, run_dir / "analysis")
 
 
-def compare_runs(run_a: Path, run_b: Path, out_dir: Path, labels: tuple[str, str] | None = None) -> pd.DataFrame:
+def compare_runs(run_a: Path, run_b: Path, out_dir: Path,
+                 labels: tuple[str | None, str | None] = (None, None)) -> pd.DataFrame:
     """Side-by-side summary of two analysed runs and overlaid plots in ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
