@@ -155,16 +155,15 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                     residuals = Residuals.build(targets, tol, linear)
                     scales = dict(zip(residuals.names, residuals.scale, strict=True))
                     used = {n: targets[n] for n in residuals.names}
+                    points = np.empty((0, len(names)))
                     if not any(p.get("kind", "model") == "model" for p in proposals):
                         # the paper's step: first estimates from the screening's linear model ...
                         points = propose(linear, residuals, np.zeros(len(names)), 1.0, 1, existing, rng)
-                        if n_new > 1:  # ... and, with more than one job, the surrogate's best guesses
-                            surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
-                            more = propose_surrogate(surrogate, used, scales, n_new - 1, np.vstack([existing, points]), rng)
-                            points = np.vstack([points, more])
-                    else:
+                    if len(points) < n_new:  # ... then (or with more jobs, as well) the surrogate's best guesses
                         surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
-                        points = propose_surrogate(surrogate, used, scales, n_new, existing, rng)
+                        more = propose_surrogate(surrogate, used, scales, n_new - len(points),
+                                                 np.vstack([existing, points]), rng)
+                        points = np.vstack([points, more])
                 iteration = 1 + max([p["iteration"] for p in proposals], default=0)
                 known = {e["run_id"] for e in entries}
                 new = []
