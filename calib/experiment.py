@@ -6,18 +6,21 @@ field.  The format is documented in the README ("The experiment file").
 
 from __future__ import annotations
 
+import difflib
 import math
 import sys
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from .decks.ft4 import FT4Settings
+from .decks.ft4 import FT4Settings, check_seed
 from .decks.materials import CATALOGUE, CONTACT_MODELS, Material, check_value
 from .decks.presets import PRESETS
 from .errors import CalibError
+from .fit.optimise import DEFAULT_TOLERANCES
 from .parameters import SCALES, Parameter, ParameterSpace
 from .units import factor_to_si
 
@@ -28,8 +31,10 @@ else:  # pragma: no cover
 
 DECKS = ("ft4_bfe",)
 CURVE_COLUMNS = ("height_mm", "torque_mNm", "force_N")
+DEFAULT_MAX_RUNS = 24
 
-_TOP_KEYS = {"name", "description", "deck", "preset", "seed", "ft4", "material", "parameters", "measured", "targets", "calibration", "timeout_s"}
+_TOP_KEYS = ("name", "description", "deck", "preset", "seed", "timeout_s", "ft4", "material",
+             "parameters", "measured", "targets", "calibration")
 _FT4_KEYS = {
     "vessel_bore_mm": ("vessel_bore", 1e-3),
     "tip_speed_mm_s": ("tip_speed", 1e-3),
@@ -42,8 +47,12 @@ _FT4_KEYS = {
     "start_clearance_mm": ("start_clearance", 1e-3),
     "stop_clearance_mm": ("stop_clearance", 1e-3),
 }
-_PARAM_KEYS = {"low", "high", "unit", "scale", "description"}
-_MEASURED_KEYS = {"bulk_density_g_ml", "curve", "bfe_mJ", "source"}
+_PARAM_KEYS = ("low", "high", "unit", "scale", "description")
+_MATERIAL_TABLE_KEYS = ("value", "unit")
+_MEASURED_KEYS = ("bulk_density_g_ml", "curve", "bfe_mJ", "source")
+#: ``[targets]`` key -> key of :data:`~calib.fit.optimise.DEFAULT_TOLERANCES`
+_TARGET_KEYS = {f"{k}_tolerance": k for k in DEFAULT_TOLERANCES}
+_CALIBRATION_KEYS = ("max_runs", "smallest_design")
 
 
 @dataclass(frozen=True)
@@ -72,6 +81,10 @@ class Experiment:
     measured: Measured
     timeout_s: float
     raw: dict[str, Any] = field(repr=False, default_factory=dict)
+    #: [targets]: tolerance of each error as a fraction, keyed like DEFAULT_TOLERANCES
+    tolerances: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
+    max_runs: int = DEFAULT_MAX_RUNS  # [calibration]: budget of calib optimise, screening included
+    smallest_design: bool = False  # [calibration]: the smallest Plackett-Burman design, not 12 runs
 
     @property
     def directory(self) -> Path:
@@ -122,21 +135,89 @@ def _fail(path: Path, field_: str, message: str) -> CalibError:
     return CalibError(message, path=path, field=field_)
 
 
-def _number(path: Path, where: str, value: Any) -> float:
+def _join(where: str, key: str) -> str:
+    return f"{where}.{key}" if where else key
+
+
+def _unknown(path: Path, where: str, key: str, known: Iterable[str],
+             what: str = "field") -> CalibError:
+    """``unknown field 'tolerence'; did you mean 'tolerance'? known: ...``"""
+    names = sorted(known)
+    close = difflib.get_close_matches(key, names, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ";"
+    return _fail(path, _join(where, key), f"unknown {what} {key!r}{hint} known: {', '.join(names)}")
+
+
+def _check_keys(path: Path, where: str, table: dict[str, Any], known: Iterable[str]) -> None:
+    known = tuple(known)
+    for key in table:
+        if key not in known:
+            raise _unknown(path, where, key, known)
+
+
+def _table(path: Path, where: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise _fail(path, where, f"must be a table, got {value!r}")
+    return value
+
+
+def _string(path: Path, where: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise _fail(path, where, f"must be a string, got {value!r}")
+    return value
+
+
+def _boolean(path: Path, where: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise _fail(path, where, f"must be true or false (a TOML boolean, unquoted), got {value!r}")
+    return value
+
+
+def _positive_int(path: Path, where: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise _fail(path, where, f"must be a positive integer, got {value!r}")
+    return value
+
+
+def _number(path: Path, where: str, value: Any, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise _fail(path, where, f"must be a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise _fail(path, where, f"must be positive, got {value!r}")
     return float(value)
+
+
+def _choice(path: Path, where: str, value: Any, choices: Iterable[str]) -> str:
+    choices = tuple(choices)
+    if _string(path, where, value) not in choices:
+        raise _fail(path, where, f"must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def _property(path: Path, where: str, name: str, model: str) -> None:
+    """Refuse a name that is no material property of ``model``."""
+    if name not in CATALOGUE:
+        known = [n for n, prop in CATALOGUE.items() if model in prop.models]
+        raise _unknown(path, where, name, known, f"{model} material property")
+    if model not in CATALOGUE[name].models:
+        raise _fail(path, _join(where, name), f"not a property of contact model {model!r}")
+
+
+def _reraise(exc: CalibError, path: Path, field_: str | None = None) -> CalibError:
+    return CalibError(exc.detail, path=path, field=field_ or exc.field)
 
 
 def _material_value(path: Path, name: str, value: Any) -> float:
     prop = CATALOGUE[name]
+    where = f"material.{name}"
     if isinstance(value, dict):
-        extra = set(value) - {"value", "unit"}
-        if extra or "value" not in value:
-            raise _fail(path, f"material.{name}", "write a number, or a table { value = ..., unit = \"...\" }")
-        f = factor_to_si(value.get("unit"), prop.unit, where=f"{path}: material.{name}.unit")
-        return _number(path, f"material.{name}.value", value["value"]) * f
-    return _number(path, f"material.{name}", value)
+        _check_keys(path, where, value, _MATERIAL_TABLE_KEYS)
+        if "value" not in value:
+            raise _fail(path, f"{where}.value", 'missing; write { value = ..., unit = "..." }')
+        unit = _string(path, f"{where}.unit", value["unit"]) if "unit" in value else None
+        f = factor_to_si(unit, prop.unit, where=f"{path}: {where}.unit")
+        return _number(path, f"{where}.value", value["value"]) * f
+    return _number(path, where, value)
 
 
 def _read_curve(path: Path, where: str) -> pd.DataFrame:
@@ -156,8 +237,119 @@ def _read_curve(path: Path, where: str) -> pd.DataFrame:
     return df
 
 
+def _ft4(path: Path, raw: Any) -> FT4Settings:
+    table = _table(path, "ft4", raw)
+    _check_keys(path, "ft4", table, _FT4_KEYS)
+    kwargs: dict[str, Any] = {}
+    for key, value in table.items():
+        attr, factor = _FT4_KEYS[key]
+        where = f"ft4.{key}"
+        if factor is None:
+            kwargs[attr] = _string(path, where, value)
+        else:
+            kwargs[attr] = _number(path, where, value) * factor
+    settings = FT4Settings(**kwargs)
+    try:
+        settings.validate()
+    except CalibError as exc:
+        raise _reraise(exc, path) from None
+    if settings.contact_model not in CONTACT_MODELS:
+        raise _fail(path, "ft4.contact_model",
+                    f"must be one of {', '.join(CONTACT_MODELS)}, got {settings.contact_model!r}")
+    return settings
+
+
+def _material(path: Path, raw: Any, model: str) -> dict[str, float]:
+    """The fixed material values (SI); the contact model's defaults fill in the others."""
+    fixed: dict[str, float] = {}
+    for key, value in _table(path, "material", raw).items():
+        _property(path, "material", key, model)
+        fixed[key] = _material_value(path, key, value)
+        try:
+            check_value(key, fixed[key])
+        except CalibError as exc:
+            raise _reraise(exc, path, f"material.{key}") from None
+    return fixed
+
+
+def _parameter(path: Path, pname: str, spec: Any) -> Parameter:
+    where = f"parameters.{pname}"
+    if not isinstance(spec, dict):
+        raise _fail(path, where, "must be a table with low, high (and unit, scale, description)")
+    _check_keys(path, where, spec, _PARAM_KEYS)
+    for k in ("low", "high"):
+        if k not in spec:
+            raise _fail(path, f"{where}.{k}", "missing")
+    prop = CATALOGUE[pname]
+    unit = _string(path, f"{where}.unit", spec["unit"]) if "unit" in spec else prop.unit
+    f = factor_to_si(unit, prop.unit, where=f"{path}: {where}.unit")
+    bounds = {k: _number(path, f"{where}.{k}", spec[k]) * f for k in ("low", "high")}
+    scale = _choice(path, f"{where}.scale", spec.get("scale", "linear"), SCALES)
+    description = _string(path, f"{where}.description", spec.get("description", prop.description))
+    for k, v in bounds.items():
+        try:
+            check_value(pname, v)
+        except CalibError as exc:
+            raise _reraise(exc, path, f"{where}.{k}") from None
+    try:
+        return Parameter(pname, bounds["low"], bounds["high"], prop.unit, scale, unit, f,
+                         description)
+    except CalibError as exc:
+        raise _reraise(exc, path, where) from None
+
+
+def _space(path: Path, raw: Any, model: str, fixed: dict[str, float]) -> ParameterSpace:
+    params = []
+    for pname, spec in _table(path, "parameters", raw).items():
+        _property(path, "parameters", pname, model)
+        if pname in fixed:
+            raise _fail(path, f"parameters.{pname}", "is also fixed in [material]; keep one")
+        params.append(_parameter(path, pname, spec))
+    if len(params) > 11:
+        raise _fail(path, "parameters",
+                    f"{len(params)} parameters; a 12-run Plackett-Burman design takes at most 11")
+    return ParameterSpace(tuple(params))
+
+
+def _measured(path: Path, raw: Any) -> Measured:
+    table = _table(path, "measured", raw)
+    _check_keys(path, "measured", table, _MEASURED_KEYS)
+    bulk = table.get("bulk_density_g_ml")
+    if bulk is not None:
+        bulk = _number(path, "measured.bulk_density_g_ml", bulk)
+        if not 0.01 < bulk < 25:
+            raise _fail(path, "measured.bulk_density_g_ml",
+                        f"{bulk:g} g/mL is not a plausible bulk density")
+    curve = curve_path = None
+    if "curve" in table:
+        curve_path = (path.parent / _string(path, "measured.curve", table["curve"])).resolve()
+        if not curve_path.is_file():
+            raise _fail(path, "measured.curve",
+                        f"the measured FT4 curve file {curve_path} does not exist")
+        curve = _read_curve(curve_path, "measured.curve")
+    bfe = table.get("bfe_mJ")
+    if bfe is not None:
+        bfe = _number(path, "measured.bfe_mJ", bfe, positive=True)
+    source = _string(path, "measured.source", table.get("source", ""))
+    return Measured(bulk, curve_path, curve, bfe, source)
+
+
+def _tolerances(path: Path, raw: Any) -> dict[str, float]:
+    """``[targets]``: each tolerance a fraction in (0, 10), e.g. 0.05 for 5 %."""
+    table = _table(path, "targets", raw)
+    _check_keys(path, "targets", table, _TARGET_KEYS)
+    tolerances = dict(DEFAULT_TOLERANCES)
+    for key, value in table.items():
+        v = _number(path, f"targets.{key}", value)
+        if not 0 < v < 10:
+            raise _fail(path, f"targets.{key}",
+                        f"must be a fraction in (0, 10), e.g. 0.05 for 5 %, got {value!r}")
+        tolerances[_TARGET_KEYS[key]] = v
+    return tolerances
+
+
 def load_experiment(location: str | Path) -> Experiment:
-    """Read ``experiment.toml`` (or a directory holding one)."""
+    """Read ``experiment.toml`` (or a directory holding one); every table and key is checked."""
     path = Path(location)
     if path.is_dir():
         path = path / "experiment.toml"
@@ -170,126 +362,32 @@ def load_experiment(location: str | Path) -> Experiment:
     except UnicodeDecodeError:
         raise CalibError("not a text file", path=path) from None
 
-    unknown = set(raw) - _TOP_KEYS
-    if unknown:
-        raise _fail(path, sorted(unknown)[0], f"unknown field; known top-level fields: {', '.join(sorted(_TOP_KEYS))}")
-    name = str(raw.get("name", path.parent.name))
-    deck = raw.get("deck", "ft4_bfe")
-    if deck not in DECKS:
-        raise _fail(path, "deck", f"must be one of {DECKS}, got {deck!r}")
-    preset = raw.get("preset", "quick")
-    if preset not in PRESETS:
-        raise _fail(path, "preset", f"must be one of {', '.join(PRESETS)}, got {preset!r}")
-    seed = raw.get("seed", 1)
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 10**6:
-        raise _fail(path, "seed", f"must be an integer in [0, 1e6), got {seed!r}")
-    timeout_s = _number(path, "timeout_s", raw.get("timeout_s", 3600.0))
+    _check_keys(path, "", raw, _TOP_KEYS)
+    name = _string(path, "name", raw.get("name", path.parent.name))
+    description = _string(path, "description", raw.get("description", ""))
+    deck = _choice(path, "deck", raw.get("deck", "ft4_bfe"), DECKS)
+    preset = _choice(path, "preset", raw.get("preset", "quick"), PRESETS)
+    seed = check_seed(raw.get("seed", 1), "seed", path=path)
+    timeout_s = _number(path, "timeout_s", raw.get("timeout_s", 3600.0), positive=True)
 
-    # --- ft4 ---
-    ft4_raw = raw.get("ft4", {})
-    if not isinstance(ft4_raw, dict):
-        raise _fail(path, "ft4", "must be a table")
-    kwargs: dict[str, Any] = {}
-    for key, value in ft4_raw.items():
-        if key not in _FT4_KEYS:
-            raise _fail(path, f"ft4.{key}", f"unknown field; known: {', '.join(_FT4_KEYS)}")
-        attr, factor = _FT4_KEYS[key]
-        kwargs[attr] = value if factor is None else _number(path, f"ft4.{key}", value) * factor
-    settings = FT4Settings(**kwargs)
-    try:
-        settings.validate()
-    except CalibError as exc:
-        raise CalibError(exc.detail, path=path, field=exc.field) from None
+    settings = _ft4(path, raw.get("ft4", {}))
     model = settings.contact_model
-    if model not in CONTACT_MODELS:
-        raise _fail(path, "ft4.contact_model", f"must be one of {CONTACT_MODELS}, got {model!r}")
+    fixed = _material(path, raw.get("material", {}), model)
+    space = _space(path, raw.get("parameters", {}), model, fixed)
+    measured = _measured(path, raw.get("measured", {}))
+    tolerances = _tolerances(path, raw.get("targets", {}))
+    cal = _table(path, "calibration", raw.get("calibration", {}))
+    _check_keys(path, "calibration", cal, _CALIBRATION_KEYS)
+    max_runs = _positive_int(path, "calibration.max_runs", cal.get("max_runs", DEFAULT_MAX_RUNS))
+    smallest = _boolean(path, "calibration.smallest_design", cal.get("smallest_design", False))
 
-    # --- material (fixed values) ---
-    mat_raw = raw.get("material", {})
-    if not isinstance(mat_raw, dict):
-        raise _fail(path, "material", "must be a table")
-    fixed: dict[str, float] = {}
-    for key, value in mat_raw.items():
-        if key not in CATALOGUE:
-            raise _fail(path, f"material.{key}", f"unknown material property; known: {', '.join(sorted(CATALOGUE))}")
-        if model not in CATALOGUE[key].models:
-            raise _fail(path, f"material.{key}", f"not a property of contact model {model!r}")
-        fixed[key] = _material_value(path, key, value)
-        try:
-            check_value(key, fixed[key])
-        except CalibError as exc:
-            raise CalibError(exc.detail, path=path, field=f"material.{key}") from None
-
-    # --- parameters ---
-    par_raw = raw.get("parameters", {})
-    if not isinstance(par_raw, dict):
-        raise _fail(path, "parameters", "must be a table of tables")
-    params = []
-    for pname, spec in par_raw.items():
-        where = f"parameters.{pname}"
-        if pname not in CATALOGUE:
-            raise _fail(path, where, f"unknown material property; known: {', '.join(sorted(CATALOGUE))}")
-        if model not in CATALOGUE[pname].models:
-            raise _fail(path, where, f"not a property of contact model {model!r}")
-        if pname in fixed:
-            raise _fail(path, where, "is also fixed in [material]; keep one")
-        if not isinstance(spec, dict):
-            raise _fail(path, where, "must be a table with low, high (and unit, scale)")
-        extra = set(spec) - _PARAM_KEYS
-        if extra:
-            raise _fail(path, f"{where}.{sorted(extra)[0]}", f"unknown field; known: {', '.join(sorted(_PARAM_KEYS))}")
-        for k in ("low", "high"):
-            if k not in spec:
-                raise _fail(path, f"{where}.{k}", "missing")
-        prop = CATALOGUE[pname]
-        unit = spec.get("unit", prop.unit)
-        f = factor_to_si(unit, prop.unit, where=f"{path}: {where}.unit")
-        low = _number(path, f"{where}.low", spec["low"]) * f
-        high = _number(path, f"{where}.high", spec["high"]) * f
-        scale = spec.get("scale", "linear")
-        if scale not in SCALES:
-            raise _fail(path, f"{where}.scale", f"must be one of {SCALES}, got {scale!r}")
-        for k, v in (("low", low), ("high", high)):
-            try:
-                check_value(pname, v)
-            except CalibError as exc:
-                raise CalibError(exc.detail, path=path, field=f"{where}.{k}") from None
-        try:
-            params.append(Parameter(pname, low, high, prop.unit, scale, unit, f, str(spec.get("description", prop.description))))
-        except CalibError as exc:
-            raise CalibError(exc.detail, path=path, field=where) from None
-    if len(params) > 11:
-        raise _fail(path, "parameters", f"{len(params)} parameters; a 12-run Plackett-Burman design takes at most 11")
-    space = ParameterSpace(tuple(params))
-
-    # --- measured ---
-    meas_raw = raw.get("measured", {})
-    if not isinstance(meas_raw, dict):
-        raise _fail(path, "measured", "must be a table")
-    extra = set(meas_raw) - _MEASURED_KEYS
-    if extra:
-        raise _fail(path, f"measured.{sorted(extra)[0]}", f"unknown field; known: {', '.join(sorted(_MEASURED_KEYS))}")
-    bulk = meas_raw.get("bulk_density_g_ml")
-    if bulk is not None:
-        bulk = _number(path, "measured.bulk_density_g_ml", bulk)
-        if not 0.01 < bulk < 25:
-            raise _fail(path, "measured.bulk_density_g_ml", f"{bulk:g} g/mL is not a plausible bulk density")
-    curve = curve_path = None
-    if "curve" in meas_raw:
-        curve_path = (path.parent / str(meas_raw["curve"])).resolve()
-        if not curve_path.is_file():
-            raise _fail(path, "measured.curve", f"the measured FT4 curve file {curve_path} does not exist")
-        curve = _read_curve(curve_path, "measured.curve")
-    bfe = meas_raw.get("bfe_mJ")
-    if bfe is not None:
-        bfe = _number(path, "measured.bfe_mJ", bfe)
-    measured = Measured(bulk, curve_path, curve, bfe, str(meas_raw.get("source", "")))
-
-    exp = Experiment(path.resolve(), name, str(raw.get("description", "")), deck, preset, seed, settings,
-                     model, fixed, space, measured, timeout_s, raw)
-    # the centre of the space must be a valid material
+    exp = Experiment(path.resolve(), name, description, deck, preset, seed, settings, model, fixed,
+                     space, measured, timeout_s, raw, tolerances=tolerances, max_runs=max_runs,
+                     smallest_design=smallest)
+    # the centre of the space (the fixed values alone when there are no parameters) must be a
+    # valid material; Material.build fills what neither gives with the contact model's defaults
     try:
-        exp.material(exp.space.center())
+        exp.material(exp.values_at())
     except CalibError as exc:
-        raise CalibError(exc.detail, path=path, field=exc.field) from None
+        raise _reraise(exc, path) from None
     return exp

@@ -113,12 +113,17 @@ class ParameterSpace:
         return [p.name for p in self.parameters]
 
     def to_physical(self, coded: np.ndarray) -> np.ndarray:
-        """(n, k) coded array -> (n, k) SI array."""
+        """(n, k) coded array -> (n, k) SI array; (n, 0) for a space without parameters."""
         c = np.atleast_2d(np.asarray(coded, dtype=float))
+        if not self.parameters:
+            return np.empty((c.shape[0], 0))
         return np.column_stack([p.to_physical(c[:, j]) for j, p in enumerate(self.parameters)])
 
     def to_coded(self, physical: np.ndarray) -> np.ndarray:
+        """(n, k) SI array -> (n, k) coded array; (n, 0) for a space without parameters."""
         v = np.atleast_2d(np.asarray(physical, dtype=float))
+        if not self.parameters:
+            return np.empty((v.shape[0], 0))
         return np.column_stack([p.to_coded(v[:, j]) for j, p in enumerate(self.parameters)])
 
     def as_dict(self, physical_row: Sequence[float]) -> dict[str, float]:

@@ -195,12 +195,36 @@ def _blade_vertical_extent(blade: BladeSpec) -> float:
     return float(hi - lo)
 
 
+_SEED_BASE, _STREAM_STEP, _SEED_STEP = 10007, 1000, 7919
+INT32_MAX = 2**31 - 1  # LIGGGHTS reads seeds as a C int
+#: the largest gap between consecutive primes below 2**31 (after 1453168141; the next record gap,
+#: 320, follows 2300942549 > 2**31), so the next prime at or above n < 2**31 is at most n + 292
+PRIME_GAP = 292
+#: streams 0..2 are the FT4 partials' (template, distribution, insert); the dosing deck gives pocket
+#: k stream 4 + k (4 pockets by default: up to 7).  63 leaves room for 60 pockets and costs 7 seeds
+MAX_STREAM = 63
+#: the largest seed whose every stream's prime is below INT32_MAX, the prime gap kept as margin
+MAX_SEED = (INT32_MAX - 1 - PRIME_GAP - _SEED_BASE - _STREAM_STEP * MAX_STREAM) // _SEED_STEP
+
+
 def prime_seed(seed: int, stream: int) -> int:
-    """A prime above 10000 (LIGGGHTS requires one), distinct per (seed, stream)."""
-    n = 10007 + 1000 * stream + 7919 * seed
+    """A prime above 10000 (LIGGGHTS requires one): the first prime at or above
+    10007 + 1000 stream + 7919 seed, below 2**31 - 1 for seeds up to :data:`MAX_SEED`.  Distinct
+    per stream of one seed, and per (seed, stream) for streams 0..7 (7 * 1000 < 7919)."""
+    if not 0 <= stream <= MAX_STREAM:
+        raise ValueError(f"seed stream {stream} outside 0..{MAX_STREAM}")
+    n = _SEED_BASE + _STREAM_STEP * stream + _SEED_STEP * seed
     while not _is_prime(n):
         n += 1
     return n
+
+
+def check_seed(value: object, where: str, *, path: object | None = None) -> int:
+    """An insertion seed: an integer in [0, MAX_SEED], else a CalibError naming ``where``."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
+        raise CalibError(f"must be an integer in [0, {MAX_SEED}], got {value!r}", path=path,
+                         field=where)
+    return value
 
 
 def _is_prime(n: int) -> bool:

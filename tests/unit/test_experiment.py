@@ -1,12 +1,30 @@
 """experiment.toml: every bad input is one clear CalibError naming the file and the field."""
 
+import dataclasses
 import textwrap
+from pathlib import Path
 
 import pytest
 
+from calib.calibrate import max_runs_of, tolerances_of
 from calib.cli import main
+from calib.decks.ft4 import (
+    MAX_SEED,
+    MAX_STREAM,
+    PRIME_GAP,
+    check_seed,
+    plan_ft4,
+    prime_seed,
+    write_ft4_deck,
+)
+from calib.decks.materials import CATALOGUE
+from calib.decks.presets import get_preset
+from calib.dosing.deck import _pocket_regions
+from calib.dosing.geometry import DosingGeometry
 from calib.errors import CalibError
 from calib.experiment import load_experiment
+from calib.fit.optimise import DEFAULT_TOLERANCES
+from calib.study import pb_design
 
 BASE = """
 name = "t"
@@ -100,3 +118,216 @@ def test_missing_liggghts(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "LIGGGHTS not found" in err and "apt-get install -y --no-install-recommends liggghts" in err
     assert not (tmp_path / "ws").exists()  # nothing half-written
+
+
+# --- one schema: unknown keys (with the nearest name), types, [targets], [calibration], seeds ---
+
+EXPERIMENTS = sorted(Path(__file__).resolve().parents[2].glob("experiments/*/experiment.toml"))
+
+
+CED = "parameters.cohesion_energy_density"
+
+
+def top(line: str) -> str:
+    """BASE with a top-level line."""
+    return BASE.replace('name = "t"', f'name = "t"\n{line}')
+
+
+def table(name: str, line: str) -> str:
+    """BASE with a table of one line appended."""
+    return f"{BASE}\n[{name}]\n{line}\n"
+
+
+@pytest.mark.parametrize("text, field, suggestion", [
+    (top("seeed = 2"), "seeed", "seed"),
+    (top('descripton = "x"'), "descripton", "description"),
+    (BASE.replace("[ft4]", "[ft4]\ntip_speed_mm = 100"), "ft4.tip_speed_mm", "tip_speed_mm_s"),
+    (BASE.replace("[material]", "[material]\nfrction = 0.3"), "material.frction", "friction"),
+    (BASE.replace("value = 5,", "valeu = 5,"), "material.youngs_modulus.valeu", "value"),
+    (BASE.replace("[parameters.friction]", "[parameters.frction_wall]"), "parameters.frction_wall",
+     "friction_wall"),
+    (BASE.replace("high = 0.8", "hihg = 0.8"), "parameters.friction.hihg", "high"),
+    (BASE.replace('scale = "log"', 'scal = "log"'), f"{CED}.scal", "scale"),
+    (table("measured", 'sorce = "x"'), "measured.sorce", "source"),
+    (table("targets", "bfe_tolerence = 0.1"), "targets.bfe_tolerence", "bfe_tolerance"),
+    (table("calibration", "max_run = 12"), "calibration.max_run", "max_runs"),
+    (table("calibration", "smallest = true"), "calibration.smallest", "smallest_design"),
+])
+def test_unknown_keys_name_the_field_and_the_nearest_name(tmp_path, text, field, suggestion):
+    path = write(tmp_path, text)
+    with pytest.raises(CalibError) as info:
+        load_experiment(path)
+    assert info.value.field == field
+    key = field.rsplit(".", 1)[-1]
+    assert f"{key!r}; did you mean {suggestion!r}? known: " in info.value.detail
+    assert str(path) in str(info.value)
+
+
+def test_unknown_key_lists_the_known_ones(tmp_path):
+    path = write(tmp_path, BASE + "\n[calibration]\nzzz = 1\n")
+    with pytest.raises(CalibError) as info:
+        load_experiment(path)
+    assert info.value.detail == "unknown field 'zzz'; known: max_runs, smallest_design"
+
+
+@pytest.mark.parametrize("text, field, words", [
+    (table("calibration", 'smallest_design = "false"'), "calibration.smallest_design", "TOML boolean"),
+    (table("calibration", "smallest_design = 0"), "calibration.smallest_design", "TOML boolean"),
+    (table("calibration", "max_runs = 12.0"), "calibration.max_runs", "positive integer, got 12.0"),
+    (table("calibration", "max_runs = 0"), "calibration.max_runs", "positive integer, got 0"),
+    (table("calibration", "max_runs = true"), "calibration.max_runs", "positive integer, got True"),
+    (top("calibration = 3"), "calibration", "must be a table"),
+    (top("seed = true"), "seed", "got True"),
+    (top("seed = 2.0"), "seed", "got 2.0"),
+    (top("seed = -1"), "seed", "got -1"),
+    (BASE.replace('name = "t"', "name = 3"), "name", "must be a string"),
+    (top("description = ['a']"), "description", "must be a string"),
+    (top("timeout_s = nan"), "timeout_s", "finite number"),
+    (top("timeout_s = 0"), "timeout_s", "must be positive"),
+    (BASE.replace('= "hertz_sjkr2"', "= 1"), "ft4.contact_model", "must be a string"),
+    (BASE.replace("[ft4]", "[ft4]\nparticle_shape = true"), "ft4.particle_shape", "must be a string"),
+    (BASE.replace("[ft4]", '[ft4]\nfill_factor = "2"'), "ft4.fill_factor", "finite number"),
+    (BASE.replace('unit = "MPa"', "unit = 6"), "material.youngs_modulus.unit", "must be a string"),
+    (BASE.replace('unit = "kJ/m3"', "unit = 1000"), f"{CED}.unit", "must be a string"),
+    (BASE.replace('scale = "log"', "scale = 1"), f"{CED}.scale", "must be a string"),
+    (BASE.replace('scale = "log"', 'scale = "ln"'), f"{CED}.scale", "linear, log"),
+    (BASE.replace("high = 0.8", "high = inf"), "parameters.friction.high", "finite number"),
+    (BASE.replace("high = 0.8", "high = 0.8\ndescription = 2"), "parameters.friction.description",
+     "string"),
+    (table("measured", "source = 1"), "measured.source", "must be a string"),
+    (table("measured", "curve = 1"), "measured.curve", "must be a string"),
+    (table("measured", "bfe_mJ = -2"), "measured.bfe_mJ", "must be positive"),
+    (table("targets", "bfe_tolerance = 10"), "targets.bfe_tolerance", "(0, 10)"),
+    (table("targets", "bfe_tolerance = 0"), "targets.bfe_tolerance", "(0, 10)"),
+    (table("targets", 'bfe_tolerance = "0.1"'), "targets.bfe_tolerance", "finite number"),
+    (table("targets", "torque_nrmse_tolerance = true"), "targets.torque_nrmse_tolerance",
+     "finite number"),
+])
+def test_wrong_types_are_refused(tmp_path, text, field, words):
+    path = write(tmp_path, text)
+    with pytest.raises(CalibError) as info:
+        load_experiment(path)
+    assert info.value.field == field and words in info.value.detail, str(info.value)
+    assert str(info.value).startswith(f"{path}: {field}: ")
+
+
+def test_targets_and_calibration_are_parsed(tmp_path):
+    text = BASE + ("\n[targets]\nbfe_tolerance = 0.25\ntorque_nrmse_tolerance = 1\n"
+                   "\n[calibration]\nmax_runs = 12\nsmallest_design = true\n")
+    exp = load_experiment(write(tmp_path, text))
+    assert exp.tolerances == {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 1.0}
+    assert (exp.max_runs, exp.smallest_design) == (12, True)
+    assert tolerances_of(exp) == exp.tolerances
+    assert max_runs_of(exp, None) == 12 and max_runs_of(exp, 30) == 30
+    with pytest.raises(CalibError) as info:
+        max_runs_of(exp, 0)
+    assert info.value.field == "--max-runs" and info.value.path is None
+    # two parameters: the smallest Plackett-Burman design has 4 runs, the default 12
+    assert len(pb_design(exp)) == 4
+    assert len(pb_design(dataclasses.replace(exp, smallest_design=False))) == 12
+
+
+def test_targets_and_calibration_defaults(tmp_path):
+    exp = load_experiment(write(tmp_path, BASE))
+    assert exp.tolerances == DEFAULT_TOLERANCES
+    assert DEFAULT_TOLERANCES == {"bfe": 0.05, "bulk_density": 0.02, "torque_nrmse": 0.10}
+    assert exp.tolerances is not DEFAULT_TOLERANCES
+    assert (exp.max_runs, exp.smallest_design, max_runs_of(exp, None)) == (24, False, 24)
+    assert len(pb_design(exp)) == 12
+
+
+def test_seed_limit(tmp_path):
+    exp = load_experiment(write(tmp_path, BASE.replace('name = "t"', f"seed = {MAX_SEED}")))
+    assert exp.seed == MAX_SEED == 271171
+    path = write(tmp_path, BASE.replace('name = "t"', f"seed = {MAX_SEED + 1}"))
+    with pytest.raises(CalibError) as info:
+        load_experiment(path)
+    assert info.value.field == "seed"
+    assert info.value.detail == f"must be an integer in [0, 271171], got {MAX_SEED + 1}"
+    assert check_seed(0, "--seed") == 0
+    with pytest.raises(CalibError) as info:
+        check_seed(True, "--seed")
+    assert info.value.field == "--seed" and info.value.path is None
+
+
+def _is_prime_mr(n: int) -> bool:
+    """Miller-Rabin with bases 2, 3, 5, 7: exact below 3.2e9."""
+    if n < 2 or n % 2 == 0:
+        return n == 2
+    d, r = n - 1, 0
+    while d % 2 == 0:
+        d, r = d // 2, r + 1
+    for a in (2, 3, 5, 7):
+        if n == a:
+            return True
+        x = pow(a, d, n)
+        if x in (1, n - 1):
+            continue
+        for _ in range(r - 1):
+            x = x * x % n
+            if x == n - 1:
+                break
+        else:
+            return False
+    return True
+
+
+def test_largest_seed_primes_fit_in_a_32_bit_int():
+    int32_max = 2**31 - 1
+    for stream in range(MAX_STREAM + 1):
+        base = 10007 + 1000 * stream + 7919 * MAX_SEED
+        p = prime_seed(MAX_SEED, stream)
+        assert _is_prime_mr(p) and not any(_is_prime_mr(n) for n in range(base, p))
+        assert 10000 < p < int32_max
+    # the dosing deck's pocket streams (4 + pocket index) stay inside the reserved ones
+    assert max(r["seed"] for r in _pocket_regions(DosingGeometry(), MAX_SEED)) < int32_max
+    # MAX_SEED is the largest seed with the prime-gap margin: one more leaves less than 292
+    assert 10007 + 1000 * MAX_STREAM + 7919 * (MAX_SEED + 1) + PRIME_GAP >= int32_max
+    # the margin is a real gap: no prime between 1453168141 and 1453168141 + 292
+    p = 1453168141
+    assert [n for n in range(p, p + PRIME_GAP + 1) if _is_prime_mr(n)] == [p, p + PRIME_GAP]
+    with pytest.raises(ValueError):
+        prime_seed(1, MAX_STREAM + 1)
+
+
+NO_PARAMETERS = """
+name = "fixed"
+preset = "tiny"
+[ft4]
+contact_model = "hertz_sjkr2"
+[material]
+density = { value = 1.5, unit = "g/cm3" }
+youngs_modulus = { value = 5, unit = "MPa" }
+friction = 0.3
+cohesion_energy_density = { value = 10, unit = "kJ/m3" }
+"""
+
+
+def test_experiment_without_parameters_is_simulable(tmp_path):
+    exp = load_experiment(write(tmp_path, NO_PARAMETERS))
+    assert len(exp.space) == 0 and exp.space.names == [] and exp.values_at() == {}
+    mat = exp.material(exp.values_at())
+    # every property of the contact model: the fixed ones, the wall twins following them, defaults
+    assert set(mat.values) == {n for n, p in CATALOGUE.items() if "hertz_sjkr2" in p.models}
+    assert (mat["density"], mat["youngs_modulus"], mat["youngs_modulus_wall"]) == (1500.0, 5e6, 5e6)
+    assert (mat["friction"], mat["friction_wall"]) == (0.3, 0.3)
+    assert mat["cohesion_energy_density_wall"] == mat["cohesion_energy_density"] == 1e4
+    assert mat["restitution"] == CATALOGUE["restitution"].default == 0.5
+    plan = plan_ft4(exp.ft4, mat, get_preset(exp.preset), exp.seed)
+    deck = write_ft4_deck(tmp_path / "run", plan)
+    text = deck.read_text()
+    assert "density constant 1500 " in text and f"insert/pack seed {prime_seed(1, 2)} " in text
+    with pytest.raises(CalibError) as info:
+        pb_design(exp)
+    assert info.value.field == "parameters"
+
+
+def test_shipped_experiments_load():
+    names = [p.parent.name for p in EXPERIMENTS]
+    assert names == ["powder1_free_flowing", "powder2_cohesive", "quickstart"]
+    for path in EXPERIMENTS:
+        exp = load_experiment(path)
+        assert exp.tolerances == {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.60}, path
+        assert (exp.seed, exp.max_runs, exp.smallest_design) == (1, 24, False), path
+        assert len(exp.space) == (4 if exp.name == "quickstart" else 6), path
+        exp.material(exp.values_at())
