@@ -14,15 +14,18 @@ particle-for-particle noise.
 from __future__ import annotations
 
 import dataclasses
-import re
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import tomlkit
+from tomlkit.items import Comment, Table, Whitespace
 
 from .errors import CalibError
 from .experiment import Experiment, load_experiment
+from .parameters import ParameterSpace
 from .runs.workspace import atomic_write_text
 from .simulate import simulate
 
@@ -33,6 +36,56 @@ def draw_values(experiment: Experiment, given: dict[str, float], seed: int) -> d
     values = experiment.space.as_dict(experiment.space.to_physical(coded[None, :])[0])
     values.update(given)
     return values
+
+
+def twin_experiment_toml(text: str, name: str, measured: Mapping[str, object], comments: tuple[str, ...] = ()) -> str:
+    """``experiment.toml`` text with the top-level ``name`` and the ``[measured]`` table replaced.
+
+    Edited with tomlkit, so everything else, the user's comments included, is kept as written.  The
+    new ``[measured]`` takes the old one's place (else goes last); the comments that followed the
+    old table's last key (they head the next table) are kept after the new keys.
+    """
+    doc = tomlkit.parse(text)
+    doc["name"] = name
+    table = tomlkit.table()
+    for line in comments:
+        table.add(tomlkit.comment(line))
+    for key, value in measured.items():
+        table.add(key, value)
+    old = doc.get("measured")
+    if isinstance(old, Table):
+        body = old.value.body
+        last_key = max((i for i, (key, _) in enumerate(body) if key is not None), default=-1)
+        trailing = [item for key, item in body[last_key + 1 :] if key is None and isinstance(item, Comment | Whitespace)]
+        for item in trailing:
+            table.add(item)
+        doc["measured"] = table
+        new_body = doc["measured"].value.body
+        if trailing and isinstance(trailing[-1], Comment) and isinstance(new_body[-1][1], Whitespace):
+            new_body.pop()  # tomlkit's blank line after a replaced table would part the comment from its table
+    else:
+        if old is not None:
+            del doc["measured"]
+        doc.add("measured", table)
+    return tomlkit.dumps(doc)
+
+
+def truth_toml(space: ParameterSpace, values: Mapping[str, float], result: Mapping[str, object],
+               insertion_seed: int, seed: int) -> str:
+    """``truth.toml``: the twin's parameters in the experiment's display units, its responses."""
+    doc = tomlkit.document()
+    doc.add(tomlkit.comment("the parameters of the twin simulation, in the experiment's units"))
+    parameters = tomlkit.table()
+    for p in space:
+        parameters.add(p.name, tomlkit.item(float(values[p.name]) / p.display_factor).comment(p.display_unit or p.unit))
+    responses = tomlkit.table()
+    responses.add("bfe_mJ", float(result["bfe_mJ"]))
+    responses.add("bulk_density_g_ml", float(result["bulk_density_g_ml"]))
+    responses.add("run_id", str(result["run_id"]))
+    responses.add("insertion_seed", tomlkit.item(int(insertion_seed)).comment(f"the calibration's runs use seed = {seed}"))
+    doc.add("parameters", parameters)
+    doc.add("responses", responses)
+    return tomlkit.dumps(doc)
 
 
 def make_twin(experiment: Experiment, out: Path, values: dict[str, float], workspace: Path, binary: str, *,
@@ -51,25 +104,19 @@ def make_twin(experiment: Experiment, out: Path, values: dict[str, float], works
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    text = experiment.path.read_text()
-    text = re.sub(r"(?ms)^\[measured\].*?(?=^\[|\Z)", "", text).rstrip() + "\n"
-    text = re.sub(r'(?m)^name\s*=.*$', f'name = "{out.name}"', text)
     curve = pd.read_csv(run_dir / "ft4.csv")
     with open(tmp / "measured_ft4.csv", "w") as fh:
         fh.write(f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters in truth.toml\n")
         curve[["height_mm", "torque_mNm", "force_N"]].to_csv(fh, index=False, float_format="%.9g")
-    text += ("\n[measured]\n"
-             f'source = "twin: calib twin of {experiment.name}, run {result["run_id"]} (truth.toml)"\n'
-             f"bulk_density_g_ml = {result['bulk_density_g_ml']!r}\n"
-             'curve = "measured_ft4.csv"\n')
-    (tmp / "experiment.toml").write_text(text)
-    truth = ["# the parameters of the twin simulation, in the experiment's units", "[parameters]"]
-    for p in experiment.space:
-        truth.append(f"{p.name} = {values[p.name] / p.display_factor!r}  # {p.display_unit or p.unit}")
-    truth += ["", "[responses]", f"bfe_mJ = {result['bfe_mJ']!r}", f"bulk_density_g_ml = {result['bulk_density_g_ml']!r}",
-              f'run_id = "{result["run_id"]}"',
-              f"insertion_seed = {insertion_seed}  # the calibration's runs use seed = {experiment.seed}"]
-    atomic_write_text(tmp / "truth.toml", "\n".join(truth) + "\n")
+    measured = {
+        "source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)",
+        "bulk_density_g_ml": float(result["bulk_density_g_ml"]),
+        "curve": "measured_ft4.csv",
+    }
+    note = ("TWIN TARGET written by calib twin: a simulation at the parameters in truth.toml",)
+    text = twin_experiment_toml(experiment.path.read_text(), out.name, measured, note)
+    atomic_write_text(tmp / "experiment.toml", text)
+    atomic_write_text(tmp / "truth.toml", truth_toml(experiment.space, values, result, insertion_seed, experiment.seed))
     # copy any other file the experiment refers to (nothing else is needed for the twin)
     load_experiment(tmp)  # the new experiment must load
     if out.exists():

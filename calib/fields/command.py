@@ -35,6 +35,7 @@ from calib.errors import CalibError
 from calib.fields import coarse_grain as cg
 from calib.fields.export import FieldsH5, plot_slices, write_vtr
 from calib.results.dumps import Frame, iter_dump
+from calib.runs.workspace import default_file_mode
 
 _KEYWORD_WIDTH = {
     "pos": 6, "vel": 6, "id": 3, "force": 3, "force_normal": 3, "force_tangential": 3,
@@ -226,6 +227,7 @@ def coarse_grain_files(
     fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
     os.close(fd)
     tmp = Path(tmp_name)
+    os.chmod(tmp, default_file_mode())  # the user's umask, not mkstemp's 0600
     averager = cg.FieldAverager()
     last_fields = None
     bar = None

@@ -11,7 +11,6 @@ in the parameters' display units.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -20,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import tomlkit
+import tomlkit.items
 from scipy.optimize import least_squares
 
 from ..errors import CalibError
@@ -208,61 +209,55 @@ def first_estimate(
     )
 
 
-_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
-
-
-def _toml_key(key: str) -> str:
-    return key if _BARE_KEY.fullmatch(key) else json.dumps(key)
-
-
-def _toml_value(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
+def _toml_number(value: object) -> object:
+    """A plain Python bool/int/float/str (numpy scalars unwrapped) for tomlkit."""
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
     if isinstance(value, int | np.integer):
-        return str(int(value))
+        return int(value)
     if isinstance(value, float | np.floating):
-        v = float(value)
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
+        return float(value)  # written by repr: round-trips exactly; nan and inf as TOML nan/inf
     if isinstance(value, str):
-        return json.dumps(value)
+        return value
     if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+        return [_toml_number(v) for v in value]
     raise TypeError(f"cannot write {type(value).__name__} to TOML")
 
 
-def _toml_table(name: str, items: Mapping[str, object], comment: str = "") -> list[str]:
-    head = f"[{name}]" + (f"  # {comment}" if comment else "")
-    return [head, *(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in items.items()), ""]
+def _toml_table(items: Mapping[str, object], comment: str = "") -> tomlkit.items.Table:
+    table = tomlkit.table()
+    if comment:
+        table.comment(comment)
+    for key, value in items.items():
+        table.add(key, _toml_number(value))
+    return table
 
 
 def estimate_toml(estimate: Estimate, space: ParameterSpace) -> str:
-    """Text of ``estimate.toml``: values in display units, a units table, the predictions."""
+    """Text of ``estimate.toml``: values in display units, a units table, the predictions.
+
+    Floats are written exactly (shortest repr); a non-finite value is written as TOML ``nan``/``inf``.
+    """
     values = {p.name: estimate.values[p.name] / p.display_factor for p in space}
     units = {p.name: p.display_unit or p.unit for p in space}
     coded = {p.name: float(estimate.coded[j]) for j, p in enumerate(space)}
-    lines = [
-        "# First estimate of the parameters from the Plackett-Burman linear response model.",
-        "",
-        *_toml_table(
-            "estimate",
-            {
-                "success": estimate.success,
-                "cost": estimate.cost,
-                "at_bounds": list(estimate.at_bounds),
-            },
+    doc = tomlkit.document()
+    doc.add(tomlkit.comment("First estimate of the parameters from the Plackett-Burman linear response model."))
+    doc.add(tomlkit.nl())
+    tables = {
+        "estimate": _toml_table(
+            {"success": estimate.success, "cost": estimate.cost, "at_bounds": list(estimate.at_bounds)}
         ),
-        *_toml_table("parameters", values, "in the units of [units]"),
-        *_toml_table("units", units),
-        *_toml_table("coded", coded, "-1 = lower bound, +1 = upper bound"),
-        *_toml_table("targets", estimate.targets),
-        *_toml_table("predicted", estimate.predicted),
-        *_toml_table("residuals", estimate.residuals, "(predicted - target) / scale"),
-    ]
-    return "\n".join(lines).rstrip("\n") + "\n"
+        "parameters": _toml_table(values, "in the units of [units]"),
+        "units": _toml_table(units),
+        "coded": _toml_table(coded, "-1 = lower bound, +1 = upper bound"),
+        "targets": _toml_table(estimate.targets),
+        "predicted": _toml_table(estimate.predicted),
+        "residuals": _toml_table(estimate.residuals, "(predicted - target) / scale"),
+    }
+    for name, table in tables.items():
+        doc.add(name, table)
+    return tomlkit.dumps(doc)
 
 
 def write_estimate_toml(

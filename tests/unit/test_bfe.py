@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from calib.cli import main
+from calib.errors import CalibError
 from calib.results import ft4
 
 R = 0.5 * 0.0235
@@ -35,8 +36,19 @@ def test_helix_sign_does_not_matter_and_zero_is_refused():
     h = np.linspace(0, 0.01, 5)
     one = np.ones_like(h)
     assert ft4.bfe(h, one, one, R, math.radians(5)) == ft4.bfe(h, one, one, R, math.radians(-5))
-    with pytest.raises(Exception, match="helix"):
+    with pytest.raises(CalibError) as exc:
         ft4.bfe(h, one, one, R, 0.0)
+    assert exc.type is CalibError  # a user mistake, not a subclass such as SetupError
+    assert exc.value.field == "helix_angle_deg"
+    assert exc.value.detail == "the helix angle must not be zero"
+    assert str(exc.value) == "helix_angle_deg: the helix angle must not be zero"
+    with pytest.raises(CalibError) as exc:
+        ft4.cumulative_energy(h, one, one, R, -0.0)
+    assert exc.value.field == "helix_angle_deg"
+    with pytest.raises(CalibError) as exc:
+        ft4.bfe(h[:1], one[:1], one[:1], R, A)
+    assert exc.value.detail == "at least two samples are needed to integrate the flow energy"
+    assert exc.value.field is None
 
 
 def test_units_of_the_curve_table():

@@ -1,12 +1,14 @@
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
 
 from calib.designs import design_table, plackett_burman
 from calib.errors import CalibError
-from calib.fit.estimate import estimate_toml, first_estimate, write_estimate_toml
+from calib.fit.estimate import Estimate, estimate_toml, first_estimate, write_estimate_toml
 from calib.fit.response import LinearResponseModel, ranking, sensitivity_matrix, t_critical
 from calib.parameters import Parameter, ParameterSpace
 
@@ -257,3 +259,44 @@ def test_estimate_toml_round_trips(tmp_path):
     assert data["predicted"] == est.predicted
     assert data["residuals"] == est.residuals
     assert data["targets"] == {"bfe_mJ": 1000.0, "bulk_density_g_ml": 2.45}
+
+
+# floats whose shortest repr is long, subnormal, huge, negative zero: each must come back bit for bit
+AWKWARD = [0.1 + 0.2, 1 / 3, 5e-324, 2.2250738585072014e-308, 1e22, 1.7976931348623157e308, -0.0, 123456789.12345679]
+
+
+def test_estimate_toml_floats_round_trip_exactly_and_non_finite_as_toml_nan_inf():
+    space = _space()
+    coded = np.array([AWKWARD[0], -AWKWARD[1], 1.0, -1.0, AWKWARD[6]])
+    values = space.as_dict(space.to_physical(coded[None, :])[0])
+    predicted = {f"r{i}": v for i, v in enumerate(AWKWARD)} | {"nan": float("nan"), "up": np.inf, "down": -np.inf}
+    est = Estimate(
+        coded=coded,
+        values=values,
+        predicted=predicted,
+        residuals={"torque at 50 %": np.float64(AWKWARD[1])},  # a key TOML must quote
+        success=np.bool_(False),
+        cost=AWKWARD[0],
+        at_bounds=["friction"],
+        targets={"bfe_mJ": AWKWARD[7]},
+    )
+    text = estimate_toml(est, space)
+    data = tomllib.loads(text)
+    assert data["estimate"] == {"success": False, "cost": 0.30000000000000004, "at_bounds": ["friction"]}
+    for i, v in enumerate(AWKWARD):
+        got = data["predicted"][f"r{i}"]
+        assert got.hex() == v.hex(), (got, v)
+    assert str(data["predicted"]["r6"]) == "-0.0"
+    assert math.isnan(data["predicted"]["nan"])
+    assert data["predicted"]["up"] == math.inf and data["predicted"]["down"] == -math.inf
+    assert "nan = nan\nup = inf\ndown = -inf\n" in text
+    assert data["residuals"] == {"torque at 50 %": 1 / 3}
+    assert '"torque at 50 %" = ' in text
+    assert data["targets"] == {"bfe_mJ": 123456789.12345679}
+    for j, p in enumerate(space):
+        assert data["coded"][p.name].hex() == float(coded[j]).hex()
+        assert data["parameters"][p.name] == values[p.name] / p.display_factor
+    # the comments that say what the numbers mean are kept
+    assert "[parameters] # in the units of [units]" in text
+    assert "[coded] # -1 = lower bound, +1 = upper bound" in text
+    assert text.startswith("# First estimate of the parameters")

@@ -1,0 +1,81 @@
+"""``calibrated.toml`` as calib optimise writes it, read back by tomllib and by calib dosing run."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pandas as pd
+
+from calib.calibrate import _write_calibrated, tolerances_of
+from calib.dosing.run import load_material_toml
+from calib.experiment import load_experiment
+from calib.resources import data_dir
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+RUN_ID = "0123456789abcdef"
+
+
+def _inputs(tmp_path):
+    """What optimise hands over: the best history row, its result, the bands, the tolerances."""
+    exp = load_experiment(data_dir("experiments") / "quickstart")
+    # awkward values: the shortest repr of each is long, so a %g writer would lose digits
+    values = exp.values_at({"friction": 0.1 + 0.2, "cohesion_energy_density": 12345.678901234567})
+    material = exp.material(values)
+    spec = {"contact_model": material.model, "preset": "tiny", "material": dict(sorted(material.values.items()))}
+    run = tmp_path / "runs" / RUN_ID
+    run.mkdir(parents=True)
+    (run / "spec.json").write_text(json.dumps(spec))
+    best = pd.Series({"run_id": RUN_ID, "bfe_error": math.nan, "bulk_density_error": 1 / 3 * 1e-2,
+                      "torque_nrmse": 0.41000000000000003})  # fmt: skip
+    result = {"bfe_mJ": 3.1943597287416146, "bulk_density_g_ml": 1.2676739999999995}
+    unc = {"friction": (0.2, 0.4000000000000001), "cohesion_energy_density": (1000.0, 33333.33333333333)}
+    poor = ["rolling_friction", "friction_wall"]
+    return exp, spec, best, result, unc, poor, tolerances_of(exp)
+
+
+def test_calibrated_toml_parses_and_keeps_every_float(tmp_path):
+    exp, spec, best, result, unc, poor, tol = _inputs(tmp_path)
+    path = tmp_path / "calibrated.toml"
+    _write_calibrated(path, exp, best, result, True, unc, poor, tol)
+    text = path.read_text()
+    data = tomllib.loads(text)
+    assert data["contact_model"] == "hertz_sjkr2"
+    assert data["run_id"] == RUN_ID and data["converged"] is True and data["preset"] == "tiny"
+    assert data["material"] == spec["material"]  # exact: every float as its repr
+    assert data["material"]["cohesion_energy_density"] == 12345.678901234567
+    assert data["parameters"] == {"friction": 0.30000000000000004, "friction_wall": 0.35,
+                                  "rolling_friction": spec["material"]["rolling_friction"],
+                                  "cohesion_energy_density": 12345.678901234567 / 1000}  # fmt: skip
+    assert data["uncertainty"] == {"friction": [0.2, 0.4000000000000001],
+                                   "cohesion_energy_density": [1.0, 33333.33333333333 / 1000]}  # fmt: skip
+    assert data["identifiability"] == {"not_pinned_down": ["rolling_friction", "friction_wall"]}
+    # a missing target is said in a comment, not written as nan
+    assert "bfe_error" not in data["fit"] and "# bfe_error: no target" in text
+    assert data["fit"] == {
+        "bulk_density_error": 1 / 3 * 1e-2, "torque_nrmse": 0.41000000000000003,
+        "tolerance_bfe": 0.25, "tolerance_bulk_density": 0.02, "tolerance_torque_nrmse": 0.6,
+        "bfe_mJ": 3.1943597287416146, "bulk_density_g_ml": 1.2676739999999995,
+    }  # fmt: skip
+    # the unit comments survive
+    assert "cohesion_energy_density = 12.345678901234567 # kJ/m3" in text
+    assert "[material] # SI units" in text
+    assert text.startswith("# calibrated by calib optimise")
+    assert f"# experiment {exp.path}\n" in text
+
+
+def test_calibrated_toml_is_read_by_calib_dosing(tmp_path):
+    exp, spec, best, result, unc, poor, tol = _inputs(tmp_path)
+    path = tmp_path / "calibrated.toml"
+    _write_calibrated(path, exp, best, result, False, {}, [], tol)
+    material = load_material_toml(path)
+    assert material.model == "hertz_sjkr2"
+    assert material.values == spec["material"]
+    data = tomllib.loads(path.read_text())
+    assert data["converged"] is False and data["uncertainty"] == {}
+    assert data["identifiability"] == {"not_pinned_down": []}
+

@@ -1,0 +1,171 @@
+"""The text edits of ``calib twin`` (no LIGGGHTS): the user's experiment.toml keeps its comments."""
+
+from __future__ import annotations
+
+import shutil
+
+from calib.experiment import load_experiment
+from calib.parameters import Parameter, ParameterSpace
+from calib.resources import data_dir
+from calib.twin import truth_toml, twin_experiment_toml
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+COMMENTED = '''\
+# Powder batch 7, our lab.  name below is the experiment's name
+name = "batch7"  # keep it short
+description = "a cohesive powder"
+deck = "ft4_bfe"
+preset = "tiny"
+seed = 1
+
+[ft4]
+vessel_bore_mm = 25  # the 25 mm vessel
+tip_speed_mm_s = 100
+particle_shape = "bisphere"
+aspect_ratio = 1.25
+contact_model = "hertz_sjkr2"
+
+[material]
+# fixed properties, measured by the supplier
+density = 2500  # kg/m3
+youngs_modulus = { value = 5, unit = "MPa" }
+
+[parameters.friction]
+low = 0.2  # below this the bed does not hold
+high = 0.8
+
+[parameters.cohesion_energy_density]
+low = 1
+high = 50
+unit = "kJ/m3"
+scale = "log"
+
+[measured]
+# FT4 export of 2024-03-01
+source = "FT4 lab export"
+bulk_density_g_ml = 1.3
+bfe_mJ = 3.0
+curve = "lab.csv"
+
+# tolerances agreed with the client
+[targets]
+bfe_tolerance = 0.25  # the tiny deck's own scatter
+'''
+TWIN_MEASURED = {"source": "twin: calib twin of batch7, run 0123456789abcdef (truth.toml)",
+                 "bulk_density_g_ml": 1.2676739999999995, "curve": "measured_ft4.csv"}  # fmt: skip
+NOTE = ("TWIN TARGET written by calib twin",)
+
+
+def _experiment_dir(tmp_path, text):
+    d = tmp_path / "twin7"
+    d.mkdir()
+    shutil.copy(data_dir("experiments") / "quickstart" / "measured_ft4.csv", d / "measured_ft4.csv")
+    (d / "experiment.toml").write_text(text)
+    return d
+
+
+def test_twin_edit_keeps_the_comments_and_replaces_measured_and_name(tmp_path):
+    out = twin_experiment_toml(COMMENTED, "twin7", TWIN_MEASURED, NOTE)
+    # every line outside [measured] is kept as written, comments included (only name changed)
+    before, _, after = COMMENTED.partition("[measured]\n")
+    expected_before = before.replace('name = "batch7"  # keep it short', 'name = "twin7"  # keep it short')
+    assert out.startswith(expected_before + "[measured]\n")
+    assert out.endswith("\n# tolerances agreed with the client\n[targets]\nbfe_tolerance = 0.25  # the tiny deck's own scatter\n")
+    measured_text = out[len(expected_before):].split("# tolerances agreed")[0]
+    assert measured_text == (
+        "[measured]\n# TWIN TARGET written by calib twin\n"
+        'source = "twin: calib twin of batch7, run 0123456789abcdef (truth.toml)"\n'
+        "bulk_density_g_ml = 1.2676739999999995\n"
+        'curve = "measured_ft4.csv"\n\n'
+    )
+    # the old measurement (its bfe_mJ, its comment) is gone
+    assert "bfe_mJ" not in out and "FT4 export of 2024-03-01" not in out
+    data = tomllib.loads(out)
+    assert data["name"] == "twin7"
+    assert data["measured"] == TWIN_MEASURED
+    assert data["targets"] == {"bfe_tolerance": 0.25}
+    exp = load_experiment(_experiment_dir(tmp_path, out))
+    assert exp.name == "twin7"
+    assert exp.measured.bulk_density_g_ml == 1.2676739999999995  # exact, not rounded
+    assert exp.measured.bfe_mJ is None
+    assert exp.measured.curve_path.name == "measured_ft4.csv"
+    assert exp.space.names == ["friction", "cohesion_energy_density"]
+
+
+def test_twin_edit_adds_name_and_measured_where_there_were_none(tmp_path):
+    text = COMMENTED.replace('name = "batch7"  # keep it short\n', "").split("[measured]")[0].rstrip() + "\n"
+    out = twin_experiment_toml(text, "twin7", TWIN_MEASURED, NOTE)
+    data = tomllib.loads(out)
+    assert data["name"] == "twin7"
+    assert list(data)[-1] == "measured" and data["measured"] == TWIN_MEASURED
+    assert "# fixed properties, measured by the supplier" in out
+    assert load_experiment(_experiment_dir(tmp_path, out)).name == "twin7"
+
+
+def test_twin_edit_of_the_shipped_quickstart():
+    text = (data_dir("experiments") / "quickstart" / "experiment.toml").read_text()
+    out = twin_experiment_toml(text, "qs-twin", TWIN_MEASURED, NOTE)
+    # the long comment of [targets] is untouched, [measured] stays last
+    assert text.split("[measured]")[0].replace('name = "quickstart"', 'name = "qs-twin"') in out
+    assert tomllib.loads(out)["measured"] == TWIN_MEASURED
+
+
+def test_truth_toml_in_display_units_with_unit_comments():
+    space = ParameterSpace((
+        Parameter("friction", 0.2, 0.8),
+        Parameter("cohesion_energy_density", 1e3, 5e4, unit="J/m3", scale="log", display_unit="kJ/m3",
+                  display_factor=1e3),
+    ))  # fmt: skip
+    values = {"friction": 0.1 + 0.2, "cohesion_energy_density": 12345.678901234567}
+    result = {"bfe_mJ": 3.1943597287416146, "bulk_density_g_ml": 1.2676739999999995, "run_id": "0123456789abcdef"}
+    text = truth_toml(space, values, result, insertion_seed=2, seed=1)
+    data = tomllib.loads(text)
+    assert data == {
+        "parameters": {"friction": 0.30000000000000004, "cohesion_energy_density": 12.345678901234567},
+        "responses": {"bfe_mJ": 3.1943597287416146, "bulk_density_g_ml": 1.2676739999999995,
+                      "run_id": "0123456789abcdef", "insertion_seed": 2},
+    }  # fmt: skip
+    assert "friction = 0.30000000000000004 # -\n" in text
+    assert "cohesion_energy_density = 12.345678901234567 # kJ/m3\n" in text
+    assert "insertion_seed = 2 # the calibration's runs use seed = 1\n" in text
+    assert text.startswith("# the parameters of the twin simulation, in the experiment's units\n")
+
+
+def test_make_twin_writes_the_edited_experiment_and_truth(tmp_path, monkeypatch):
+    import pandas as pd
+
+    from calib import twin
+
+    source = _experiment_dir(tmp_path, COMMENTED.replace('curve = "lab.csv"', 'curve = "measured_ft4.csv"'))
+    exp = load_experiment(source)
+    run_dir = tmp_path / "ws" / "runs" / "0123456789abcdef"
+    run_dir.mkdir(parents=True)
+    curve = pd.DataFrame({"height_mm": [30.0, 20.0, 10.0], "torque_mNm": [0.1, 0.2, 0.3],
+                          "force_N": [0.01, 0.02, 0.03], "extra": [1, 2, 3]})  # fmt: skip
+    curve.to_csv(run_dir / "ft4.csv", index=False)
+    result = {"status": "ok", "run_id": "0123456789abcdef", "bfe_mJ": 3.1943597287416146,
+              "bulk_density_g_ml": 1.2676739999999995}  # fmt: skip
+    seen = {}
+
+    def fake_simulate(sample, values, workspace, binary, timeout_s=None):
+        seen["seed"] = sample.seed
+        return run_dir, result
+
+    monkeypatch.setattr(twin, "simulate", fake_simulate)
+    values = {"friction": 0.1 + 0.2, "cohesion_energy_density": 12345.678901234567}
+    out, _ = twin.make_twin(exp, tmp_path / "batch7-twin", values, tmp_path / "ws", "liggghts")
+    assert seen["seed"] == 2  # the experiment's seed + 1
+    made = load_experiment(out)
+    assert made.name == "batch7-twin"
+    assert made.measured.bulk_density_g_ml == 1.2676739999999995
+    assert made.measured.curve["torque_mNm"].tolist() == [0.1, 0.2, 0.3]
+    text = (out / "experiment.toml").read_text()
+    assert "# tolerances agreed with the client\n[targets]" in text and "# the 25 mm vessel" in text
+    truth = tomllib.loads((out / "truth.toml").read_text())
+    assert truth["parameters"] == {"friction": 0.30000000000000004, "cohesion_energy_density": 12.345678901234567}
+    assert truth["responses"]["insertion_seed"] == 2 and truth["responses"]["run_id"] == "0123456789abcdef"
+    assert sorted(p.name for p in out.iterdir()) == ["experiment.toml", "measured_ft4.csv", "truth.toml"]
