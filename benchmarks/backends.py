@@ -11,7 +11,6 @@ both).  The overhead of the Dask path is the difference of the two (target: < 0.
 from __future__ import annotations
 
 import argparse
-import re
 import shutil
 import statistics
 import tempfile
@@ -19,10 +18,12 @@ import time
 from concurrent.futures import Future
 from pathlib import Path
 
+import tomlkit
+
 from calib.experiment import load_experiment
 from calib.runs.backends import LocalBackend
 from calib.runs.dask_backend import DaskBackend
-from calib.runs.liggghts import find_liggghts
+from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
 from calib.study import pb_design, specs_for
@@ -54,10 +55,14 @@ class Timed:
 def small_experiment(root: Path) -> Path:
     target = root / "quickstart3"
     shutil.copytree(QUICKSTART, target)
-    toml = (target / "experiment.toml").read_text()
-    toml = re.sub(r"\[parameters\.cohesion_energy_density\][^\[]*", "", toml)
-    toml = toml.replace("[material]\n", '[material]\ncohesion_energy_density = { value = 10, unit = "kJ/m3" }\n', 1)
-    (target / "experiment.toml").write_text(toml + "\n[calibration]\nsmallest_design = true\n")
+    path = target / "experiment.toml"
+    doc = tomlkit.parse(path.read_text())
+    del doc["parameters"]["cohesion_energy_density"]
+    fixed = tomlkit.inline_table()
+    fixed.update({"value": 10, "unit": "kJ/m3"})
+    doc["material"]["cohesion_energy_density"] = fixed
+    doc.setdefault("calibration", tomlkit.table())["smallest_design"] = True
+    path.write_text(tomlkit.dumps(doc))
     return target
 
 
@@ -87,7 +92,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="calib-bench-") as tmp:
         root = Path(tmp)
         experiment = load_experiment(small_experiment(root))
-        specs = specs_for(experiment, pb_design(experiment))
+        specs = specs_for(experiment, pb_design(experiment), build_id(binary))
         rows = [measure("local", LocalBackend(args.workers), specs, root / "ws_local", binary, args.workers)]
         t0 = time.perf_counter()
         dask = DaskBackend.local(n_workers=args.workers, threads_per_worker=1)

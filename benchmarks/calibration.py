@@ -22,12 +22,13 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import tomlkit
 
 from calib.calibrate import optimise, tolerances_of
 from calib.experiment import load_experiment
 from calib.fit.optimise import errors, score
 from calib.runs.backends import LocalBackend
-from calib.runs.liggghts import find_liggghts
+from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
 from calib.simulate import ft4_spec
@@ -38,7 +39,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def evaluate(ws: Workspace, exp, points: np.ndarray, binary: str, backend) -> list[dict]:
-    specs = [ft4_spec(exp, exp.space.as_dict(exp.space.to_physical(x[None, :])[0])) for x in points]
+    build = build_id(binary)
+    specs = [ft4_spec(exp, exp.space.as_dict(exp.space.to_physical(x[None, :])[0]), build=build) for x in points]
     with ws:
         report = run_specs(ws, specs, binary=binary, backend=backend, progress=False)
     return report.results
@@ -128,7 +130,9 @@ def main() -> None:
                 continue
             if args.smallest_design:
                 path = twin_dir / "experiment.toml"
-                path.write_text(path.read_text() + "\n[calibration]\nsmallest_design = true\n")
+                doc = tomlkit.parse(path.read_text())
+                doc.setdefault("calibration", tomlkit.table())["smallest_design"] = True
+                path.write_text(tomlkit.dumps(doc))
             exp = load_experiment(twin_dir)
             targets = measured_targets(exp)
             ws = Workspace(shared)

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from calib.experiment import load_experiment
-from calib.runs.liggghts import SCREEN, find_liggghts
+from calib.runs.liggghts import SCREEN, build_id, find_liggghts
 from calib.runs.workspace import Workspace
 from calib.simulate import execute, ft4_spec, plan_from_spec
 
@@ -54,7 +54,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         ws = Workspace(Path(tmp))
         for preset in args.presets:
-            spec = ft4_spec(exp, exp.values_at(), preset=preset)
+            spec = ft4_spec(exp, exp.values_at(), build=build_id(binary), preset=preset)
             plan = plan_from_spec(spec)
             run_dir = ws.prepare(spec)
             limit = args.paper_seconds if preset == "paper" else None

@@ -29,7 +29,7 @@ from calib.decks import presets
 from calib.experiment import load_experiment
 from calib.fit.optimise import errors
 from calib.runs.backends import LocalBackend
-from calib.runs.liggghts import find_liggghts
+from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
 from calib.simulate import ft4_spec
@@ -58,7 +58,9 @@ def main() -> None:
     else:
         values = exp.values_at()
         where = "the centre of the parameter space"
-    specs = [ft4_spec(dataclasses.replace(exp, seed=s), values, preset=preset) for s in range(1, args.seeds + 1)]
+    build = build_id(find_liggghts())
+    specs = [ft4_spec(dataclasses.replace(exp, seed=s), values, build=build, preset=preset)
+             for s in range(1, args.seeds + 1)]
     with tempfile.TemporaryDirectory() as tmp:
         with Workspace(Path(tmp)) as ws:
             report = run_specs(ws, specs, binary=find_liggghts(), backend=LocalBackend(args.jobs), progress=False)

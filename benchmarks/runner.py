@@ -19,7 +19,7 @@ from pathlib import Path
 
 from calib.experiment import load_experiment
 from calib.runs.backends import LocalBackend
-from calib.runs.liggghts import find_liggghts
+from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
 from calib.study import pb_design, specs_for
@@ -32,7 +32,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     exp = load_experiment(REPO / "experiments" / "quickstart")
-    specs = specs_for(exp, pb_design(exp))
+    specs = specs_for(exp, pb_design(exp), build_id(find_liggghts()))
     unique = specs  # 12 rows; a repeated design point is one run directory, run once
     binary = find_liggghts()
     times = {}

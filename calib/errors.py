@@ -23,3 +23,8 @@ class CalibError(Exception):
             parts.append(field)
         prefix = ": ".join(parts)
         super().__init__(f"{prefix}: {message}" if prefix else message)
+
+
+class SetupError(CalibError):
+    """This machine or cluster cannot run any simulation (LIGGGHTS does not start, workers cannot
+    see the workspace): it stops a study, and no run is marked failed for it."""

@@ -9,6 +9,7 @@ raises for a simulation that failed: the failure is the result (``status`` and `
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from dataclasses import asdict
@@ -40,9 +41,14 @@ CURVE = "ft4.csv"
 MAX_SPEED_TIP_SPEEDS = 20.0
 
 
-def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | None = None,
+def ft4_spec(experiment: Experiment, values: dict[str, float], *, build: str, preset: str | None = None,
              template_dir: Path | None = None) -> dict:
-    """The canonical spec of one FT4 run at the given parameter values (SI)."""
+    """The canonical spec of one FT4 run at the given parameter values (SI), made with the
+    LIGGGHTS ``build`` (:func:`calib.runs.liggghts.build_id`).
+
+    It holds what determines the result and nothing else: not the names of the calibrated
+    parameters (the material holds every value), not where the templates are (their content is
+    hashed; the directory goes under ``paths``, which the run id ignores)."""
     material = experiment.material(values)
     preset_name = preset or experiment.preset
     get_preset(preset_name)
@@ -50,13 +56,13 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | 
         "deck": "ft4_bfe",
         "result_version": RESULT_VERSION,
         "template_version": template_version(ft4_deck.TEMPLATE, template_dir),
-        "template_dir": str(template_dir) if template_dir else None,
+        "liggghts": build,
         "preset": preset_name,
         "seed": experiment.seed,
         "ft4": asdict(experiment.ft4),
         "contact_model": material.model,
         "material": dict(sorted(material.values.items())),
-        "parameters": {k: values[k] for k in experiment.space.names if k in values},
+        "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
     }
     # every number the deck is built from (time step, particle count, blade, steps) is part of the
     # run's identity: a change in how calib derives them must not reuse results of the old decks
@@ -64,6 +70,12 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, preset: str | 
     spec["plan"] = plan.summary()
     spec["meshes"] = mesh_digest([vessel_mesh(plan.vessel), blade_mesh(plan.blade)])
     return spec
+
+
+def template_dir_of(spec: dict) -> Path | None:
+    """The user template directory a spec was made with (None: the packaged templates)."""
+    where = (spec.get("paths") or {}).get("templates")
+    return Path(where) if where else None
 
 
 def plan_from_spec(spec: dict) -> ft4_deck.DeckPlan:
@@ -91,8 +103,7 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     run_dir = Path(run_dir)
     started = time.time()
     plan = plan_from_spec(spec)
-    tdir = Path(spec["template_dir"]) if spec.get("template_dir") else None
-    ft4_deck.write_ft4_deck(run_dir, plan, tdir)
+    ft4_deck.write_ft4_deck(run_dir, plan, template_dir_of(spec))
     for stale in (RAW, SPEED, CURVE, "split.dump"):
         (run_dir / stale).unlink(missing_ok=True)
     outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
@@ -218,16 +229,22 @@ def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, 
              template_dir: Path | None = None, force: bool = False, progress: bool = False) -> tuple[Path, dict]:
     """Run one FT4 simulation in ``workspace`` (or reuse its finished result); with ``progress``
     a status line on stderr follows the run's stages and the blade's descent."""
-    spec = ft4_spec(experiment, values, preset=preset, template_dir=template_dir)
+    from .runs.execute import execute_spec
+
+    spec = ft4_spec(experiment, values, build=liggghts.build_id(binary), preset=preset, template_dir=template_dir)
     ws = Workspace(workspace)
     with ws:
         run_dir = ws.prepare(spec)
         done = read_result(run_dir)
         if done is not None and not force:
             return run_dir, done
+        ws.archive_result(run_dir)
+        notice = liggghts.reap_stale(run_dir)
+        if notice:
+            print(f"calib: {notice}", file=sys.stderr)
         timeout = timeout_s or experiment.timeout_s
         if not progress:
-            return run_dir, execute(run_dir, spec, binary, timeout_s=timeout, mpi=mpi)
+            return run_dir, execute_spec(run_dir, spec, binary, timeout_s=timeout, mpi=mpi)
         from concurrent.futures import ThreadPoolExecutor
 
         from rich.console import Console
@@ -239,7 +256,7 @@ def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, 
         with ThreadPoolExecutor(1) as pool, Progress(*columns, console=Console(stderr=True)) as bar:
             task = bar.add_task("FT4 run", total=samples, stage="rendering")
             cancel = threading.Event()
-            future = pool.submit(execute, run_dir, spec, binary, timeout_s=timeout, mpi=mpi, cancel=cancel)
+            future = pool.submit(execute_spec, run_dir, spec, binary, timeout_s=timeout, mpi=mpi, cancel=cancel)
             try:
                 while not future.done():
                     stage, done_samples = watch(run_dir)

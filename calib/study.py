@@ -29,6 +29,7 @@ from .fit.response import LinearResponseModel, ranking
 from .report import plot_effects_pareto, plot_main_effects
 from .results import ft4 as ft4_results
 from .runs.backends import Backend
+from .runs.liggghts import build_id, find_liggghts
 from .runs.runner import RunReport, run_specs
 from .runs.workspace import Workspace, atomic_write_csv, run_id
 from .simulate import ft4_spec, plan_from_spec
@@ -90,30 +91,32 @@ class StudyResult:
 def pb_design(experiment: Experiment, *, smallest: bool | None = None, seed: int | None = None) -> pd.DataFrame:
     if len(experiment.space) == 0:
         raise CalibError("the experiment has no [parameters] to screen", path=experiment.path, field="parameters")
-    cal = experiment.raw.get("calibration", {})
-    smallest = bool(cal.get("smallest_design", False)) if smallest is None else smallest
+    smallest = experiment.smallest_design if smallest is None else smallest
     design = plackett_burman(len(experiment.space), smallest=smallest,
                              seed=experiment.seed if seed is None else seed)
     return design_table(experiment.space, design)
 
 
-def specs_for(experiment: Experiment, table: pd.DataFrame, preset: str | None = None,
+def specs_for(experiment: Experiment, table: pd.DataFrame, build: str, preset: str | None = None,
               template_dir: Path | None = None) -> list[dict]:
     coded = table[[f"coded_{n}" for n in experiment.space.names]].to_numpy()
     physical = experiment.space.to_physical(coded)
-    return [ft4_spec(experiment, experiment.space.as_dict(row), preset=preset, template_dir=template_dir)
-            for row in physical]
+    return [ft4_spec(experiment, experiment.space.as_dict(row), build=build, preset=preset,
+                     template_dir=template_dir) for row in physical]
 
 
 def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str | None,
                         backend: Backend | None = None, timeout_s: float | None = None, mpi: int = 1,
                         dry_run: bool = False, preset: str | None = None, template_dir: Path | None = None,
-                        progress: bool = True, console: Console | None = None) -> StudyResult:
+                        progress: bool = True, console: Console | None = None,
+                        retry_failed: bool = False) -> StudyResult:
+    """The screening study in ``workspace``; ``binary`` may be None for a dry run only (the run ids
+    then name the build of the LIGGGHTS found on PATH, or an unknown build when there is none)."""
     console = console or Console(stderr=True)
     ws = Workspace(workspace)
     with ws:
         table = pb_design(experiment)
-        specs = specs_for(experiment, table, preset, template_dir)
+        specs = specs_for(experiment, table, _build(binary), preset, template_dir)
         table.insert(1, "run_id", [run_id(s) for s in specs])
         atomic_write_csv(ws.root / "design.csv", table)
         study = StudyResult(ws.root, table)
@@ -125,7 +128,10 @@ def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str 
             return study
         assert binary is not None
         report = run_specs(ws, specs, binary=binary, backend=backend, timeout_s=timeout_s or experiment.timeout_s,
-                           mpi=mpi, progress=progress, console=console, label="Plackett-Burman")
+                           mpi=mpi, progress=progress, console=console, label="Plackett-Burman",
+                           retry_failed=retry_failed)
+        if report.retried:
+            study.notes.append(f"{report.retried} failed run(s) were run again (--retry-failed)")
         study.report = report
         rows = []
         for (_, design_row), result in zip(table.iterrows(), report.results, strict=True):
@@ -135,6 +141,15 @@ def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str 
         study.responses = responses
         analyse(experiment, study, preset)
         return study
+
+
+def _build(binary: str | None) -> str:
+    if binary is not None:
+        return build_id(binary)
+    try:
+        return build_id(find_liggghts())
+    except CalibError:
+        return "unknown (no LIGGGHTS found)"
 
 
 def analyse(experiment: Experiment, study: StudyResult, preset: str | None = None) -> None:

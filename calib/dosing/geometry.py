@@ -305,7 +305,7 @@ def sink_mesh(g: DosingGeometry) -> trimesh.Trimesh:
     z0, z1 = g.sink_z, g.floor_z + g.floor_drop
     corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
     parts = [_rect_z(z0, hx, hy)]
-    for (xa, ya), (xb, yb) in zip(corners, corners[1:] + corners[:1]):
+    for (xa, ya), (xb, yb) in zip(corners, corners[1:] + corners[:1], strict=True):
         parts.append(_quad((xa, ya, z0), (xb, yb, z0), (xb, yb, z1), (xa, ya, z1)))
     return trimesh.util.concatenate(parts)
 

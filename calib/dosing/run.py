@@ -25,8 +25,9 @@ from ..decks.materials import CATALOGUE, CONTACT_MODELS, Material
 from ..decks.render import template_version
 from ..errors import CalibError
 from ..runs import liggghts
+from ..runs.execute import execute_spec
 from ..runs.workspace import SPEC, Workspace, read_result
-from ..simulate import calib_lines, record
+from ..simulate import calib_lines, record, template_dir_of
 from . import analyse
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level, write_dosing_deck
 from .geometry import DosingGeometry, meshes
@@ -37,6 +38,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 RAW = "dosing_raw.txt"
+RESULT_VERSION = 1  # bump when the parsed results change meaning (it renames every run)
 OUTPUTS = (RAW, "particles.dump", "contacts_pp.dump", "contacts_pw.dump", "final.dump")
 _INSERTED = re.compile(r"^INFO: Particle insertion \S+: inserted (\d+) particle templates \(mass ([0-9.eE+-]+)\)", re.M)
 
@@ -86,7 +88,7 @@ def _resolve_material(material: Material | None, experiment_dir: Path | None,
     return exp.material(exp.values_at()), exp.seed
 
 
-def dosing_spec(material: Material, *, speed_rpm: float, time_s: float, preset: str, seed: int = 1,
+def dosing_spec(material: Material, *, build: str, speed_rpm: float, time_s: float, preset: str, seed: int = 1,
                 settings: DosingSettings | None = None, geometry: DosingGeometry | None = None,
                 template_dir: Path | None = None) -> dict:
     """The canonical spec of one dosing run (its hash names the run directory)."""
@@ -96,8 +98,10 @@ def dosing_spec(material: Material, *, speed_rpm: float, time_s: float, preset: 
     s.validate()
     spec = {
         "deck": "dosing_wheel",
+        "result_version": RESULT_VERSION,
         "template_version": template_version(TEMPLATE, template_dir),
-        "template_dir": str(template_dir) if template_dir else None,
+        "liggghts": build,
+        "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
         "preset": preset,
         "seed": int(seed),
         "dosing": asdict(s),
@@ -192,15 +196,15 @@ def read_raw(path: Path) -> pd.DataFrame:
     return df
 
 
-def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None) -> dict:
+def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, cancel=None) -> dict:
+    """Render, run and parse one dosing run; ``result.json`` last (see :mod:`calib.runs.execute`)."""
     run_dir = Path(run_dir)
     started = time.time()
     plan = plan_from_spec(spec)
-    tdir = Path(spec["template_dir"]) if spec.get("template_dir") else None
-    write_dosing_deck(run_dir, plan, tdir)
+    write_dosing_deck(run_dir, plan, template_dir_of(spec))
     for stale in OUTPUTS:
         (run_dir / stale).unlink(missing_ok=True)
-    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s)
+    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, cancel=cancel)
     return record(run_dir, spec, outcome, parse(run_dir, spec), started)
 
 
@@ -213,7 +217,7 @@ def run_dosing(material: Material | None, experiment_dir: Path | None, *, materi
     """
     mat, seed = _resolve_material(material, experiment_dir, material_toml)
     p = get_preset(preset)
-    spec = dosing_spec(mat, speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
+    spec = dosing_spec(mat, build=liggghts.build_id(binary), speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
                        time_s=p.time_s if time_s is None else time_s, preset=preset, seed=seed)
     ws = Workspace(workspace)
     with ws:
@@ -221,7 +225,9 @@ def run_dosing(material: Material | None, experiment_dir: Path | None, *, materi
         done = read_result(run_dir)
         if done is not None and not force:
             return run_dir, done
-        return run_dir, execute(run_dir, spec, binary, timeout_s=timeout_s)
+        ws.archive_result(run_dir)
+        liggghts.reap_stale(run_dir)
+        return run_dir, execute_spec(run_dir, spec, binary, timeout_s=timeout_s)
 
 
 def load_spec(run_dir: Path) -> dict:

@@ -15,7 +15,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Protocol
 
-from ..simulate import execute
+from .execute import execute_spec
 
 Job = Callable[[], dict]
 
@@ -43,7 +43,7 @@ class LocalBackend:
         self._cancel = threading.Event()
 
     def submit(self, run_dir: Path, spec: dict, *, binary: str, timeout_s: float | None, mpi: int) -> Future:
-        return self._pool.submit(execute, run_dir, spec, binary, timeout_s=timeout_s, mpi=mpi, cancel=self._cancel)
+        return self._pool.submit(execute_spec, run_dir, spec, binary, timeout_s=timeout_s, mpi=mpi, cancel=self._cancel)
 
     def cancel(self) -> None:
         self._cancel.set()

@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from ..errors import CalibError
+from ..errors import CalibError, SetupError
 from .backends import Backend, LocalBackend, default_jobs
 from .cluster_config import ClusterConfig, cluster_class, load_cluster_config, parse_cluster_section
 from .liggghts import Cancelled
@@ -95,16 +95,16 @@ def _sees_token(path: str, token: str) -> bool:
 
 
 def run_on_worker(run_dir: str, spec: dict, binary: str, timeout_s: float | None, mpi: int, token: str) -> dict:
-    """The task: one run's :func:`calib.simulate.execute`, on a worker."""
-    from ..simulate import execute
+    """The task: one run's :func:`calib.runs.execute.execute_spec`, on a worker."""
+    from .execute import execute_spec
 
     path = Path(run_dir)
     if not _visible(path / SPEC):
-        raise CalibError(not_shared(path.parent.parent))
+        raise SetupError(not_shared(path.parent.parent))
     cancel = _cancel_event(token)
     if cancel.is_set():
         raise Cancelled(run_dir)
-    return execute(path, spec, binary, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
+    return execute_spec(path, spec, binary, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
 
 
 REAPER_ENV = "CALIB_REAPER_TOKEN"
@@ -140,6 +140,7 @@ class LiggghtsReaper(_WorkerPlugin):
     name = "calib-liggghts-reaper"
 
     def setup(self, worker: Any) -> None:
+        import calib.runs.execute  # noqa: F401
         import calib.simulate  # noqa: F401
 
         if os.environ.get(REAPER_ENV, "").startswith(f"{os.getpid()}-"):
@@ -235,7 +236,7 @@ class DaskBackend:
         finally:
             path.unlink(missing_ok=True)
         if not all(seen.values()):
-            raise CalibError(not_shared(root))
+            raise SetupError(not_shared(root))
         if seen:
             self._checked.add(root)
 

@@ -5,27 +5,43 @@ A run is one process (or ``mpirun -np N``) in its run directory, argv only, stdo
 files there.  LIGGGHTS loses its buffered output when it aborts on an error, so the process runs
 under ``stdbuf -o0 -e0`` (coreutils) where available: the ``ERROR ...`` line reaches the screen
 file, and this module hands it back as the reason.
+
+No LIGGGHTS outlives calib.  Each process runs in its own process group and, on Linux, with a
+parent-death signal (``PR_SET_PDEATHSIG`` = SIGKILL, kept across ``exec``): when the thread that
+launched it dies, however (``kill -9`` of calib included), the kernel kills it.  Each run
+directory also records its running process (``liggghts.pid``: pid, process group, host, boot,
+start time); before a directory is used again, :func:`reap_stale` kills a recorded process that
+is still alive (an ``mpirun`` rank the signal did not reach, a platform without it) and says so.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import functools
+import hashlib
+import json
 import os
 import re
 import shlex
 import shutil
 import signal
+import socket
 import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import CalibError
+from ..errors import CalibError, SetupError
 
 INSTALL_HINT = "install it with: sudo apt-get install -y --no-install-recommends liggghts"
 SCREEN = "liggghts.out"
 STDERR = "liggghts.err"
 LOG = "log.liggghts"
+PIDFILE = "liggghts.pid"
+PR_SET_PDEATHSIG = 1
 
 
 def find_liggghts(explicit: str | os.PathLike | None = None) -> str:
@@ -40,6 +56,30 @@ def find_liggghts(explicit: str | os.PathLike | None = None) -> str:
     if found is None:
         raise CalibError(f"LIGGGHTS not found (no --liggghts, no CALIB_LIGGGHTS, no liggghts on PATH); {INSTALL_HINT}")
     return found
+
+
+@functools.lru_cache(maxsize=8)
+def _build_id(path: str, mtime_ns: int, size: int) -> str:
+    try:
+        out = subprocess.run([path, "-h"], input=b"", capture_output=True, timeout=60).stdout
+    except (OSError, subprocess.SubprocessError):
+        out = b""
+    for line in out.decode(errors="replace").splitlines():
+        if line.startswith("LIGGGHTS (Version"):
+            return line.strip()
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return f"unversioned binary sha256:{h.hexdigest()[:16]}"
+
+
+def build_id(binary: str | os.PathLike) -> str:
+    """The LIGGGHTS build a run is made with: its version line (``liggghts -h``), else a digest of
+    the binary.  Part of every run's identity; cached per binary file."""
+    path = os.path.realpath(shutil.which(str(binary)) or str(binary))
+    st = os.stat(path)
+    return _build_id(path, st.st_mtime_ns, st.st_size)
 
 
 class Cancelled(Exception):
@@ -106,12 +146,14 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    reap_stale(run_dir)
     with open(run_dir / SCREEN, "wb") as out, open(run_dir / STDERR, "wb") as err:
         try:
             proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                    start_new_session=True, env=env)
+                                    start_new_session=True, env=env, preexec_fn=_die_with_parent())
         except OSError as exc:
-            raise CalibError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
+            raise LaunchError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
+        _record(run_dir, proc.pid)
         timed_out = False
         deadline = None if timeout_s is None else start + timeout_s
         try:
@@ -130,6 +172,9 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
         except BaseException:
             _kill(proc)  # Ctrl-C: take the simulation down with us
             raise
+        finally:
+            if proc.poll() is not None:
+                (run_dir / PIDFILE).unlink(missing_ok=True)
     wall = time.monotonic() - start
     error = extract_error(run_dir)
     if timed_out:
@@ -137,6 +182,126 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     elif proc.returncode != 0 and error is None:
         error = f"LIGGGHTS exited with code {proc.returncode} and printed no ERROR line"
     return Outcome(proc.returncode, wall, timed_out, error)
+
+
+class LaunchError(SetupError):
+    """LIGGGHTS could not be started at all: the machine's set-up, the same for every run."""
+
+
+_LIBC = None
+if sys.platform.startswith("linux"):
+    try:
+        _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        _PRCTL = _LIBC.prctl
+    except (OSError, AttributeError):  # pragma: no cover - no usable libc
+        _LIBC = None
+
+
+def _die_with_parent():
+    """``preexec_fn`` for Popen: the child gets SIGKILL when the launching thread dies (Linux).
+
+    The function only calls the already-resolved ``prctl`` and ``getppid`` (no imports, no locks,
+    safe between fork and exec); if the parent died before the signal was armed, it exits."""
+    if _LIBC is None:
+        return None
+    parent = os.getpid()
+
+    def arm() -> None:
+        _PRCTL(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(137)
+
+    return arm
+
+
+def _boot_id() -> str:
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        return ""
+
+
+def _start_ticks(pid: int) -> int | None:
+    """The process's start time in clock ticks since boot (/proc/PID/stat field 22), None if gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2:].split()
+    if fields[0] == "Z":  # a zombie has finished
+        return None
+    return int(fields[19])
+
+
+def _record(run_dir: Path, pid: int) -> None:
+    record = {"pid": pid, "pgid": pid, "host": socket.gethostname(), "boot_id": _boot_id(),
+              "start_ticks": _start_ticks(pid), "calib_pid": os.getpid(),
+              "started_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    tmp = run_dir / f".{PIDFILE}.tmp"
+    tmp.write_text(json.dumps(record) + "\n")
+    os.replace(tmp, run_dir / PIDFILE)
+
+
+def reap_stale(run_dir: Path) -> str | None:
+    """Kill the LIGGGHTS an earlier calib left running in ``run_dir``; say what was done.
+
+    Returns None when the directory holds no live process of an earlier launch.  A process on
+    another host cannot be checked from here: that is reported, and the record is kept."""
+    path = Path(run_dir) / PIDFILE
+    try:
+        rec = json.loads(path.read_text())
+        pid, pgid = int(rec["pid"]), int(rec["pgid"])
+    except (OSError, ValueError, KeyError, TypeError):
+        path.unlink(missing_ok=True)
+        return None
+    if rec.get("host") != socket.gethostname() or rec.get("boot_id", "") != _boot_id():
+        if rec.get("host") != socket.gethostname():
+            return (f"{run_dir}: an earlier run may still be running on host {rec.get('host')} "
+                    f"(pid {pid}); it cannot be checked from here")
+        path.unlink(missing_ok=True)  # the machine rebooted since: nothing of it is alive
+        return None
+    ticks = _start_ticks(pid)
+    if ticks is None or (rec.get("start_ticks") is not None and ticks != rec["start_ticks"]):
+        path.unlink(missing_ok=True)  # gone, or the pid now belongs to another process
+        return None
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(pgid, sig)
+        except ProcessLookupError:
+            break
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and _start_ticks(pid) is not None:
+            time.sleep(0.05)
+        if _start_ticks(pid) is None:
+            break
+    path.unlink(missing_ok=True)
+    return (f"{run_dir}: killed a LIGGGHTS (pid {pid}) that an earlier calib (pid {rec.get('calib_pid')}) "
+            "left running there, before using the directory again")
+
+
+def running_in(root: Path, name: str | None = None) -> list[tuple[int, Path]]:
+    """Live processes (pid, working directory) whose working directory is ``root`` or below it
+    (Linux /proc): the LIGGGHTS runs of a workspace and their helpers (a singleton LIGGGHTS starts
+    an Open MPI ``orted``), whoever started them; ``name`` keeps only that command name."""
+    root = Path(root).resolve()
+    found = []
+    for entry in Path("/proc").iterdir() if Path("/proc").is_dir() else ():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cwd = Path(os.readlink(entry / "cwd"))
+        except OSError:
+            continue
+        if not (cwd == root or root in cwd.parents) or _start_ticks(int(entry.name)) is None:
+            continue
+        if name is not None:
+            try:
+                if (entry / "comm").read_text().strip() != name:
+                    continue
+            except OSError:
+                continue
+        found.append((int(entry.name), cwd))
+    return found
 
 
 def _kill(proc: subprocess.Popen) -> None:

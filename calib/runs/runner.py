@@ -2,8 +2,13 @@
 
 Resume is the post-condition of each run: a run directory whose ``result.json`` parses is done
 and is never run again.  A failed run is a result too (status ``failed`` and its reason); it does
-not stop the others.  On Ctrl-C the running LIGGGHTS processes are killed and no result is written
-for them, so the next invocation runs exactly those again.
+not stop the others, and it is not run again unless asked (``retry_failed``: once, in this
+invocation; the earlier result is kept as ``result.failed-N.json``).  Whatever a backend's future
+raises for a run (a bug, a broken worker) is written as that run's failed ``result.json``; only a
+:class:`~calib.errors.SetupError` (no run can start here) stops the study.  On Ctrl-C, SIGTERM or
+SIGHUP the running LIGGGHTS processes are killed and no result is written for them, so the next
+invocation runs exactly those again; a process an earlier, killed calib left behind in a run
+directory is killed before the directory is used (and the runner says so).
 """
 
 from __future__ import annotations
@@ -24,9 +29,10 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from ..errors import CalibError
+from ..errors import SetupError
 from .backends import Backend, LocalBackend
-from .liggghts import Cancelled
+from .execute import record_failure
+from .liggghts import Cancelled, reap_stale
 from .workspace import Workspace, read_result
 
 
@@ -37,21 +43,35 @@ class RunReport:
     reused: int = 0
     executed: int = 0
     failed: list[tuple[Path, str]] = field(default_factory=list)
+    retried: int = 0
+    reaped: list[str] = field(default_factory=list)
 
 
 def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backend: Backend | None = None,
               timeout_s: float | None = None, mpi: int = 1, progress: bool = True,
-              console: Console | None = None, label: str = "runs") -> RunReport:
-    """Run every spec that has no result yet; the workspace must be locked by the caller."""
+              console: Console | None = None, label: str = "runs", retry_failed: bool = False) -> RunReport:
+    """Run every spec that has no result yet (and, with ``retry_failed``, once more every spec
+    whose result is a failure); the workspace must be locked by the caller."""
     console = console or Console(stderr=True)
     run_dirs = [workspace.prepare(s) for s in specs]
     results: list[dict | None] = [read_result(d) for d in run_dirs]
     report = RunReport(run_dirs, results)
+    if retry_failed:
+        for d in dict.fromkeys(d for d, r in zip(run_dirs, results, strict=True)
+                               if r is not None and r.get("status") != "ok"):
+            workspace.archive_result(d)
+            report.retried += 1
+        results[:] = [read_result(d) for d in run_dirs]
     todo = [i for i, r in enumerate(results) if r is None]
     # a spec listed twice is run once
     unique: dict[Path, list[int]] = {}
     for i in todo:
         unique.setdefault(run_dirs[i], []).append(i)
+    for run_dir in unique:
+        notice = reap_stale(run_dir)
+        if notice:
+            report.reaped.append(notice)
+            console.print(f"calib: {notice}", style="yellow", markup=False, highlight=False)
     report.reused = len(specs) - len(todo)
     own_backend = backend is None
     backend = backend or LocalBackend()
@@ -78,10 +98,10 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
                         result = fut.result()
                     except Cancelled:
                         continue
-                    except CalibError:  # a user mistake (e.g. workers cannot see the workspace): stop
+                    except SetupError:  # no run can start here (no LIGGGHTS, workspace not shared): stop
                         raise
-                    except Exception as exc:  # a bug or a broken worker: recorded, the study goes on
-                        result = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}"}
+                    except Exception as exc:  # a bug or a broken worker: a failed result, the study goes on
+                        result = record_failure(run_dir, specs[idx[0]], exc)
                     for i in idx:
                         results[i] = result
                     report.executed += 1

@@ -1,7 +1,10 @@
 """A workspace of runs keyed by their spec.
 
-A run directory is named by the hash of its canonical spec (deck, template version, preset,
-every parameter value normalised to 12 significant digits).  ``spec.json`` is written first,
+A run directory is named by the hash of its canonical spec: what determines the result (deck,
+template content, preset and plan, material, seed, LIGGGHTS build; floats normalised to 12
+significant digits) and nothing else.  Where the run finds things on this machine (a user template
+directory) goes under the spec's ``paths`` key, which is written to ``spec.json`` but not hashed:
+the same physics asked from two places, or by two experiments, is one run.  ``spec.json`` is written first,
 ``result.json`` last and atomically; a run is done exactly when ``result.json`` parses.  So an
 interrupted study resumes by re-running what has no result, and a repeated point is never
 simulated twice.  A lock file keeps two commands from sharing a workspace.
@@ -46,15 +49,51 @@ def normalise(value: Any) -> Any:
     raise TypeError(f"cannot put {type(value).__name__} into a run spec")
 
 
+IDENTITY_EXCLUDED = ("paths",)
+
+
+def identity(spec: dict) -> dict:
+    """The part of a spec that names the run (everything but where things are on this machine)."""
+    return {k: v for k, v in spec.items() if k not in IDENTITY_EXCLUDED}
+
+
 def canonical_json(spec: dict) -> str:
-    return json.dumps(normalise(spec), sort_keys=True, separators=(",", ":"))
+    return json.dumps(normalise(identity(spec)), sort_keys=True, separators=(",", ":"))
 
 
 def run_id(spec: dict) -> str:
     return hashlib.sha256(canonical_json(spec).encode()).hexdigest()[:16]
 
 
+def current_umask() -> int:
+    """The process umask, read without changing it where possible (``Umask:`` in /proc/self/status).
+
+    ``os.umask`` can only be read by setting it, which races with other threads creating files; it
+    is the fallback where /proc is absent (macOS, BSD).
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def default_file_mode() -> int:
+    """The mode ``open(path, "w")`` would give a new file: ``0o666 & ~umask``."""
+    return 0o666 & ~current_umask()
+
+
 def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (temporary file in the same directory, then replace).
+
+    The file gets the mode a plain ``open(path, "w")`` would give it (``0o666 & ~umask``), not the
+    0600 of :func:`tempfile.mkstemp`.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -63,6 +102,7 @@ def atomic_write_text(path: Path, text: str) -> None:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, default_file_mode())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -120,6 +160,22 @@ class Workspace:
         else:
             atomic_write_text(path, text)
         return d
+
+    @staticmethod
+    def archive_result(run_dir: Path) -> Path | None:
+        """Move a run's ``result.json`` aside (``result.<status>-N.json``) before it runs again,
+        so the directory is not done while it runs and the earlier attempt stays readable."""
+        run_dir = Path(run_dir)
+        path = run_dir / RESULT
+        if not path.exists():
+            return None
+        status = (read_result(run_dir) or {}).get("status", "unreadable")
+        n = 1
+        while (run_dir / f"result.{status}-{n}.json").exists():
+            n += 1
+        target = run_dir / f"result.{status}-{n}.json"
+        os.replace(path, target)
+        return target
 
     def lock(self) -> Workspace:
         self.root.mkdir(parents=True, exist_ok=True)

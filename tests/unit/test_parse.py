@@ -9,13 +9,15 @@ from calib.experiment import load_experiment
 from calib.runs import liggghts
 from calib.simulate import MAX_SPEED_TIP_SPEEDS, ft4_spec, parse, plan_from_spec
 
+BUILD = "LIGGGHTS (Version test build)"  # run ids name a LIGGGHTS build; any fixed string
+
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 
 
 @pytest.fixture
 def run(tmp_path):
     exp = load_experiment(QUICKSTART)
-    spec = ft4_spec(exp, exp.values_at())
+    spec = ft4_spec(exp, exp.values_at(), build=BUILD)
     plan = plan_from_spec(spec)
     atoms = 2 * plan.n_particles
 
