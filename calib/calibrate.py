@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -41,8 +42,16 @@ from .fit.optimise import (
 )
 from .fit.response import LinearResponseModel
 from .runs.backends import Backend, LocalBackend
+from .runs.liggghts import build_id
 from .runs.runner import run_specs
-from .runs.workspace import Workspace, atomic_write_csv, atomic_write_text, read_result, run_id
+from .runs.workspace import (
+    Workspace,
+    atomic_write_csv,
+    atomic_write_text,
+    normalise,
+    read_result,
+    run_id,
+)
 from .simulate import ft4_spec
 from .study import measured_targets, pb_design, response_names, responses_row, specs_for
 
@@ -67,35 +76,25 @@ class Calibration:
 
 
 def tolerances_of(experiment: Experiment) -> dict[str, float]:
-    raw = experiment.raw.get("targets", {})
-    if not isinstance(raw, dict):
-        raise CalibError("must be a table", path=experiment.path, field="targets")
-    keys = {"bfe_tolerance": "bfe", "bulk_density_tolerance": "bulk_density", "torque_nrmse_tolerance": "torque_nrmse"}
-    tol = dict(DEFAULT_TOLERANCES)
-    for k, v in raw.items():
-        if k not in keys:
-            raise CalibError(f"unknown field; known: {', '.join(keys)}", path=experiment.path, field=f"targets.{k}")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 10:
-            raise CalibError(f"must be a fraction in (0, 10), e.g. 0.05 for 5 %, got {v!r}", path=experiment.path, field=f"targets.{k}")
-        tol[keys[k]] = float(v)
-    return tol
+    """The tolerance of each error (fractions): the experiment's ``[targets]`` over the defaults."""
+    return {**DEFAULT_TOLERANCES, **experiment.tolerances}
 
 
 def max_runs_of(experiment: Experiment, override: int | None) -> int:
-    if override is not None:
-        value = override
-        where = "--max-runs"
-    else:
-        value = experiment.raw.get("calibration", {}).get("max_runs", 24)
-        where = "calibration.max_runs"
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise CalibError(f"must be a positive integer, got {value!r}", path=None if override else experiment.path, field=where)
-    return value
+    """The run budget: ``--max-runs`` when given, else ``[calibration] max_runs``."""
+    if override is None:
+        return experiment.max_runs
+    if isinstance(override, bool) or not isinstance(override, int) or override < 1:
+        raise CalibError(f"must be a positive integer, got {override!r}", field="--max-runs")
+    return override
 
 
 def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int | None = None,
              max_runs: int | None = None, timeout_s: float | None = None, backend: Backend | None = None,
-             progress: bool = True, console: Console | None = None, seed: int = 0) -> Calibration:
+             progress: bool = True, console: Console | None = None, seed: int = 0,
+             retry_failed: bool = False) -> Calibration:
+    """Calibrate in ``workspace`` (resumed where it stopped).  ``retry_failed`` runs every failed
+    run of the calibration once more before the loop goes on."""
     console = console or Console(stderr=True)
     targets = measured_targets(experiment)
     if "bfe_mJ" not in targets and "bulk_density_g_ml" not in targets:
@@ -103,15 +102,21 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
     tol = tolerances_of(experiment)
     budget = max_runs_of(experiment, max_runs)
     names = experiment.space.names
+    if not names:
+        raise CalibError("the experiment has no [parameters] to calibrate", path=experiment.path, field="parameters")
+    build = build_id(binary)
     own_backend = backend is None
     backend = backend or LocalBackend(jobs)
-    rng = np.random.default_rng(seed)
     ws = Workspace(workspace)
     notes: list[str] = []
+    timeout = timeout_s or experiment.timeout_s
     try:
         with ws:
+            state = _load_state(ws.root, experiment, targets, tol, seed)
+            state.save(ws.root)  # the fingerprint is kept from the first run on
+            rng = state.rng
             table = pb_design(experiment)
-            pb_specs = specs_for(experiment, table)
+            pb_specs = specs_for(experiment, table, build)
             table.insert(1, "run_id", [run_id(s) for s in pb_specs])
             atomic_write_csv(ws.root / "design.csv", table)
             # the screening runs (resumed when done); budget counts unique simulations
@@ -119,17 +124,32 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             if len(pb_unique) > budget:
                 raise CalibError(f"the budget ({budget} runs) is smaller than the screening design ({len(pb_unique)} runs)",
                                  field="--max-runs")
-            run_specs(ws, pb_unique, binary=binary, backend=backend, timeout_s=timeout_s or experiment.timeout_s,
-                      progress=progress, console=console, label="screening")
-            proposals = _load_proposals(ws.root)
+            report = run_specs(ws, pb_unique, binary=binary, backend=backend, timeout_s=timeout, progress=progress,
+                               console=console, label="screening", retry_failed=retry_failed)
+            proposals = state.proposals
+            entries = _entries(ws, experiment, table, pb_specs, proposals, build)
+            moved = [e for e in entries if e.get("stored_run_id") not in (None, e["run_id"])]
+            if moved:
+                notes.append(f"{len(moved)} proposed run(s) have a new run id (the deck or the LIGGGHTS build "
+                             "changed since they were proposed): they are run at their stored values")
+            if retry_failed:
+                again = run_specs(ws, [e["spec"] for e in entries if e["source"] != "screening"], binary=binary,
+                                  backend=backend, timeout_s=timeout, progress=progress, console=console,
+                                  label="retry", retry_failed=True)
+                report.retried += again.retried
+            if report.retried:
+                notes.append(f"{report.retried} failed run(s) were run again (--retry-failed)")
             while True:
-                entries = _entries(ws, experiment, table, pb_specs, proposals)
+                entries = _entries(ws, experiment, table, pb_specs, proposals, build)
                 done = [e for e in entries if e["result"] is not None]
                 pending = [e for e in entries if e["result"] is None]
                 if pending:  # proposed before an interruption: run them first
-                    run_specs(ws, [e["spec"] for e in pending], binary=binary, backend=backend,
-                              timeout_s=timeout_s or experiment.timeout_s, progress=progress, console=console,
-                              label="calibration")
+                    run_specs(ws, [e["spec"] for e in pending], binary=binary, backend=backend, timeout_s=timeout,
+                              progress=progress, console=console, label="calibration")
+                    still = [e["run_id"] for e in pending if read_result(ws.runs / e["run_id"]) is None]
+                    if still:  # never submit the same runs in a loop
+                        raise CalibError(f"{len(still)} run(s) ended without a result ({', '.join(still[:3])}); "
+                                         "see their run directories", path=ws.runs)
                     continue
                 history = _history(done, names, targets, tol)
                 ok = history[history["status"] == "ok"]
@@ -168,10 +188,12 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 known = {e["run_id"] for e in entries}
                 new = []
                 for x in points:
-                    spec = ft4_spec(experiment, experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0]))
-                    new.append({"iteration": iteration, "kind": kind, "run_id": run_id(spec), "coded": [float(v) for v in x]})
+                    values = experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0])
+                    spec = ft4_spec(experiment, values, build=build)
+                    new.append({"iteration": iteration, "kind": kind, "run_id": run_id(spec),
+                                "coded": [float(v) for v in x], "values": values})
                 proposals.extend(new)
-                atomic_write_text(ws.root / PROPOSALS, json.dumps(proposals, indent=1) + "\n")
+                state.save(ws.root)
                 if all(p["run_id"] in known for p in new):
                     notes.append("the model proposes only points already run; stopping")
                     break
@@ -180,6 +202,76 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
         if own_backend:
             backend.close()
     return cal
+
+
+def fingerprint(experiment: Experiment, targets: dict, tol: dict, seed: int) -> dict:
+    """What a calibration's history means: the space, the targets, the tolerances, the fixed
+    material and the deck settings.  A resumed calibration whose experiment changed any of these
+    would reinterpret its history, so it stops instead."""
+    return normalise({
+        "parameters": {p.name: {"low": p.low, "high": p.high, "scale": p.scale} for p in experiment.space},
+        "targets": dict(targets),
+        "tolerances": dict(tol),
+        "material": {"model": experiment.material_model, **experiment.fixed},
+        "preset": experiment.preset,
+        "seed": experiment.seed,
+        "ft4": asdict(experiment.ft4),
+        "loop_seed": seed,
+    })
+
+
+def _differences(old: Any, new: Any, where: str = "") -> list[str]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for k in sorted(set(old) | set(new)):
+            sub = f"{where}.{k}" if where else str(k)
+            if k not in old or k not in new:
+                out.append(sub)
+            else:
+                out += _differences(old[k], new[k], sub)
+        return out
+    return [] if old == new else [where]
+
+
+@dataclass
+class LoopState:
+    """``proposals.json``: the experiment's fingerprint, the proposals in order (run id, coded and
+    SI values) and the proposal generator's random state, so a resumed loop draws what an
+    uninterrupted one would have."""
+
+    fingerprint: dict
+    proposals: list[dict]
+    rng: np.random.Generator
+
+    def save(self, root: Path) -> None:
+        data = {"format": 2, "experiment": self.fingerprint, "rng_state": self.rng.bit_generator.state,
+                "proposals": self.proposals}
+        atomic_write_text(Path(root) / PROPOSALS, json.dumps(data, indent=1) + "\n")
+
+
+def _load_state(root: Path, experiment: Experiment, targets: dict, tol: dict, seed: int) -> LoopState:
+    fp = fingerprint(experiment, targets, tol, seed)
+    rng = np.random.default_rng(seed)
+    path = root / PROPOSALS
+    if not path.is_file():
+        return LoopState(fp, [], rng)
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        raise CalibError("corrupt calibration state; delete it to restart the iterations", path=path) from None
+    if isinstance(data, list):  # format 1 (before run ids meant physics): proposals only
+        return LoopState(fp, data, rng)
+    if not isinstance(data, dict) or not isinstance(data.get("proposals"), list):
+        raise CalibError("corrupt calibration state; delete it to restart the iterations", path=path)
+    changed = _differences(data.get("experiment", {}), fp)
+    if changed:
+        shown = ", ".join(changed[:4]) + (f" and {len(changed) - 4} more" if len(changed) > 4 else "")
+        raise CalibError(f"the experiment changed since this calibration started ({shown}); calibrate it in a "
+                         "new --workspace, or delete proposals.json to restart the iterations here",
+                         path=path, field="experiment")
+    if data.get("rng_state"):
+        rng.bit_generator.state = data["rng_state"]
+    return LoopState(fp, data["proposals"], rng)
 
 
 def _responses(results: list[dict | None]) -> pd.DataFrame:
@@ -203,18 +295,8 @@ def _run_noise(table: pd.DataFrame, done: list[dict], names: list[str]) -> dict[
     return {n: float(s) * math.sqrt(int(k)) / 2 for n, s, k in zip(model.response_names_, model.noise_, model.n_used_, strict=True)}
 
 
-def _load_proposals(root: Path) -> list[dict]:
-    path = root / PROPOSALS
-    if not path.is_file():
-        return []
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        raise CalibError("corrupt calibration state; delete it to restart the iterations", path=path) from None
-    return data
-
-
-def _entries(ws: Workspace, experiment: Experiment, table: pd.DataFrame, pb_specs: list[dict], proposals: list[dict]) -> list[dict]:
+def _entries(ws: Workspace, experiment: Experiment, table: pd.DataFrame, pb_specs: list[dict], proposals: list[dict],
+             build: str) -> list[dict]:
     """Every run of the calibration in order: the screening design's rows, then the proposals."""
     names = experiment.space.names
     out, seen = [], set()
@@ -228,12 +310,14 @@ def _entries(ws: Workspace, experiment: Experiment, table: pd.DataFrame, pb_spec
                     "result": read_result(ws.runs / rid)})
     for p in proposals:
         x = np.array(p["coded"])
-        spec = ft4_spec(experiment, experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0]))
-        if run_id(spec) in seen:
+        values = p.get("values") or experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0])
+        spec = ft4_spec(experiment, values, build=build)
+        rid = run_id(spec)
+        if rid in seen:
             continue
-        seen.add(run_id(spec))
-        out.append({"source": f"iteration {p['iteration']}", "iteration": p["iteration"], "run_id": run_id(spec),
-                    "spec": spec, "coded": x, "result": read_result(ws.runs / run_id(spec))})
+        seen.add(rid)
+        out.append({"source": f"iteration {p['iteration']}", "iteration": p["iteration"], "run_id": rid,
+                    "stored_run_id": p.get("run_id"), "spec": spec, "coded": x, "result": read_result(ws.runs / rid)})
     return out
 
 
@@ -309,34 +393,48 @@ def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: lis
 
 def _write_calibrated(path: Path, experiment: Experiment, best: pd.Series, result: dict, converged: bool,
                       unc: dict, poor: list[str], tol: dict) -> None:
+    """``calibrated.toml`` (tomlkit): floats exactly; an error without a target is a comment, not nan."""
+    import tomlkit
+
     spec = json.loads((path.parent / "runs" / best["run_id"] / "spec.json").read_text())
-    lines = [
-        "# calibrated by calib optimise: the best run of the calibration and its full material",
-        f"# experiment {experiment.path}",
-        f'contact_model = "{spec["contact_model"]}"',
-        f'run_id = "{best["run_id"]}"',
-        f"converged = {'true' if converged else 'false'}",
-        f'preset = "{spec["preset"]}"',
-        "",
-        "[material]  # SI units (see the README), every property of the contact model",
-    ]
-    lines += [f"{k} = {float(v)!r}" for k, v in sorted(spec["material"].items())]
-    lines += ["", "[parameters]  # the calibrated parameters, in the experiment's units"]
+    doc = tomlkit.document()
+    doc.add(tomlkit.comment("calibrated by calib optimise: the best run of the calibration and its full material"))
+    doc.add(tomlkit.comment(f"experiment {experiment.path}"))
+    doc.add("contact_model", str(spec["contact_model"]))
+    doc.add("run_id", str(best["run_id"]))
+    doc.add("converged", bool(converged))
+    doc.add("preset", str(spec["preset"]))
+    doc.add(tomlkit.nl())
+    material = tomlkit.table().comment("SI units (see the README), every property of the contact model")
+    for k, v in sorted(spec["material"].items()):
+        material.add(k, float(v))
+    parameters = tomlkit.table().comment("the calibrated parameters, in the experiment's units")
     for p in experiment.space:
-        lines.append(f"{p.name} = {float(spec['material'][p.name]) / p.display_factor!r}  # {p.display_unit or p.unit}")
-    lines += ["", "[uncertainty]  # 95 % band of each parameter from the local response model [low, high], experiment's units"]
+        value = tomlkit.item(float(spec["material"][p.name]) / p.display_factor)
+        parameters.add(p.name, value.comment(p.display_unit or p.unit))
+    uncertainty = tomlkit.table().comment(
+        "95 % band of each parameter from the local response model [low, high], experiment's units")
     for p in experiment.space:
         if p.name in unc:
             lo, hi = unc[p.name]
-            lines.append(f"{p.name} = [{lo / p.display_factor!r}, {hi / p.display_factor!r}]")
-    lines += ["", "[identifiability]", "not_pinned_down = [" + ", ".join(f'"{n}"' for n in poor) + "]", "",
-              "[fit]  # errors of the best run against the measured targets, and the tolerances"]
+            uncertainty.add(p.name, [float(lo) / p.display_factor, float(hi) / p.display_factor])
+    identifiability = tomlkit.table()
+    identifiability.add("not_pinned_down", [str(n) for n in poor])
+    fit = tomlkit.table().comment("errors of the best run against the measured targets, and the tolerances")
     for k in ("bfe_error", "bulk_density_error", "torque_nrmse"):
-        v = best[k]
-        lines.append(f"{k} = {float(v)!r}" if math.isfinite(v) else f"# {k}: no target")
-    lines += [f"tolerance_{k} = {v!r}" for k, v in tol.items()]
-    lines += [f"bfe_mJ = {float(result['bfe_mJ'])!r}", f"bulk_density_g_ml = {float(result['bulk_density_g_ml'])!r}"]
-    atomic_write_text(path, "\n".join(lines) + "\n")
+        v = float(best[k])
+        if math.isfinite(v):
+            fit.add(k, v)
+        else:
+            fit.add(tomlkit.comment(f"{k}: no target"))
+    for k, v in tol.items():
+        fit.add(f"tolerance_{k}", float(v))
+    fit.add("bfe_mJ", float(result["bfe_mJ"]))
+    fit.add("bulk_density_g_ml", float(result["bulk_density_g_ml"]))
+    for name, table in (("material", material), ("parameters", parameters), ("uncertainty", uncertainty),
+                        ("identifiability", identifiability), ("fit", fit)):
+        doc.add(name, table)
+    atomic_write_text(path, tomlkit.dumps(doc))
 
 
 def _plots(root: Path, history: pd.DataFrame, best_result: dict, best_id: str, experiment: Experiment,

@@ -16,7 +16,8 @@ import tomllib
 from calib.cli import main
 from calib.experiment import load_experiment
 
-pytestmark = pytest.mark.liggghts
+# one xdist worker for the module: its module-scoped fixtures are computed once
+pytestmark = [pytest.mark.liggghts, pytest.mark.xdist_group("optimise")]
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 
 # Loose tolerances (the tiny deck resolves the BFE to ~25 % and the torque curve to ~60 % NRMSE,
@@ -122,20 +123,20 @@ def test_resume_continues_the_same_history(base, liggghts_bin, tmp_path):
     def iteration_results():
         if not (ws / "proposals.json").exists():
             return 0
-        ids = [p["run_id"] for p in json.loads((ws / "proposals.json").read_text())]
+        ids = [p["run_id"] for p in json.loads((ws / "proposals.json").read_text())["proposals"]]
         return sum((ws / "runs" / i / "result.json").exists() for i in ids)
     while time.monotonic() < deadline and iteration_results() < 1:
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    before = json.loads((ws / "proposals.json").read_text())
+    before = json.loads((ws / "proposals.json").read_text())["proposals"]
     done_before = {p["run_id"]: (ws / "runs" / p["run_id"] / "result.json").stat().st_mtime_ns
                    for p in before if (ws / "runs" / p["run_id"] / "result.json").exists()}
     assert done_before
     code = main(["optimise", str(strict), "--workspace", str(ws), "--jobs", "1", "--max-runs", "7",
                  "--liggghts", liggghts_bin, "--no-progress"])
     assert code == 3
-    after = json.loads((ws / "proposals.json").read_text())
+    after = json.loads((ws / "proposals.json").read_text())["proposals"]
     assert after[: len(before)] == before  # the same history, continued
     for rid, mtime in done_before.items():
         assert (ws / "runs" / rid / "result.json").stat().st_mtime_ns == mtime

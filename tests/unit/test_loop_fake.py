@@ -1,0 +1,228 @@
+"""The calibration loop and the runner driven by a fake backend: the driver's logic, not the physics.
+
+The fake backend answers every run at once with a synthetic FT4 result, a smooth function of the
+material (the measured curve of the quickstart scaled by how far the run's parameters are from a
+hidden truth), writes it as ``result.json`` like a real run, and counts its submissions per run
+directory.  It can raise for chosen runs, or interrupt the study after N submissions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import stat
+from concurrent.futures import Future
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.calibrate import PROPOSALS, optimise
+from calib.errors import CalibError
+from calib.experiment import load_experiment
+from calib.results import ft4 as ft4_results
+from calib.runs.execute import ERROR_FILE
+from calib.runs.runner import run_specs
+from calib.runs.workspace import RESULT, Workspace, atomic_write_json, read_result, run_id
+from calib.simulate import ft4_spec
+
+QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
+BUILD = "LIGGGHTS (Version fake build for the loop tests)"
+
+
+@pytest.fixture
+def binary(tmp_path) -> str:
+    """A stand-in binary: only its version line is ever asked for (the fake backend runs nothing)."""
+    path = tmp_path / "liggghts"
+    path.write_text(f"#!/bin/sh\necho '{BUILD}'\n")
+    path.chmod(path.stat().st_mode | stat.S_IEXEC)
+    return str(path)
+
+
+@pytest.fixture
+def experiment_dir(tmp_path) -> Path:
+    exp = tmp_path / "exp"
+    shutil.copytree(QUICKSTART, exp)
+    return exp
+
+
+class FakeBackend:
+    """Synchronous backend: each submit writes a synthetic result (or raises) and returns a done future."""
+
+    def __init__(self, experiment, truth_coded, *, raise_for: set[int] = frozenset(), interrupt_after: int | None = None,
+                 jobs: int = 1):
+        self.experiment = experiment
+        self.truth = np.asarray(truth_coded, dtype=float)
+        self.jobs = jobs
+        self.raise_for = set(raise_for)  # submission numbers (1-based) that raise
+        self.interrupt_after = interrupt_after
+        self.submits: dict[str, int] = {}
+        self.n = 0
+        curve = experiment.measured.curve
+        self.curve = curve
+
+    def submit(self, run_dir, spec, *, binary, timeout_s, mpi):
+        if self.interrupt_after is not None and self.n >= self.interrupt_after:
+            raise KeyboardInterrupt
+        self.n += 1
+        self.submits[Path(run_dir).name] = self.submits.get(Path(run_dir).name, 0) + 1
+        fut: Future = Future()
+        if self.n in self.raise_for:
+            fut.set_exception(RuntimeError(f"boom in submission {self.n}"))
+            return fut
+        fut.set_result(self._result(Path(run_dir), spec))
+        return fut
+
+    def _result(self, run_dir: Path, spec: dict) -> dict:
+        space = self.experiment.space
+        x = space.to_coded(space.from_dict(spec["material"])[None, :])[0]
+        d = x - self.truth
+        curve = self.curve.copy()
+        scale = math.exp(1.2 * d[0] + 0.8 * d[1] + 0.3 * d[2] + 0.6 * d[3])
+        curve["torque_mNm"] = curve["torque_mNm"] * scale
+        curve["force_N"] = curve["force_N"] * scale
+        curve.to_csv(run_dir / "ft4.csv", index=False)
+        blade = 19.5e-3
+        result = {
+            "status": "ok", "reason": None, "run_id": run_id(spec),
+            "bfe_mJ": ft4_results.bfe_from_curve(curve, blade, self.experiment.ft4.helix_angle) * 1e3,
+            "bulk_density_g_ml": self.experiment.measured.bulk_density_g_ml * (1 + 0.02 * d[0] + 0.03 * d[2] - 0.04 * d[3]),
+            "torque_curve": ft4_results.torque_at_fractions(curve),
+        }
+        atomic_write_json(run_dir / RESULT, result)
+        return result
+
+    def cancel(self):
+        pass
+
+    def close(self):
+        pass
+
+
+def test_a_run_that_raises_is_a_failed_file_and_is_never_submitted_again(experiment_dir, binary, tmp_path):
+    exp = load_experiment(experiment_dir)
+    ws = tmp_path / "ws"
+    backend = FakeBackend(exp, [0.2, -0.1, 0.0, 0.3], raise_for={3})
+    cal = optimise(exp, ws, binary=binary, backend=backend, progress=False, max_runs=18)
+    failed = [d for d in (ws / "runs").iterdir() if (read_result(d) or {}).get("status") == "failed"]
+    assert len(failed) == 1
+    result = read_result(failed[0])
+    assert result["reason"] == "calib failed inside the run: RuntimeError: boom in submission 3"
+    assert "RuntimeError: boom in submission 3" in (failed[0] / ERROR_FILE).read_text()
+    assert max(backend.submits.values()) == 1  # no run, failed or not, was submitted twice
+    assert cal.history.loc[cal.history["run_id"] == failed[0].name, "status"].tolist() == ["failed"]
+    # a second invocation submits nothing: every run has its result, the failed one included
+    again = FakeBackend(exp, [0.2, -0.1, 0.0, 0.3])
+    cal2 = optimise(exp, ws, binary=binary, backend=again, progress=False, max_runs=18)
+    assert again.submits == {}
+    assert cal2.history["run_id"].tolist() == cal.history["run_id"].tolist()
+    # --retry-failed runs exactly the failed one once more; the first attempt is kept beside it
+    retry = FakeBackend(exp, [0.2, -0.1, 0.0, 0.3])
+    cal3 = optimise(exp, ws, binary=binary, backend=retry, progress=False, max_runs=18, retry_failed=True)
+    assert retry.submits.get(failed[0].name) == 1
+    assert read_result(failed[0])["status"] == "ok"
+    assert json.loads((failed[0] / "result.failed-1.json").read_text())["reason"] == result["reason"]
+    assert any("1 failed run(s) were run again" in n for n in cal3.notes)
+
+
+def test_an_interrupted_calibration_resumes_to_the_same_history(experiment_dir, binary, tmp_path):
+    """Interrupted after 12 submissions (one proposal in), resumed: the same proposals in the same
+    order as an uninterrupted calibration, because the proposal generator's state is kept."""
+    exp = load_experiment(experiment_dir)
+    truth = [0.5, 0.4, -0.3, -0.6]  # far enough from the first estimates that the loop iterates
+    whole = optimise(exp, tmp_path / "whole", binary=binary, backend=FakeBackend(exp, truth), progress=False,
+                     max_runs=15)
+    assert len(whole.history) > 12, "the loop should have needed proposals for this test to mean anything"
+    ws = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, interrupt_after=12), progress=False,
+                 max_runs=15)
+    resumed_backend = FakeBackend(exp, truth)
+    resumed = optimise(exp, ws, binary=binary, backend=resumed_backend, progress=False, max_runs=15)
+    assert resumed.history["run_id"].tolist() == whole.history["run_id"].tolist()
+    assert sum(resumed_backend.submits.values()) == len(whole.history) - 12
+    state = json.loads((ws / PROPOSALS).read_text())
+    assert state["format"] == 2 and state["rng_state"]["bit_generator"] == "PCG64"
+    for p in state["proposals"]:  # each proposal names its run and its physical values
+        spec = ft4_spec(exp, p["values"], build=BUILD)
+        assert run_id(spec) == p["run_id"] and (ws / "runs" / p["run_id"] / RESULT).is_file()
+
+
+def test_the_budget_is_kept_when_the_target_is_out_of_reach(experiment_dir, binary, tmp_path):
+    exp = load_experiment(experiment_dir)
+    backend = FakeBackend(exp, [3.0, 3.0, 3.0, 3.0])  # the truth lies outside the box
+    cal = optimise(exp, tmp_path / "ws", binary=binary, backend=backend, progress=False, max_runs=14)
+    assert not cal.converged and cal.exit_code == 3
+    assert cal.history["run_id"].nunique() == 14 == sum(backend.submits.values())
+
+
+@pytest.mark.parametrize(("edit", "changed"), [
+    (("[parameters.friction]\nlow = 0.2\nhigh = 0.8", "[parameters.friction]\nlow = 0.2\nhigh = 0.9"),
+     "parameters.friction.high"),
+    (("bfe_tolerance = 0.25", "bfe_tolerance = 0.3"), "tolerances.bfe"),
+    (("poisson_ratio = 0.3", "poisson_ratio = 0.25"), "material.poisson_ratio"),
+])
+def test_a_changed_experiment_stops_a_resumed_calibration(experiment_dir, binary, tmp_path, edit, changed):
+    exp = load_experiment(experiment_dir)
+    ws = tmp_path / "ws"
+    optimise(exp, ws, binary=binary, backend=FakeBackend(exp, [0.5, 0.4, -0.3, -0.6]), progress=False, max_runs=11)
+    before = (ws / PROPOSALS).read_text()
+    path = experiment_dir / "experiment.toml"
+    text = path.read_text()
+    assert edit[0] in text
+    path.write_text(text.replace(edit[0], edit[1]))
+    backend = FakeBackend(load_experiment(experiment_dir), [0.5, 0.4, -0.3, -0.6])
+    with pytest.raises(CalibError) as err:
+        optimise(load_experiment(experiment_dir), ws, binary=binary, backend=backend, progress=False, max_runs=11)
+    assert changed in str(err.value) and "new --workspace" in str(err.value)
+    assert err.value.path == str(ws / PROPOSALS)
+    assert backend.submits == {} and (ws / PROPOSALS).read_text() == before
+
+
+def test_the_runner_writes_a_failed_result_for_any_exception_and_retries_only_on_request(experiment_dir, tmp_path):
+    exp = load_experiment(experiment_dir)
+    specs = [ft4_spec(exp, exp.values_at({"friction": f}), build=BUILD) for f in (0.3, 0.4)]
+    ws = Workspace(tmp_path / "ws")
+    backend = FakeBackend(exp, [0, 0, 0, 0], raise_for={1})
+    with ws:
+        report = run_specs(ws, specs, binary="unused", backend=backend, progress=False)
+        assert [r["status"] for r in report.results] == ["failed", "ok"]
+        assert read_result(report.run_dirs[0])["status"] == "failed"
+        again = run_specs(ws, specs, binary="unused", backend=backend, progress=False)
+        assert again.executed == 0 and again.reused == 2
+        retried = run_specs(ws, specs, binary="unused", backend=backend, progress=False, retry_failed=True)
+    assert retried.retried == 1 and retried.executed == 1
+    assert backend.submits == {report.run_dirs[0].name: 2, report.run_dirs[1].name: 1}
+
+
+def test_run_identity_is_the_physics(experiment_dir, tmp_path):
+    """The run id hashes what determines the result and nothing else."""
+    exp = load_experiment(experiment_dir)
+    spec = ft4_spec(exp, exp.values_at(), build=BUILD)
+    # pinned: if this changes, the identity of every run changed (a template, the plan, the spec's
+    # keys); make sure that is meant, then update the value
+    assert run_id(spec) == "a22c1ae7743c62cf"
+    assert "parameters" not in spec and "template_dir" not in spec
+    # another LIGGGHTS build is another run
+    assert run_id(ft4_spec(exp, exp.values_at(), build=BUILD + " 2")) != run_id(spec)
+    # the same templates from another directory: the same run (their content is hashed, not their path)
+    from calib.resources import data_dir
+
+    copy = tmp_path / "my templates"
+    shutil.copytree(data_dir("templates"), copy)
+    moved = ft4_spec(exp, exp.values_at(), build=BUILD, template_dir=copy)
+    assert moved["paths"]["templates"] == str(copy.resolve()) and run_id(moved) == run_id(spec)
+    (copy / "ft4_bfe.liggghts.j2").write_text((copy / "ft4_bfe.liggghts.j2").read_text() + "\n# edited\n")
+    assert run_id(ft4_spec(exp, exp.values_at(), build=BUILD, template_dir=copy)) != run_id(spec)
+    # the same material asked by an experiment that fixes friction instead of calibrating it: one run
+    text = (experiment_dir / "experiment.toml").read_text()
+    friction = exp.values_at()["friction"]
+    other = tmp_path / "other"
+    shutil.copytree(experiment_dir, other)
+    (other / "experiment.toml").write_text(
+        text.replace("[parameters.friction]\nlow = 0.2\nhigh = 0.8\n", "").replace(
+            "poisson_ratio = 0.3\n", f"poisson_ratio = 0.3\nfriction = {friction!r}\n"))
+    exp2 = load_experiment(other)
+    assert "friction" not in exp2.space.names
+    assert run_id(ft4_spec(exp2, exp2.values_at(), build=BUILD)) == run_id(spec)
