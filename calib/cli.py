@@ -8,25 +8,30 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import typer
 
+from .contact.cli import contact_command
 from .errors import CalibError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+# plain help (no rich markup: it would eat "[cluster.slurm]" and other bracketed words in help texts)
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None,
                   help="Calibrate LIGGGHTS powder models against the FT4 rheometer, and run them.")
-run_app = typer.Typer(no_args_is_help=True, help="Designed studies (many runs).")
+run_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Designed studies (many runs).")
 app.add_typer(run_app, name="run")
-dosing_app = typer.Typer(no_args_is_help=True, help="The dosing-wheel deck with a (calibrated) powder, and its analyses.")
+dosing_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="The dosing-wheel deck with a (calibrated) powder, and its analyses.")
 app.add_typer(dosing_app, name="dosing")
 
-LiggghtsOpt = Annotated[Path | None, typer.Option("--liggghts", help="LIGGGHTS binary (else $CALIB_LIGGGHTS, else liggghts on PATH)")]
-BackendOpt = Annotated[str, typer.Option("--backend", help="local (processes here) or dask")]
-SchedulerOpt = Annotated[str | None, typer.Option("--scheduler", help="address of a running Dask scheduler (with --backend dask)")]
-ClusterOpt = Annotated[str | None, typer.Option("--cluster", help="slurm or pbs: start workers through dask-jobqueue (with --backend dask)")]
-ClusterConfigOpt = Annotated[Path | None, typer.Option("--cluster-config", help="TOML file with a [cluster.slurm] / [cluster.pbs] section")]
-WorkspaceOpt = Annotated[Path | None, typer.Option("--workspace", help="workspace directory (default: calib-runs/<experiment name>)")]
+LiggghtsOpt = Annotated[Path | None, typer.Option("--liggghts", metavar="PATH", help="LIGGGHTS binary (else $CALIB_LIGGGHTS, else liggghts on PATH)")]
+BackendOpt = Annotated[Literal["local", "dask"], typer.Option("--backend", help="local (processes here) or dask")]
+SchedulerOpt = Annotated[str | None, typer.Option("--scheduler", metavar="ADDRESS", help="address of a running Dask scheduler (with --backend dask)")]
+ClusterOpt = Annotated[Literal["slurm", "pbs"] | None, typer.Option("--cluster", help="slurm or pbs: start workers through dask-jobqueue (with --backend dask)")]
+ClusterConfigOpt = Annotated[Path | None, typer.Option("--cluster-config", metavar="FILE", help="TOML file with a [cluster.slurm] / [cluster.pbs] section")]
+RetryOpt = Annotated[bool, typer.Option(
+    "--retry-failed", help="run the failed runs once more (after a fix, or with a longer --timeout); "
+                           "otherwise a failed run is a result and is not run again")]
+WorkspaceOpt = Annotated[Path | None, typer.Option("--workspace", metavar="DIR", help="workspace directory (default: calib-runs/<experiment name>)")]
 
 
 def _workspace(ws: Path | None, name: str) -> Path:
@@ -56,14 +61,14 @@ def _echo(text: str = "") -> None:
 
 @app.command()
 def simulate(
-    experiment_dir: Annotated[Path, typer.Argument(help="experiment directory (or its experiment.toml)")],
-    set_: Annotated[list[str] | None, typer.Option("--set", help="NAME=VALUE, in the unit the experiment uses for NAME; repeatable")] = None,
-    preset: Annotated[str | None, typer.Option(help="tiny, quick or paper (default: the experiment's)")] = None,
+    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    set_: Annotated[list[str] | None, typer.Option("--set", metavar="NAME=VALUE", help="NAME=VALUE, in the unit the experiment uses for NAME; repeatable")] = None,
+    preset: Annotated[Literal["tiny", "quick", "paper"] | None, typer.Option(help="particle size and bed of the deck (default: the experiment's)")] = None,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
-    timeout: Annotated[float | None, typer.Option(help="time-out of the run (s)")] = None,
-    mpi: Annotated[int, typer.Option(help="MPI ranks for the run")] = 1,
-    templates: Annotated[Path | None, typer.Option(help="user template directory overriding the packaged templates")] = None,
+    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out of the run (s)")] = None,
+    mpi: Annotated[int, typer.Option(metavar="N", help="MPI ranks for the run")] = 1,
+    templates: Annotated[Path | None, typer.Option(metavar="DIR", help="user template directory overriding the packaged templates")] = None,
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
 ) -> None:
@@ -103,16 +108,17 @@ def _print_result(run_dir: Path, r: dict) -> None:
 
 @run_app.command("plackett-burman")
 def plackett_burman(
-    experiment_dir: Annotated[Path, typer.Argument(help="experiment directory (or its experiment.toml)")],
+    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
     workspace: WorkspaceOpt = None,
-    jobs: Annotated[int | None, typer.Option(help="LIGGGHTS processes at once (default: the number of cores)")] = None,
-    mpi: Annotated[int, typer.Option(help="MPI ranks per run (through mpirun)")] = 1,
-    timeout: Annotated[float | None, typer.Option(help="time-out per run (s; default: the experiment's timeout_s)")] = None,
+    jobs: Annotated[int | None, typer.Option(metavar="N", help="LIGGGHTS processes at once (default: the number of cores)")] = None,
+    mpi: Annotated[int, typer.Option(metavar="N", help="MPI ranks per run (through mpirun)")] = 1,
+    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out per run (s; default: the experiment's timeout_s)")] = None,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="write the design and the rendered decks only")] = False,
-    preset: Annotated[str | None, typer.Option(help="tiny, quick or paper (default: the experiment's)")] = None,
+    preset: Annotated[Literal["tiny", "quick", "paper"] | None, typer.Option(help="particle size and bed of the deck (default: the experiment's)")] = None,
     liggghts: LiggghtsOpt = None,
-    templates: Annotated[Path | None, typer.Option(help="user template directory")] = None,
+    templates: Annotated[Path | None, typer.Option(metavar="DIR", help="user template directory")] = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    retry_failed: RetryOpt = False,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,
@@ -136,7 +142,7 @@ def plackett_burman(
     try:
         study = run_plackett_burman(exp, ws, binary=binary, backend=backend, timeout_s=timeout, mpi=mpi,
                                     dry_run=dry_run, preset=preset, template_dir=templates,
-                                    progress=not no_progress)
+                                    progress=not no_progress, retry_failed=retry_failed)
     finally:
         if backend is not None:
             backend.close()
@@ -174,13 +180,14 @@ def _print_study(study, exp) -> None:
 
 @app.command("optimise")
 def optimise_cmd(
-    experiment_dir: Annotated[Path, typer.Argument(help="experiment directory (or its experiment.toml)")],
+    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
     workspace: WorkspaceOpt = None,
-    jobs: Annotated[int | None, typer.Option(help="runs at once; above 1 the loop proposes several points per iteration")] = None,
-    max_runs: Annotated[int | None, typer.Option(help="budget of simulations, screening included (default 24)")] = None,
-    timeout: Annotated[float | None, typer.Option(help="time-out per run (s)")] = None,
+    jobs: Annotated[int | None, typer.Option(metavar="N", help="runs at once; above 1 the loop proposes several points per iteration")] = None,
+    max_runs: Annotated[int | None, typer.Option(metavar="N", help="budget of simulations, screening included (default 24)")] = None,
+    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out per run (s)")] = None,
     liggghts: LiggghtsOpt = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    retry_failed: RetryOpt = False,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,
@@ -200,7 +207,7 @@ def optimise_cmd(
     backend = _backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws)
     try:
         cal = optimise(exp, ws, binary=binary, jobs=jobs, max_runs=max_runs, timeout_s=timeout, backend=backend,
-                       progress=not no_progress)
+                       progress=not no_progress, retry_failed=retry_failed)
     finally:
         backend.close()
     h = cal.history
@@ -230,22 +237,27 @@ def optimise_cmd(
 
 @app.command("twin")
 def twin_cmd(
-    experiment_dir: Annotated[Path, typer.Argument(help="experiment directory (or its experiment.toml)")],
-    out: Annotated[Path, typer.Option("--out", help="the new experiment directory")],
-    set_: Annotated[list[str] | None, typer.Option("--set", help="NAME=VALUE; the others are drawn with --seed")] = None,
-    seed: Annotated[int, typer.Option(help="seed of the drawn parameters")] = 0,
-    insertion_seed: Annotated[int | None, typer.Option(
+    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    out: Annotated[Path, typer.Option("--out", metavar="DIR", help="the new experiment directory")],
+    set_: Annotated[list[str] | None, typer.Option("--set", metavar="NAME=VALUE", help="NAME=VALUE; the others are drawn with --seed")] = None,
+    seed: Annotated[int, typer.Option(metavar="N", help="seed of the drawn parameters")] = 0,
+    insertion_seed: Annotated[int | None, typer.Option(metavar="N",
         help="particle insertion seed of the twin run (default: the experiment's seed + 1, so the "
              "target is another realisation than the calibration's runs)")] = None,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
 ) -> None:
     """A twin experiment: one simulation whose outputs become the measured data (truth in truth.toml)."""
+    from .decks.ft4 import check_seed
     from .experiment import load_experiment
     from .runs.liggghts import find_liggghts
     from .twin import draw_values, make_twin
 
     exp = load_experiment(experiment_dir)
+    if insertion_seed is not None:
+        check_seed(insertion_seed, "--insertion-seed")
+    if seed < 0:
+        raise CalibError(f"must be a non-negative integer, got {seed}", field="--seed")
     values = draw_values(exp, exp.parse_set(set_ or []), seed)
     binary = find_liggghts(liggghts)
     path, result = make_twin(exp, out, values, _workspace(workspace, exp.name), binary,
@@ -255,11 +267,14 @@ def twin_cmd(
         _echo(f"  {p.name:<28} {values[p.name] / p.display_factor:.4g} {p.display_unit or p.unit}")
 
 
+app.command("contact")(contact_command)
+
+
 @app.command()
 def bfe(
-    csv: Annotated[Path, typer.Argument(help="curve with columns height_mm, torque_mNm, force_N")],
-    blade_diameter_mm: Annotated[float, typer.Option(help="blade diameter (mm)")] = 23.5,
-    helix_angle_deg: Annotated[float, typer.Option(help="helix angle (deg)")] = -5.0,
+    csv: Annotated[Path, typer.Argument(metavar="CSV", help="curve with columns height_mm, torque_mNm, force_N")],
+    blade_diameter_mm: Annotated[float, typer.Option(metavar="MM", help="blade diameter (mm)")] = 23.5,
+    helix_angle_deg: Annotated[float, typer.Option(metavar="DEG", help="helix angle (deg)")] = -5.0,
 ) -> None:
     """Basic flowability energy (Eq. 1) of a torque and force curve, in mJ."""
     import math
@@ -281,16 +296,16 @@ def bfe(
 
 @app.command("cg")
 def coarse_grain(
-    dumps: Annotated[list[Path], typer.Argument(help="LIGGGHTS particle dumps (dump custom; .gz too), in time order")],
-    out: Annotated[Path, typer.Option("-o", "--out", help="HDF5 file to write")],
-    contacts: Annotated[list[Path] | None, typer.Option("--contacts", help="contact dumps (dump local of compute pair/gran/local); repeatable")] = None,
-    spacing_mm: Annotated[float | None, typer.Option("--spacing-mm", help="grid spacing (mm)")] = None,
-    cells: Annotated[tuple[int, int, int] | None, typer.Option("--cells", help="cell counts NX NY NZ")] = None,
-    width_factor: Annotated[float, typer.Option(help="kernel width w = K x mean particle radius")] = 3.0,
+    dumps: Annotated[list[Path], typer.Argument(metavar="DUMP...", help="LIGGGHTS particle dumps (dump custom; .gz too), in time order")],
+    out: Annotated[Path, typer.Option("-o", "--out", metavar="DIR", help="HDF5 file to write")],
+    contacts: Annotated[list[Path] | None, typer.Option("--contacts", metavar="FILE", help="contact dumps (dump local of compute pair/gran/local); repeatable")] = None,
+    spacing_mm: Annotated[float | None, typer.Option("--spacing-mm", metavar="MM", help="grid spacing (mm)")] = None,
+    cells: Annotated[tuple[int, int, int] | None, typer.Option("--cells", metavar="N", help="cell counts NX NY NZ")] = None,
+    width_factor: Annotated[float, typer.Option(metavar="K", help="kernel width w = K x mean particle radius")] = 3.0,
     average: Annotated[bool, typer.Option("--average", help="also write the time average over all frames")] = False,
-    vtk: Annotated[Path | None, typer.Option("--vtk", help="directory for VTK rectilinear grids (.vtr)")] = None,
-    plots: Annotated[Path | None, typer.Option("--plots", help="directory for PNG slices")] = None,
-    contact_mode: Annotated[str, typer.Option(help="line (Eq. 2, weighted along the branch) or point (faster)")] = "line",
+    vtk: Annotated[Path | None, typer.Option("--vtk", metavar="DIR", help="directory for VTK rectilinear grids (.vtr)")] = None,
+    plots: Annotated[Path | None, typer.Option("--plots", metavar="DIR", help="directory for PNG slices")] = None,
+    contact_mode: Annotated[Literal["line", "point"], typer.Option(help="line (Eq. 2, weighted along the branch) or point (faster)")] = "line",
 ) -> None:
     """Coarse-grained continuum fields (Eqs. 2-6) from LIGGGHTS dumps."""
     from .fields.command import coarse_grain_files
@@ -321,14 +336,14 @@ def coarse_grain(
 
 @dosing_app.command("run")
 def dosing_run(
-    experiment_dir: Annotated[Path | None, typer.Argument(help="an experiment directory whose material to use")] = None,
-    material: Annotated[Path | None, typer.Option("--material", help="calibrated.toml (contact_model and [material])")] = None,
-    speed_rpm: Annotated[float | None, typer.Option(help="wheel speed (rpm; default: the preset's)")] = None,
-    time_s: Annotated[float | None, typer.Option(help="physical time of dosing (s; default: the preset's)")] = None,
-    preset: Annotated[str, typer.Option(help="tiny, quick or paper")] = "tiny",
-    workspace: Annotated[Path, typer.Option(help="workspace directory")] = Path("calib-runs/dosing"),
+    experiment_dir: Annotated[Path | None, typer.Argument(metavar="EXPERIMENT", help="an experiment directory whose material to use")] = None,
+    material: Annotated[Path | None, typer.Option("--material", metavar="FILE", help="calibrated.toml (contact_model and [material])")] = None,
+    speed_rpm: Annotated[float | None, typer.Option(metavar="RPM", help="wheel speed (rpm; default: the preset's)")] = None,
+    time_s: Annotated[float | None, typer.Option(metavar="SECONDS", help="physical time of dosing (s; default: the preset's)")] = None,
+    preset: Annotated[Literal["tiny", "quick", "paper"], typer.Option(help="size of the dosing deck")] = "tiny",
+    workspace: Annotated[Path, typer.Option(metavar="DIR", help="workspace directory")] = Path("calib-runs/dosing"),
     liggghts: LiggghtsOpt = None,
-    timeout: Annotated[float | None, typer.Option(help="time-out of the run (s)")] = None,
+    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out of the run (s)")] = None,
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
 ) -> None:
     """Run the dosing wheel (hopper, wheel with dose units, vibrating floor)."""
@@ -358,7 +373,7 @@ def dosing_run(
 
 
 @dosing_app.command("analyse")
-def dosing_analyse(run_dir: Annotated[Path, typer.Argument(help="a dosing run directory")]) -> None:
+def dosing_analyse(run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="a dosing run directory")]) -> None:
     """Mass per dose unit, mass flow rate, floor coverage, force profile: CSV and PNG in RUN_DIR/analysis."""
     from .dosing.run import analyse_run
 
@@ -381,11 +396,11 @@ def dosing_analyse(run_dir: Annotated[Path, typer.Argument(help="a dosing run di
 
 @dosing_app.command("compare")
 def dosing_compare(
-    run_a: Annotated[Path, typer.Argument(help="first dosing run directory")],
-    run_b: Annotated[Path, typer.Argument(help="second dosing run directory")],
-    out: Annotated[Path, typer.Option("--out", help="output directory")] = Path("dosing-compare"),
-    label_a: Annotated[str | None, typer.Option("--label-a", help="name of the first powder (default: its run id)")] = None,
-    label_b: Annotated[str | None, typer.Option("--label-b", help="name of the second powder (default: its run id)")] = None,
+    run_a: Annotated[Path, typer.Argument(metavar="RUN_DIR_A", help="first dosing run directory")],
+    run_b: Annotated[Path, typer.Argument(metavar="RUN_DIR_B", help="second dosing run directory")],
+    out: Annotated[Path, typer.Option("--out", metavar="DIR", help="output directory")] = Path("dosing-compare"),
+    label_a: Annotated[str | None, typer.Option("--label-a", metavar="TEXT", help="name of the first powder (default: its run id)")] = None,
+    label_b: Annotated[str | None, typer.Option("--label-b", metavar="TEXT", help="name of the second powder (default: its run id)")] = None,
 ) -> None:
     """Two powders side by side: one table and overlaid plots."""
     from .dosing.run import compare_runs
@@ -398,27 +413,66 @@ def dosing_compare(
     _echo(f"written to {out}")
 
 
+RESUME_HINT = "finished runs are kept; run the same command again to resume"
+
+
+class Terminated(KeyboardInterrupt):
+    """Ctrl-C, SIGTERM or SIGHUP: the study cancels and kills its LIGGGHTS runs."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+_RECEIVED: list[int] = []
+
+
+def _on_signal(signum, frame) -> None:
+    import signal
+
+    _RECEIVED.append(signum)
+    for sig in (signal.SIGTERM, signal.SIGHUP):  # a second signal must not interrupt the clean-up
+        signal.signal(sig, signal.SIG_IGN)
+    raise Terminated(signum)
+
+
+def _interrupted(signum: int) -> int:
+    import signal
+
+    name = signal.Signals(signum).name
+    typer.echo(f"calib: interrupted ({name}); the running LIGGGHTS processes were stopped; {RESUME_HINT}", err=True)
+    return 128 + int(signum)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: CalibError -> one line on stderr, exit code 2."""
+    """Console entry point: CalibError -> one line on stderr, exit code 2; Ctrl-C, SIGTERM and
+    SIGHUP stop the running simulations and say how to resume (exit code 128 + the signal)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, _on_signal)
+    _RECEIVED.clear()
     try:
-        code = app(args=argv, standalone_mode=False)
+        code = app(args=argv, standalone_mode=False)  # typer turns KeyboardInterrupt into exit code 130
     except CalibError as exc:
+        if _RECEIVED:
+            return _interrupted(_RECEIVED[0])
         typer.echo(f"calib: error: {exc}", err=True)
         return 2
     except typer.Exit as exc:
-        return exc.exit_code
-    except typer.Abort:
-        typer.echo("calib: interrupted", err=True)
-        return 130
-    except KeyboardInterrupt:
-        typer.echo("calib: interrupted; finished runs are kept, run the command again to resume", err=True)
-        return 130
+        code = exc.exit_code
+    except (typer.Abort, KeyboardInterrupt):
+        return _interrupted(_RECEIVED[0] if _RECEIVED else signal.SIGINT)
     except Exception as exc:
         # click's usage errors (typer vendors click, so recognise them by their interface)
         if hasattr(exc, "show") and hasattr(exc, "exit_code"):
             exc.show()
             return int(exc.exit_code) or 2
         raise
+    if _RECEIVED:
+        return _interrupted(_RECEIVED[0])
     return code if isinstance(code, int) else 0
 
 

@@ -23,6 +23,7 @@ import pandas as pd
 import tomlkit
 from tomlkit.items import Comment, Table, Whitespace
 
+from .decks.ft4 import check_seed
 from .errors import CalibError
 from .experiment import Experiment, load_experiment
 from .parameters import ParameterSpace
@@ -94,6 +95,7 @@ def make_twin(experiment: Experiment, out: Path, values: dict[str, float], works
     if out.exists() and any(out.iterdir()):
         raise CalibError("the output directory exists and is not empty", path=out)
     insertion_seed = experiment.seed + 1 if insertion_seed is None else insertion_seed
+    check_seed(insertion_seed, "insertion_seed")
     if insertion_seed == experiment.seed:
         raise CalibError("the twin's insertion seed must differ from the experiment's seed", field="seed")
     sample = dataclasses.replace(experiment, seed=insertion_seed)
