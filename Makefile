@@ -15,7 +15,7 @@ demo: setup
 	$(BIN)/calib optimise experiments/quickstart --workspace $(DEMO_WORKSPACE) --jobs 2 || [ $$? -eq 3 ]
 
 test: setup
-	$(BIN)/pytest -p no:cacheprovider --import-mode=importlib -q --durations=10 tests
+	$(BIN)/pytest -p no:cacheprovider --import-mode=importlib -q --durations=15 -n 2 --dist loadgroup tests
 
 setup: liggghts venv
 

@@ -86,28 +86,53 @@ def test_dry_run_is_reproducible(tmp_path):
     assert np.array_equal(np.sort(coded.to_numpy(), axis=0), np.sort(plackett_burman(4).coded, axis=0))
 
 
-def test_resume_after_a_kill(liggghts_bin, tmp_path):
+def test_kill_9_leaves_no_liggghts_and_resumes_cleanly(liggghts_bin, tmp_path):
+    """kill -9 of calib (no clean-up at all): its LIGGGHTS runs die with it, a second command is
+    refused while the resume holds the workspace, and the resume runs only what has no result."""
+    from calib.runs.liggghts import PIDFILE, running_in
+
     exp = small_experiment(tmp_path)
     ws = tmp_path / "ws"
     argv = [sys.executable, "-m", "calib.cli", "run", "plackett-burman", str(exp), "--workspace", str(ws),
-            "--jobs", "1", "--liggghts", liggghts_bin, "--no-progress"]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(ws.glob("runs/*/result.json"))) < 2:
-        time.sleep(0.2)
-    os.killpg(proc.pid, signal.SIGKILL)  # the hardest interruption: no clean-up at all
+            "--jobs", "2", "--liggghts", liggghts_bin, "--no-progress"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and not (list(ws.glob("runs/*/result.json"))
+                                                and len(running_in(ws, "liggghts")) == 2
+                                                and len(list(ws.glob(f"runs/*/{PIDFILE}"))) == 2):
+        time.sleep(0.1)
+    assert len(running_in(ws, "liggghts")) == 2, "expected two LIGGGHTS runs going at the moment of the kill"
+    os.kill(proc.pid, signal.SIGKILL)  # calib only: LIGGGHTS runs in its own session
     proc.wait()
+    deadline = time.monotonic() + 5
+    while running_in(ws) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert running_in(ws) == [], "a LIGGGHTS (or its orted) outlived calib"
     finished = {p.parent.name: p.stat().st_mtime_ns for p in ws.glob("runs/*/result.json")}
-    assert 2 <= len(finished) < 4
-    # a second command while the lock is held is refused clearly
-    code = main(["run", "plackett-burman", str(exp), "--workspace", str(ws), "--liggghts", liggghts_bin, "--no-progress"])
-    assert code in (0, 1)
+    assert 1 <= len(finished) < 4
+    assert len(list(ws.glob(f"runs/*/{PIDFILE}"))) == 2  # the records of the two killed runs
+    resume = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not running_in(ws):
+        time.sleep(0.1)
+    # a second command while the resume holds the workspace is refused with one line, exit 2
+    second = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert second.returncode == 2, second.stderr
+    assert second.stderr.strip().splitlines() == [
+        f"calib: error: {ws}: another calib command is using this workspace; wait for it to finish or use another "
+        "--workspace"]
+    out, _ = resume.communicate(timeout=600)
+    results = [json.loads(p.read_text()) for p in ws.glob("runs/*/result.json")]
+    assert len(results) == 4
+    assert resume.returncode == (0 if all(r["status"] == "ok" for r in results) else 1), out
+    assert "killed a LIGGGHTS" not in out  # nothing was left running to be reaped
+    assert not list(ws.glob(f"runs/*/{PIDFILE}"))  # every record was cleared: each dir had one live writer
     after = {p.parent.name: p.stat().st_mtime_ns for p in ws.glob("runs/*/result.json")}
-    assert len(after) == 4
     for name, mtime in finished.items():
         assert after[name] == mtime, "a finished run was run again"
     # and a third time nothing runs at all
     code = main(["run", "plackett-burman", str(exp), "--workspace", str(ws), "--liggghts", liggghts_bin, "--no-progress"])
+    assert code == resume.returncode
     assert {p.parent.name: p.stat().st_mtime_ns for p in ws.glob("runs/*/result.json")} == after
 
 
