@@ -140,6 +140,8 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     :class:`Cancelled`, so an interrupted run leaves no result behind.
     """
     run_dir = Path(run_dir)
+    if not (os.path.isfile(binary) and os.access(binary, os.X_OK)) and shutil.which(binary) is None:
+        raise LaunchError(f"cannot start LIGGGHTS ({binary}): not an executable file; {INSTALL_HINT}")
     argv = command(binary, deck, mpi, mpirun)
     start = time.monotonic()
     env = dict(os.environ)

@@ -1,0 +1,122 @@
+"""Failures inside a run become files; signals stop calib and its simulations (with test doubles)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from calib.errors import CalibError
+from calib.experiment import load_experiment
+from calib.runs import liggghts
+from calib.runs.execute import ERROR_FILE, execute_spec
+from calib.runs.liggghts import PIDFILE, reap_stale, running_in
+from calib.runs.workspace import RESULT, Workspace, read_result
+from calib.simulate import ft4_spec
+
+QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
+REPO = QUICKSTART.parents[1]
+
+
+def fake(tmp_path: Path, body: str) -> str:
+    path = tmp_path / "fake-liggghts"
+    path.write_text("#!/usr/bin/env python3\n" + textwrap.dedent(body))
+    path.chmod(path.stat().st_mode | stat.S_IEXEC)
+    return str(path)
+
+
+def test_an_exception_while_parsing_is_a_failed_result_not_an_error(tmp_path, monkeypatch):
+    """A CalibError raised inside a run (here: the parser on a cut-off dump) is the run's failure."""
+    import calib.simulate as simulate
+
+    exp = load_experiment(QUICKSTART)
+    spec = ft4_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
+    run_dir = Workspace(tmp_path / "ws").prepare(spec)
+
+    def cut_off(*args, **kwargs):
+        raise CalibError("the last frame is cut off", path=run_dir / "split.dump")
+
+    monkeypatch.setattr(simulate, "execute", cut_off)
+    result = execute_spec(run_dir, spec, "unused")
+    assert result["status"] == "failed"
+    assert result["reason"] == f"calib failed inside the run: CalibError: {run_dir / 'split.dump'}: the last frame is cut off"
+    assert read_result(run_dir) == json.loads((run_dir / RESULT).read_text()) == result
+    assert "Traceback" in (run_dir / ERROR_FILE).read_text()
+
+
+def test_liggghts_that_cannot_start_stops_the_study(tmp_path):
+    """Not a run's failure but the machine's: raised (a SetupError), and no result is written."""
+    exp = load_experiment(QUICKSTART)
+    spec = ft4_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
+    run_dir = Workspace(tmp_path / "ws").prepare(spec)
+    not_executable = tmp_path / "liggghts"
+    not_executable.write_text("not a program")
+    with pytest.raises(liggghts.LaunchError, match="cannot start LIGGGHTS"):
+        execute_spec(run_dir, spec, str(not_executable))
+    assert not (run_dir / RESULT).exists()
+
+
+def test_a_stale_process_is_killed_before_its_directory_is_used_again(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    orphan = subprocess.Popen(["sleep", "60"], cwd=run_dir, start_new_session=True)
+    liggghts._record(run_dir, orphan.pid)
+    notice = reap_stale(run_dir)
+    assert notice is not None and f"killed a LIGGGHTS (pid {orphan.pid})" in notice
+    assert orphan.wait(timeout=5) == -signal.SIGTERM
+    assert not (run_dir / PIDFILE).exists()
+    # a record of a process that is gone (or whose pid now names another process) is only cleared
+    liggghts._record(run_dir, orphan.pid)
+    assert reap_stale(run_dir) is None and not (run_dir / PIDFILE).exists()
+
+
+def test_the_build_id_is_the_version_line(tmp_path):
+    exe = fake(tmp_path, """
+        print("LIGGGHTS (Version LIGGGHTS-PUBLIC 9.9.9, compiled by a test)")
+        print("Command line options:")
+    """)
+    assert liggghts.build_id(exe) == "LIGGGHTS (Version LIGGGHTS-PUBLIC 9.9.9, compiled by a test)"
+    silent = tmp_path / "silent"
+    silent.mkdir()
+    exe2 = fake(silent, "pass\n")
+    assert liggghts.build_id(exe2).startswith("unversioned binary sha256:")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_a_signal_stops_calib_and_its_simulation_and_says_how_to_resume(tmp_path, sig):
+    exe = fake(tmp_path, """
+        import sys, time
+        if "-h" in sys.argv:
+            print("LIGGGHTS (Version fake sleeper)")
+            sys.exit(0)
+        print("started", flush=True)
+        time.sleep(120)
+    """)
+    ws = tmp_path / "ws"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "calib.cli", "simulate", str(QUICKSTART), "--workspace", str(ws),
+                             "--liggghts", exe, "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not running_in(ws):
+        time.sleep(0.05)
+    assert running_in(ws), "the stand-in simulation never started"
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig, err
+    assert err.strip().splitlines()[-1] == (
+        f"calib: interrupted ({signal.Signals(sig).name}); the running LIGGGHTS processes were stopped; "
+        "finished runs are kept; run the same command again to resume")
+    assert "Traceback" not in err
+    assert running_in(ws) == []
+    assert not list(ws.glob("runs/*/result.json"))  # an interrupted run has no result: it runs again
+    shutil.rmtree(ws)
