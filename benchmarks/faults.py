@@ -1,11 +1,12 @@
 """Kill a tiny study at random moments, resume it each time, and count what went wrong.
 
-    python benchmarks/faults.py [--kills 8] [--seed 1] [--jobs 2] [--keep DIR]
+    python benchmarks/faults.py [--kills 9] [--seed 1] [--jobs 2] [--keep DIR]
 
 The study is ``calib run plackett-burman`` on the quickstart (tiny preset, 11 distinct runs), run
 as a user runs it: a ``calib`` process.  Each round starts it (resuming whatever is there), waits a
-random time, sends calib alone a random signal (SIGINT, SIGTERM or SIGKILL: LIGGGHTS runs in its
-own session, so only calib's own handling can take it down), and waits for calib to exit.  Then:
+random time (long enough that some runs finish between kills, so the study progresses), sends calib
+alone a signal (SIGINT, SIGTERM and SIGKILL in equal shares, shuffled: LIGGGHTS runs in its own
+session, so only calib's own handling can take it down), and waits for calib to exit.  Then:
 
 * orphans: LIGGGHTS (or its Open MPI ``orted``) processes still alive in the workspace 5 s after
   calib exited;
@@ -52,14 +53,16 @@ def double_writers(ws: Path) -> list[Path]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kills", type=int, default=8)
+    ap.add_argument("--kills", type=int, default=9)
     ap.add_argument("--seed", type=int, default=1, help="seed of the kill times and signals")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--min-wait", type=float, default=2.0, help="shortest wait before a kill (s)")
-    ap.add_argument("--max-wait", type=float, default=25.0, help="longest wait before a kill (s)")
+    ap.add_argument("--min-wait", type=float, default=3.0, help="shortest wait before a kill (s)")
+    ap.add_argument("--max-wait", type=float, default=40.0, help="longest wait before a kill (s)")
     ap.add_argument("--keep", type=Path, help="keep the workspace here (default: a temporary directory)")
     args = ap.parse_args()
     rng = random.Random(args.seed)
+    signals = (list(SIGNALS) * (args.kills // len(SIGNALS) + 1))[: args.kills]
+    rng.shuffle(signals)
     root = args.keep or Path(tempfile.mkdtemp(prefix="calib-faults-"))
     if root.exists() and args.keep:
         shutil.rmtree(root)
@@ -72,7 +75,7 @@ def main() -> int:
     for k in range(1, args.kills + 1):
         before = finished(ws)
         wait = rng.uniform(args.min_wait, args.max_wait)
-        sig = rng.choice(SIGNALS)
+        sig = signals[k - 1]
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         t0 = time.monotonic()
         while time.monotonic() - t0 < wait and proc.poll() is None:
@@ -111,21 +114,24 @@ def main() -> int:
     reaped += final.stdout.count("killed a LIGGGHTS")
     design = pd.read_csv(ws / "design.csv")
     complete = all(read_result(ws / "runs" / rid) is not None for rid in design["run_id"].unique())
-    survived = sum(1 for r in rows if r["calib_exit"] is not None) if complete else 0
+    delivered = [r for r in rows if not r["signal"].startswith("none")]
+    survived = len(delivered) if complete else 0
+    shares = Counter(r["signal"] for r in delivered)
     print()
     print(pd.DataFrame(rows).to_string(index=False))
     print()
     print(f"faults benchmark: {args.kills} kills (seed {args.seed}), {design['run_id'].nunique()} distinct runs, "
           f"{args.jobs} jobs, {time.monotonic() - start:.0f} s in all")
-    print(f"kills survived   {survived} of {args.kills} (the final resume completed the study: {complete}, "
-          f"exit {final.returncode})")
+    print(f"kills survived   {survived} of {len(delivered)} delivered ("
+          + ", ".join(f"{n} {name}" for name, n in sorted(shares.items()))
+          + f"; the final resume completed the study: {complete}, exit {final.returncode})")
     print(f"orphans found    {orphans}")
     print(f"runs run twice   {twice}")
     print(f"results lost     {lost}")
     print(f"stale LIGGGHTS reaped by calib before reusing a directory: {reaped}")
     if not args.keep:
         shutil.rmtree(root, ignore_errors=True)
-    ok = complete and survived == args.kills and orphans == 0 and twice == 0 and lost == 0
+    ok = complete and survived == len(delivered) and orphans == 0 and twice == 0 and lost == 0
     return 0 if ok else 1
 
 

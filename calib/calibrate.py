@@ -263,7 +263,8 @@ def _load_state(root: Path, experiment: Experiment, targets: dict, tol: dict, se
         return LoopState(fp, data, rng)
     if not isinstance(data, dict) or not isinstance(data.get("proposals"), list):
         raise CalibError("corrupt calibration state; delete it to restart the iterations", path=path)
-    changed = _differences(data.get("experiment", {}), fp)
+    # nothing is interpreted before the first proposal: a fix to the experiment during screening is fine
+    changed = _differences(data.get("experiment", {}), fp) if data["proposals"] else []
     if changed:
         shown = ", ".join(changed[:4]) + (f" and {len(changed) - 4} more" if len(changed) > 4 else "")
         raise CalibError(f"the experiment changed since this calibration started ({shown}); calibrate it in a "

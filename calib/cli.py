@@ -428,12 +428,11 @@ _RECEIVED: list[int] = []
 
 
 def _on_signal(signum, frame) -> None:
-    import signal
-
+    """The first signal interrupts; later ones are only noted, so that they cannot cut the clean-up
+    short (and no signal is set to be ignored: a LIGGGHTS launched meanwhile would inherit that)."""
     _RECEIVED.append(signum)
-    for sig in (signal.SIGTERM, signal.SIGHUP):  # a second signal must not interrupt the clean-up
-        signal.signal(sig, signal.SIG_IGN)
-    raise Terminated(signum)
+    if len(_RECEIVED) == 1:
+        raise Terminated(signum)
 
 
 def _interrupted(signum: int) -> int:
@@ -446,34 +445,43 @@ def _interrupted(signum: int) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point: CalibError -> one line on stderr, exit code 2; Ctrl-C, SIGTERM and
-    SIGHUP stop the running simulations and say how to resume (exit code 128 + the signal)."""
+    SIGHUP stop the running simulations and say how to resume (exit code 128 + the signal).  A
+    signal that is ignored when calib starts (``nohup``) stays ignored."""
     import signal
     import threading
 
+    previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-            signal.signal(sig, _on_signal)
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                previous[sig] = signal.signal(sig, _on_signal)
     _RECEIVED.clear()
     try:
-        code = app(args=argv, standalone_mode=False)  # typer turns KeyboardInterrupt into exit code 130
-    except CalibError as exc:
+        try:
+            code = app(args=argv, standalone_mode=False)  # typer turns KeyboardInterrupt into exit code 130
+        except CalibError as exc:
+            if _RECEIVED:
+                return _interrupted(_RECEIVED[0])
+            typer.echo(f"calib: error: {exc}", err=True)
+            return 2
+        except typer.Exit as exc:
+            code = exc.exit_code
+        except (typer.Abort, KeyboardInterrupt):
+            return _interrupted(_RECEIVED[0] if _RECEIVED else signal.SIGINT)
+        except Exception as exc:
+            if _RECEIVED:  # the clean-up after a signal failed in another way: still say how to resume
+                return _interrupted(_RECEIVED[0])
+            # click's usage errors (typer vendors click, so recognise them by their interface)
+            if hasattr(exc, "show") and hasattr(exc, "exit_code"):
+                exc.show()
+                return int(exc.exit_code) or 2
+            raise
         if _RECEIVED:
             return _interrupted(_RECEIVED[0])
-        typer.echo(f"calib: error: {exc}", err=True)
-        return 2
-    except typer.Exit as exc:
-        code = exc.exit_code
-    except (typer.Abort, KeyboardInterrupt):
-        return _interrupted(_RECEIVED[0] if _RECEIVED else signal.SIGINT)
-    except Exception as exc:
-        # click's usage errors (typer vendors click, so recognise them by their interface)
-        if hasattr(exc, "show") and hasattr(exc, "exit_code"):
-            exc.show()
-            return int(exc.exit_code) or 2
-        raise
-    if _RECEIVED:
-        return _interrupted(_RECEIVED[0])
-    return code if isinstance(code, int) else 0
+        return code if isinstance(code, int) else 0
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from .decks.ft4 import FT4Settings, check_seed
@@ -234,6 +235,8 @@ def _read_curve(path: Path, where: str) -> pd.DataFrame:
     df = df[list(CURVE_COLUMNS)].apply(pd.to_numeric, errors="coerce")
     if df.isna().any().any() or len(df) < 3:
         raise CalibError("the FT4 curve needs at least 3 rows of numbers", path=path, field=where)
+    if not np.isfinite(df.to_numpy(dtype=float)).all():
+        raise CalibError("the FT4 curve holds an infinite value (inf)", path=path, field=where)
     return df
 
 

@@ -91,8 +91,8 @@ def calib_lines(run_dir: Path) -> dict[str, list[str]]:
     if not path.is_file():
         return out
     for line in path.read_text(errors="replace").splitlines():
-        if line.startswith("CALIB "):
-            parts = line.split()
+        parts = line.split()
+        if len(parts) >= 2 and parts[0] == "CALIB":
             out[parts[1]] = parts[2:]
     return out
 
@@ -259,7 +259,10 @@ def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, 
             future = pool.submit(execute_spec, run_dir, spec, binary, timeout_s=timeout, mpi=mpi, cancel=cancel)
             try:
                 while not future.done():
-                    stage, done_samples = watch(run_dir)
+                    try:
+                        stage, done_samples = watch(run_dir)
+                    except Exception:  # a half-written output file: the display waits, the run goes on
+                        stage, done_samples = "running", 0
                     bar.update(task, completed=done_samples, stage=stage)
                     time.sleep(0.5)
             except BaseException:

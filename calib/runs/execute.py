@@ -33,6 +33,7 @@ def execute_spec(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | N
     Cancelled / SetupError."""
     run_dir = Path(run_dir)
     started = time.time()
+    (run_dir / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's
     try:
         module = DECKS.get(spec.get("deck"))
         if module is None:

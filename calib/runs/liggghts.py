@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import errno
 import functools
 import hashlib
 import json
@@ -29,6 +30,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -61,7 +63,10 @@ def find_liggghts(explicit: str | os.PathLike | None = None) -> str:
 @functools.lru_cache(maxsize=8)
 def _build_id(path: str, mtime_ns: int, size: int) -> str:
     try:
-        out = subprocess.run([path, "-h"], input=b"", capture_output=True, timeout=60).stdout
+        # "-log none" and a scratch directory: asking for the version must not write a log.liggghts
+        with tempfile.TemporaryDirectory() as scratch:
+            out = subprocess.run([path, "-log", "none", "-h"], input=b"", capture_output=True, timeout=60,
+                                 cwd=scratch).stdout
     except (OSError, subprocess.SubprocessError):
         out = b""
     for line in out.decode(errors="replace").splitlines():
@@ -148,17 +153,23 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    reap_stale(run_dir)
+    if cancel is not None and cancel.is_set():
+        raise Cancelled(str(run_dir))
+    notice = reap_stale(run_dir)
+    if notice:
+        print(f"calib: {notice}", file=sys.stderr)
     with open(run_dir / SCREEN, "wb") as out, open(run_dir / STDERR, "wb") as err:
         try:
             proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
                                     start_new_session=True, env=env, preexec_fn=_die_with_parent())
         except OSError as exc:
-            raise LaunchError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
-        _record(run_dir, proc.pid)
+            if exc.errno in (errno.ENOENT, errno.EACCES, errno.ENOEXEC):
+                raise LaunchError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
+            raise  # a failure of this launch (no memory, too many files): the run's failure, not the machine's
         timed_out = False
         deadline = None if timeout_s is None else start + timeout_s
         try:
+            _record(run_dir, proc.pid)
             while True:
                 try:
                     proc.wait(timeout=0.2)
@@ -237,18 +248,69 @@ def _start_ticks(pid: int) -> int | None:
 
 def _record(run_dir: Path, pid: int) -> None:
     record = {"pid": pid, "pgid": pid, "host": socket.gethostname(), "boot_id": _boot_id(),
-              "start_ticks": _start_ticks(pid), "calib_pid": os.getpid(),
+              "start_ticks": _start_ticks(pid), "calib_pid": os.getpid(), "calib_start_ticks": _start_ticks(os.getpid()),
               "started_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
     tmp = run_dir / f".{PIDFILE}.tmp"
     tmp.write_text(json.dumps(record) + "\n")
     os.replace(tmp, run_dir / PIDFILE)
 
 
-def reap_stale(run_dir: Path) -> str | None:
-    """Kill the LIGGGHTS an earlier calib left running in ``run_dir``; say what was done.
+class RunDirBusy(SetupError):
+    """A run directory is in use by a LIGGGHTS this calib must not kill (another live calib's, or one
+    on another host): running it again would put two writers in one directory."""
 
-    Returns None when the directory holds no live process of an earlier launch.  A process on
-    another host cannot be checked from here: that is reported, and the record is kept."""
+
+def _alive(pid: int) -> bool:
+    if Path("/proc").is_dir():
+        return _start_ticks(pid) is not None
+    try:  # pragma: no cover - no /proc: liveness only, no start time to tell a reused pid
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _group_alive(pgid: int) -> bool:
+    """A live (not zombie) process is in the process group ``pgid``."""
+    proc = Path("/proc")
+    if not proc.is_dir():  # pragma: no cover - no /proc: a zombie member counts as alive
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+    for entry in proc.iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()
+        if fields[0] != "Z" and int(fields[2]) == pgid:
+            return True
+    return False
+
+
+def _same_process(pid: int, ticks: int | None) -> bool:
+    """The process ``pid`` is alive and is the one recorded (same start time where known)."""
+    now = _start_ticks(pid) if Path("/proc").is_dir() else None
+    if now is None:
+        return _alive(pid) and ticks is None and not Path("/proc").is_dir()
+    return ticks is not None and now == ticks
+
+
+def reap_stale(run_dir: Path) -> str | None:
+    """Kill what an earlier, dead calib left running in ``run_dir`` (the whole process group: an
+    ``mpirun`` and its ranks, a LIGGGHTS and its ``orted``); say what was done.
+
+    Returns None when the directory holds no live process of an earlier launch.  Raises
+    :class:`RunDirBusy` when the recorded run belongs to a calib that is still alive, or to another
+    host (it cannot be checked from here): it must not be killed, nor run a second time beside it."""
     path = Path(run_dir) / PIDFILE
     try:
         rec = json.loads(path.read_text())
@@ -256,29 +318,37 @@ def reap_stale(run_dir: Path) -> str | None:
     except (OSError, ValueError, KeyError, TypeError):
         path.unlink(missing_ok=True)
         return None
-    if rec.get("host") != socket.gethostname() or rec.get("boot_id", "") != _boot_id():
-        if rec.get("host") != socket.gethostname():
-            return (f"{run_dir}: an earlier run may still be running on host {rec.get('host')} "
-                    f"(pid {pid}); it cannot be checked from here")
+    if rec.get("host") != socket.gethostname():
+        raise RunDirBusy(f"a run may still be going on host {rec.get('host')} (pid {pid}, started "
+                         f"{rec.get('started_at')}); wait for it, or delete {PIDFILE} there if it is gone",
+                         path=run_dir)
+    if rec.get("boot_id", "") != _boot_id():
         path.unlink(missing_ok=True)  # the machine rebooted since: nothing of it is alive
         return None
-    ticks = _start_ticks(pid)
-    if ticks is None or (rec.get("start_ticks") is not None and ticks != rec["start_ticks"]):
-        path.unlink(missing_ok=True)  # gone, or the pid now belongs to another process
+    leader_alive = _alive(pid)
+    if leader_alive and not _same_process(pid, rec.get("start_ticks")):
+        path.unlink(missing_ok=True)  # the pid now names another process: not ours to kill
         return None
+    if not leader_alive and not _group_alive(pgid):
+        path.unlink(missing_ok=True)  # finished, nothing of it left
+        return None
+    owner = rec.get("calib_pid")
+    if owner is not None and (int(owner) == os.getpid() or _same_process(int(owner), rec.get("calib_start_ticks"))):
+        raise RunDirBusy(f"LIGGGHTS (pid {pid}) of a calib that is still running (pid {owner}) is using this run "
+                         "directory", path=run_dir)
     for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(pgid, sig)
         except ProcessLookupError:
             break
         deadline = time.monotonic() + 5
-        while time.monotonic() < deadline and _start_ticks(pid) is not None:
+        while time.monotonic() < deadline and _group_alive(pgid):
             time.sleep(0.05)
-        if _start_ticks(pid) is None:
+        if not _group_alive(pgid):
             break
     path.unlink(missing_ok=True)
-    return (f"{run_dir}: killed a LIGGGHTS (pid {pid}) that an earlier calib (pid {rec.get('calib_pid')}) "
-            "left running there, before using the directory again")
+    return (f"{run_dir}: killed a LIGGGHTS (pid {pid}) that an earlier calib (pid {owner}) left running there, "
+            "before using the directory again")
 
 
 def running_in(root: Path, name: str | None = None) -> list[tuple[int, Path]]:
@@ -307,14 +377,21 @@ def running_in(root: Path, name: str | None = None) -> list[tuple[int, Path]]:
 
 
 def _kill(proc: subprocess.Popen) -> None:
-    if proc.poll() is not None:
-        return
+    """Stop the run's whole process group (its leader may be gone while ranks or helpers live on)."""
     try:
         os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        pass
+    try:
         proc.wait(timeout=5)
-    except (ProcessLookupError, subprocess.TimeoutExpired):
+    except subprocess.TimeoutExpired:
+        pass
+    deadline = time.monotonic() + 5
+    while _group_alive(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    if _group_alive(proc.pid):
         try:
             os.killpg(proc.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
-        proc.wait()
+    proc.wait()

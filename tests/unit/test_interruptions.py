@@ -65,11 +65,21 @@ def test_liggghts_that_cannot_start_stops_the_study(tmp_path):
     assert not (run_dir / RESULT).exists()
 
 
+def _as_if_started_by(run_dir: Path, **fields) -> None:
+    path = run_dir / PIDFILE
+    rec = json.loads(path.read_text())
+    rec.update(fields)
+    path.write_text(json.dumps(rec))
+
+
 def test_a_stale_process_is_killed_before_its_directory_is_used_again(tmp_path):
     run_dir = tmp_path / "run"
     run_dir.mkdir()
+    dead_calib = subprocess.Popen(["true"])
+    dead_calib.wait()
     orphan = subprocess.Popen(["sleep", "60"], cwd=run_dir, start_new_session=True)
     liggghts._record(run_dir, orphan.pid)
+    _as_if_started_by(run_dir, calib_pid=dead_calib.pid, calib_start_ticks=None)
     notice = reap_stale(run_dir)
     assert notice is not None and f"killed a LIGGGHTS (pid {orphan.pid})" in notice
     assert orphan.wait(timeout=5) == -signal.SIGTERM
@@ -77,6 +87,23 @@ def test_a_stale_process_is_killed_before_its_directory_is_used_again(tmp_path):
     # a record of a process that is gone (or whose pid now names another process) is only cleared
     liggghts._record(run_dir, orphan.pid)
     assert reap_stale(run_dir) is None and not (run_dir / PIDFILE).exists()
+
+
+def test_a_live_calibs_run_or_another_hosts_is_never_killed_nor_run_beside(tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    sleeper = subprocess.Popen(["sleep", "60"], cwd=run_dir, start_new_session=True)
+    try:
+        liggghts._record(run_dir, sleeper.pid)  # owned by this (live) process
+        with pytest.raises(liggghts.RunDirBusy, match="of a calib that is still running"):
+            reap_stale(run_dir)
+        _as_if_started_by(run_dir, host="another-node")
+        with pytest.raises(liggghts.RunDirBusy, match="may still be going on host another-node"):
+            reap_stale(run_dir)
+        assert sleeper.poll() is None and (run_dir / PIDFILE).exists()
+    finally:
+        sleeper.kill()
+        sleeper.wait()
 
 
 def test_the_build_id_is_the_version_line(tmp_path):

@@ -166,15 +166,16 @@ def test_the_budget_is_kept_when_the_target_is_out_of_reach(experiment_dir, bina
 def test_a_changed_experiment_stops_a_resumed_calibration(experiment_dir, binary, tmp_path, edit, changed):
     exp = load_experiment(experiment_dir)
     ws = tmp_path / "ws"
-    optimise(exp, ws, binary=binary, backend=FakeBackend(exp, [0.5, 0.4, -0.3, -0.6]), progress=False, max_runs=11)
+    optimise(exp, ws, binary=binary, backend=FakeBackend(exp, [0.5, 0.4, -0.3, -0.6]), progress=False, max_runs=12)
     before = (ws / PROPOSALS).read_text()
+    assert json.loads(before)["proposals"], "the check guards an interpreted history: one proposal at least"
     path = experiment_dir / "experiment.toml"
     text = path.read_text()
     assert edit[0] in text
     path.write_text(text.replace(edit[0], edit[1]))
     backend = FakeBackend(load_experiment(experiment_dir), [0.5, 0.4, -0.3, -0.6])
     with pytest.raises(CalibError) as err:
-        optimise(load_experiment(experiment_dir), ws, binary=binary, backend=backend, progress=False, max_runs=11)
+        optimise(load_experiment(experiment_dir), ws, binary=binary, backend=backend, progress=False, max_runs=12)
     assert changed in str(err.value) and "new --workspace" in str(err.value)
     assert err.value.path == str(ws / PROPOSALS)
     assert backend.submits == {} and (ws / PROPOSALS).read_text() == before
