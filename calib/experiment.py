@@ -21,8 +21,8 @@ from .decks.ft4 import FT4Settings, check_seed
 from .decks.materials import CATALOGUE, CONTACT_MODELS, Material, check_value
 from .decks.presets import PRESETS
 from .errors import CalibError
-from .fit.optimise import DEFAULT_TOLERANCES
 from .parameters import SCALES, Parameter, ParameterSpace
+from .tolerances import DEFAULT_TOLERANCES
 from .units import factor_to_si
 
 if sys.version_info >= (3, 11):

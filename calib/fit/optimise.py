@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from ..tolerances import DEFAULT_TOLERANCES  # noqa: F401  (re-exported: the errors' defaults)
 from .response import LinearResponseModel
 
-DEFAULT_TOLERANCES = {"bfe": 0.05, "bulk_density": 0.02, "torque_nrmse": 0.10}
 TORQUE_PREFIX = "torque_mNm_at_"
 
 
