@@ -270,6 +270,55 @@ def twin_cmd(
 app.command("contact")(contact_command)
 
 
+@app.command("noise")
+def noise_cmd(
+    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    seeds: Annotated[int, typer.Option(metavar="N", help="replicates: the experiment's seed and the next N-1")] = 8,
+    at: Annotated[list[str] | None, typer.Option("--at", metavar="POINT", help="centre (default), truth (truth.toml), best (the workspace's calibrated.toml) or NAME=VALUE (repeatable; the experiment's units)")] = None,
+    preset: Annotated[Literal["tiny", "quick", "paper"] | None, typer.Option(help="particle size and bed of the deck (default: the experiment's)")] = None,
+    workspace: WorkspaceOpt = None,
+    jobs: Annotated[int | None, typer.Option(metavar="N", help="runs at once (default: the number of cores)")] = None,
+    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out per run (s)")] = None,
+    liggghts: LiggghtsOpt = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+) -> None:
+    """Run-to-run scatter of every observable: replicates at one point, differing only in the insertion seed."""
+    from .calibrate import tolerances_of
+    from .experiment import load_experiment
+    from .noise import noise_study, point_at
+    from .runs.backends import LocalBackend
+    from .runs.liggghts import find_liggghts
+
+    exp = load_experiment(experiment_dir)
+    if jobs is not None and jobs < 1:
+        raise CalibError("must be at least 1", field="--jobs")
+    ws = _workspace(workspace, exp.name)
+    values, where = point_at(exp, at or [], ws)
+    binary = find_liggghts(liggghts)
+    _echo(f"calib noise: {exp.name} at {where}, preset {preset or exp.preset}, {seeds} replicates, workspace {ws}")
+    backend = LocalBackend(jobs)
+    try:
+        rep = noise_study(exp, ws, values, where, seeds=seeds, binary=binary, tolerances=tolerances_of(exp),
+                          backend=backend, preset=preset, timeout_s=timeout, progress=not no_progress)
+    finally:
+        backend.close()
+    ok = len(rep.seeds) - len(rep.failed)
+    _echo(f"replicates      {ok} ok, {len(rep.failed)} failed" + "".join(f"\n  seed {s}: {r}" for s, r in rep.failed))
+    for row in rep.table.itertuples():
+        if row.observable in ("bfe_mJ", "bulk_density_g_ml", "torque_mNm_at_50pct"):
+            _echo(f"  {row.observable:<22} mean {row.mean:.4g} {row.unit}, std {row.std:.3g}, CV {row.cv_pct:.2f} %")
+    if len(rep.pair_errors):
+        _echo("replicate against replicate (every ordered pair), as the loop measures a run against its target:")
+        for row in rep.pair_errors.itertuples():
+            flag = "  (above the tolerance: a match within it may be chance)" if row.p90 > row.tolerance else ""
+            _echo(f"  {row.label:<20} median {row.median * 100:5.1f} %   p90 {row.p90 * 100:5.1f} %   "
+                  f"tolerance {row.tolerance * 100:g} %{flag}")
+        _echo(f"pairs meeting every tolerance: {rep.pairs_meeting * 100:.0f} %")
+    _echo(f"written         {ws / 'noise.csv'}, {ws / 'noise.json'}")
+    if ok < 2:
+        raise typer.Exit(1)
+
+
 @app.command()
 def bfe(
     csv: Annotated[Path, typer.Argument(metavar="CSV", help="curve with columns height_mm, torque_mNm, force_N")],

@@ -1,0 +1,134 @@
+"""``calib noise``: the run-to-run scatter of every observable at one parameter point.
+
+Replicates are runs of the same physics that differ only in the particle insertion seed (the
+experiment's seed, then the next ones).  Their scatter is the measurement noise of the simulation:
+what no calibration can resolve, what the loop's tolerances should not go below, and (later) the
+likelihood's noise of a posterior.  Written to the workspace:
+
+``noise.csv``   per observable: replicates, mean, standard deviation, coefficient of variation
+``noise.json``  the point (SI), where it came from, the seeds, the table, and the replicate-against-
+                replicate errors measured as the loop measures a run against its target (median and
+                90th percentile of every ordered pair), with the share of pairs meeting the tolerances
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .decks.ft4 import check_seed
+from .errors import CalibError
+from .experiment import Experiment
+from .runs.backends import Backend
+from .runs.liggghts import build_id
+from .runs.runner import run_specs
+from .runs.workspace import Workspace, atomic_write_csv, atomic_write_json, run_id
+from .simulate import ft4_spec
+from .study import response_names, responses_row
+
+ERRORS = (("bfe_error", "bfe", "BFE error"), ("bulk_density_error", "bulk_density", "bulk density error"),
+          ("torque_nrmse", "torque_nrmse", "torque NRMSE"))
+UNITS = {"bfe_mJ": "mJ", "bulk_density_g_ml": "g/mL"}
+
+
+@dataclass
+class NoiseReport:
+    where: str
+    values: dict[str, float]
+    seeds: list[int]
+    table: pd.DataFrame  # one row per observable
+    pair_errors: pd.DataFrame  # one row per error: median, p90, tolerance (fractions)
+    pairs_meeting: float  # share of ordered pairs meeting every tolerance
+    failed: list[tuple[int, str]] = field(default_factory=list)
+    run_ids: list[str] = field(default_factory=list)
+
+
+def point_at(experiment: Experiment, at: list[str], workspace: Path | None = None) -> tuple[dict[str, float], str]:
+    """The parameter point ``--at`` names: ``centre`` (default), ``truth`` (truth.toml beside the
+    experiment), ``best`` (the workspace's calibrated.toml), or ``NAME=VALUE`` items (in the
+    experiment's units; the others at the centre)."""
+    import tomllib
+
+    words = [a for a in at if "=" not in a]
+    sets = [a for a in at if "=" in a]
+    if len(words) > 1 or (words and sets):
+        raise CalibError("give one of centre, truth, best, or NAME=VALUE items", field="--at")
+    word = words[0] if words else "centre"
+    if sets:
+        return experiment.values_at(experiment.parse_set(sets)), "the given values (others at the centre)"
+    if word == "centre":
+        return experiment.values_at(), "the centre of the parameter space"
+    if word in ("truth", "best"):
+        path = experiment.directory / "truth.toml" if word == "truth" else Path(workspace or ".") / "calibrated.toml"
+        if not path.is_file():
+            raise CalibError(f"no {path.name} here (--at {word})", path=path)
+        try:
+            given = tomllib.loads(path.read_text()).get("parameters", {})
+        except tomllib.TOMLDecodeError as exc:
+            raise CalibError(f"malformed TOML: {exc}", path=path) from None
+        missing = [p.name for p in experiment.space if p.name not in given]
+        if missing:
+            raise CalibError(f"no value for {', '.join(missing)}", path=path, field="parameters")
+        return {p.name: float(given[p.name]) * p.display_factor for p in experiment.space}, str(path)
+    raise CalibError(f"unknown point {word!r}; give centre, truth, best, or NAME=VALUE items", field="--at")
+
+
+def replicate_specs(experiment: Experiment, values: dict[str, float], seeds: list[int], build: str,
+                    preset: str | None = None) -> list[dict]:
+    for s in seeds:
+        check_seed(s, "--seeds")
+    return [ft4_spec(dataclasses.replace(experiment, seed=s), values, build=build, preset=preset) for s in seeds]
+
+
+def summarise(results: list[dict | None], seeds: list[int], tolerances: dict[str, float]) -> tuple:
+    """Scatter of every observable over the finished replicates, and the pairwise errors."""
+    from .fit.optimise import errors
+
+    rows = [responses_row(r) for r in results]
+    ok = [r for r in rows if r["status"] == "ok"]
+    failed = [(s, r["reason"]) for s, r in zip(seeds, rows, strict=True) if r["status"] != "ok"]
+    table = []
+    for name in response_names():
+        v = np.array([r[name] for r in ok], dtype=float)
+        v = v[np.isfinite(v)]
+        mean = float(v.mean()) if len(v) else math.nan
+        std = float(v.std(ddof=1)) if len(v) >= 2 else math.nan
+        unit = UNITS.get(name, "mN m" if name.startswith("torque_mNm") else "")
+        table.append({"observable": name, "unit": unit, "replicates": len(v), "mean": mean, "std": std,
+                      "cv_pct": 100 * std / abs(mean) if mean else math.nan})
+    pairs = [errors(a, b) for a, b in itertools.permutations(ok, 2)]
+    err_rows, meets = [], math.nan
+    if pairs:
+        for key, tol_key, label in ERRORS:
+            e = np.array([p[key] for p in pairs], dtype=float)
+            err_rows.append({"error": key, "label": label, "median": float(np.nanmedian(e)),
+                             "p90": float(np.nanpercentile(e, 90)), "tolerance": tolerances[tol_key]})
+        meets = float(np.mean([all(p[k] <= tolerances[t] for k, t, _ in ERRORS) for p in pairs]))
+    return pd.DataFrame(table), pd.DataFrame(err_rows), meets, failed
+
+
+def noise_study(experiment: Experiment, workspace: Path, values: dict[str, float], where: str, *, seeds: int,
+                binary: str, tolerances: dict[str, float], backend: Backend | None = None,
+                preset: str | None = None, timeout_s: float | None = None, progress: bool = True) -> NoiseReport:
+    """Run ``seeds`` replicates at ``values`` (SI) in ``workspace`` (resumed) and write the scatter."""
+    if seeds < 2:
+        raise CalibError(f"needs at least 2 replicates, got {seeds}", field="--seeds")
+    seed_list = [experiment.seed + i for i in range(seeds)]
+    specs = replicate_specs(experiment, values, seed_list, build_id(binary), preset)
+    with Workspace(workspace) as ws:
+        report = run_specs(ws, specs, binary=binary, backend=backend, timeout_s=timeout_s or experiment.timeout_s,
+                           progress=progress, label="replicates")
+        table, pair_errors, meets, failed = summarise(report.results, seed_list, tolerances)
+        out = NoiseReport(where, values, seed_list, table, pair_errors, meets, failed, [run_id(s) for s in specs])
+        atomic_write_csv(ws.root / "noise.csv", table)
+        atomic_write_json(ws.root / "noise.json", {
+            "where": where, "values_si": values, "seeds": seed_list, "run_ids": out.run_ids,
+            "observables": table.to_dict(orient="records"), "pair_errors": pair_errors.to_dict(orient="records"),
+            "pairs_meeting_all_tolerances": meets, "failed": [{"seed": s, "reason": r} for s, r in failed]})
+    return out
