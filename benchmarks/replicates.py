@@ -17,23 +17,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import tempfile
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
 from calib.calibrate import tolerances_of
 from calib.decks import presets
 from calib.experiment import load_experiment
-from calib.fit.optimise import errors
+from calib.noise import point_at, replicate_specs, summarise
 from calib.runs.backends import LocalBackend
 from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
-from calib.simulate import ft4_spec
-from calib.study import responses_row
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -50,43 +46,32 @@ def main() -> None:
     preset = args.preset or exp.preset
     if args.ft4_blade:  # this process only: the spec names the preset, so use a throw-away workspace
         presets.PRESETS[preset] = dataclasses.replace(presets.PRESETS[preset], min_blade_gap=None)
-    truth_file = exp.directory / "truth.toml"
-    if truth_file.is_file():
-        truth = tomllib.loads(truth_file.read_text())["parameters"]
-        values = {p.name: truth[p.name] * p.display_factor for p in exp.space}
-        where = "truth.toml"
-    else:
-        values = exp.values_at()
-        where = "the centre of the parameter space"
-    build = build_id(find_liggghts())
-    specs = [ft4_spec(dataclasses.replace(exp, seed=s), values, build=build, preset=preset)
-             for s in range(1, args.seeds + 1)]
+    has_truth = (exp.directory / "truth.toml").is_file()
+    values, where = point_at(exp, ["truth" if has_truth else "centre"])
+    where = "truth.toml" if has_truth else where
+    seeds = list(range(1, args.seeds + 1))
+    binary = find_liggghts()
+    specs = replicate_specs(exp, values, seeds, build_id(binary), preset)
     with tempfile.TemporaryDirectory() as tmp:
         with Workspace(Path(tmp)) as ws:
-            report = run_specs(ws, specs, binary=find_liggghts(), backend=LocalBackend(args.jobs), progress=False)
-        plan_blade = report.results[0].get("deck", {}).get("blade_diameter_mm") if report.results else None
-    rows = [responses_row(r) for r in report.results]
-    ok = [r for r in rows if r["status"] == "ok"]
-    failed = [r["reason"] for r in rows if r["status"] != "ok"]
+            report = run_specs(ws, specs, binary=binary, backend=LocalBackend(args.jobs), progress=False)
+    plan_blade = report.results[0].get("deck", {}).get("blade_diameter_mm") if report.results else None
     tol = tolerances_of(exp)
+    table, pair_errors, meets, failed = summarise(report.results, seeds, tol)
+    n_ok = len(seeds) - len(failed)
     print(f"{exp.name} at {where}, preset {preset}, blade {plan_blade} mm, {args.seeds} insertion seeds: "
-          f"{len(ok)} ok, {len(failed)} failed" + (f" ({'; '.join(failed)})" if failed else ""))
-    if len(ok) < 2:
+          f"{n_ok} ok, {len(failed)} failed" + (f" ({'; '.join(r for _, r in failed)})" if failed else ""))
+    if n_ok < 2:
         return
-    bfe = np.array([r["bfe_mJ"] for r in ok])
-    rho = np.array([r["bulk_density_g_ml"] for r in ok])
-    wall = np.array([r["wall_time_s"] for r in ok])
-    print(f"BFE           mean {bfe.mean():.3g} mJ, CV {bfe.std(ddof=1) / bfe.mean() * 100:.0f} %")
-    print(f"bulk density  mean {rho.mean():.4g} g/mL, CV {rho.std(ddof=1) / rho.mean() * 100:.2f} %")
-    print(f"wall time     mean {wall.mean():.1f} s per run")
-    pairs = [errors(a, b) for a, b in itertools.permutations(ok, 2)]
-    print(f"replicate against replicate ({len(pairs)} ordered pairs):  median   p90   tolerance")
-    for key, name, t in (("bfe_error", "BFE error", tol["bfe"]), ("bulk_density_error", "bulk density error", tol["bulk_density"]),
-                         ("torque_nrmse", "torque NRMSE", tol["torque_nrmse"])):
-        e = np.array([p[key] for p in pairs]) * 100
-        print(f"  {name:<22} {np.median(e):6.1f} % {np.percentile(e, 90):5.1f} %  {t * 100:5.0f} %")
-    meets = np.mean([p["bfe_error"] <= tol["bfe"] and p["bulk_density_error"] <= tol["bulk_density"]
-                     and p["torque_nrmse"] <= tol["torque_nrmse"] for p in pairs])
+    t = table.set_index("observable")
+    wall = np.array([r.get("wall_time_s", np.nan) for r in report.results if r and r.get("status") == "ok"])
+    print(f"BFE           mean {t.loc['bfe_mJ', 'mean']:.3g} mJ, CV {t.loc['bfe_mJ', 'cv_pct']:.0f} %")
+    print(f"bulk density  mean {t.loc['bulk_density_g_ml', 'mean']:.4g} g/mL, "
+          f"CV {t.loc['bulk_density_g_ml', 'cv_pct']:.2f} %")
+    print(f"wall time     mean {np.nanmean(wall):.1f} s per run")
+    print(f"replicate against replicate ({n_ok * (n_ok - 1)} ordered pairs):  median   p90   tolerance")
+    for row in pair_errors.itertuples():
+        print(f"  {row.label:<22} {row.median * 100:6.1f} % {row.p90 * 100:5.1f} %  {row.tolerance * 100:5.0f} %")
     print(f"pairs meeting all three tolerances: {meets * 100:.0f} %")
 
 
