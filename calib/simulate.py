@@ -9,7 +9,6 @@ raises for a simulation that failed: the failure is the result (``status`` and `
 from __future__ import annotations
 
 import math
-import sys
 import threading
 import time
 from dataclasses import asdict
@@ -239,9 +238,6 @@ def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, 
         if done is not None and not force:
             return run_dir, done
         ws.archive_result(run_dir)
-        notice = liggghts.reap_stale(run_dir)
-        if notice:
-            print(f"calib: {notice}", file=sys.stderr)
         timeout = timeout_s or experiment.timeout_s
         if not progress:
             return run_dir, execute_spec(run_dir, spec, binary, timeout_s=timeout, mpi=mpi)

@@ -226,7 +226,6 @@ def run_dosing(material: Material | None, experiment_dir: Path | None, *, materi
         if done is not None and not force:
             return run_dir, done
         ws.archive_result(run_dir)
-        liggghts.reap_stale(run_dir)
         return run_dir, execute_spec(run_dir, spec, binary, timeout_s=timeout_s)
 
 

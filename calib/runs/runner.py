@@ -8,7 +8,7 @@ raises for a run (a bug, a broken worker) is written as that run's failed ``resu
 :class:`~calib.errors.SetupError` (no run can start here) stops the study.  On Ctrl-C, SIGTERM or
 SIGHUP the running LIGGGHTS processes are killed and no result is written for them, so the next
 invocation runs exactly those again; a process an earlier, killed calib left behind in a run
-directory is killed before the directory is used (and the runner says so).
+directory is killed before the directory is used (:func:`calib.runs.liggghts.run` does it, and says so).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from rich.progress import (
 from ..errors import SetupError
 from .backends import Backend, LocalBackend
 from .execute import record_failure
-from .liggghts import Cancelled, reap_stale
+from .liggghts import Cancelled
 from .workspace import Workspace, read_result
 
 
@@ -44,7 +44,6 @@ class RunReport:
     executed: int = 0
     failed: list[tuple[Path, str]] = field(default_factory=list)
     retried: int = 0
-    reaped: list[str] = field(default_factory=list)
 
 
 def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backend: Backend | None = None,
@@ -67,11 +66,6 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
     unique: dict[Path, list[int]] = {}
     for i in todo:
         unique.setdefault(run_dirs[i], []).append(i)
-    for run_dir in unique:
-        notice = reap_stale(run_dir)
-        if notice:
-            report.reaped.append(notice)
-            console.print(f"calib: {notice}", style="yellow", markup=False, highlight=False)
     report.reused = len(specs) - len(todo)
     own_backend = backend is None
     backend = backend or LocalBackend()
