@@ -196,7 +196,8 @@ def read_raw(path: Path) -> pd.DataFrame:
     return df
 
 
-def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, cancel=None) -> dict:
+def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, mpi: int = 1,
+            cancel=None) -> dict:
     """Render, run and parse one dosing run; ``result.json`` last (see :mod:`calib.runs.execute`)."""
     run_dir = Path(run_dir)
     started = time.time()
@@ -204,7 +205,7 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     write_dosing_deck(run_dir, plan, template_dir_of(spec))
     for stale in OUTPUTS:
         (run_dir / stale).unlink(missing_ok=True)
-    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, cancel=cancel)
+    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
     return record(run_dir, spec, outcome, parse(run_dir, spec), started)
 
 

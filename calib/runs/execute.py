@@ -39,30 +39,23 @@ def execute_spec(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | N
         if module is None:
             raise ValueError(f"no deck named {spec.get('deck')!r}; known: {', '.join(sorted(DECKS))}")
         execute = importlib.import_module(module).execute
-        kwargs = {"timeout_s": timeout_s, "cancel": cancel}
-        if mpi != 1:
-            kwargs["mpi"] = mpi
-        return execute(run_dir, spec, binary, **kwargs)
+        return execute(run_dir, spec, binary, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
     except (Cancelled, SetupError, KeyboardInterrupt, SystemExit):
         raise
     except Exception as exc:
         return record_failure(run_dir, spec, exc, started)
 
 
-def record_failure(run_dir: Path, spec: dict, exc: BaseException | str, started: float | None = None) -> dict:
+def record_failure(run_dir: Path, spec: dict, exc: BaseException, started: float | None = None) -> dict:
     """Write a failed ``result.json`` for a run that ended in an exception (keeps a finished one)."""
     run_dir = Path(run_dir)
     done = read_result(run_dir)
     if done is not None:
         return done
-    if isinstance(exc, BaseException):
-        reason = f"calib failed inside the run: {type(exc).__name__}: {exc}"
-        text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
-    else:
-        reason, text = str(exc), str(exc) + "\n"
+    reason = f"calib failed inside the run: {type(exc).__name__}: {exc}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / ERROR_FILE, text)
-    result = {"status": "failed", "reason": reason.splitlines()[0] if reason else "failed", "run_id": run_id(spec),
+    atomic_write_text(run_dir / ERROR_FILE, "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+    result = {"status": "failed", "reason": reason.splitlines()[0], "run_id": run_id(spec),
               "calib_version": __version__,
               "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started or time.time()))}
     atomic_write_json(run_dir / RESULT, result)
