@@ -145,7 +145,7 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     :class:`Cancelled`, so an interrupted run leaves no result behind.
     """
     run_dir = Path(run_dir)
-    if not (os.path.isfile(binary) and os.access(binary, os.X_OK)) and shutil.which(binary) is None:
+    if shutil.which(binary) is None:  # a path: an executable file; a name: one on PATH
         raise LaunchError(f"cannot start LIGGGHTS ({binary}): not an executable file; {INSTALL_HINT}")
     argv = command(binary, deck, mpi, mpirun)
     start = time.monotonic()
@@ -234,16 +234,21 @@ def _boot_id() -> str:
         return ""
 
 
-def _start_ticks(pid: int) -> int | None:
-    """The process's start time in clock ticks since boot (/proc/PID/stat field 22), None if gone."""
+def _stat_fields(pid: int | str) -> list[str] | None:
+    """/proc/PID/stat from field 3 (state) on: [state, ppid, pgrp, ...]; None if gone or a zombie
+    (a zombie has finished)."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
     fields = stat[stat.rindex(")") + 2:].split()
-    if fields[0] == "Z":  # a zombie has finished
-        return None
-    return int(fields[19])
+    return None if fields[0] == "Z" else fields
+
+
+def _start_ticks(pid: int) -> int | None:
+    """The process's start time in clock ticks since boot (/proc/PID/stat field 22), None if gone."""
+    fields = _stat_fields(pid)
+    return None if fields is None else int(fields[19])
 
 
 def _record(run_dir: Path, pid: int) -> None:
@@ -284,24 +289,19 @@ def _group_alive(pgid: int) -> bool:
             return True
         return True
     for entry in proc.iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat[stat.rindex(")") + 2:].split()
-        if fields[0] != "Z" and int(fields[2]) == pgid:
+        fields = _stat_fields(entry.name) if entry.name.isdigit() else None
+        if fields is not None and int(fields[2]) == pgid:
             return True
     return False
 
 
 def _same_process(pid: int, ticks: int | None) -> bool:
-    """The process ``pid`` is alive and is the one recorded (same start time where known)."""
-    now = _start_ticks(pid) if Path("/proc").is_dir() else None
-    if now is None:
-        return _alive(pid) and ticks is None and not Path("/proc").is_dir()
-    return ticks is not None and now == ticks
+    """The process ``pid`` is alive and is the one recorded: the same start time (without /proc
+    there is none to compare, and liveness is all that can be told)."""
+    if not Path("/proc").is_dir():
+        return _alive(pid)
+    now = _start_ticks(pid)
+    return now is not None and now == ticks
 
 
 def reap_stale(run_dir: Path) -> str | None:
