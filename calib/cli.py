@@ -346,10 +346,10 @@ def bfe(
 @app.command("cg")
 def coarse_grain(
     dumps: Annotated[list[Path], typer.Argument(metavar="DUMP...", help="LIGGGHTS particle dumps (dump custom; .gz too), in time order")],
-    out: Annotated[Path, typer.Option("-o", "--out", metavar="DIR", help="HDF5 file to write")],
+    out: Annotated[Path, typer.Option("-o", "--out", metavar="FILE", help="HDF5 file to write")],
     contacts: Annotated[list[Path] | None, typer.Option("--contacts", metavar="FILE", help="contact dumps (dump local of compute pair/gran/local); repeatable")] = None,
     spacing_mm: Annotated[float | None, typer.Option("--spacing-mm", metavar="MM", help="grid spacing (mm)")] = None,
-    cells: Annotated[tuple[int, int, int] | None, typer.Option("--cells", metavar="N", help="cell counts NX NY NZ")] = None,
+    cells: Annotated[tuple[int, int, int] | None, typer.Option("--cells", metavar="NX NY NZ", help="cell counts along x, y and z")] = None,
     width_factor: Annotated[float, typer.Option(metavar="K", help="kernel width w = K x mean particle radius")] = 3.0,
     average: Annotated[bool, typer.Option("--average", help="also write the time average over all frames")] = False,
     vtk: Annotated[Path | None, typer.Option("--vtk", metavar="DIR", help="directory for VTK rectilinear grids (.vtr)")] = None,
@@ -466,11 +466,8 @@ RESUME_HINT = "finished runs are kept; run the same command again to resume"
 
 
 class Terminated(KeyboardInterrupt):
-    """Ctrl-C, SIGTERM or SIGHUP: the study cancels and kills its LIGGGHTS runs."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
+    """Ctrl-C, SIGTERM or SIGHUP: the study cancels and kills its LIGGGHTS runs (which signal it
+    was is in ``_RECEIVED``)."""
 
 
 _RECEIVED: list[int] = []
