@@ -29,7 +29,6 @@ from rich.console import Console
 from .errors import CalibError
 from .experiment import Experiment
 from .fit.optimise import (
-    DEFAULT_TOLERANCES,
     Residuals,
     Surrogate,
     errors,
@@ -76,8 +75,9 @@ class Calibration:
 
 
 def tolerances_of(experiment: Experiment) -> dict[str, float]:
-    """The tolerance of each error (fractions): the experiment's ``[targets]`` over the defaults."""
-    return {**DEFAULT_TOLERANCES, **experiment.tolerances}
+    """The tolerance of each error (fractions): the experiment's ``[targets]`` over the defaults
+    (``load_experiment`` already merged them)."""
+    return dict(experiment.tolerances)
 
 
 def max_runs_of(experiment: Experiment, override: int | None) -> int:
