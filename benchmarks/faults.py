@@ -111,7 +111,7 @@ def main() -> int:
     after = finished(ws)
     lost += len([r for r in before if r not in after])
     twice += len([r for r in before if r in after and after[r] != before[r]])
-    reaped += final.stdout.count("killed a LIGGGHTS")
+    reaped += (final.stdout + final.stderr).count("killed a LIGGGHTS")  # the notice goes to stderr
     design = pd.read_csv(ws / "design.csv")
     complete = all(read_result(ws / "runs" / rid) is not None for rid in design["run_id"].unique())
     delivered = [r for r in rows if not r["signal"].startswith("none")]
