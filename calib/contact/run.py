@@ -17,8 +17,10 @@ import numpy as np
 import pandas as pd
 
 from ..decks.materials import Material
+from ..decks.presets import get_preset
 from ..errors import CalibError
 from ..runs import liggghts
+from ..runs.workspace import atomic_write_text
 from .deck import (
     RAW,
     ContactPlan,
@@ -29,7 +31,7 @@ from .deck import (
 )
 from .model import ContactForces, normal_force
 
-DEFAULT_RADIUS = 1.0e-3  # m: the sphere radius of the tiny and quick presets
+DEFAULT_RADIUS = get_preset("tiny").sphere_radius  # m, when neither a radius nor a preset is given
 CSV, PNG, RESULT = "contact.csv", "contact.png", "result.json"
 
 
@@ -123,7 +125,7 @@ def run_contact(material: Material, *, pair: str = "sphere-sphere", peak_force_N
 
 
 def _finish(out_dir: Path, result: dict) -> dict:
-    (out_dir / RESULT).write_text(json.dumps(result, indent=2, default=str) + "\n")
+    atomic_write_text(out_dir / RESULT, json.dumps(result, indent=2, default=str) + "\n")
     return result
 
 
@@ -170,7 +172,7 @@ def material_from(source: Path, assignments: list[str] | None = None) -> tuple[M
     A calibrated.toml: its material (overrides in SI units), the sphere radius of its ``preset``
     (else that of the tiny preset).  Returns (material, sphere radius in m)."""
     from ..decks.materials import check_value
-    from ..decks.presets import PRESETS, get_preset
+    from ..decks.presets import PRESETS
 
     source = Path(source)
     assignments = list(assignments or [])
