@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..decks.materials import Material
+from ..decks.materials import Material, effective
 from ..errors import CalibError
 
 PAIRS = ("sphere-sphere", "sphere-wall")
@@ -109,7 +109,7 @@ def contact_of(material: Material, pair: str, radius: float) -> Contact:
         y_eff = 1.0 / ((1.0 - nu**2) / E + (1.0 - nu**2) / v["youngs_modulus_wall"])
         r_j, r_eff, m_eff = 0.0, radius, mass
     else:
-        y_eff = 1.0 / (2.0 * (1.0 - nu**2) / E)
+        y_eff = effective(material)["Y_eff"]  # the pair modulus the time-step rule uses
         r_j, r_eff, m_eff = radius, 0.5 * radius, 0.5 * mass
     common = dict(model=material.model, pair=pair, radius_i=radius, radius_j=r_j, r_eff=r_eff,
                   y_eff=y_eff, m_eff=m_eff, restitution=v[f"restitution{suffix}"])
