@@ -53,7 +53,10 @@ def point_at(experiment: Experiment, at: list[str], workspace: Path | None = Non
     """The parameter point ``--at`` names: ``centre`` (default), ``truth`` (truth.toml beside the
     experiment), ``best`` (the workspace's calibrated.toml), or ``NAME=VALUE`` items (in the
     experiment's units; the others at the centre)."""
-    import tomllib
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
 
     words = [a for a in at if "=" not in a]
     sets = [a for a in at if "=" in a]
