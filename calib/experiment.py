@@ -20,6 +20,7 @@ import pandas as pd
 from .decks.ft4 import FT4Settings, check_seed
 from .decks.materials import CATALOGUE, CONTACT_MODELS, Material, check_value
 from .decks.presets import PRESETS
+from .decks.timestep import Numerics
 from .errors import CalibError
 from .parameters import SCALES, Parameter, ParameterSpace
 from .tolerances import DEFAULT_TOLERANCES
@@ -35,7 +36,8 @@ CURVE_COLUMNS = ("height_mm", "torque_mNm", "force_N")
 DEFAULT_MAX_RUNS = 24
 
 _TOP_KEYS = ("name", "description", "deck", "preset", "seed", "timeout_s", "ft4", "material",
-             "parameters", "measured", "targets", "calibration")
+             "parameters", "measured", "targets", "calibration", "numerics")
+_NUMERICS_KEYS = ("timestep_scale", "tangential_damping")
 _FT4_KEYS = {
     "vessel_bore_mm": ("vessel_bore", 1e-3),
     "tip_speed_mm_s": ("tip_speed", 1e-3),
@@ -86,6 +88,7 @@ class Experiment:
     tolerances: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     max_runs: int = DEFAULT_MAX_RUNS  # [calibration]: budget of calib optimise, screening included
     smallest_design: bool = False  # [calibration]: the smallest Plackett-Burman design, not 12 runs
+    numerics: Numerics = Numerics()  # [numerics]: the solver settings (step scale, tangential damping)
 
     @property
     def directory(self) -> Path:
@@ -314,6 +317,22 @@ def _space(path: Path, raw: Any, model: str, fixed: dict[str, float]) -> Paramet
     return ParameterSpace(tuple(params))
 
 
+def _numerics(path: Path, raw: Any) -> Numerics:
+    table = _table(path, "numerics", raw)
+    _check_keys(path, "numerics", table, _NUMERICS_KEYS)
+    kwargs: dict[str, Any] = {}
+    if "timestep_scale" in table:
+        kwargs["timestep_scale"] = _number(path, "numerics.timestep_scale", table["timestep_scale"], positive=True)
+    if "tangential_damping" in table:
+        kwargs["tangential_damping"] = _boolean(path, "numerics.tangential_damping", table["tangential_damping"])
+    numerics = Numerics(**kwargs)
+    try:
+        numerics.validate()
+    except CalibError as exc:
+        raise _reraise(exc, path) from None
+    return numerics
+
+
 def _measured(path: Path, raw: Any) -> Measured:
     table = _table(path, "measured", raw)
     _check_keys(path, "measured", table, _MEASURED_KEYS)
@@ -383,10 +402,11 @@ def load_experiment(location: str | Path) -> Experiment:
     _check_keys(path, "calibration", cal, _CALIBRATION_KEYS)
     max_runs = _positive_int(path, "calibration.max_runs", cal.get("max_runs", DEFAULT_MAX_RUNS))
     smallest = _boolean(path, "calibration.smallest_design", cal.get("smallest_design", False))
+    numerics = _numerics(path, raw.get("numerics", {}))
 
     exp = Experiment(path.resolve(), name, description, deck, preset, seed, settings, model, fixed,
                      space, measured, timeout_s, raw, tolerances=tolerances, max_runs=max_runs,
-                     smallest_design=smallest)
+                     smallest_design=smallest, numerics=numerics)
     # the centre of the space (the fixed values alone when there are no parameters) must be a
     # valid material; Material.build fills what neither gives with the contact model's defaults
     try:

@@ -23,6 +23,7 @@ from .decks.geometry import blade_mesh, mesh_digest, vessel_mesh
 from .decks.materials import Material
 from .decks.presets import get_preset
 from .decks.render import template_version
+from .decks.timestep import Numerics
 from .experiment import Experiment
 from .results import ft4 as ft4_results
 from .results.dumps import read_dump
@@ -48,9 +49,10 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, build: str, pr
     It holds what determines the result and nothing else: not the names of the calibrated
     parameters (the material holds every value), not where the templates are (their content is
     hashed; the directory goes under ``paths``, which the run id ignores)."""
-    material = experiment.material(values)
     preset_name = preset or experiment.preset
-    get_preset(preset_name)
+    # stress Bond numbers become SI values for this preset's particles (decks/adhesion.py)
+    material = experiment.material(values).at_size(get_preset(preset_name).sphere_radius,
+                                                   where=f"{experiment.path}: material")
     spec = {
         "deck": "ft4_bfe",
         "result_version": RESULT_VERSION,
@@ -61,6 +63,7 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, build: str, pr
         "ft4": asdict(experiment.ft4),
         "contact_model": material.model,
         "material": dict(sorted(material.values.items())),
+        "numerics": experiment.numerics.as_dict(),
         "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
     }
     # every number the deck is built from (time step, particle count, blade, steps) is part of the
@@ -80,7 +83,8 @@ def template_dir_of(spec: dict) -> Path | None:
 def plan_from_spec(spec: dict) -> ft4_deck.DeckPlan:
     settings = ft4_deck.FT4Settings(**spec["ft4"])
     material = Material.build(spec["contact_model"], spec["material"])
-    return ft4_deck.plan_ft4(settings, material, get_preset(spec["preset"]), int(spec["seed"]))
+    return ft4_deck.plan_ft4(settings, material, get_preset(spec["preset"]), int(spec["seed"]),
+                             Numerics.of(spec.get("numerics")))
 
 
 def calib_lines(run_dir: Path) -> dict[str, list[str]]:

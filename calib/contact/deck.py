@@ -9,7 +9,7 @@ delta_max, then pull off.  Both bodies move by prescription
 (``fix move linear``; the still sphere has no integrator), gravity is off, so the contact sees
 exactly the overlap history and the normal velocity of :func:`imposed_history`.
 
-The time step is calib's own rule (:func:`calib.decks.materials.stable_timestep`, derived for two
+The time step is calib's own rule (:func:`calib.decks.timestep.stable_timestep`, derived for two
 spheres of this radius).  The motion is prescribed, so no integration can go unstable here: the
 step only sets how finely the overlap history is resolved (the overlap changes by about
 1e-5 delta_max per step).
@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..decks.materials import Material, stable_timestep
+from ..decks.materials import Material
+from ..decks.timestep import stable_timestep
 from ..decks.render import render, template_version
 from ..errors import CalibError
 from .model import PAIRS, Contact, contact_of, loading_force, overlap_at_force
@@ -135,7 +136,7 @@ def plan_contact(material: Material, *, pair: str = "sphere-sphere", radius: flo
     elif not (math.isfinite(peak_force) and peak_force > 0):
         raise CalibError(f"must be a positive force, got {peak_force * 1e3:g} mN", field="peak_force_mN")
     delta_max = overlap_at_force(peak_force, contact)
-    ts = stable_timestep(material, radius, multisphere=False)
+    ts = stable_timestep(material, radius, shape="sphere")
     gap = settings.gap_fraction * delta_max
     sps = settings.steps_per_sample
     speed = (delta_max + gap) / (settings.samples_approach * sps * ts.dt)
@@ -177,6 +178,7 @@ def context(plan: ContactPlan, user_templates: Path | None = None) -> dict:
         "material": plan.material,
         "property_lines": plan.material.property_lines(),
         "pair_model": plan.material.pair_style(),
+        "model_switches": "",  # prescribed motion: nothing to integrate, LIGGGHTS defaults
         "wall": wall,
         "box": {"xlo": -2 * r, "xhi": 2 * r, "ylo": -2 * r, "yhi": 2 * r,
                 "zlo": -r if wall else -2 * r, "zhi": z0 + 2 * r},

@@ -78,7 +78,7 @@ def run_contact(material: Material, *, pair: str = "sphere-sphere", peak_force_N
     radius = DEFAULT_RADIUS if radius_m is None else radius_m
     if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
         raise CalibError(f"must be a positive length, got {radius!r} m", field="radius_mm")
-    plan = plan_contact(material, pair=pair, radius=radius, peak_force=peak_force_N, settings=settings)
+    plan = plan_contact(material.at_size(radius), pair=pair, radius=radius, peak_force=peak_force_N, settings=settings)
     out_dir = Path(out_dir)
     for stale in (CSV, PNG, RESULT, RAW):
         (out_dir / stale).unlink(missing_ok=True)

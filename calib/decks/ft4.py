@@ -23,9 +23,10 @@ from pathlib import Path
 from .. import __version__
 from ..errors import CalibError
 from .geometry import BladeSpec, VesselSpec, blade_for_vessel, blade_mesh, vessel_mesh, write_stl
-from .materials import Material, stable_timestep
+from .materials import Material
 from .presets import Preset
 from .render import render, template_version
+from .timestep import Numerics, stable_timestep
 
 TEMPLATE = "ft4_bfe.liggghts.j2"
 SHAPES = ("bisphere", "sphere")
@@ -118,6 +119,7 @@ class DeckPlan:
     stop_height: float
     output_every: int
     traverse_steps: int
+    numerics: Numerics = Numerics()
 
     def summary(self) -> dict:
         return {
@@ -141,7 +143,9 @@ class DeckPlan:
         }
 
 
-def plan_ft4(settings: FT4Settings, material: Material, preset: Preset, seed: int) -> DeckPlan:
+def plan_ft4(settings: FT4Settings, material: Material, preset: Preset, seed: int,
+             numerics: Numerics | None = None) -> DeckPlan:
+    numerics = numerics or Numerics()
     settings.validate()
     r = preset.sphere_radius
     shape = settings.particle_shape
@@ -163,11 +167,12 @@ def plan_ft4(settings: FT4Settings, material: Material, preset: Preset, seed: in
     if stop >= start:
         raise CalibError("the stop height is above the start of the descent; lower stop_clearance_mm", field="ft4.stop_clearance_mm")
     kin = Kinematics.of(settings, blade)
-    ts = stable_timestep(material, r, multisphere=shape == "bisphere")
+    ts = stable_timestep(material, r, shape=shape, aspect_ratio=settings.aspect_ratio, numerics=numerics)
     traverse = (start - stop) / kin.descent_speed
     steps = int(math.ceil(traverse / ts.dt))
     out_every = max(1, int(round(preset.output_interval / ts.dt)))
-    return DeckPlan(settings, preset, material, seed, vessel, blade, kin, ts.as_dict(), n, bounding, start, stop, out_every, steps)
+    return DeckPlan(settings, preset, material, seed, vessel, blade, kin, ts.as_dict(), n, bounding, start, stop, out_every, steps,
+                    numerics)
 
 
 def bounding_radius(shape: str, radius: float, aspect_ratio: float) -> float:
@@ -239,13 +244,14 @@ def _is_prime(n: int) -> bool:
 
 
 def partials_context(material: Material, *, shape: str, sphere_radius: float, aspect_ratio: float,
-                     seed: int, n_particles: int) -> dict:
+                     seed: int, n_particles: int, numerics: Numerics) -> dict:
     """The variables of the shared material and particle partials (every deck that includes them)."""
     return {
         "seeds": {name: prime_seed(seed, i) for i, name in enumerate(("template", "distribution", "insert"))},
         "material": material,
         "property_lines": material.property_lines(),
         "pair_model": material.pair_style(),
+        "model_switches": numerics.model_switches(),
         "multisphere": shape == "bisphere",
         "sphere_radius": sphere_radius,
         "sphere_offset": bisphere_offsets(sphere_radius, aspect_ratio),
@@ -274,7 +280,7 @@ def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
         "skin": 0.4 * r,
         "dt": dt,
         **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
-                           seed=plan.seed, n_particles=plan.n_particles),
+                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
         "fill": {
             "radius": v.radius - plan.bounding_radius * 1.05,
             "zlo": plan.bounding_radius * 1.05,

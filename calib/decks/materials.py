@@ -15,13 +15,7 @@ Two contact models:
     Hertz-Mindlin with the simplified JKR cohesion ``sjkr2`` (``cohesion_energy_density``,
     J/m3) and ``epsd2`` rolling friction: the robust alternative.
 
-The timestep (:func:`stable_timestep`) is a fraction of the Rayleigh time; for EEPA it is also
-bounded by the model's normal damping.  ``src/normal_model_edinburgh.h`` damps with
-gamma_n = sqrt(4 m* kn / (1 + (pi / ln e)^2)), kn = (4/3) Y* sqrt(R*), a force linear in the
-normal velocity that, unlike Hertz, does not vanish at first touch; explicit integration of
-m* dv/dt = -gamma_n v needs gamma_n dt / m* well below 2 and was found stable on this build
-below about 0.2 (../shared/liggghts-notes.md).  The unloading branch is k2/k1 times stiffer
-than loading, which shortens the Rayleigh bound by sqrt(k2/k1).
+The integration step is :mod:`calib.decks.timestep`'s.
 """
 
 from __future__ import annotations
@@ -43,6 +37,7 @@ class Property:
     models: tuple[str, ...] = ("eepa", "hertz_sjkr2")
     liggghts: str | None = None  # property/global name; None for properties used elsewhere
     low_open: bool = False  # range excludes ``low`` itself
+    sets: str | None = None  # a stress Bond number: the SI property it sets (see decks/adhesion.py)
 
 
 _BOTH = ("eepa", "hertz_sjkr2")
@@ -70,6 +65,10 @@ CATALOGUE: dict[str, Property] = {
         # Hertz + sjkr2
         Property("cohesion_energy_density", "J/m3", 0.0, 1e8, 0.0, "cohesion energy density, particle-particle (sjkr2)", ("hertz_sjkr2",), "cohesionEnergyDensity"),
         Property("cohesion_energy_density_wall", "J/m3", 0.0, 1e8, 0.0, "cohesion energy density, particle-wall (sjkr2)", ("hertz_sjkr2",)),
+        # stress Bond numbers: adhesive force at a reference state over 1 kPa x d^2 (decks/adhesion.py)
+        Property("pull_off_bond", "-", 0.0, 1e3, 0.0, "pull-off force f0 as a stress Bond number |f0| / (1 kPa d^2) (EEPA)", ("eepa",), sets="pull_off_force"),
+        Property("surface_energy_bond", "-", 0.0, 1e3, 0.0, "surface energy as a stress Bond number: EEPA's adhesive force after loading to 1 kPa d^2, over 1 kPa d^2", ("eepa",), sets="surface_energy"),
+        Property("cohesion_bond", "-", 0.0, 1e3, 0.0, "sjkr2 cohesion as a stress Bond number: its force at 1 kPa d^2 of load, over 1 kPa d^2", ("hertz_sjkr2",), sets="cohesion_energy_density"),
     ]
 }
 
@@ -102,12 +101,15 @@ class Material:
     values: dict[str, float] = field(default_factory=dict)
 
     @classmethod
-    def build(cls, model: str, values: dict[str, float], *, where: str = "material") -> Material:
+    def build(cls, model: str, values: dict[str, float], *, where: str = "material",
+              radius: float | None = None) -> Material:
+        """The material of ``values`` (SI) over the model's defaults.  A stress Bond number
+        stays unresolved until the sphere ``radius`` (m) is known (here or :meth:`at_size`)."""
         if model not in CONTACT_MODELS:
             raise CalibError(f"contact_model must be one of {CONTACT_MODELS}, got {model!r}", field="contact_model")
         full: dict[str, float] = {}
         for name, prop in CATALOGUE.items():
-            if model in prop.models:
+            if model in prop.models and prop.sets is None:
                 full[name] = prop.default
         for name, v in values.items():
             check_value(name, v, where=f"{where}.{name}")
@@ -117,12 +119,51 @@ class Material:
                     field=f"{where}.{name}",
                 )
             full[name] = float(v)
+        for name in values:
+            target = CATALOGUE[name].sets
+            if target is None:
+                continue
+            if target in values:
+                raise CalibError(f"give {target} or {name}, not both", field=f"{where}.{name}")
+            # the SI value (and a wall twin that follows it) comes when the size is known
+            full.pop(target)
+            if f"{target}_wall" not in values:
+                full.pop(f"{target}_wall", None)
         # a wall twin that was not given follows its particle value
         for name in list(full):
             twin = f"{name}_wall"
             if twin in full and twin not in values:
                 full[twin] = full[name]
-        return cls(model=model, values=full)
+        material = cls(model=model, values=full)
+        return material.at_size(radius, where=where) if radius is not None else material
+
+    @property
+    def resolved(self) -> bool:
+        """True when every value is SI (no stress Bond number waits for a particle size)."""
+        return not any(CATALOGUE[name].sets for name in self.values)
+
+    def at_size(self, radius: float, *, where: str = "material") -> Material:
+        """This material for spheres of ``radius`` (m): stress Bond numbers become SI values."""
+        if self.resolved:
+            return self
+        from .adhesion import to_si  # adhesion reads the contact model, which imports this module
+
+        values = {k: v for k, v in self.values.items() if CATALOGUE[k].sets is None}
+        for name, bond in self.values.items():
+            target = CATALOGUE[name].sets
+            if target is None:
+                continue
+            si = to_si(name, bond, values, self.model, radius)
+            prop = CATALOGUE[target]
+            if not prop.low <= si <= prop.high:
+                raise CalibError(f"{name} = {bond:g} is {target} = {si:.4g} {prop.unit} for spheres of "
+                                 f"{radius * 1e3:g} mm, outside its range [{prop.low:g}, {prop.high:g}] {prop.unit}",
+                                 field=f"{where}.{name}")
+            values[target] = si
+            twin = f"{target}_wall"
+            if twin in CATALOGUE and twin not in values:
+                values[twin] = si
+        return Material(self.model, dict(sorted(values.items())))
 
     def __getitem__(self, name: str) -> float:
         return self.values[name]
@@ -135,6 +176,9 @@ class Material:
 
     def property_lines(self) -> list[str]:
         """``fix ... property/global`` lines for LIGGGHTS (2 atom types)."""
+        if not self.resolved:
+            raise CalibError("a stress Bond number has no SI value before the particle size is known "
+                             "(Material.at_size)", field="material")
         v = self.values
         lines = [
             f"fix m_E all property/global youngsModulus peratomtype {v['youngs_modulus']:.9g} {v['youngs_modulus_wall']:.9g}",
@@ -184,62 +228,3 @@ def rayleigh_time(material: Material, radius: float) -> float:
     nu = material["poisson_ratio"]
     g = effective(material)["G"]
     return math.pi * radius * math.sqrt(material["density"] / g) / (0.1631 * nu + 0.8766)
-
-
-@dataclass(frozen=True)
-class TimestepReport:
-    dt: float
-    rayleigh_time: float
-    rayleigh_bound: float
-    damping_bound: float | None
-    limited_by: str
-
-    def as_dict(self) -> dict[str, float | str | None]:
-        return {
-            "timestep_s": self.dt,
-            "rayleigh_time_s": self.rayleigh_time,
-            "rayleigh_bound_s": self.rayleigh_bound,
-            "damping_bound_s": self.damping_bound,
-            "limited_by": self.limited_by,
-        }
-
-
-RAYLEIGH_FRACTION = 0.15
-EEPA_DAMPING_LIMIT = 0.2  # gamma_n dt / m*
-# The damping limit was found in trials with UnloadingStiffness k2/k1 of 1.5 and 5.  Above that the
-# unloading branch is stiffer than any trial, and the bound shrinks like the Rayleigh bound, by
-# sqrt(5 / (k2/k1)).  Measured on the tiny FT4 deck at k2/k1 = 10 (friction 0.8, wall friction 0.6):
-# at the unscaled step two descents threw bodies at up to 4.8 m/s (48 tip speeds), out of the top
-# of the vessel and through its wall; at the scaled step (x 0.71) the same beds ran clean, fastest
-# particle 0.52 and 0.31 m/s.
-EEPA_DAMPING_TRIAL_PLASTICITY = 5.0
-MULTISPHERE_SAFETY = 0.7  # bi-spheres needed about 2/3 of the sphere step in the trials
-
-
-def stable_timestep(material: Material, sphere_radius: float, *, multisphere: bool) -> TimestepReport:
-    """The integration step (s) for this material and the smallest sphere radius (m)."""
-    t_r = rayleigh_time(material, sphere_radius)
-    rayleigh_bound = RAYLEIGH_FRACTION * t_r
-    damping_bound = None
-    limited_by = "rayleigh"
-    dt = rayleigh_bound
-    if material.model == "eepa":
-        rayleigh_bound /= math.sqrt(material["plasticity_ratio"])
-        dt = rayleigh_bound
-        limited_by = "rayleigh/sqrt(plasticity_ratio)"
-        mass = material["density"] * 4.0 / 3.0 * math.pi * sphere_radius**3
-        m_eff = 0.5 * mass
-        r_eff = 0.5 * sphere_radius
-        kn = 4.0 / 3.0 * effective(material)["Y_eff"] * math.sqrt(r_eff)
-        e = material["restitution"]
-        gamma_n = math.sqrt(4.0 * m_eff * kn / (1.0 + (math.pi / math.log(e)) ** 2))
-        damping_bound = EEPA_DAMPING_LIMIT * m_eff / gamma_n
-        damping_bound *= math.sqrt(min(1.0, EEPA_DAMPING_TRIAL_PLASTICITY / material["plasticity_ratio"]))
-        if damping_bound < dt:
-            dt = damping_bound
-            limited_by = "eepa damping"
-    if multisphere:
-        dt *= MULTISPHERE_SAFETY
-    # two significant figures keep decks readable and byte-stable
-    dt = float(f"{dt:.2g}")
-    return TimestepReport(dt, t_r, rayleigh_bound, damping_bound, limited_by)

@@ -23,8 +23,9 @@ from pathlib import Path
 
 from .. import __version__
 from ..decks.ft4 import bisphere_offsets, partials_context, particle_volume, prime_seed
-from ..decks.materials import Material, stable_timestep
+from ..decks.materials import Material
 from ..decks.render import render, template_version
+from ..decks.timestep import Numerics, stable_timestep
 from ..errors import CalibError
 from .geometry import MESHES, DosingGeometry, sink_half_extent, write_meshes
 
@@ -106,6 +107,7 @@ class DosingPlan:
     n_hopper: int
     rotate_steps: int
     output_every: int
+    numerics: Numerics = Numerics()
 
     @property
     def n_particles(self) -> int:
@@ -135,8 +137,9 @@ class DosingPlan:
 
 
 def plan_dosing(settings: DosingSettings, material: Material, preset: DosingPreset, seed: int,
-                geometry: DosingGeometry | None = None) -> DosingPlan:
+                geometry: DosingGeometry | None = None, numerics: Numerics | None = None) -> DosingPlan:
     settings.validate()
+    numerics = numerics or Numerics()
     g = geometry or DosingGeometry().scaled(preset.geometry_scale)
     g.validate()
     r = preset.sphere_radius
@@ -154,7 +157,7 @@ def plan_dosing(settings: DosingSettings, material: Material, preset: DosingPres
     room = (g.hopper_top_x - 2 * bounding) * (g.hopper_top_y - 2 * bounding)
     chimney = max(g.chimney_height, n_hopper * v_p / (INSERT_VOLUME_FRACTION * room) + 2 * bounding)
     g = replace(g, chimney_height=chimney)
-    ts = stable_timestep(material, r, multisphere=shape == "bisphere")
+    ts = stable_timestep(material, r, shape=shape, aspect_ratio=settings.aspect_ratio, numerics=numerics)
     vib_period = 1.0 / settings.vibration_frequency
     dt = ts.dt
     if dt > vib_period / 50:
@@ -163,7 +166,7 @@ def plan_dosing(settings: DosingSettings, material: Material, preset: DosingPres
     rotate_steps = int(math.ceil(settings.time_s / dt))
     out_every = max(1, int(round(preset.output_interval / dt)))
     return DosingPlan(settings, preset, material, g, seed, ts.as_dict(), bounding, v_p, n_pocket, n_hopper,
-                      rotate_steps, out_every)
+                      rotate_steps, out_every, numerics)
 
 
 def _pocket_regions(g: DosingGeometry, seed: int) -> list[dict]:
@@ -198,7 +201,7 @@ def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
         "skin": 0.4 * r,
         "dt": dt,
         **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
-                           seed=plan.seed, n_particles=plan.n_particles),
+                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
         "n_hopper": plan.n_hopper,
         "n_per_pocket": plan.n_per_pocket,
         "mesh_files": {name: f"meshes/{name}.stl" for name in MESHES},

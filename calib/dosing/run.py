@@ -23,6 +23,7 @@ import pandas as pd
 from ..decks.geometry import mesh_digest
 from ..decks.materials import CATALOGUE, CONTACT_MODELS, Material
 from ..decks.render import template_version
+from ..decks.timestep import Numerics
 from ..errors import CalibError
 from ..runs import liggghts
 from ..runs.execute import execute_spec
@@ -90,9 +91,9 @@ def _resolve_material(material: Material | None, experiment_dir: Path | None,
 
 def dosing_spec(material: Material, *, build: str, speed_rpm: float, time_s: float, preset: str, seed: int = 1,
                 settings: DosingSettings | None = None, geometry: DosingGeometry | None = None,
-                template_dir: Path | None = None) -> dict:
+                template_dir: Path | None = None, numerics: Numerics | None = None) -> dict:
     """The canonical spec of one dosing run (its hash names the run directory)."""
-    get_preset(preset)
+    material = material.at_size(get_preset(preset).sphere_radius)
     base = settings or DosingSettings()
     s = DosingSettings(**{**asdict(base), "speed_rpm": float(speed_rpm), "time_s": float(time_s)})
     s.validate()
@@ -108,6 +109,7 @@ def dosing_spec(material: Material, *, build: str, speed_rpm: float, time_s: flo
         "geometry": geometry.as_dict() if geometry else None,
         "contact_model": material.model,
         "material": dict(sorted(material.values.items())),
+        "numerics": (numerics or Numerics()).as_dict(),
     }
     # the derived deck numbers (time step, particle counts, steps) are part of the run's identity
     plan = plan_from_spec(spec)
@@ -119,7 +121,21 @@ def dosing_spec(material: Material, *, build: str, speed_rpm: float, time_s: flo
 def plan_from_spec(spec: dict):
     material = Material.build(spec["contact_model"], spec["material"])
     geometry = DosingGeometry(**spec["geometry"]) if spec.get("geometry") else None
-    return plan_dosing(DosingSettings(**spec["dosing"]), material, get_preset(spec["preset"]), int(spec["seed"]), geometry)
+    return plan_dosing(DosingSettings(**spec["dosing"]), material, get_preset(spec["preset"]), int(spec["seed"]), geometry,
+                       Numerics.of(spec.get("numerics")))
+
+
+#: a discharge fails when a particle moved faster than this many times the fastest speed a body can
+#: reach in the deck (free fall from the top of the hopper's chimney to the sink, plus the rim speed)
+SPEED_MARGIN = 1.5
+
+
+def max_speed(plan) -> float:
+    """The fastest particle speed (m/s) a healthy discharge may show."""
+    g = plan.geometry
+    fall = math.sqrt(2.0 * 9.81 * (g.top_z - g.sink_z))
+    rim = 2.0 * math.pi * g.wheel_radius * plan.settings.speed_rpm / 60.0
+    return SPEED_MARGIN * (fall + rim)
 
 
 def parse(run_dir: Path, spec: dict) -> dict:
@@ -182,6 +198,13 @@ def parse(run_dir: Path, spec: dict) -> dict:
             vals = df.drop(columns=["time_s"]).to_numpy()
             if not np.all(np.isfinite(vals)):
                 fail("NaN or infinite values in the outputs")
+        if "max_particle_speed_m_s" in df and len(df):
+            fastest, limit = float(df["max_particle_speed_m_s"].max()), max_speed(plan)
+            result["max_speed_m_s"] = fastest
+            if fastest > limit:
+                fail(f"a particle reached {fastest:.2g} m/s, {fastest / limit * SPEED_MARGIN:.1f} times the "
+                     f"fastest a body can move here ({limit / SPEED_MARGIN:.2g} m/s: free fall from the top of "
+                     "the hopper to the sink, plus the wheel's rim): the contact model went unstable at this time step")
     elif result["status"] == "ok":
         fail("no dosing_raw.txt output")
     result["particles_per_body"] = per_body

@@ -1,12 +1,14 @@
 """A real tiny dosing-wheel run (about 25 s on one core)."""
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
 
 from calib.cli import main
 from calib.decks.materials import Material
-from calib.dosing.run import analyse_run, load_material_toml, read_raw, run_dosing
+from calib.dosing.run import analyse_run, load_material_toml, max_speed, plan_from_spec, read_raw, run_dosing
 from calib.errors import CalibError
 
 
@@ -19,6 +21,7 @@ def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin, capsys
     assert result["particles_inserted"] >= 0.9 * result["particles_planned"]
     # no particle is lost except through the outlet (and the sink below the floor, which counts them)
     assert result["lost_particles"] == 0
+    assert 0 < result["max_speed_m_s"] < max_speed(plan_from_spec(json.loads((run_dir / "spec.json").read_text())))
     # in the system + deleted by the sink = inserted
     assert abs(result["mass_balance_error"]) < 1e-4
     raw = read_raw(run_dir / "dosing_raw.txt")

@@ -308,7 +308,7 @@ def test_experiment_without_parameters_is_simulable(tmp_path):
     assert len(exp.space) == 0 and exp.space.names == [] and exp.values_at() == {}
     mat = exp.material(exp.values_at())
     # every property of the contact model: the fixed ones, the wall twins following them, defaults
-    assert set(mat.values) == {n for n, p in CATALOGUE.items() if "hertz_sjkr2" in p.models}
+    assert set(mat.values) == {n for n, p in CATALOGUE.items() if "hertz_sjkr2" in p.models and p.sets is None}
     assert (mat["density"], mat["youngs_modulus"], mat["youngs_modulus_wall"]) == (1500.0, 5e6, 5e6)
     assert (mat["friction"], mat["friction_wall"]) == (0.3, 0.3)
     assert mat["cohesion_energy_density_wall"] == mat["cohesion_energy_density"] == 1e4
@@ -329,5 +329,5 @@ def test_shipped_experiments_load():
         exp = load_experiment(path)
         assert exp.tolerances == {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.60}, path
         assert (exp.seed, exp.max_runs, exp.smallest_design) == (1, 24, False), path
-        assert len(exp.space) == (4 if exp.name == "quickstart" else 6), path
+        assert len(exp.space) == (4 if exp.name == "quickstart" else 7), path
         exp.material(exp.values_at())

@@ -1,4 +1,4 @@
-"""Rendered decks against golden files; template overrides; the timestep rules.
+"""Rendered decks against golden files; template overrides (the timestep rule: test_timestep.py).
 
 Regenerate the golden files after a deliberate template change with
 ``CALIB_UPDATE_GOLDEN=1 pytest tests/unit/test_render.py``.
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from calib.decks import ft4 as deck
-from calib.decks.materials import Material, stable_timestep
+from calib.decks.materials import Material
 from calib.decks.presets import get_preset
 from calib.errors import CalibError
 from calib.experiment import load_experiment
@@ -104,32 +104,6 @@ def test_undefined_template_variable_is_an_error(tmp_path):
 def test_parameter_out_of_physical_range_is_refused():
     with pytest.raises(CalibError, match=r"restitution = 1.2 - is outside its physical range"):
         Material.build("eepa", {"restitution": 1.2})
-
-
-def test_eepa_timestep_follows_the_damping_bound():
-    # ../shared/liggghts-notes.md: R = 0.8 mm, E = 5 MPa, nu = 0.3, rho = 2500, e = 0.5:
-    # spheres stable at 3e-6 s, bi-spheres at 2e-6 s, both unstable at 4e-6 s; e = 0.9 stable at 1e-5 s
-    base = {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0, "plasticity_ratio": 1.5}
-    sphere = stable_timestep(Material.build("eepa", {**base, "restitution": 0.5}), 0.8e-3, multisphere=False)
-    bi = stable_timestep(Material.build("eepa", {**base, "restitution": 0.5}), 0.8e-3, multisphere=True)
-    assert sphere.limited_by == "eepa damping" and 2.5e-6 <= sphere.dt <= 3e-6
-    assert 1.5e-6 <= bi.dt <= 2e-6
-    elastic = stable_timestep(Material.build("eepa", {**base, "restitution": 0.9}), 0.8e-3, multisphere=False)
-    assert elastic.dt >= 1e-5
-    # closed form of the bound: 0.2 m* / gamma_n
-    m = 2500 * 4 / 3 * math.pi * 0.8e-3**3 / 2
-    kn = 4 / 3 * 5e6 / (2 * (1 - 0.09)) * math.sqrt(0.4e-3)
-    gamma = math.sqrt(4 * m * kn / (1 + (math.pi / math.log(0.5)) ** 2))
-    assert sphere.damping_bound == pytest.approx(0.2 * m / gamma)
-
-
-def test_hertz_timestep_is_a_fraction_of_rayleigh():
-    mat = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0})
-    ts = stable_timestep(mat, 1e-3, multisphere=False)
-    g = 5e6 / 2.6
-    t_r = math.pi * 1e-3 * math.sqrt(2500 / g) / (0.1631 * 0.3 + 0.8766)
-    assert ts.rayleigh_time == pytest.approx(t_r)
-    assert ts.dt == pytest.approx(float(f"{0.15 * t_r:.2g}"))
 
 
 def test_preset_unknown():

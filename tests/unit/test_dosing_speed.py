@@ -1,0 +1,33 @@
+"""The dosing deck's fastest-particle check: a discharge that throws a body faster than anything can
+fall in the deck fails, with the reason."""
+
+import json
+
+from calib.decks.materials import Material
+from calib.dosing.run import RAW, dosing_spec, max_speed, parse, plan_from_spec
+from calib.runs import liggghts
+
+HEADER = ("# time_s atoms outlet_mass_kg outlet_count sink_mass_kg sink_count wheel_fx_N wheel_fy_N wheel_fz_N "
+          "wheel_ty_Nm floor_fx_N floor_fy_N floor_fz_N max_particle_speed_m_s\n")
+
+
+def fake_run(tmp_path, speeds):
+    spec = dosing_spec(Material.build("hertz_sjkr2", {}), build="fake", speed_rpm=60, time_s=1, preset="tiny")
+    (tmp_path / liggghts.SCREEN).write_text("CALIB done\n")
+    rows = "".join(f"{0.02 * (k + 1)} 600 0 0 0 0 0 0 0 0 0 0 0 {v}\n" for k, v in enumerate(speeds))
+    (tmp_path / RAW).write_text(HEADER + rows)
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    return spec
+
+
+def test_a_body_faster_than_free_fall_fails_the_run(tmp_path):
+    spec = fake_run(tmp_path, [0.3, 0.5])
+    limit = max_speed(plan_from_spec(spec))
+    assert 1.0 < limit < 5.0  # free fall over the tiny deck's height plus the rim, with the margin
+    ok = parse(tmp_path, spec)
+    assert ok["status"] == "ok" and ok["max_speed_m_s"] == 0.5
+    spec = fake_run(tmp_path, [0.3, 1.2 * limit])
+    bad = parse(tmp_path, spec)
+    assert bad["status"] == "failed"
+    assert "the contact model went unstable at this time step" in bad["reason"]
+    assert bad["max_speed_m_s"] == 1.2 * limit
