@@ -218,6 +218,7 @@ def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
         "output_every": plan.output_every,
         "thermo_every": plan.output_every,
         "floor_z": g.floor_z,
+        "top_z": g.top_z,
         "sink_level": sink_level(plan),
         "spheres_per_body": 2 if s.particle_shape == "bisphere" else 1,
     }

@@ -74,19 +74,19 @@ def load_material_toml(path: Path) -> Material:
 
 
 def _resolve_material(material: Material | None, experiment_dir: Path | None,
-                      material_toml: Path | None) -> tuple[Material, int]:
+                      material_toml: Path | None) -> tuple[Material, int, Numerics]:
     given = [x is not None for x in (material, experiment_dir, material_toml)]
     if sum(given) != 1:
         raise CalibError("give exactly one of a material, an experiment directory or a calibrated.toml",
                          field="material")
     if material is not None:
-        return material, 1
+        return material, 1, Numerics()
     if material_toml is not None:
-        return load_material_toml(material_toml), 1
+        return load_material_toml(material_toml), 1, Numerics()
     from ..experiment import load_experiment
 
     exp = load_experiment(experiment_dir)
-    return exp.material(exp.values_at()), exp.seed
+    return exp.material(exp.values_at()), exp.seed, exp.numerics
 
 
 def dosing_spec(material: Material, *, build: str, speed_rpm: float, time_s: float, preset: str, seed: int = 1,
@@ -234,15 +234,17 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
 
 def run_dosing(material: Material | None, experiment_dir: Path | None, *, material_toml: Path | None,
                speed_rpm: float | None, time_s: float | None, preset: str, workspace: Path, binary: str,
-               timeout_s: float | None, force: bool = False) -> tuple[Path, dict]:
+               timeout_s: float | None, force: bool = False, numerics: Numerics | None = None) -> tuple[Path, dict]:
     """Run one dosing-wheel simulation in ``workspace`` (or reuse its finished result).
 
-    ``speed_rpm`` and ``time_s`` of None take the preset's values (tiny: 60 rpm for 1 s).
+    ``speed_rpm`` and ``time_s`` of None take the preset's values (tiny: 60 rpm for 1 s).  The
+    numerics are ``numerics``, else the experiment's, else the defaults.
     """
-    mat, seed = _resolve_material(material, experiment_dir, material_toml)
+    mat, seed, own = _resolve_material(material, experiment_dir, material_toml)
     p = get_preset(preset)
     spec = dosing_spec(mat, build=liggghts.build_id(binary), speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
-                       time_s=p.time_s if time_s is None else time_s, preset=preset, seed=seed)
+                       time_s=p.time_s if time_s is None else time_s, preset=preset, seed=seed,
+                       numerics=numerics or own)
     ws = Workspace(workspace)
     with ws:
         run_dir = ws.prepare(spec)

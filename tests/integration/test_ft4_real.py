@@ -66,7 +66,7 @@ contact_model = "eepa"
 particle_shape = "sphere"
 [material]
 youngs_modulus = 5e6
-restitution = 0.7  # still limited by the EEPA damping bound, at twice the step of 0.5
+restitution = 0.7  # the damping bound (twice that of 0.5) rises just above the elastic one
 plasticity_ratio = 5
 [parameters.surface_energy]
 low = 0.001
@@ -76,7 +76,7 @@ unit = "J/m2"
     assert main(["simulate", str(exp), "--workspace", str(tmp_path / "ws"), "--liggghts", liggghts_bin]) == 0
     (run_dir,) = (tmp_path / "ws" / "runs").iterdir()
     result = check_run(run_dir, 2500.0)
-    assert result["deck"]["limited_by"] == "eepa damping"
+    assert result["deck"]["limited_by"] == "elastic"
 
 
 def test_a_run_that_dies_shows_its_error(liggghts_bin, tmp_path, capsys):
