@@ -104,8 +104,16 @@ def spec_of(case: Case, scale: float, build: str, tangential_damping: bool) -> d
     return ft4_spec(exp, case.values, build=build, preset=case.preset)
 
 
-def _rel(a: pd.Series, b: pd.Series) -> np.ndarray:
-    return (np.abs(a.to_numpy() - b.to_numpy()) / np.abs(b.to_numpy())).astype(float)
+def _print_differences(title: str, a: pd.DataFrame, b: pd.DataFrame) -> None:
+    """Median and 90th percentile of |a - b| / |b| per observable over the rows both index."""
+    both = a.index.intersection(b.index)
+    if not len(both):
+        return
+    print(title.format(n=len(both)))
+    for col in ("bfe_mJ", "bulk_density_g_ml"):
+        x, y = a.loc[both, col].to_numpy(float), b.loc[both, col].to_numpy(float)
+        d = np.abs(x - y) / np.abs(y)
+        print(f"  {col:<18} median {np.median(d) * 100:5.2f} %  p90 {np.quantile(d, 0.9) * 100:5.2f} %")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -151,24 +159,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  failed {r.case}: {r.reason}")
     ok = df[df.status == "ok"]
     if len(args.scales) > 1:
-        ref = ok[ok.scale == min(args.scales)].set_index(["case"])
-        top = ok[ok.scale == max(args.scales)].set_index(["case"])
-        both = top.index.intersection(ref.index)
-        if len(both):
-            print(f"\nstep effect, scale {max(args.scales):g} against {min(args.scales):g} ({len(both)} points):")
-            for col in ("bfe_mJ", "bulk_density_g_ml"):
-                d = _rel(top.loc[both, col], ref.loc[both, col])
-                print(f"  {col:<18} median {np.median(d) * 100:5.2f} %  p90 {np.quantile(d, 0.9) * 100:5.2f} %")
-    pairs = ok[ok.group.notna()]
-    for scale, g in pairs.groupby("scale", sort=False):
-        s1 = g[g.seed == 1].set_index("group")
-        s2 = g[g.seed == 2].set_index("group")
-        both = s1.index.intersection(s2.index)
-        if len(both):
-            print(f"seed scatter at scale {scale:g}, seed 1 against 2 ({len(both)} design rows):")
-            for col in ("bfe_mJ", "bulk_density_g_ml"):
-                d = _rel(s1.loc[both, col], s2.loc[both, col])
-                print(f"  {col:<18} median {np.median(d) * 100:5.2f} %  p90 {np.quantile(d, 0.9) * 100:5.2f} %")
+        ref = ok[ok.scale == min(args.scales)].set_index("case")
+        top = ok[ok.scale == max(args.scales)].set_index("case")
+        _print_differences(f"\nstep effect, scale {max(args.scales):g} against {min(args.scales):g} ({{n}} points):",
+                           top, ref)
+    for scale, g in ok[ok.group.notna()].groupby("scale", sort=False):
+        _print_differences(f"seed scatter at scale {scale:g}, seed 1 against 2 ({{n}} design rows):",
+                           g[g.seed == 1].set_index("group"), g[g.seed == 2].set_index("group"))
     return 0
 
 

@@ -26,6 +26,10 @@ import numpy as np
 import pandas as pd
 from rich.console import Console
 
+from .decks.adhesion import bond_of
+from .decks.materials import CATALOGUE
+from .decks.presets import get_preset
+from .decks.timestep import Numerics
 from .errors import CalibError
 from .experiment import Experiment
 from .fit.optimise import (
@@ -217,6 +221,8 @@ def fingerprint(experiment: Experiment, targets: dict, tol: dict, seed: int) -> 
         "seed": experiment.seed,
         "ft4": asdict(experiment.ft4),
         "loop_seed": seed,
+        # only when set: a history written before [numerics] existed keeps its fingerprint
+        **({"numerics": experiment.numerics.as_dict()} if experiment.numerics != Numerics() else {}),
     })
 
 
@@ -392,6 +398,19 @@ def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: lis
     return cal
 
 
+def calibrated_values(experiment: Experiment, spec: dict) -> dict[str, float]:
+    """The calibrated parameters' values (SI) of a run: read from its material, and a stress Bond
+    number recovered from the SI value it set at the run's particle size."""
+    out = {}
+    for p in experiment.space:
+        if CATALOGUE[p.name].sets is None:
+            out[p.name] = float(spec["material"][p.name])
+        else:
+            radius = get_preset(spec["preset"]).sphere_radius
+            out[p.name] = bond_of(p.name, spec["material"], spec["contact_model"], radius)
+    return out
+
+
 def _write_calibrated(path: Path, experiment: Experiment, best: pd.Series, result: dict, converged: bool,
                       unc: dict, poor: list[str], tol: dict) -> None:
     """``calibrated.toml`` (tomlkit): floats exactly; an error without a target is a comment, not nan."""
@@ -406,12 +425,19 @@ def _write_calibrated(path: Path, experiment: Experiment, best: pd.Series, resul
     doc.add("converged", bool(converged))
     doc.add("preset", str(spec["preset"]))
     doc.add(tomlkit.nl())
-    material = tomlkit.table().comment("SI units (see the README), every property of the contact model")
+    values = calibrated_values(experiment, spec)
+    bonds = {CATALOGUE[name].sets: name for name in values if CATALOGUE[name].sets}
+    material = tomlkit.table().comment(
+        "SI units (see the README), every property of the contact model; a calibrated stress Bond "
+        "number stands for the SI property it sets, so that the material scales with the particle size")
     for k, v in sorted(spec["material"].items()):
-        material.add(k, float(v))
+        if k in bonds:
+            material.add(bonds[k], float(values[bonds[k]]))
+        elif not (k.endswith("_wall") and k[:-5] in bonds and v == spec["material"][k[:-5]]):
+            material.add(k, float(v))  # (a wall twin that followed a Bond number's target follows it again)
     parameters = tomlkit.table().comment("the calibrated parameters, in the experiment's units")
     for p in experiment.space:
-        value = tomlkit.item(float(spec["material"][p.name]) / p.display_factor)
+        value = tomlkit.item(float(values[p.name]) / p.display_factor)
         parameters.add(p.name, value.comment(p.display_unit or p.unit))
     uncertainty = tomlkit.table().comment(
         "95 % band of each parameter from the local response model [low, high], experiment's units")
@@ -432,8 +458,11 @@ def _write_calibrated(path: Path, experiment: Experiment, best: pd.Series, resul
         fit.add(f"tolerance_{k}", float(v))
     fit.add("bfe_mJ", float(result["bfe_mJ"]))
     fit.add("bulk_density_g_ml", float(result["bulk_density_g_ml"]))
-    for name, table in (("material", material), ("parameters", parameters), ("uncertainty", uncertainty),
-                        ("identifiability", identifiability), ("fit", fit)):
+    numerics = tomlkit.table().comment("the solver settings the runs used (calib dosing run uses them too)")
+    for k, v in Numerics.of(spec.get("numerics")).as_dict().items():
+        numerics.add(k, v)
+    for name, table in (("material", material), ("parameters", parameters), ("numerics", numerics),
+                        ("uncertainty", uncertainty), ("identifiability", identifiability), ("fit", fit)):
         doc.add(name, table)
     atomic_write_text(path, tomlkit.dumps(doc))
 

@@ -7,6 +7,7 @@ field.  The format is documented in the README ("The experiment file").
 from __future__ import annotations
 
 import difflib
+import itertools
 import math
 import sys
 from collections.abc import Iterable
@@ -310,6 +311,12 @@ def _space(path: Path, raw: Any, model: str, fixed: dict[str, float]) -> Paramet
         _property(path, "parameters", pname, model)
         if pname in fixed:
             raise _fail(path, f"parameters.{pname}", "is also fixed in [material]; keep one")
+        target = CATALOGUE[pname].sets
+        bond = next((n for n, p in CATALOGUE.items() if p.sets == pname), None)
+        for other in (target, bond):
+            if other is not None and (other in fixed or other in _table(path, "parameters", raw)):
+                where = "[material]" if other in fixed else "[parameters]"
+                raise _fail(path, f"parameters.{pname}", f"{other} in {where} sets the same property; keep one")
         params.append(_parameter(path, pname, spec))
     if len(params) > 11:
         raise _fail(path, "parameters",
@@ -413,4 +420,27 @@ def load_experiment(location: str | Path) -> Experiment:
         exp.material(exp.values_at())
     except CalibError as exc:
         raise _reraise(exc, path) from None
+    _check_bond_numbers(exp, path)
     return exp
+
+
+#: what a stress Bond number's SI value depends on besides the number itself
+_BOND_INPUTS = ("plasticity_ratio", "youngs_modulus", "poisson_ratio", "overlap_exponent")
+
+
+def _check_bond_numbers(exp: Experiment, path: Path) -> None:
+    """Stress Bond numbers get SI values per preset: convert them at the experiment's preset at
+    every corner of the box of the parameters they depend on, so that a value out of range stops
+    the load instead of a run in the middle of a study."""
+    names = [p.name for p in exp.space if CATALOGUE[p.name].sets or p.name in _BOND_INPUTS]
+    if not any(CATALOGUE[n].sets for n in [*names, *exp.fixed]):
+        return
+    radius = PRESETS[exp.preset].sphere_radius
+    for corner in itertools.product(*[(exp.space[n].low, exp.space[n].high) for n in names]):
+        values = exp.values_at(dict(zip(names, corner, strict=True)))
+        try:
+            exp.material(values).at_size(radius, where="parameters")
+        except CalibError as exc:
+            at = ", ".join(f"{n} = {v:g}" for n, v in zip(names, corner, strict=True))
+            raise CalibError(f"{exc.detail} (at the corner {at} of the box, preset {exp.preset})",
+                             path=path, field=exc.field) from None

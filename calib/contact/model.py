@@ -99,6 +99,7 @@ def contact_of(material: Material, pair: str, radius: float) -> Contact:
         raise CalibError(f"pair must be one of {', '.join(PAIRS)}, got {pair!r}", field="pair")
     if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
         raise CalibError(f"radius must be a positive length in m, got {radius!r}", field="radius")
+    material.check_resolved()
     v = material.values
     E, nu = v["youngs_modulus"], v["poisson_ratio"]
     mass = v["density"] * 4.0 / 3.0 * math.pi * radius**3

@@ -199,7 +199,7 @@ def material_from(source: Path, assignments: list[str] | None = None) -> tuple[M
             raise CalibError(f"--set expects NAME=VALUE (SI units), got {item!r}", field="--set")
         overrides[name] = check_value(name, value, where=f"--set {name}")
     if overrides:
-        material = Material.build(material.model, {**material.values, **overrides}, where="--set")
+        material = material.replaced(overrides)
     try:
         import tomllib
     except ModuleNotFoundError:  # pragma: no cover - Python 3.10

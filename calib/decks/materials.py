@@ -137,10 +137,30 @@ class Material:
         material = cls(model=model, values=full)
         return material.at_size(radius, where=where) if radius is not None else material
 
+    def replaced(self, overrides: dict[str, float], *, where: str = "--set") -> Material:
+        """This material with ``overrides``: a value replaces whatever set its property before (an
+        SI value its stress Bond number, and back), and a wall twin that followed its particle
+        value follows the new one."""
+        base = dict(self.values)
+        for name in overrides:
+            si = CATALOGUE[name].sets or name
+            for other in [n for n in base if n != name and (CATALOGUE[n].sets or n) == si]:
+                base.pop(other)
+            twin = f"{si}_wall"
+            if twin in base and twin not in overrides and base[twin] == self.values.get(si):
+                base.pop(twin)
+        return Material.build(self.model, {**base, **overrides}, where=where)
+
     @property
     def resolved(self) -> bool:
         """True when every value is SI (no stress Bond number waits for a particle size)."""
         return not any(CATALOGUE[name].sets for name in self.values)
+
+    def check_resolved(self) -> None:
+        """Refuse a material whose stress Bond numbers are not SI values yet."""
+        if not self.resolved:
+            raise CalibError("a stress Bond number has no SI value before the particle size is known "
+                             "(Material.at_size)", field="material")
 
     def at_size(self, radius: float, *, where: str = "material") -> Material:
         """This material for spheres of ``radius`` (m): stress Bond numbers become SI values."""
@@ -153,7 +173,10 @@ class Material:
             target = CATALOGUE[name].sets
             if target is None:
                 continue
-            si = to_si(name, bond, values, self.model, radius)
+            try:
+                si = to_si(name, bond, values, self.model, radius)
+            except CalibError as exc:
+                raise CalibError(exc.detail, field=f"{where}.{name}") from None
             prop = CATALOGUE[target]
             if not prop.low <= si <= prop.high:
                 raise CalibError(f"{name} = {bond:g} is {target} = {si:.4g} {prop.unit} for spheres of "
@@ -176,9 +199,7 @@ class Material:
 
     def property_lines(self) -> list[str]:
         """``fix ... property/global`` lines for LIGGGHTS (2 atom types)."""
-        if not self.resolved:
-            raise CalibError("a stress Bond number has no SI value before the particle size is known "
-                             "(Material.at_size)", field="material")
+        self.check_resolved()
         v = self.values
         lines = [
             f"fix m_E all property/global youngsModulus peratomtype {v['youngs_modulus']:.9g} {v['youngs_modulus_wall']:.9g}",

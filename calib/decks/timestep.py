@@ -1,14 +1,16 @@
 """The integration step: one bound for every contact a deck has, and the numerics settings.
 
 Two bounds, each taken over both pairs of a deck (particle-particle and particle-wall, each with
-its own modulus, restitution and effective mass) and the model's stiffest branch; the step is the
-smaller, times :attr:`Numerics.timestep_scale`, rounded to two significant figures.
+its own modulus, restitution and effective mass); the step is the smaller, times
+:attr:`Numerics.timestep_scale`, rounded to two significant figures.
 
 **Elastic bound.**  ``RAYLEIGH_FRACTION`` of the Rayleigh time of the sphere, shortened by the
 square root of how much stiffer than first loading the model's stiffest branch is: EEPA unloads
 along k2 = (k2/k1) k1, and its adhesive branch -k_adh delta^cex reaches k_adh <= sqrt(2) k2
 (``calculate_k_adh`` in src/normal_model_edinburgh.h: k_adh = f_min / delta_min^cex, at most
-f_lim / (delta_p,max / 2)^1.5 with f_lim = k2 delta_p,max^1.5 / 2).  A bi-sphere's contacts are
+f_lim / (delta_p,max / 2)^1.5 with f_lim = k2 delta_p,max^1.5 / 2).  A wall contact's frequency
+over a particle pair's is sqrt(Y*_pw / (sqrt(2) Y*_pp)) (k ~ Y* sqrt(R*), on m against m/2): a
+wall stiffer than the particles (up to 2^(1/4) faster for a rigid one) shortens the bound by that.  A bi-sphere's contacts are
 slower, not faster: every sphere carries the body's mass and the body's tip is heavier in
 rotation than a lone sphere's surface (see :func:`body`), so the sphere's bound holds for it.
 
@@ -78,7 +80,8 @@ class Numerics:
 
     @classmethod
     def of(cls, raw: dict | None) -> Numerics:
-        """From a spec's ``numerics`` (a spec without one ran with the defaults)."""
+        """From a spec's ``numerics`` (a spec without one was made before [numerics] existed, with
+        LIGGGHTS' tangential damping on; its plan, stored beside it, tells what it ran)."""
         return cls(**(raw or {}))
 
 
@@ -177,8 +180,11 @@ def stable_timestep(material: Material, sphere_radius: float, *, shape: str = "s
     """The integration step (s) for ``material`` and particles of spheres ``sphere_radius`` (m)."""
     numerics = numerics or Numerics()
     numerics.validate()
+    material.check_resolved()
     t_r = rayleigh_time(material, sphere_radius)
-    elastic = RAYLEIGH_FRACTION * t_r / math.sqrt(stiffest_branch(material))
+    y_pp, y_pw = (contact_of(material, pair, sphere_radius).y_eff for pair in ("sphere-sphere", "sphere-wall"))
+    wall = min(1.0, math.sqrt(math.sqrt(2.0) * y_pp / y_pw))
+    elastic = RAYLEIGH_FRACTION * t_r / math.sqrt(stiffest_branch(material)) * wall
     b = body(material, sphere_radius, shape=shape, aspect_ratio=aspect_ratio)
     directions = ("normal", "tangential") if numerics.tangential_damping else ("normal",)
     bounds = {"elastic": elastic}

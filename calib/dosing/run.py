@@ -27,7 +27,7 @@ from ..decks.timestep import Numerics
 from ..errors import CalibError
 from ..runs import liggghts
 from ..runs.execute import execute_spec
-from ..runs.workspace import SPEC, Workspace, read_result
+from ..runs.workspace import SPEC, Workspace, normalise, read_result
 from ..simulate import calib_lines, record, template_dir_of
 from . import analyse
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level, write_dosing_deck
@@ -73,6 +73,20 @@ def load_material_toml(path: Path) -> Material:
         raise CalibError(exc.detail, path=path, field=exc.field) from None
 
 
+def load_numerics_toml(path: Path) -> Numerics:
+    """The ``[numerics]`` a calibrated.toml was made with (the defaults when it has none)."""
+    path = Path(path)
+    raw = tomllib.loads(path.read_text()).get("numerics", {})
+    if not isinstance(raw, dict) or set(raw) - {"timestep_scale", "tangential_damping"}:
+        raise CalibError("[numerics] takes timestep_scale and tangential_damping only", path=path, field="numerics")
+    numerics = Numerics(**raw)
+    try:
+        numerics.validate()
+    except CalibError as exc:
+        raise CalibError(exc.detail, path=path, field=exc.field) from None
+    return numerics
+
+
 def _resolve_material(material: Material | None, experiment_dir: Path | None,
                       material_toml: Path | None) -> tuple[Material, int, Numerics]:
     given = [x is not None for x in (material, experiment_dir, material_toml)]
@@ -82,7 +96,7 @@ def _resolve_material(material: Material | None, experiment_dir: Path | None,
     if material is not None:
         return material, 1, Numerics()
     if material_toml is not None:
-        return load_material_toml(material_toml), 1, Numerics()
+        return load_material_toml(material_toml), 1, load_numerics_toml(material_toml)
     from ..experiment import load_experiment
 
     exp = load_experiment(experiment_dir)
@@ -271,6 +285,13 @@ def analyse_run(run_dir: Path) -> dict:
     run_dir = Path(run_dir)
     spec = load_spec(run_dir)
     plan = plan_from_spec(spec)
+    stored = spec.get("plan")
+    derived = normalise(plan.summary())  # spec.json holds the spec in its hashed form
+    if stored is not None and stored != derived:
+        changed = sorted(k for k in set(stored) | set(derived) if stored.get(k) != derived.get(k))
+        raise CalibError(f"this run was planned by another calib version ({', '.join(changed)} differ from what "
+                         "this one derives, e.g. the time step); analyse it with the version that ran it",
+                         path=run_dir / SPEC)
     marks = calib_lines(run_dir)
     if "discharge_start_step" not in marks:
         raise CalibError("the run never reached its discharge (no CALIB discharge_start_step)", path=run_dir)

@@ -6,6 +6,7 @@ import json
 import math
 
 import pandas as pd
+import pytest
 
 from calib.calibrate import _write_calibrated, tolerances_of
 from calib.dosing.run import load_material_toml
@@ -79,3 +80,35 @@ def test_calibrated_toml_is_read_by_calib_dosing(tmp_path):
     assert data["converged"] is False and data["uncertainty"] == {}
     assert data["identifiability"] == {"not_pinned_down": []}
 
+
+
+def test_calibrated_bond_numbers_stay_bond_numbers_and_scale_with_the_particle(tmp_path):
+    """A calibrated stress Bond number is written as itself, so a dosing run at another particle size
+    gets the adhesion that number means there; the SI values it set at the FT4 preset come back."""
+    from calib.dosing.run import load_numerics_toml
+    from calib.simulate import ft4_spec
+
+    exp = load_experiment(data_dir("experiments") / "powder2_cohesive")
+    values = exp.values_at({"surface_energy_bond": 0.3, "pull_off_bond": 0.2})
+    spec = ft4_spec(exp, values, build="LIGGGHTS (Version test build)")
+    run = tmp_path / "runs" / RUN_ID
+    run.mkdir(parents=True)
+    (run / "spec.json").write_text(json.dumps(spec))
+    best = pd.Series({"run_id": RUN_ID, "bfe_error": 0.1, "bulk_density_error": 0.01, "torque_nrmse": 0.3})
+    path = tmp_path / "calibrated.toml"
+    _write_calibrated(path, exp, best, {"bfe_mJ": 10.0, "bulk_density_g_ml": 4.3}, True, {}, [], tolerances_of(exp))
+    data = tomllib.loads(path.read_text())
+    assert data["parameters"]["surface_energy_bond"] == pytest.approx(0.3, rel=1e-12)
+    assert data["parameters"]["pull_off_bond"] == pytest.approx(0.2, rel=1e-12)
+    for si in ("surface_energy", "surface_energy_wall", "pull_off_force"):
+        assert si not in data["material"]
+    assert data["material"]["surface_energy_bond"] == data["parameters"]["surface_energy_bond"]
+    assert data["numerics"] == {"timestep_scale": 1.0, "tangential_damping": False}
+    assert load_numerics_toml(path) == exp.numerics
+    material = load_material_toml(path)
+    assert not material.resolved
+    back = material.at_size(1e-3)  # the FT4 tiny preset's spheres: the run's own SI values
+    for name, value in spec["material"].items():
+        assert back[name] == pytest.approx(value, rel=1e-9), name
+    smaller = material.at_size(0.7e-3)  # the dosing quick preset's
+    assert smaller["pull_off_force"] == pytest.approx(spec["material"]["pull_off_force"] * 0.49)

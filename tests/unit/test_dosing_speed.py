@@ -31,3 +31,21 @@ def test_a_body_faster_than_free_fall_fails_the_run(tmp_path):
     assert bad["status"] == "failed"
     assert "the contact model went unstable at this time step" in bad["reason"]
     assert bad["max_speed_m_s"] == 1.2 * limit
+
+
+def test_a_run_planned_by_another_version_is_not_analysed_with_todays_plan(tmp_path):
+    import pytest
+
+    from calib.dosing.run import analyse_run
+    from calib.errors import CalibError
+    from calib.runs.workspace import normalise
+
+    spec = normalise(fake_run(tmp_path, [0.3]))
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    (tmp_path / liggghts.SCREEN).write_text("CALIB done\n")
+    with pytest.raises(CalibError, match="discharge"):  # today's plan: gets as far as the missing marker
+        analyse_run(tmp_path)
+    spec["plan"]["timestep_s"] = 1.3e-5  # what the old rule planned
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    with pytest.raises(CalibError, match=r"planned by another calib version \(.*timestep_s"):
+        analyse_run(tmp_path)

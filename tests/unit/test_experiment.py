@@ -73,6 +73,16 @@ def test_loads_and_converts_units(tmp_path):
     (BASE.replace('preset = "tiny"', 'preset = "huge"'), "preset", "tiny, quick, paper"),
     (BASE + '\n[measured]\ncurve = "nope.csv"\n', "measured.curve", "does not exist"),
     (BASE.replace('[ft4]', '[ft4]\nhelix_angle_deg = 5'), "ft4.helix_angle_deg", "must be negative"),
+    (BASE + "\n[numerics]\ntimestep_scale = 2\n", "numerics.timestep_scale", "[0.05, 1]"),
+    (BASE + '\n[numerics]\ntangential_damping = "off"\n', "numerics.tangential_damping", "true or false"),
+    (BASE + "\n[numerics]\nstep = 1\n", "numerics.step", "unknown field"),
+    (BASE + "\n[parameters.cohesion_bond]\nlow = 0\nhigh = 1\n", "parameters.cohesion_energy_density",
+     "cohesion_bond in [parameters] sets the same property"),
+    ('preset = "tiny"\n[ft4]\ncontact_model = "eepa"\n[parameters.pull_off_bond]\nlow = 0\nhigh = 500\n',
+     "parameters.pull_off_bond", "is pull_off_force = -2 N for spheres of 1 mm, outside its range [-1, 0] N"),
+    ('preset = "tiny"\n[ft4]\ncontact_model = "eepa"\n[material]\npull_off_force = -1e-4\n'
+     '[parameters.pull_off_bond]\nlow = 0\nhigh = 1\n', "parameters.pull_off_bond",
+     "pull_off_force in [material] sets the same property"),
 ])
 def test_bad_fields_are_named(tmp_path, text, field, words):
     path = write(tmp_path, text)

@@ -96,3 +96,15 @@ def test_timestep_scale_and_bad_numerics():
         Numerics(tangential_damping="no").validate()
     assert Numerics(tangential_damping=False).model_switches() == " tangential_damping off"
     assert Numerics(tangential_damping=True).model_switches() == ""
+
+
+def test_a_rigid_wall_shortens_the_elastic_bound_by_its_faster_contact():
+    soft = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "restitution": 0.9})
+    rigid = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "youngs_modulus_wall": 1e12, "restitution": 0.9})
+    ratio = stable_timestep(rigid, 1e-3).elastic_bound / stable_timestep(soft, 1e-3).elastic_bound
+    assert ratio == pytest.approx(2 ** -0.25, rel=1e-4)
+
+
+def test_unresolved_bond_numbers_are_refused_plainly():
+    with pytest.raises(CalibError, match="before the particle size is known"):
+        stable_timestep(Material.build("eepa", {**BASE, "pull_off_bond": 0.1}), R)
