@@ -109,7 +109,8 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     ft4_deck.write_ft4_deck(run_dir, plan, template_dir_of(spec))
     for stale in (RAW, SPEED, CURVE, "split.dump"):
         (run_dir / stale).unlink(missing_ok=True)
-    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
+    stall = liggghts.stall_limit(ft4_deck.silent_steps(plan), ft4_deck.spheres(plan))
+    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel, stall_s=stall)
     return record(run_dir, spec, outcome, parse(run_dir, spec, plan), started, mpi_ranks=mpi)
 
 

@@ -266,7 +266,7 @@ def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
     dt = plan.timestep["timestep_s"]
     r = p.sphere_radius
     total_mass_guess = plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
-    check_steps = max(1, int(round(p.settle_check_interval / dt)))
+    check_steps = settle_check_steps(plan)
     margin = 2 * plan.bounding_radius
     return {
         "calib_version": __version__,
@@ -299,9 +299,22 @@ def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
         "descent_speed": plan.kin.descent_speed,
         "traverse_steps": plan.traverse_steps,
         "output_every": plan.output_every,
-        "thermo_every": max(plan.output_every, check_steps),
+        "thermo_every": silent_steps(plan),
         "margin": margin,
     }
+
+
+def settle_check_steps(plan: DeckPlan) -> int:
+    return max(1, int(round(plan.preset.settle_check_interval / plan.timestep["timestep_s"])))
+
+
+def silent_steps(plan: DeckPlan) -> int:
+    """The most steps the deck runs without writing anything (its thermo interval)."""
+    return max(plan.output_every, settle_check_steps(plan))
+
+
+def spheres(plan: DeckPlan) -> int:
+    return plan.n_particles * (2 if plan.settings.particle_shape == "bisphere" else 1)
 
 
 def write_ft4_deck(run_dir: Path, plan: DeckPlan, user_templates: Path | None = None) -> Path:

@@ -190,7 +190,7 @@ def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
     r = p.sphere_radius
     margin = 4 * plan.bounding_radius
     sx, sy = sink_half_extent(g)
-    check_every = max(1, int(round(0.02 / dt)))
+    check_every = settle_check_steps(plan)
     total_mass = plan.n_particles * plan.particle_volume * m["density"]
     return {
         "calib_version": __version__,
@@ -222,6 +222,22 @@ def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
         "sink_level": sink_level(plan),
         "spheres_per_body": 2 if s.particle_shape == "bisphere" else 1,
     }
+
+
+SETTLE_CHECK_S = 0.02  # s of physical time between the settle loop's kinetic-energy checks
+
+
+def settle_check_steps(plan: DosingPlan) -> int:
+    return max(1, int(round(SETTLE_CHECK_S / plan.timestep["timestep_s"])))
+
+
+def silent_steps(plan: DosingPlan) -> int:
+    """The most steps the deck runs without writing anything (its thermo interval, a settle check)."""
+    return max(plan.output_every, settle_check_steps(plan))
+
+
+def spheres(plan: DosingPlan) -> int:
+    return plan.n_particles * (2 if plan.settings.particle_shape == "bisphere" else 1)
 
 
 def sink_level(plan: DosingPlan) -> float:

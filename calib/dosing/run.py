@@ -29,7 +29,7 @@ from ..runs import liggghts
 from ..runs.execute import execute_spec
 from ..runs.workspace import SPEC, Workspace, normalise, read_result
 from ..simulate import calib_lines, record, template_dir_of
-from . import analyse
+from . import analyse, deck
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level, write_dosing_deck
 from .geometry import DosingGeometry, meshes
 
@@ -242,7 +242,8 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     write_dosing_deck(run_dir, plan, template_dir_of(spec))
     for stale in OUTPUTS:
         (run_dir / stale).unlink(missing_ok=True)
-    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel)
+    stall = liggghts.stall_limit(deck.silent_steps(plan), deck.spheres(plan))
+    outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel, stall_s=stall)
     return record(run_dir, spec, outcome, parse(run_dir, spec), started)
 
 

@@ -137,12 +137,40 @@ def extract_error(run_dir: Path) -> str | None:
     return None
 
 
+#: the slowest a deck may run, in sphere-steps per second, for the stall limit (this machine does
+#: about 2.2e6 on one core; 20 times slower still counts as progress)
+SLOWEST_SPHERE_STEPS_PER_S = 1.0e5
+STALL_MIN_S = 120.0
+STALL_CHECK_S = 5.0
+
+
+def stall_limit(silent_steps: int, spheres: int) -> float:
+    """Seconds without any file of the run directory changing after which a run counts as hung: the
+    time its longest silent stretch (``silent_steps`` between two outputs) takes at the slowest
+    speed a deck runs at, and at least two minutes.  LIGGGHTS 3.8.0's EEPA model can loop for ever
+    inside one step (README, *Unstable runs*); this ends such a run long before its time-out."""
+    return max(STALL_MIN_S, silent_steps * spheres / SLOWEST_SPHERE_STEPS_PER_S)
+
+
+def _last_change(run_dir: Path) -> float:
+    """The latest modification time (s since the epoch) of the files in ``run_dir``."""
+    latest = 0.0
+    with os.scandir(run_dir) as entries:
+        for entry in entries:
+            if entry.is_file(follow_symlinks=False):
+                latest = max(latest, entry.stat(follow_symlinks=False).st_mtime)
+    return latest
+
+
 def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: float | None = None,
-        mpi: int = 1, mpirun: str | None = None, cancel: threading.Event | None = None) -> Outcome:
+        mpi: int = 1, mpirun: str | None = None, cancel: threading.Event | None = None,
+        stall_s: float | None = None) -> Outcome:
     """Run LIGGGHTS in ``run_dir``; never raises for a failed simulation.
 
     ``cancel`` (set by another thread, e.g. on Ctrl-C) kills the process and raises
-    :class:`Cancelled`, so an interrupted run leaves no result behind.
+    :class:`Cancelled`, so an interrupted run leaves no result behind.  With ``stall_s``, a run
+    during which no file of ``run_dir`` changed for that long is killed as hung (see
+    :func:`stall_limit`).
     """
     run_dir = Path(run_dir)
     if shutil.which(binary) is None:  # a path: an executable file; a name: one on PATH
@@ -166,8 +194,9 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
             if exc.errno in (errno.ENOENT, errno.EACCES, errno.ENOEXEC):
                 raise LaunchError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
             raise  # a failure of this launch (no memory, too many files): the run's failure, not the machine's
-        timed_out = False
+        timed_out = stalled = False
         deadline = None if timeout_s is None else start + timeout_s
+        next_check, changed = start + STALL_CHECK_S, time.time()
         try:
             _record(run_dir, proc.pid)
             while True:
@@ -178,10 +207,18 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
                     if cancel is not None and cancel.is_set():
                         _kill(proc)
                         raise Cancelled(str(run_dir)) from None
-                    if deadline is not None and time.monotonic() > deadline:
+                    now = time.monotonic()
+                    if deadline is not None and now > deadline:
                         timed_out = True
                         _kill(proc)
                         break
+                    if stall_s is not None and now > next_check:
+                        next_check = now + STALL_CHECK_S
+                        changed = max(changed, _last_change(run_dir))
+                        if time.time() - changed > stall_s:
+                            stalled = True
+                            _kill(proc)
+                            break
         except BaseException:
             _kill(proc)  # Ctrl-C: take the simulation down with us
             raise
@@ -192,6 +229,9 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     error = extract_error(run_dir)
     if timed_out:
         error = f"timed out after {timeout_s:g} s" + (f" ({error})" if error else "")
+    elif stalled:
+        error = (f"LIGGGHTS hung: no output for {stall_s:.0f} s (no file of the run directory changed), "
+                 "so it was stopped; LIGGGHTS 3.8.0's EEPA model can loop for ever inside one step")
     elif proc.returncode != 0 and error is None:
         error = f"LIGGGHTS exited with code {proc.returncode} and printed no ERROR line"
     return Outcome(proc.returncode, wall, timed_out, error)

@@ -147,3 +147,31 @@ def test_a_signal_stops_calib_and_its_simulation_and_says_how_to_resume(tmp_path
     assert running_in(ws) == []
     assert not list(ws.glob("runs/*/result.json"))  # an interrupted run has no result: it runs again
     shutil.rmtree(ws)
+
+
+def test_a_hung_liggghts_is_stopped_when_its_outputs_stop_changing(tmp_path, monkeypatch):
+    """The stall watchdog: a LIGGGHTS that writes, then loops without writing (LIGGGHTS 3.8.0's EEPA
+    model can), is killed after ``stall_s`` of silence, long before the time-out, with the reason;
+    one that keeps writing runs to its end."""
+    from calib.runs import liggghts
+
+    monkeypatch.setattr(liggghts, "STALL_CHECK_S", 0.1)
+    hung = fake(tmp_path, """
+        import time
+        print("Step Atoms", flush=True)
+        time.sleep(60)
+    """)
+    run_dir = tmp_path / "hung"
+    run_dir.mkdir()
+    (run_dir / "in.liggghts").write_text("# fake\n")
+    outcome = liggghts.run(hung, run_dir, timeout_s=50, stall_s=1.5)
+    assert not outcome.ok and not outcome.timed_out and outcome.wall_time_s < 20
+    assert outcome.error.startswith("LIGGGHTS hung: no output for 2 s")
+    busy = tmp_path / "busy-liggghts"
+    busy.write_text("#!/usr/bin/env python3\nimport time\nfor k in range(8):\n"
+                    "    print(k, flush=True)\n    time.sleep(0.5)\n")
+    busy.chmod(busy.stat().st_mode | stat.S_IEXEC)
+    outcome = liggghts.run(str(busy), run_dir, timeout_s=50, stall_s=1.5)
+    assert outcome.ok, outcome.error
+    assert liggghts.stall_limit(1000, 1000) == liggghts.STALL_MIN_S
+    assert liggghts.stall_limit(10_000, 240_000) == 10_000 * 240_000 / liggghts.SLOWEST_SPHERE_STEPS_PER_S
