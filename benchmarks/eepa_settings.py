@@ -16,8 +16,8 @@ real tiny LIGGGHTS FT4 run):
 Printed per experiment and variant: the step, BFE and bulk density (mean and standard deviation
 over the seeds), the difference of the means from ``base`` in units of the standard error of that
 difference (|t| above about 2.5 moves the response beyond the seed scatter at these few seeds),
-and the wall time per run.  The Hertz quickstart runs as the wall-time yardstick
-(``--hertz``, its base only).
+and the wall time per run.  ``--hertz`` adds the Hertz quickstart (its variants too): the
+wall-time yardstick, and the same questions for the other contact model.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--experiments", nargs="+", default=["powder1_free_flowing", "powder2_cohesive"])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--variants", nargs="+", default=["base", "e0.9", "tdamp"], choices=list(VARIANTS))
-    ap.add_argument("--hertz", action="store_true", help="also the quickstart (Hertz) base, the wall-time yardstick")
+    ap.add_argument("--hertz", action="store_true", help="also the quickstart (Hertz), the wall-time yardstick")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--workspace", type=Path, default=REPO / "calib-runs" / "eepa_settings")
     ap.add_argument("--csv", type=Path, default=None)
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     todo = []
     for name in args.experiments + (["quickstart"] if args.hertz else []):
         exp = load_experiment(REPO / "experiments" / name)
-        for variant in (["base"] if name == "quickstart" else variants):
+        for variant in variants:
             numerics, overrides = VARIANTS[variant]
             for seed in range(1, args.seeds + 1):
                 e = dataclasses.replace(exp, seed=seed, numerics=numerics)
