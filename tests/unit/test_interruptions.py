@@ -130,9 +130,11 @@ def test_a_signal_stops_calib_and_its_simulation_and_says_how_to_resume(tmp_path
     """)
     ws = tmp_path / "ws"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
+    # calib keeps a signal ignored that it inherits ignored (nohup); this test is about its handler,
+    # so the child starts with the default disposition whatever the test runner was started under
     proc = subprocess.Popen([sys.executable, "-m", "calib.cli", "simulate", str(QUICKSTART), "--workspace", str(ws),
                              "--liggghts", exe, "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+                            text=True, env=env, preexec_fn=lambda: signal.signal(sig, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not running_in(ws):
         time.sleep(0.05)
