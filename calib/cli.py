@@ -476,10 +476,7 @@ _RECEIVED: list[int] = []
 def _on_signal(signum, frame) -> None:
     """The first signal interrupts; later ones are only noted, so that they cannot cut the clean-up
     short (and no signal is set to be ignored: a LIGGGHTS launched meanwhile would inherit that)."""
-    from .runs.liggghts import INTERRUPTED
-
     _RECEIVED.append(signum)
-    INTERRUPTED.set()  # in case the exception below is swallowed where the handler happens to run
     if len(_RECEIVED) == 1:
         raise Terminated(signum)
 
@@ -504,10 +501,7 @@ def main(argv: list[str] | None = None) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             if signal.getsignal(sig) is not signal.SIG_IGN:
                 previous[sig] = signal.signal(sig, _on_signal)
-    from .runs.liggghts import INTERRUPTED
-
     _RECEIVED.clear()
-    INTERRUPTED.clear()
     try:
         try:
             code = app(args=argv, standalone_mode=False)  # typer turns KeyboardInterrupt into exit code 130

@@ -137,11 +137,6 @@ def extract_error(run_dir: Path) -> str | None:
     return None
 
 
-#: set by calib's signal handler (cli.main) besides raising: a Python exception raised from a handler
-#: can be swallowed (inside an at-fork hook or a finaliser, "Exception ignored in ..."), so every run
-#: loop also watches this and stops its LIGGGHTS as on a cancel
-INTERRUPTED = threading.Event()
-
 #: the slowest a deck may run, in sphere-steps per second, for the stall limit (this machine does
 #: about 2.2e6 on one core; 20 times slower still counts as progress)
 SLOWEST_SPHERE_STEPS_PER_S = 1.0e5
@@ -186,7 +181,7 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-    if (cancel is not None and cancel.is_set()) or INTERRUPTED.is_set():
+    if cancel is not None and cancel.is_set():
         raise Cancelled(str(run_dir))
     notice = reap_stale(run_dir)
     if notice:
@@ -209,7 +204,7 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
                     proc.wait(timeout=0.2)
                     break
                 except subprocess.TimeoutExpired:
-                    if (cancel is not None and cancel.is_set()) or INTERRUPTED.is_set():
+                    if cancel is not None and cancel.is_set():
                         _kill(proc)
                         raise Cancelled(str(run_dir)) from None
                     now = time.monotonic()

@@ -32,7 +32,7 @@ from rich.progress import (
 from ..errors import SetupError
 from .backends import Backend, LocalBackend
 from .execute import record_failure
-from .liggghts import INTERRUPTED, Cancelled
+from .liggghts import Cancelled
 from .workspace import Workspace, read_result
 
 
@@ -80,8 +80,6 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
         queue = list(unique.items())
         try:
             while queue or pending:
-                if INTERRUPTED.is_set():  # a signal whose exception was swallowed (see liggghts.INTERRUPTED)
-                    raise Cancelled("calib was interrupted")
                 while queue and len(pending) < backend.jobs:
                     run_dir, idx = queue.pop(0)
                     fut = backend.submit(run_dir, specs[idx[0]], binary=binary, timeout_s=timeout_s, mpi=mpi)
