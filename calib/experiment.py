@@ -307,14 +307,15 @@ def _parameter(path: Path, pname: str, spec: Any) -> Parameter:
 
 def _space(path: Path, raw: Any, model: str, fixed: dict[str, float]) -> ParameterSpace:
     params = []
-    for pname, spec in _table(path, "parameters", raw).items():
+    table = _table(path, "parameters", raw)
+    for pname, spec in table.items():
         _property(path, "parameters", pname, model)
         if pname in fixed:
             raise _fail(path, f"parameters.{pname}", "is also fixed in [material]; keep one")
         target = CATALOGUE[pname].sets
         bond = next((n for n, p in CATALOGUE.items() if p.sets == pname), None)
         for other in (target, bond):
-            if other is not None and (other in fixed or other in _table(path, "parameters", raw)):
+            if other is not None and (other in fixed or other in table):
                 where = "[material]" if other in fixed else "[parameters]"
                 raise _fail(path, f"parameters.{pname}", f"{other} in {where} sets the same property; keep one")
         params.append(_parameter(path, pname, spec))

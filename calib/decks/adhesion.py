@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 
 from ..errors import CalibError
+from .materials import Material, effective
 
 REFERENCE_STRESS = 1.0e3  # Pa
 #: Bond-number property -> the SI property it sets
@@ -53,7 +54,9 @@ def reference_force(radius: float) -> float:
 
 
 def _y_eff(values: dict[str, float]) -> float:
-    return values["youngs_modulus"] / (2.0 * (1.0 - values["poisson_ratio"] ** 2))
+    """Y* of two particles (materials.effective reads nothing but the moduli, so an unresolved
+    material's values serve)."""
+    return effective(Material("", values))["Y_eff"]
 
 
 def _eepa_k1(values: dict[str, float], radius: float) -> float:

@@ -10,9 +10,10 @@ along k2 = (k2/k1) k1, and its adhesive branch -k_adh delta^cex reaches k_adh <=
 (``calculate_k_adh`` in src/normal_model_edinburgh.h: k_adh = f_min / delta_min^cex, at most
 f_lim / (delta_p,max / 2)^1.5 with f_lim = k2 delta_p,max^1.5 / 2).  A wall contact's frequency
 over a particle pair's is sqrt(Y*_pw / (sqrt(2) Y*_pp)) (k ~ Y* sqrt(R*), on m against m/2): a
-wall stiffer than the particles (up to 2^(1/4) faster for a rigid one) shortens the bound by that.  A bi-sphere's contacts are
-slower, not faster: every sphere carries the body's mass and the body's tip is heavier in
-rotation than a lone sphere's surface (see :func:`body`), so the sphere's bound holds for it.
+wall stiffer than the particles (up to 2^(1/4) faster for a rigid one) shortens the bound by
+that.  A bi-sphere's contacts are slower, not faster: every sphere carries the body's mass and
+the body's tip is heavier in rotation than a lone sphere's surface (see :func:`body`), so the
+sphere's bound holds for it.
 
 **Damping bound.**  A dashpot force -gamma v integrated explicitly is stable while the summed
 damping rate of a body, sum(gamma) / m, times dt stays below 2.  In a packed bed a body has about
