@@ -11,7 +11,15 @@ real tiny LIGGGHTS FT4 run):
 * ``tdamp``: LIGGGHTS' tangential damping on, at the step the rule gives it (about 4x smaller);
 * ``e0.7``, ``e0.9``: restitution (particle-particle and particle-wall) 0.7 or 0.9, tangential
   damping off; EEPA's damping bound grows as the restitution rises, so the step does too;
-* ``half``: the base at half its step.
+* ``half``: the base at half its step;
+* ``E2``, ``E1``, ``E0.5``: Young's modulus (particle and wall) 2, 1 or 0.5 MPa instead of the shipped
+  5 MPa; every step bound scales as 1/sqrt(E), and the stress Bond numbers keep their meaning
+  (the surface energy that gives the same adhesive force at the reference state);
+* ``E1-half``: ``E1`` at half its step (its t is against ``E1``, not ``base``).
+
+The ``overlap`` column is the overlap of two spheres loaded to the Bond numbers' reference force
+(1 kPa x d^2, about the stress at the tiny bed's floor) over the sphere diameter: what "overlaps stay
+small" means for a softer meso-particle.
 
 Printed per experiment and variant: the step, BFE and bulk density (mean and standard deviation
 over the seeds), the difference of the means from ``base`` in units of the standard error of that
@@ -30,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from calib.decks.adhesion import reference_overlap
 from calib.decks.timestep import Numerics
 from calib.experiment import load_experiment
 from calib.runs.backends import LocalBackend
@@ -39,12 +48,17 @@ from calib.runs.workspace import Workspace
 from calib.simulate import ft4_spec
 
 REPO = Path(__file__).resolve().parents[1]
+#: variant -> (numerics, material overrides (SI), the variant its t is taken against)
 VARIANTS = {
-    "base": (Numerics(), {}),
-    "tdamp": (Numerics(tangential_damping=True), {}),
-    "e0.7": (Numerics(), {"restitution": 0.7, "restitution_wall": 0.7}),
-    "e0.9": (Numerics(), {"restitution": 0.9, "restitution_wall": 0.9}),
-    "half": (Numerics(timestep_scale=0.5), {}),
+    "base": (Numerics(), {}, "base"),
+    "tdamp": (Numerics(tangential_damping=True), {}, "base"),
+    "e0.7": (Numerics(), {"restitution": 0.7, "restitution_wall": 0.7}, "base"),
+    "e0.9": (Numerics(), {"restitution": 0.9, "restitution_wall": 0.9}, "base"),
+    "half": (Numerics(timestep_scale=0.5), {}, "base"),
+    "E2": (Numerics(), {"youngs_modulus": 2e6}, "base"),
+    "E1": (Numerics(), {"youngs_modulus": 1e6}, "base"),
+    "E0.5": (Numerics(), {"youngs_modulus": 0.5e6}, "base"),
+    "E1-half": (Numerics(timestep_scale=0.5), {"youngs_modulus": 1e6}, "E1"),
 }
 
 
@@ -60,12 +74,16 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     binary = find_liggghts()
     build = build_id(binary)
-    variants = ["base", *[v for v in args.variants if v != "base"]]
+    variants = ["base"]
+    for v in args.variants:  # each variant after the one its t is taken against
+        for needed in (VARIANTS[v][2], v):
+            if needed not in variants:
+                variants.append(needed)
     todo = []
     for name in args.experiments + (["quickstart"] if args.hertz else []):
         exp = load_experiment(REPO / "experiments" / name)
         for variant in variants:
-            numerics, overrides = VARIANTS[variant]
+            numerics, overrides, _ = VARIANTS[variant]
             for seed in range(1, args.seeds + 1):
                 e = dataclasses.replace(exp, seed=seed, numerics=numerics)
                 todo.append((name, variant, seed, ft4_spec(e, {**exp.values_at(), **overrides}, build=build)))
@@ -75,7 +93,10 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for (name, variant, seed, spec), res in zip(todo, report.results, strict=True):
         res = res or {}
+        radius = spec["plan"]["sphere_radius_mm"] * 1e-3
+        overlap = reference_overlap(spec["material"], spec["contact_model"], radius) / (2 * radius)
         rows.append({"experiment": name, "variant": variant, "seed": seed, "timestep_s": spec["plan"]["timestep_s"],
+                     "overlap": overlap,
                      "status": res.get("status", "missing"), "reason": res.get("reason"),
                      "bfe_mJ": res.get("bfe_mJ"), "bulk_density_g_ml": res.get("bulk_density_g_ml"),
                      "max_speed_m_s": res.get("max_speed_m_s"), "wall_time_s": res.get("wall_time_s")})
@@ -85,19 +106,21 @@ def main(argv: list[str] | None = None) -> int:
     ok = df[df.status == "ok"]
     for name, g in df.groupby("experiment", sort=False):
         print(f"\n{name} at the centre of its box, {args.seeds} seeds")
-        print(f"  {'variant':<7} {'step':>8} {'ok':>4} {'BFE mJ':>14} {'t':>6} {'bulk g/mL':>16} {'t':>6} "
-              f"{'fastest m/s':>11} {'wall s':>7}")
-        base = ok[(ok.experiment == name) & (ok.variant == "base")]
+        print(f"  {'variant':<7} {'step':>8} {'overlap':>7} {'ok':>4} {'BFE mJ':>14} {'t':>6} {'bulk g/mL':>16} "
+              f"{'t':>6} {'fastest m/s':>11} {'wall s':>7}")
         for variant, v in g.groupby("variant", sort=False):
             good = v[v.status == "ok"]
+            reference = VARIANTS[variant][2]
+            base = ok[(ok.experiment == name) & (ok.variant == reference)]
             cells = []
             for col in ("bfe_mJ", "bulk_density_g_ml"):
                 x, b = good[col].to_numpy(float), base[col].to_numpy(float)
                 mean, sd = (x.mean(), x.std(ddof=1)) if len(x) > 1 else (np.nan, np.nan)
                 se = np.sqrt(x.var(ddof=1) / len(x) + b.var(ddof=1) / len(b)) if len(x) > 1 and len(b) > 1 else np.nan
-                t = (x.mean() - b.mean()) / se if variant != "base" and se > 0 else np.nan
+                t = (x.mean() - b.mean()) / se if variant != reference and se > 0 else np.nan
                 cells.append(f"{mean:8.4g} ±{sd:5.2g} {t:6.1f}")
-            print(f"  {variant:<7} {v.timestep_s.iloc[0]:8.2g} {len(good):>2}/{len(v):<1} {cells[0]} {cells[1]:>23} "
+            print(f"  {variant:<7} {v.timestep_s.iloc[0]:8.2g} {v.overlap.iloc[0]:7.2%} {len(good):>2}/{len(v):<1} "
+                  f"{cells[0]} {cells[1]:>23} "
                   f"{good.max_speed_m_s.max():11.2f} {good.wall_time_s.median():7.0f}")
             for r in v[v.status != "ok"].itertuples():
                 print(f"    failed {variant} seed {r.seed}: {r.reason}")

@@ -76,6 +76,10 @@ CONTACT_MODELS = ("eepa", "hertz_sjkr2")
 SCALAR_PROPERTIES = ("adhesion_exponent", "overlap_exponent")
 PER_TYPE = ("youngs_modulus", "poisson_ratio")
 
+#: the softest Young's modulus (Pa) LIGGGHTS accepts in SI units without ``soft_particles yes``
+#: (src/global_properties.cpp); meso-scale powders are often softer
+LIGGGHTS_SOFT_LIMIT = 5e6
+
 
 def check_value(name: str, value: float, *, where: str = "") -> float:
     """Refuse a value outside the property's physical range, naming it."""
@@ -197,11 +201,19 @@ class Material:
         pw = self.values.get(f"{name}_wall", pp)
         return (pp, pw, pw, pw)
 
+    @property
+    def soft(self) -> bool:
+        """A modulus below what LIGGGHTS accepts in SI units without ``soft_particles yes``
+        (it stops with "youngsModulus >= 5e6 required" otherwise)."""
+        v = self.values
+        return min(v["youngs_modulus"], v["youngs_modulus_wall"]) < LIGGGHTS_SOFT_LIMIT
+
     def property_lines(self) -> list[str]:
         """``fix ... property/global`` lines for LIGGGHTS (2 atom types)."""
         self.check_resolved()
         v = self.values
-        lines = [
+        lines = ["soft_particles yes"] if self.soft else []
+        lines += [
             f"fix m_E all property/global youngsModulus peratomtype {v['youngs_modulus']:.9g} {v['youngs_modulus_wall']:.9g}",
             f"fix m_nu all property/global poissonsRatio peratomtype {v['poisson_ratio']:.9g} {v['poisson_ratio']:.9g}",
         ]

@@ -35,6 +35,10 @@ CASES = {
                   "sphere-wall", (1.0,)),
     "hertz_sjkr2_wall": ("hertz_sjkr2", {"cohesion_energy_density": 5e4, "youngs_modulus_wall": 5e7},
                          "sphere-wall", (1.0,)),
+    # a meso-scale modulus below LIGGGHTS' SI floor of 5 MPa: the deck must switch soft_particles on
+    # (without it LIGGGHTS stops: "youngsModulus >= 5e6 required for SI units")
+    "eepa_soft": ("eepa", {"youngs_modulus": 1e6, "surface_energy": 2.0, "pull_off_force": -0.06 * PEAK},
+                  "sphere-sphere", (1.0,)),
 }
 
 
