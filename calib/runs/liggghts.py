@@ -65,8 +65,12 @@ def _build_id(path: str, mtime_ns: int, size: int) -> str:
     try:
         # "-log none" and a scratch directory: asking for the version must not write a log.liggghts
         with tempfile.TemporaryDirectory() as scratch:
-            out = subprocess.run([path, "-log", "none", "-h"], input=b"", capture_output=True, timeout=60,
-                                 cwd=scratch).stdout
+            mask = hold_stop_signals()  # a Ctrl-C meanwhile must not be lost in the fork (see there)
+            try:
+                out = subprocess.run([path, "-log", "none", "-h"], input=b"", capture_output=True, timeout=60,
+                                     cwd=scratch, preexec_fn=_child_setup(mask)).stdout
+            finally:
+                release_stop_signals(mask)
     except (OSError, subprocess.SubprocessError):
         out = b""
     for line in out.decode(errors="replace").splitlines():
@@ -187,18 +191,23 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     if notice:
         print(f"calib: {notice}", file=sys.stderr)
     with open(run_dir / SCREEN, "wb") as out, open(run_dir / STDERR, "wb") as err:
+        mask = hold_stop_signals()
         try:
             proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                    start_new_session=True, env=env, preexec_fn=_die_with_parent())
-        except OSError as exc:
-            if exc.errno in (errno.ENOENT, errno.EACCES, errno.ENOEXEC):
+                                    start_new_session=True, env=env, preexec_fn=_child_setup(mask))
+        except BaseException as exc:
+            release_stop_signals(mask)
+            if isinstance(exc, OSError) and exc.errno in (errno.ENOENT, errno.EACCES, errno.ENOEXEC):
                 raise LaunchError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
             raise  # a failure of this launch (no memory, too many files): the run's failure, not the machine's
         timed_out = stalled = False
         deadline = None if timeout_s is None else start + timeout_s
         next_check, changed = start + STALL_CHECK_S, time.time()
         try:
-            _record(run_dir, proc.pid)
+            try:
+                _record(run_dir, proc.pid)
+            finally:
+                release_stop_signals(mask)  # a signal held during the launch is raised here: the run is stopped below
             while True:
                 try:
                     proc.wait(timeout=0.2)
@@ -250,21 +259,43 @@ if sys.platform.startswith("linux"):
         _LIBC = None
 
 
-def _die_with_parent():
-    """``preexec_fn`` for Popen: the child gets SIGKILL when the launching thread dies (Linux).
+#: the signals calib's command line turns into a clean stop (cli.main)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
-    The function only calls the already-resolved ``prctl`` and ``getppid`` (no imports, no locks,
-    safe between fork and exec); if the parent died before the signal was armed, it exits."""
-    if _LIBC is None:
-        return None
+
+def hold_stop_signals() -> set:
+    """Block the stop signals in this thread while it forks a child; returns the mask to restore.
+
+    CPython runs a signal's Python handler at the next bytecode of the main thread.  During a
+    fork that can be inside the at-fork hooks (logging's ``_releaseLock``), where the handler's
+    exception is swallowed ("Exception ignored in ..."), or inside ``Popen`` after the fork, where
+    it leaves the child running with no handle to kill it by.  Held, the signal arrives when the
+    mask is restored, once the child is known and the caller can stop it."""
+    return signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+
+
+def release_stop_signals(mask: set) -> None:
+    """Restore the mask of :func:`hold_stop_signals`; a signal held meanwhile is handled here."""
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
+def _child_setup(mask: set):
+    """``preexec_fn`` for Popen: the child gets the signal mask calib had before it held the stop
+    signals (a blocked mask survives exec, and LIGGGHTS must die of SIGTERM), and SIGKILL when the
+    launching thread dies (Linux).
+
+    The function only calls already-resolved functions (no imports, no locks, safe between fork
+    and exec); if the parent died before the death signal was armed, it exits."""
     parent = os.getpid()
 
-    def arm() -> None:
-        _PRCTL(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-        if os.getppid() != parent:
-            os._exit(137)
+    def setup() -> None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        if _LIBC is not None:
+            _PRCTL(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+            if os.getppid() != parent:
+                os._exit(137)
 
-    return arm
+    return setup
 
 
 def _boot_id() -> str:

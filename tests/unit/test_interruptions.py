@@ -151,6 +151,54 @@ def test_a_signal_stops_calib_and_its_simulation_and_says_how_to_resume(tmp_path
     shutil.rmtree(ws)
 
 
+def test_a_signal_during_the_launch_is_held_until_the_run_can_be_stopped(tmp_path, monkeypatch):
+    """A stop signal that arrives while LIGGGHTS is being forked (where CPython would run the
+    handler inside an at-fork hook that swallows its exception, or inside Popen, leaving the child
+    with no handle) is held and raised once the child is known: the run is then stopped.  The child
+    itself starts with the stop signals unblocked, so that SIGTERM kills it."""
+    exe = fake(tmp_path, """
+        import sys, time
+        status = open("/proc/self/status").read()
+        print([line for line in status.splitlines() if line.startswith("SigBlk")][0], flush=True)
+        time.sleep(float(open("sleep").read()))
+    """)
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "in.liggghts").write_text("# fake\n")
+    (run_dir / "sleep").write_text("0")
+    outcome = liggghts.run(exe, run_dir, timeout_s=30)
+    assert outcome.ok, outcome.error
+    blocked = int((run_dir / liggghts.SCREEN).read_text().split()[-1], 16)
+    assert all(not blocked & (1 << (int(sig) - 1)) for sig in liggghts.STOP_SIGNALS), hex(blocked)
+
+    class Stop(Exception):
+        pass
+
+    def handler(signum, frame):
+        raise Stop
+
+    real_popen = subprocess.Popen
+    seen = {}
+
+    def popen(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGHUP)  # arrives in the middle of the launch
+        seen["held"] = signal.SIGHUP in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+        seen["proc"] = real_popen(*args, **kwargs)
+        return seen["proc"]
+
+    (run_dir / "sleep").write_text("60")
+    previous = signal.signal(signal.SIGHUP, handler)
+    monkeypatch.setattr(liggghts.subprocess, "Popen", popen)
+    try:
+        with pytest.raises(Stop):
+            liggghts.run(exe, run_dir, timeout_s=30)
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+    assert seen["held"]
+    assert seen["proc"].poll() is not None  # started, then stopped: not left running
+    assert signal.SIGHUP not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+
+
 def test_a_hung_liggghts_is_stopped_when_its_outputs_stop_changing(tmp_path, monkeypatch):
     """The stall watchdog: a LIGGGHTS that writes, then loops without writing (LIGGGHTS 3.8.0's EEPA
     model can), is killed after ``stall_s`` of silence, long before the time-out, with the reason;
