@@ -325,7 +325,8 @@ def _space(path: Path, raw: Any, model: str, fixed: dict[str, float]) -> Paramet
     return ParameterSpace(tuple(params))
 
 
-def _numerics(path: Path, raw: Any) -> Numerics:
+def numerics_table(path: Path, raw: Any) -> Numerics:
+    """A ``[numerics]`` table (of an experiment or a calibrated.toml) -> Numerics; errors name ``path``."""
     table = _table(path, "numerics", raw)
     _check_keys(path, "numerics", table, _NUMERICS_KEYS)
     kwargs: dict[str, Any] = {}
@@ -410,7 +411,7 @@ def load_experiment(location: str | Path) -> Experiment:
     _check_keys(path, "calibration", cal, _CALIBRATION_KEYS)
     max_runs = _positive_int(path, "calibration.max_runs", cal.get("max_runs", DEFAULT_MAX_RUNS))
     smallest = _boolean(path, "calibration.smallest_design", cal.get("smallest_design", False))
-    numerics = _numerics(path, raw.get("numerics", {}))
+    numerics = numerics_table(path, raw.get("numerics", {}))
 
     exp = Experiment(path.resolve(), name, description, deck, preset, seed, settings, model, fixed,
                      space, measured, timeout_s, raw, tolerances=tolerances, max_runs=max_runs,

@@ -75,16 +75,10 @@ def load_material_toml(path: Path) -> Material:
 
 def load_numerics_toml(path: Path) -> Numerics:
     """The ``[numerics]`` a calibrated.toml was made with (the defaults when it has none)."""
+    from ..experiment import numerics_table
+
     path = Path(path)
-    raw = tomllib.loads(path.read_text()).get("numerics", {})
-    if not isinstance(raw, dict) or set(raw) - {"timestep_scale", "tangential_damping"}:
-        raise CalibError("[numerics] takes timestep_scale and tangential_damping only", path=path, field="numerics")
-    numerics = Numerics(**raw)
-    try:
-        numerics.validate()
-    except CalibError as exc:
-        raise CalibError(exc.detail, path=path, field=exc.field) from None
-    return numerics
+    return numerics_table(path, tomllib.loads(path.read_text()).get("numerics", {}))
 
 
 def _resolve_material(material: Material | None, experiment_dir: Path | None,

@@ -339,5 +339,6 @@ def test_shipped_experiments_load():
         exp = load_experiment(path)
         assert exp.tolerances == {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.60}, path
         assert (exp.seed, exp.max_runs, exp.smallest_design) == (1, 24, False), path
-        assert len(exp.space) == (4 if exp.name == "quickstart" else 7), path
+        # powder 1's surface-energy Bond number is fixed: it moved nothing in its screening study
+        assert len(exp.space) == {"quickstart": 4, "powder1_free_flowing": 6, "powder2_cohesive": 7}[exp.name], path
         exp.material(exp.values_at())
