@@ -26,8 +26,8 @@ import numpy as np
 
 from .. import __version__
 from ..decks.materials import Material
-from ..decks.timestep import stable_timestep
 from ..decks.render import render, template_version
+from ..decks.timestep import stable_timestep
 from ..errors import CalibError
 from .model import PAIRS, Contact, contact_of, loading_force, overlap_at_force
 

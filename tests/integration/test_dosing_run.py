@@ -8,7 +8,14 @@ import pytest
 
 from calib.cli import main
 from calib.decks.materials import Material
-from calib.dosing.run import analyse_run, load_material_toml, max_speed, plan_from_spec, read_raw, run_dosing
+from calib.dosing.run import (
+    analyse_run,
+    load_material_toml,
+    max_speed,
+    plan_from_spec,
+    read_raw,
+    run_dosing,
+)
 from calib.errors import CalibError
 
 

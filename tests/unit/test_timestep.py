@@ -7,8 +7,14 @@ import pytest
 
 from calib.decks.ft4 import bisphere_offsets, particle_volume
 from calib.decks.materials import Material, rayleigh_time
-from calib.decks.timestep import (CONTACTS_PER_BODY, DAMPING_LIMIT, RAYLEIGH_FRACTION, Numerics, body,
-                                  stable_timestep)
+from calib.decks.timestep import (
+    CONTACTS_PER_BODY,
+    DAMPING_LIMIT,
+    RAYLEIGH_FRACTION,
+    Numerics,
+    body,
+    stable_timestep,
+)
 from calib.errors import CalibError
 
 BASE = {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0, "plasticity_ratio": 1.5,
