@@ -393,6 +393,8 @@ def dosing_run(
     workspace: Annotated[Path, typer.Option(metavar="DIR", help="workspace directory")] = Path("calib-runs/dosing"),
     liggghts: LiggghtsOpt = None,
     timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out of the run (s)")] = None,
+    seed: Annotated[int | None, typer.Option(metavar="N", help="insertion seed (default: the experiment's, else 1); "
+                                             "runs that differ only in it are replicates")] = None,
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
 ) -> None:
     """Run the dosing wheel (hopper, wheel with dose units, vibrating floor)."""
@@ -405,9 +407,14 @@ def dosing_run(
         raise CalibError("must be positive", field="--speed-rpm")
     if time_s is not None and not time_s > 0:
         raise CalibError("must be positive", field="--time-s")
+    if seed is not None:
+        from .decks.ft4 import check_seed
+
+        check_seed(seed, "--seed")
     binary = find_liggghts(liggghts)
     run_dir, result = run_dosing(None, experiment_dir, material_toml=material, speed_rpm=speed_rpm, time_s=time_s,
-                                 preset=preset, workspace=workspace, binary=binary, timeout_s=timeout, force=force)
+                                 preset=preset, workspace=workspace, binary=binary, timeout_s=timeout, force=force,
+                                 seed=seed)
     _echo(f"run directory       {run_dir}")
     shown = (("status", "status", "{}", ""), ("reason", "reason", "{}", ""),
              ("mass_inserted_g", "mass inserted", "{:.4g}", " g"), ("mass_out_g", "mass out", "{:.4g}", " g"),

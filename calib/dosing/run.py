@@ -243,13 +243,16 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
 
 def run_dosing(material: Material | None, experiment_dir: Path | None, *, material_toml: Path | None,
                speed_rpm: float | None, time_s: float | None, preset: str, workspace: Path, binary: str,
-               timeout_s: float | None, force: bool = False, numerics: Numerics | None = None) -> tuple[Path, dict]:
+               timeout_s: float | None, force: bool = False, numerics: Numerics | None = None,
+               seed: int | None = None) -> tuple[Path, dict]:
     """Run one dosing-wheel simulation in ``workspace`` (or reuse its finished result).
 
     ``speed_rpm`` and ``time_s`` of None take the preset's values (tiny: 60 rpm for 1 s).  The
-    numerics are ``numerics``, else the experiment's, else the defaults.
+    numerics are ``numerics``, else the experiment's, else the defaults; the insertion seed is
+    ``seed``, else the experiment's, else 1.
     """
-    mat, seed, own = _resolve_material(material, experiment_dir, material_toml)
+    mat, own_seed, own = _resolve_material(material, experiment_dir, material_toml)
+    seed = own_seed if seed is None else seed
     p = get_preset(preset)
     spec = dosing_spec(mat, build=liggghts.build_id(binary), speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
                        time_s=p.time_s if time_s is None else time_s, preset=preset, seed=seed,

@@ -68,3 +68,27 @@ def test_material_toml_errors_name_file_and_field(tmp_path):
     p.write_text('contact_model = "eepa"\n[material]\nfriction = 0.3\nplasticity_ratio = 4\n')
     m = load_material_toml(p)
     assert m.model == "eepa" and m["friction"] == 0.3 and m["plasticity_ratio"] == 4.0
+
+
+def test_dosing_seed_is_the_insertion_seed_and_is_checked(tmp_path, monkeypatch, capsys):
+    """``calib dosing run --seed N`` makes a replicate: the same physics, another insertion (its own
+    run directory); a bad seed is one line naming --seed, exit 2."""
+    import calib.dosing.run as dosing_run
+
+    exe = tmp_path / "fake-liggghts"
+    exe.write_text("#!/bin/sh\necho 'LIGGGHTS (Version fake)'\n")
+    exe.chmod(0o755)
+    toml = tmp_path / "calibrated.toml"
+    toml.write_text('contact_model = "hertz_sjkr2"\n[material]\nfriction = 0.4\n')
+    seen = []
+    monkeypatch.setattr(dosing_run, "execute_spec", lambda run_dir, spec, binary, **kw: seen.append((run_dir, spec)) or
+                        {"status": "failed", "reason": "not run (test)"})
+    for seed in (None, 7):
+        dosing_run.run_dosing(None, None, material_toml=toml, speed_rpm=None, time_s=None, preset="tiny",
+                              workspace=tmp_path / "ws", binary=str(exe), timeout_s=10, seed=seed)
+    (dir_1, spec_1), (dir_7, spec_7) = seen
+    assert (spec_1["seed"], spec_7["seed"]) == (1, 7) and dir_1 != dir_7
+    capsys.readouterr()
+    assert main(["dosing", "run", "--material", str(toml), "--seed", "-1", "--liggghts", str(exe)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--seed" in err[0] and "Traceback" not in err[0]
