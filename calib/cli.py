@@ -319,6 +319,44 @@ def noise_cmd(
         raise typer.Exit(1)
 
 
+@app.command("posterior")
+def posterior_cmd(
+    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    workspace: WorkspaceOpt = None,
+    steps: Annotated[int, typer.Option(metavar="N", help="sampler steps per walker")] = 3000,
+    burn: Annotated[int, typer.Option(metavar="N", help="steps discarded at the start of each walker")] = 1000,
+    seed: Annotated[int, typer.Option(metavar="N", help="seed of the sampler")] = 0,
+) -> None:
+    """The parameters' posterior from a finished calibration's runs (GP emulators, replicate noise, emcee)."""
+    from .experiment import load_experiment
+    from .posterior import posterior, write_posterior
+
+    exp = load_experiment(experiment_dir)
+    if steps < 100 or not 0 <= burn < steps:
+        raise CalibError("give --steps of at least 100 and a --burn between 0 and --steps", field="--steps/--burn")
+    ws = _workspace(workspace, exp.name)
+    _echo(f"calib posterior: {exp.name}, {len(exp.space)} parameters, workspace {ws}")
+    result = posterior(exp, ws, steps=steps, burn=burn, seed=seed)
+    written = write_posterior(exp, ws, result)
+    _echo(f"samples         {len(result.coded)} (acceptance {result.acceptance:.2f}, "
+          f"autocorrelation {result.autocorr_steps:.0f} steps)")
+    _echo(f"{'parameter':<28} {'median':>10} {'90 % interval':>25} {'of range':>9}")
+    for r in result.summary.itertuples():
+        flag = "" if r.identified else "  not identified"
+        _echo(f"  {r.parameter:<26} {r.median:>10.4g} [{r.low90:>10.4g}, {r.high90:>10.4g}] {r.unit:<6} "
+              f"{r.width_of_range:>6.0%}{flag}")
+    pair = result.strongest_pair
+    if pair is not None:
+        _echo(f"strongest pair  {pair[0]} and {pair[1]}: correlation {pair[2]:+.2f}")
+    for r in result.predictive.itertuples():
+        _echo(f"  {r.observable:<20} target {r.target:.4g}, predictive {r.predictive_median:.4g} "
+              f"[{r.predictive_low90:.4g}, {r.predictive_high90:.4g}], {r.within_tolerance:.0%} within tolerance; "
+              f"scatter {r.noise_std:.3g} from {r.noise_from}")
+    for note in result.notes:
+        _echo(f"note: {note}")
+    _echo("written         " + ", ".join(str(w) for w in written))
+
+
 @app.command()
 def bfe(
     csv: Annotated[Path, typer.Argument(metavar="CSV", help="curve with columns height_mm, torque_mNm, force_N")],
@@ -478,6 +516,7 @@ class Terminated(KeyboardInterrupt):
 
 
 _RECEIVED: list[int] = []
+_DEFER = None  # runs.liggghts.defer, resolved before the handlers are installed (no import inside a handler)
 
 
 def _on_signal(signum, frame) -> None:
@@ -485,7 +524,9 @@ def _on_signal(signum, frame) -> None:
     short (and no signal is set to be ignored: a LIGGGHTS launched meanwhile would inherit that)."""
     _RECEIVED.append(signum)
     if len(_RECEIVED) == 1:
-        raise Terminated(signum)
+        exc = Terminated(signum)
+        if _DEFER is None or not _DEFER(exc):  # in the middle of forking a LIGGGHTS: raised once the child is known
+            raise exc
 
 
 def _interrupted(signum: int) -> int:
@@ -503,6 +544,10 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
+    global _DEFER
+    from .runs.liggghts import defer
+
+    _DEFER = defer
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):

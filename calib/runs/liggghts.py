@@ -16,6 +16,7 @@ is still alive (an ``mpirun`` rank the signal did not reach, a platform without 
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import errno
@@ -65,12 +66,16 @@ def _build_id(path: str, mtime_ns: int, size: int) -> str:
     try:
         # "-log none" and a scratch directory: asking for the version must not write a log.liggghts
         with tempfile.TemporaryDirectory() as scratch:
-            mask = hold_stop_signals()  # a Ctrl-C meanwhile must not be lost in the fork (see there)
+            proc = None
             try:
-                out = subprocess.run([path, "-log", "none", "-h"], input=b"", capture_output=True, timeout=60,
-                                     cwd=scratch, preexec_fn=_child_setup(mask)).stdout
+                with launching():  # a Ctrl-C in the fork must not be lost (see there)
+                    proc = subprocess.Popen([path, "-log", "none", "-h"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                            stderr=subprocess.PIPE, cwd=scratch, preexec_fn=_die_with_parent())
+                out = proc.communicate(b"", timeout=60)[0]
             finally:
-                release_stop_signals(mask)
+                if proc is not None and proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
     except (OSError, subprocess.SubprocessError):
         out = b""
     for line in out.decode(errors="replace").splitlines():
@@ -190,24 +195,21 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     notice = reap_stale(run_dir)
     if notice:
         print(f"calib: {notice}", file=sys.stderr)
+    timed_out = stalled = False
+    deadline = None if timeout_s is None else start + timeout_s
+    next_check, changed = start + STALL_CHECK_S, time.time()
     with open(run_dir / SCREEN, "wb") as out, open(run_dir / STDERR, "wb") as err:
-        mask = hold_stop_signals()
+        proc = None
         try:
-            proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                    start_new_session=True, env=env, preexec_fn=_child_setup(mask))
-        except BaseException as exc:
-            release_stop_signals(mask)
-            if isinstance(exc, OSError) and exc.errno in (errno.ENOENT, errno.EACCES, errno.ENOEXEC):
-                raise LaunchError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
-            raise  # a failure of this launch (no memory, too many files): the run's failure, not the machine's
-        timed_out = stalled = False
-        deadline = None if timeout_s is None else start + timeout_s
-        next_check, changed = start + STALL_CHECK_S, time.time()
-        try:
-            try:
+            with launching():  # a stop signal meanwhile is raised at its end, with proc known
+                try:
+                    proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                                            start_new_session=True, env=env, preexec_fn=_die_with_parent())
+                except OSError as exc:
+                    if exc.errno in (errno.ENOENT, errno.EACCES, errno.ENOEXEC):
+                        raise LaunchError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
+                    raise  # a failure of this launch (no memory, too many files): the run's failure, not the machine's
                 _record(run_dir, proc.pid)
-            finally:
-                release_stop_signals(mask)  # a signal held during the launch is raised here: the run is stopped below
             while True:
                 try:
                     proc.wait(timeout=0.2)
@@ -229,10 +231,11 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
                             _kill(proc)
                             break
         except BaseException:
-            _kill(proc)  # Ctrl-C: take the simulation down with us
+            if proc is not None:
+                _kill(proc)  # Ctrl-C: take the simulation down with us
             raise
         finally:
-            if proc.poll() is not None:
+            if proc is not None and proc.poll() is not None:
                 (run_dir / PIDFILE).unlink(missing_ok=True)
     wall = time.monotonic() - start
     error = extract_error(run_dir)
@@ -259,43 +262,65 @@ if sys.platform.startswith("linux"):
         _LIBC = None
 
 
-#: the signals calib's command line turns into a clean stop (cli.main)
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+class _Launching:
+    """How deep the main thread is in :func:`launching` sections, and the exception a stop signal's
+    handler deferred meanwhile."""
+
+    depth = 0
+    deferred: BaseException | None = None
 
 
-def hold_stop_signals() -> set:
-    """Block the stop signals in this thread while it forks a child; returns the mask to restore.
+@contextlib.contextmanager
+def launching():
+    """A section of the main thread in which a stop signal's exception must wait: the fork of a child.
 
-    CPython runs a signal's Python handler at the next bytecode of the main thread.  During a
-    fork that can be inside the at-fork hooks (logging's ``_releaseLock``), where the handler's
-    exception is swallowed ("Exception ignored in ..."), or inside ``Popen`` after the fork, where
-    it leaves the child running with no handle to kill it by.  Held, the signal arrives when the
-    mask is restored, once the child is known and the caller can stop it."""
-    return signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    CPython runs a signal's Python handler in the main thread at its next bytecode, whichever
+    thread the kernel gave the signal to (blocking it in this thread does not help: numpy's BLAS
+    threads, a Dask client's loop take it).  Inside a fork that bytecode can be in an at-fork hook
+    (logging's ``_releaseLock``), where the handler's exception is swallowed, or in ``Popen`` after
+    the fork, where it leaves the child running with no handle to kill it by.  calib's handler
+    (cli._on_signal) asks :func:`defer` first; a deferred exception is raised when the outermost
+    section ends, once the caller knows its child and can stop it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # a handler never runs in another thread
+        return
+    _Launching.depth += 1
+    exc = None
+    try:
+        yield
+    finally:
+        _Launching.depth -= 1
+        if _Launching.depth == 0:  # (when the section raised, its own exception goes on: the signal is on record)
+            exc, _Launching.deferred = _Launching.deferred, None
+    if exc is not None:
+        raise exc
 
 
-def release_stop_signals(mask: set) -> None:
-    """Restore the mask of :func:`hold_stop_signals`; a signal held meanwhile is handled here."""
-    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+def defer(exc: BaseException) -> bool:
+    """For a signal handler: keep ``exc`` for the end of the :func:`launching` section the main
+    thread is in (True), or say that it is in none (False: raise it now)."""
+    if _Launching.depth == 0:
+        return False
+    if _Launching.deferred is None:
+        _Launching.deferred = exc
+    return True
 
 
-def _child_setup(mask: set):
-    """``preexec_fn`` for Popen: the child gets the signal mask calib had before it held the stop
-    signals (a blocked mask survives exec, and LIGGGHTS must die of SIGTERM), and SIGKILL when the
-    launching thread dies (Linux).
+def _die_with_parent():
+    """``preexec_fn`` for Popen: the child gets SIGKILL when the launching thread dies (Linux).
 
-    The function only calls already-resolved functions (no imports, no locks, safe between fork
-    and exec); if the parent died before the death signal was armed, it exits."""
+    The function only calls the already-resolved ``prctl`` and ``getppid`` (no imports, no locks,
+    safe between fork and exec); if the parent died before the signal was armed, it exits."""
+    if _LIBC is None:
+        return None
     parent = os.getpid()
 
-    def setup() -> None:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        if _LIBC is not None:
-            _PRCTL(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-            if os.getppid() != parent:
-                os._exit(137)
+    def arm() -> None:
+        _PRCTL(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(137)
 
-    return setup
+    return arm
 
 
 def _boot_id() -> str:

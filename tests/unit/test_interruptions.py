@@ -151,52 +151,59 @@ def test_a_signal_stops_calib_and_its_simulation_and_says_how_to_resume(tmp_path
     shutil.rmtree(ws)
 
 
-def test_a_signal_during_the_launch_is_held_until_the_run_can_be_stopped(tmp_path, monkeypatch):
-    """A stop signal that arrives while LIGGGHTS is being forked (where CPython would run the
-    handler inside an at-fork hook that swallows its exception, or inside Popen, leaving the child
-    with no handle) is held and raised once the child is known: the run is then stopped.  The child
-    itself starts with the stop signals unblocked, so that SIGTERM kills it."""
+def test_a_signal_during_the_launch_is_deferred_until_the_run_can_be_stopped(tmp_path, monkeypatch):
+    """calib's handler for a stop signal that comes while LIGGGHTS is being forked (where CPython
+    would run it inside an at-fork hook that swallows its exception, or inside Popen, leaving the
+    child with no handle) defers its exception to the end of the launch: the run is then stopped.
+    Another thread is alive, as numpy's BLAS threads are in calib: the kernel may hand it the signal,
+    and CPython still runs the handler in the main thread."""
+    import threading
+
+    from calib import cli
+
     exe = fake(tmp_path, """
-        import sys, time
-        status = open("/proc/self/status").read()
-        print([line for line in status.splitlines() if line.startswith("SigBlk")][0], flush=True)
-        time.sleep(float(open("sleep").read()))
+        import time
+        print("started", flush=True)
+        time.sleep(60)
     """)
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     (run_dir / "in.liggghts").write_text("# fake\n")
-    (run_dir / "sleep").write_text("0")
-    outcome = liggghts.run(exe, run_dir, timeout_s=30)
-    assert outcome.ok, outcome.error
-    blocked = int((run_dir / liggghts.SCREEN).read_text().split()[-1], 16)
-    assert all(not blocked & (1 << (int(sig) - 1)) for sig in liggghts.STOP_SIGNALS), hex(blocked)
-
-    class Stop(Exception):
-        pass
-
-    def handler(signum, frame):
-        raise Stop
-
     real_popen = subprocess.Popen
     seen = {}
 
     def popen(*args, **kwargs):
-        os.kill(os.getpid(), signal.SIGHUP)  # arrives in the middle of the launch
-        seen["held"] = signal.SIGHUP in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+        os.kill(os.getpid(), signal.SIGHUP)  # arrives in the middle of the launch ...
+        for _ in range(100):  # ... and its handler runs here, in the main thread, inside the launch
+            time.sleep(0.001)
         seen["proc"] = real_popen(*args, **kwargs)
         return seen["proc"]
 
-    (run_dir / "sleep").write_text("60")
-    previous = signal.signal(signal.SIGHUP, handler)
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    monkeypatch.setattr(cli, "_DEFER", liggghts.defer)
     monkeypatch.setattr(liggghts.subprocess, "Popen", popen)
+    cli._RECEIVED.clear()
+    previous = signal.signal(signal.SIGHUP, cli._on_signal)
     try:
-        with pytest.raises(Stop):
+        with pytest.raises(cli.Terminated):
             liggghts.run(exe, run_dir, timeout_s=30)
     finally:
         signal.signal(signal.SIGHUP, previous)
-    assert seen["held"]
+        stop.set()
+    assert cli._RECEIVED == [signal.SIGHUP]
+    cli._RECEIVED.clear()
     assert seen["proc"].poll() is not None  # started, then stopped: not left running
-    assert signal.SIGHUP not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    assert running_in(run_dir) == []
+    assert liggghts.defer(RuntimeError("later")) is False  # outside a launch: raise at once
+    # a section that raises its own exception drops the deferred one with it (it is on record)
+    with pytest.raises(OSError):
+        with liggghts.launching():
+            assert liggghts.defer(RuntimeError("deferred")) is True
+            raise OSError("launch failed")
+    with liggghts.launching():
+        pass  # nothing stale is raised here
 
 
 def test_a_hung_liggghts_is_stopped_when_its_outputs_stop_changing(tmp_path, monkeypatch):
