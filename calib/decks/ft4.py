@@ -140,8 +140,8 @@ class DeckPlan:
             "stop_height_mm": self.stop_height * 1e3,
             "traverse_steps": self.traverse_steps,
             **self.timestep,
-            # a deck that needs LIGGGHTS' soft_particles switch differs from one that does not
-            **({"soft_particles": True} if self.material.soft else {}),
+            # a deck that needs LIGGGHTS' soft_particles or hard_particles switch differs from one that does not
+            **self.material.switches(),
         }
 
 

@@ -79,6 +79,8 @@ PER_TYPE = ("youngs_modulus", "poisson_ratio")
 #: the softest Young's modulus (Pa) LIGGGHTS accepts in SI units without ``soft_particles yes``
 #: (src/global_properties.cpp); meso-scale powders are often softer
 LIGGGHTS_SOFT_LIMIT = 5e6
+#: the stiffest it accepts without ``hard_particles yes``
+LIGGGHTS_HARD_LIMIT = 1e9
 
 
 def check_value(name: str, value: float, *, where: str = "") -> float:
@@ -201,18 +203,32 @@ class Material:
         pw = self.values.get(f"{name}_wall", pp)
         return (pp, pw, pw, pw)
 
+    def _moduli(self) -> tuple[float, float]:
+        v = self.values
+        return v["youngs_modulus"], v.get("youngs_modulus_wall", v["youngs_modulus"])
+
     @property
     def soft(self) -> bool:
         """A modulus below what LIGGGHTS accepts in SI units without ``soft_particles yes``
         (it stops with "youngsModulus >= 5e6 required" otherwise)."""
-        v = self.values
-        return min(v["youngs_modulus"], v["youngs_modulus_wall"]) < LIGGGHTS_SOFT_LIMIT
+        return min(self._moduli()) < LIGGGHTS_SOFT_LIMIT
+
+    @property
+    def hard(self) -> bool:
+        """A modulus above what LIGGGHTS accepts in SI units without ``hard_particles yes`` (a
+        steel wall; it stops with "youngsModulus <= 1e9 required" otherwise)."""
+        return max(self._moduli()) > LIGGGHTS_HARD_LIMIT
+
+    def switches(self) -> dict[str, bool]:
+        """The LIGGGHTS switches this material needs (for a deck's plan, hashed into its run id):
+        empty for a material between the two limits, so that its decks keep their ids."""
+        return {k: True for k, on in (("soft_particles", self.soft), ("hard_particles", self.hard)) if on}
 
     def property_lines(self) -> list[str]:
         """``fix ... property/global`` lines for LIGGGHTS (2 atom types)."""
         self.check_resolved()
         v = self.values
-        lines = ["soft_particles yes"] if self.soft else []
+        lines = [f"{switch} yes" for switch in self.switches()]
         lines += [
             f"fix m_E all property/global youngsModulus peratomtype {v['youngs_modulus']:.9g} {v['youngs_modulus_wall']:.9g}",
             f"fix m_nu all property/global poissonsRatio peratomtype {v['poisson_ratio']:.9g} {v['poisson_ratio']:.9g}",

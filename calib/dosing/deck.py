@@ -133,8 +133,8 @@ class DosingPlan:
             "contact_model": self.material.model,
             "rotate_steps": self.rotate_steps,
             **self.timestep,
-            # a deck that needs LIGGGHTS' soft_particles switch differs from one that does not
-            **({"soft_particles": True} if self.material.soft else {}),
+            # a deck that needs LIGGGHTS' soft_particles or hard_particles switch differs from one that does not
+            **self.material.switches(),
         }
 
 

@@ -39,6 +39,8 @@ CASES = {
     # (without it LIGGGHTS stops: "youngsModulus >= 5e6 required for SI units")
     "eepa_soft": ("eepa", {"youngs_modulus": 1e6, "surface_energy": 2.0, "pull_off_force": -0.06 * PEAK},
                   "sphere-sphere", (1.0,)),
+    # a steel wall (200 GPa), above LIGGGHTS' SI ceiling of 1 GPa: hard_particles on
+    "eepa_steel_wall": ("eepa", {"youngs_modulus_wall": 2e11, "pull_off_force": -0.06 * PEAK}, "sphere-wall", (1.0,)),
 }
 
 

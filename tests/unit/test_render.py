@@ -109,3 +109,24 @@ def test_parameter_out_of_physical_range_is_refused():
 def test_preset_unknown():
     with pytest.raises(CalibError, match="unknown preset"):
         get_preset("huge")
+
+
+@pytest.mark.parametrize("moduli, switch", [((1e6, None), "soft_particles"), ((5e6, 2e11), "hard_particles")])
+def test_a_modulus_outside_liggghts_si_limits_switches_it_on_and_only_then_changes_the_run(tmp_path, moduli, switch):
+    """LIGGGHTS refuses a Young's modulus below 5 MPa or above 1 GPa in SI units unless told
+    (soft_particles / hard_particles yes); the deck says so before its properties, and such a
+    deck's plan (hashed into the run id) says so too.  Between the limits the deck is unchanged."""
+    from calib.runs.workspace import run_id
+
+    exp = load_experiment(QUICKSTART)
+    base = ft4_spec(exp, exp.values_at(), build=BUILD)
+    assert not any(k in base["plan"] for k in ("soft_particles", "hard_particles"))
+    assert "_particles yes" not in rendered(tmp_path / "base", base)
+    particle, wall = moduli
+    values = {**exp.values_at(), "youngs_modulus": particle, **({"youngs_modulus_wall": wall} if wall else {})}
+    spec = ft4_spec(exp, values, build=BUILD)
+    assert spec["plan"][switch] is True
+    text = rendered(tmp_path / "switched", spec)
+    assert text.index(f"{switch} yes") < text.index("property/global youngsModulus")
+    unswitched = {**spec, "plan": {k: v for k, v in spec["plan"].items() if k != switch}}
+    assert run_id(spec) != run_id(unswitched)

@@ -1,0 +1,313 @@
+"""``calib posterior``: the calibrated parameters as a posterior, not a point.
+
+After ``calib optimise`` the workspace holds every run of the calibration (``history.csv``).  Each
+observable (BFE, poured bulk density) gets a Gaussian-process emulator fitted to those runs; the
+likelihood of a parameter point is that of the measured value under the emulator's prediction,
+with a variance that adds
+
+* the emulator's own uncertainty at that point (its latent variance: large far from the runs),
+* the run-to-run scatter of the simulation (``calib noise`` replicates in the workspace when there
+  are any, else the emulator's fitted white-noise term), and
+* that scatter once more when the target is itself a simulation (a twin target, a stand-in curve):
+  it is one draw, not the mean.
+
+The prior is uniform over the experiment's box in its coded coordinates (so log-uniform for a
+log-scale parameter).  emcee's affine-invariant ensemble sampler draws from the posterior; the
+torque curve's shape is not in the likelihood (it is a distance between curves, not an observable
+with a scatter; the loop still scores it).
+
+Written to the workspace: ``posterior.csv`` (the samples, in the experiment's units),
+``posterior.json`` (per parameter: median, 90 % interval, its width as a fraction of the range;
+the correlations; the sampler's diagnostics), ``posterior_corner.png`` and
+``posterior_predictive.png``, and a ``[posterior]`` table in ``calibrated.toml``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import CalibError
+from .experiment import Experiment
+from .runs.workspace import atomic_write_csv, atomic_write_json, atomic_write_text
+
+OBSERVABLES = {"bfe_mJ": ("BFE", "mJ"), "bulk_density_g_ml": ("bulk density", "g/mL")}
+#: a parameter whose 90 % interval spans more than this fraction of its range is not identified by the
+#: data (the prior's own 90 % interval spans 0.9 of it)
+NOT_IDENTIFIED_WIDTH = 0.6
+
+
+@dataclass
+class Emulator:
+    """A GP of one observable over the coded box, fitted to the observable standardised by
+    ``centre`` and ``scale``: mean and latent standard deviation in the observable's units (the
+    white noise it fitted, the run-to-run scatter, is apart, as ``noise_std``)."""
+
+    gp: object
+    centre: float
+    scale: float
+
+    @property
+    def noise_std(self) -> float:
+        return math.sqrt(self.gp.kernel_.k2.noise_level) * self.scale
+
+    def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean, std = self.gp.predict(np.atleast_2d(X), return_std=True)
+        latent_var = np.clip(np.asarray(std, dtype=float) ** 2 - self.gp.kernel_.k2.noise_level, 0.0, None)
+        return self.centre + self.scale * np.asarray(mean, dtype=float), self.scale * np.sqrt(latent_var)
+
+
+def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0) -> Emulator:
+    """Constant x anisotropic RBF + white noise (as the loop's surrogate), on the finite values."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    from .fit.optimise import _quiet
+
+    ok = np.isfinite(y)
+    if ok.sum() < X.shape[1] + 2:
+        raise CalibError(f"{int(ok.sum())} finished runs are too few to emulate {X.shape[1]} parameters "
+                         f"(at least {X.shape[1] + 2})", field="history.csv")
+    centre, scale = float(np.mean(y[ok])), float(np.std(y[ok])) or 1.0
+    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0)) + WhiteKernel(0.1, (1e-6, 1.0))
+    gp = GaussianProcessRegressor(kernel, normalize_y=False, n_restarts_optimizer=3, random_state=seed)
+    with _quiet():
+        gp.fit(X[ok], (y[ok] - centre) / scale)
+    return Emulator(gp, centre, scale)
+
+
+@dataclass
+class PosteriorResult:
+    names: list[str]
+    coded: np.ndarray  # (samples, parameters), in [-1, 1]
+    summary: pd.DataFrame  # per parameter, experiment's units
+    correlations: pd.DataFrame
+    predictive: pd.DataFrame  # per observable: target, tolerance, predictive median / 90 %, share within tolerance
+    noise: dict[str, tuple[float, str]]  # observable -> (std, where it came from)
+    acceptance: float
+    autocorr_steps: float
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def strongest_pair(self) -> tuple[str, str, float] | None:
+        c = self.correlations.to_numpy(copy=True)
+        if c.shape[0] < 2:
+            return None
+        np.fill_diagonal(c, 0.0)
+        i, j = np.unravel_index(np.argmax(np.abs(c)), c.shape)
+        return self.names[i], self.names[j], float(c[i, j])
+
+
+def log_posterior(emulators: dict[str, Emulator], targets: dict[str, float], noise: dict[str, float],
+                  simulated: set[str]):
+    """The (vectorised) log-posterior over coded points: uniform prior on [-1, 1]^k."""
+    names = list(emulators)
+
+    def f(X: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(X)
+        inside = np.all(np.abs(X) <= 1.0, axis=1)
+        out = np.full(len(X), -np.inf)
+        if not inside.any():
+            return out
+        total = np.zeros(int(inside.sum()))
+        for name in names:
+            mean, latent = emulators[name].predict(X[inside])
+            var = latent**2 + noise[name] ** 2 * (2.0 if name in simulated else 1.0)
+            total += -0.5 * (targets[name] - mean) ** 2 / var - 0.5 * np.log(2 * math.pi * var)
+        out[inside] = total
+        return out
+
+    return f
+
+
+def sample(emulators: dict[str, Emulator], targets: dict[str, float], noise: dict[str, float], simulated: set[str],
+           k: int, *, walkers: int | None = None, steps: int = 3000, burn: int = 1000, seed: int = 0):
+    """emcee draws: (coded samples, acceptance fraction, mean integrated autocorrelation time in steps)."""
+    import emcee
+
+    walkers = walkers or max(32, 4 * k)
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-1.0, 1.0, size=(walkers, k))
+    sampler = emcee.EnsembleSampler(walkers, k, log_posterior(emulators, targets, noise, simulated),
+                                    vectorize=True)
+    sampler.random_state = np.random.RandomState(seed).get_state()
+    sampler.run_mcmc(start, steps, progress=False)
+    tau = float(np.mean(sampler.get_autocorr_time(discard=burn, quiet=True)))
+    thin = max(1, int(tau // 2)) if math.isfinite(tau) else 1
+    chain = sampler.get_chain(discard=burn, thin=thin, flat=True)
+    return chain, float(np.mean(sampler.acceptance_fraction)), tau
+
+
+def simulated_targets(experiment: Experiment) -> set[str]:
+    """The targets that are themselves one simulation (they carry the run-to-run scatter)."""
+    source = (experiment.measured.source or "").lower()
+    if source.startswith("twin"):
+        return set(OBSERVABLES)
+    if "stand-in" in source:
+        return {"bfe_mJ"}  # the stand-in is the FT4 curve; the bulk density beside it is measured
+    return set()
+
+
+def replicate_noise(workspace: Path) -> dict[str, float]:
+    """Standard deviations of the observables from ``calib noise`` in the workspace (none: {})."""
+    import json
+
+    path = Path(workspace) / "noise.json"
+    if not path.is_file():
+        return {}
+    rows = json.loads(path.read_text()).get("observables", [])
+    return {r["observable"]: float(r["std"]) for r in rows
+            if r.get("observable") in OBSERVABLES and r.get("std") is not None and math.isfinite(float(r["std"]))}
+
+
+def posterior(experiment: Experiment, workspace: Path, *, steps: int = 3000, burn: int = 1000, seed: int = 0,
+              walkers: int | None = None) -> PosteriorResult:
+    """Emulate, sample and summarise; pure of files except the inputs read here."""
+    from .study import measured_targets
+
+    workspace = Path(workspace)
+    path = workspace / "history.csv"
+    if not path.is_file():
+        raise CalibError("no history.csv: run calib optimise on this experiment first", path=path)
+    history = pd.read_csv(path)
+    space = experiment.space
+    names = space.names
+    columns = [f"coded_{n}" for n in names]
+    missing = [c for c in columns + ["status"] if c not in history.columns]
+    if missing:
+        raise CalibError(f"not this experiment's calibration (no column {missing[0]})", path=path, field=missing[0])
+    ok = history[history["status"] == "ok"]
+    X = ok[columns].to_numpy(float)
+    targets = {k: v for k, v in measured_targets(experiment).items() if k in OBSERVABLES}
+    if not targets:
+        raise CalibError("the experiment has no measured BFE or bulk density", path=experiment.path, field="measured")
+    tol = dict(experiment.tolerances)
+    notes: list[str] = []
+    emulators = {name: fit_emulator(X, ok[name].to_numpy(float), seed) for name in targets}
+    replicates = replicate_noise(workspace)
+    noise: dict[str, tuple[float, str]] = {}
+    for name, em in emulators.items():
+        if name in replicates:
+            noise[name] = (replicates[name], "replicates (noise.json)")
+        else:
+            noise[name] = (max(em.noise_std, 1e-12), "the emulator's white-noise term")
+    if not replicates:
+        notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
+                     "`calib noise EXPERIMENT --at best` measures it")
+    simulated = simulated_targets(experiment)
+    chain, acceptance, tau = sample(emulators, targets, {n: s for n, (s, _) in noise.items()}, simulated, len(names),
+                                    walkers=walkers, steps=steps, burn=burn, seed=seed)
+    if not math.isfinite(tau) or steps - burn < 50 * tau:
+        notes.append(f"the chains are short against their autocorrelation time ({tau:.0f} steps): "
+                     "give more --steps for stable intervals")
+    phys = space.to_physical(chain)
+    rows = []
+    for j, p in enumerate(space):
+        lo, med, hi = np.percentile(chain[:, j], [5, 50, 95])
+        width = (hi - lo) / 2.0
+        v = phys[:, j] / p.display_factor
+        rows.append({"parameter": p.name, "unit": p.display_unit or p.unit,
+                     "median": float(np.median(v)), "low90": float(np.percentile(v, 5)),
+                     "high90": float(np.percentile(v, 95)), "width_of_range": float(width),
+                     "identified": bool(width < NOT_IDENTIFIED_WIDTH)})
+    summary = pd.DataFrame(rows)
+    corr = pd.DataFrame(np.corrcoef(chain, rowvar=False) if len(names) > 1 else np.ones((1, 1)),
+                        index=names, columns=names)
+    # posterior predictive: the emulator's prediction at the samples, with the scatter of one run
+    rng = np.random.default_rng(seed + 1)
+    pick = chain[rng.choice(len(chain), size=min(2000, len(chain)), replace=False)]
+    pred_rows = []
+    for name, em in emulators.items():
+        mean, latent = em.predict(pick)
+        draw = mean + rng.normal(0.0, 1.0, len(mean)) * np.sqrt(latent**2 + noise[name][0] ** 2)
+        t = targets[name]
+        key = "bfe" if name == "bfe_mJ" else "bulk_density"
+        pred_rows.append({"observable": name, "target": t, "tolerance": tol[key],
+                          "predictive_median": float(np.median(draw)), "predictive_low90": float(np.percentile(draw, 5)),
+                          "predictive_high90": float(np.percentile(draw, 95)),
+                          "within_tolerance": float(np.mean(np.abs(draw - t) <= tol[key] * abs(t))),
+                          "noise_std": noise[name][0], "noise_from": noise[name][1]})
+    return PosteriorResult(names, chain, summary, corr, pd.DataFrame(pred_rows), noise, acceptance, tau, notes)
+
+
+def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorResult) -> list[Path]:
+    """The files of a posterior (see the module docstring); returns their paths."""
+    workspace = Path(workspace)
+    space = experiment.space
+    phys = space.to_physical(result.coded)
+    samples = pd.DataFrame({p.label: phys[:, j] / p.display_factor for j, p in enumerate(space)})
+    written = [workspace / "posterior.csv", workspace / "posterior.json", workspace / "posterior_corner.png",
+               workspace / "posterior_predictive.png"]
+    atomic_write_csv(written[0], samples)
+    pair = result.strongest_pair
+    atomic_write_json(written[1], {
+        "parameters": result.summary.to_dict(orient="records"),
+        "correlations": {a: {b: float(result.correlations.loc[a, b]) for b in result.names} for a in result.names},
+        "strongest_pair": None if pair is None else {"a": pair[0], "b": pair[1], "correlation": pair[2]},
+        "predictive": result.predictive.to_dict(orient="records"),
+        "samples": int(len(result.coded)), "acceptance": result.acceptance, "autocorr_steps": result.autocorr_steps,
+        "notes": result.notes})
+    _corner(samples, result, written[2])
+    _predictive_plot(result, written[3])
+    calibrated = workspace / "calibrated.toml"
+    if calibrated.is_file():
+        _add_to_calibrated(calibrated, experiment, result)
+        written.append(calibrated)
+    return written
+
+
+def _corner(samples: pd.DataFrame, result: PosteriorResult, path: Path) -> None:
+    import corner
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95],
+                        show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8}, label_kwargs={"fontsize": 8})
+    fig.suptitle("posterior of the calibrated parameters (5 %, 50 %, 95 % dashed)", fontsize=10)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _predictive_plot(result: PosteriorResult, path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    rows = list(result.predictive.itertuples())
+    fig = Figure(figsize=(4.2 * len(rows), 3.4), dpi=110)
+    for i, r in enumerate(rows):
+        ax = fig.add_subplot(1, len(rows), i + 1)
+        label, unit = OBSERVABLES[r.observable]
+        ax.errorbar([0], [r.predictive_median], yerr=[[r.predictive_median - r.predictive_low90],
+                                                      [r.predictive_high90 - r.predictive_median]],
+                    fmt="o", capsize=6, label="posterior predictive (median, 90 %)")
+        ax.axhline(r.target, color="k", ls="--", label="target")
+        ax.axhspan(r.target * (1 - r.tolerance), r.target * (1 + r.tolerance), color="0.85", label="tolerance")
+        ax.set_xticks([])
+        ax.set_ylabel(f"{label} ({unit})")
+        ax.set_title(f"{label}: {r.within_tolerance:.0%} of draws within tolerance", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _add_to_calibrated(path: Path, experiment: Experiment, result: PosteriorResult) -> None:
+    """A ``[posterior]`` table in calibrated.toml (replaced if there is one): median and 90 % interval
+    of every parameter, and the parameters the data do not identify."""
+    import tomlkit
+
+    doc = tomlkit.parse(path.read_text())
+    table = tomlkit.table().comment("calib posterior: median and 90 % interval of each parameter, experiment's units")
+    for r in result.summary.itertuples():
+        entry = tomlkit.inline_table()
+        entry.update({"median": float(r.median), "interval90": [float(r.low90), float(r.high90)]})
+        table.add(r.parameter, entry)
+    table.add("not_identified", [str(r.parameter) for r in result.summary.itertuples() if not r.identified])
+    if "posterior" in doc:
+        del doc["posterior"]
+    doc.add("posterior", table)
+    atomic_write_text(path, tomlkit.dumps(doc))

@@ -1,0 +1,108 @@
+"""The posterior of ``calib posterior`` on synthetic calibrations whose answer is known.
+
+The quickstart's four parameters, runs at random points of the box whose BFE depends on the first
+parameter only and whose bulk density on the second only (plus a known scatter): the posterior must
+hold the truth, pin down those two, and leave the other two (which move nothing) as wide as the box.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib.cli import main
+from calib.experiment import load_experiment
+from calib.posterior import fit_emulator, posterior
+from calib.study import measured_targets
+
+QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
+TRUTH = np.array([0.3, -0.4, 0.0, 0.0])  # coded
+BFE_NOISE, BULK_NOISE = 0.08, 0.004
+
+
+def synthetic_history(path: Path, experiment, n: int = 40, seed: int = 3) -> None:
+    rng = np.random.default_rng(seed)
+    t = measured_targets(experiment)
+    X = rng.uniform(-1, 1, size=(n, len(experiment.space)))
+    bfe = t["bfe_mJ"] + 1.5 * (X[:, 0] - TRUTH[0]) + rng.normal(0, BFE_NOISE, n)
+    bulk = t["bulk_density_g_ml"] + 0.08 * (X[:, 1] - TRUTH[1]) + rng.normal(0, BULK_NOISE, n)
+    table = pd.DataFrame({f"coded_{name}": X[:, j] for j, name in enumerate(experiment.space.names)})
+    table["status"] = "ok"
+    table["bfe_mJ"], table["bulk_density_g_ml"] = bfe, bulk
+    table.loc[5, ["status", "bfe_mJ", "bulk_density_g_ml"]] = ["failed", np.nan, np.nan]  # a failure is left out
+    path.mkdir(parents=True, exist_ok=True)
+    table.to_csv(path / "history.csv", index=False)
+
+
+def test_the_emulator_separates_its_own_uncertainty_from_the_scatter():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, size=(40, 2))
+    y = 5.0 + 2.0 * X[:, 0] + rng.normal(0, 0.1, 40)
+    em = fit_emulator(X, y)
+    assert em.noise_std == pytest.approx(0.1, rel=0.5)
+    mean, latent = em.predict(np.array([[0.2, 0.0], [0.2, 0.0]]))
+    assert mean[0] == pytest.approx(5.4, abs=0.1)
+    assert latent[0] < em.noise_std  # among the runs the emulator knows the mean better than one run
+
+
+def test_the_posterior_holds_the_truth_and_pins_down_only_what_moves(tmp_path):
+    exp = load_experiment(QUICKSTART)
+    ws = tmp_path / "ws"
+    synthetic_history(ws, exp)
+    result = posterior(exp, ws, steps=1500, burn=500, seed=1)
+    s = result.summary.set_index("parameter")
+    space = exp.space
+    for j, p in enumerate(space):
+        truth = float(space.to_physical(TRUTH[None, :])[0, j]) / p.display_factor
+        assert s.loc[p.name, "low90"] <= truth <= s.loc[p.name, "high90"], (p.name, truth, s.loc[p.name].to_dict())
+    first, second, *others = space.names
+    assert s.loc[first, "width_of_range"] < 0.25 and s.loc[second, "width_of_range"] < 0.3
+    assert all(s.loc[o, "width_of_range"] > 0.7 for o in others)
+    assert s["identified"].tolist() == [True, True, False, False]
+    assert "emulator's white-noise term" in result.noise["bfe_mJ"][1] and result.notes
+    assert 0.1 < result.acceptance < 0.9
+    # the posterior predictive reproduces the target within its tolerance most of the time
+    pred = result.predictive.set_index("observable")
+    assert pred.loc["bfe_mJ", "predictive_low90"] < pred.loc["bfe_mJ", "target"] < pred.loc["bfe_mJ", "predictive_high90"]
+
+
+def test_replicates_set_the_noise_and_the_files_are_written(tmp_path):
+    exp_dir = tmp_path / "exp"
+    shutil.copytree(QUICKSTART, exp_dir)
+    exp = load_experiment(exp_dir)
+    ws = tmp_path / "ws"
+    synthetic_history(ws, exp)
+    (ws / "noise.json").write_text(json.dumps({"observables": [
+        {"observable": "bfe_mJ", "std": 0.3}, {"observable": "bulk_density_g_ml", "std": 0.01},
+        {"observable": "torque_mNm_at_50", "std": 0.2}]}))
+    (ws / "calibrated.toml").write_text('contact_model = "hertz_sjkr2"\n[parameters]\nfriction = 0.5\n')
+    assert main(["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]) == 0
+    data = json.loads((ws / "posterior.json").read_text())
+    assert {r["noise_from"] for r in data["predictive"]} == {"replicates (noise.json)"}
+    assert [r["noise_std"] for r in data["predictive"]] == [0.3, 0.01]
+    samples = pd.read_csv(ws / "posterior.csv")
+    assert list(samples.columns) == [p.label for p in exp.space] and len(samples) > 500
+    for name in ("posterior_corner.png", "posterior_predictive.png"):
+        assert (ws / name).stat().st_size > 10_000
+    import tomllib
+
+    cal = tomllib.loads((ws / "calibrated.toml").read_text())
+    assert cal["parameters"] == {"friction": 0.5}  # kept
+    first = exp.space.names[0]
+    lo, hi = cal["posterior"][first]["interval90"]
+    assert lo < cal["posterior"][first]["median"] < hi
+    assert set(cal["posterior"]["not_identified"]) == set(exp.space.names[2:])
+    # twice: the table is replaced, not repeated
+    assert main(["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]) == 0
+    assert (ws / "calibrated.toml").read_text().count("[posterior]") == 1
+
+
+def test_without_a_calibration_it_is_one_line_and_exit_2(tmp_path, capsys):
+    assert main(["posterior", str(QUICKSTART), "--workspace", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "history.csv" in err[0] and "calib optimise" in err[0]
