@@ -45,7 +45,12 @@ NOT_IDENTIFIED_WIDTH = 0.6
 class Emulator:
     """A GP of one observable over the coded box, fitted to the observable standardised by
     ``centre`` and ``scale``: mean and latent standard deviation in the observable's units (the
-    white noise it fitted, the run-to-run scatter, is apart, as ``noise_std``)."""
+    white noise it fitted, the run-to-run scatter, is apart, as ``noise_std``).
+
+    ``predict`` evaluates the fitted kernel (constant x anisotropic RBF) by hand from scikit-learn's
+    factorisation: the sampler calls it some 10^4 times on a few dozen points, where
+    ``GaussianProcessRegressor.predict``'s checks cost 7 ms a call and this 0.05 ms (the test
+    compares the two)."""
 
     gp: object
     centre: float
@@ -56,9 +61,17 @@ class Emulator:
         return math.sqrt(self.gp.kernel_.k2.noise_level) * self.scale
 
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        mean, std = self.gp.predict(np.atleast_2d(X), return_std=True)
-        latent_var = np.clip(np.asarray(std, dtype=float) ** 2 - self.gp.kernel_.k2.noise_level, 0.0, None)
-        return self.centre + self.scale * np.asarray(mean, dtype=float), self.scale * np.sqrt(latent_var)
+        from scipy.linalg import solve_triangular
+
+        X = np.atleast_2d(X)
+        signal = self.gp.kernel_.k1  # ConstantKernel * RBF
+        c, length = signal.k1.constant_value, np.asarray(signal.k2.length_scale, dtype=float)
+        d = (X[:, None, :] - self.gp.X_train_[None, :, :]) / length
+        k_star = c * np.exp(-0.5 * np.sum(d * d, axis=2))  # (points, runs)
+        mean = k_star @ self.gp.alpha_
+        v = solve_triangular(self.gp.L_, k_star.T, lower=True, check_finite=False)
+        latent_var = np.clip(c - np.sum(v * v, axis=0), 0.0, None)
+        return self.centre + self.scale * np.ravel(mean), self.scale * np.sqrt(latent_var)
 
 
 def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0) -> Emulator:
@@ -136,7 +149,14 @@ def sample(emulators: dict[str, Emulator], targets: dict[str, float], noise: dic
                                     vectorize=True)
     sampler.random_state = np.random.RandomState(seed).get_state()
     sampler.run_mcmc(start, steps, progress=False)
-    tau = float(np.mean(sampler.get_autocorr_time(discard=burn, quiet=True)))
+    import logging
+
+    quiet = logging.getLogger("emcee.autocorr")
+    level, quiet.level = quiet.level, logging.ERROR  # a short chain is reported in the notes instead
+    try:
+        tau = float(np.mean(sampler.get_autocorr_time(discard=burn, quiet=True)))
+    finally:
+        quiet.level = level
     thin = max(1, int(tau // 2)) if math.isfinite(tau) else 1
     chain = sampler.get_chain(discard=burn, thin=thin, flat=True)
     return chain, float(np.mean(sampler.acceptance_fraction)), tau

@@ -48,6 +48,15 @@ def test_the_emulator_separates_its_own_uncertainty_from_the_scatter():
     mean, latent = em.predict(np.array([[0.2, 0.0], [0.2, 0.0]]))
     assert mean[0] == pytest.approx(5.4, abs=0.1)
     assert latent[0] < em.noise_std  # among the runs the emulator knows the mean better than one run
+    # the hand-evaluated kernel is scikit-learn's prediction (mean, and total variance minus the white noise)
+    Z = rng.uniform(-1.5, 1.5, size=(25, 2))
+    mean, latent = em.predict(Z)
+    ref_mean, ref_std = em.gp.predict(Z, return_std=True)
+    assert mean == pytest.approx(em.centre + em.scale * ref_mean, rel=1e-9, abs=1e-9)
+    ref_latent = em.scale * np.sqrt(np.clip(ref_std**2 - em.gp.kernel_.k2.noise_level, 0, None))
+    assert latent == pytest.approx(ref_latent, rel=1e-6, abs=1e-9)
+    far = em.predict(np.array([[30.0, 30.0]]))[1][0]
+    assert far > 5 * latent.max()  # far from every run it knows little
 
 
 def test_the_posterior_holds_the_truth_and_pins_down_only_what_moves(tmp_path):
