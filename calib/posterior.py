@@ -273,6 +273,9 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
         "notes": result.notes})
     _corner(samples, result, written[2])
     _predictive_plot(result, written[3])
+    if pair is not None:
+        written.append(workspace / "posterior_profile.png")
+        _profile_plot(samples, experiment, pair, written[-1])
     calibrated = workspace / "calibrated.toml"
     if calibrated.is_file():
         _add_to_calibrated(calibrated, experiment, result)
@@ -289,7 +292,8 @@ def _corner(samples: pd.DataFrame, result: PosteriorResult, path: Path) -> None:
 
     fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95],
                         show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8}, label_kwargs={"fontsize": 8})
-    fig.suptitle("posterior of the calibrated parameters (5 %, 50 %, 95 % dashed)", fontsize=10)
+    fig.text(0.98, 0.98, "posterior of the calibrated parameters\n(5 %, 50 %, 95 % dashed)", ha="right", va="top",
+             fontsize=10)  # the empty upper triangle
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
@@ -311,6 +315,38 @@ def _predictive_plot(result: PosteriorResult, path: Path) -> None:
         ax.set_ylabel(f"{label} ({unit})")
         ax.set_title(f"{label}: {r.within_tolerance:.0%} of draws within tolerance", fontsize=9)
         ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _profile_plot(samples: pd.DataFrame, experiment: Experiment, pair: tuple[str, str, float], path: Path) -> None:
+    """How the strongest-correlated pair compensates: the second parameter's posterior median and
+    90 % band in bins of the first."""
+    from matplotlib.figure import Figure
+
+    a, b = (experiment.space[n] for n in pair[:2])
+    x, y = samples[a.label].to_numpy(), samples[b.label].to_numpy()
+    log = a.scale == "log"
+    edges = np.geomspace(x.min(), x.max(), 13) if log else np.linspace(x.min(), x.max(), 13)
+    mids, med, lo, hi = [], [], [], []
+    for left, right in zip(edges[:-1], edges[1:], strict=True):
+        inside = y[(x >= left) & (x <= right)]
+        if len(inside) >= 20:
+            mids.append(math.sqrt(left * right) if log else 0.5 * (left + right))
+            lo_, med_, hi_ = np.percentile(inside, [5, 50, 95])
+            med.append(med_), lo.append(lo_), hi.append(hi_)
+    fig = Figure(figsize=(5.5, 3.8), dpi=110)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.fill_between(mids, lo, hi, alpha=0.3, label="90 % of the posterior")
+    ax.plot(mids, med, "o-", label="median")
+    ax.set_xlabel(a.label)
+    ax.set_ylabel(b.label)
+    if log:
+        ax.set_xscale("log")
+    if b.scale == "log":
+        ax.set_yscale("log")
+    ax.set_title(f"the strongest compensation: correlation {pair[2]:+.2f}", fontsize=9)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
 

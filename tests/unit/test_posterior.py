@@ -96,7 +96,8 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path):
     assert [r["noise_std"] for r in data["predictive"]] == [0.3, 0.01]
     samples = pd.read_csv(ws / "posterior.csv")
     assert list(samples.columns) == [p.label for p in exp.space] and len(samples) > 500
-    for name in ("posterior_corner.png", "posterior_predictive.png"):
+    assert data["strongest_pair"]["a"] in exp.space.names and abs(data["strongest_pair"]["correlation"]) <= 1
+    for name in ("posterior_corner.png", "posterior_predictive.png", "posterior_profile.png"):
         assert (ws / name).stat().st_size > 10_000
     import tomllib
 
