@@ -323,8 +323,8 @@ def noise_cmd(
 def posterior_cmd(
     experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
     workspace: WorkspaceOpt = None,
-    steps: Annotated[int, typer.Option(metavar="N", help="sampler steps per walker")] = 3000,
-    burn: Annotated[int, typer.Option(metavar="N", help="steps discarded at the start of each walker")] = 1000,
+    steps: Annotated[int, typer.Option(metavar="N", help="sampler steps per walker")] = 10000,
+    burn: Annotated[int, typer.Option(metavar="N", help="steps discarded at the start of each walker")] = 2000,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the sampler")] = 0,
 ) -> None:
     """The parameters' posterior from a finished calibration's runs (GP emulators, replicate noise, emcee)."""

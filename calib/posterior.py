@@ -74,8 +74,11 @@ class Emulator:
         return self.centre + self.scale * np.ravel(mean), self.scale * np.sqrt(latent_var)
 
 
-def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0) -> Emulator:
-    """Constant x anisotropic RBF + white noise (as the loop's surrogate), on the finite values."""
+def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float | None = None) -> Emulator:
+    """Constant x anisotropic RBF + white noise (as the loop's surrogate), on the finite values.
+    With ``noise_std`` (replicates measured it) the white noise is fixed at it instead of fitted:
+    a dozen runs in six dimensions cannot tell scatter from structure, and a fitted noise level
+    runs to its bound."""
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
@@ -86,7 +89,9 @@ def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0) -> Emulator:
         raise CalibError(f"{int(ok.sum())} finished runs are too few to emulate {X.shape[1]} parameters "
                          f"(at least {X.shape[1] + 2})", field="history.csv")
     centre, scale = float(np.mean(y[ok])), float(np.std(y[ok])) or 1.0
-    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0)) + WhiteKernel(0.1, (1e-6, 1.0))
+    white = (WhiteKernel(0.1, (1e-6, 1.0)) if noise_std is None
+             else WhiteKernel(max((noise_std / scale) ** 2, 1e-10), "fixed"))
+    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0)) + white
     gp = GaussianProcessRegressor(kernel, normalize_y=False, n_restarts_optimizer=3, random_state=seed)
     with _quiet():
         gp.fit(X[ok], (y[ok] - centre) / scale)
@@ -138,7 +143,7 @@ def log_posterior(emulators: dict[str, Emulator], targets: dict[str, float], noi
 
 
 def sample(emulators: dict[str, Emulator], targets: dict[str, float], noise: dict[str, float], simulated: set[str],
-           k: int, *, walkers: int | None = None, steps: int = 3000, burn: int = 1000, seed: int = 0):
+           k: int, *, walkers: int | None = None, steps: int = 10000, burn: int = 2000, seed: int = 0):
     """emcee draws: (coded samples, acceptance fraction, mean integrated autocorrelation time in steps)."""
     import emcee
 
@@ -184,7 +189,7 @@ def replicate_noise(workspace: Path) -> dict[str, float]:
             if r.get("observable") in OBSERVABLES and r.get("std") is not None and math.isfinite(float(r["std"]))}
 
 
-def posterior(experiment: Experiment, workspace: Path, *, steps: int = 3000, burn: int = 1000, seed: int = 0,
+def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, burn: int = 2000, seed: int = 0,
               walkers: int | None = None) -> PosteriorResult:
     """Emulate, sample and summarise; pure of files except the inputs read here."""
     from .study import measured_targets
@@ -207,8 +212,8 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 3000, bur
         raise CalibError("the experiment has no measured BFE or bulk density", path=experiment.path, field="measured")
     tol = dict(experiment.tolerances)
     notes: list[str] = []
-    emulators = {name: fit_emulator(X, ok[name].to_numpy(float), seed) for name in targets}
     replicates = replicate_noise(workspace)
+    emulators = {name: fit_emulator(X, ok[name].to_numpy(float), seed, replicates.get(name)) for name in targets}
     noise: dict[str, tuple[float, str]] = {}
     for name, em in emulators.items():
         if name in replicates:
@@ -288,10 +293,18 @@ def _corner(samples: pd.DataFrame, result: PosteriorResult, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
+    import logging
+
     import matplotlib.pyplot as plt
 
-    fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95],
-                        show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8}, label_kwargs={"fontsize": 8})
+    root = logging.getLogger()
+    level, root.level = root.level, logging.ERROR  # corner warns on the root logger of sparse contours
+    try:
+        fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95],
+                            show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8},
+                            label_kwargs={"fontsize": 8})
+    finally:
+        root.level = level
     fig.text(0.98, 0.98, "posterior of the calibrated parameters\n(5 %, 50 %, 95 % dashed)", ha="right", va="top",
              fontsize=10)  # the empty upper triangle
     fig.savefig(path, dpi=90)
