@@ -351,7 +351,7 @@ def posterior_cmd(
     for r in result.predictive.itertuples():
         _echo(f"  {r.observable:<20} target {r.target:.4g}, predictive {r.predictive_median:.4g} "
               f"[{r.predictive_low90:.4g}, {r.predictive_high90:.4g}], {r.within_tolerance:.0%} within tolerance; "
-              f"scatter {r.noise_std:.3g} from {r.noise_from}")
+              f"scatter {r.noise_cv:.1%} (CV) from {r.noise_from}")
     for note in result.notes:
         _echo(f"note: {note}")
     _echo("written         " + ", ".join(str(w) for w in written))

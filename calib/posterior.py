@@ -47,10 +47,9 @@ class Emulator:
     ``centre`` and ``scale``: mean and latent standard deviation in the observable's units (the
     white noise it fitted, the run-to-run scatter, is apart, as ``noise_std``).
 
-    ``predict`` evaluates the fitted kernel (constant x anisotropic RBF) by hand from scikit-learn's
-    factorisation: the sampler calls it some 10^4 times on a few dozen points, where
-    ``GaussianProcessRegressor.predict``'s checks cost 7 ms a call and this 0.05 ms (the test
-    compares the two)."""
+    ``predict`` evaluates the fitted kernel with scikit-learn's own factorisation, without
+    ``GaussianProcessRegressor.predict``'s checks (7 ms a call on a few dozen points; the sampler
+    calls it some 10^4 times; the test compares the two)."""
 
     gp: object
     centre: float
@@ -64,13 +63,11 @@ class Emulator:
         from scipy.linalg import solve_triangular
 
         X = np.atleast_2d(X)
-        signal = self.gp.kernel_.k1  # ConstantKernel * RBF
-        c, length = signal.k1.constant_value, np.asarray(signal.k2.length_scale, dtype=float)
-        d = (X[:, None, :] - self.gp.X_train_[None, :, :]) / length
-        k_star = c * np.exp(-0.5 * np.sum(d * d, axis=2))  # (points, runs)
+        signal = self.gp.kernel_.k1  # the kernel without its white noise
+        k_star = signal(X, self.gp.X_train_)  # (points, runs)
         mean = k_star @ self.gp.alpha_
         v = solve_triangular(self.gp.L_, k_star.T, lower=True, check_finite=False)
-        latent_var = np.clip(c - np.sum(v * v, axis=0), 0.0, None)
+        latent_var = np.clip(signal.diag(X) - np.sum(v * v, axis=0), 0.0, None)
         return self.centre + self.scale * np.ravel(mean), self.scale * np.sqrt(latent_var)
 
 
@@ -80,7 +77,7 @@ def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float |
     a dozen runs in six dimensions cannot tell scatter from structure, and a fitted noise level
     runs to its bound."""
     from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, WhiteKernel
 
     from .fit.optimise import _quiet
 
@@ -89,13 +86,24 @@ def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float |
         raise CalibError(f"{int(ok.sum())} finished runs are too few to emulate {X.shape[1]} parameters "
                          f"(at least {X.shape[1] + 2})", field="history.csv")
     centre, scale = float(np.mean(y[ok])), float(np.std(y[ok])) or 1.0
-    white = (WhiteKernel(0.1, (1e-6, 1.0)) if noise_std is None
-             else WhiteKernel(max((noise_std / scale) ** 2, 1e-10), "fixed"))
-    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0)) + white
-    gp = GaussianProcessRegressor(kernel, normalize_y=False, n_restarts_optimizer=3, random_state=seed)
-    with _quiet():
-        gp.fit(X[ok], (y[ok] - centre) / scale)
-    return Emulator(gp, centre, scale)
+    def white():
+        return (WhiteKernel(0.1, (1e-6, 1.0)) if noise_std is None
+                else WhiteKernel(max((noise_std / scale) ** 2, 1e-10), "fixed"))
+
+    def smooth():
+        return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0))
+
+    # two kernels, the better by its marginal likelihood: the smooth one alone, and with a linear
+    # trend (a dozen runs in six dimensions show a trend, as the screening's main effects do, long
+    # before they show curvature)
+    best = None
+    for kernel in (smooth() + white(), smooth() + ConstantKernel(0.1, (1e-4, 1e2)) * DotProduct(1.0, "fixed") + white()):
+        gp = GaussianProcessRegressor(kernel, normalize_y=False, n_restarts_optimizer=3, random_state=seed)
+        with _quiet():
+            gp.fit(X[ok], (y[ok] - centre) / scale)
+        if best is None or gp.log_marginal_likelihood_value_ > best.log_marginal_likelihood_value_:
+            best = gp
+    return Emulator(best, centre, scale)
 
 
 @dataclass
@@ -105,7 +113,7 @@ class PosteriorResult:
     summary: pd.DataFrame  # per parameter, experiment's units
     correlations: pd.DataFrame
     predictive: pd.DataFrame  # per observable: target, tolerance, predictive median / 90 %, share within tolerance
-    noise: dict[str, tuple[float, str]]  # observable -> (std, where it came from)
+    noise: dict[str, tuple[float, str]]  # observable -> (coefficient of variation, where it came from)
     acceptance: float
     autocorr_steps: float
     notes: list[str] = field(default_factory=list)
@@ -178,20 +186,32 @@ def simulated_targets(experiment: Experiment) -> set[str]:
 
 
 def replicate_noise(workspace: Path) -> dict[str, float]:
-    """Standard deviations of the observables from ``calib noise`` in the workspace (none: {})."""
+    """Coefficients of variation (std / mean) of the observables from ``calib noise`` in the
+    workspace (none: {})."""
     import json
 
     path = Path(workspace) / "noise.json"
     if not path.is_file():
         return {}
-    rows = json.loads(path.read_text()).get("observables", [])
-    return {r["observable"]: float(r["std"]) for r in rows
-            if r.get("observable") in OBSERVABLES and r.get("std") is not None and math.isfinite(float(r["std"]))}
+    out = {}
+    for r in json.loads(path.read_text()).get("observables", []):
+        if r.get("observable") not in OBSERVABLES or r.get("std") is None or not r.get("mean"):
+            continue
+        cv = float(r["std"]) / abs(float(r["mean"]))
+        if math.isfinite(cv):
+            out[r["observable"]] = cv
+    return out
 
 
 def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, burn: int = 2000, seed: int = 0,
               walkers: int | None = None) -> PosteriorResult:
-    """Emulate, sample and summarise; pure of files except the inputs read here."""
+    """Emulate, sample and summarise; pure of files except the inputs read here.
+
+    Every observable is positive and its scatter about proportional to it (the BFE over a box spans
+    a factor of 20 at a CV of ~10 %), so each is emulated and compared in logarithms: the noise is
+    a coefficient of variation, and a GP of log BFE predicts a left-out run (its leave-one-out error
+    0.18-0.42 in log units on the shipped powders' calibrations, at a spread of 0.84-0.88) where a
+    GP of the BFE itself did not (error above the spread)."""
     from .study import measured_targets
 
     workspace = Path(workspace)
@@ -207,13 +227,14 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
         raise CalibError(f"not this experiment's calibration (no column {missing[0]})", path=path, field=missing[0])
     ok = history[history["status"] == "ok"]
     X = ok[columns].to_numpy(float)
-    targets = {k: v for k, v in measured_targets(experiment).items() if k in OBSERVABLES}
+    targets = {k: v for k, v in measured_targets(experiment).items() if k in OBSERVABLES and v > 0}
     if not targets:
         raise CalibError("the experiment has no measured BFE or bulk density", path=experiment.path, field="measured")
     tol = dict(experiment.tolerances)
     notes: list[str] = []
     replicates = replicate_noise(workspace)
-    emulators = {name: fit_emulator(X, ok[name].to_numpy(float), seed, replicates.get(name)) for name in targets}
+    logs = {name: np.log(np.where(ok[name].to_numpy(float) > 0, ok[name].to_numpy(float), np.nan)) for name in targets}
+    emulators = {name: fit_emulator(X, logs[name], seed, replicates.get(name)) for name in targets}
     noise: dict[str, tuple[float, str]] = {}
     for name, em in emulators.items():
         if name in replicates:
@@ -224,8 +245,9 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
         notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
                      "`calib noise EXPERIMENT --at best` measures it")
     simulated = simulated_targets(experiment)
-    chain, acceptance, tau = sample(emulators, targets, {n: s for n, (s, _) in noise.items()}, simulated, len(names),
-                                    walkers=walkers, steps=steps, burn=burn, seed=seed)
+    log_targets = {n: math.log(t) for n, t in targets.items()}
+    chain, acceptance, tau = sample(emulators, log_targets, {n: s for n, (s, _) in noise.items()}, simulated,
+                                    len(names), walkers=walkers, steps=steps, burn=burn, seed=seed)
     if not math.isfinite(tau) or steps - burn < 50 * tau:
         notes.append(f"the chains are short against their autocorrelation time ({tau:.0f} steps): "
                      "give more --steps for stable intervals")
@@ -248,14 +270,14 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     pred_rows = []
     for name, em in emulators.items():
         mean, latent = em.predict(pick)
-        draw = mean + rng.normal(0.0, 1.0, len(mean)) * np.sqrt(latent**2 + noise[name][0] ** 2)
+        draw = np.exp(mean + rng.normal(0.0, 1.0, len(mean)) * np.sqrt(latent**2 + noise[name][0] ** 2))
         t = targets[name]
         key = "bfe" if name == "bfe_mJ" else "bulk_density"
         pred_rows.append({"observable": name, "target": t, "tolerance": tol[key],
                           "predictive_median": float(np.median(draw)), "predictive_low90": float(np.percentile(draw, 5)),
                           "predictive_high90": float(np.percentile(draw, 95)),
                           "within_tolerance": float(np.mean(np.abs(draw - t) <= tol[key] * abs(t))),
-                          "noise_std": noise[name][0], "noise_from": noise[name][1]})
+                          "noise_cv": noise[name][0], "noise_from": noise[name][1]})
     return PosteriorResult(names, chain, summary, corr, pd.DataFrame(pred_rows), noise, acceptance, tau, notes)
 
 

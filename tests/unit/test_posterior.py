@@ -87,13 +87,13 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path):
     ws = tmp_path / "ws"
     synthetic_history(ws, exp)
     (ws / "noise.json").write_text(json.dumps({"observables": [
-        {"observable": "bfe_mJ", "std": 0.3}, {"observable": "bulk_density_g_ml", "std": 0.01},
-        {"observable": "torque_mNm_at_50", "std": 0.2}]}))
+        {"observable": "bfe_mJ", "mean": 3.0, "std": 0.3}, {"observable": "bulk_density_g_ml", "mean": 1.25, "std": 0.01},
+        {"observable": "torque_mNm_at_50", "mean": 0.3, "std": 0.2}]}))
     (ws / "calibrated.toml").write_text('contact_model = "hertz_sjkr2"\n[parameters]\nfriction = 0.5\n')
     assert main(["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]) == 0
     data = json.loads((ws / "posterior.json").read_text())
     assert {r["noise_from"] for r in data["predictive"]} == {"replicates (noise.json)"}
-    assert [r["noise_std"] for r in data["predictive"]] == [0.3, 0.01]
+    assert [r["noise_cv"] for r in data["predictive"]] == pytest.approx([0.1, 0.008])
     samples = pd.read_csv(ws / "posterior.csv")
     assert list(samples.columns) == [p.label for p in exp.space] and len(samples) > 500
     assert data["strongest_pair"]["a"] in exp.space.names and abs(data["strongest_pair"]["correlation"]) <= 1
