@@ -109,7 +109,7 @@ def to_si(name: str, bond: float, values: dict[str, float], model: str, radius: 
 def bond_of(name: str, values: dict[str, float], model: str, radius: float) -> float:
     """The inverse of :func:`to_si`: the Bond number of the material's SI value."""
     unit = to_si(name, 1.0, values, model, radius)
-    return values[BOND_TARGETS[name]] / unit if unit else 0.0
+    return values[BOND_TARGETS[name]] / unit + 0.0 if unit else 0.0  # (+ 0.0: no "-0.0" for f0 = 0)
 
 
 def capped_fraction(values: dict[str, float], radius: float) -> float:

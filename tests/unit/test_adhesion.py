@@ -18,6 +18,12 @@ def test_pull_off_bond_is_a_force_over_sigma_d_squared():
     m = Material.build("eepa", {**EEPA, "pull_off_bond": 0.25}, radius=1e-3)
     assert m["pull_off_force"] == pytest.approx(-0.25 * 1e3 * (2e-3) ** 2)  # -1 mN
     assert m.resolved and "pull_off_bond" not in m.values
+    # and back; no f0 is 0, not -0 (calibrated.toml printed "pull_off_bond = -0.0")
+    from calib.decks.adhesion import bond_of
+
+    assert bond_of("pull_off_bond", m.values, "eepa", 1e-3) == pytest.approx(0.25)
+    zero = Material.build("eepa", {**EEPA, "pull_off_bond": 0.0}, radius=1e-3)
+    assert str(bond_of("pull_off_bond", zero.values, "eepa", 1e-3)) == "0.0"
 
 
 def test_surface_energy_bond_is_eepas_own_adhesive_force_at_the_reference_state():
