@@ -298,7 +298,7 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
         "predictive": result.predictive.to_dict(orient="records"),
         "samples": int(len(result.coded)), "acceptance": result.acceptance, "autocorr_steps": result.autocorr_steps,
         "notes": result.notes})
-    _corner(samples, result, written[2])
+    _corner(_log_axes(samples, experiment), result, written[2])
     _predictive_plot(result, written[3])
     if pair is not None:
         written.append(workspace / "posterior_profile.png")
@@ -308,6 +308,17 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
         _add_to_calibrated(calibrated, experiment, result)
         written.append(calibrated)
     return written
+
+
+def _log_axes(samples: pd.DataFrame, experiment: Experiment) -> pd.DataFrame:
+    """A log-scale parameter on a log10 axis, where its (log-uniform) prior is flat."""
+    out = {}
+    for p in experiment.space:
+        if p.scale == "log":
+            out[f"log10 {p.label}"] = np.log10(samples[p.label].to_numpy())
+        else:
+            out[p.label] = samples[p.label]
+    return pd.DataFrame(out)
 
 
 def _corner(samples: pd.DataFrame, result: PosteriorResult, path: Path) -> None:
@@ -322,14 +333,14 @@ def _corner(samples: pd.DataFrame, result: PosteriorResult, path: Path) -> None:
     root = logging.getLogger()
     level, root.level = root.level, logging.ERROR  # corner warns on the root logger of sparse contours
     try:
-        fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95],
+        fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95], plot_datapoints=False,
                             show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8},
                             label_kwargs={"fontsize": 8})
     finally:
         root.level = level
     fig.text(0.98, 0.98, "posterior of the calibrated parameters\n(5 %, 50 %, 95 % dashed)", ha="right", va="top",
              fontsize=10)  # the empty upper triangle
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=60 if samples.shape[1] > 4 else 90)  # a 7 x 7 corner at 90 dpi is 0.8 MB
     plt.close(fig)
 
 
