@@ -13,6 +13,7 @@ DEMO_WORKSPACE ?= calib-runs/quickstart
 
 demo: setup
 	$(BIN)/calib optimise experiments/quickstart --workspace $(DEMO_WORKSPACE) --jobs 2 || [ $$? -eq 3 ]
+	$(BIN)/calib posterior experiments/quickstart --workspace $(DEMO_WORKSPACE)
 
 test: setup
 	$(BIN)/pytest -p no:cacheprovider --import-mode=importlib -q --durations=15 -n 2 --dist loadgroup tests
