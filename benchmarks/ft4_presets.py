@@ -15,6 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from calib.decks.ft4 import spheres_per_body
 from calib.experiment import load_experiment
 from calib.runs.liggghts import SCREEN, build_id, find_liggghts
 from calib.runs.workspace import Workspace
@@ -62,7 +63,7 @@ def main() -> None:
             result = execute(run_dir, spec, binary, timeout_s=limit)
             wall = time.monotonic() - t0
             steps, sphere_steps = steps_done(run_dir)
-            per_body = 2 if plan.settings.particle_shape == "bisphere" else 1
+            per_body = spheres_per_body(plan.settings.particle_shape)
             particles = result.get("particles", plan.n_particles)
             note = result["status"]
             if result["status"] != "ok":

@@ -163,7 +163,7 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
     if "done" not in marks:
         fail("the deck did not reach its end")
     inserted = int(marks["inserted_atoms"][0]) if "inserted_atoms" in marks else None
-    per_body = 2 if plan.settings.particle_shape == "bisphere" else 1
+    per_body = ft4_deck.spheres_per_body(plan.settings.particle_shape)
     if inserted is not None and inserted < per_body * plan.n_particles:
         fail(f"only {inserted // per_body} of {plan.n_particles} particles could be inserted")
     if "settled" in marks:

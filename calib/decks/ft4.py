@@ -91,6 +91,11 @@ def bisphere_offsets(radius: float, aspect_ratio: float) -> float:
     return 2.0 * radius * (aspect_ratio - 1.0)
 
 
+def spheres_per_body(shape: str) -> int:
+    """LIGGGHTS spheres (atoms) per particle: a bi-sphere is two."""
+    return 2 if shape == "bisphere" else 1
+
+
 def particle_volume(shape: str, radius: float, aspect_ratio: float) -> float:
     """Solid volume (m3) of a sphere, or of a bi-sphere (two spheres minus their lens)."""
     sphere = 4.0 / 3.0 * math.pi * radius**3
@@ -315,8 +320,9 @@ def silent_steps(plan: DeckPlan) -> int:
     return max(plan.output_every, settle_check_steps(plan))
 
 
-def spheres(plan: DeckPlan) -> int:
-    return plan.n_particles * (2 if plan.settings.particle_shape == "bisphere" else 1)
+def spheres(plan) -> int:
+    """Spheres a deck's plan inserts (an FT4 or a dosing plan: its particles and their shape)."""
+    return plan.n_particles * spheres_per_body(plan.settings.particle_shape)
 
 
 def write_ft4_deck(run_dir: Path, plan: DeckPlan, user_templates: Path | None = None) -> Path:

@@ -22,7 +22,13 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from .. import __version__
-from ..decks.ft4 import bisphere_offsets, partials_context, particle_volume, prime_seed
+from ..decks.ft4 import (
+    bisphere_offsets,
+    partials_context,
+    particle_volume,
+    prime_seed,
+    spheres_per_body,
+)
 from ..decks.materials import Material
 from ..decks.render import render, template_version
 from ..decks.timestep import Numerics, stable_timestep
@@ -222,7 +228,7 @@ def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
         "floor_z": g.floor_z,
         "top_z": g.top_z,
         "sink_level": sink_level(plan),
-        "spheres_per_body": 2 if s.particle_shape == "bisphere" else 1,
+        "spheres_per_body": spheres_per_body(s.particle_shape),
     }
 
 
@@ -236,10 +242,6 @@ def settle_check_steps(plan: DosingPlan) -> int:
 def silent_steps(plan: DosingPlan) -> int:
     """The most steps the deck runs without writing anything (its thermo interval, a settle check)."""
     return max(plan.output_every, settle_check_steps(plan))
-
-
-def spheres(plan: DosingPlan) -> int:
-    return plan.n_particles * (2 if plan.settings.particle_shape == "bisphere" else 1)
 
 
 def sink_level(plan: DosingPlan) -> float:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..decks.ft4 import spheres, spheres_per_body
 from ..decks.geometry import mesh_digest
 from ..decks.materials import CATALOGUE, CONTACT_MODELS, Material
 from ..decks.render import template_version
@@ -150,7 +151,7 @@ def parse(run_dir: Path, spec: dict) -> dict:
     """Read a finished dosing run directory into its result (a pure function of the files)."""
     run_dir = Path(run_dir)
     plan = plan_from_spec(spec)
-    per_body = 2 if plan.settings.particle_shape == "bisphere" else 1
+    per_body = spheres_per_body(plan.settings.particle_shape)
     result: dict = {"status": "ok", "reason": None, "deck": plan.summary()}
 
     def fail(reason: str) -> None:
@@ -236,7 +237,7 @@ def execute(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None =
     write_dosing_deck(run_dir, plan, template_dir_of(spec))
     for stale in OUTPUTS:
         (run_dir / stale).unlink(missing_ok=True)
-    stall = liggghts.stall_limit(deck.silent_steps(plan), deck.spheres(plan))
+    stall = liggghts.stall_limit(deck.silent_steps(plan), spheres(plan))
     outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel, stall_s=stall)
     return record(run_dir, spec, outcome, parse(run_dir, spec), started)
 
