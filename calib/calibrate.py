@@ -483,9 +483,7 @@ def _plots(root: Path, history: pd.DataFrame, best_result: dict, best_id: str, e
     for ax, col, label in ((axes[0], "torque_mNm", "Torque (mN·m)"), (axes[1], "force_N", "Vertical force (N)")):
         ax.plot(frac(curve["height_mm"]), curve[col], label=f"simulated (best run {best_id[:8]})")
         if meas is not None:
-            source = experiment.measured.source.lower()
-            kind = "twin target" if source.startswith("twin") else "stand-in" if "stand-in" in source else "measured"
-            ax.plot(frac(meas["height_mm"]), meas[col], "k--", label=kind)
+            ax.plot(frac(meas["height_mm"]), meas[col], "k--", label=experiment.measured.curve_kind)
         ax.set_xlabel("fraction of the traverse (0 = top)")
         ax.set_ylabel(label)
         ax.legend(fontsize=7)

@@ -69,6 +69,13 @@ class Measured:
     bfe_mJ: float | None = None
     source: str = ""
 
+    @property
+    def curve_kind(self) -> str:
+        """What the FT4 curve is, from ``source``: "twin target" (a simulation standing for the
+        whole measurement), "stand-in" (a simulated curve beside measured numbers) or "measured"."""
+        source = (self.source or "").lower()
+        return "twin target" if source.startswith("twin") else "stand-in" if "stand-in" in source else "measured"
+
 
 @dataclass(frozen=True)
 class Experiment:

@@ -177,10 +177,10 @@ def sample(emulators: dict[str, Emulator], targets: dict[str, float], noise: dic
 
 def simulated_targets(experiment: Experiment) -> set[str]:
     """The targets that are themselves one simulation (they carry the run-to-run scatter)."""
-    source = (experiment.measured.source or "").lower()
-    if source.startswith("twin"):
+    kind = experiment.measured.curve_kind
+    if kind == "twin target":
         return set(OBSERVABLES)
-    if "stand-in" in source:
+    if kind == "stand-in":
         return {"bfe_mJ"}  # the stand-in is the FT4 curve; the bulk density beside it is measured
     return set()
 
@@ -254,8 +254,8 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     phys = space.to_physical(chain)
     rows = []
     for j, p in enumerate(space):
-        lo, med, hi = np.percentile(chain[:, j], [5, 50, 95])
-        width = (hi - lo) / 2.0
+        lo, hi = np.percentile(chain[:, j], [5, 95])
+        width = (hi - lo) / 2.0  # of the coded range [-1, 1]
         v = phys[:, j] / p.display_factor
         rows.append({"parameter": p.name, "unit": p.display_unit or p.unit,
                      "median": float(np.median(v)), "low90": float(np.percentile(v, 5)),
