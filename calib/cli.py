@@ -14,6 +14,7 @@ import typer
 
 from .contact.cli import contact_command
 from .errors import CalibError
+from .runs.liggghts import defer  # at import: the signal handler must not import
 
 # plain help (no rich markup: it would eat "[cluster.slurm]" and other bracketed words in help texts)
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None,
@@ -516,7 +517,6 @@ class Terminated(KeyboardInterrupt):
 
 
 _RECEIVED: list[int] = []
-_DEFER = None  # runs.liggghts.defer, resolved before the handlers are installed (no import inside a handler)
 
 
 def _on_signal(signum, frame) -> None:
@@ -525,7 +525,7 @@ def _on_signal(signum, frame) -> None:
     _RECEIVED.append(signum)
     if len(_RECEIVED) == 1:
         exc = Terminated(signum)
-        if _DEFER is None or not _DEFER(exc):  # in the middle of forking a LIGGGHTS: raised once the child is known
+        if not defer(exc):  # in the middle of forking a LIGGGHTS: raised once the child is known
             raise exc
 
 
@@ -544,10 +544,6 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
-    global _DEFER
-    from .runs.liggghts import defer
-
-    _DEFER = defer
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):

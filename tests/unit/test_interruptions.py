@@ -182,7 +182,6 @@ def test_a_signal_during_the_launch_is_deferred_until_the_run_can_be_stopped(tmp
     stop = threading.Event()
     other = threading.Thread(target=stop.wait, daemon=True)
     other.start()
-    monkeypatch.setattr(cli, "_DEFER", liggghts.defer)
     monkeypatch.setattr(liggghts.subprocess, "Popen", popen)
     cli._RECEIVED.clear()
     previous = signal.signal(signal.SIGHUP, cli._on_signal)
