@@ -272,10 +272,15 @@ def _settings_tables(raw: dict, deck: str) -> list[str]:
     return [get_rig(n).settings_table for n in sorted(names) if isinstance(get_rig(n), CalibratedRig)]
 
 
+#: the settings every rig's table holds that describe the particles (one material: the same in all)
+PARTICLE_KEYS = ("contact_model", "particle_shape", "aspect_ratio")
+
+
 def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
     """``[[measurements]]``: each names its rig (default: ``deck``), overrides the rig's settings
     of the top-level table in its own (``[measurements.ft4]``), and holds its ``measured`` data and
-    its ``targets`` (over the top-level ``[targets]``)."""
+    its ``targets`` (over the top-level ``[targets]``).  A measurement of another rig than the
+    first's takes the first's particle settings (``PARTICLE_KEYS``) unless its table gives them."""
     if "measurements" not in raw:
         return ()
     entries = raw["measurements"]
@@ -286,6 +291,7 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
     out: list[Measurement] = []
     top_targets = ck.table(path, "targets", raw.get("targets", {}))
     known_anywhere: set[str] = set()
+    first_table, first_merged = "", {}
     for i, entry in enumerate(entries, start=1):
         where = f"measurements[{i}]"
         rig_name = ck.choice(path, f"{where}.rig", entry.get("rig", deck), rig_names())
@@ -299,8 +305,14 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
         table = rig.settings_table
         shared = ck.table(path, table, raw.get(table, {}))
         own = ck.table(path, f"{where}.{table}", entry.get(table, {}))
+        merged = {**shared, **own}
+        if out and table != first_table:
+            # the particles are the material's: another rig's measurement takes the first one's
+            merged = {**{k: first_merged[k] for k in PARTICLE_KEYS if k in first_merged}, **merged}
+        if not out:
+            first_table, first_merged = table, merged
         try:
-            settings = rig.load_settings(path, {**shared, **own})
+            settings = rig.load_settings(path, merged)
             rig = rig.configured(settings)
             measured = rig.load_measurement(path, ck.table(path, f"{where}.measured", entry.get("measured", {})))
             own_targets = ck.table(path, f"{where}.targets", entry.get("targets", {}))
@@ -315,7 +327,7 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
     ck.check_keys(path, "targets", top_targets, sorted(known_anywhere))
     first = out[0].settings
     for m in out[1:]:
-        for attr in ("contact_model", "particle_shape", "aspect_ratio"):
+        for attr in PARTICLE_KEYS:
             if getattr(m.settings, attr, None) != getattr(first, attr, None):
                 raise ck.fail(path, f"measurements[{out.index(m) + 1}]",
                               f"its {attr} differs from the first measurement's: the measurements are of one material")

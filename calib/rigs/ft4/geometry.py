@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from ...decks.geometry import cup_mesh
 from ...errors import CalibError
 
 #: vessel bore (m) -> (blade diameter (m), split volume (m3))
@@ -91,21 +92,7 @@ def blade_for_vessel(bore: float, **overrides) -> BladeSpec:
 
 def vessel_mesh(spec: VesselSpec) -> trimesh.Trimesh:
     """Open-topped cylinder: the tube wall and the floor, normals pointing inwards."""
-    n = spec.segments
-    theta = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
-    ring = np.column_stack([spec.radius * np.cos(theta), spec.radius * np.sin(theta)])
-    bottom = np.column_stack([ring, np.zeros(n)])
-    top = np.column_stack([ring, np.full(n, spec.height)])
-    centre = np.array([[0.0, 0.0, 0.0]])
-    vertices = np.vstack([bottom, top, centre])
-    i = np.arange(n)
-    j = (i + 1) % n
-    c = 2 * n
-    # wall quads split into two triangles each; floor as a fan around the centre
-    wall = np.vstack([np.column_stack([i, n + j, j]), np.column_stack([i, n + i, n + j])])
-    floor = np.column_stack([np.full(n, c), i, j])
-    mesh = trimesh.Trimesh(vertices=vertices, faces=np.vstack([wall, floor]), process=True)
-    return mesh
+    return cup_mesh(spec.radius, spec.height, spec.segments)
 
 
 def blade_mesh(spec: BladeSpec) -> trimesh.Trimesh:

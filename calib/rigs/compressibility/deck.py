@@ -1,0 +1,234 @@
+"""The FT4 compressibility deck: settings, plan and rendering.
+
+The test (Freeman Technology's compressibility module): the bed is split to the vessel's split
+volume, then a vented piston presses it through a sequence of normal stresses, each held until the
+bed stops moving; the compressibility at a stress is the change of the bed's volume in % of the
+split volume.  Here: fill and settle as the FT4 BFE deck does (poured, not conditioned: the
+conditioning blade is the BFE rig's), split; the piston, a disk ``PISTON_GAP`` sphere radii
+narrower than the bore, starts ``piston_clearance`` above the bed's highest sphere and is driven by
+LIGGGHTS' servo wall (``mesh/surface/stress/servo``, force control along z) to each stress's force
+(stress x the bore's area).  A step holds when the piston moved less than ``hold_speed`` x one
+check interval over a check interval; a step that never holds fails the run.
+
+The bed's height is read where the piston first holds, at ``touch_stress`` (50 Pa, a tenth of the
+FT4's first step): the compressibility at a stress is 100 (h_touch - h) / h_touch.  At the meso
+scale the split bed's top is rough by a particle radius (whole particles below the split plane
+stand up to a radius above it), so the split height is not where the piston meets the bed; the
+real instrument's powder is fine enough that the two agree.  The piston's height
+and force are written to ``compress_raw.txt`` (averaged over each output interval).
+
+The servo's gain: the speed it commands is vel_max x kp x (relative force error), so kp is set per
+step to G x F / vel_max; G = 0.2 (m/s)/N held the force within 0.01 % on the tiny bed at E = 5 MPa
+and dt = 2e-5 s, and the piston oscillated from G = 0.8 (a stiffer bed, or a longer step, lowers
+the bound), so G scales as (5 MPa / E) (2e-5 s / dt) / max(1, k2/k1) (EEPA unloads k2/k1 stiffer).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from ... import __version__
+from ...decks.geometry import disk_mesh, write_stl
+from ...decks.materials import Material
+from ...decks.particles import SHAPES, bounding_radius, partials_context, particle_volume
+from ...decks.render import render, template_version
+from ...decks.timestep import Numerics, stable_timestep
+from ...errors import CalibError
+from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
+from .presets import Preset
+
+TEMPLATE = "compressibility.liggghts.j2"
+RAW = "compress_raw.txt"
+PACKING_GUESS = 0.55
+INSERT_VOLUME_FRACTION = 0.2
+#: the FT4 compressibility test's normal stresses (Pa)
+FT4_STRESSES = (500.0, 1000.0, 2000.0, 4000.0, 6000.0, 8000.0, 10000.0, 12000.0, 15000.0)
+#: the piston's radius: the bore's less this many sphere radii (no sphere passes the gap)
+PISTON_GAP = 0.5
+SERVO_GAIN = 0.2  # (m/s)/N at the reference below
+GAIN_REFERENCE = (5e6, 2e-5)  # Young's modulus (Pa), time step (s)
+
+
+@dataclass(frozen=True)
+class CompressibilitySettings:
+    vessel_bore: float = 0.025  # m
+    normal_stresses: tuple[float, ...] = FT4_STRESSES  # Pa, in the order applied
+    particle_shape: str = "bisphere"
+    aspect_ratio: float = 1.25
+    contact_model: str = "eepa"
+    fill_factor: float = 1.5
+    settle_speed: float = 2e-3  # m/s
+    approach_speed: float = 0.01  # m/s, the servo's speed limit (its approach)
+    piston_clearance: float = 0.5e-3  # m above the highest sphere's top
+    hold_speed: float = 5e-5  # m/s: a step holds when the piston moves slower
+    touch_stress: float = 50.0  # Pa: the piston's first hold, where the bed's height is read
+
+    def validate(self, where: str = "compressibility") -> None:
+        if self.vessel_bore not in FT4_SIZES:
+            raise CalibError(f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}",
+                             field=f"{where}.vessel_bore_mm")
+        s = self.normal_stresses
+        if not s or any(not 0 < v <= 1e6 for v in s) or any(b <= a for a, b in zip(s, s[1:], strict=False)):
+            raise CalibError("normal_stresses_kPa must be rising stresses in (0, 1000] kPa, e.g. [0.5, 1, 2, 4, 6, 8, "
+                             "10, 12, 15]", field=f"{where}.normal_stresses_kPa")
+        if len({stress_key(v) for v in s}) < len(s):
+            raise CalibError("normal_stresses_kPa: two stresses round to the same Pa", field=f"{where}.normal_stresses_kPa")
+        if self.particle_shape not in SHAPES:
+            raise CalibError(f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}",
+                             field=f"{where}.particle_shape")
+        if not 1.0 < self.aspect_ratio < 2.0:
+            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field=f"{where}.aspect_ratio")
+        if not 1.0 <= self.fill_factor <= 3.0:
+            raise CalibError(f"fill_factor must be in [1, 3], got {self.fill_factor:g}", field=f"{where}.fill_factor")
+        if not 1e-4 <= self.approach_speed <= 0.1:
+            raise CalibError(f"approach_speed_mm_s must be in [0.1, 100], got {self.approach_speed * 1e3:g}",
+                             field=f"{where}.approach_speed_mm_s")
+        if not 0 < self.hold_speed <= 1e-2:
+            raise CalibError(f"hold_speed_mm_s must be in (0, 10], got {self.hold_speed * 1e3:g}",
+                             field=f"{where}.hold_speed_mm_s")
+        if not 0 <= self.piston_clearance <= 5e-3:
+            raise CalibError(f"piston_clearance_mm must be in [0, 5], got {self.piston_clearance * 1e3:g}",
+                             field=f"{where}.piston_clearance_mm")
+        if not 0 < self.settle_speed <= 0.1:
+            raise CalibError(f"settle_speed_mm_s must be in (0, 100], got {self.settle_speed * 1e3:g}",
+                             field=f"{where}.settle_speed_mm_s")
+        if not 0 < self.touch_stress < s[0]:
+            raise CalibError(f"touch_stress_kPa must be above 0 and below the first normal stress ({s[0] * 1e-3:g} kPa), "
+                             f"got {self.touch_stress * 1e-3:g}", field=f"{where}.touch_stress_kPa")
+
+
+def stress_key(stress: float) -> str:
+    """The response of the compressibility at a normal stress (Pa): ``compressibility_pct_at_500Pa``."""
+    return f"compressibility_pct_at_{int(round(stress))}Pa"
+
+
+@dataclass(frozen=True)
+class CompressibilityPlan:
+    settings: CompressibilitySettings
+    preset: Preset
+    material: Material
+    seed: int
+    numerics: Numerics
+    timestep: dict
+    vessel: VesselSpec
+    n_particles: int
+    bounding_radius: float
+    piston_radius: float
+    forces: tuple[float, ...]  # N per step, the touch first
+    gains: tuple[float, ...]  # kp per step, the touch first
+    output_every: int
+    check_steps: int
+
+    @property
+    def dt(self) -> float:
+        return self.timestep["timestep_s"]
+
+    @property
+    def area(self) -> float:
+        """The bore's cross-section (m2): the stress is the piston force over it."""
+        return math.pi * self.vessel.radius**2
+
+    def summary(self) -> dict:
+        return {
+            "vessel_bore_mm": self.vessel.bore * 1e3,
+            "split_height_mm": self.vessel.split * 1e3,
+            "piston_diameter_mm": 2e3 * self.piston_radius,
+            "normal_stresses_kPa": [v * 1e-3 for v in self.settings.normal_stresses],
+            "piston_forces_N": [round(f, 9) for f in self.forces],
+            "servo_kp": [round(k, 9) for k in self.gains],
+            "particle_shape": self.settings.particle_shape,
+            "sphere_radius_mm": self.preset.sphere_radius * 1e3,
+            "particles_inserted": self.n_particles,
+            "contact_model": self.material.model,
+            **self.timestep,
+            **self.material.switches(),
+        }
+
+
+def servo_gain(material: Material, dt: float) -> float:
+    """G (m/s per N) for this material and step (see the module's docstring)."""
+    e_ref, dt_ref = GAIN_REFERENCE
+    stiffer = max(1.0, material.values.get("plasticity_ratio", 1.0))
+    return SERVO_GAIN * (e_ref / material["youngs_modulus"]) * (dt_ref / dt) / stiffer
+
+
+def plan_compressibility(settings: CompressibilitySettings, material: Material, preset: Preset, seed: int,
+                         numerics: Numerics | None = None) -> CompressibilityPlan:
+    numerics = numerics or Numerics()
+    settings.validate()
+    r = preset.sphere_radius
+    shape, ar = settings.particle_shape, settings.aspect_ratio
+    full = VesselSpec(bore=settings.vessel_bore)
+    split = full.split * preset.split_height_fraction
+    v_particle = particle_volume(shape, r, ar)
+    n = int(math.ceil(settings.fill_factor * PACKING_GUESS * math.pi * full.radius**2 * split / v_particle))
+    bounding = bounding_radius(shape, r, ar)
+    fill_radius = full.radius - bounding
+    fill_height = n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * fill_radius**2)
+    tube = max(fill_height + 2 * bounding, split + 4 * bounding + settings.piston_clearance)
+    vessel = VesselSpec(bore=settings.vessel_bore, split_height=split, tube_height=tube)
+    ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
+    area = math.pi * vessel.radius**2
+    forces = tuple(s * area for s in (settings.touch_stress, *settings.normal_stresses))
+    g = servo_gain(material, ts.dt)
+    gains = tuple(g * f / settings.approach_speed for f in forces)
+    out_every = max(1, int(round(preset.output_interval / ts.dt)))
+    check = max(1, int(round(preset.check_interval / ts.dt)))
+    if settings.approach_speed >= 0.4 * r / (2 * ts.dt):
+        raise CalibError("approach_speed_mm_s is too fast for the time step (LIGGGHTS' servo needs it below "
+                         "skin / (2 dt))", field="compressibility.approach_speed_mm_s")
+    return CompressibilityPlan(settings, preset, material, seed, numerics, ts.as_dict(), vessel, n, bounding,
+                               vessel.radius - PISTON_GAP * r, forces, gains, out_every, check)
+
+
+def meshes(plan: CompressibilityPlan) -> dict:
+    return {"vessel": vessel_mesh(plan.vessel), "piston": disk_mesh(plan.piston_radius, 48)}
+
+
+def silent_steps(plan: CompressibilityPlan) -> int:
+    return max(plan.output_every, plan.check_steps)
+
+
+def context(plan: CompressibilityPlan, user_templates: Path | None = None) -> dict:
+    s, p, m, v = plan.settings, plan.preset, plan.material, plan.vessel
+    r = p.sphere_radius
+    margin = 2 * plan.bounding_radius
+    mass = plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
+    return {
+        "calib_version": __version__,
+        "template_version": template_version(TEMPLATE, user_templates),
+        "summary": plan.summary(),
+        "box": {"xlo": -v.radius - margin, "xhi": v.radius + margin, "ylo": -v.radius - margin,
+                "yhi": v.radius + margin, "zlo": -margin, "zhi": v.height + margin},
+        "skin": 0.4 * r,
+        "dt": plan.dt,
+        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
+                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
+        "fill": {"radius": v.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
+                 "zhi": v.height - 1.05 * plan.bounding_radius},
+        "check_steps": plan.check_steps,
+        "max_checks": max(1, int(math.ceil(p.max_settle_time / p.check_interval))),
+        "max_hold_checks": max(1, int(math.ceil(p.max_hold_time / p.check_interval))),
+        "ke_threshold": 0.5 * mass * s.settle_speed**2,
+        "split_height": v.split,
+        "start_offset": r + s.piston_clearance,
+        "approach_speed": s.approach_speed,
+        "steps": [{"index": k, "stress_kPa": st * 1e-3, "force": f, "kp": kp}
+                  for k, (st, f, kp) in enumerate(zip((s.touch_stress, *s.normal_stresses), plan.forces, plan.gains,
+                                                      strict=True))],
+        "hold_dz": s.hold_speed * p.check_interval,
+        "output_every": plan.output_every,
+        "thermo_every": silent_steps(plan),
+        "raw": RAW,
+    }
+
+
+def write_compressibility_deck(run_dir: Path, plan: CompressibilityPlan, user_templates: Path | None = None) -> Path:
+    run_dir = Path(run_dir)
+    for name, mesh in meshes(plan).items():
+        write_stl(mesh, run_dir / "meshes" / f"{name}.stl")
+    deck = run_dir / "in.liggghts"
+    deck.write_text(render(TEMPLATE, context(plan, user_templates), user_templates))
+    return deck

@@ -1,0 +1,38 @@
+"""The compressibility rig's presets: the particle size every calibration rig shares at a preset
+(:mod:`calib.decks.presets`) and the bed, as the FT4 rig's (the same vessel and split height)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ...decks.presets import SPHERE_RADIUS
+from ...errors import CalibError
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    sphere_radius: float  # m
+    split_height_fraction: float  # bed height / the vessel's FT4 split height
+    output_interval: float  # s between written samples
+    check_interval: float  # s between checks that the bed (or the piston) has stopped
+    max_settle_time: float  # s; a poured bed still moving then fails the run
+    max_hold_time: float  # s per stress step; a piston still moving then fails the run
+    description: str
+
+
+PRESETS: dict[str, Preset] = {
+    "tiny": Preset("tiny", SPHERE_RADIUS["tiny"], 0.40, 0.002, 0.01, 1.0, 0.5,
+                   "tests and twins: the FT4 tiny bed (8 mm, ~580 bi-spheres), a hertz run in about 20 s"),
+    "quick": Preset("quick", SPHERE_RADIUS["quick"], 0.60, 0.002, 0.01, 1.5, 0.5,
+                    "demo: the FT4 quick bed (12 mm, ~840 bi-spheres)"),
+    "paper": Preset("paper", SPHERE_RADIUS["paper"], 1.0, 0.001, 0.01, 2.0, 1.0,
+                    "the full 10 mL split at the paper's particle size: ~22000 bi-spheres, hours on one core"),
+}
+
+
+def get_preset(name: str) -> Preset:
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise CalibError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset") from None

@@ -1,0 +1,67 @@
+"""The angle of repose from a heap's particles, as a camera sees it.
+
+A side view of the heap shows its silhouette: over each column of the view the highest point of any
+particle.  For a cone the silhouette's flanks are the cone's generatrices, so their slope is the
+angle of repose.  The heap is viewed along y and along x (two views, four flanks); each flank's
+angle is a least-squares line through the silhouette where it lies between ``low`` and ``high``
+of the heap's height (the rounded summit and the straggling toe left out).  The angle is the
+mean of the four flanks; their spread says how round the heap is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+#: the part of the heap's height the flanks are fitted over
+FIT_LOW, FIT_HIGH = 0.2, 0.8
+#: flanks named by the view and the side: "+x" is the flank at positive x seen along y
+FLANKS = ("+x", "-x", "+y", "-y")
+#: the toe's radius: the radius that holds this percentage of the spheres
+TOE_PERCENTILE = 98.0
+
+
+def silhouette(coord: np.ndarray, top: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """The highest ``top`` in each column of ``width`` along ``coord``: (column centres, heights),
+    columns without a particle left out."""
+    index = np.floor(coord / width).astype(int)
+    frame = pd.DataFrame({"i": index, "top": top}).groupby("i")["top"].max()
+    return (frame.index.to_numpy() + 0.5) * width, frame.to_numpy()
+
+
+def flank_angle(centres: np.ndarray, heights: np.ndarray, side: int, height: float,
+                low: float = FIT_LOW, high: float = FIT_HIGH) -> tuple[float, int]:
+    """The angle (deg) of one flank of a silhouette (``side`` +1: the columns at positive
+    coordinates) and the columns it was fitted on; NaN with fewer than three columns.
+
+    The flank runs from the silhouette's highest column outwards; only the columns whose height
+    lies between ``low`` and ``high`` times ``height`` count."""
+    summit = centres[int(np.argmax(heights))]
+    outward = (centres - summit) * side > 0
+    band = outward & (heights >= low * height) & (heights <= high * height)
+    if band.sum() < 3:
+        return math.nan, int(band.sum())
+    slope = np.polyfit(np.abs(centres[band] - summit), heights[band], 1)[0]
+    return math.degrees(math.atan(max(-slope, 0.0))), int(band.sum())
+
+
+def heap_angles(heap: pd.DataFrame, width: float, floor: float = 0.0) -> dict:
+    """The four flanks' angles (deg), their mean and spread, the heap's height (m) and the toe's
+    radius (m: the farthest particle from the axis) from the heap's spheres (x, y, z, radius)."""
+    top = heap["z"].to_numpy() + heap["radius"].to_numpy() - floor
+    height = float(top.max())
+    r = np.sqrt(heap["x"] ** 2 + heap["y"] ** 2).to_numpy()
+    # the toe: where all but the few particles that rolled away lie
+    out: dict = {"height": height, "toe_radius": float(np.percentile(r, TOE_PERCENTILE) + heap["radius"].max())}
+    angles = {}
+    for axis in ("x", "y"):
+        centres, heights = silhouette(heap[axis].to_numpy(), top, width)
+        for side, sign in ((1, "+"), (-1, "-")):
+            angles[f"{sign}{axis}"], _ = flank_angle(centres, heights, side, height)
+    finite = [a for a in angles.values() if math.isfinite(a)]
+    out["flanks"] = angles
+    out["angle"] = float(np.mean(finite)) if len(finite) == len(FLANKS) else math.nan
+    out["spread"] = float(max(finite) - min(finite)) if finite else math.nan
+    return out

@@ -1,0 +1,174 @@
+"""The angle-of-repose deck: settings, plan and rendering.
+
+The test (a lifted-cylinder heap, as in the poured-heap methods of ISO 4324 and ASTM C1444, with a
+cylinder instead of a funnel): an open tube of bore ``bore`` stands on a flat plate and is filled
+to ``fill_ratio`` bores by random rainfall; the bed settles; the tube rises at ``lift_speed``
+until its lower edge is clear of the bed's top by two particle lengths; the powder slumps into a
+heap, which settles.  The plate's rim (two particle lengths high, ``plate_ratio`` cylinder radii
+out) keeps the particles that roll away in the domain; a heap whose toe reaches it has spread
+over the whole plate, and the run fails rather than report a base-limited angle.  The final heap
+is written to ``heap.dump``; the angle is fitted to its silhouette (:mod:`.analysis`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from ... import __version__
+from ...decks.geometry import cup_mesh, write_stl
+from ...decks.materials import Material
+from ...decks.particles import SHAPES, bounding_radius, partials_context, particle_volume
+from ...decks.render import render, template_version
+from ...decks.timestep import Numerics, stable_timestep
+from ...errors import CalibError
+from .presets import Preset
+
+TEMPLATE = "heap.liggghts.j2"
+PACKING_GUESS = 0.55
+INSERT_VOLUME_FRACTION = 0.2
+#: the plate's rim, in particle lengths
+RIM_LENGTHS = 2.0
+#: the tube rises until its lower edge is this many particle lengths above the bed's top
+LIFT_CLEARANCE_LENGTHS = 2.0
+
+
+@dataclass(frozen=True)
+class HeapSettings:
+    particle_shape: str = "bisphere"
+    aspect_ratio: float = 1.25
+    contact_model: str = "eepa"
+    lift_speed: float = 0.01  # m/s
+    fill_ratio: float = 1.0  # settled fill height / bore (a guess: the count uses PACKING_GUESS)
+    plate_ratio: float = 5.0  # plate radius / cylinder radius
+    settle_speed: float = 2e-3  # m/s, rms speed under which the bed (and the heap) counts as settled
+
+    def validate(self, where: str = "heap") -> None:
+        if self.particle_shape not in SHAPES:
+            raise CalibError(f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}",
+                             field=f"{where}.particle_shape")
+        if not 1.0 < self.aspect_ratio < 2.0:
+            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field=f"{where}.aspect_ratio")
+        if not 1e-3 <= self.lift_speed <= 1.0:
+            raise CalibError(f"lift_speed_mm_s must be in [1, 1000], got {self.lift_speed * 1e3:g}",
+                             field=f"{where}.lift_speed_mm_s")
+        if not 0.3 <= self.fill_ratio <= 4.0:
+            raise CalibError(f"fill_ratio must be in [0.3, 4], got {self.fill_ratio:g}", field=f"{where}.fill_ratio")
+        if not 1.5 <= self.plate_ratio <= 10.0:
+            raise CalibError(f"plate_ratio must be in [1.5, 10], got {self.plate_ratio:g}", field=f"{where}.plate_ratio")
+        if not 0 < self.settle_speed <= 0.1:
+            raise CalibError(f"settle_speed_mm_s must be in (0, 100], got {self.settle_speed * 1e3:g}",
+                             field=f"{where}.settle_speed_mm_s")
+
+
+@dataclass(frozen=True)
+class HeapPlan:
+    settings: HeapSettings
+    preset: Preset
+    material: Material
+    seed: int
+    numerics: Numerics
+    timestep: dict
+    n_particles: int
+    bounding_radius: float
+    radius: float  # m, the cylinder's
+    tube_height: float
+    plate_radius: float
+    rim_height: float
+    fill_top: float  # m, the insertion region's top
+    lift_clearance: float
+    output_every: int
+    check_steps: int
+
+    @property
+    def dt(self) -> float:
+        return self.timestep["timestep_s"]
+
+    def summary(self) -> dict:
+        return {
+            "bore_mm": 2e3 * self.radius,
+            "fill_ratio": self.settings.fill_ratio,
+            "plate_radius_mm": self.plate_radius * 1e3,
+            "lift_speed_mm_s": self.settings.lift_speed * 1e3,
+            "particle_shape": self.settings.particle_shape,
+            "sphere_radius_mm": self.preset.sphere_radius * 1e3,
+            "particles_inserted": self.n_particles,
+            "contact_model": self.material.model,
+            **self.timestep,
+            **self.material.switches(),
+        }
+
+
+def plan_heap(settings: HeapSettings, material: Material, preset: Preset, seed: int,
+              numerics: Numerics | None = None) -> HeapPlan:
+    numerics = numerics or Numerics()
+    settings.validate()
+    r = preset.sphere_radius
+    shape, ar = settings.particle_shape, settings.aspect_ratio
+    radius = 0.5 * preset.bore
+    bounding = bounding_radius(shape, r, ar)
+    length = 2 * bounding
+    if radius < 3 * length:
+        raise CalibError(f"the {preset.name} preset's cylinder ({preset.bore * 1e3:g} mm) is narrower than six "
+                         f"particle lengths ({length * 1e3:.2g} mm)", field="preset")
+    v_particle = particle_volume(shape, r, ar)
+    n = int(math.ceil(PACKING_GUESS * math.pi * radius**2 * settings.fill_ratio * preset.bore / v_particle))
+    fill_radius = radius - 1.05 * bounding
+    fill_top = 1.05 * bounding + n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * fill_radius**2)
+    ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
+    out_every = max(1, int(round(preset.output_interval / ts.dt)))
+    check = max(1, int(round(preset.settle_check_interval / ts.dt)))
+    return HeapPlan(settings, preset, material, seed, numerics, ts.as_dict(), n, bounding, radius,
+                    fill_top + length, settings.plate_ratio * radius, RIM_LENGTHS * length, fill_top,
+                    LIFT_CLEARANCE_LENGTHS * length, out_every, check)
+
+
+def meshes(plan: HeapPlan) -> dict:
+    """``{name: mesh}``: the plate with its rim (a shallow cup) and the open tube on it."""
+    return {"plate": cup_mesh(plan.plate_radius, plan.rim_height, 96),
+            "tube": cup_mesh(plan.radius, plan.tube_height, 48, floor=False)}
+
+
+def silent_steps(plan: HeapPlan) -> int:
+    return max(plan.output_every, plan.check_steps)
+
+
+def context(plan: HeapPlan, user_templates: Path | None = None) -> dict:
+    s, p, m = plan.settings, plan.preset, plan.material
+    r = p.sphere_radius
+    margin = 2 * plan.bounding_radius
+    mass = plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
+    # the tube rises at most the insertion region's height (the bed's top is below it)
+    top = plan.tube_height + plan.fill_top + plan.lift_clearance
+    return {
+        "calib_version": __version__,
+        "template_version": template_version(TEMPLATE, user_templates),
+        "summary": plan.summary(),
+        "box": {"xlo": -plan.plate_radius - margin, "xhi": plan.plate_radius + margin,
+                "ylo": -plan.plate_radius - margin, "yhi": plan.plate_radius + margin,
+                "zlo": -margin, "zhi": top + margin},
+        "skin": 0.4 * r,
+        "dt": plan.dt,
+        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
+                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
+        "fill": {"radius": plan.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
+                 "zhi": plan.fill_top},
+        "check_steps": plan.check_steps,
+        "max_checks": max(1, int(math.ceil(p.max_settle_time / p.settle_check_interval))),
+        "max_collapse_checks": max(1, int(math.ceil(p.max_collapse_time / p.settle_check_interval))),
+        "ke_threshold": 0.5 * mass * s.settle_speed**2,
+        "lift_speed": s.lift_speed,
+        "lift_clearance": plan.lift_clearance,
+        "output_every": plan.output_every,
+        "thermo_every": silent_steps(plan),
+    }
+
+
+def write_heap_deck(run_dir: Path, plan: HeapPlan, user_templates: Path | None = None) -> Path:
+    run_dir = Path(run_dir)
+    for name, mesh in meshes(plan).items():
+        write_stl(mesh, run_dir / "meshes" / f"{name}.stl")
+    deck = run_dir / "in.liggghts"
+    deck.write_text(render(TEMPLATE, context(plan, user_templates), user_templates))
+    return deck

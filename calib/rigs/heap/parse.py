@@ -1,0 +1,83 @@
+"""A heap run directory -> its result: status, reason, the angle of repose and the heap's shape.
+
+A pure function of the files; it never raises for a run that failed (the failure is the result).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ...decks.particles import spheres_per_body
+from ...results.dumps import read_dump
+from ..base import calib_lines
+from ..ft4.analysis import read_columns
+from . import analysis
+from .deck import HeapPlan
+
+HEAP_DUMP = "heap.dump"
+SPEED = "heap_speed.txt"
+GRAVITY = 9.81
+#: a particle faster than this many times the speed of a fall from the top of the fill means the
+#: contact model went unstable (a slumping heap moves at most at free fall)
+FREE_FALL_FACTOR = 3.0
+
+
+def speed_limit(plan: HeapPlan) -> float:
+    return FREE_FALL_FACTOR * math.sqrt(2 * GRAVITY * plan.fill_top)
+
+
+def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
+    run_dir = Path(run_dir)
+    result: dict = {"status": "ok", "reason": None, "deck": plan.summary()}
+    marks = calib_lines(run_dir)
+
+    def fail(reason: str) -> dict:
+        result["status"] = "failed"
+        result["reason"] = result["reason"] or reason
+        return result
+
+    if "done" not in marks:
+        fail("the deck did not reach its end")
+    per_body = spheres_per_body(plan.settings.particle_shape)
+    inserted = int(marks["inserted_atoms"][0]) if "inserted_atoms" in marks else None
+    if inserted is not None and inserted < per_body * plan.n_particles:
+        fail(f"only {inserted // per_body} of {plan.n_particles} particles could be inserted")
+    if "settled" in marks and marks["settled"][0] != "1":
+        fail(f"the fill did not settle within {plan.preset.max_settle_time:g} s")
+    if "heap_settled" in marks:
+        result["collapse_time_s"] = float(marks["heap_settled"][2]) - float(marks.get("lifted", ["time", "nan"])[1])
+        if marks["heap_settled"][0] != "1":
+            fail(f"the heap still moved {plan.preset.max_collapse_time:g} s after the lift")
+    if "bed_top" in marks:
+        result["fill_height_mm"] = float(marks["bed_top"][0]) * 1e3
+    speed_path = run_dir / SPEED
+    speeds = read_columns(speed_path, 2) if speed_path.is_file() else np.zeros((0, 2))
+    if len(speeds):
+        v = float(np.nanmax(speeds[:, 1]))
+        result["max_speed_m_s"] = v
+        if v > speed_limit(plan):
+            fail(f"a particle reached {v:.2g} m/s as the heap formed, {v / speed_limit(plan) * FREE_FALL_FACTOR:.0f} "
+                 "times the speed of a fall from the fill's top: the contact model went unstable at this time step")
+    path = run_dir / HEAP_DUMP
+    if not path.is_file():
+        return fail(result["reason"] or "no heap.dump")
+    (frame,) = read_dump(path, strict=True)
+    heap = pd.DataFrame(frame.data)
+    if len(heap) < per_body * plan.n_particles:
+        fail(f"{plan.n_particles - len(heap) // per_body} particles were lost")
+    shape = analysis.heap_angles(heap, plan.preset.sphere_radius)
+    result["heap_height_mm"] = shape["height"] * 1e3
+    result["toe_radius_mm"] = shape["toe_radius"] * 1e3
+    result["flank_angles_deg"] = shape["flanks"]
+    result["flank_spread_deg"] = shape["spread"]
+    if shape["toe_radius"] > plan.plate_radius - 2 * plan.bounding_radius:
+        fail(f"the heap spread to the plate's rim ({plan.plate_radius * 1e3:.3g} mm): its angle is the plate's, "
+             "not the powder's; raise heap.plate_ratio")
+    if not math.isfinite(shape["angle"]):
+        fail("the heap's silhouette has too few columns on a flank to fit an angle")
+    result["angle_of_repose_deg"] = shape["angle"]
+    return result

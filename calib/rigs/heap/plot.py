@@ -1,0 +1,49 @@
+"""The heap as a camera sees it: its particles from the side and the fitted flanks."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ...results.dumps import read_dump
+from . import analysis
+from .parse import HEAP_DUMP
+
+
+def plot_heap(run_dir: Path, out: Path, target_deg: float | None = None) -> Path:
+    from matplotlib.figure import Figure
+
+    (frame,) = read_dump(run_dir / HEAP_DUMP, strict=True)
+    heap = pd.DataFrame(frame.data)
+    result = json.loads((run_dir / "result.json").read_text())
+    width = float(heap["radius"].max())
+    top = heap["z"] + heap["radius"]
+    fig = Figure(figsize=(7, 3.2), dpi=120)
+    ax = fig.subplots()
+    ax.scatter(heap["x"] * 1e3, heap["z"] * 1e3, s=4, c="0.6", label="particles (side view along y)")
+    centres, heights = analysis.silhouette(heap["x"].to_numpy(), top.to_numpy(), width)
+    ax.plot(centres * 1e3, heights * 1e3, "k-", lw=1, label="silhouette")
+    summit = centres[int(np.argmax(heights))]
+    h = float(top.max())
+    for side, flank in ((1, "+x"), (-1, "-x")):
+        angle = result.get("flank_angles_deg", {}).get(flank)
+        if angle is None or not math.isfinite(angle):
+            continue
+        run = h / math.tan(math.radians(max(angle, 1.0)))
+        ax.plot([summit * 1e3, (summit + side * run) * 1e3], [h * 1e3, 0], "C0--", lw=1)
+        ax.text((summit + side * 0.6 * run) * 1e3, 0.55 * h * 1e3, f"{angle:.1f}°", color="C0")
+    title = f"angle of repose {result.get('angle_of_repose_deg', float('nan')):.1f}° (run {run_dir.name[:8]})"
+    if target_deg is not None:
+        title += f", measured {target_deg:.1f}°"
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("z (mm)")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(out)
+    return out

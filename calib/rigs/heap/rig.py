@@ -1,0 +1,116 @@
+"""The angle of repose, as a rig: a heap formed by lifting a filled cylinder off a plate.
+
+Settings ``[heap]`` (:class:`~.deck.HeapSettings`), deck (``deck``), spec (``spec``), parse
+(``parse``), the silhouette and its flanks (``analysis``).  Response: the angle of repose (deg),
+the mean of the heap's four flanks; its error is relative.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ... import checks as ck
+from ...decks.materials import CONTACT_MODELS
+from ...errors import CalibError
+from ..scalar import Measured, Scalar, ScalarRig, load_scalars
+from . import deck
+from .parse import HEAP_DUMP, SPEED, parse
+from .presets import PRESETS
+from .spec import heap_spec, plan_from_spec
+
+#: ``[heap]`` key -> (attribute, factor to SI; None: a string)
+_KEYS = {
+    "particle_shape": ("particle_shape", None),
+    "aspect_ratio": ("aspect_ratio", 1.0),
+    "contact_model": ("contact_model", None),
+    "lift_speed_mm_s": ("lift_speed", 1e-3),
+    "fill_ratio": ("fill_ratio", 1.0),
+    "plate_ratio": ("plate_ratio", 1.0),
+    "settle_speed_mm_s": ("settle_speed", 1e-3),
+}
+
+
+def load_settings(path: Path, raw: Any) -> deck.HeapSettings:
+    table = ck.table(path, "heap", raw)
+    ck.check_keys(path, "heap", table, _KEYS)
+    kwargs = {}
+    for key, value in table.items():
+        attr, factor = _KEYS[key]
+        kwargs[attr] = ck.string(path, f"heap.{key}", value) if factor is None else \
+            ck.number(path, f"heap.{key}", value) * factor
+    settings = deck.HeapSettings(**kwargs)
+    try:
+        settings.validate()
+    except CalibError as exc:
+        raise ck.reraise(exc, path) from None
+    if settings.contact_model not in CONTACT_MODELS:
+        raise ck.fail(path, "heap.contact_model", f"must be one of {', '.join(CONTACT_MODELS)}, "
+                      f"got {settings.contact_model!r}")
+    return settings
+
+
+class Heap(ScalarRig):
+    name = "heap"
+    label = "heap"
+    outputs = (HEAP_DUMP, SPEED)
+    settings_table = "heap"
+    presets = PRESETS
+    scalars = {"angle_of_repose_deg": Scalar("deg", "angle_of_repose", 0.05, "angle of repose", (1.0, 89.0))}
+    main_responses = ("angle_of_repose_deg",)
+    plotted_responses = ("angle_of_repose_deg",)
+
+    def plan_from_spec(self, spec: dict) -> deck.HeapPlan:
+        return plan_from_spec(spec)
+
+    def write(self, run_dir: Path, plan: deck.HeapPlan, template_dir: Path | None = None) -> Path:
+        return deck.write_heap_deck(run_dir, plan, template_dir)
+
+    def silent_steps(self, plan: deck.HeapPlan) -> int:
+        return deck.silent_steps(plan)
+
+    def parse(self, run_dir: Path, spec: dict, plan: deck.HeapPlan | None = None) -> dict:
+        return parse(run_dir, spec, plan or plan_from_spec(spec))
+
+    def watch(self, run_dir: Path) -> tuple[str, int]:
+        from ..base import calib_lines
+
+        marks = calib_lines(Path(run_dir))
+        for mark, stage in (("lifted", "the heap settling"), ("bed_top", "lifting the cylinder"),
+                            ("inserted_atoms", "settling the fill")):
+            if mark in marks:
+                return stage, 0
+        return "filling", 0
+
+    def describe(self, r: dict) -> list[str]:
+        d, lines = r.get("deck", {}), []
+        if d:
+            lines += [f"particles       {d.get('particles_inserted')} {d.get('particle_shape')} (sphere radius "
+                      f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
+                      f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
+                      f"cylinder        {d.get('bore_mm'):g} mm bore, lifted at {d.get('lift_speed_mm_s'):g} mm/s "
+                      f"from a {r.get('fill_height_mm', float('nan')):.3g} mm fill"]
+        if r.get("status") == "ok":
+            flanks = ", ".join(f"{k} {v:.1f}" for k, v in r.get("flank_angles_deg", {}).items())
+            lines += [f"angle of repose {r['angle_of_repose_deg']:.2f} deg (flanks {flanks} deg)",
+                      f"heap            {r['heap_height_mm']:.3g} mm high, toe at {r['toe_radius_mm']:.3g} mm"]
+        return lines
+
+    def load_settings(self, path: Path, table: dict) -> deck.HeapSettings:
+        return load_settings(path, table)
+
+    def load_measurement(self, path: Path, table: dict) -> Measured:
+        values, source = load_scalars(path, table, self.scalars)
+        return Measured(values, source)
+
+    def spec(self, experiment, values, *, build, preset=None, template_dir=None) -> dict:
+        return heap_spec(experiment, values, build=build, preset=preset, template_dir=template_dir)
+
+    def plot_calibration(self, root: Path, history, best_dir: Path, experiment, targets: dict, tol: dict) -> None:
+        """``calibration_heap.png``: the best run's heap seen from the side, with its fitted flanks."""
+        from .plot import plot_heap
+
+        plot_heap(Path(best_dir), Path(root) / "calibration_heap.png", targets.get("angle_of_repose_deg"))
+
+
+RIG = Heap()

@@ -1,0 +1,62 @@
+"""Real tiny runs of the heap and compressibility rigs with LIGGGHTS (never skipped in CI)."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib.cli import main
+
+pytestmark = pytest.mark.liggghts
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+
+
+def _simulate(exp: Path, ws: Path, binary: str, capsys, **values) -> dict:
+    argv = ["simulate", str(exp), "--workspace", str(ws), "--liggghts", binary, "--no-progress"]
+    for k, v in values.items():
+        argv += ["--set", f"{k}={v}"]
+    code = main(argv)
+    out = capsys.readouterr().out
+    run_dir = next(line.split()[-1] for line in out.splitlines() if line.startswith("run directory"))
+    result = json.loads((Path(run_dir) / "result.json").read_text())
+    assert code == 0 and result["status"] == "ok", (result.get("reason"), out)
+    return result
+
+
+def test_a_cohesionless_heap_steepens_with_sliding_and_rolling_friction(liggghts_bin, tmp_path, capsys):
+    """Two heaps of the quickstart's powder without cohesion (1 kJ/m3, the range's floor), the
+    cylinder lifted at 20 mm/s (half the shipped experiment's run time): low friction and rolling
+    friction slump flatter than high.  Measured over three seeds each (README): 10-12 deg against
+    15-17 deg."""
+    exp = tmp_path / "heap"
+    shutil.copytree(EXPERIMENTS / "quickstart_heap", exp)
+    toml = (exp / "experiment.toml").read_text().replace("lift_speed_mm_s = 10", "lift_speed_mm_s = 20")
+    (exp / "experiment.toml").write_text(toml)
+    low = _simulate(exp, tmp_path / "ws", liggghts_bin, capsys, friction=0.2, friction_wall=0.3,
+                    rolling_friction=0.02, cohesion_energy_density=1)
+    high = _simulate(exp, tmp_path / "ws", liggghts_bin, capsys, friction=0.8, friction_wall=0.3,
+                     rolling_friction=0.3, cohesion_energy_density=1)
+    for r in (low, high):
+        assert set(r["flank_angles_deg"]) == {"+x", "-x", "+y", "-y"}
+        assert 0 < r["heap_height_mm"] < r["fill_height_mm"]  # the column slumped
+        assert r["toe_radius_mm"] < r["deck"]["plate_radius_mm"]
+    assert high["angle_of_repose_deg"] > low["angle_of_repose_deg"] + 2.0
+
+
+def test_compressibility_grows_with_the_normal_stress(liggghts_bin, tmp_path, capsys):
+    """The shipped compressibility experiment at its truth: every step held at its force, the bed
+    compressed further at each higher stress."""
+    r = _simulate(EXPERIMENTS / "quickstart_compressibility", tmp_path / "ws", liggghts_bin, capsys,
+                  friction=0.6, friction_wall=0.3, rolling_friction=0.1, cohesion_energy_density=15)
+    curve = pd.read_csv(Path(tmp_path / "ws" / "runs" / r["run_id"] / "compressibility.csv"))
+    stresses = r["deck"]["normal_stresses_kPa"]
+    assert curve["normal_stress_kPa"].tolist() == stresses
+    assert np.allclose(curve["force_N"], np.array(r["deck"]["piston_forces_N"][1:]), rtol=0.02)
+    cps = curve["compressibility_pct"].to_numpy()
+    assert cps[0] > 0 and np.all(np.diff(cps) > 0)
+    # a bed of 5 MPa particles gives way by a few to tens of % at 15 kPa, not by nothing or by half
+    assert 2 < cps[-1] < 40
+    assert r["touch_height_mm"] > r["deck"]["split_height_mm"] - 1.0

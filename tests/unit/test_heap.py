@@ -1,0 +1,104 @@
+"""The heap rig: the angle fitted to a heap's silhouette, its settings' checks, its plan, and a
+heap measurement beside an FT4 one in one experiment."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib.errors import CalibError
+from calib.experiment import load_experiment
+from calib.rigs import get_rig
+from calib.rigs.heap import analysis
+from calib.rigs.heap.spec import heap_spec, plan_from_spec
+
+BUILD = "LIGGGHTS (Version test build)"
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
+
+
+def _cone(angle_deg: float, radius: float = 0.02, sphere: float = 1e-3, seed: int = 0) -> pd.DataFrame:
+    """Spheres packed at random in a cone of the given angle standing on z = 0 (their tops on the
+    cone's surface at most)."""
+    rng = np.random.default_rng(seed)
+    height = radius * math.tan(math.radians(angle_deg))
+    pts = rng.uniform([-radius, -radius, 0], [radius, radius, height], size=(60000, 3))
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    inside = pts[:, 2] + sphere <= (radius - r) * math.tan(math.radians(angle_deg))
+    pts = pts[inside]
+    return pd.DataFrame({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "radius": sphere})
+
+
+@pytest.mark.parametrize("angle", [20.0, 35.0, 50.0])
+def test_the_fitted_angle_is_the_cones(angle):
+    shape = analysis.heap_angles(_cone(angle), 1e-3)
+    assert shape["angle"] == pytest.approx(angle, abs=1.5)
+    assert set(shape["flanks"]) == set(analysis.FLANKS)
+    assert shape["spread"] < 3.0
+
+
+def test_a_heap_flat_on_one_side_shows_in_its_flanks():
+    heap = _cone(35.0)
+    # cut the +x flank down to a lower slope: the silhouette's +x side gets shallower
+    heap = heap[~((heap["x"] > 0.004) & (heap["z"] > (0.02 - heap["x"]) * math.tan(math.radians(20))))]
+    shape = analysis.heap_angles(heap, 1e-3)
+    assert shape["flanks"]["+x"] < shape["flanks"]["-x"] - 5
+
+
+def test_too_few_columns_give_no_angle():
+    heap = pd.DataFrame({"x": [0.0, 1e-3], "y": [0.0, 0.0], "z": [1e-3, 1e-3], "radius": [1e-3, 1e-3]})
+    assert math.isnan(analysis.heap_angles(heap, 1e-3)["angle"])
+
+
+def test_the_shipped_heap_twin_loads_and_plans():
+    exp = load_experiment(EXPERIMENTS / "quickstart_heap")
+    rig = exp.rig
+    assert rig.name == "heap" and rig.observables == {"angle_of_repose_deg": "deg"}
+    assert rig.targets(exp) == {"angle_of_repose_deg": pytest.approx(exp.measured.values["angle_of_repose_deg"])}
+    spec = heap_spec(exp, exp.values_at(), build=BUILD)
+    plan = plan_from_spec(spec)
+    assert plan.settings.lift_speed == pytest.approx(0.01)
+    assert 200 < plan.n_particles < 600
+    # the box holds the tube at the end of its lift, and the plate holds the heap
+    assert plan.plate_radius == pytest.approx(5 * plan.radius)
+    errors = rig.errors({"angle_of_repose_deg": 22.0}, {"angle_of_repose_deg": 20.0})
+    assert errors == {"angle_of_repose_error": pytest.approx(0.1)}
+
+
+@pytest.mark.parametrize("edit, field", [
+    ("lift_speed_mm_s = 0", "heap.lift_speed_mm_s"),
+    ("plate_ratio = 1", "heap.plate_ratio"),
+    ("lift_sped_mm_s = 10", "heap.lift_sped_mm_s"),
+])
+def test_bad_heap_settings_name_their_field(tmp_path, edit, field):
+    text = (EXPERIMENTS / "quickstart_heap" / "experiment.toml").read_text()
+    (tmp_path / "experiment.toml").write_text(text.replace("lift_speed_mm_s = 10", edit))
+    with pytest.raises(CalibError) as info:
+        load_experiment(tmp_path)
+    assert info.value.field == field
+
+
+def test_an_implausible_measured_angle_is_refused(tmp_path):
+    text = (EXPERIMENTS / "quickstart_heap" / "experiment.toml").read_text()
+    lines = [ln if not ln.startswith("angle_of_repose_deg") else "angle_of_repose_deg = 95" for ln in text.splitlines()]
+    (tmp_path / "experiment.toml").write_text("\n".join(lines) + "\n")
+    with pytest.raises(CalibError, match="plausible range") as info:
+        load_experiment(tmp_path)
+    assert info.value.field == "measured.angle_of_repose_deg"
+
+
+def test_a_heap_measurement_takes_the_ft4_measurements_particles(tmp_path):
+    text = (EXPERIMENTS / "quickstart_cycle" / "experiment.toml").read_text()
+    text += '\n[[measurements]]\nname = "heap"\nrig = "heap"\n[measurements.heap]\nlift_speed_mm_s = 10\n' \
+            '[measurements.measured]\nangle_of_repose_deg = 21.8\n'
+    for f in (EXPERIMENTS / "quickstart_cycle").iterdir():
+        (tmp_path / f.name).write_bytes(f.read_bytes())
+    (tmp_path / "experiment.toml").write_text(text)
+    exp = load_experiment(tmp_path)
+    heap = next(m for m in exp.measurements if m.name == "heap")
+    assert heap.deck == "heap" and heap.settings.contact_model == "hertz_sjkr2"
+    assert exp.tolerances["heap.angle_of_repose"] == pytest.approx(0.05)
+    names = [n for n, _ in exp.parts()]
+    assert names == ["bfe", "se", "cbd", "heap"]
+    assert get_rig("heap").configured(heap.settings).name == "heap"
