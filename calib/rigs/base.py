@@ -69,6 +69,42 @@ def _finite_or_none(d: dict) -> dict:
     return out
 
 
+def run_spec(experiment, values: dict[str, float], *, deck: str, result_version: int, template: str,
+             settings_key: str, settings: dict, build: str, preset: str, sphere_radius: float, template_dir: Path | None) -> dict:
+    """What every rig's run spec holds before its plan: the rig, its versions, the LIGGGHTS build,
+    the preset and seed, the rig's settings (under its deck's name), the material at the preset's
+    particle size (stress Bond numbers become SI values there), the numerics and, ignored by the run
+    id, where the templates are.  The rig adds its plan's summary and its meshes' digest."""
+    from ..decks.render import template_version
+
+    material = experiment.material(values).at_size(sphere_radius, where=f"{experiment.path}: material")
+    return {
+        "deck": deck,
+        "result_version": result_version,
+        "template_version": template_version(template, template_dir),
+        "liggghts": build,
+        "preset": preset,
+        "seed": experiment.seed,
+        settings_key: settings,
+        "contact_model": material.model,
+        "material": dict(sorted(material.values.items())),
+        "numerics": experiment.numerics.as_dict(),
+        "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
+    }
+
+
+def fill_checks(marks: dict[str, list[str]], n_particles: int, per_body: int, max_settle_time: float, fail) -> None:
+    """The checks every filled deck's parse makes: the deck reached its end, every particle was
+    inserted, the fill settled (``fail(reason)`` for each that did not)."""
+    if "done" not in marks:
+        fail("the deck did not reach its end")
+    inserted = int(marks["inserted_atoms"][0]) if "inserted_atoms" in marks else None
+    if inserted is not None and inserted < per_body * n_particles:
+        fail(f"only {inserted // per_body} of {n_particles} particles could be inserted")
+    if "settled" in marks and marks["settled"][0] != "1":
+        fail(f"the fill did not settle within {max_settle_time:g} s")
+
+
 def worst_ratio(errors, error_tolerances, tolerances) -> float:
     """The largest error / tolerance over the errors that have a target (inf when none has): <= 1
     means every target is met.  ``error_tolerances`` maps an error to (its tolerance key, label)."""

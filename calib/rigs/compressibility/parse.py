@@ -14,7 +14,7 @@ import pandas as pd
 
 from ...decks.particles import spheres_per_body
 from ...results.dumps import read_dump
-from ..base import calib_lines
+from ..base import calib_lines, fill_checks
 from ..ft4.analysis import bulk_density, read_columns
 from .deck import RAW, CompressibilityPlan, stress_key
 
@@ -41,14 +41,9 @@ def parse(run_dir: Path, spec: dict, plan: CompressibilityPlan) -> dict:
         result["reason"] = result["reason"] or reason
         return result
 
-    if "done" not in marks:
-        fail("the deck did not reach its end")
     per_body = spheres_per_body(plan.settings.particle_shape)
-    inserted = int(marks["inserted_atoms"][0]) if "inserted_atoms" in marks else None
-    if inserted is not None and inserted < per_body * plan.n_particles:
-        fail(f"only {inserted // per_body} of {plan.n_particles} particles could be inserted")
-    if "settled" in marks and marks["settled"][0] != "1":
-        fail(f"the bed did not settle within {plan.preset.max_settle_time:g} s")
+    max_settle = plan.preset.max_settle_time
+    fill_checks(marks, plan.n_particles, per_body, max_settle, fail)
     split_atoms = int(marks["split_atoms"][0]) if "split_atoms" in marks else None
     final_atoms = int(marks["final_atoms"][0]) if "final_atoms" in marks else None
     if split_atoms is not None and final_atoms is not None and final_atoms != split_atoms:

@@ -12,8 +12,8 @@ from typing import TYPE_CHECKING
 
 from ...decks.geometry import mesh_digest
 from ...decks.materials import Material
-from ...decks.render import template_version
 from ...decks.timestep import Numerics
+from ..base import run_spec
 from . import deck as ft4_deck
 from .geometry import blade_mesh, vessel_mesh
 from .presets import get_preset
@@ -38,21 +38,10 @@ def ft4_spec(experiment: Experiment, values: dict[str, float], *, build: str, pr
     hashed; the directory goes under ``paths``, which the run id ignores)."""
     preset_name = preset or experiment.preset
     # stress Bond numbers become SI values for this preset's particles (decks/adhesion.py)
-    material = experiment.material(values).at_size(get_preset(preset_name).sphere_radius,
-                                                   where=f"{experiment.path}: material")
-    spec = {
-        "deck": "ft4_bfe",
-        "result_version": RESULT_VERSION,
-        "template_version": template_version(ft4_deck.TEMPLATE, template_dir),
-        "liggghts": build,
-        "preset": preset_name,
-        "seed": experiment.seed,
-        "ft4": ft4_deck.settings_dict(experiment.settings),
-        "contact_model": material.model,
-        "material": dict(sorted(material.values.items())),
-        "numerics": experiment.numerics.as_dict(),
-        "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
-    }
+    spec = run_spec(experiment, values, deck="ft4_bfe", result_version=RESULT_VERSION, template=ft4_deck.TEMPLATE,
+                    settings_key="ft4", settings=ft4_deck.settings_dict(experiment.settings), build=build,
+                    preset=preset_name,
+                    sphere_radius=get_preset(preset_name).sphere_radius, template_dir=template_dir)
     # every number the deck is built from (time step, particle count, blade, steps) is part of the
     # run's identity: a change in how calib derives them must not reuse results of the old decks
     plan = plan_from_spec(spec)

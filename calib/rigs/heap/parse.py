@@ -13,7 +13,7 @@ import pandas as pd
 
 from ...decks.particles import spheres_per_body
 from ...results.dumps import read_dump
-from ..base import calib_lines
+from ..base import calib_lines, fill_checks
 from ..ft4.analysis import read_columns
 from . import analysis
 from .deck import HeapPlan
@@ -40,14 +40,9 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
         result["reason"] = result["reason"] or reason
         return result
 
-    if "done" not in marks:
-        fail("the deck did not reach its end")
     per_body = spheres_per_body(plan.settings.particle_shape)
-    inserted = int(marks["inserted_atoms"][0]) if "inserted_atoms" in marks else None
-    if inserted is not None and inserted < per_body * plan.n_particles:
-        fail(f"only {inserted // per_body} of {plan.n_particles} particles could be inserted")
-    if "settled" in marks and marks["settled"][0] != "1":
-        fail(f"the fill did not settle within {plan.preset.max_settle_time:g} s")
+    max_settle = plan.preset.max_settle_time
+    fill_checks(marks, plan.n_particles, per_body, max_settle, fail)
     if "heap_settled" in marks:
         result["collapse_time_s"] = float(marks["heap_settled"][2]) - float(marks.get("lifted", ["time", "nan"])[1])
         if marks["heap_settled"][0] != "1":

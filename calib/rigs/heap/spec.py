@@ -8,8 +8,8 @@ from pathlib import Path
 
 from ...decks.geometry import mesh_digest
 from ...decks.materials import Material
-from ...decks.render import template_version
 from ...decks.timestep import Numerics
+from ..base import run_spec
 from . import deck
 from .presets import get_preset
 
@@ -18,22 +18,10 @@ RESULT_VERSION = 1
 
 def heap_spec(experiment, values: dict[str, float], *, build: str, preset: str | None = None,
               template_dir: Path | None = None) -> dict:
-    preset_name = preset or experiment.preset
-    material = experiment.material(values).at_size(get_preset(preset_name).sphere_radius,
-                                                   where=f"{experiment.path}: material")
-    spec = {
-        "deck": "heap",
-        "result_version": RESULT_VERSION,
-        "template_version": template_version(deck.TEMPLATE, template_dir),
-        "liggghts": build,
-        "preset": preset_name,
-        "seed": experiment.seed,
-        "heap": asdict(experiment.settings),
-        "contact_model": material.model,
-        "material": dict(sorted(material.values.items())),
-        "numerics": experiment.numerics.as_dict(),
-        "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
-    }
+    name = preset or experiment.preset
+    spec = run_spec(experiment, values, deck="heap", result_version=RESULT_VERSION, template=deck.TEMPLATE,
+                    settings_key="heap", settings=asdict(experiment.settings), build=build, preset=name,
+                    sphere_radius=get_preset(name).sphere_radius, template_dir=template_dir)
     plan = plan_from_spec(spec)
     spec["plan"] = plan.summary()
     spec["meshes"] = mesh_digest(deck.meshes(plan).values())
