@@ -121,6 +121,8 @@ def _measurement_tables(experiment: Experiment, values: dict[str, float], sample
         full = part.rig.twin_measurement(run_dir, result, tmp, name=name)
         had = [k for k in entry.get("measured", {}) if k != "source"]
         kept = {k: v for k, v in full.items() if not had or k in had}
+        if had and not kept:  # none of its keys is the twin's form (a curve given as lists): the twin's own
+            kept = dict(full)
         for k, v in full.items():  # a file the measurement does not keep is not left behind
             if k not in kept and isinstance(v, str) and (tmp / v).is_file():
                 (tmp / v).unlink()

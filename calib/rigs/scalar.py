@@ -102,7 +102,13 @@ class ScalarRig(CalibratedRig):
                                    **{c.tolerance: c.default for c in self.curves}}
         self.error_tolerances = {**{s.error: (s.tolerance, s.label) for s in self.scalars.values()},
                                  **{c.tolerance: (c.tolerance, c.label) for c in self.curves}}
-        self.relative_tolerances = {k: (s.tolerance, s.label) for k, s in self.scalars.items()}
+        # a curve's points too: the loop compares each one's scatter with the curve's tolerance, and
+        # the posterior models each one
+        self.relative_tolerances = {**{k: (s.tolerance, s.label) for k, s in self.scalars.items()},
+                                    **{k: (c.tolerance, f"{c.label.split(' NRMSE')[0]} at {k.rsplit('_at_', 1)[-1]}")
+                                       for c in self.curves for k in c.keys}}
+        if not self.main_responses:
+            self.main_responses = tuple(self.observables)
 
     def targets(self, experiment, preset: str | None = None) -> dict[str, float]:
         return {k: float(v) for k, v in experiment.measured.values.items() if k in self.observables}

@@ -140,3 +140,25 @@ def test_a_step_that_never_held_or_a_wrong_force_fails_the_run(tmp_path):
     forces[5] *= 0.9
     result = parse(_run_dir(tmp_path / "b", plan, heights, forces=forces), {}, plan)
     assert result["status"] == "failed" and "servo" in result["reason"]
+
+
+def test_the_first_step_waits_for_the_servo_to_come_down_on_a_stiff_material():
+    """The servo approaches at min(kp, 1) x vel_max and kp falls with the Young's modulus: the
+    touch's hold budget grows with it, the other steps' does not."""
+    exp = load_experiment(SHIPPED)
+    spec = compressibility_spec(exp, exp.values_at(), build=BUILD)
+    soft = plan_from_spec(spec)
+    stiff_spec = dict(spec, material={**spec["material"], "youngs_modulus": 2e8})
+    stiff = plan_from_spec(stiff_spec)
+    assert deck.hold_checks(stiff, first=False) == deck.hold_checks(soft, first=False)
+    assert deck.hold_checks(stiff, first=True) > deck.hold_checks(soft, first=True)
+    time = deck.hold_checks(stiff, first=True) * stiff.preset.check_interval
+    assert time >= stiff.preset.max_hold_time + deck.approach_time(
+        stiff.settings.piston_clearance, 2 * stiff.bounding_radius, stiff.gains[0], stiff.settings.approach_speed)
+
+
+def test_every_point_of_the_curve_is_a_column_and_modelled_by_the_posterior():
+    rig = load_experiment(SHIPPED).rig
+    assert list(rig.main_responses) == list(rig.observables)
+    assert set(rig.relative_tolerances) == set(rig.observables)
+    assert {key for key, _ in rig.relative_tolerances.values()} == {"compressibility_nrmse"}

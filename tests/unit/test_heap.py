@@ -102,3 +102,17 @@ def test_a_heap_measurement_takes_the_ft4_measurements_particles(tmp_path):
     names = [n for n, _ in exp.parts()]
     assert names == ["bfe", "se", "cbd", "heap"]
     assert get_rig("heap").configured(heap.settings).name == "heap"
+
+
+def test_particles_that_rolled_away_do_not_flatten_the_flanks():
+    """A 20 deg cone of few particles, and thirty lone spheres lying on the plate around its toe:
+    the flanks end at the first empty column and start above a lying particle."""
+    cone = _cone(20.0)
+    rng = np.random.default_rng(3)
+    phi = rng.uniform(0, 2 * math.pi, 30)
+    r = rng.uniform(0.022, 0.035, 30)
+    lone = pd.DataFrame({"x": r * np.cos(phi), "y": r * np.sin(phi), "z": 1e-3, "radius": 1e-3})
+    clean = analysis.heap_angles(cone, 1e-3)["angle"]
+    strays = analysis.heap_angles(pd.concat([cone, lone], ignore_index=True), 1e-3)["angle"]
+    assert strays == pytest.approx(clean, abs=1.5)
+    assert clean == pytest.approx(20.0, abs=2.5)

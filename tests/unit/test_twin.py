@@ -206,3 +206,45 @@ def test_a_twin_of_several_measurements_keeps_each_ones_keys(tmp_path, monkeypat
     truth = tomllib.loads((out / "truth.toml").read_text())["responses"]
     assert truth["bfe.bfe_mJ"] == 4.2 and truth["bfe.specific_energy_mJ_g"] == 0.3 and "se.bfe_mJ" not in truth
     assert truth["run_id"] == "0123456789abcdef" and combined["bfe.conditioned_bulk_density_g_ml"] == 1.31
+
+
+def test_a_twin_of_a_curve_given_as_lists_writes_the_twins_curve(tmp_path, monkeypatch):
+    """A compressibility measurement whose curve was two lists beside an FT4 one: none of its keys
+    is the twin's form (a CSV file), so it takes the twin's table whole and keeps its targets."""
+    import pandas as pd
+
+    from calib import twin
+    from calib.rigs.compressibility.deck import stress_key
+
+    src = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
+    exp_dir = tmp_path / "joint"
+    shutil.copytree(src, exp_dir)
+    text = (exp_dir / "experiment.toml").read_text()
+    head, measured = text.split("[measured]")
+    text = (head + '[[measurements]]\nname = "bfe"\n[measurements.measured]' + measured
+            + '\n[[measurements]]\nname = "cps"\nrig = "compressibility"\n[measurements.compressibility]\n'
+              'normal_stresses_kPa = [1, 2]\n[measurements.measured]\nnormal_stress_kPa = [1, 2]\n'
+              'compressibility_pct = [3, 5]\n')
+    (exp_dir / "experiment.toml").write_text(text)
+    exp = load_experiment(exp_dir)
+    runs = {}
+    for name in ("ft4", "cps"):
+        run_dir = tmp_path / "ws" / "runs" / name
+        run_dir.mkdir(parents=True)
+        runs[name] = run_dir
+    pd.DataFrame({"height_mm": [11.0, 8.0, 5.0], "torque_mNm": [0.1, 0.2, 0.3], "force_N": [0.01, 0.02, 0.03],
+                  "time_s": [0, 1, 2]}).to_csv(runs["ft4"] / "ft4.csv", index=False)
+    pd.DataFrame({"normal_stress_kPa": [1.0, 2.0], "compressibility_pct": [4.0, 6.5]}).to_csv(
+        runs["cps"] / "compressibility.csv", index=False)
+
+    def fake_simulate(sample, values, workspace, binary, timeout_s=None):
+        if sample.deck == "compressibility":
+            return runs["cps"], {"status": "ok", "run_id": "cps", stress_key(1000.0): 4.0, stress_key(2000.0): 6.5}
+        return runs["ft4"], {"status": "ok", "run_id": "ft4", "bfe_mJ": 4.2, "bulk_density_g_ml": 1.25}
+
+    monkeypatch.setattr(twin, "simulate", fake_simulate)
+    out, _ = twin.make_twin(exp, tmp_path / "twin", exp.values_at(), tmp_path / "ws", "liggghts")
+    made = load_experiment(out)
+    cps = next(m for m in made.measurements if m.name == "cps")
+    assert cps.measured.values == {stress_key(1000.0): 4.0, stress_key(2000.0): 6.5}
+    assert (out / "cps_compressibility.csv").is_file()

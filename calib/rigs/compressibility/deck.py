@@ -210,12 +210,12 @@ def context(plan: CompressibilityPlan, user_templates: Path | None = None) -> di
                  "zhi": v.height - 1.05 * plan.bounding_radius},
         "check_steps": plan.check_steps,
         "max_checks": max(1, int(math.ceil(p.max_settle_time / p.check_interval))),
-        "max_hold_checks": max(1, int(math.ceil(p.max_hold_time / p.check_interval))),
         "ke_threshold": 0.5 * mass * s.settle_speed**2,
         "split_height": v.split,
         "start_offset": r + s.piston_clearance,
         "approach_speed": s.approach_speed,
-        "steps": [{"index": k, "stress_kPa": st * 1e-3, "force": f, "kp": kp}
+        "steps": [{"index": k, "stress_kPa": st * 1e-3, "force": f, "kp": kp,
+                   "max_checks": hold_checks(plan, first=k == 0)}
                   for k, (st, f, kp) in enumerate(zip((s.touch_stress, *s.normal_stresses), plan.forces, plan.gains,
                                                       strict=True))],
         "hold_dz": s.hold_speed * p.check_interval,
@@ -223,6 +223,25 @@ def context(plan: CompressibilityPlan, user_templates: Path | None = None) -> di
         "thermo_every": silent_steps(plan),
         "raw": RAW,
     }
+
+
+def approach_time(clearance: float, length: float, kp: float, vel_max: float) -> float:
+    """How long (s) a servo piston takes to come down ``clearance`` and two particle lengths more
+    (the loose grains of the top it pushes first) before it carries its force: it moves at
+    min(kp, 1) x vel_max until it touches."""
+    return (clearance + 2 * length) / (min(kp, 1.0) * vel_max)
+
+
+def hold_checks(plan, *, first: bool) -> int:
+    """The checks a step may take to hold: the preset's hold time, and for the first step (the
+    approach from above the bed) the time the servo takes to come down (a stiff material's gain,
+    and so its approach, is slower)."""
+    p = plan.preset
+    budget = p.max_hold_time
+    if first:
+        budget += approach_time(plan.settings.piston_clearance, 2 * plan.bounding_radius, plan.gains[0],
+                                plan.settings.approach_speed)
+    return max(1, int(math.ceil(budget / p.check_interval)))
 
 
 def write_compressibility_deck(run_dir: Path, plan: CompressibilityPlan, user_templates: Path | None = None) -> Path:

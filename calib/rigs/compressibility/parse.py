@@ -74,7 +74,8 @@ def parse(run_dir: Path, spec: dict, plan: CompressibilityPlan) -> dict:
             fail(f"the deck stopped before the {stress * 1e-3:g} kPa step")
             break
         if mark[0] != "1":
-            fail(f"the piston still moved {plan.preset.max_hold_time:g} s into the {stress * 1e-3:g} kPa step")
+            fail(f"the piston still moved at the end of the {stress * 1e-3:g} kPa step's hold "
+                 f"({plan.preset.max_hold_time:g} s)")
             break
         t = float(mark[2])
         held = raw[(raw[:, 0] > t - window - 1e-12) & (raw[:, 0] <= t + 1e-12)] if len(raw) else raw

@@ -116,8 +116,8 @@ class Compressibility(ScalarRig):
         stresses = (settings or deck.CompressibilitySettings()).normal_stresses
         keys = tuple(deck.stress_key(s) for s in stresses)
         self.curves = (CurveSet(keys, "%", "compressibility_nrmse", 0.10, "compressibility curve NRMSE"),)
-        self.main_responses = (keys[-1],)
-        self.plotted_responses = (keys[len(keys) // 2], keys[-1])
+        self.main_responses = keys
+        self.plotted_responses = tuple(dict.fromkeys((keys[len(keys) // 2], keys[-1])))
         super().__init__()
 
     def configured(self, settings) -> Compressibility:

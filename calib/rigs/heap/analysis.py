@@ -4,7 +4,8 @@ A side view of the heap shows its silhouette: over each column of the view the h
 particle.  For a cone the silhouette's flanks are the cone's generatrices, so their slope is the
 angle of repose.  The heap is viewed along y and along x (two views, four flanks); each flank's
 angle is a least-squares line through the silhouette where it lies between ``low`` and ``high``
-of the heap's height (the rounded summit and the straggling toe left out).  The angle is the
+of the heap's height and above a particle lying alone on the plate (the rounded summit and the
+straggling toe left out), from the summit out to the first empty column.  The angle is the
 mean of the four flanks; their spread says how round the heap is.
 """
 
@@ -31,19 +32,26 @@ def silhouette(coord: np.ndarray, top: np.ndarray, width: float) -> tuple[np.nda
     return (frame.index.to_numpy() + 0.5) * width, frame.to_numpy()
 
 
-def flank_angle(centres: np.ndarray, heights: np.ndarray, side: int, height: float,
-                low: float = FIT_LOW, high: float = FIT_HIGH) -> tuple[float, int]:
+def flank_angle(centres: np.ndarray, heights: np.ndarray, side: int, height: float, width: float,
+                floor: float = 0.0, low: float = FIT_LOW, high: float = FIT_HIGH) -> tuple[float, int]:
     """The angle (deg) of one flank of a silhouette (``side`` +1: the columns at positive
     coordinates) and the columns it was fitted on; NaN with fewer than three columns.
 
-    The flank runs from the silhouette's highest column outwards; only the columns whose height
-    lies between ``low`` and ``high`` times ``height`` count."""
-    summit = centres[int(np.argmax(heights))]
-    outward = (centres - summit) * side > 0
-    band = outward & (heights >= low * height) & (heights <= high * height)
+    The flank runs from the silhouette's highest column outwards and ends at the first empty column
+    (a particle that rolled away beyond a gap is not the heap's); only the columns whose height lies
+    between ``low`` and ``high`` times ``height``, and above ``floor``, count."""
+    top = int(np.argmax(heights))
+    summit = centres[top]
+    order = np.argsort((centres - summit) * side)
+    order = order[(centres[order] - summit) * side > 0]
+    steps = np.abs(np.diff(np.concatenate([[summit], centres[order]])))
+    gap = np.nonzero(steps > 1.5 * width)[0]
+    flank = order[: gap[0]] if len(gap) else order
+    c, h = centres[flank], heights[flank]
+    band = (h >= max(low * height, floor)) & (h <= high * height)
     if band.sum() < 3:
         return math.nan, int(band.sum())
-    slope = np.polyfit(np.abs(centres[band] - summit), heights[band], 1)[0]
+    slope = np.polyfit(np.abs(c[band] - summit), h[band], 1)[0]
     return math.degrees(math.atan(max(-slope, 0.0))), int(band.sum())
 
 
@@ -56,10 +64,12 @@ def heap_angles(heap: pd.DataFrame, width: float, floor: float = 0.0) -> dict:
     # the toe: where all but the few particles that rolled away lie
     out: dict = {"height": height, "toe_radius": float(np.percentile(r, TOE_PERCENTILE) + heap["radius"].max())}
     angles = {}
+    # a particle lying alone on the plate stands a particle diameter high: the flank starts above it
+    lying = 2.5 * float(heap["radius"].max())
     for axis in ("x", "y"):
         centres, heights = silhouette(heap[axis].to_numpy(), top, width)
         for side, sign in ((1, "+"), (-1, "-")):
-            angles[f"{sign}{axis}"], _ = flank_angle(centres, heights, side, height)
+            angles[f"{sign}{axis}"], _ = flank_angle(centres, heights, side, height, width, lying)
     finite = [a for a in angles.values() if math.isfinite(a)]
     out["flanks"] = angles
     out["angle"] = float(np.mean(finite)) if len(finite) == len(FLANKS) else math.nan

@@ -1,0 +1,318 @@
+"""The FT4 rotational shear cell deck: settings, plan, head geometry and rendering.
+
+The test (Freeman Technology's shear cell module, evaluated as ASTM D7891 does): a head of radial
+blades under a flat plate sinks into the split bed under the pre-shear normal stress and turns
+until the shear stress is steady (pre-shear); then, at a lower normal stress, it turns until the
+bed fails (the peak of the shear stress: a shear point); each shear point follows its own
+pre-shear.  The shear points give the yield locus (:mod:`.analysis`).
+
+Here: fill, settle and split as the compressibility rig does; the head is LIGGGHTS' servo wall
+(``mesh/surface/stress/servo``: force control along z, the compressibility rig's gain rule).
+The servo cannot also turn (LIGGGHTS refuses a moving-mesh fix on a servo mesh), so the *vessel*
+turns under the head at ``rim_speed`` instead: the same relative motion, at speeds where the
+bed's rotation inertia is negligible (centripetal acceleration at the rim ``rim_speed^2 / R``,
+about 0.03 g at 20 mm/s).  The torque on the head is the shear torque; with the stress uniform
+over the head's face, tau = 3 T / (2 pi R^3).  Each stage: set the normal force, hold it until
+the head stops (``hold_speed``), then turn through the stage's angle.  The head's height, force
+and torque are written to ``shear_raw.txt``, averaged over each output interval.
+
+The shear rate is a setting.  The FT4 turns its head slowly (a few degrees a minute), far too
+slowly for a DEM run; the plan reports the inertial number I = gamma_dot d / sqrt(sigma / rho_p)
+of each stage (the shear band taken as 5 particle lengths), and a stage above ``MAX_INERTIAL``
+is refused: the bed would shear as a rapid flow, not quasi-statically.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ... import __version__
+from ...decks.geometry import write_stl
+from ...decks.materials import Material
+from ...decks.particles import SHAPES, bounding_radius, partials_context, particle_volume
+from ...decks.render import render, template_version
+from ...decks.timestep import Numerics, stable_timestep
+from ...errors import CalibError
+from ..compressibility.deck import PISTON_GAP, servo_gain
+from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
+from .presets import Preset
+
+TEMPLATE = "shear_cell.liggghts.j2"
+RAW = "shear_raw.txt"
+PACKING_GUESS = 0.55
+INSERT_VOLUME_FRACTION = 0.2
+#: the shear band's thickness assumed for the inertial number, in particle lengths
+BAND_LENGTHS = 5.0
+#: the largest inertial number a stage may shear at (quasi-static below about 1e-2)
+MAX_INERTIAL = 0.02
+
+
+@dataclass(frozen=True)
+class ShearCellSettings:
+    vessel_bore: float = 0.025  # m
+    preshear_stress: float = 3000.0  # Pa
+    shear_stresses: tuple[float, ...] = (2000.0, 1750.0, 1500.0, 1250.0, 1000.0)  # Pa, each below the pre-shear
+    particle_shape: str = "bisphere"
+    aspect_ratio: float = 1.25
+    contact_model: str = "eepa"
+    fill_factor: float = 1.5
+    settle_speed: float = 2e-3  # m/s
+    rim_speed: float = 0.02  # m/s, the vessel's rim under the head
+    consolidation_angle_deg: float = 30.0  # the first pre-shear's turn
+    preshear_angle_deg: float = 15.0  # each later pre-shear's turn
+    shear_angle_deg: float = 15.0  # each shear point's turn
+    blades: int = 18
+    blade_height: float | None = None  # m; None: one particle length
+    approach_speed: float = 0.01  # m/s, the servo's speed limit
+    hold_speed: float = 5e-5  # m/s: a stress holds when the head moves slower
+
+    def validate(self, where: str = "shear_cell") -> None:
+        if self.vessel_bore not in FT4_SIZES:
+            raise CalibError(f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}",
+                             field=f"{where}.vessel_bore_mm")
+        if not 0 < self.preshear_stress <= 1e6:
+            raise CalibError(f"preshear_stress_kPa must be in (0, 1000], got {self.preshear_stress * 1e-3:g}",
+                             field=f"{where}.preshear_stress_kPa")
+        s = self.shear_stresses
+        if len(s) < 2 or any(not 0 < v < self.preshear_stress for v in s):
+            raise CalibError("shear_stresses_kPa needs two normal stresses or more, each above 0 and below the "
+                             f"pre-shear's {self.preshear_stress * 1e-3:g} kPa", field=f"{where}.shear_stresses_kPa")
+        if len({round(v) for v in s}) < len(s):
+            raise CalibError("shear_stresses_kPa: two stresses round to the same Pa", field=f"{where}.shear_stresses_kPa")
+        if self.particle_shape not in SHAPES:
+            raise CalibError(f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}",
+                             field=f"{where}.particle_shape")
+        if not 1.0 < self.aspect_ratio < 2.0:
+            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field=f"{where}.aspect_ratio")
+        if not 1.0 <= self.fill_factor <= 3.0:
+            raise CalibError(f"fill_factor must be in [1, 3], got {self.fill_factor:g}", field=f"{where}.fill_factor")
+        if not 1e-4 <= self.rim_speed <= 0.2:
+            raise CalibError(f"rim_speed_mm_s must be in [0.1, 200], got {self.rim_speed * 1e3:g}",
+                             field=f"{where}.rim_speed_mm_s")
+        for name in ("consolidation_angle_deg", "preshear_angle_deg", "shear_angle_deg"):
+            if not 1.0 <= getattr(self, name) <= 360.0:
+                raise CalibError(f"{name} must be in [1, 360], got {getattr(self, name):g}", field=f"{where}.{name}")
+        if not 4 <= self.blades <= 36:
+            raise CalibError(f"blades must be in [4, 36], got {self.blades}", field=f"{where}.blades")
+        if self.blade_height is not None and not 0 < self.blade_height <= 5e-3:
+            raise CalibError(f"blade_height_mm must be in (0, 5], got {self.blade_height * 1e3:g}",
+                             field=f"{where}.blade_height_mm")
+        if not 1e-4 <= self.approach_speed <= 0.1:
+            raise CalibError(f"approach_speed_mm_s must be in [0.1, 100], got {self.approach_speed * 1e3:g}",
+                             field=f"{where}.approach_speed_mm_s")
+        if not 0 < self.hold_speed <= 1e-2:
+            raise CalibError(f"hold_speed_mm_s must be in (0, 10], got {self.hold_speed * 1e3:g}",
+                             field=f"{where}.hold_speed_mm_s")
+        if not 0 < self.settle_speed <= 0.1:
+            raise CalibError(f"settle_speed_mm_s must be in (0, 100], got {self.settle_speed * 1e3:g}",
+                             field=f"{where}.settle_speed_mm_s")
+
+
+def settings_dict(settings: ShearCellSettings) -> dict:
+    out = asdict(settings)
+    out["shear_stresses"] = list(out["shear_stresses"])
+    return out
+
+
+def settings_from_dict(d: dict) -> ShearCellSettings:
+    d = dict(d)
+    d["shear_stresses"] = tuple(d["shear_stresses"])
+    return ShearCellSettings(**d)
+
+
+def point_key(stress: float) -> str:
+    """The response of a shear point's failure shear stress (kPa) at a normal stress (Pa)."""
+    return f"shear_stress_kPa_at_{int(round(stress))}Pa"
+
+
+PRESHEAR_KEY = "preshear_shear_stress_kPa"
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the test: ``kind`` "preshear" or "shear", its normal stress (Pa) and force (N),
+    the servo's kp, the turn (rad) and its steps."""
+
+    label: str
+    kind: str
+    stress: float
+    force: float
+    kp: float
+    angle: float
+    steps: int
+    inertial: float
+
+
+@dataclass(frozen=True)
+class ShearCellPlan:
+    settings: ShearCellSettings
+    preset: Preset
+    material: Material
+    seed: int
+    numerics: Numerics
+    timestep: dict
+    vessel: VesselSpec
+    n_particles: int
+    bounding_radius: float
+    head_radius: float
+    blade_height: float
+    stages: tuple[Stage, ...]
+    omega: float  # rad/s of the vessel
+    output_every: int
+    check_steps: int
+
+    @property
+    def dt(self) -> float:
+        return self.timestep["timestep_s"]
+
+    @property
+    def area(self) -> float:
+        """The bore's cross-section (m2): the normal stress is the head's force over it."""
+        return math.pi * self.vessel.radius**2
+
+    def shear_stress(self, torque: float) -> float:
+        """tau (Pa) from the head's torque (N m): the stress uniform over the head's face."""
+        return 3.0 * torque / (2.0 * math.pi * self.head_radius**3)
+
+    def summary(self) -> dict:
+        return {
+            "vessel_bore_mm": self.vessel.bore * 1e3,
+            "split_height_mm": self.vessel.split * 1e3,
+            "head_diameter_mm": 2e3 * self.head_radius,
+            "blades": self.settings.blades,
+            "blade_height_mm": self.blade_height * 1e3,
+            "rim_speed_mm_s": self.settings.rim_speed * 1e3,
+            "stages": [f"{s.label}: {s.stress * 1e-3:g} kPa, {math.degrees(s.angle):g} deg, {s.steps} steps, "
+                       f"kp {s.kp:.6g}, I {s.inertial:.2g}" for s in self.stages],
+            "particle_shape": self.settings.particle_shape,
+            "sphere_radius_mm": self.preset.sphere_radius * 1e3,
+            "particles_inserted": self.n_particles,
+            "contact_model": self.material.model,
+            **self.timestep,
+            **self.material.switches(),
+        }
+
+
+def plan_shear_cell(settings: ShearCellSettings, material: Material, preset: Preset, seed: int,
+                    numerics: Numerics | None = None) -> ShearCellPlan:
+    numerics = numerics or Numerics()
+    settings.validate()
+    r = preset.sphere_radius
+    shape, ar = settings.particle_shape, settings.aspect_ratio
+    full = VesselSpec(bore=settings.vessel_bore)
+    split = full.split * preset.split_height_fraction
+    v_particle = particle_volume(shape, r, ar)
+    n = int(math.ceil(settings.fill_factor * PACKING_GUESS * math.pi * full.radius**2 * split / v_particle))
+    bounding = bounding_radius(shape, r, ar)
+    length = 2 * bounding
+    blade_h = settings.blade_height if settings.blade_height is not None else length
+    fill_radius = full.radius - bounding
+    fill_height = n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * fill_radius**2)
+    tube = max(fill_height + 2 * bounding, split + 4 * bounding + blade_h)
+    vessel = VesselSpec(bore=settings.vessel_bore, split_height=split, tube_height=tube)
+    ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
+    head_radius = vessel.radius - PISTON_GAP * r
+    omega = settings.rim_speed / vessel.radius
+    g = servo_gain(material, ts.dt)
+    area = math.pi * vessel.radius**2
+    gamma_dot = settings.rim_speed / (BAND_LENGTHS * length)
+
+    def stage(label, kind, stress, angle_deg):
+        angle = math.radians(angle_deg)
+        inertial = gamma_dot * length / math.sqrt(stress / material["density"])
+        if inertial > MAX_INERTIAL:
+            raise CalibError(f"the {label} stage would shear at an inertial number of {inertial:.2g} (above "
+                             f"{MAX_INERTIAL:g}: a rapid flow, not a quasi-static shear); lower rim_speed_mm_s",
+                             field="shear_cell.rim_speed_mm_s")
+        force = stress * area
+        return Stage(label, kind, stress, force, g * force / settings.approach_speed, angle,
+                     int(math.ceil(angle / omega / ts.dt)), inertial)
+
+    stages = [stage("consolidation", "preshear", settings.preshear_stress, settings.consolidation_angle_deg)]
+    for k, s in enumerate(settings.shear_stresses, 1):
+        if k > 1:
+            stages.append(stage(f"pre-shear {k}", "preshear", settings.preshear_stress, settings.preshear_angle_deg))
+        stages.append(stage(f"shear {k}", "shear", s, settings.shear_angle_deg))
+    out_every = max(1, int(round(preset.output_interval / ts.dt)))
+    check = max(1, int(round(preset.check_interval / ts.dt)))
+    return ShearCellPlan(settings, preset, material, seed, numerics, ts.as_dict(), vessel, n, bounding, head_radius,
+                         blade_h, tuple(stages), omega, out_every, check)
+
+
+def head_mesh(radius: float, blades: int, blade_height: float, segments: int = 48) -> trimesh.Trimesh:
+    """The shear head: a flat disk at z = 0 and ``blades`` radial vertical blades below it, from a
+    fifth of the radius to the rim (its reference point at the disk's centre)."""
+    theta = np.linspace(0.0, 2 * math.pi, segments, endpoint=False)
+    vertices = [np.column_stack([radius * np.cos(theta), radius * np.sin(theta), np.zeros(segments)]),
+                np.array([[0.0, 0.0, 0.0]])]
+    i = np.arange(segments)
+    faces = [np.column_stack([np.full(segments, segments), (i + 1) % segments, i])]
+    base = segments + 1
+    inner = 0.2 * radius
+    for k in range(blades):
+        a = 2 * math.pi * k / blades
+        c, s = math.cos(a), math.sin(a)
+        quad = np.array([[inner * c, inner * s, 0.0], [radius * c, radius * s, 0.0],
+                         [radius * c, radius * s, -blade_height], [inner * c, inner * s, -blade_height]])
+        vertices.append(quad)
+        faces.append(np.array([[base, base + 1, base + 2], [base, base + 2, base + 3]]))
+        base += 4
+    return trimesh.Trimesh(vertices=np.vstack(vertices), faces=np.vstack(faces), process=False)
+
+
+def meshes(plan: ShearCellPlan) -> dict:
+    return {"vessel": vessel_mesh(plan.vessel),
+            "head": head_mesh(plan.head_radius, plan.settings.blades, plan.blade_height)}
+
+
+def silent_steps(plan: ShearCellPlan) -> int:
+    return max(plan.output_every, plan.check_steps)
+
+
+def context(plan: ShearCellPlan, user_templates: Path | None = None) -> dict:
+    s, p, m, v = plan.settings, plan.preset, plan.material, plan.vessel
+    r = p.sphere_radius
+    margin = 2 * plan.bounding_radius
+    mass = plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
+    return {
+        "calib_version": __version__,
+        "template_version": template_version(TEMPLATE, user_templates),
+        "summary": plan.summary(),
+        "box": {"xlo": -v.radius - margin, "xhi": v.radius + margin, "ylo": -v.radius - margin,
+                "yhi": v.radius + margin, "zlo": -margin, "zhi": v.height + margin},
+        "skin": 0.4 * r,
+        "dt": plan.dt,
+        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
+                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
+        "fill": {"radius": v.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
+                 "zhi": v.height - 1.05 * plan.bounding_radius},
+        "check_steps": plan.check_steps,
+        "max_checks": max(1, int(math.ceil(p.max_settle_time / p.check_interval))),
+        "max_hold_checks": max(1, int(math.ceil(p.max_hold_time / p.check_interval))),
+        "ke_threshold": 0.5 * mass * s.settle_speed**2,
+        "split_height": v.split,
+        "start_offset": r + 0.5e-3 + plan.blade_height,
+        "approach_speed": s.approach_speed,
+        "period": 2 * math.pi / plan.omega,
+        "stages": [{"index": k, "label": st.label, "kind": st.kind, "stress_kPa": st.stress * 1e-3, "force": st.force,
+                    "kp": st.kp, "steps": st.steps, "angle_deg": math.degrees(st.angle)}
+                   for k, st in enumerate(plan.stages, 1)],
+        "hold_dz": s.hold_speed * p.check_interval,
+        "output_every": plan.output_every,
+        "thermo_every": silent_steps(plan),
+        "raw": RAW,
+    }
+
+
+def write_shear_cell_deck(run_dir: Path, plan: ShearCellPlan, user_templates: Path | None = None) -> Path:
+    run_dir = Path(run_dir)
+    for name, mesh in meshes(plan).items():
+        write_stl(mesh, run_dir / "meshes" / f"{name}.stl")
+    deck = run_dir / "in.liggghts"
+    deck.write_text(render(TEMPLATE, context(plan, user_templates), user_templates))
+    return deck
