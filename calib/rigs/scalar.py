@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from .. import checks as ck
 from ..errors import CalibError
@@ -46,6 +47,13 @@ class CurveSet:
     tolerance: str  # also the error's name
     default: float
     label: str
+
+
+def _point_label(curve: CurveSet, key: str) -> str:
+    """How a person names one point of a curve: "compressibility curve at 15000Pa"."""
+    if "_at_" in key:
+        return f"{curve.label.split(' NRMSE')[0]} at {key.rsplit('_at_', 1)[-1]}"
+    return key.replace("_", " ")
 
 
 def finite(v) -> bool:
@@ -105,8 +113,7 @@ class ScalarRig(CalibratedRig):
         # a curve's points too: the loop compares each one's scatter with the curve's tolerance, and
         # the posterior models each one
         self.relative_tolerances = {**{k: (s.tolerance, s.label) for k, s in self.scalars.items()},
-                                    **{k: (c.tolerance, f"{c.label.split(' NRMSE')[0]} at {k.rsplit('_at_', 1)[-1]}")
-                                       for c in self.curves for k in c.keys}}
+                                    **{k: (c.tolerance, _point_label(c, k)) for c in self.curves for k in c.keys}}
         if not self.main_responses:
             self.main_responses = tuple(self.observables)
 
@@ -156,3 +163,58 @@ class ScalarRig(CalibratedRig):
 
     def fingerprint(self, experiment) -> dict:
         return asdict(experiment.settings)
+
+
+def read_xy_csv(path: Path, where: str, columns: tuple[str, str], what: str) -> pd.DataFrame:
+    """A measured curve (an instrument's export) of two columns, the first positive and rising."""
+    try:
+        df = pd.read_csv(path, comment="#")
+    except Exception as exc:  # pandas raises many kinds
+        raise CalibError(f"cannot read the {what}: {exc}", path=path, field=where) from None
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise CalibError(f"missing column(s) {', '.join(missing)}; a {what} needs {', '.join(columns)}",
+                         path=path, field=where)
+    return checked_xy(df[list(columns)].apply(pd.to_numeric, errors="coerce"), path, where, what)
+
+
+def checked_xy(df: pd.DataFrame, path: Path, where: str, what: str) -> pd.DataFrame:
+    a = df.to_numpy(dtype=float)
+    if len(df) < 2 or not np.isfinite(a).all():
+        raise CalibError(f"the {what} needs at least 2 rows of finite numbers", path=path, field=where)
+    if (a[:, 0] <= 0).any() or (np.diff(a[:, 0]) <= 0).any():
+        raise CalibError(f"{df.columns[0]} must be positive and rising", path=path, field=where)
+    return df
+
+
+def xy_from_table(path: Path, table: dict, columns: tuple[str, str], what: str) -> pd.DataFrame | None:
+    """The curve of ``[measured]``: a CSV file named by ``curve``, or the two columns as lists in the
+    table; None when the table gives neither."""
+    if "curve" in table:
+        if any(c in table for c in columns):
+            raise ck.fail(path, "measured.curve", "give the curve as a file or as the two lists, not both")
+        return read_xy_csv(Path(path).parent / ck.string(path, "measured.curve", table["curve"]), "measured.curve",
+                           columns, what)
+    if all(c in table for c in columns):
+        cols = {}
+        for c in columns:
+            v = table[c]
+            if not isinstance(v, list):
+                raise ck.fail(path, f"measured.{c}", f"must be a list of numbers, got {v!r}")
+            cols[c] = [ck.number(path, f"measured.{c}[{i}]", x) for i, x in enumerate(v, 1)]
+        if len(cols[columns[0]]) != len(cols[columns[1]]):
+            raise ck.fail(path, "measured", f"{columns[0]} and {columns[1]} differ in length")
+        return checked_xy(pd.DataFrame(cols), path, "measured", what)
+    if any(c in table for c in columns):
+        raise ck.fail(path, "measured", f"give both {columns[0]} and {columns[1]}")
+    return None
+
+
+def at_abscissae(curve: pd.DataFrame, xs, factor: float, key) -> dict[str, float]:
+    """The curve's second column at each of ``xs`` (SI; the first column is in SI / ``factor``),
+    linear between its points, keyed by ``key(x)``; an x outside the curve's range has none."""
+    x = curve.iloc[:, 0].to_numpy(dtype=float) * factor
+    y = curve.iloc[:, 1].to_numpy(dtype=float)
+    lo, hi = x.min(), x.max()
+    order = np.argsort(x)
+    return {key(v): float(np.interp(v, x[order], y[order])) for v in xs if lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9)}

@@ -328,10 +328,11 @@ def test_experiment_without_parameters_is_simulable(tmp_path):
 def test_shipped_experiments_load():
     names = [p.parent.name for p in EXPERIMENTS]
     assert names == ["powder1_free_flowing", "powder2_cohesive", "quickstart", "quickstart_compressibility",
-                     "quickstart_cycle", "quickstart_heap", "quickstart_two_beds"]
+                     "quickstart_cycle", "quickstart_heap", "quickstart_shear_cell", "quickstart_two_beds"]
     # the heap's and the compressibility's tolerances are their decks' replicate scatter
-    assert load_experiment(EXPERIMENTS[5].parent).tolerances == {"angle_of_repose": 0.25}
+    assert load_experiment(EXPERIMENTS[5].parent).tolerances == {"angle_of_repose": 0.10}
     assert load_experiment(EXPERIMENTS[3].parent).tolerances == {"compressibility_nrmse": 0.25}
+    assert load_experiment(EXPERIMENTS[6].parent).tolerances == {"shear_nrmse": 0.25}
     # the cycle's tolerances are its own deck's replicate scatter (see its [targets])
     cycle = {"bfe": 0.45, "bulk_density": 0.025, "torque_nrmse": 0.50, "specific_energy": 0.60,
              "conditioned_bulk_density": 0.02}
@@ -344,6 +345,6 @@ def test_shipped_experiments_load():
         assert (exp.seed, exp.max_runs, exp.smallest_design) == (1, 24, False), path
         # powder 1's surface-energy Bond number is fixed: it moved nothing in its screening study
         assert len(exp.space) == {"quickstart": 4, "quickstart_two_beds": 4, "quickstart_cycle": 4,
-                                  "quickstart_heap": 4, "quickstart_compressibility": 4,
+                                  "quickstart_heap": 4, "quickstart_compressibility": 4, "quickstart_shear_cell": 4,
                                   "powder1_free_flowing": 6, "powder2_cohesive": 7}[exp.name], path
         exp.material(exp.values_at())

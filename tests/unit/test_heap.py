@@ -31,6 +31,17 @@ def _cone(angle_deg: float, radius: float = 0.02, sphere: float = 1e-3, seed: in
 
 
 @pytest.mark.parametrize("angle", [20.0, 35.0, 50.0])
+def test_the_equivalent_cone_of_a_cone_is_the_cone(angle):
+    cone = analysis.equivalent_cone(_cone(angle))
+    assert cone["angle"] == pytest.approx(angle, abs=0.5)
+    assert all(a == pytest.approx(angle, abs=1.0) for a in cone["quadrants"].values())
+    # bi-spheres: the bodies' centres count, once each
+    spheres = _cone(angle)
+    pairs = pd.concat([spheres.assign(mol=range(len(spheres))), spheres.assign(mol=range(len(spheres)))])
+    assert analysis.equivalent_cone(pairs)["angle"] == pytest.approx(cone["angle"])
+
+
+@pytest.mark.parametrize("angle", [20.0, 35.0, 50.0])
 def test_the_fitted_angle_is_the_cones(angle):
     shape = analysis.heap_angles(_cone(angle), 1e-3)
     assert shape["angle"] == pytest.approx(angle, abs=1.5)
@@ -116,3 +127,6 @@ def test_particles_that_rolled_away_do_not_flatten_the_flanks():
     strays = analysis.heap_angles(pd.concat([cone, lone], ignore_index=True), 1e-3)["angle"]
     assert strays == pytest.approx(clean, abs=1.5)
     assert clean == pytest.approx(20.0, abs=2.5)
+    # the equivalent cone: thirty strays of thousands of particles move it by little
+    both = analysis.equivalent_cone(pd.concat([cone, lone], ignore_index=True))["angle"]
+    assert both == pytest.approx(analysis.equivalent_cone(cone)["angle"], abs=1.0)

@@ -18,19 +18,19 @@ import functools
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from ... import checks as ck
 from ...decks.materials import CONTACT_MODELS
 from ...errors import CalibError
-from ..scalar import CurveSet, Measured, ScalarRig, finite
+from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, finite, read_xy_csv, xy_from_table
 from . import deck
 from .parse import CURVE, parse
 from .presets import PRESETS
 from .spec import compressibility_spec, plan_from_spec, settings_dict
 
 COLUMNS = ("normal_stress_kPa", "compressibility_pct")
+WHAT = "compressibility curve"
 _KEYS = {
     "vessel_bore_mm": ("vessel_bore", 1e-3),
     "normal_stresses_kPa": ("normal_stresses", list),
@@ -74,34 +74,19 @@ def load_settings(path: Path, raw: Any) -> deck.CompressibilitySettings:
 
 def read_curve(path: Path, where: str) -> pd.DataFrame:
     """A measured compressibility curve (the FT4's export): stress (kPa) and compressibility (%)."""
-    try:
-        df = pd.read_csv(path, comment="#")
-    except Exception as exc:  # pandas raises many kinds
-        raise CalibError(f"cannot read the compressibility curve: {exc}", path=path, field=where) from None
-    missing = [c for c in COLUMNS if c not in df.columns]
-    if missing:
-        raise CalibError(f"missing column(s) {', '.join(missing)}; a compressibility curve needs {', '.join(COLUMNS)}",
-                         path=path, field=where)
-    return _checked(df[list(COLUMNS)].apply(pd.to_numeric, errors="coerce"), path, where)
+    return _bounded(read_xy_csv(path, where, COLUMNS, WHAT), path, where)
 
 
-def _checked(df: pd.DataFrame, path: Path, where: str) -> pd.DataFrame:
-    a = df.to_numpy(dtype=float)
-    if len(df) < 2 or not np.isfinite(a).all():
-        raise CalibError("the compressibility curve needs at least 2 rows of finite numbers", path=path, field=where)
-    if (a[:, 0] <= 0).any() or (np.diff(a[:, 0]) <= 0).any():
-        raise CalibError("normal_stress_kPa must be positive and rising", path=path, field=where)
-    if (np.abs(a[:, 1]) > 100).any():
+def _bounded(curve: pd.DataFrame, path: Path, where: str) -> pd.DataFrame:
+    if (curve["compressibility_pct"].abs() > 100).any():
         raise CalibError("compressibility_pct is a volume change in % of the split volume: |value| <= 100", path=path,
                          field=where)
-    return df
+    return curve
 
 
 def curve_targets(curve: pd.DataFrame, stresses) -> dict[str, float]:
     """The measured compressibility at each stress (Pa) inside the measured range, by response key."""
-    x = curve["normal_stress_kPa"].to_numpy(dtype=float) * 1e3
-    y = curve["compressibility_pct"].to_numpy(dtype=float)
-    return {deck.stress_key(s): float(np.interp(s, x, y)) for s in stresses if x[0] - 1e-9 <= s <= x[-1] + 1e-9}
+    return at_abscissae(curve, stresses, 1e3, deck.stress_key)
 
 
 class Compressibility(ScalarRig):
@@ -169,25 +154,10 @@ class Compressibility(ScalarRig):
     def load_measurement(self, path: Path, table: dict) -> Measured:
         ck.check_keys(path, "measured", table, ("curve", "source", *COLUMNS))
         source = ck.string(path, "measured.source", table.get("source", ""))
-        if "curve" in table:
-            if any(c in table for c in COLUMNS):
-                raise ck.fail(path, "measured.curve", "give the curve as a file or as the two lists, not both")
-            file = Path(path).parent / ck.string(path, "measured.curve", table["curve"])
-            curve = read_curve(file, "measured.curve")
-        elif all(c in table for c in COLUMNS):
-            cols = {}
-            for c in COLUMNS:
-                v = table[c]
-                if not isinstance(v, list):
-                    raise ck.fail(path, f"measured.{c}", f"must be a list of numbers, got {v!r}")
-                cols[c] = [ck.number(path, f"measured.{c}[{i}]", x) for i, x in enumerate(v, 1)]
-            if len(cols[COLUMNS[0]]) != len(cols[COLUMNS[1]]):
-                raise ck.fail(path, "measured", "normal_stress_kPa and compressibility_pct differ in length")
-            curve = _checked(pd.DataFrame(cols), path, "measured")
-        elif any(c in table for c in COLUMNS):
-            raise ck.fail(path, "measured", "give both normal_stress_kPa and compressibility_pct")
-        else:
+        curve = xy_from_table(path, table, COLUMNS, WHAT)
+        if curve is None:
             return Measured({}, source)
+        curve = _bounded(curve, path, "measured")
         stresses = (self.settings or deck.CompressibilitySettings()).normal_stresses
         values = curve_targets(curve, stresses)
         if not values:

@@ -1,4 +1,15 @@
-"""The angle of repose from a heap's particles, as a camera sees it.
+"""The angle of repose from a heap's particles: the equivalent cone of its mass, and its silhouette.
+
+**The equivalent cone** (the observable).  A solid cone of height H and base radius R has its
+centroid at H / 4 and holds half its mass inside the radius R / 2 (seen from above), so
+tan(theta) = H / R = 2 z_mean / r_50: the mean height of the heap's bodies over the radius (from
+the heap's centre, seen from above) that holds half of them.  Every particle counts, so at the tiny
+scale (heaps three or four particles high) it scatters a third as much as a fit of the surface,
+and a few particles that rolled away barely move it; for a cone of spheres it is exact (tests).
+Each quadrant seen from the heap's centre (+x, +y, -x, -y) gives its own, "both sides".
+
+**The silhouette** (a diagnostic, ``surface_angle_deg``: what a camera's fit of the free surface
+gives).
 
 A side view of the heap shows its silhouette: over each column of the view the highest point of any
 particle.  For a cone the silhouette's flanks are the cone's generatrices, so their slope is the
@@ -75,3 +86,25 @@ def heap_angles(heap: pd.DataFrame, width: float, floor: float = 0.0) -> dict:
     out["angle"] = float(np.mean(finite)) if len(finite) == len(FLANKS) else math.nan
     out["spread"] = float(max(finite) - min(finite)) if finite else math.nan
     return out
+
+
+def equivalent_cone(heap: pd.DataFrame) -> dict:
+    """The equivalent cone's angle (deg) of the whole heap and of each quadrant, from the bodies'
+    centres (a bi-sphere's two spheres averaged: ``mol``), about the heap's centre seen from above;
+    the heap's centroid height and half-mass radius (m)."""
+    bodies = heap.groupby("mol")[["x", "y", "z"]].mean() if "mol" in heap.columns else heap[["x", "y", "z"]]
+    x, y, z = (bodies[c].to_numpy(dtype=float) for c in ("x", "y", "z"))
+    x, y = x - x.mean(), y - y.mean()
+    r = np.hypot(x, y)
+    phi = np.arctan2(y, x)
+
+    def angle(mask) -> float:
+        r50 = float(np.median(r[mask])) if mask.any() else 0.0
+        return math.degrees(math.atan(2.0 * float(z[mask].mean()) / r50)) if r50 > 0 else math.nan
+
+    quadrants = {}
+    for name, centre in zip(FLANKS, (0.0, math.pi, math.pi / 2, -math.pi / 2), strict=True):
+        quadrants[name] = angle(np.abs(np.angle(np.exp(1j * (phi - centre)))) < math.pi / 4)
+    everything = np.ones(len(r), dtype=bool)
+    return {"angle": angle(everything), "quadrants": quadrants, "z_mean": float(z.mean()) if len(z) else math.nan,
+            "r50": float(np.median(r)) if len(r) else math.nan}

@@ -65,14 +65,21 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
     if len(heap) < per_body * plan.n_particles:
         fail(f"{plan.n_particles - len(heap) // per_body} particles were lost")
     shape = analysis.heap_angles(heap, plan.preset.sphere_radius)
+    cone = analysis.equivalent_cone(heap)
     result["heap_height_mm"] = shape["height"] * 1e3
     result["toe_radius_mm"] = shape["toe_radius"] * 1e3
-    result["flank_angles_deg"] = shape["flanks"]
-    result["flank_spread_deg"] = shape["spread"]
+    result["centroid_height_mm"] = cone["z_mean"] * 1e3
+    result["half_mass_radius_mm"] = cone["r50"] * 1e3
+    result["flank_angles_deg"] = cone["quadrants"]
+    finite = [a for a in cone["quadrants"].values() if math.isfinite(a)]
+    result["flank_spread_deg"] = max(finite) - min(finite) if finite else math.nan
+    # the silhouette's fit, what a camera gives: a diagnostic (it scatters three times as much here)
+    result["surface_angle_deg"] = shape["angle"]
+    result["surface_flank_angles_deg"] = shape["flanks"]
     if shape["toe_radius"] > plan.plate_radius - 2 * plan.bounding_radius:
         fail(f"the heap spread to the plate's rim ({plan.plate_radius * 1e3:.3g} mm): its angle is the plate's, "
              "not the powder's; raise heap.plate_ratio")
-    if not math.isfinite(shape["angle"]):
-        fail("the heap's silhouette has too few columns on a flank to fit an angle")
-    result["angle_of_repose_deg"] = shape["angle"]
+    if not math.isfinite(cone["angle"]):
+        fail("the heap has no particles off its axis to give an angle")
+    result["angle_of_repose_deg"] = cone["angle"]
     return result

@@ -26,16 +26,15 @@ def plot_heap(run_dir: Path, out: Path, target_deg: float | None = None) -> Path
     ax = fig.subplots()
     ax.scatter(heap["x"] * 1e3, heap["z"] * 1e3, s=4, c="0.6", label="particles (side view along y)")
     centres, heights = analysis.silhouette(heap["x"].to_numpy(), top.to_numpy(), width)
-    ax.plot(centres * 1e3, heights * 1e3, "k-", lw=1, label="silhouette")
-    summit = centres[int(np.argmax(heights))]
-    h = float(top.max())
-    for side, flank in ((1, "+x"), (-1, "-x")):
-        angle = result.get("flank_angles_deg", {}).get(flank)
-        if angle is None or not math.isfinite(angle):
-            continue
-        run = h / math.tan(math.radians(max(angle, 1.0)))
-        ax.plot([summit * 1e3, (summit + side * run) * 1e3], [h * 1e3, 0], "C0--", lw=1)
-        ax.text((summit + side * 0.6 * run) * 1e3, 0.55 * h * 1e3, f"{angle:.1f}°", color="C0")
+    ax.plot(centres * 1e3, heights * 1e3, "k-", lw=1,
+            label=f"silhouette (its fit {result.get('surface_angle_deg', float('nan')):.1f}°)")
+    # the equivalent cone: height 4 z_mean, base radius 2 r_50, on the heap's centre
+    cx = float(heap["x"].mean())
+    h = 4e-3 * result.get("centroid_height_mm", float("nan"))
+    base = 2e-3 * result.get("half_mass_radius_mm", float("nan"))
+    if math.isfinite(h) and math.isfinite(base):
+        ax.plot(np.array([cx - base, cx, cx + base]) * 1e3, np.array([0, h, 0]) * 1e3, "C0--", lw=1,
+                label="equivalent cone")
     title = f"angle of repose {result.get('angle_of_repose_deg', float('nan')):.1f}° (run {run_dir.name[:8]})"
     if target_deg is not None:
         title += f", measured {target_deg:.1f}°"

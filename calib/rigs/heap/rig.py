@@ -2,7 +2,7 @@
 
 Settings ``[heap]`` (:class:`~.deck.HeapSettings`), deck (``deck``), spec (``spec``), parse
 (``parse``), the silhouette and its flanks (``analysis``).  Response: the angle of repose (deg),
-the mean of the heap's four flanks; its error is relative.
+the heap's equivalent cone (``analysis``); its error is relative.
 """
 
 from __future__ import annotations
@@ -92,7 +92,8 @@ class Heap(ScalarRig):
                       f"from a {r.get('fill_height_mm', float('nan')):.3g} mm fill"]
         if r.get("status") == "ok":
             flanks = ", ".join(f"{k} {v:.1f}" for k, v in r.get("flank_angles_deg", {}).items())
-            lines += [f"angle of repose {r['angle_of_repose_deg']:.2f} deg (flanks {flanks} deg)",
+            lines += [f"angle of repose {r['angle_of_repose_deg']:.2f} deg, the equivalent cone (quadrants {flanks} deg; "
+                      f"the silhouette's fit {r.get('surface_angle_deg', float('nan')):.1f} deg)",
                       f"heap            {r['heap_height_mm']:.3g} mm high, toe at {r['toe_radius_mm']:.3g} mm"]
         return lines
 

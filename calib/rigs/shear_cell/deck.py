@@ -11,9 +11,11 @@ Here: fill, settle and split as the compressibility rig does; the head is LIGGGH
 The servo cannot also turn (LIGGGHTS refuses a moving-mesh fix on a servo mesh), so the *vessel*
 turns under the head at ``rim_speed`` instead: the same relative motion, at speeds where the
 bed's rotation inertia is negligible (centripetal acceleration at the rim ``rim_speed^2 / R``,
-about 0.03 g at 20 mm/s).  The torque on the head is the shear torque; with the stress uniform
+about 0.003 g at 20 mm/s).  The torque on the head is the shear torque; with the stress uniform
 over the head's face, tau = 3 T / (2 pi R^3).  Each stage: set the normal force, hold it until
-the head stops (``hold_speed``), then turn through the stage's angle.  The head's height, force
+the head stops (``hold_speed``), turn through the stage's angle, then turn back until the torque
+falls to a tenth (the shear relieved before the normal stress changes: without it a shear point's
+"peak" was the torque left over from the pre-shear).  The head's height, force
 and torque are written to ``shear_raw.txt``, averaged over each output interval.
 
 The shear rate is a setting.  The FT4 turns its head slowly (a few degrees a minute), far too
@@ -38,7 +40,7 @@ from ...decks.particles import SHAPES, bounding_radius, partials_context, partic
 from ...decks.render import render, template_version
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
-from ..compressibility.deck import PISTON_GAP, servo_gain
+from ..compressibility.deck import PISTON_GAP, approach_time, servo_gain
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
 from .presets import Preset
 
@@ -50,6 +52,10 @@ INSERT_VOLUME_FRACTION = 0.2
 BAND_LENGTHS = 5.0
 #: the largest inertial number a stage may shear at (quasi-static below about 1e-2)
 MAX_INERTIAL = 0.02
+#: after each stage the vessel turns back until the torque falls to a tenth, at most this far (deg),
+#: in chunks of this many output intervals: the FT4 relieves the shear before it changes the stress
+RELIEF_DEG = 5.0
+RELIEF_CHUNK = 1
 
 
 @dataclass(frozen=True)
@@ -63,9 +69,11 @@ class ShearCellSettings:
     fill_factor: float = 1.5
     settle_speed: float = 2e-3  # m/s
     rim_speed: float = 0.02  # m/s, the vessel's rim under the head
-    consolidation_angle_deg: float = 30.0  # the first pre-shear's turn
-    preshear_angle_deg: float = 15.0  # each later pre-shear's turn
-    shear_angle_deg: float = 15.0  # each shear point's turn
+    # measured on the tiny bed at 3 kPa: the consolidation's shear stress rose over its first 45 deg,
+    # a later pre-shear's over 6 deg, and a shear point peaked within 5 deg
+    consolidation_angle_deg: float = 60.0  # the first pre-shear's turn
+    preshear_angle_deg: float = 20.0  # each later pre-shear's turn
+    shear_angle_deg: float = 10.0  # each shear point's turn
     blades: int = 18
     blade_height: float | None = None  # m; None: one particle length
     approach_speed: float = 0.01  # m/s, the servo's speed limit
@@ -270,6 +278,10 @@ def meshes(plan: ShearCellPlan) -> dict:
             "head": head_mesh(plan.head_radius, plan.settings.blades, plan.blade_height)}
 
 
+def relief_steps(plan: ShearCellPlan) -> int:
+    return RELIEF_CHUNK * plan.output_every
+
+
 def silent_steps(plan: ShearCellPlan) -> int:
     return max(plan.output_every, plan.check_steps)
 
@@ -293,20 +305,32 @@ def context(plan: ShearCellPlan, user_templates: Path | None = None) -> dict:
                  "zhi": v.height - 1.05 * plan.bounding_radius},
         "check_steps": plan.check_steps,
         "max_checks": max(1, int(math.ceil(p.max_settle_time / p.check_interval))),
-        "max_hold_checks": max(1, int(math.ceil(p.max_hold_time / p.check_interval))),
         "ke_threshold": 0.5 * mass * s.settle_speed**2,
         "split_height": v.split,
         "start_offset": r + 0.5e-3 + plan.blade_height,
         "approach_speed": s.approach_speed,
         "period": 2 * math.pi / plan.omega,
         "stages": [{"index": k, "label": st.label, "kind": st.kind, "stress_kPa": st.stress * 1e-3, "force": st.force,
-                    "kp": st.kp, "steps": st.steps, "angle_deg": math.degrees(st.angle)}
+                    "kp": st.kp, "steps": st.steps, "angle_deg": math.degrees(st.angle),
+                    "max_checks": _hold_checks(plan, k, st)}
                    for k, st in enumerate(plan.stages, 1)],
         "hold_dz": s.hold_speed * p.check_interval,
+        "relief_deg": RELIEF_DEG,
+        "relief_steps": relief_steps(plan),
+        "relief_chunks": max(1, int(math.ceil(math.radians(RELIEF_DEG) / plan.omega / plan.dt / relief_steps(plan)))),
         "output_every": plan.output_every,
         "thermo_every": silent_steps(plan),
         "raw": RAW,
     }
+
+
+def _hold_checks(plan: ShearCellPlan, k: int, stage: Stage) -> int:
+    """A stage's hold budget in checks; the first also waits for the head to come down."""
+    budget = plan.preset.max_hold_time
+    if k == 1:
+        budget += approach_time(0.5e-3 + plan.blade_height, 2 * plan.bounding_radius, stage.kp,
+                                plan.settings.approach_speed)
+    return max(1, int(math.ceil(budget / plan.preset.check_interval)))
 
 
 def write_shear_cell_deck(run_dir: Path, plan: ShearCellPlan, user_templates: Path | None = None) -> Path:

@@ -1,0 +1,219 @@
+"""The FT4 rotational shear cell, as a rig: pre-shear at a normal stress, then shear points at
+lower ones, each after its own pre-shear; the yield locus from the shear points (ASTM D7891's
+evaluation).
+
+Settings ``[shear_cell]`` (:class:`~.deck.ShearCellSettings`), deck (``deck``), spec (``spec``),
+parse (``parse``), the yield locus (``analysis``).  Responses: each shear point's failure shear
+stress (kPa, ``shear_stress_kPa_at_<sigma>Pa``) and the pre-shear's steady shear stress
+(``preshear_shear_stress_kPa``), compared as one curve by its NRMSE.  The cohesion, the angle of
+internal friction, the unconfined yield strength, the major principal stress and the flow function
+coefficient are in each result (derived from those points, so not compared again).
+
+Measured data (``[measured]``): the shear points as ``curve = "file.csv"`` (columns
+``normal_stress_kPa``, ``shear_stress_kPa``) or as those two lists in the table, and the
+pre-shear's ``preshear_shear_stress_kPa``; a shear point's target is the measured curve at its
+normal stress (linear between measured points).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ... import checks as ck
+from ...decks.materials import CONTACT_MODELS
+from ...errors import CalibError
+from ..base import calib_lines
+from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, finite, xy_from_table
+from . import deck
+from .parse import STAGES, parse
+from .presets import PRESETS
+from .spec import plan_from_spec, shear_cell_spec
+
+COLUMNS = ("normal_stress_kPa", "shear_stress_kPa")
+WHAT = "shear cell's yield locus"
+_KEYS = {
+    "vessel_bore_mm": ("vessel_bore", 1e-3),
+    "preshear_stress_kPa": ("preshear_stress", 1e3),
+    "shear_stresses_kPa": ("shear_stresses", list),
+    "particle_shape": ("particle_shape", None),
+    "aspect_ratio": ("aspect_ratio", 1.0),
+    "contact_model": ("contact_model", None),
+    "fill_factor": ("fill_factor", 1.0),
+    "settle_speed_mm_s": ("settle_speed", 1e-3),
+    "rim_speed_mm_s": ("rim_speed", 1e-3),
+    "consolidation_angle_deg": ("consolidation_angle_deg", 1.0),
+    "preshear_angle_deg": ("preshear_angle_deg", 1.0),
+    "shear_angle_deg": ("shear_angle_deg", 1.0),
+    "blades": ("blades", int),
+    "blade_height_mm": ("blade_height", 1e-3),
+    "approach_speed_mm_s": ("approach_speed", 1e-3),
+    "hold_speed_mm_s": ("hold_speed", 1e-3),
+}
+#: the yield locus's numbers in a result: (unit, label)
+LOCUS = {"cohesion_kPa": ("kPa", "cohesion"), "internal_friction_angle_deg": ("deg", "angle of internal friction"),
+         "unconfined_yield_strength_kPa": ("kPa", "unconfined yield strength"),
+         "major_principal_stress_kPa": ("kPa", "major principal stress"),
+         "flow_function_coefficient": ("-", "flow function coefficient")}
+
+
+def load_settings(path: Path, raw: Any) -> deck.ShearCellSettings:
+    table = ck.table(path, "shear_cell", raw)
+    ck.check_keys(path, "shear_cell", table, _KEYS)
+    kwargs: dict[str, Any] = {}
+    for key, value in table.items():
+        attr, factor = _KEYS[key]
+        where = f"shear_cell.{key}"
+        if factor is None:
+            kwargs[attr] = ck.string(path, where, value)
+        elif factor is int:
+            kwargs[attr] = ck.positive_int(path, where, value)
+        elif factor is list:
+            if not isinstance(value, list) or not value:
+                raise ck.fail(path, where, f"must be a list of normal stresses in kPa, e.g. [2, 1.5, 1], got {value!r}")
+            kwargs[attr] = tuple(ck.number(path, f"{where}[{i}]", v, positive=True) * 1e3 for i, v in enumerate(value, 1))
+        else:
+            kwargs[attr] = ck.number(path, where, value) * factor
+    settings = deck.ShearCellSettings(**kwargs)
+    try:
+        settings.validate()
+    except CalibError as exc:
+        raise ck.reraise(exc, path) from None
+    if settings.contact_model not in CONTACT_MODELS:
+        raise ck.fail(path, "shear_cell.contact_model",
+                      f"must be one of {', '.join(CONTACT_MODELS)}, got {settings.contact_model!r}")
+    return settings
+
+
+class ShearCell(ScalarRig):
+    name = "shear_cell"
+    label = "shear cell"
+    outputs = ("split.dump", deck.RAW, STAGES)
+    settings_table = "shear_cell"
+    presets = PRESETS
+
+    def __init__(self, settings: deck.ShearCellSettings | None = None):
+        self.settings = settings
+        s = settings or deck.ShearCellSettings()
+        keys = (*(deck.point_key(v) for v in s.shear_stresses), deck.PRESHEAR_KEY)
+        self.curves = (CurveSet(keys, "kPa", "shear_nrmse", 0.15, "shear stresses NRMSE"),)
+        self.plotted_responses = (keys[0], deck.PRESHEAR_KEY)
+        super().__init__()
+
+    def configured(self, settings) -> ShearCell:
+        return _configured(settings) if settings is not None else RIG
+
+    def plan_from_spec(self, spec: dict) -> deck.ShearCellPlan:
+        return plan_from_spec(spec)
+
+    def write(self, run_dir: Path, plan, template_dir: Path | None = None) -> Path:
+        return deck.write_shear_cell_deck(run_dir, plan, template_dir)
+
+    def silent_steps(self, plan) -> int:
+        return deck.silent_steps(plan)
+
+    def parse(self, run_dir: Path, spec: dict, plan=None) -> dict:
+        return parse(run_dir, spec, plan or plan_from_spec(spec))
+
+    def progress_total(self, plan) -> int:
+        return len(plan.stages)
+
+    def watch(self, run_dir: Path) -> tuple[str, int]:
+        marks = calib_lines(Path(run_dir))
+        done = sum(1 for k in marks if k.startswith("stage_end_"))
+        if "head_start" in marks:
+            return f"shearing ({done} stages done)", done
+        if "inserted_atoms" in marks:
+            return "settling", 0
+        return "filling", 0
+
+    def describe(self, r: dict) -> list[str]:
+        d, lines = r.get("deck", {}), []
+        if d:
+            lines += [f"particles       {r.get('particles', '?')} {d.get('particle_shape')} (sphere radius "
+                      f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
+                      f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
+                      f"head            {d.get('head_diameter_mm'):.3g} mm, {d.get('blades')} blades "
+                      f"{d.get('blade_height_mm'):.3g} mm high, the vessel's rim at {d.get('rim_speed_mm_s'):g} mm/s"]
+        if r.get("status") == "ok":
+            s = self.settings or deck.ShearCellSettings()
+            pts = ", ".join(f"{v * 1e-3:g} kPa -> {r[deck.point_key(v)]:.3f}" for v in s.shear_stresses)
+            lines.append(f"shear points    {pts} kPa; pre-shear {s.preshear_stress * 1e-3:g} kPa -> "
+                         f"{r[deck.PRESHEAR_KEY]:.3f} kPa")
+            lines += [f"{label:<15} {r[k]:.4g} {'' if unit == '-' else unit}".rstrip() for k, (unit, label) in LOCUS.items()]
+        return lines
+
+    def load_settings(self, path: Path, table: dict) -> deck.ShearCellSettings:
+        return load_settings(path, table)
+
+    def load_measurement(self, path: Path, table: dict) -> Measured:
+        ck.check_keys(path, "measured", table, ("curve", "source", deck.PRESHEAR_KEY, *COLUMNS))
+        source = ck.string(path, "measured.source", table.get("source", ""))
+        values = {}
+        curve = xy_from_table(path, table, COLUMNS, WHAT)
+        s = self.settings or deck.ShearCellSettings()
+        if curve is not None:
+            values = at_abscissae(curve, s.shear_stresses, 1e3, deck.point_key)
+            if not values:
+                raise ck.fail(path, "measured", "the measured shear points cover none of shear_cell.shear_stresses_kPa")
+        if deck.PRESHEAR_KEY in table:
+            v = ck.number(path, f"measured.{deck.PRESHEAR_KEY}", table[deck.PRESHEAR_KEY])
+            if not 0 < v <= 1e3:
+                raise ck.fail(path, f"measured.{deck.PRESHEAR_KEY}", f"{v:g} kPa is outside the plausible range (0, 1000]")
+            values[deck.PRESHEAR_KEY] = v
+        return Measured(values, source)
+
+    def spec(self, experiment, values, *, build, preset=None, template_dir=None) -> dict:
+        return shear_cell_spec(experiment, values, build=build, preset=preset, template_dir=template_dir)
+
+    def fingerprint(self, experiment) -> dict:
+        return deck.settings_dict(experiment.settings)
+
+    def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
+        s = self.settings or deck.ShearCellSettings()
+        keys = [deck.point_key(v) for v in s.shear_stresses]
+        if not all(finite(result.get(k)) for k in (*keys, deck.PRESHEAR_KEY)):
+            raise CalibError("the twin run measured no yield locus", path=run_dir)
+        order = sorted(range(len(keys)), key=lambda i: s.shear_stresses[i])
+        return {"normal_stress_kPa": [s.shear_stresses[i] * 1e-3 for i in order],
+                "shear_stress_kPa": [float(result[keys[i]]) for i in order],
+                deck.PRESHEAR_KEY: float(result[deck.PRESHEAR_KEY])}
+
+    def plot_calibration(self, root: Path, history, best_dir: Path, experiment, targets: dict, tol: dict) -> None:
+        """``calibration_shear_cell.png``: the best run's shear points and yield locus over the measured ones."""
+        from matplotlib.figure import Figure
+
+        stages = pd.read_csv(Path(best_dir) / STAGES)
+        fig = Figure(figsize=(6, 3.8), dpi=120)
+        ax = fig.subplots()
+        shear = stages[stages["kind"] == "shear"]
+        pre = stages[stages["kind"] == "preshear"]
+        ax.plot(shear["normal_stress_kPa"], shear["shear_stress_kPa"], "o", label=f"shear points (best run {Path(best_dir).name[:8]})")
+        ax.plot(pre["normal_stress_kPa"], pre["shear_stress_kPa"], "^", label="pre-shears")
+        s = self.settings or deck.ShearCellSettings()
+        meas = [(v * 1e-3, targets[deck.point_key(v)]) for v in s.shear_stresses if deck.point_key(v) in targets]
+        if meas:
+            ax.plot(*zip(*meas, strict=True), "ks", mfc="none", label=experiment.measured.curve_kind)
+        if deck.PRESHEAR_KEY in targets:
+            ax.plot([s.preshear_stress * 1e-3], [targets[deck.PRESHEAR_KEY]], "k^", mfc="none")
+        ax.set_xlim(left=0)
+        ax.set_ylim(bottom=0)
+        ax.set_xlabel("normal stress (kPa)")
+        ax.set_ylabel("shear stress (kPa)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(Path(root) / "calibration_shear_cell.png")
+
+
+RIG = ShearCell()
+
+
+@functools.lru_cache(maxsize=64)
+def _configured(settings: deck.ShearCellSettings) -> ShearCell:
+    return ShearCell(settings)
+
+
+
