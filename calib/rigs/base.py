@@ -105,6 +105,46 @@ def fill_checks(marks: dict[str, list[str]], n_particles: int, per_body: int, ma
         fail(f"the fill did not settle within {max_settle_time:g} s")
 
 
+def load_settings_table(path: Path, name: str, raw, keys: dict, cls, *, list_hint: str = ""):
+    """A rig's settings table of an experiment file (``[heap]``), checked: ``keys`` maps each TOML
+    key to (the settings' attribute, its kind): ``None`` a string, ``bool``, ``int`` (positive),
+    ``("list", factor)`` a list of positive numbers each times factor, or a number's factor to SI.
+    The settings validate themselves; the contact model must be one calib knows.  Every mistake is
+    one :class:`~calib.errors.CalibError` naming the file and the field."""
+    from .. import checks as ck
+    from ..decks.materials import CONTACT_MODELS
+    from ..errors import CalibError
+
+    table = ck.table(path, name, raw)
+    ck.check_keys(path, name, table, keys)
+    kwargs = {}
+    for key, value in table.items():
+        attr, kind = keys[key]
+        where = f"{name}.{key}"
+        if kind is None:
+            kwargs[attr] = ck.string(path, where, value)
+        elif kind is bool:
+            kwargs[attr] = ck.boolean(path, where, value)
+        elif kind is int:
+            kwargs[attr] = ck.positive_int(path, where, value)
+        elif isinstance(kind, tuple):
+            if not isinstance(value, list) or not value:
+                raise ck.fail(path, where, f"must be a list of {list_hint}, got {value!r}")
+            kwargs[attr] = tuple(ck.number(path, f"{where}[{i}]", v, positive=True) * kind[1]
+                                 for i, v in enumerate(value, 1))
+        else:
+            kwargs[attr] = ck.number(path, where, value) * kind
+    settings = cls(**kwargs)
+    try:
+        settings.validate()
+    except CalibError as exc:
+        raise ck.reraise(exc, path) from None
+    if settings.contact_model not in CONTACT_MODELS:
+        raise ck.fail(path, f"{name}.contact_model",
+                      f"must be one of {', '.join(CONTACT_MODELS)}, got {settings.contact_model!r}")
+    return settings
+
+
 def worst_ratio(errors, error_tolerances, tolerances) -> float:
     """The largest error / tolerance over the errors that have a target (inf when none has): <= 1
     means every target is met.  ``error_tolerances`` maps an error to (its tolerance key, label)."""

@@ -29,20 +29,18 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ... import __version__
 from ...decks.geometry import disk_mesh, write_stl
 from ...decks.materials import Material
-from ...decks.particles import SHAPES, bounding_radius, partials_context, particle_volume
-from ...decks.render import render, template_version
+from ...decks.particles import SHAPES
+from ...decks.render import render
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
+from ..ft4.bed import bed_context, plan_bed
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
 from .presets import Preset
 
 TEMPLATE = "compressibility.liggghts.j2"
 RAW = "compress_raw.txt"
-PACKING_GUESS = 0.55
-INSERT_VOLUME_FRACTION = 0.2
 #: the FT4 compressibility test's normal stresses (Pa)
 FT4_STRESSES = (500.0, 1000.0, 2000.0, 4000.0, 6000.0, 8000.0, 10000.0, 12000.0, 15000.0)
 #: the piston's radius: the bore's less this many sphere radii (no sphere passes the gap)
@@ -160,15 +158,9 @@ def plan_compressibility(settings: CompressibilitySettings, material: Material, 
     settings.validate()
     r = preset.sphere_radius
     shape, ar = settings.particle_shape, settings.aspect_ratio
-    full = VesselSpec(bore=settings.vessel_bore)
-    split = full.split * preset.split_height_fraction
-    v_particle = particle_volume(shape, r, ar)
-    n = int(math.ceil(settings.fill_factor * PACKING_GUESS * math.pi * full.radius**2 * split / v_particle))
-    bounding = bounding_radius(shape, r, ar)
-    fill_radius = full.radius - bounding
-    fill_height = n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * fill_radius**2)
-    tube = max(fill_height + 2 * bounding, split + 4 * bounding + settings.piston_clearance)
-    vessel = VesselSpec(bore=settings.vessel_bore, split_height=split, tube_height=tube)
+    bed = plan_bed(settings.vessel_bore, settings.fill_factor, preset.split_height_fraction, shape, r, ar,
+                   settings.piston_clearance)
+    vessel, n, bounding = bed.vessel, bed.n_particles, bed.bounding_radius
     ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
     area = math.pi * vessel.radius**2
     forces = tuple(s * area for s in (settings.touch_stress, *settings.normal_stresses))
@@ -192,35 +184,14 @@ def silent_steps(plan: CompressibilityPlan) -> int:
 
 
 def context(plan: CompressibilityPlan, user_templates: Path | None = None) -> dict:
-    s, p, m, v = plan.settings, plan.preset, plan.material, plan.vessel
-    r = p.sphere_radius
-    margin = 2 * plan.bounding_radius
-    mass = plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
+    s = plan.settings
     return {
-        "calib_version": __version__,
-        "template_version": template_version(TEMPLATE, user_templates),
-        "summary": plan.summary(),
-        "box": {"xlo": -v.radius - margin, "xhi": v.radius + margin, "ylo": -v.radius - margin,
-                "yhi": v.radius + margin, "zlo": -margin, "zhi": v.height + margin},
-        "skin": 0.4 * r,
-        "dt": plan.dt,
-        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
-                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
-        "fill": {"radius": v.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
-                 "zhi": v.height - 1.05 * plan.bounding_radius},
-        "check_steps": plan.check_steps,
-        "max_checks": max(1, int(math.ceil(p.max_settle_time / p.check_interval))),
-        "ke_threshold": 0.5 * mass * s.settle_speed**2,
-        "split_height": v.split,
-        "start_offset": r + s.piston_clearance,
-        "approach_speed": s.approach_speed,
+        **bed_context(plan, TEMPLATE, user_templates),
+        "start_offset": plan.preset.sphere_radius + s.piston_clearance,
         "steps": [{"index": k, "stress_kPa": st * 1e-3, "force": f, "kp": kp,
                    "max_checks": hold_checks(plan, first=k == 0)}
                   for k, (st, f, kp) in enumerate(zip((s.touch_stress, *s.normal_stresses), plan.forces, plan.gains,
                                                       strict=True))],
-        "hold_dz": s.hold_speed * p.check_interval,
-        "output_every": plan.output_every,
-        "thermo_every": silent_steps(plan),
         "raw": RAW,
     }
 

@@ -21,8 +21,8 @@ from typing import Any
 import pandas as pd
 
 from ... import checks as ck
-from ...decks.materials import CONTACT_MODELS
 from ...errors import CalibError
+from ..base import load_settings_table
 from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, finite, read_xy_csv, xy_from_table
 from . import deck
 from .parse import CURVE, parse
@@ -33,7 +33,7 @@ COLUMNS = ("normal_stress_kPa", "compressibility_pct")
 WHAT = "compressibility curve"
 _KEYS = {
     "vessel_bore_mm": ("vessel_bore", 1e-3),
-    "normal_stresses_kPa": ("normal_stresses", list),
+    "normal_stresses_kPa": ("normal_stresses", ("list", 1e3)),
     "particle_shape": ("particle_shape", None),
     "aspect_ratio": ("aspect_ratio", 1.0),
     "contact_model": ("contact_model", None),
@@ -47,29 +47,7 @@ _KEYS = {
 
 
 def load_settings(path: Path, raw: Any) -> deck.CompressibilitySettings:
-    table = ck.table(path, "compressibility", raw)
-    ck.check_keys(path, "compressibility", table, _KEYS)
-    kwargs: dict[str, Any] = {}
-    for key, value in table.items():
-        attr, factor = _KEYS[key]
-        where = f"compressibility.{key}"
-        if factor is None:
-            kwargs[attr] = ck.string(path, where, value)
-        elif factor is list:
-            if not isinstance(value, list) or not value:
-                raise ck.fail(path, where, f"must be a list of normal stresses in kPa, e.g. [0.5, 1, 2, 4], got {value!r}")
-            kwargs[attr] = tuple(ck.number(path, f"{where}[{i}]", v, positive=True) * 1e3 for i, v in enumerate(value, 1))
-        else:
-            kwargs[attr] = ck.number(path, where, value) * factor
-    settings = deck.CompressibilitySettings(**kwargs)
-    try:
-        settings.validate()
-    except CalibError as exc:
-        raise ck.reraise(exc, path) from None
-    if settings.contact_model not in CONTACT_MODELS:
-        raise ck.fail(path, "compressibility.contact_model",
-                      f"must be one of {', '.join(CONTACT_MODELS)}, got {settings.contact_model!r}")
-    return settings
+    return load_settings_table(path, "compressibility", raw, _KEYS, deck.CompressibilitySettings, list_hint='normal stresses in kPa, e.g. [0.5, 1, 2, 4]')
 
 
 def read_curve(path: Path, where: str) -> pd.DataFrame:

@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 
 from ... import checks as ck
-from ...decks.materials import CONTACT_MODELS
 from ...errors import CalibError
+from ..base import load_settings_table
 from .deck import FT4Settings
 
 CURVE_COLUMNS = ("height_mm", "torque_mNm", "force_N")
@@ -37,7 +37,7 @@ _FT4_KEYS = {
     "upward_tip_speed_mm_s": ("upward_tip_speed", 1e-3),
     "upward_helix_angle_deg": ("upward_helix_angle_deg", 1.0),
     "test_cycles": ("test_cycles", int),
-    "flow_rate_speeds_mm_s": ("flow_rate_speeds", list),
+    "flow_rate_speeds_mm_s": ("flow_rate_speeds", ("list", 1e-3)),
 }
 
 
@@ -91,33 +91,8 @@ def _read_curve(path: Path, where: str) -> pd.DataFrame:
 
 
 def load_settings(path: Path, raw: Any) -> FT4Settings:
-    table = ck.table(path, "ft4", raw)
-    ck.check_keys(path, "ft4", table, _FT4_KEYS)
-    kwargs: dict[str, Any] = {}
-    for key, value in table.items():
-        attr, factor = _FT4_KEYS[key]
-        where = f"ft4.{key}"
-        if factor is None:
-            kwargs[attr] = ck.string(path, where, value)
-        elif factor is bool:
-            kwargs[attr] = ck.boolean(path, where, value)
-        elif factor is int:
-            kwargs[attr] = ck.positive_int(path, where, value)
-        elif factor is list:
-            if not isinstance(value, list):
-                raise ck.fail(path, where, f"must be a list of tip speeds in mm/s, e.g. [100, 70, 40, 10], got {value!r}")
-            kwargs[attr] = tuple(ck.number(path, f"{where}[{i}]", v, positive=True) * 1e-3 for i, v in enumerate(value, 1))
-        else:
-            kwargs[attr] = ck.number(path, where, value) * factor
-    settings = FT4Settings(**kwargs)
-    try:
-        settings.validate()
-    except CalibError as exc:
-        raise ck.reraise(exc, path) from None
-    if settings.contact_model not in CONTACT_MODELS:
-        raise ck.fail(path, "ft4.contact_model",
-                    f"must be one of {', '.join(CONTACT_MODELS)}, got {settings.contact_model!r}")
-    return settings
+    return load_settings_table(path, "ft4", raw, _FT4_KEYS, FT4Settings,
+                               list_hint="tip speeds in mm/s, e.g. [100, 70, 40, 10]")
 
 
 def load_measured(path: Path, raw: Any, settings: FT4Settings | None = None) -> Measured:

@@ -10,9 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ... import checks as ck
-from ...decks.materials import CONTACT_MODELS
-from ...errors import CalibError
+from ..base import load_settings_table
 from ..scalar import Measured, Scalar, ScalarRig, load_scalars
 from . import deck
 from .parse import HEAP_DUMP, SPEED, parse
@@ -32,22 +30,7 @@ _KEYS = {
 
 
 def load_settings(path: Path, raw: Any) -> deck.HeapSettings:
-    table = ck.table(path, "heap", raw)
-    ck.check_keys(path, "heap", table, _KEYS)
-    kwargs = {}
-    for key, value in table.items():
-        attr, factor = _KEYS[key]
-        kwargs[attr] = ck.string(path, f"heap.{key}", value) if factor is None else \
-            ck.number(path, f"heap.{key}", value) * factor
-    settings = deck.HeapSettings(**kwargs)
-    try:
-        settings.validate()
-    except CalibError as exc:
-        raise ck.reraise(exc, path) from None
-    if settings.contact_model not in CONTACT_MODELS:
-        raise ck.fail(path, "heap.contact_model", f"must be one of {', '.join(CONTACT_MODELS)}, "
-                      f"got {settings.contact_model!r}")
-    return settings
+    return load_settings_table(path, "heap", raw, _KEYS, deck.HeapSettings)
 
 
 class Heap(ScalarRig):

@@ -33,21 +33,19 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ... import __version__
 from ...decks.geometry import write_stl
 from ...decks.materials import Material
-from ...decks.particles import SHAPES, bounding_radius, partials_context, particle_volume
-from ...decks.render import render, template_version
+from ...decks.particles import SHAPES, bounding_radius
+from ...decks.render import render
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
 from ..compressibility.deck import PISTON_GAP, approach_time, servo_gain
+from ..ft4.bed import bed_context, plan_bed
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
 from .presets import Preset
 
 TEMPLATE = "shear_cell.liggghts.j2"
 RAW = "shear_raw.txt"
-PACKING_GUESS = 0.55
-INSERT_VOLUME_FRACTION = 0.2
 #: the shear band's thickness assumed for the inertial number, in particle lengths
 BAND_LENGTHS = 5.0
 #: the largest inertial number a stage may shear at (quasi-static below about 1e-2)
@@ -212,17 +210,11 @@ def plan_shear_cell(settings: ShearCellSettings, material: Material, preset: Pre
     settings.validate()
     r = preset.sphere_radius
     shape, ar = settings.particle_shape, settings.aspect_ratio
-    full = VesselSpec(bore=settings.vessel_bore)
-    split = full.split * preset.split_height_fraction
-    v_particle = particle_volume(shape, r, ar)
-    n = int(math.ceil(settings.fill_factor * PACKING_GUESS * math.pi * full.radius**2 * split / v_particle))
     bounding = bounding_radius(shape, r, ar)
     length = 2 * bounding
     blade_h = settings.blade_height if settings.blade_height is not None else length
-    fill_radius = full.radius - bounding
-    fill_height = n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * fill_radius**2)
-    tube = max(fill_height + 2 * bounding, split + 4 * bounding + blade_h)
-    vessel = VesselSpec(bore=settings.vessel_bore, split_height=split, tube_height=tube)
+    bed = plan_bed(settings.vessel_bore, settings.fill_factor, preset.split_height_fraction, shape, r, ar, blade_h)
+    vessel, n = bed.vessel, bed.n_particles
     ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
     head_radius = vessel.radius - PISTON_GAP * r
     omega = settings.rim_speed / vessel.radius
@@ -287,39 +279,17 @@ def silent_steps(plan: ShearCellPlan) -> int:
 
 
 def context(plan: ShearCellPlan, user_templates: Path | None = None) -> dict:
-    s, p, m, v = plan.settings, plan.preset, plan.material, plan.vessel
-    r = p.sphere_radius
-    margin = 2 * plan.bounding_radius
-    mass = plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
     return {
-        "calib_version": __version__,
-        "template_version": template_version(TEMPLATE, user_templates),
-        "summary": plan.summary(),
-        "box": {"xlo": -v.radius - margin, "xhi": v.radius + margin, "ylo": -v.radius - margin,
-                "yhi": v.radius + margin, "zlo": -margin, "zhi": v.height + margin},
-        "skin": 0.4 * r,
-        "dt": plan.dt,
-        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
-                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
-        "fill": {"radius": v.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
-                 "zhi": v.height - 1.05 * plan.bounding_radius},
-        "check_steps": plan.check_steps,
-        "max_checks": max(1, int(math.ceil(p.max_settle_time / p.check_interval))),
-        "ke_threshold": 0.5 * mass * s.settle_speed**2,
-        "split_height": v.split,
-        "start_offset": r + 0.5e-3 + plan.blade_height,
-        "approach_speed": s.approach_speed,
+        **bed_context(plan, TEMPLATE, user_templates),
+        "start_offset": plan.preset.sphere_radius + 0.5e-3 + plan.blade_height,
         "period": 2 * math.pi / plan.omega,
         "stages": [{"index": k, "label": st.label, "kind": st.kind, "stress_kPa": st.stress * 1e-3, "force": st.force,
                     "kp": st.kp, "steps": st.steps, "angle_deg": math.degrees(st.angle),
                     "max_checks": _hold_checks(plan, k, st)}
                    for k, st in enumerate(plan.stages, 1)],
-        "hold_dz": s.hold_speed * p.check_interval,
         "relief_deg": RELIEF_DEG,
         "relief_steps": relief_steps(plan),
         "relief_chunks": max(1, int(math.ceil(math.radians(RELIEF_DEG) / plan.omega / plan.dt / relief_steps(plan)))),
-        "output_every": plan.output_every,
-        "thermo_every": silent_steps(plan),
         "raw": RAW,
     }
 

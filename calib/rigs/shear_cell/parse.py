@@ -7,16 +7,12 @@ A pure function of the files; it never raises for a run that failed (the failure
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ...decks.particles import spheres_per_body
-from ...results.dumps import read_dump
-from ..base import calib_lines, fill_checks
-from ..ft4.analysis import bulk_density, read_columns
+from ..ft4.bed import parse_bed
 from . import analysis
 from .deck import PRESHEAR_KEY, RAW, ShearCellPlan, point_key
 
@@ -27,40 +23,12 @@ FORCE_TOLERANCE = 0.05
 STEADY_PART = 1.0 / 3.0
 #: a shear point's peak is that of the shear stress averaged over this long (s)
 PEAK_WINDOW = 0.01
-GRAVITY = 9.81
-FREE_FALL_FACTOR = 3.0
 
 
 def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
     run_dir = Path(run_dir)
-    result: dict = {"status": "ok", "reason": None, "deck": plan.summary()}
-    marks = calib_lines(run_dir)
-
-    def fail(reason: str) -> dict:
-        result["status"] = "failed"
-        result["reason"] = result["reason"] or reason
-        return result
-
-    per_body = spheres_per_body(plan.settings.particle_shape)
-    fill_checks(marks, plan.n_particles, per_body, plan.preset.max_settle_time, fail)
-    split_atoms = int(marks["split_atoms"][0]) if "split_atoms" in marks else None
-    final_atoms = int(marks["final_atoms"][0]) if "final_atoms" in marks else None
-    if split_atoms is not None and final_atoms is not None and final_atoms != split_atoms:
-        fail(f"{(split_atoms - final_atoms) // per_body} particles were lost under the head")
-    split_path = run_dir / "split.dump"
-    if split_path.is_file():
-        (frame,) = read_dump(split_path, strict=True)
-        rho, n = bulk_density(pd.DataFrame(frame.data), plan.vessel.split_volume)
-        result["bulk_density_g_ml"] = rho * 1e-3
-        result["particles"] = n
-    raw_path = run_dir / RAW
     # step, time, head height, normal force, torque, fastest particle
-    raw = read_columns(raw_path, 6)[:, 1:] if raw_path.is_file() else np.zeros((0, 5))
-    if len(raw):
-        vmax = float(np.nanmax(raw[:, 4]))
-        result["max_speed_m_s"] = vmax
-        if vmax > FREE_FALL_FACTOR * math.sqrt(2 * GRAVITY * plan.vessel.height):
-            fail(f"a particle reached {vmax:.2g} m/s under the head: the contact model went unstable at this time step")
+    result, marks, raw, fail = parse_bed(run_dir, plan, RAW, 6, "head")
     rows = []
     for k, stage in enumerate(plan.stages, 1):
         hold, start = marks.get(f"hold_{k}"), marks.get(f"stage_{k}")

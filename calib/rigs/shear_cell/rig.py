@@ -24,9 +24,8 @@ from typing import Any
 import pandas as pd
 
 from ... import checks as ck
-from ...decks.materials import CONTACT_MODELS
 from ...errors import CalibError
-from ..base import calib_lines
+from ..base import calib_lines, load_settings_table
 from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, finite, xy_from_table
 from . import deck
 from .parse import STAGES, parse
@@ -38,7 +37,7 @@ WHAT = "shear cell's yield locus"
 _KEYS = {
     "vessel_bore_mm": ("vessel_bore", 1e-3),
     "preshear_stress_kPa": ("preshear_stress", 1e3),
-    "shear_stresses_kPa": ("shear_stresses", list),
+    "shear_stresses_kPa": ("shear_stresses", ("list", 1e3)),
     "particle_shape": ("particle_shape", None),
     "aspect_ratio": ("aspect_ratio", 1.0),
     "contact_model": ("contact_model", None),
@@ -61,31 +60,7 @@ LOCUS = {"cohesion_kPa": ("kPa", "cohesion"), "internal_friction_angle_deg": ("d
 
 
 def load_settings(path: Path, raw: Any) -> deck.ShearCellSettings:
-    table = ck.table(path, "shear_cell", raw)
-    ck.check_keys(path, "shear_cell", table, _KEYS)
-    kwargs: dict[str, Any] = {}
-    for key, value in table.items():
-        attr, factor = _KEYS[key]
-        where = f"shear_cell.{key}"
-        if factor is None:
-            kwargs[attr] = ck.string(path, where, value)
-        elif factor is int:
-            kwargs[attr] = ck.positive_int(path, where, value)
-        elif factor is list:
-            if not isinstance(value, list) or not value:
-                raise ck.fail(path, where, f"must be a list of normal stresses in kPa, e.g. [2, 1.5, 1], got {value!r}")
-            kwargs[attr] = tuple(ck.number(path, f"{where}[{i}]", v, positive=True) * 1e3 for i, v in enumerate(value, 1))
-        else:
-            kwargs[attr] = ck.number(path, where, value) * factor
-    settings = deck.ShearCellSettings(**kwargs)
-    try:
-        settings.validate()
-    except CalibError as exc:
-        raise ck.reraise(exc, path) from None
-    if settings.contact_model not in CONTACT_MODELS:
-        raise ck.fail(path, "shear_cell.contact_model",
-                      f"must be one of {', '.join(CONTACT_MODELS)}, got {settings.contact_model!r}")
-    return settings
+    return load_settings_table(path, "shear_cell", raw, _KEYS, deck.ShearCellSettings, list_hint='normal stresses in kPa, e.g. [2, 1.5, 1]')
 
 
 class ShearCell(ScalarRig):
