@@ -31,7 +31,7 @@ from pathlib import Path
 
 from ...decks.geometry import disk_mesh, write_stl
 from ...decks.materials import Material
-from ...decks.particles import SHAPES
+from ...decks.particles import check_particles
 from ...decks.render import render
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
@@ -73,28 +73,30 @@ class CompressibilitySettings:
                              "10, 12, 15]", field=f"{where}.normal_stresses_kPa")
         if len({stress_key(v) for v in s}) < len(s):
             raise CalibError("normal_stresses_kPa: two stresses round to the same Pa", field=f"{where}.normal_stresses_kPa")
-        if self.particle_shape not in SHAPES:
-            raise CalibError(f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}",
-                             field=f"{where}.particle_shape")
-        if not 1.0 < self.aspect_ratio < 2.0:
-            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field=f"{where}.aspect_ratio")
-        if not 1.0 <= self.fill_factor <= 3.0:
-            raise CalibError(f"fill_factor must be in [1, 3], got {self.fill_factor:g}", field=f"{where}.fill_factor")
-        if not 1e-4 <= self.approach_speed <= 0.1:
-            raise CalibError(f"approach_speed_mm_s must be in [0.1, 100], got {self.approach_speed * 1e3:g}",
-                             field=f"{where}.approach_speed_mm_s")
-        if not 0 < self.hold_speed <= 1e-2:
-            raise CalibError(f"hold_speed_mm_s must be in (0, 10], got {self.hold_speed * 1e3:g}",
-                             field=f"{where}.hold_speed_mm_s")
+        check_particles(self.particle_shape, self.aspect_ratio, where)
+        check_servo(self, where)
         if not 0 <= self.piston_clearance <= 5e-3:
             raise CalibError(f"piston_clearance_mm must be in [0, 5], got {self.piston_clearance * 1e3:g}",
                              field=f"{where}.piston_clearance_mm")
-        if not 0 < self.settle_speed <= 0.1:
-            raise CalibError(f"settle_speed_mm_s must be in (0, 100], got {self.settle_speed * 1e3:g}",
-                             field=f"{where}.settle_speed_mm_s")
         if not 0 < self.touch_stress < s[0]:
             raise CalibError(f"touch_stress_kPa must be above 0 and below the first normal stress ({s[0] * 1e-3:g} kPa), "
                              f"got {self.touch_stress * 1e-3:g}", field=f"{where}.touch_stress_kPa")
+
+
+def check_servo(settings, where: str) -> None:
+    """The settings of a servo wall that presses the bed (``approach_speed``, ``hold_speed``) and of
+    the bed under it (``fill_factor``, ``settle_speed``): the compressibility's and the shear cell's."""
+    if not 1.0 <= settings.fill_factor <= 3.0:
+        raise CalibError(f"fill_factor must be in [1, 3], got {settings.fill_factor:g}", field=f"{where}.fill_factor")
+    if not 1e-4 <= settings.approach_speed <= 0.1:
+        raise CalibError(f"approach_speed_mm_s must be in [0.1, 100], got {settings.approach_speed * 1e3:g}",
+                         field=f"{where}.approach_speed_mm_s")
+    if not 0 < settings.hold_speed <= 1e-2:
+        raise CalibError(f"hold_speed_mm_s must be in (0, 10], got {settings.hold_speed * 1e3:g}",
+                         field=f"{where}.hold_speed_mm_s")
+    if not 0 < settings.settle_speed <= 0.1:
+        raise CalibError(f"settle_speed_mm_s must be in (0, 100], got {settings.settle_speed * 1e3:g}",
+                         field=f"{where}.settle_speed_mm_s")
 
 
 def stress_key(stress: float) -> str:

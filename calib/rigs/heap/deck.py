@@ -19,7 +19,7 @@ from pathlib import Path
 from ... import __version__
 from ...decks.geometry import cup_mesh, write_stl
 from ...decks.materials import Material
-from ...decks.particles import SHAPES, bounding_radius, partials_context, particle_volume
+from ...decks.particles import bounding_radius, check_particles, partials_context, particle_volume
 from ...decks.render import render, template_version
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
@@ -45,11 +45,7 @@ class HeapSettings:
     settle_speed: float = 2e-3  # m/s, rms speed under which the bed (and the heap) counts as settled
 
     def validate(self, where: str = "heap") -> None:
-        if self.particle_shape not in SHAPES:
-            raise CalibError(f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}",
-                             field=f"{where}.particle_shape")
-        if not 1.0 < self.aspect_ratio < 2.0:
-            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field=f"{where}.aspect_ratio")
+        check_particles(self.particle_shape, self.aspect_ratio, where)
         if not 1e-3 <= self.lift_speed <= 1.0:
             raise CalibError(f"lift_speed_mm_s must be in [1, 1000], got {self.lift_speed * 1e3:g}",
                              field=f"{where}.lift_speed_mm_s")

@@ -35,11 +35,11 @@ import trimesh
 
 from ...decks.geometry import write_stl
 from ...decks.materials import Material
-from ...decks.particles import SHAPES, bounding_radius
+from ...decks.particles import bounding_radius, check_particles
 from ...decks.render import render
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
-from ..compressibility.deck import PISTON_GAP, approach_time, servo_gain
+from ..compressibility.deck import PISTON_GAP, approach_time, check_servo, servo_gain
 from ..ft4.bed import bed_context, plan_bed
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
 from .presets import Preset
@@ -90,13 +90,7 @@ class ShearCellSettings:
                              f"pre-shear's {self.preshear_stress * 1e-3:g} kPa", field=f"{where}.shear_stresses_kPa")
         if len({round(v) for v in s}) < len(s):
             raise CalibError("shear_stresses_kPa: two stresses round to the same Pa", field=f"{where}.shear_stresses_kPa")
-        if self.particle_shape not in SHAPES:
-            raise CalibError(f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}",
-                             field=f"{where}.particle_shape")
-        if not 1.0 < self.aspect_ratio < 2.0:
-            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field=f"{where}.aspect_ratio")
-        if not 1.0 <= self.fill_factor <= 3.0:
-            raise CalibError(f"fill_factor must be in [1, 3], got {self.fill_factor:g}", field=f"{where}.fill_factor")
+        check_particles(self.particle_shape, self.aspect_ratio, where)
         if not 1e-4 <= self.rim_speed <= 0.2:
             raise CalibError(f"rim_speed_mm_s must be in [0.1, 200], got {self.rim_speed * 1e3:g}",
                              field=f"{where}.rim_speed_mm_s")
@@ -105,18 +99,10 @@ class ShearCellSettings:
                 raise CalibError(f"{name} must be in [1, 360], got {getattr(self, name):g}", field=f"{where}.{name}")
         if not 4 <= self.blades <= 36:
             raise CalibError(f"blades must be in [4, 36], got {self.blades}", field=f"{where}.blades")
+        check_servo(self, where)
         if self.blade_height is not None and not 0 < self.blade_height <= 5e-3:
             raise CalibError(f"blade_height_mm must be in (0, 5], got {self.blade_height * 1e3:g}",
                              field=f"{where}.blade_height_mm")
-        if not 1e-4 <= self.approach_speed <= 0.1:
-            raise CalibError(f"approach_speed_mm_s must be in [0.1, 100], got {self.approach_speed * 1e3:g}",
-                             field=f"{where}.approach_speed_mm_s")
-        if not 0 < self.hold_speed <= 1e-2:
-            raise CalibError(f"hold_speed_mm_s must be in (0, 10], got {self.hold_speed * 1e3:g}",
-                             field=f"{where}.hold_speed_mm_s")
-        if not 0 < self.settle_speed <= 0.1:
-            raise CalibError(f"settle_speed_mm_s must be in (0, 100], got {self.settle_speed * 1e3:g}",
-                             field=f"{where}.settle_speed_mm_s")
 
 
 def settings_dict(settings: ShearCellSettings) -> dict:
