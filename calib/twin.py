@@ -120,6 +120,10 @@ def _measurement_tables(experiment: Experiment, values: dict[str, float], sample
                              "another --seed", path=run_dir)
         full = part.rig.twin_measurement(run_dir, result, tmp, name=name)
         had = [k for k in entry.get("measured", {}) if k != "source"]
+        # one curve given in either form (a file, or its columns as lists) counts as the other form
+        for key, columns in getattr(part.rig, "measured_forms", {}).items():
+            if key in full and any(c in had for c in columns):
+                had.append(key)
         kept = {k: v for k, v in full.items() if not had or k in had}
         if had and not kept:  # none of its keys is the twin's form (a curve given as lists): the twin's own
             kept = dict(full)

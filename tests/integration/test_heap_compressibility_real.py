@@ -29,8 +29,8 @@ def _simulate(exp: Path, ws: Path, binary: str, capsys, **values) -> dict:
 def test_a_cohesionless_heap_steepens_with_sliding_and_rolling_friction(liggghts_bin, tmp_path, capsys):
     """Two heaps of the quickstart's powder without cohesion (1 kJ/m3, the range's floor), the
     cylinder lifted at 20 mm/s (half the shipped experiment's run time): low friction and rolling
-    friction slump flatter than high.  Measured over three insertion seeds each (README): 16.5 +- 0.6
-    deg against 25.7 +- 1.1 deg."""
+    friction slump flatter than high.  Measured over three insertion seeds each (README): 6.7 +- 0.4
+    deg against 15.3 +- 1.1 deg."""
     exp = tmp_path / "heap"
     shutil.copytree(EXPERIMENTS / "quickstart_heap", exp)
     toml = (exp / "experiment.toml").read_text().replace("lift_speed_mm_s = 10", "lift_speed_mm_s = 20")

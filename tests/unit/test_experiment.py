@@ -330,7 +330,7 @@ def test_shipped_experiments_load():
     assert names == ["powder1_free_flowing", "powder2_cohesive", "quickstart", "quickstart_compressibility",
                      "quickstart_cycle", "quickstart_heap", "quickstart_shear_cell", "quickstart_two_beds"]
     # the heap's and the compressibility's tolerances are their decks' replicate scatter
-    assert load_experiment(EXPERIMENTS[5].parent).tolerances == {"angle_of_repose": 0.10}
+    assert load_experiment(EXPERIMENTS[5].parent).tolerances == {"angle_of_repose": 0.15}
     assert load_experiment(EXPERIMENTS[3].parent).tolerances == {"compressibility_nrmse": 0.25}
     assert load_experiment(EXPERIMENTS[6].parent).tolerances == {"shear_nrmse": 0.25}
     # the cycle's tolerances are its own deck's replicate scatter (see its [targets])

@@ -20,11 +20,12 @@ EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 
 def _cone(angle_deg: float, radius: float = 0.02, sphere: float = 1e-3, seed: int = 0) -> pd.DataFrame:
     """Spheres packed at random in a cone of the given angle standing on z = 0 (their tops on the
-    cone's surface at most)."""
+    cone's surface at most, their bottoms on the plate at least)."""
     rng = np.random.default_rng(seed)
     height = radius * math.tan(math.radians(angle_deg))
-    pts = rng.uniform([-radius, -radius, 0], [radius, radius, height], size=(60000, 3))
+    pts = rng.uniform([-radius, -radius, sphere], [radius, radius, height], size=(60000, 3))
     r = np.hypot(pts[:, 0], pts[:, 1])
+    # the centres a sphere radius off the plate at least
     inside = pts[:, 2] + sphere <= (radius - r) * math.tan(math.radians(angle_deg))
     pts = pts[inside]
     return pd.DataFrame({"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], "radius": sphere})

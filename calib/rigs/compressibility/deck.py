@@ -142,6 +142,11 @@ class CompressibilityPlan:
             "sphere_radius_mm": self.preset.sphere_radius * 1e3,
             "particles_inserted": self.n_particles,
             "contact_model": self.material.model,
+            # every number the deck holds is in the run's identity (a changed preset renames the runs)
+            "output_every": self.output_every,
+            "check_steps": self.check_steps,
+            "hold_checks": [hold_checks(self, first=k == 0) for k in range(len(self.forces))],
+            "max_settle_checks": max(1, int(math.ceil(self.preset.max_settle_time / self.preset.check_interval))),
             **self.timestep,
             **self.material.switches(),
         }

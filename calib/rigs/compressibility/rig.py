@@ -73,6 +73,8 @@ class Compressibility(ScalarRig):
     outputs = ("split.dump", deck.RAW, CURVE)
     settings_table = "compressibility"
     presets = PRESETS
+    #: a measured curve's two forms: the file a twin writes, or its columns as lists (calib twin)
+    measured_forms = {"curve": COLUMNS}
 
     def __init__(self, settings: deck.CompressibilitySettings | None = None):
         self.settings = settings

@@ -2,9 +2,11 @@
 
 **The equivalent cone** (the observable).  A solid cone of height H and base radius R has its
 centroid at H / 4 and holds half its mass inside the radius R / 2 (seen from above), so
-tan(theta) = H / R = 2 z_mean / r_50: the mean height of the heap's bodies over the radius (from
-the heap's centre, seen from above) that holds half of them.  Every particle counts, so at the tiny
-scale (heaps three or four particles high) it scatters a third as much as a fit of the surface,
+tan(theta) = H / R = 2 z_mean / r_50: the mean height of the heap's bodies' centres over the radius
+(from the heap's centre, seen from above) that holds half of them.  The centres fill a cone whose
+base is a sphere radius above the plate, so z_mean is measured from there (measured from the plate,
+the base layer alone would add 4 r / R to tan(theta): a third of the angle of a tiny heap).  Every particle counts, so at the tiny
+scale (heaps three or four particles high) it scatters less than half as much as a fit of the surface,
 and a few particles that rolled away barely move it; for a cone of spheres it is exact (tests).
 Each quadrant seen from the heap's centre (+x, +y, -x, -y) gives its own, "both sides".
 
@@ -88,12 +90,15 @@ def heap_angles(heap: pd.DataFrame, width: float, floor: float = 0.0) -> dict:
     return out
 
 
-def equivalent_cone(heap: pd.DataFrame) -> dict:
+def equivalent_cone(heap: pd.DataFrame, floor: float = 0.0) -> dict:
     """The equivalent cone's angle (deg) of the whole heap and of each quadrant, from the bodies'
     centres (a bi-sphere's two spheres averaged: ``mol``), about the heap's centre seen from above;
     the heap's centroid height and half-mass radius (m)."""
     bodies = heap.groupby("mol")[["x", "y", "z"]].mean() if "mol" in heap.columns else heap[["x", "y", "z"]]
     x, y, z = (bodies[c].to_numpy(dtype=float) for c in ("x", "y", "z"))
+    # the bodies' centres fill a cone whose base is a sphere radius above the plate (a body lying on
+    # it has its centre there): heights from that base, or the base layer alone adds 4 r / R to tan
+    z = z - floor - float(heap["radius"].max())
     x, y = x - x.mean(), y - y.mean()
     r = np.hypot(x, y)
     phi = np.arctan2(y, x)
@@ -106,5 +111,6 @@ def equivalent_cone(heap: pd.DataFrame) -> dict:
     for name, centre in zip(FLANKS, (0.0, math.pi, math.pi / 2, -math.pi / 2), strict=True):
         quadrants[name] = angle(np.abs(np.angle(np.exp(1j * (phi - centre)))) < math.pi / 4)
     everything = np.ones(len(r), dtype=bool)
-    return {"angle": angle(everything), "quadrants": quadrants, "z_mean": float(z.mean()) if len(z) else math.nan,
+    return {"angle": angle(everything), "quadrants": quadrants,
+            "z_mean": float(z.mean()) + floor + float(heap["radius"].max()) if len(z) else math.nan,
             "r50": float(np.median(r)) if len(r) else math.nan}

@@ -91,6 +91,14 @@ class HeapPlan:
             "sphere_radius_mm": self.preset.sphere_radius * 1e3,
             "particles_inserted": self.n_particles,
             "contact_model": self.material.model,
+            # every number the deck holds is in the run's identity (a changed preset renames the runs)
+            "output_every": self.output_every,
+            "check_steps": self.check_steps,
+            "max_settle_checks": max(1, int(math.ceil(self.preset.max_settle_time / self.preset.settle_check_interval))),
+            "max_collapse_checks": max(1, int(math.ceil(self.preset.max_collapse_time
+                                                        / self.preset.settle_check_interval))),
+            "lift_clearance_mm": self.lift_clearance * 1e3,
+            "tube_height_mm": self.tube_height * 1e3,
             **self.timestep,
             **self.material.switches(),
         }

@@ -73,7 +73,7 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
     result["flank_angles_deg"] = cone["quadrants"]
     finite = [a for a in cone["quadrants"].values() if math.isfinite(a)]
     result["flank_spread_deg"] = max(finite) - min(finite) if finite else math.nan
-    # the silhouette's fit, what a camera gives: a diagnostic (it scatters three times as much here)
+    # the silhouette's fit, what a camera gives: a diagnostic (it scatters more than twice as much here)
     result["surface_angle_deg"] = shape["angle"]
     result["surface_flank_angles_deg"] = shape["flanks"]
     if shape["toe_radius"] > plan.plate_radius - 2 * plan.bounding_radius:

@@ -28,12 +28,14 @@ def plot_heap(run_dir: Path, out: Path, target_deg: float | None = None) -> Path
     centres, heights = analysis.silhouette(heap["x"].to_numpy(), top.to_numpy(), width)
     ax.plot(centres * 1e3, heights * 1e3, "k-", lw=1,
             label=f"silhouette (its fit {result.get('surface_angle_deg', float('nan')):.1f}°)")
-    # the equivalent cone: height 4 z_mean, base radius 2 r_50, on the heap's centre
+    # the equivalent cone of the centres (height 4 z_mean from their base a sphere radius up, base
+    # radius 2 r_50) on the heap's centre
     cx = float(heap["x"].mean())
-    h = 4e-3 * result.get("centroid_height_mm", float("nan"))
+    r = float(heap["radius"].max())
+    h = 4 * (1e-3 * result.get("centroid_height_mm", float("nan")) - r)
     base = 2e-3 * result.get("half_mass_radius_mm", float("nan"))
     if math.isfinite(h) and math.isfinite(base):
-        ax.plot(np.array([cx - base, cx, cx + base]) * 1e3, np.array([0, h, 0]) * 1e3, "C0--", lw=1,
+        ax.plot(np.array([cx - base, cx, cx + base]) * 1e3, (np.array([0, h, 0]) + r) * 1e3, "C0--", lw=1,
                 label="equivalent cone")
     title = f"angle of repose {result.get('angle_of_repose_deg', float('nan')):.1f}° (run {run_dir.name[:8]})"
     if target_deg is not None:

@@ -13,7 +13,7 @@ from ..base import run_spec
 from . import deck
 from .presets import get_preset
 
-RESULT_VERSION = 3  # 3: the angle is the equivalent cone's (2: the silhouette's flanks cut at a gap)
+RESULT_VERSION = 4  # 4: the cone's heights from the centres' base; 3: the equivalent cone; 2: flanks cut at a gap
 
 
 def heap_spec(experiment, values: dict[str, float], *, build: str, preset: str | None = None,

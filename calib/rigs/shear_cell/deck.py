@@ -52,7 +52,7 @@ BAND_LENGTHS = 5.0
 MAX_INERTIAL = 0.02
 #: after each stage the vessel turns back until the torque falls to a tenth, at most this far (deg),
 #: in chunks of this many output intervals: the FT4 relieves the shear before it changes the stress
-RELIEF_DEG = 5.0
+RELIEF_DEG = 10.0
 RELIEF_CHUNK = 1
 
 
@@ -68,10 +68,10 @@ class ShearCellSettings:
     settle_speed: float = 2e-3  # m/s
     rim_speed: float = 0.02  # m/s, the vessel's rim under the head
     # measured on the tiny bed at 3 kPa: the consolidation's shear stress rose over its first 45 deg,
-    # a later pre-shear's over 6 deg, and a shear point peaked within 5 deg
+    # a later pre-shear's over 6 deg; a relieved shear point rose over 3-5 deg, then stuck and slipped
     consolidation_angle_deg: float = 60.0  # the first pre-shear's turn
     preshear_angle_deg: float = 20.0  # each later pre-shear's turn
-    shear_angle_deg: float = 10.0  # each shear point's turn
+    shear_angle_deg: float = 15.0  # each shear point's turn
     blades: int = 18
     blade_height: float | None = None  # m; None: one particle length
     approach_speed: float = 0.01  # m/s, the servo's speed limit
@@ -118,7 +118,7 @@ def settings_from_dict(d: dict) -> ShearCellSettings:
 
 
 def point_key(stress: float) -> str:
-    """The response of a shear point's failure shear stress (kPa) at a normal stress (Pa)."""
+    """The response of a shear point's shear stress (kPa; the mean once the bed flows) at a normal stress (Pa)."""
     return f"shear_stress_kPa_at_{int(round(stress))}Pa"
 
 
@@ -164,8 +164,9 @@ class ShearCellPlan:
 
     @property
     def area(self) -> float:
-        """The bore's cross-section (m2): the normal stress is the head's force over it."""
-        return math.pi * self.vessel.radius**2
+        """The head's face (m2): the normal stress is the head's force over it, the shear stress its
+        torque over the same face."""
+        return math.pi * self.head_radius**2
 
     def shear_stress(self, torque: float) -> float:
         """tau (Pa) from the head's torque (N m): the stress uniform over the head's face."""
@@ -179,12 +180,20 @@ class ShearCellPlan:
             "blades": self.settings.blades,
             "blade_height_mm": self.blade_height * 1e3,
             "rim_speed_mm_s": self.settings.rim_speed * 1e3,
+            # every number the deck holds is in the run's identity: the relief's too
+            "relief_max_deg": RELIEF_DEG,
+            "relief_chunk_steps": RELIEF_CHUNK * self.output_every,
             "stages": [f"{s.label}: {s.stress * 1e-3:g} kPa, {math.degrees(s.angle):g} deg, {s.steps} steps, "
                        f"kp {s.kp:.6g}, I {s.inertial:.2g}" for s in self.stages],
             "particle_shape": self.settings.particle_shape,
             "sphere_radius_mm": self.preset.sphere_radius * 1e3,
             "particles_inserted": self.n_particles,
             "contact_model": self.material.model,
+            # every number the deck holds is in the run's identity (a changed preset renames the runs)
+            "output_every": self.output_every,
+            "check_steps": self.check_steps,
+            "hold_checks": [_hold_checks(self, k, st) for k, st in enumerate(self.stages, 1)],
+            "max_settle_checks": max(1, int(math.ceil(self.preset.max_settle_time / self.preset.check_interval))),
             **self.timestep,
             **self.material.switches(),
         }
@@ -205,7 +214,7 @@ def plan_shear_cell(settings: ShearCellSettings, material: Material, preset: Pre
     head_radius = vessel.radius - PISTON_GAP * r
     omega = settings.rim_speed / vessel.radius
     g = servo_gain(material, ts.dt)
-    area = math.pi * vessel.radius**2
+    area = math.pi * head_radius**2
     gamma_dot = settings.rim_speed / (BAND_LENGTHS * length)
 
     def stage(label, kind, stress, angle_deg):

@@ -3,7 +3,7 @@ lower ones, each after its own pre-shear; the yield locus from the shear points 
 evaluation).
 
 Settings ``[shear_cell]`` (:class:`~.deck.ShearCellSettings`), deck (``deck``), spec (``spec``),
-parse (``parse``), the yield locus (``analysis``).  Responses: each shear point's failure shear
+parse (``parse``), the yield locus (``analysis``).  Responses: each shear point's shear
 stress (kPa, ``shear_stress_kPa_at_<sigma>Pa``) and the pre-shear's steady shear stress
 (``preshear_shear_stress_kPa``), compared as one curve by its NRMSE.  The cohesion, the angle of
 internal friction, the unconfined yield strength, the major principal stress and the flow function
@@ -63,12 +63,20 @@ def load_settings(path: Path, raw: Any) -> deck.ShearCellSettings:
     return load_settings_table(path, "shear_cell", raw, _KEYS, deck.ShearCellSettings, list_hint='normal stresses in kPa, e.g. [2, 1.5, 1]')
 
 
+def _number(v) -> str:
+    """A result's number as calib simulate prints it: a missing or infinite one (an ffc without
+    cohesion, stored as null) as a dash."""
+    return f"{v:.4g}" if finite(v) else "-"
+
+
 class ShearCell(ScalarRig):
     name = "shear_cell"
     label = "shear cell"
     outputs = ("split.dump", deck.RAW, STAGES)
     settings_table = "shear_cell"
     presets = PRESETS
+    #: a measured locus's two forms: the file a twin writes, or its columns as lists (calib twin)
+    measured_forms = {"curve": COLUMNS}
 
     def __init__(self, settings: deck.ShearCellSettings | None = None):
         self.settings = settings
@@ -118,7 +126,8 @@ class ShearCell(ScalarRig):
             pts = ", ".join(f"{v * 1e-3:g} kPa -> {r[deck.point_key(v)]:.3f}" for v in s.shear_stresses)
             lines.append(f"shear points    {pts} kPa; pre-shear {s.preshear_stress * 1e-3:g} kPa -> "
                          f"{r[deck.PRESHEAR_KEY]:.3f} kPa")
-            lines += [f"{label:<15} {r[k]:.4g} {'' if unit == '-' else unit}".rstrip() for k, (unit, label) in LOCUS.items()]
+            lines += [f"{label:<15} {_number(r.get(k))} {'' if unit == '-' else unit}".rstrip()
+                      for k, (unit, label) in LOCUS.items()]
         return lines
 
     def load_settings(self, path: Path, table: dict) -> deck.ShearCellSettings:
@@ -148,14 +157,20 @@ class ShearCell(ScalarRig):
         return deck.settings_dict(experiment.settings)
 
     def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
+        """The run's shear points as ``<name>_shear_cell.csv`` and its pre-shear's stress."""
         s = self.settings or deck.ShearCellSettings()
         keys = [deck.point_key(v) for v in s.shear_stresses]
         if not all(finite(result.get(k)) for k in (*keys, deck.PRESHEAR_KEY)):
             raise CalibError("the twin run measured no yield locus", path=run_dir)
         order = sorted(range(len(keys)), key=lambda i: s.shear_stresses[i])
-        return {"normal_stress_kPa": [s.shear_stresses[i] * 1e-3 for i in order],
-                "shear_stress_kPa": [float(result[keys[i]]) for i in order],
-                deck.PRESHEAR_KEY: float(result[deck.PRESHEAR_KEY])}
+        curve = pd.DataFrame({COLUMNS[0]: [s.shear_stresses[i] * 1e-3 for i in order],
+                              COLUMNS[1]: [float(result[keys[i]]) for i in order]})
+        file = f"{name}_shear_cell.csv"
+        with open(Path(out_dir) / file, "w") as fh:
+            fh.write(f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
+                     "in truth.toml\n")
+            curve.to_csv(fh, index=False, float_format="%.9g")
+        return {"curve": file, deck.PRESHEAR_KEY: float(result[deck.PRESHEAR_KEY])}
 
     def plot_calibration(self, root: Path, history, best_dir: Path, experiment, targets: dict, tol: dict) -> None:
         """``calibration_shear_cell.png``: the best run's shear points and yield locus over the measured ones."""

@@ -12,7 +12,7 @@ from ..base import run_spec
 from . import deck
 from .presets import get_preset
 
-RESULT_VERSION = 1
+RESULT_VERSION = 4  # 4: a shear point is its flowing mean; 2-3: signed torque, own pre-shear, head area
 
 
 def shear_cell_spec(experiment, values: dict[str, float], *, build: str, preset: str | None = None,
