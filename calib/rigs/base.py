@@ -93,6 +93,11 @@ def run_spec(experiment, values: dict[str, float], *, deck: str, result_version:
     }
 
 
+def check_count(seconds: float, interval: float) -> int:
+    """How many checks every ``interval`` (s) a deck makes in ``seconds`` (at least one)."""
+    return max(1, int(math.ceil(seconds / interval)))
+
+
 def fill_checks(marks: dict[str, list[str]], n_particles: int, per_body: int, max_settle_time: float, fail) -> None:
     """The checks every filled deck's parse makes: the deck reached its end, every particle was
     inserted, the fill settled (``fail(reason)`` for each that did not)."""

@@ -35,6 +35,7 @@ from ...decks.particles import check_particles
 from ...decks.render import render
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
+from ..base import check_count
 from ..ft4.bed import bed_context, plan_bed
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
 from .presets import Preset
@@ -126,6 +127,10 @@ class CompressibilityPlan:
         return self.timestep["timestep_s"]
 
     @property
+    def settle_checks(self) -> int:
+        return check_count(self.preset.max_settle_time, self.preset.check_interval)
+
+    @property
     def area(self) -> float:
         """The bore's cross-section (m2): the stress is the piston force over it."""
         return math.pi * self.vessel.radius**2
@@ -146,7 +151,7 @@ class CompressibilityPlan:
             "output_every": self.output_every,
             "check_steps": self.check_steps,
             "hold_checks": [hold_checks(self, first=k == 0) for k in range(len(self.forces))],
-            "max_settle_checks": max(1, int(math.ceil(self.preset.max_settle_time / self.preset.check_interval))),
+            "max_settle_checks": self.settle_checks,
             **self.timestep,
             **self.material.switches(),
         }
@@ -219,7 +224,7 @@ def hold_checks(plan, *, first: bool) -> int:
     if first:
         budget += approach_time(plan.settings.piston_clearance, 2 * plan.bounding_radius, plan.gains[0],
                                 plan.settings.approach_speed)
-    return max(1, int(math.ceil(budget / p.check_interval)))
+    return check_count(budget, p.check_interval)
 
 
 def write_compressibility_deck(run_dir: Path, plan: CompressibilityPlan, user_templates: Path | None = None) -> Path:

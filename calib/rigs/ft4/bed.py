@@ -73,7 +73,7 @@ def bed_context(plan, template: str, user_templates: Path | None) -> dict:
         "fill": {"radius": v.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
                  "zhi": v.height - 1.05 * plan.bounding_radius},
         "check_steps": plan.check_steps,
-        "max_checks": max(1, int(math.ceil(p.max_settle_time / p.check_interval))),
+        "max_checks": plan.settle_checks,
         "ke_threshold": 0.5 * mass * s.settle_speed**2,
         "split_height": v.split,
         "approach_speed": s.approach_speed,

@@ -23,6 +23,7 @@ from ...decks.particles import bounding_radius, check_particles, partials_contex
 from ...decks.render import render, template_version
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
+from ..base import check_count
 from .presets import Preset
 
 TEMPLATE = "heap.liggghts.j2"
@@ -81,6 +82,14 @@ class HeapPlan:
     def dt(self) -> float:
         return self.timestep["timestep_s"]
 
+    @property
+    def settle_checks(self) -> int:
+        return check_count(self.preset.max_settle_time, self.preset.settle_check_interval)
+
+    @property
+    def collapse_checks(self) -> int:
+        return check_count(self.preset.max_collapse_time, self.preset.settle_check_interval)
+
     def summary(self) -> dict:
         return {
             "bore_mm": 2e3 * self.radius,
@@ -94,9 +103,8 @@ class HeapPlan:
             # every number the deck holds is in the run's identity (a changed preset renames the runs)
             "output_every": self.output_every,
             "check_steps": self.check_steps,
-            "max_settle_checks": max(1, int(math.ceil(self.preset.max_settle_time / self.preset.settle_check_interval))),
-            "max_collapse_checks": max(1, int(math.ceil(self.preset.max_collapse_time
-                                                        / self.preset.settle_check_interval))),
+            "max_settle_checks": self.settle_checks,
+            "max_collapse_checks": self.collapse_checks,
             "lift_clearance_mm": self.lift_clearance * 1e3,
             "tube_height_mm": self.tube_height * 1e3,
             **self.timestep,
@@ -159,8 +167,8 @@ def context(plan: HeapPlan, user_templates: Path | None = None) -> dict:
         "fill": {"radius": plan.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
                  "zhi": plan.fill_top},
         "check_steps": plan.check_steps,
-        "max_checks": max(1, int(math.ceil(p.max_settle_time / p.settle_check_interval))),
-        "max_collapse_checks": max(1, int(math.ceil(p.max_collapse_time / p.settle_check_interval))),
+        "max_checks": plan.settle_checks,
+        "max_collapse_checks": plan.collapse_checks,
         "ke_threshold": 0.5 * mass * s.settle_speed**2,
         "lift_speed": s.lift_speed,
         "lift_clearance": plan.lift_clearance,

@@ -39,6 +39,7 @@ from ...decks.particles import bounding_radius, check_particles
 from ...decks.render import render
 from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
+from ..base import check_count
 from ..compressibility.deck import PISTON_GAP, approach_time, check_servo, servo_gain
 from ..ft4.bed import bed_context, plan_bed
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
@@ -163,6 +164,10 @@ class ShearCellPlan:
         return self.timestep["timestep_s"]
 
     @property
+    def settle_checks(self) -> int:
+        return check_count(self.preset.max_settle_time, self.preset.check_interval)
+
+    @property
     def area(self) -> float:
         """The head's face (m2): the normal stress is the head's force over it, the shear stress its
         torque over the same face."""
@@ -193,7 +198,7 @@ class ShearCellPlan:
             "output_every": self.output_every,
             "check_steps": self.check_steps,
             "hold_checks": [_hold_checks(self, k, st) for k, st in enumerate(self.stages, 1)],
-            "max_settle_checks": max(1, int(math.ceil(self.preset.max_settle_time / self.preset.check_interval))),
+            "max_settle_checks": self.settle_checks,
             **self.timestep,
             **self.material.switches(),
         }
@@ -295,7 +300,7 @@ def _hold_checks(plan: ShearCellPlan, k: int, stage: Stage) -> int:
     if k == 1:
         budget += approach_time(0.5e-3 + plan.blade_height, 2 * plan.bounding_radius, stage.kp,
                                 plan.settings.approach_speed)
-    return max(1, int(math.ceil(budget / plan.preset.check_interval)))
+    return check_count(budget, plan.preset.check_interval)
 
 
 def write_shear_cell_deck(run_dir: Path, plan: ShearCellPlan, user_templates: Path | None = None) -> Path:
