@@ -84,12 +84,27 @@ def cma_search(ws, exp, targets, tol, budget, binary, backend, seed) -> int | No
     return None
 
 
-def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend) -> int | None:
+def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend, strategy: str = "paper") -> int | None:
+    if strategy != "paper":
+        path = twin_dir / "experiment.toml"
+        doc = tomlkit.parse(path.read_text())
+        doc.setdefault("calibration", tomlkit.table())["strategy"] = strategy
+        twin_dir = twin_dir.parent / f"{twin_dir.name}-{strategy}"
+        shutil.copytree(path.parent, twin_dir, dirs_exist_ok=True)
+        (twin_dir / "experiment.toml").write_text(tomlkit.dumps(doc))
     exp = load_experiment(twin_dir)
     cal = optimise(exp, ws_root, binary=binary, max_runs=budget, backend=backend, progress=False)
     h = cal.history
     hits = h.index[h["meets_targets"]]
     return int(h.loc[hits[0], "run"]) if len(hits) else None
+
+
+def link_runs(src: Path, dst: Path) -> None:
+    """Every run directory under ``src`` linked into ``dst`` (a method's own workspace shares the runs)."""
+    dst.mkdir(parents=True, exist_ok=True)
+    for d in src.iterdir():
+        if not (dst / d.name).exists():
+            (dst / d.name).symlink_to(d.resolve())
 
 
 def main() -> None:
@@ -101,7 +116,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--smallest-design", action="store_true",
                     help="calib optimise screens with the smallest Plackett-Burman design (8 runs for 4 parameters)")
-    ap.add_argument("--methods", nargs="+", default=["calib optimise", "CMA-ES", "random search"])
+    ap.add_argument("--methods", nargs="+", default=["calib optimise", "CMA-ES", "random search"],
+                    help="of: calib optimise (the paper strategy), calib feasibility ([calibration] strategy = "
+                         "\"feasibility\"), CMA-ES, random search")
     args = ap.parse_args()
     binary = find_liggghts()
     base = load_experiment(REPO / "experiments" / "quickstart")
@@ -110,7 +127,7 @@ def main() -> None:
           f"screening {'smallest' if args.smallest_design else '12-run'} Plackett-Burman, "
           f"tolerances BFE {tol['bfe'] * 100:g} %, bulk density {tol['bulk_density'] * 100:g} %, "
           f"torque NRMSE {tol['torque_nrmse'] * 100:g} %")
-    counts: dict[str, list[int | None]] = {"calib optimise": [], "CMA-ES": [], "random search": []}
+    counts: dict[str, list[int | None]] = {m: [] for m in args.methods}
     backend = LocalBackend(args.jobs)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -137,12 +154,14 @@ def main() -> None:
             ws = Workspace(shared)
             # calib optimise keeps its proposals in its workspace: give each target its own, sharing runs
             own = tmp / f"opt{t}"
-            (own / "runs").mkdir(parents=True)
-            for d in (shared / "runs").iterdir():
-                (own / "runs" / d.name).symlink_to(d)
+            link_runs(shared / "runs", own / "runs")
             found = {}
             if "calib optimise" in args.methods:
                 found["calib optimise"] = ours(twin_dir, own, args.budget, binary, backend)
+            if "calib feasibility" in args.methods:
+                feas = tmp / f"feas{t}"
+                link_runs(own / "runs", feas / "runs")  # the screening runs the paper strategy made, shared
+                found["calib feasibility"] = ours(twin_dir, feas, args.budget, binary, backend, "feasibility")
             if "CMA-ES" in args.methods:
                 found["CMA-ES"] = cma_search(ws, exp, targets, tol, args.budget, binary, backend, args.seed + t)
             if "random search" in args.methods:

@@ -38,7 +38,9 @@ from .fit.optimise import (
     Surrogate,
     fill_points,
     identifiability,
+    meet_probability,
     propose,
+    propose_feasible,
     propose_surrogate,
     trust_weights,
 )
@@ -126,8 +128,19 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             if len(pb_unique) > budget:
                 raise CalibError(f"the budget ({budget} runs) is smaller than the screening design ({len(pb_unique)} runs)",
                                  field="--max-runs")
-            report = run_specs(ws, trials.flat(pb_unique), binary=binary, backend=backend, timeout_s=timeout, progress=progress,
-                               console=console, label="screening", retry_failed=retry_failed)
+            def screen(unique: list[list[dict]]):
+                return run_specs(ws, trials.flat(unique), binary=binary, backend=backend, timeout_s=timeout,
+                                 progress=progress, console=console, label="screening", retry_failed=retry_failed)
+
+            if experiment.strategy == "feasibility":
+                report, rows = _screen_until_feasible(ws, experiment, state, table, pb_unique, targets, tol, screen,
+                                                      backend.jobs, seed, notes)
+                kept = {trials.trial_id(s) for s in pb_unique[:rows]}
+                keep = table["run_id"].isin(kept).to_numpy()
+                table = table[keep].reset_index(drop=True)
+                pb_specs = [s for s, k in zip(pb_specs, keep, strict=True) if k]
+            else:
+                report = screen(pb_unique)
             proposals = state.proposals
             entries = _entries(ws, experiment, table, pb_specs, proposals, build)
             moved = [e for e in entries if e.get("stored_run_id") not in (None, e["run_id"])]
@@ -169,6 +182,13 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                     notes.append(f"only {len(ok)} finished runs, too few to fit the model: "
                                  f"{n_new} space-filling run(s) added")
                     points = fill_points(n_new, existing, rng)
+                elif experiment.strategy == "feasibility":
+                    finished = history["status"].to_numpy() == "ok"
+                    X = existing[finished]
+                    Y = _responses(experiment, [e["results"] for e in done])[finished].reset_index(drop=True)
+                    kind = "feasibility"
+                    points, probs = _feasible_points(experiment, X, Y, ok["score"].to_numpy(), targets, tol, n_new,
+                                                     existing, rng, seed)
                 else:
                     finished = history["status"].to_numpy() == "ok"
                     X = existing[finished]
@@ -189,11 +209,13 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 iteration = 1 + max([p["iteration"] for p in proposals], default=0)
                 known = {e["run_id"] for e in entries}
                 new = []
-                for x in points:
+                for i, x in enumerate(points):
                     values = experiment.space.as_dict(experiment.space.to_physical(x[None, :])[0])
                     specs = trials.specs(experiment, values, build=build)
                     new.append({"iteration": iteration, "kind": kind, "run_id": trials.trial_id(specs),
                                 "coded": [float(v) for v in x], "values": values})
+                    if kind == "feasibility" and i < len(probs):
+                        new[-1]["p_meet"] = float(probs[i])
                 proposals.extend(new)
                 state.save(ws.root)
                 if all(p["run_id"] in known for p in new):
@@ -204,6 +226,98 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
         if own_backend:
             backend.close()
     return cal
+
+
+def _verdict(experiment: Experiment, names: list[str], targets: dict, tol: dict):
+    """Rows of predicted responses (columns ``names``) -> the loop's score of each (inf where an
+    error cannot be computed: a response no model predicts never counts as met)."""
+    others = dict.fromkeys(trials.response_names(experiment), math.nan)
+
+    def verdict(Y: np.ndarray) -> np.ndarray:
+        out = np.empty(len(Y))
+        for i, y in enumerate(Y):
+            errs = trials.errors(experiment, {**others, **dict(zip(names, y, strict=True))}, targets)
+            out[i] = math.inf if any(math.isnan(v) for v in errs.values()) else trials.score(experiment, errs, tol)
+        return out
+
+    return verdict
+
+
+def _probability(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, targets: dict, tol: dict, seed: int):
+    """The surrogates of the finished runs and P(meet) over coded points (None: too few runs)."""
+    surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+    names = [n for n in Y.columns if n in surrogate.models_]
+    if not names:
+        return None
+    verdict = _verdict(experiment, names, targets, tol)
+    return lambda P: meet_probability(surrogate, names, verdict, P, seed=seed)
+
+
+def _feasible_points(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, scores: np.ndarray, targets: dict,
+                     tol: dict, n: int, existing: np.ndarray, rng: np.random.Generator,
+                     seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` points where a run most likely meets every target (and their P); where no candidate has
+    a chance, the surrogates' least-residual points (the paper strategy's iterations) instead."""
+    prob = _probability(experiment, X, Y, targets, tol, seed)
+    best = X[np.argsort(scores)[:4]]
+    points, probs = (propose_feasible(prob, n, existing, best, rng) if prob is not None
+                     else (np.empty((0, X.shape[1])), np.empty(0)))
+    if len(points) < n:
+        linear = LinearResponseModel().fit(X, Y)
+        residuals = Residuals.build(trials.residual_terms(experiment, targets, tol, linear.response_names_), linear)
+        surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+        more = propose_surrogate(surrogate, {r: targets[r] for r in residuals.names},
+                                 dict(zip(residuals.names, residuals.scale, strict=True)), n - len(points),
+                                 np.vstack([existing, points]), rng)
+        points = np.vstack([points, more])
+    return points, probs
+
+
+def _screen_until_feasible(ws: Workspace, experiment: Experiment, state: LoopState, table: pd.DataFrame,
+                           pb_unique: list[list[dict]], targets: dict, tol: dict, screen, jobs: int, seed: int,
+                           notes: list[str]):
+    """The feasibility strategy's screening: the design's trials in order, ``jobs`` at a time after a
+    first k + 2, until one meets every target, the design is done, or the surrogates of the runs so
+    far expect a match sooner than the rest of the design would end (the likeliest point's P(meet)
+    times the trials left >= 1).  Returns the last runner report and how many trials were run."""
+    k = len(experiment.space)
+    total = len(pb_unique)
+    rows = state.screening_rows or min(total, jobs * math.ceil((k + 2) / jobs))
+    coded_of = {rid: table.loc[table["run_id"] == rid, [f"coded_{n}" for n in experiment.space.names]].to_numpy()[0]
+                for rid in table["run_id"]}
+    while True:
+        report = screen(pb_unique[:rows])
+        if state.screening_rows != rows:
+            state.screening_rows = rows
+            state.save(ws.root)
+        if state.screening_stopped:
+            notes.append(f"the screening stopped after {rows} of its {total} trials: the model expected a match "
+                         "sooner than the rest of the design")
+            return report, rows
+        if rows >= total:
+            return report, rows
+        done = [{"run_id": trials.trial_id(s), "results": _results(ws, s)} for s in pb_unique[:rows]]
+        history = _history(experiment, [{**e, "source": "screening", "iteration": 0,
+                                         "coded": coded_of[e["run_id"]]} for e in done], targets, tol)
+        ok = history[history["status"] == "ok"]
+        if (ok["score"] <= 1.0).any():
+            return report, rows
+        if len(ok) >= k + 2:
+            X = np.array([coded_of[r] for r in ok["run_id"]])
+            Y = _responses(experiment, [e["results"] for e in done if e["run_id"] in set(ok["run_id"])])
+            prob = _probability(experiment, X, Y.reset_index(drop=True), targets, tol, seed)
+            if prob is not None:
+                _, p = propose_feasible(prob, 1, np.array([coded_of[e["run_id"]] for e in done]),
+                                        X[np.argsort(ok["score"].to_numpy())[:4]], state.rng)
+                left = total - rows
+                if len(p) and p[0] * left >= 1.0:
+                    state.screening_stopped = True
+                    state.save(ws.root)
+                    notes.append(f"the screening stopped after {rows} of its {total} trials: the model's likeliest "
+                                 f"point meets every target with P = {p[0]:.2f}, a match expected sooner than "
+                                 f"from the {left} trials left")
+                    return report, rows
+        rows = min(total, rows + jobs)
 
 
 def fingerprint(experiment: Experiment, targets: dict, tol: dict, seed: int) -> dict:
@@ -221,6 +335,7 @@ def fingerprint(experiment: Experiment, targets: dict, tol: dict, seed: int) -> 
         "loop_seed": seed,
         # only when set: a history written before [numerics] existed keeps its fingerprint
         **({"numerics": experiment.numerics.as_dict()} if experiment.numerics != Numerics() else {}),
+        **({"strategy": experiment.strategy} if experiment.strategy != "paper" else {}),
     })
 
 
@@ -246,10 +361,16 @@ class LoopState:
     fingerprint: dict
     proposals: list[dict]
     rng: np.random.Generator
+    #: the feasibility strategy's screening: how many of the design's trials it has asked for, and
+    #: whether it stopped there (None: the whole design, the paper's strategy)
+    screening_rows: int | None = None
+    screening_stopped: bool = False
 
     def save(self, root: Path) -> None:
         data = {"format": 2, "experiment": self.fingerprint, "rng_state": self.rng.bit_generator.state,
                 "proposals": self.proposals}
+        if self.screening_rows is not None:
+            data["screening"] = {"rows": self.screening_rows, "stopped": self.screening_stopped}
         atomic_write_text(Path(root) / PROPOSALS, json.dumps(data, indent=1) + "\n")
 
 
@@ -276,7 +397,8 @@ def _load_state(root: Path, experiment: Experiment, targets: dict, tol: dict, se
                          path=path, field="experiment")
     if data.get("rng_state"):
         rng.bit_generator.state = data["rng_state"]
-    return LoopState(fp, data["proposals"], rng)
+    screening = data.get("screening") or {}
+    return LoopState(fp, data["proposals"], rng, screening.get("rows"), bool(screening.get("stopped", False)))
 
 
 def _responses(experiment: Experiment, results: list[dict | None]) -> pd.DataFrame:

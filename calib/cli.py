@@ -245,6 +245,45 @@ def twin_cmd(
         _echo(f"  {p.name:<28} {values[p.name] / p.display_factor:.4g} {p.display_unit or p.unit}")
 
 
+@app.command("evaluate")
+def evaluate_cmd(
+    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    points: Annotated[Path, typer.Argument(metavar="POINTS", help="CSV with one column per parameter (the experiment's units), a row per point")],
+    out: Annotated[Path | None, typer.Option("--out", metavar="FILE", help="the table written (default: WORKSPACE/evaluations.csv)")] = None,
+    workspace: WorkspaceOpt = None,
+    jobs: Annotated[int | None, typer.Option(metavar="N", help="runs at once (default: the number of cores)")] = None,
+    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out per run (s)")] = None,
+    liggghts: LiggghtsOpt = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+) -> None:
+    """Run one trial per point of a table and write its responses, errors and verdict (for samplers calib does not drive)."""
+    from .evaluate import evaluate, read_points
+    from .experiment import load_experiment
+    from .runs.backends import LocalBackend
+    from .runs.liggghts import find_liggghts
+
+    exp = load_experiment(experiment_dir)
+    if jobs is not None and jobs < 1:
+        raise CalibError("must be at least 1", field="--jobs")
+    values = read_points(exp, points)
+    ws = _workspace(workspace, exp.name)
+    binary = find_liggghts(liggghts)
+    _echo(f"calib evaluate: {exp.name}, {len(values)} points from {points}, workspace {ws}")
+    backend = LocalBackend(jobs)
+    try:
+        table = evaluate(exp, ws, values, binary=binary, backend=backend, timeout_s=timeout,
+                         progress=not no_progress, out=out)
+    finally:
+        backend.close()
+    failed = table[table["status"] != "ok"]
+    _echo(f"points          {len(table) - len(failed)} ok, {len(failed)} failed, "
+          f"{int(table['meets_targets'].sum())} meeting every target"
+          + "".join(f"\n  {r.run_id}: {r.reason}" for r in failed.itertuples()))
+    _echo(f"written         {out or ws / 'evaluations.csv'}")
+    if len(failed) == len(table):
+        raise typer.Exit(1)
+
+
 app.command("contact")(contact_command)
 
 

@@ -41,7 +41,10 @@ SEP = "."  # between a measurement's name and its own key
 _NUMERICS_KEYS = ("timestep_scale", "tangential_damping")
 _PARAM_KEYS = ("low", "high", "unit", "scale", "description")
 _MATERIAL_TABLE_KEYS = ("value", "unit")
-_CALIBRATION_KEYS = ("max_runs", "smallest_design")
+_CALIBRATION_KEYS = ("max_runs", "smallest_design", "strategy")
+#: calib optimise's strategies: "paper" (the whole screening design, then the iterations), "feasibility"
+#: (the screening stopped once a match is likelier from the model than from the design's rest)
+STRATEGIES = ("paper", "feasibility")
 
 
 def measurement_key(name: str, k: str) -> str:
@@ -79,6 +82,7 @@ class Experiment:
     tolerances: dict[str, float] = field(default_factory=dict)
     max_runs: int = DEFAULT_MAX_RUNS  # [calibration]: budget of calib optimise, screening included
     smallest_design: bool = False  # [calibration]: the smallest Plackett-Burman design, not 12 runs
+    strategy: str = "paper"  # [calibration]: one of STRATEGIES
     numerics: Numerics = Numerics()  # [numerics]: the solver settings (step scale, tangential damping)
     #: [[measurements]]: several measurements calibrated together (empty: the one of [measured])
     measurements: tuple[Measurement, ...] = ()
@@ -380,11 +384,12 @@ def load_experiment(location: str | Path) -> Experiment:
     ck.check_keys(path, "calibration", cal, _CALIBRATION_KEYS)
     max_runs = ck.positive_int(path, "calibration.max_runs", cal.get("max_runs", DEFAULT_MAX_RUNS))
     smallest = ck.boolean(path, "calibration.smallest_design", cal.get("smallest_design", False))
+    strategy = ck.choice(path, "calibration.strategy", cal.get("strategy", "paper"), STRATEGIES)
     numerics = numerics_table(path, raw.get("numerics", {}))
 
     exp = Experiment(path.resolve(), name, description, deck, preset, seed, settings, model, fixed,
                      space, measured, timeout_s, raw, tolerances=tolerances, max_runs=max_runs,
-                     smallest_design=smallest, numerics=numerics, measurements=measurements)
+                     smallest_design=smallest, strategy=strategy, numerics=numerics, measurements=measurements)
     # the centre of the space (the fixed values alone when there are no parameters) must be a
     # valid material; Material.build fills what neither gives with the contact model's defaults
     try:

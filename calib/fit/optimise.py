@@ -12,12 +12,17 @@ best run so far (length ``radius * sqrt(k)`` in coded units), so it is good wher
 the next point minimises the model's residuals in units of tolerance inside the trust box
 ``|x - x_best| <= radius`` (and the design box [-1, 1]).  The radius shrinks when an iteration
 brings no improvement and grows back when it does.
+
+Feasibility (the ``feasibility`` strategy): the probability that one run at a point meets every
+tolerance, under the surrogates' predictive distributions (their uncertainty where they have few
+runs, and the run-to-run scatter their white noise has learnt), judged by the loop's own verdict.
+It decides when the screening has told enough, and where the next runs go.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -156,6 +161,13 @@ class Surrogate:
         X = np.atleast_2d(X)
         return np.column_stack([self.models_[n].predict(X) for n in names])
 
+    def predict_std(self, X: np.ndarray, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation of one new run's response at each point: the GP's own
+        uncertainty and its white noise (the run-to-run scatter) together."""
+        X = np.atleast_2d(X)
+        out = [self.models_[n].predict(X, return_std=True) for n in names]
+        return np.column_stack([m for m, _ in out]), np.column_stack([s for _, s in out])
+
 
 class _quiet:
     def __enter__(self):
@@ -221,3 +233,52 @@ def fill_points(n: int, existing: np.ndarray, rng: np.random.Generator, candidat
         d = np.min(np.linalg.norm(pool[:, None, :] - ref[None, :, :], axis=2), axis=1)
         chosen.append(pool[int(np.argmax(d))])
     return np.array(chosen)
+
+
+def meet_probability(surrogate: Surrogate, names: Sequence[str], verdict: Callable[[np.ndarray], np.ndarray],
+                     X: np.ndarray, draws: int = 48, seed: int = 0) -> np.ndarray:
+    """P(one run at each coded point of ``X`` meets every tolerance), by Monte Carlo over the
+    surrogate's predictive distributions (model uncertainty and run-to-run scatter, responses taken
+    independent), each draw judged by ``verdict`` (rows of the responses ``names`` -> scores, <= 1
+    meets) -- the loop's own criterion, curves' NRMSE included.  The same normal draws at every
+    point, so that points are compared without Monte Carlo noise between them."""
+    X = np.atleast_2d(X)
+    mean, std = surrogate.predict_std(X, names)
+    z = np.random.default_rng(seed).standard_normal((draws, 1, len(names)))
+    Y = mean[None, :, :] + std[None, :, :] * z  # (draws, points, responses)
+    scores = verdict(Y.reshape(-1, len(names))).reshape(draws, len(X))
+    return (scores <= 1.0).mean(axis=0)
+
+
+def candidates(existing: np.ndarray, best: np.ndarray, rng: np.random.Generator, spread: int = 512,
+               local: int = 32, width: float = 0.15) -> np.ndarray:
+    """Where to look for the likeliest match: a scrambled Sobol set over the box, and a Gaussian
+    cloud (``width`` in coded units) around each of the best runs so far."""
+    from scipy.stats import qmc
+
+    k = existing.shape[1]
+    pool = [2.0 * qmc.Sobol(d=k, seed=rng).random(spread) - 1.0]
+    for b in np.atleast_2d(best):
+        pool.append(np.clip(b + rng.normal(0.0, width, size=(local, k)), -1.0, 1.0))
+    return np.vstack(pool)
+
+
+def propose_feasible(probability: Callable[[np.ndarray], np.ndarray], n: int, existing: np.ndarray, best: np.ndarray,
+                     rng: np.random.Generator, spacing: float = 0.25, min_sep: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``n`` coded points where a run most likely meets every tolerance (``probability``:
+    points -> P), each at least ``spacing`` from the batch's others and ``min_sep`` from every run;
+    returns the points and their probabilities (fewer points where nothing is left with P > 0)."""
+    pool = candidates(existing, best, rng)
+    p = probability(pool)
+    d_runs = np.min(np.linalg.norm(pool[:, None, :] - existing[None, :, :], axis=2), axis=1)
+    p = np.where(d_runs > min_sep, p, 0.0)
+    chosen, probs = [], []
+    for _ in range(n):
+        i = int(np.argmax(p))
+        if p[i] <= 0.0:
+            break
+        chosen.append(pool[i])
+        probs.append(float(p[i]))
+        p = np.where(np.linalg.norm(pool - pool[i], axis=1) > spacing, p, 0.0)
+    k = existing.shape[1]
+    return (np.array(chosen) if chosen else np.empty((0, k))), np.array(probs)

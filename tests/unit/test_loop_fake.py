@@ -227,3 +227,41 @@ def test_run_identity_is_the_physics(experiment_dir, tmp_path):
     exp2 = load_experiment(other)
     assert "friction" not in exp2.space.names
     assert run_id(ft4_spec(exp2, exp2.values_at(), build=BUILD)) == run_id(spec)
+
+
+def _feasibility(experiment_dir: Path) -> Path:
+    path = experiment_dir / "experiment.toml"
+    path.write_text(path.read_text() + '\n[calibration]\nstrategy = "feasibility"\n')
+    return experiment_dir
+
+
+def test_the_feasibility_strategy_stops_the_screening_and_resumes_to_the_same_history(experiment_dir, binary, tmp_path):
+    """The fake's smooth response lets the surrogates see a match before the design ends: the
+    screening stops early (said in the notes and kept in the state), and a calibration interrupted
+    in its screening resumes to the same runs."""
+    exp = load_experiment(_feasibility(experiment_dir))
+    assert exp.strategy == "feasibility"
+    truth = [0.2, -0.1, 0.0, 0.3]
+    whole = optimise(exp, tmp_path / "whole", binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False,
+                     max_runs=24)
+    screened = int((whole.history["source"] == "screening").sum())
+    assert whole.converged and screened < 11, whole.notes
+    assert any(f"the screening stopped after {screened} of its 11 trials" in n for n in whole.notes)
+    state = json.loads((tmp_path / "whole" / PROPOSALS).read_text())
+    assert state["screening"] == {"rows": screened, "stopped": True}
+    assert all(p["kind"] == "feasibility" and 0 < p["p_meet"] <= 1 for p in state["proposals"])
+    ws = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2, interrupt_after=7), progress=False,
+                 max_runs=24)
+    resumed = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
+    assert resumed.history["run_id"].tolist() == whole.history["run_id"].tolist()
+
+
+def test_the_paper_strategy_runs_the_whole_design(experiment_dir, binary, tmp_path):
+    exp = load_experiment(experiment_dir)
+    assert exp.strategy == "paper"
+    cal = optimise(exp, tmp_path / "ws", binary=binary, backend=FakeBackend(exp, [0.2, -0.1, 0.0, 0.3], jobs=2),
+                   progress=False, max_runs=24)
+    assert int((cal.history["source"] == "screening").sum()) == 11
+    assert "screening" not in json.loads((tmp_path / "ws" / PROPOSALS).read_text())
