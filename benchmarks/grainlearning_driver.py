@@ -92,14 +92,24 @@ def main() -> None:
         },
         "save_fig": -1,
     })
+    stopped, failure = False, None
     for _ in range(job["iterations"]):
-        stopped = calibration.run_one_iteration()  # its own stopping rule: sigma below its tolerance
-        history[-1]["posterior"] = [float(w) for w in calibration.inference.posterior]
-        history[-1]["sigma"] = float(calibration.system.sigma_max)
-        history[-1]["ess"] = float(calibration.inference.Bayes_filter.ess[-1][0])
-        (work / "result.json").write_text(json.dumps({"iterations": history, "stopped_early": bool(stopped)},
-                                                     indent=1))
-        if stopped:
+        try:
+            stopped = calibration.run_one_iteration()  # its own stopping rule: sigma below its tolerance
+        except Exception as exc:  # noqa: BLE001 - GrainLearning's own failure is a result here
+            # the resampling after the last weights can fail (an ensemble whose weight sits on one
+            # sample gives its mixture model nothing to fit): the weights of this iteration stand
+            failure = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+        inference = calibration.inference
+        if inference.posterior is None or len(inference.posterior) != len(history[-1]["samples"]):
+            history[-1]["posterior"] = None  # run, but no weights for its samples
+        else:
+            history[-1]["posterior"] = [float(w) for w in inference.posterior]
+            history[-1]["sigma"] = float(np.ravel(calibration.system.sigma_max)[0])
+            history[-1]["ess"] = float(inference.Bayes_filter.ess[-1][0])
+        (work / "result.json").write_text(json.dumps({"iterations": history, "stopped_early": bool(stopped),
+                                                      "failure": failure}, indent=1))
+        if stopped or failure:
             break
 
 

@@ -125,8 +125,11 @@ def grainlearning_side(twin, twin_dir: Path, seed: int, budget: int, iterations:
     wall = time.perf_counter() - started
     result = json.loads((work / "result.json").read_text())
     its = result["iterations"]
+    weighted = [it for it in its if it.get("posterior")]
+    if not weighted:
+        raise SystemExit(f"GrainLearning gave no weights on twin {seed}: {result.get('failure')}")
     meets = [m for it in its for m in it["meets_targets"]]
-    last = its[-1]
+    last = weighted[-1]
     x = np.asarray(last["samples"], dtype=float)
     w = np.asarray(last["posterior"], dtype=float)
     coded = {}
@@ -134,7 +137,8 @@ def grainlearning_side(twin, twin_dir: Path, seed: int, budget: int, iterations:
         c = np.array([p.to_coded(v * p.display_factor) for v in x[:, j]])
         coded[p.name] = weighted_interval(c, w)
     return {"sims": len(meets), "first_match": meets.index(True) + 1 if True in meets else None, "coded90": coded,
-            "wall_s": wall, "failed": sum(it["failed"] for it in its), "ess": last["ess"], "sigma": last["sigma"]}
+            "wall_s": wall, "failed": sum(it["failed"] for it in its), "ess": last["ess"], "sigma": last["sigma"],
+            "iterations": len(weighted), "failure": result.get("failure")}
 
 
 def rows_of(twin, seed: int, method: str, side: dict, truth: dict) -> list[dict]:
@@ -146,7 +150,8 @@ def rows_of(twin, seed: int, method: str, side: dict, truth: dict) -> list[dict]
                      "low90": p.to_physical(lo) / p.display_factor, "high90": p.to_physical(hi) / p.display_factor,
                      "width90_of_range": (hi - lo) / 2.0, "inside90": bool(lo <= t <= hi),
                      "sims": side["sims"], "first_match": side["first_match"],
-                     "wall_s": None if side["wall_s"] is None else round(side["wall_s"], 1)})
+                     "wall_s": None if side["wall_s"] is None else round(side["wall_s"], 1),
+                     "note": side.get("failure") or ""})
     return rows
 
 
@@ -193,7 +198,9 @@ def main() -> None:
                   f"{side['first_match'] or 'none'}; " + ", ".join(
                       f"{r.parameter} 90 % {r.width90_of_range:.0%}{'' if r.inside90 else ' (truth outside)'}"
                       for r in t.itertuples())
-                  + (f"; {side['wall_s']:.0f} s" if side["wall_s"] is not None else ""), flush=True)
+                  + (f"; {side['wall_s']:.0f} s" if side["wall_s"] is not None else "")
+                  + (f"; stopped after {side['iterations']} weighted iterations: {side['failure']}"
+                     if side.get("failure") else ""), flush=True)
     done = table[table["twin_seed"].isin(seeds)] if len(table) else table
     if len(done):
         print()

@@ -96,9 +96,12 @@ def max_runs_of(experiment: Experiment, override: int | None) -> int:
 def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int | None = None,
              max_runs: int | None = None, timeout_s: float | None = None, backend: Backend | None = None,
              progress: bool = True, console: Console | None = None, seed: int = 0,
-             retry_failed: bool = False) -> Calibration:
+             retry_failed: bool = False, identify: int = 0) -> Calibration:
     """Calibrate in ``workspace`` (resumed where it stopped).  ``retry_failed`` runs every failed
-    run of the calibration once more before the loop goes on."""
+    run of the calibration once more before the loop goes on.  ``identify``: once a run meets every
+    target, that many more runs (beyond the budget), each where it shrinks the posterior most."""
+    if identify < 0:
+        raise CalibError(f"must be a non-negative integer, got {identify}", field="--identify")
     console = console or Console(stderr=True)
     targets = measured_targets(experiment)
     if not targets:
@@ -168,15 +171,25 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                     continue
                 history = _history(experiment, done, targets, tol)
                 ok = history[history["status"] == "ok"]
-                if (ok["score"] <= 1.0).any():
+                met = bool((ok["score"] <= 1.0).any())
+                identified = sum(p.get("kind") == "identify" for p in proposals)
+                if met and identified >= identify:
                     break
                 n_unique = history["run_id"].nunique()
-                if n_unique >= budget:
+                if not met and n_unique >= budget:
                     break
                 existing = np.array([e["coded"] for e in done])
                 n_new = min(backend.jobs, budget - n_unique)
                 kind = "model"
-                if len(ok) < len(names) + 1:
+                if met:
+                    # a match is found: the runs --identify asks for go where they shrink the posterior
+                    kind = "identify"
+                    n_new = min(backend.jobs, identify - identified)
+                    points = _shrinking(experiment, ws.root, history, n_new, existing, rng, seed)
+                    if not len(points):
+                        notes.append("no point left to shrink the posterior: the identification runs stop")
+                        break
+                elif len(ok) < len(names) + 1:
                     # failed screening runs leave too few to fit a model: fill the space first
                     kind = "fill"
                     notes.append(f"only {len(ok)} finished runs, too few to fit the model: "
@@ -221,11 +234,25 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 if all(p["run_id"] in known for p in new):
                     notes.append("the model proposes only points already run; stopping")
                     break
+            shrinking = sum(p.get("kind") == "identify" for p in proposals)
+            if shrinking:
+                notes.append(f"{shrinking} run(s) after the match were placed where they shrink the posterior "
+                             "(--identify); calib posterior uses them")
             cal = _finish(experiment, ws.root, history, done, tol, targets, _run_noise(experiment, table, done), notes)
     finally:
         if own_backend:
             backend.close()
     return cal
+
+
+def _shrinking(experiment: Experiment, root: Path, history: pd.DataFrame, n: int, existing: np.ndarray,
+               rng: np.random.Generator, seed: int) -> np.ndarray:
+    """The posterior of the runs so far (a short chain: its samples only say where the mass is) and
+    the ``n`` points among them where a run removes the most emulator uncertainty."""
+    from .posterior import posterior, shrinking_points
+
+    result = posterior(experiment, root, steps=2000, burn=500, seed=seed, history=history)
+    return shrinking_points(result, n, existing, rng)
 
 
 def _verdict(experiment: Experiment, names: list[str], targets: dict, tol: dict):

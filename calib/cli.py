@@ -158,6 +158,7 @@ def optimise_cmd(
     liggghts: LiggghtsOpt = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
     retry_failed: RetryOpt = False,
+    identify: Annotated[int, typer.Option(metavar="N", help="once a run meets every target, N more runs (beyond --max-runs), each where it shrinks the posterior most")] = 0,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,
@@ -178,7 +179,7 @@ def optimise_cmd(
     backend = _backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws)
     try:
         cal = optimise(exp, ws, binary=binary, jobs=jobs, max_runs=max_runs, timeout_s=timeout, backend=backend,
-                       progress=not no_progress, retry_failed=retry_failed)
+                       progress=not no_progress, retry_failed=retry_failed, identify=identify)
     finally:
         backend.close()
     h = cal.history

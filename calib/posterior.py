@@ -123,6 +123,7 @@ class PosteriorResult:
     acceptance: float
     autocorr_steps: float
     notes: list[str] = field(default_factory=list)
+    emulators: dict = field(default_factory=dict)  # observable -> its Emulator (log units)
 
     @property
     def strongest_pair(self) -> tuple[str, str, float] | None:
@@ -205,7 +206,7 @@ def replicate_noise(workspace: Path, names) -> dict[str, float]:
 
 
 def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, burn: int = 2000, seed: int = 0,
-              walkers: int | None = None) -> PosteriorResult:
+              walkers: int | None = None, history: pd.DataFrame | None = None) -> PosteriorResult:
     """Emulate, sample and summarise; pure of files except the inputs read here.
 
     Every observable is positive and its scatter about proportional to it (the BFE over a box spans
@@ -217,9 +218,10 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
 
     workspace = Path(workspace)
     path = workspace / "history.csv"
-    if not path.is_file():
-        raise CalibError("no history.csv: run calib optimise on this experiment first", path=path)
-    history = pd.read_csv(path)
+    if history is None:  # the loop passes its own (the file is written when it ends)
+        if not path.is_file():
+            raise CalibError("no history.csv: run calib optimise on this experiment first", path=path)
+        history = pd.read_csv(path)
     space = experiment.space
     names = space.names
     columns = [f"coded_{n}" for n in names]
@@ -282,7 +284,33 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
                           "predictive_high90": float(np.percentile(draw, 95)),
                           "within_tolerance": float(np.mean(np.abs(draw - t) <= tol[key] * abs(t))),
                           "noise_cv": noise[name][0], "noise_from": noise[name][1]})
-    return PosteriorResult(names, chain, summary, corr, pd.DataFrame(pred_rows), noise, acceptance, tau, notes)
+    return PosteriorResult(names, chain, summary, corr, pd.DataFrame(pred_rows), noise, acceptance, tau, notes,
+                           emulators)
+
+
+def shrinking_points(result: PosteriorResult, n: int, existing: np.ndarray, rng: np.random.Generator,
+                     spacing: float = 0.25, min_sep: float = 0.05, pool: int = 1000) -> np.ndarray:
+    """Up to ``n`` coded points where a run shrinks the posterior most: among the posterior's own
+    samples (where its mass is), those where the emulators' uncertainty is the largest share of the
+    likelihood's variance (latent² / (latent² + scatter²), summed over the observables: the part a
+    run there removes; where the run-to-run scatter dominates, another run cannot sharpen the
+    likelihood).  Each is at least ``spacing`` from the others and ``min_sep`` from every run."""
+    coded = result.coded
+    S = coded[rng.choice(len(coded), size=min(pool, len(coded)), replace=False)]
+    gain = np.zeros(len(S))
+    for name, em in result.emulators.items():
+        _, latent = em.predict(S)
+        gain += latent**2 / (latent**2 + result.noise[name][0] ** 2)
+    d_runs = np.min(np.linalg.norm(S[:, None, :] - np.atleast_2d(existing)[None, :, :], axis=2), axis=1)
+    gain = np.where(d_runs > min_sep, gain, -np.inf)
+    chosen = []
+    for _ in range(n):
+        i = int(np.argmax(gain))
+        if not np.isfinite(gain[i]):
+            break
+        chosen.append(S[i])
+        gain = np.where(np.linalg.norm(S - S[i], axis=1) > spacing, gain, -np.inf)
+    return np.array(chosen) if chosen else np.empty((0, coded.shape[1]))
 
 
 def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorResult) -> list[Path]:

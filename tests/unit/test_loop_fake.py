@@ -265,3 +265,31 @@ def test_the_paper_strategy_runs_the_whole_design(experiment_dir, binary, tmp_pa
                    progress=False, max_runs=24)
     assert int((cal.history["source"] == "screening").sum()) == 11
     assert "screening" not in json.loads((tmp_path / "ws" / PROPOSALS).read_text())
+
+
+def test_identify_adds_runs_after_the_match_where_the_posterior_is_and_resumes(experiment_dir, binary, tmp_path):
+    """--identify N: once a run meets every target, N more runs, among the posterior's samples; a
+    second call with the same N submits nothing, with a larger one only the difference."""
+    exp = load_experiment(experiment_dir)
+    truth = [0.2, -0.1, 0.0, 0.3]
+    ws = tmp_path / "ws"
+    cal = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24,
+                   identify=2)
+    assert cal.converged
+    proposals = json.loads((ws / PROPOSALS).read_text())["proposals"]
+    assert [p["kind"] for p in proposals][-2:] == ["identify", "identify"]
+    assert "identify" not in [p["kind"] for p in proposals][:-2]
+    extra = cal.history.iloc[-2:]
+    assert cal.history.iloc[:-2]["meets_targets"].any()  # the match came first
+    assert set(extra["run_id"]) == {p["run_id"] for p in proposals[-2:]}
+    assert any("2 run(s) after the match" in note for note in cal.notes)
+    coded = extra[[c for c in extra.columns if c.startswith("coded_")]].to_numpy()
+    assert np.all(np.abs(coded) <= 1.0) and np.linalg.norm(coded[0] - coded[1]) > 0.25
+    again = FakeBackend(exp, truth, jobs=2)
+    optimise(exp, ws, binary=binary, backend=again, progress=False, max_runs=24, identify=2)
+    assert again.submits == {}
+    more = FakeBackend(exp, truth, jobs=2)
+    optimise(exp, ws, binary=binary, backend=more, progress=False, max_runs=24, identify=3)
+    assert sum(more.submits.values()) == 1
+    with pytest.raises(CalibError, match="non-negative"):
+        optimise(exp, ws, binary=binary, backend=more, progress=False, identify=-1)
