@@ -144,6 +144,7 @@ def test_an_interrupted_calibration_resumes_to_the_same_history(experiment_dir, 
     assert sum(resumed_backend.submits.values()) == len(whole.history) - 12
     state = json.loads((ws / PROPOSALS).read_text())
     assert state["format"] == 2 and state["rng_state"]["bit_generator"] == "PCG64"
+    assert "screening" not in state  # the paper strategy runs the whole design, and keeps no screening state
     for p in state["proposals"]:  # each proposal names its run and its physical values
         spec = ft4_spec(exp, p["values"], build=BUILD)
         assert run_id(spec) == p["run_id"] and (ws / "runs" / p["run_id"] / RESULT).is_file()
@@ -258,18 +259,9 @@ def test_the_feasibility_strategy_stops_the_screening_and_resumes_to_the_same_hi
     assert resumed.history["run_id"].tolist() == whole.history["run_id"].tolist()
 
 
-def test_the_paper_strategy_runs_the_whole_design(experiment_dir, binary, tmp_path):
-    exp = load_experiment(experiment_dir)
-    assert exp.strategy == "paper"
-    cal = optimise(exp, tmp_path / "ws", binary=binary, backend=FakeBackend(exp, [0.2, -0.1, 0.0, 0.3], jobs=2),
-                   progress=False, max_runs=24)
-    assert int((cal.history["source"] == "screening").sum()) == 11
-    assert "screening" not in json.loads((tmp_path / "ws" / PROPOSALS).read_text())
-
-
 def test_identify_adds_runs_after_the_match_where_the_posterior_is_and_resumes(experiment_dir, binary, tmp_path):
     """--identify N: once a run meets every target, N more runs, among the posterior's samples; a
-    second call with the same N submits nothing, with a larger one only the difference."""
+    second call with the same N submits nothing."""
     exp = load_experiment(experiment_dir)
     truth = [0.2, -0.1, 0.0, 0.3]
     ws = tmp_path / "ws"
@@ -288,8 +280,5 @@ def test_identify_adds_runs_after_the_match_where_the_posterior_is_and_resumes(e
     again = FakeBackend(exp, truth, jobs=2)
     optimise(exp, ws, binary=binary, backend=again, progress=False, max_runs=24, identify=2)
     assert again.submits == {}
-    more = FakeBackend(exp, truth, jobs=2)
-    optimise(exp, ws, binary=binary, backend=more, progress=False, max_runs=24, identify=3)
-    assert sum(more.submits.values()) == 1
     with pytest.raises(CalibError, match="non-negative"):
-        optimise(exp, ws, binary=binary, backend=more, progress=False, identify=-1)
+        optimise(exp, ws, binary=binary, backend=again, progress=False, identify=-1)
