@@ -20,6 +20,8 @@ RetryOpt = Annotated[bool, typer.Option(
     "--retry-failed", help="run the failed runs once more (after a fix, or with a longer --timeout); "
                            "otherwise a failed run is a result and is not run again")]
 WorkspaceOpt = Annotated[Path | None, typer.Option("--workspace", metavar="DIR", help="workspace directory (default: calib-runs/<experiment name>)")]
+JobsOpt = Annotated[int | None, typer.Option("--jobs", metavar="N", help="runs at once (default: the number of cores)")]
+TimeoutOpt = Annotated[float | None, typer.Option("--timeout", metavar="SECONDS", help="time-out per run (s)")]
 
 
 def _workspace(ws: Path | None, name: str) -> Path:
