@@ -9,6 +9,11 @@ the tolerances.  The whole state is in the workspace: ``proposals.json`` lists t
 proposed runs in order, and each run directory holds its result, so an interrupted calibration
 continues the same history.
 
+The ``feasibility`` strategy (``[calibration] strategy``) runs the screening in batches and stops
+it once the surrogates expect a match sooner than the design's rest would end, then proposes where
+P(a run meets every tolerance) is highest.  ``identify`` (``--identify N``) adds N runs after the
+match where they shrink the posterior most.
+
 Outputs: ``history.csv`` (one row per run in order), ``calibrated.toml`` (the best run's parameters
 with the full material, ready for the dosing deck, an uncertainty band and the identifiability
 report), ``calibration_curves.png``, ``calibration_bfe.png``, ``calibration_convergence.png``.
