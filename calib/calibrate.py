@@ -200,30 +200,28 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                     notes.append(f"only {len(ok)} finished runs, too few to fit the model: "
                                  f"{n_new} space-filling run(s) added")
                     points = fill_points(n_new, existing, rng)
-                elif experiment.strategy == "feasibility":
-                    finished = history["status"].to_numpy() == "ok"
-                    X = existing[finished]
-                    Y = _responses(experiment, [e["results"] for e in done])[finished].reset_index(drop=True)
-                    kind = "feasibility"
-                    points, probs = _feasible_points(experiment, X, Y, ok["score"].to_numpy(), targets, tol, n_new,
-                                                     existing, rng, seed)
                 else:
                     finished = history["status"].to_numpy() == "ok"
                     X = existing[finished]
                     Y = _responses(experiment, [e["results"] for e in done])[finished].reset_index(drop=True)
-                    linear = LinearResponseModel().fit(X, Y)
-                    residuals = Residuals.build(trials.residual_terms(experiment, targets, tol, linear.response_names_), linear)
-                    scales = dict(zip(residuals.names, residuals.scale, strict=True))
-                    used = {n: targets[n] for n in residuals.names}
-                    points = np.empty((0, len(names)))
-                    if not any(p.get("kind", "model") == "model" for p in proposals):
-                        # the paper's step: first estimates from the screening's linear model ...
-                        points = propose(linear, residuals, np.zeros(len(names)), 1.0, 1, existing, rng)
-                    if len(points) < n_new:  # ... then (or with more jobs, as well) the surrogate's best guesses
-                        surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
-                        more = propose_surrogate(surrogate, used, scales, n_new - len(points),
-                                                 np.vstack([existing, points]), rng)
-                        points = np.vstack([points, more])
+                    if experiment.strategy == "feasibility":
+                        kind = "feasibility"
+                        points, probs = _feasible_points(experiment, X, Y, ok["score"].to_numpy(), targets, tol,
+                                                         n_new, existing, rng, seed)
+                    else:
+                        linear = LinearResponseModel().fit(X, Y)
+                        residuals = Residuals.build(trials.residual_terms(experiment, targets, tol, linear.response_names_), linear)
+                        scales = dict(zip(residuals.names, residuals.scale, strict=True))
+                        used = {n: targets[n] for n in residuals.names}
+                        points = np.empty((0, len(names)))
+                        if not any(p.get("kind", "model") == "model" for p in proposals):
+                            # the paper's step: first estimates from the screening's linear model ...
+                            points = propose(linear, residuals, np.zeros(len(names)), 1.0, 1, existing, rng)
+                        if len(points) < n_new:  # ... then (or with more jobs, as well) the surrogate's best guesses
+                            surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+                            more = propose_surrogate(surrogate, used, scales, n_new - len(points),
+                                                     np.vstack([existing, points]), rng)
+                            points = np.vstack([points, more])
                 iteration = 1 + max([p["iteration"] for p in proposals], default=0)
                 known = {e["run_id"] for e in entries}
                 new = []
@@ -276,13 +274,13 @@ def _verdict(experiment: Experiment, names: list[str], targets: dict, tol: dict)
 
 
 def _probability(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, targets: dict, tol: dict, seed: int):
-    """The surrogates of the finished runs and P(meet) over coded points (None: too few runs)."""
+    """The surrogates of the finished runs, and P(meet) over coded points (None: no response modelled)."""
     surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
     names = [n for n in Y.columns if n in surrogate.models_]
     if not names:
-        return None
+        return surrogate, None
     verdict = _verdict(experiment, names, targets, tol)
-    return lambda P: meet_probability(surrogate, names, verdict, P, seed=seed)
+    return surrogate, lambda P: meet_probability(surrogate, names, verdict, P, seed=seed)
 
 
 def _feasible_points(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, scores: np.ndarray, targets: dict,
@@ -290,14 +288,13 @@ def _feasible_points(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, sco
                      seed: int) -> tuple[np.ndarray, np.ndarray]:
     """``n`` points where a run most likely meets every target (and their P); where no candidate has
     a chance, the surrogates' least-residual points (the paper strategy's iterations) instead."""
-    prob = _probability(experiment, X, Y, targets, tol, seed)
+    surrogate, prob = _probability(experiment, X, Y, targets, tol, seed)
     best = X[np.argsort(scores)[:4]]
     points, probs = (propose_feasible(prob, n, existing, best, rng) if prob is not None
                      else (np.empty((0, X.shape[1])), np.empty(0)))
     if len(points) < n:
         linear = LinearResponseModel().fit(X, Y)
         residuals = Residuals.build(trials.residual_terms(experiment, targets, tol, linear.response_names_), linear)
-        surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
         more = propose_surrogate(surrogate, {r: targets[r] for r in residuals.names},
                                  dict(zip(residuals.names, residuals.scale, strict=True)), n - len(points),
                                  np.vstack([existing, points]), rng)
@@ -337,7 +334,7 @@ def _screen_until_feasible(ws: Workspace, experiment: Experiment, state: LoopSta
         if len(ok) >= k + 2:
             X = np.array([coded_of[r] for r in ok["run_id"]])
             Y = _responses(experiment, [e["results"] for e in done if e["run_id"] in set(ok["run_id"])])
-            prob = _probability(experiment, X, Y.reset_index(drop=True), targets, tol, seed)
+            _, prob = _probability(experiment, X, Y.reset_index(drop=True), targets, tol, seed)
             if prob is not None:
                 _, p = propose_feasible(prob, 1, np.array([coded_of[e["run_id"]] for e in done]),
                                         X[np.argsort(ok["score"].to_numpy())[:4]], state.rng)
