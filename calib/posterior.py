@@ -1,11 +1,14 @@
 """``calib posterior``: the calibrated parameters as a posterior, not a point.
 
 After ``calib optimise`` the workspace holds every run of the calibration (``history.csv``).  Each
-observable (BFE, poured bulk density) gets a Gaussian-process emulator fitted to those runs; the
+observable (BFE, poured bulk density) gets a Gaussian-process emulator fitted to those runs; a
+curve (a rig's points under one tolerance: compressibility steps, shear points) is emulated as the
+principal components of its logarithms, because its points scatter together (``Curve``).  The
 likelihood of a parameter point is that of the measured value under the emulator's prediction,
 with a variance that adds
 
 * the emulator's own uncertainty at that point (its latent variance: large far from the runs),
+  widened until its leave-one-out errors fit it (``loo_inflation``),
 * the run-to-run scatter of the simulation (``calib noise`` replicates in the workspace when there
   are any, else the emulator's fitted white-noise term), and
 * that scatter once more when the target is itself a simulation (a twin target, a stand-in curve):
@@ -60,6 +63,7 @@ class Emulator:
     gp: object
     centre: float
     scale: float
+    inflation: float = 1.0  # the latent variance's factor its leave-one-out errors ask for (>= 1)
 
     @property
     def noise_std(self) -> float:
@@ -73,8 +77,33 @@ class Emulator:
         k_star = signal(X, self.gp.X_train_)  # (points, runs)
         mean = k_star @ self.gp.alpha_
         v = solve_triangular(self.gp.L_, k_star.T, lower=True, check_finite=False)
-        latent_var = np.clip(signal.diag(X) - np.sum(v * v, axis=0), 0.0, None)
+        latent_var = np.clip(signal.diag(X) - np.sum(v * v, axis=0), 0.0, None) * self.inflation
         return self.centre + self.scale * np.ravel(mean), self.scale * np.sqrt(latent_var)
+
+
+def loo_inflation(gp) -> float:
+    """The factor a >= 1 on a fitted GP's latent variance that makes its leave-one-out errors
+    standard: mean(r_i^2 / (a s_i^2 + n^2)) = 1, with r_i and s_i^2 + n^2 the closed-form
+    leave-one-out residual and predictive variance at fixed hyperparameters (Rasmussen & Williams,
+    2006, section 5.4.2) and n^2 the white noise.  A GP fitted to two dozen runs in four to six
+    dimensions predicts its left-out runs 1.1-2.4 times worse than its own variance says (the
+    identifiability benchmark's twin 400), and a posterior built on it excludes the truth."""
+    from scipy.linalg import cho_solve
+    from scipy.optimize import brentq
+
+    inv = cho_solve((gp.L_, True), np.eye(len(gp.L_)))
+    d = np.diag(inv)
+    r2 = (np.ravel(gp.alpha_) / d) ** 2
+    noise = float(gp.kernel_.k2.noise_level)
+    latent = np.clip(1.0 / d - noise, 0.0, None)
+
+    def excess(a: float) -> float:
+        return float(np.mean(r2 / (a * latent + noise))) - 1.0
+
+    if len(d) < 3 or excess(1.0) <= 0.0 or not np.any(latent > 0):
+        return 1.0
+    top = 1e4
+    return top if excess(top) > 0.0 else float(brentq(excess, 1.0, top, xtol=1e-3))
 
 
 def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float | None = None) -> Emulator:
@@ -109,7 +138,7 @@ def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float |
             gp.fit(X[ok], (y[ok] - centre) / scale)
         if best is None or gp.log_marginal_likelihood_value_ > best.log_marginal_likelihood_value_:
             best = gp
-    return Emulator(best, centre, scale)
+    return Emulator(best, centre, scale, loo_inflation(best))
 
 
 @dataclass
@@ -123,7 +152,8 @@ class PosteriorResult:
     acceptance: float
     autocorr_steps: float
     notes: list[str] = field(default_factory=list)
-    emulators: dict = field(default_factory=dict)  # observable -> its Emulator (log units)
+    emulators: dict = field(default_factory=dict)  # likelihood term -> its Emulator (log units)
+    curves: list = field(default_factory=list)  # per curve: its points, components kept, their share
 
     @property
     def strongest_pair(self) -> tuple[str, str, float] | None:
@@ -205,6 +235,128 @@ def replicate_noise(workspace: Path, names) -> dict[str, float]:
     return out
 
 
+def replicate_responses(experiment: Experiment, workspace: Path) -> pd.DataFrame | None:
+    """The responses of each finished replicate of ``calib noise`` in the workspace, one row a
+    seed, read back from its runs (None without replicates)."""
+    import json
+
+    from .runs.workspace import read_result
+
+    path = Path(workspace) / "noise.json"
+    if not path.is_file():
+        return None
+    data = json.loads(path.read_text())
+    seeds, ids = data.get("seeds") or [], data.get("run_ids") or []
+    if not seeds or len(ids) % len(seeds):
+        return None
+    per = len(ids) // len(seeds)
+    rows = [trials.responses(experiment, [read_result(Path(workspace) / "runs" / r) for r in ids[i * per:(i + 1) * per]])
+            for i in range(len(seeds))]
+    ok = [r for r in rows if r["status"] == "ok"]
+    return pd.DataFrame(ok) if len(ok) >= 2 else None
+
+
+@dataclass
+class Term:
+    """One term of the likelihood, independent of the others: an observable's logarithm, or one
+    principal component of a curve's logarithms; its emulator, the measured value and the
+    run-to-run scatter (standard deviation) in the same units."""
+
+    emulator: Emulator
+    target: float
+    noise: float
+    noise_from: str
+    simulated: bool
+
+
+@dataclass
+class Curve:
+    """A curve's points (a rig's responses sharing one tolerance: the compressibility at each
+    normal stress, the shear stress at each point) as the principal components of their
+    logarithms over the runs.  The points of one run move together (the compressibility steps of
+    the identifiability benchmark's replicates correlate at 0.87-1.0 from 1 kPa up), so as
+    independent observables nine points count one curve's scatter nine times.  Their components
+    over the runs are uncorrelated across the design (scikit-learn's PCA), each gets its own
+    emulator, and its scatter is that of the replicates projected on it (Higdon et al., 2008,
+    "Computer model calibration using high-dimensional output")."""
+
+    points: list[str]
+    pca: object
+    terms: list[str]
+
+    def points_of(self, scores: np.ndarray) -> dict[str, np.ndarray]:
+        """The points' logarithms from the kept components' scores (samples, components)."""
+        full = np.zeros((len(scores), self.pca.n_components_))
+        full[:, :len(self.terms)] = scores
+        logs = self.pca.inverse_transform(full)
+        return {name: logs[:, j] for j, name in enumerate(self.points)}
+
+    def describe(self) -> dict:
+        share = self.pca.explained_variance_ratio_
+        return {"points": self.points, "components": len(self.terms),
+                "variance_share": float(np.sum(share[:len(self.terms)]))}
+
+
+#: a curve keeps the fewest components that carry this share of its variance over the runs
+CURVE_VARIANCE = 0.99
+
+
+def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, X: np.ndarray,
+                     targets: dict[str, float], seed: int) -> tuple[dict[str, Term], list[Curve]]:
+    """The likelihood's terms: each lone observable in logarithms, and each curve (the points of
+    one measurement sharing a tolerance) as its principal components (``Curve``)."""
+    from sklearn.decomposition import PCA
+
+    replicates = replicate_noise(workspace, targets)
+    reps = replicate_responses(experiment, workspace)
+    simulated = simulated_targets(experiment)
+    tolerance = {name: key for name, (key, _) in trials.relative_tolerances(experiment).items()}
+    groups: dict[str, list[str]] = {}
+    for name in targets:
+        groups.setdefault(tolerance[name], []).append(name)
+
+    def logs(frame: pd.DataFrame, names: list[str]) -> np.ndarray:
+        v = frame[names].to_numpy(float)
+        return np.log(np.where(v > 0, v, np.nan))
+
+    terms: dict[str, Term] = {}
+    curves: list[Curve] = []
+    for names in groups.values():
+        if len(names) == 1:
+            name = names[0]
+            em = fit_emulator(X, logs(ok, names)[:, 0], seed, replicates.get(name))
+            terms[name] = Term(em, math.log(targets[name]), replicates[name] if name in replicates else max(em.noise_std, 1e-12),
+                               "replicates (noise.json)" if name in replicates else "the emulator's white-noise term",
+                               name in simulated)
+            continue
+        Y = logs(ok, names)
+        full = np.all(np.isfinite(Y), axis=1)
+        if full.sum() < X.shape[1] + 2:
+            raise CalibError(f"{int(full.sum())} finished runs with the whole curve are too few to emulate "
+                             f"{X.shape[1]} parameters (at least {X.shape[1] + 2})", field=names[0])
+        pca = PCA().fit(Y[full])
+        k = min(int(np.searchsorted(np.cumsum(pca.explained_variance_ratio_), CURVE_VARIANCE) + 1), len(names))
+        scores = np.full((len(Y), k), np.nan)
+        scores[full] = pca.transform(Y[full])[:, :k]
+        target = pca.transform(np.log([[targets[n] for n in names]]))[0, :k]
+        spread = None
+        if reps is not None and all(n in reps.columns for n in names):
+            R = logs(reps, names)
+            R = R[np.all(np.isfinite(R), axis=1)]
+            if len(R) >= 2:
+                spread = pca.transform(R)[:, :k].std(axis=0, ddof=1)
+        label = trials.relative_tolerances(experiment)[names[0]][1].split(" at ")[0]
+        curve = Curve(names, pca, [f"{label}, component {c + 1}" for c in range(k)])
+        for c, term in enumerate(curve.terms):
+            s = float(spread[c]) if spread is not None and spread[c] > 0 else None
+            em = fit_emulator(X, scores[:, c], seed, s)
+            terms[term] = Term(em, float(target[c]), s if s is not None else max(em.noise_std, 1e-12),
+                               "replicates projected on the component" if s is not None
+                               else "the emulator's white-noise term", any(n in simulated for n in names))
+        curves.append(curve)
+    return terms, curves
+
+
 def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, burn: int = 2000, seed: int = 0,
               walkers: int | None = None, history: pd.DataFrame | None = None) -> PosteriorResult:
     """Emulate, sample and summarise; pure of files except the inputs read here.
@@ -238,20 +390,15 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     tol = dict(experiment.tolerances)
     notes: list[str] = []
     replicates = replicate_noise(workspace, emulated)
-    logs = {name: np.log(np.where(ok[name].to_numpy(float) > 0, ok[name].to_numpy(float), np.nan)) for name in targets}
-    emulators = {name: fit_emulator(X, logs[name], seed, replicates.get(name)) for name in targets}
-    noise: dict[str, tuple[float, str]] = {}
-    for name, em in emulators.items():
-        if name in replicates:
-            noise[name] = (replicates[name], "replicates (noise.json)")
-        else:
-            noise[name] = (max(em.noise_std, 1e-12), "the emulator's white-noise term")
+    terms, curves = likelihood_terms(experiment, workspace, ok, X, targets, seed)
     if not replicates:
         notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
                      "`calib noise EXPERIMENT --at best` measures it")
-    simulated = simulated_targets(experiment)
-    log_targets = {n: math.log(t) for n, t in targets.items()}
-    chain, acceptance, tau = sample(emulators, log_targets, {n: s for n, (s, _) in noise.items()}, simulated,
+    emulators = {t: term.emulator for t, term in terms.items()}
+    noise = {t: (term.noise, term.noise_from) for t, term in terms.items()}
+    chain, acceptance, tau = sample(emulators, {t: term.target for t, term in terms.items()},
+                                    {t: term.noise for t, term in terms.items()},
+                                    {t for t, term in terms.items() if term.simulated},
                                     len(names), walkers=walkers, steps=steps, burn=burn, seed=seed)
     if not math.isfinite(tau) or steps - burn < 50 * tau:
         notes.append(f"the chains are short against their autocorrelation time ({tau:.0f} steps): "
@@ -269,23 +416,31 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     summary = pd.DataFrame(rows)
     corr = pd.DataFrame(np.corrcoef(chain, rowvar=False) if len(names) > 1 else np.ones((1, 1)),
                         index=names, columns=names)
-    # posterior predictive: the emulator's prediction at the samples, with the scatter of one run
+    # posterior predictive: the emulators' prediction at the samples, with the scatter of one run;
+    # a curve's points rebuilt from its components' draws
     rng = np.random.default_rng(seed + 1)
     pick = chain[rng.choice(len(chain), size=min(2000, len(chain)), replace=False)]
+    draws = {}
+    for t, term in terms.items():
+        mean, latent = term.emulator.predict(pick)
+        draws[t] = mean + rng.normal(0.0, 1.0, len(mean)) * np.sqrt(latent**2 + term.noise**2)
+    logs = {t: draws[t] for t in terms if t in targets}
+    for curve in curves:
+        logs.update(curve.points_of(np.column_stack([draws[t] for t in curve.terms])))
     pred_rows = []
-    for name, em in emulators.items():
-        mean, latent = em.predict(pick)
-        draw = np.exp(mean + rng.normal(0.0, 1.0, len(mean)) * np.sqrt(latent**2 + noise[name][0] ** 2))
+    for name in targets:
+        draw = np.exp(logs[name])
         t = targets[name]
         key = trials.relative_tolerances(experiment)[name][0]
         label, unit = emulated[name]
+        cv, source = (replicates[name], "replicates (noise.json)") if name in replicates else noise.get(name, (math.nan, ""))
         pred_rows.append({"observable": name, "label": label, "unit": unit, "target": t, "tolerance": tol[key],
                           "predictive_median": float(np.median(draw)), "predictive_low90": float(np.percentile(draw, 5)),
                           "predictive_high90": float(np.percentile(draw, 95)),
                           "within_tolerance": float(np.mean(np.abs(draw - t) <= tol[key] * abs(t))),
-                          "noise_cv": noise[name][0], "noise_from": noise[name][1]})
+                          "noise_cv": cv, "noise_from": source or "the curve's components"})
     return PosteriorResult(names, chain, summary, corr, pd.DataFrame(pred_rows), noise, acceptance, tau, notes,
-                           emulators)
+                           emulators, [c.describe() for c in curves])
 
 
 def shrinking_points(result: PosteriorResult, n: int, existing: np.ndarray, rng: np.random.Generator,

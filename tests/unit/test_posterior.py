@@ -53,10 +53,49 @@ def test_the_emulator_separates_its_own_uncertainty_from_the_scatter():
     mean, latent = em.predict(Z)
     ref_mean, ref_std = em.gp.predict(Z, return_std=True)
     assert mean == pytest.approx(em.centre + em.scale * ref_mean, rel=1e-9, abs=1e-9)
-    ref_latent = em.scale * np.sqrt(np.clip(ref_std**2 - em.gp.kernel_.k2.noise_level, 0, None))
+    ref_latent = em.scale * np.sqrt(np.clip(ref_std**2 - em.gp.kernel_.k2.noise_level, 0, None) * em.inflation)
     assert latent == pytest.approx(ref_latent, rel=1e-6, abs=1e-9)
     far = em.predict(np.array([[30.0, 30.0]]))[1][0]
     assert far > 5 * latent.max()  # far from every run it knows little
+
+
+def test_the_latent_variance_is_widened_until_the_left_out_runs_fit_it():
+    """The factor on the latent variance makes the mean squared leave-one-out z-score 1 (each run
+    left out and predicted by the GP with the same hyperparameters, refitted by brute force here);
+    an emulator told too small a scatter predicts new runs better for it."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+
+    def loo_z2(em, X, y):
+        z2 = []
+        for i in range(len(X)):
+            keep = np.arange(len(X)) != i
+            gp = GaussianProcessRegressor(em.gp.kernel_, optimizer=None).fit(X[keep], (y[keep] - em.centre) / em.scale)
+            mean, std = gp.predict(X[i:i + 1], return_std=True)
+            noise = em.gp.kernel_.k2.noise_level
+            var = (std[0] ** 2 - noise) * em.inflation + noise
+            z2.append(((y[i] - em.centre) / em.scale - mean[0]) ** 2 / var)
+        return float(np.mean(z2))
+
+    gains, widened = [], 0
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+
+        def runs(n):
+            X = rng.uniform(-1, 1, size=(n, 3))
+            return X, np.sin(2.5 * X[:, 0]) + 0.5 * X[:, 1] + rng.normal(0, 0.15, n)
+
+        X, y = runs(25)
+        em = fit_emulator(X, y, noise_std=0.02)
+        assert em.inflation >= 1.0
+        if em.inflation > 1.0:
+            widened += 1
+            assert loo_z2(em, X, y) == pytest.approx(1.0, abs=0.01)
+        Z, yz = runs(400)
+        mean, latent = em.predict(Z)
+        z2 = [np.mean((yz - mean) ** 2 / (lat**2 + 0.15**2)) for lat in (latent, latent / np.sqrt(em.inflation))]
+        gains.append(abs(np.log(z2[1])) - abs(np.log(z2[0])))
+    assert widened >= 2
+    assert np.sum(gains) > 0.1  # new runs' z-scores nearer 1 with the factor than without
 
 
 def test_the_posterior_holds_the_truth_and_pins_down_only_what_moves(tmp_path):
@@ -116,3 +155,37 @@ def test_without_a_calibration_it_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["posterior", str(QUICKSTART), "--workspace", str(tmp_path / "empty")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "history.csv" in err[0] and "calib optimise" in err[0]
+
+
+def test_a_curve_whose_points_move_together_counts_once(tmp_path):
+    """Nine compressibility points that scatter together (one common factor per run) carry one
+    point's information: the posterior's interval is the closed form's for one observable, not a
+    third of it (nine independent observables would give that)."""
+    exp = load_experiment(Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility")
+    t = measured_targets(exp)
+    points = [k for k in t if k.startswith("compressibility_pct_at_")]
+    assert len(points) == 9
+    rng = np.random.default_rng(5)
+    n, slope, scatter = 40, 0.5, 0.05
+    X = rng.uniform(-1, 1, size=(n, len(exp.space)))
+    common = rng.normal(0, scatter, n)
+    table = pd.DataFrame({f"coded_{name}": X[:, j] for j, name in enumerate(exp.space.names)})
+    table["status"] = "ok"
+    for j, name in enumerate(points):
+        shape = 1 + 0.02 * j * X[:, 1]  # a little of the curve's shape moves with the second parameter
+        table[name] = t[name] * np.exp(slope * (X[:, 0] - TRUTH[0]) + common + rng.normal(0, 0.002, n)) * shape
+    ws = tmp_path / "ws"
+    ws.mkdir()
+    table.to_csv(ws / "history.csv", index=False)
+    result = posterior(exp, ws, steps=2000, burn=500, seed=2)
+    assert result.curves and result.curves[0]["points"] == points and result.curves[0]["components"] <= 3
+    s = result.summary.set_index("parameter")
+    first = exp.space.names[0]
+    # one observable of log-scatter sqrt(2) x 0.05 (the target is itself a twin run) and slope 0.5 per
+    # coded unit: a 90 % interval of 2 x 1.645 x 0.141 coded units, 0.23 of the range
+    assert 0.19 < s.loc[first, "width_of_range"] < 0.30, s.loc[first].to_dict()  # nine independent points: 0.15
+    truth = float(exp.space.to_physical(TRUTH[None, :])[0, 0])
+    assert s.loc[first, "low90"] <= truth <= s.loc[first, "high90"]
+    pred = result.predictive.set_index("observable")
+    assert list(pred.index) == points  # the predictive is per point, rebuilt from the components
+    assert (pred["predictive_low90"] < pred["target"]).all() and (pred["target"] < pred["predictive_high90"]).all()
