@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from worked import calibrate_and_sample
+from worked import calibrate_and_sample, coded_interval
 
 from calib import trials
 from calib.experiment import load_experiment
@@ -88,11 +88,7 @@ def calib_side(twin, seed: int, ws: Path, binary: str, jobs: int, table: pd.Data
     noise = json.loads((ws / "noise.json").read_text())
     sims = len(set(history["run_id"]) | set(noise["run_ids"]))
     met = history[history["meets_targets"]]
-    samples = pd.read_csv(ws / "posterior.csv")
-    coded = {}
-    for p, column in zip(twin.space, samples.columns, strict=True):
-        c = np.array([p.to_coded(v * p.display_factor) for v in samples[column].to_numpy()])
-        coded[p.name] = tuple(np.percentile(c, [5, 95]))
+    coded = coded_interval(twin, ws, 0.9)
     cv = {o["observable"]: o["cv_pct"] / 100 for o in noise["observables"]}
     return {"sims": sims, "first_match": int(met["run"].iloc[0]) if len(met) else None, "coded90": coded,
             "wall_s": wall, "cv": cv}

@@ -2,7 +2,7 @@
 compressibility + shear cell + angle of repose, each with its posterior's 95 % bands.
 
     python benchmarks/identifiability.py [--twins 3] [--seed 400] [--jobs 2] [--out calib-runs/identifiability]
-                                         [--table FILE]
+                                         [--table FILE] [--again]
 
 The joint experiment is built from the shipped ones (``joint_experiment``): the FT4 cycle deck of
 ``experiments/quickstart_cycle`` (its BFE with the torque curve and the poured bulk density, and its
@@ -25,7 +25,8 @@ The issue asks for twins in the two paper powders' EEPA boxes; those decks cost 
 quickstart's Hertz ones on every rig, so this script draws in the quickstart's Hertz space for now
 (``--space`` names the experiment whose space and material it takes: only ``quickstart_cycle`` is
 wired).  Resumable: every calibration's workspace is kept under ``--out`` (``calib optimise``
-resumes), and a (twin, calibration) whose rows are in the table is not run again.
+resumes), and a (twin, calibration) whose rows are in the table is not run again (``--again``
+recomputes them from the kept runs: a new posterior on the same calibration).
 """
 
 from __future__ import annotations
@@ -34,10 +35,9 @@ import argparse
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import tomlkit
-from worked import calibrate_and_sample
+from worked import calibrate_and_sample, coded_interval
 
 from calib.experiment import load_experiment
 from calib.runs.liggghts import find_liggghts
@@ -92,16 +92,6 @@ def bfe_only(twin_dir: Path, out: Path) -> Path:
     return out
 
 
-def bands(exp, ws: Path) -> dict[str, tuple[float, float]]:
-    """Each parameter's 95 % band from ``posterior.csv``, in coded units ([-1, 1] over the range)."""
-    samples = pd.read_csv(ws / "posterior.csv")
-    out = {}
-    for p, column in zip(exp.space, samples.columns, strict=True):
-        coded = np.array([p.to_coded(v * p.display_factor) for v in samples[column].to_numpy()])
-        out[p.name] = tuple(np.percentile(coded, [2.5, 97.5]))
-    return out
-
-
 def calibrate(exp_dir: Path, ws: Path, shared_runs: Path, binary: str, jobs: int, values: dict, seed: int,
               which: str) -> list[dict]:
     exp = load_experiment(exp_dir)
@@ -111,7 +101,7 @@ def calibrate(exp_dir: Path, ws: Path, shared_runs: Path, binary: str, jobs: int
         (ws / "runs").symlink_to(shared_runs.resolve())
     started = time.perf_counter()
     cal, _ = calibrate_and_sample(exp, ws, binary, jobs)
-    band = bands(exp, ws)
+    band = coded_interval(exp, ws, 0.95)
     rows = []
     for p in exp.space:
         truth = p.to_coded(values[p.name])
@@ -136,6 +126,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("calib-runs/identifiability"))
     ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/identifiability.csv)")
     ap.add_argument("--space", default="quickstart_cycle", choices=["quickstart_cycle"])
+    ap.add_argument("--again", action="store_true",
+                    help="recompute these twins' rows (their runs are kept: the calibrations resume, the posteriors are new)")
     args = ap.parse_args()
     binary = find_liggghts()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -143,6 +135,8 @@ def main() -> None:
     table_path = args.table or args.out / "identifiability.csv"
     table = pd.read_csv(table_path) if table_path.is_file() else pd.DataFrame()
     seeds = [args.seed + k for k in range(args.twins)]
+    if args.again and len(table):
+        table = table[~table["twin_seed"].isin(seeds)].reset_index(drop=True)
     for seed in seeds:
         values = draw_values(base, {}, seed)
         twin_dir = args.out / f"twin_{seed}"

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+
 from calib.calibrate import Calibration, optimise, tolerances_of
 from calib.noise import noise_study, point_at
 from calib.posterior import posterior, write_posterior
@@ -25,3 +28,15 @@ def calibrate_and_sample(exp, ws: Path, binary: str, jobs: int, replicates: int 
     result = posterior(exp, ws)
     write_posterior(exp, ws, result)
     return cal, result
+
+
+def coded_interval(exp, ws: Path, mass: float) -> dict[str, tuple[float, float]]:
+    """Each parameter's central interval holding ``mass`` (0.9, 0.95) of the samples in
+    ``posterior.csv``, in coded units ([-1, 1] over the range, log parameters in log)."""
+    samples = pd.read_csv(Path(ws) / "posterior.csv")
+    tail = 50.0 * (1.0 - mass)
+    out = {}
+    for p, column in zip(exp.space, samples.columns, strict=True):
+        coded = np.array([p.to_coded(v * p.display_factor) for v in samples[column].to_numpy()])
+        out[p.name] = tuple(float(x) for x in np.percentile(coded, [tail, 100.0 - tail]))
+    return out

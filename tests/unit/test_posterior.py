@@ -80,7 +80,7 @@ def test_the_latent_variance_is_widened_until_the_left_out_runs_fit_it():
     for seed in range(4):
         rng = np.random.default_rng(seed)
 
-        def runs(n):
+        def runs(n, rng=rng):
             X = rng.uniform(-1, 1, size=(n, 3))
             return X, np.sin(2.5 * X[:, 0]) + 0.5 * X[:, 1] + rng.normal(0, 0.15, n)
 
