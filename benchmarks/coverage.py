@@ -1,7 +1,7 @@
 """Coverage of calib's posterior, measured: how often the truth lies inside the 90 % interval.
 
     python benchmarks/coverage.py [--twins 10] [--seed 100] [--jobs 2] [--out calib-runs/coverage]
-                                  [--table FILE]
+                                  [--table FILE] [--again]
 
 Each twin is drawn uniformly in the quickstart's parameter space with the seed ``--seed + k``
 (``calib twin``: one real tiny simulation at the drawn parameters, insertion seed 2, becomes the
@@ -11,7 +11,8 @@ once), ``calib noise --seeds 4 --at best`` (the replicate scatter the likelihood
 90 % interval, whether the truth is inside, and the interval's width in units of the range.
 
 Resumable: every twin's workspace is kept under ``--out``, and a twin whose rows are in the table
-(``--table``, default ``OUT/coverage.csv``) is not run again; run the same command again to go on.
+(``--table``, default ``OUT/coverage.csv``) is not run again; run the same command again to go on
+(``--again`` recomputes the rows from the kept runs: a changed posterior on the same calibrations).
 ``benchmarks/results/coverage_quickstart.csv`` holds the twins measured so far: pass it as
 ``--table`` to add the missing ones.  The output is one line per
 twin, then the coverage over every (twin, parameter) pair and per parameter.  A well calibrated
@@ -63,6 +64,9 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("calib-runs/coverage"))
     ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/coverage.csv)")
+    ap.add_argument("--again", action="store_true",
+                    help="recompute the twins' rows from their kept workspaces (the calibrations resume: a new "
+                         "posterior on the same runs; the calibration's wall time is kept)")
     args = ap.parse_args()
     exp = load_experiment(REPO / "experiments" / "quickstart")
     binary = find_liggghts()
@@ -71,9 +75,14 @@ def main() -> None:
     table = pd.read_csv(table_path) if table_path.is_file() else pd.DataFrame()
     for k in range(args.twins):
         seed = args.seed + k
-        if len(table) and (table["twin_seed"] == seed).any():
+        before = table[table["twin_seed"] == seed] if len(table) else table
+        if len(before) and not args.again:
             continue
         rows = one_twin(exp, seed, args.out, binary, args.jobs)
+        if len(before):
+            table = table[table["twin_seed"] != seed]
+            for r in rows:  # the calibration's own wall time, not the resume's
+                r["wall_s"] = float(before["wall_s"].iloc[0])
         table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)
         atomic_write_csv(table_path, table)
         t = pd.DataFrame(rows)

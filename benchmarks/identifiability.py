@@ -26,7 +26,8 @@ quickstart's Hertz ones on every rig, so this script draws in the quickstart's H
 (``--space`` names the experiment whose space and material it takes: only ``quickstart_cycle`` is
 wired).  Resumable: every calibration's workspace is kept under ``--out`` (``calib optimise``
 resumes), and a (twin, calibration) whose rows are in the table is not run again (``--again``
-recomputes them from the kept runs: a new posterior on the same calibration).
+recomputes them from the kept runs: a new posterior on the same calibration).  A seed whose twin
+simulation fails (a lost particle, an unstable contact) is skipped, named, for the next seed.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import pandas as pd
 import tomlkit
 from worked import calibrate_and_sample, coded_interval
 
+from calib.errors import CalibError
 from calib.experiment import load_experiment
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv, atomic_write_text
@@ -120,7 +122,8 @@ def calibrate(exp_dir: Path, ws: Path, shared_runs: Path, binary: str, jobs: int
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--twins", type=int, default=3)
+    ap.add_argument("--twins", type=int, default=3,
+                    help="twins to calibrate; a seed whose twin simulation fails is skipped for the next")
     ap.add_argument("--seed", type=int, default=400, help="twin k is drawn with seed + k")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("calib-runs/identifiability"))
@@ -134,14 +137,21 @@ def main() -> None:
     base = load_experiment(joint_experiment(args.out / "joint_base"))
     table_path = args.table or args.out / "identifiability.csv"
     table = pd.read_csv(table_path) if table_path.is_file() else pd.DataFrame()
-    seeds = [args.seed + k for k in range(args.twins)]
-    if args.again and len(table):
-        table = table[~table["twin_seed"].isin(seeds)].reset_index(drop=True)
-    for seed in seeds:
+    seeds: list[int] = []  # the twins calibrated: the first --twins seeds whose twin simulation ran
+    candidate = args.seed
+    while len(seeds) < args.twins and candidate < args.seed + 3 * args.twins:
+        seed, candidate = candidate, candidate + 1
         values = draw_values(base, {}, seed)
         twin_dir = args.out / f"twin_{seed}"
         if not (twin_dir / "experiment.toml").is_file():
-            make_twin(base, twin_dir, values, args.out / "twin_runs", binary, insertion_seed=base.seed + 1)
+            try:  # a failed twin run is kept in twin_runs: a resumed benchmark skips it at once
+                make_twin(base, twin_dir, values, args.out / "twin_runs", binary, insertion_seed=base.seed + 1)
+            except CalibError as exc:
+                print(f"twin {seed} skipped: {exc}", flush=True)
+                continue
+        seeds.append(seed)
+        if args.again and len(table):
+            table = table[table["twin_seed"] != seed].reset_index(drop=True)
         shared = args.out / f"runs_{seed}"
         for which, exp_dir in (("joint", twin_dir), ("bfe", bfe_only(twin_dir, args.out / f"twin_{seed}_bfe"))):
             if len(table) and ((table["twin_seed"] == seed) & (table["calibration"] == which)).any():
