@@ -12,7 +12,8 @@ once), ``calib noise --seeds 4 --at best`` (the replicate scatter the likelihood
 
 Resumable: every twin's workspace is kept under ``--out``, and a twin whose rows are in the table
 (``--table``, default ``OUT/coverage.csv``) is not run again; run the same command again to go on
-(``--again`` recomputes the rows from the kept runs: a changed posterior on the same calibrations).
+(``--again`` samples the measured twins' posteriors again from their workspaces: a changed
+posterior on the same calibrations, no run).
 ``benchmarks/results/coverage_quickstart.csv`` holds the twins measured so far: pass it as
 ``--table`` to add the missing ones.  The output is one line per
 twin, then the coverage over every (twin, parameter) pair and per parameter.  A well calibrated
@@ -29,6 +30,7 @@ import pandas as pd
 from worked import calibrate_and_sample
 
 from calib.experiment import load_experiment
+from calib.posterior import posterior, write_posterior
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv
 from calib.twin import draw_values, make_twin
@@ -36,7 +38,10 @@ from calib.twin import draw_values, make_twin
 REPO = Path(__file__).resolve().parents[1]
 
 
-def one_twin(exp, seed: int, out: Path, binary: str, jobs: int) -> list[dict]:
+def one_twin(exp, seed: int, out: Path, binary: str, jobs: int, before: pd.DataFrame | None = None) -> list[dict]:
+    """The twin's rows; with ``before`` (its earlier rows) only the posterior is new: it is sampled
+    again from the workspace's history and replicates, and the calibration's columns are kept (a
+    resumed calibration would re-run every run whose deck has changed since)."""
     values = draw_values(exp, {}, seed)
     twin_dir = out / f"twin_{seed}"
     ws = out / f"ws_{seed}"
@@ -44,16 +49,22 @@ def one_twin(exp, seed: int, out: Path, binary: str, jobs: int) -> list[dict]:
         make_twin(exp, twin_dir, values, out / "twin_runs", binary, insertion_seed=exp.seed + 1)
     twin = load_experiment(twin_dir)
     started = time.perf_counter()
-    cal, result = calibrate_and_sample(twin, ws, binary, jobs)
+    if before is not None and len(before):
+        result = posterior(twin, ws)
+        write_posterior(twin, ws, result)
+        kept = before.iloc[0]
+        converged, runs, wall = bool(kept["converged"]), int(kept["runs"]), float(kept["wall_s"])
+    else:
+        cal, result = calibrate_and_sample(twin, ws, binary, jobs)
+        converged, runs = cal.converged, int(cal.history["run_id"].nunique())
+        wall = round(time.perf_counter() - started, 1)
     rows = []
     for r in result.summary.itertuples():
         p = twin.space[r.parameter]
         truth = values[r.parameter] / p.display_factor
         rows.append({"twin_seed": seed, "parameter": r.parameter, "truth": truth, "median": r.median,
                      "low90": r.low90, "high90": r.high90, "inside": bool(r.low90 <= truth <= r.high90),
-                     "width_of_range": r.width_of_range, "converged": cal.converged,
-                     "runs": int(cal.history["run_id"].nunique()),
-                     "wall_s": round(time.perf_counter() - started, 1)})
+                     "width_of_range": r.width_of_range, "converged": converged, "runs": runs, "wall_s": wall})
     return rows
 
 
@@ -65,8 +76,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("calib-runs/coverage"))
     ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/coverage.csv)")
     ap.add_argument("--again", action="store_true",
-                    help="recompute the twins' rows from their kept workspaces (the calibrations resume: a new "
-                         "posterior on the same runs; the calibration's wall time is kept)")
+                    help="sample the measured twins' posteriors again from their kept workspaces (the same runs; "
+                         "the calibration's columns are kept)")
     args = ap.parse_args()
     exp = load_experiment(REPO / "experiments" / "quickstart")
     binary = find_liggghts()
@@ -78,11 +89,9 @@ def main() -> None:
         before = table[table["twin_seed"] == seed] if len(table) else table
         if len(before) and not args.again:
             continue
-        rows = one_twin(exp, seed, args.out, binary, args.jobs)
+        rows = one_twin(exp, seed, args.out, binary, args.jobs, before if len(before) else None)
         if len(before):
             table = table[table["twin_seed"] != seed]
-            for r in rows:  # the calibration's own wall time, not the resume's
-                r["wall_s"] = float(before["wall_s"].iloc[0])
         table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)
         atomic_write_csv(table_path, table)
         t = pd.DataFrame(rows)
