@@ -21,6 +21,18 @@ The servo's gain: the speed it commands is vel_max x kp x (relative force error)
 step to G x F / vel_max; G = 0.2 (m/s)/N held the force within 0.01 % on the tiny bed at E = 5 MPa
 and dt = 2e-5 s, and the piston oscillated from G = 0.8 (a stiffer bed, or a longer step, lowers
 the bound), so G scales as (5 MPa / E) (2e-5 s / dt) / max(1, k2/k1) (EEPA unloads k2/k1 stiffer).
+
+An EEPA bed needs less on its pressing steps (``EEPA_PRESSING_GAIN``).  At that G and k2/k1 = 10 the
+piston chattered from 0.5 kPa up: its force swung between 0.28 and 0.94 N about 0.49 N from one
+sample to the next.  The speed limit clipped the swings unevenly, so the held force's average
+settled 2-6 % off the step's, and every run failed its hold check.  At a fifth of it the force held
+the steps from 0.5 to 12 kPa to 0.01 %.  The touch keeps the full gain: few contacts, no chatter.
+
+A P servo that follows a bed creeping at speed v holds the force v / G short of its target.  So a
+step holds only once the piston is slower than 0.5 x ``FORCE_TOLERANCE`` x G x F as well as
+``hold_speed``.  That caps the error at half the tolerance the result checks.  It binds at the
+touch of a slow servo: an EEPA bed at k2/k1 = 10 held its touch 2.1 % short under ``hold_speed``
+alone.
 """
 
 from __future__ import annotations
@@ -48,6 +60,10 @@ FT4_STRESSES = (500.0, 1000.0, 2000.0, 4000.0, 6000.0, 8000.0, 10000.0, 12000.0,
 PISTON_GAP = 0.5
 SERVO_GAIN = 0.2  # (m/s)/N at the reference below
 GAIN_REFERENCE = (5e6, 2e-5)  # Young's modulus (Pa), time step (s)
+#: an EEPA bed's pressing steps run at this fraction of the gain (the touch at all of it)
+EEPA_PRESSING_GAIN = 0.2
+#: the held force may differ from the step's by this fraction (the servo holds it within 0.01 %)
+FORCE_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -121,6 +137,7 @@ class CompressibilityPlan:
     gains: tuple[float, ...]  # kp per step, the touch first
     output_every: int
     check_steps: int
+    hold_dz: tuple[float, ...] = ()  # m per check interval below which a step holds, the touch first
 
     @property
     def dt(self) -> float:
@@ -143,6 +160,7 @@ class CompressibilityPlan:
             "normal_stresses_kPa": [v * 1e-3 for v in self.settings.normal_stresses],
             "piston_forces_N": [round(f, 9) for f in self.forces],
             "servo_kp": [round(k, 9) for k in self.gains],
+            "hold_dz_m": [float(f"{d:.6g}") for d in self.hold_dz],
             "particle_shape": self.settings.particle_shape,
             "sphere_radius_mm": self.preset.sphere_radius * 1e3,
             "particles_inserted": self.n_particles,
@@ -177,14 +195,18 @@ def plan_compressibility(settings: CompressibilitySettings, material: Material, 
     area = math.pi * vessel.radius**2
     forces = tuple(s * area for s in (settings.touch_stress, *settings.normal_stresses))
     g = servo_gain(material, ts.dt)
-    gains = tuple(g * f / settings.approach_speed for f in forces)
+    pressing = g * (EEPA_PRESSING_GAIN if material.model == "eepa" else 1.0)
+    step_gains = (g, *([pressing] * len(settings.normal_stresses)))
+    gains = tuple(gk * f / settings.approach_speed for gk, f in zip(step_gains, forces, strict=True))
+    hold_dz = tuple(preset.check_interval * min(settings.hold_speed, 0.5 * FORCE_TOLERANCE * gk * f)
+                    for gk, f in zip(step_gains, forces, strict=True))
     out_every = max(1, int(round(preset.output_interval / ts.dt)))
     check = max(1, int(round(preset.check_interval / ts.dt)))
     if settings.approach_speed >= 0.4 * r / (2 * ts.dt):
         raise CalibError("approach_speed_mm_s is too fast for the time step (LIGGGHTS' servo needs it below "
                          "skin / (2 dt))", field="compressibility.approach_speed_mm_s")
     return CompressibilityPlan(settings, preset, material, seed, numerics, ts.as_dict(), vessel, n, bounding,
-                               vessel.radius - PISTON_GAP * r, forces, gains, out_every, check)
+                               vessel.radius - PISTON_GAP * r, forces, gains, out_every, check, hold_dz)
 
 
 def meshes(plan: CompressibilityPlan) -> dict:
@@ -200,10 +222,10 @@ def context(plan: CompressibilityPlan, user_templates: Path | None = None) -> di
     return {
         **bed_context(plan, TEMPLATE, user_templates),
         "start_offset": plan.preset.sphere_radius + s.piston_clearance,
-        "steps": [{"index": k, "stress_kPa": st * 1e-3, "force": f, "kp": kp,
+        "steps": [{"index": k, "stress_kPa": st * 1e-3, "force": f, "kp": kp, "hold_dz": dz,
                    "max_checks": hold_checks(plan, first=k == 0)}
-                  for k, (st, f, kp) in enumerate(zip((s.touch_stress, *s.normal_stresses), plan.forces, plan.gains,
-                                                      strict=True))],
+                  for k, (st, f, kp, dz) in enumerate(zip((s.touch_stress, *s.normal_stresses), plan.forces,
+                                                          plan.gains, plan.hold_dz, strict=True))],
         "raw": RAW,
     }
 

@@ -11,11 +11,9 @@ from pathlib import Path
 import pandas as pd
 
 from ..ft4.bed import parse_bed
-from .deck import RAW, CompressibilityPlan, stress_key
+from .deck import FORCE_TOLERANCE, RAW, CompressibilityPlan, stress_key
 
 CURVE = "compressibility.csv"
-#: the held force may differ from the step's by this fraction (the servo holds it within 0.01 %)
-FORCE_TOLERANCE = 0.02
 
 
 def compressibility(touch_height: float, piston_height: float) -> float:
