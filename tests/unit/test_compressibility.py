@@ -80,7 +80,7 @@ high = 0.8
     return path
 
 
-def test_an_eepa_bed_is_pressed_at_a_fifth_of_the_gain_and_held_only_once_the_force_is_near(tmp_path):
+def test_an_eepa_bed_is_pressed_at_a_fixed_low_gain_and_held_only_once_the_force_is_near(tmp_path):
     hertz = load_experiment(SHIPPED)
     hp = plan_from_spec(compressibility_spec(hertz, hertz.values_at(), build=BUILD))
     check = hp.preset.check_interval
@@ -89,7 +89,10 @@ def test_an_eepa_bed_is_pressed_at_a_fifth_of_the_gain_and_held_only_once_the_fo
     eepa = load_experiment(_eepa(tmp_path))
     ep = plan_from_spec(compressibility_spec(eepa, eepa.values_at({"plasticity_ratio": 10.0}), build=BUILD))
     per_newton = np.array(ep.gains) / np.array(ep.forces)
-    assert np.allclose(per_newton[1:], deck.EEPA_PRESSING_GAIN * per_newton[0])
+    assert np.allclose(per_newton[1:], deck.EEPA_PRESSING_GAIN / deck.EEPA_GAIN * per_newton[0])
+    # the EEPA gains are fixed: neither k2/k1 nor the time step raises them (k2/k1 = 1.5 chattered)
+    low = plan_from_spec(compressibility_spec(eepa, eepa.values_at({"plasticity_ratio": 1.5}), build=BUILD))
+    assert low.gains == pytest.approx(ep.gains)
     g_touch = ep.gains[0] * ep.settings.approach_speed / ep.forces[0]  # G, (m/s)/N
     # a P servo following a creep v holds v / G short: the touch holds below 1 % of its force's worth
     assert ep.hold_dz[0] == pytest.approx(check * 0.5 * 0.02 * g_touch * ep.forces[0])

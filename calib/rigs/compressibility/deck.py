@@ -20,13 +20,19 @@ and force are written to ``compress_raw.txt`` (averaged over each output interva
 The servo's gain: the speed it commands is vel_max x kp x (relative force error), so kp is set per
 step to G x F / vel_max; G = 0.2 (m/s)/N held the force within 0.01 % on the tiny bed at E = 5 MPa
 and dt = 2e-5 s, and the piston oscillated from G = 0.8 (a stiffer bed, or a longer step, lowers
-the bound), so G scales as (5 MPa / E) (2e-5 s / dt) / max(1, k2/k1) (EEPA unloads k2/k1 stiffer).
+the bound), so G scales as (5 MPa / E) (2e-5 s / dt) for a Hertz bed.
 
-An EEPA bed needs less on its pressing steps (``EEPA_PRESSING_GAIN``).  At that G and k2/k1 = 10 the
-piston chattered from 0.5 kPa up: its force swung between 0.28 and 0.94 N about 0.49 N from one
-sample to the next.  The speed limit clipped the swings unevenly, so the held force's average
-settled 2-6 % off the step's, and every run failed its hold check.  At a fifth of it the force held
-the steps from 0.5 to 12 kPa to 0.01 %.  The touch keeps the full gain: few contacts, no chatter.
+An EEPA bed needs less, and not by that rule (``EEPA_GAIN``, ``EEPA_PRESSING_GAIN``).  Powder 1's
+material at k2/k1 = 10, friction 0.5, dt = 5.9e-6 s, on two seeds:
+- At the rule's G divided by k2/k1 (0.068) the piston chattered from 0.5 kPa up.  Its force swung
+  between 0.28 and 0.94 N about 0.49 N from one sample to the next.  The speed limit clipped the
+  swings unevenly, so the held force's average settled 2-6 % off the step's, and every run failed
+  its hold check.
+- At a fifth of that on the pressing steps (0.0136) the force held every step from 0.5 to 15 kPa
+  to 0.1 %.  The touch kept 0.068: few contacts, no chatter.
+- At k2/k1 = 1.5 the divided rule gives 6.7 times more, and both seeds failed (the held force 10 %
+  off at 1 kPa, 3.7 % at the touch).  So k2/k1 does not set the bound the way the rule assumed, and
+  the EEPA gains are the two that held, fixed (scaled only by 5 MPa / E).
 
 A P servo that follows a bed creeping at speed v holds the force v / G short of its target.  So a
 step holds only once the piston is slower than 0.5 x ``FORCE_TOLERANCE`` x G x F as well as
@@ -60,8 +66,10 @@ FT4_STRESSES = (500.0, 1000.0, 2000.0, 4000.0, 6000.0, 8000.0, 10000.0, 12000.0,
 PISTON_GAP = 0.5
 SERVO_GAIN = 0.2  # (m/s)/N at the reference below
 GAIN_REFERENCE = (5e6, 2e-5)  # Young's modulus (Pa), time step (s)
-#: an EEPA bed's pressing steps run at this fraction of the gain (the touch at all of it)
-EEPA_PRESSING_GAIN = 0.2
+#: an EEPA bed's gains, (m/s)/N at E = 5 MPa whatever the time step and k2/k1: the touch's, and the
+#: pressing steps' (both held powder 1's material at k2/k1 = 10 on two seeds, module docstring)
+EEPA_GAIN = 0.068
+EEPA_PRESSING_GAIN = 0.0136
 #: the held force may differ from the step's by this fraction (the servo holds it within 0.01 %)
 FORCE_TOLERANCE = 0.02
 
@@ -175,11 +183,14 @@ class CompressibilityPlan:
         }
 
 
-def servo_gain(material: Material, dt: float) -> float:
-    """G (m/s per N) for this material and step (see the module's docstring)."""
+def servo_gain(material: Material, dt: float, *, pressing: bool = False) -> float:
+    """G (m/s per N) for this material and step (see the module's docstring): at the touch, or on
+    the pressing steps."""
     e_ref, dt_ref = GAIN_REFERENCE
-    stiffer = max(1.0, material.values.get("plasticity_ratio", 1.0))
-    return SERVO_GAIN * (e_ref / material["youngs_modulus"]) * (dt_ref / dt) / stiffer
+    softer = e_ref / material["youngs_modulus"]
+    if material.model == "eepa":
+        return (EEPA_PRESSING_GAIN if pressing else EEPA_GAIN) * softer
+    return SERVO_GAIN * softer * (dt_ref / dt)
 
 
 def plan_compressibility(settings: CompressibilitySettings, material: Material, preset: Preset, seed: int,
@@ -194,9 +205,7 @@ def plan_compressibility(settings: CompressibilitySettings, material: Material, 
     ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
     area = math.pi * vessel.radius**2
     forces = tuple(s * area for s in (settings.touch_stress, *settings.normal_stresses))
-    g = servo_gain(material, ts.dt)
-    pressing = g * (EEPA_PRESSING_GAIN if material.model == "eepa" else 1.0)
-    step_gains = (g, *([pressing] * len(settings.normal_stresses)))
+    step_gains = (servo_gain(material, ts.dt), *([servo_gain(material, ts.dt, pressing=True)] * len(settings.normal_stresses)))
     gains = tuple(gk * f / settings.approach_speed for gk, f in zip(step_gains, forces, strict=True))
     hold_dz = tuple(preset.check_interval * min(settings.hold_speed, 0.5 * FORCE_TOLERANCE * gk * f)
                     for gk, f in zip(step_gains, forces, strict=True))
