@@ -74,33 +74,15 @@ def test_compressibility_grows_with_the_normal_stress(liggghts_bin, tmp_path, ca
     assert r["touch_height_mm"] > r["deck"]["split_height_mm"] - 1.0
 
 
-def test_an_eepa_bed_holds_every_step_of_the_compressibility(liggghts_bin, tmp_path, capsys):
+def test_an_eepa_bed_holds_every_step_of_the_compressibility(liggghts_bin, eepa_compressibility, tmp_path, capsys):
     """Powder 1's EEPA material at k2/k1 = 10 (friction 0.5), two of the nine stresses: at the
-    Hertz gain the piston chattered and no EEPA run held its steps (README); at the EEPA pressing
-    gain each step holds its force within the 2 % the result checks."""
-    exp = _edited(tmp_path, "quickstart_compressibility", "normal_stresses_kPa = [0.5, 1, 2, 4, 6, 8, 10, 12, 15]",
-                  "normal_stresses_kPa = [1, 6]")
-    text = (exp / "experiment.toml").read_text().split("[measured]")[0]
-    start = text.index("[material]")
-    text = text[:start].replace('contact_model = "hertz_sjkr2"', 'contact_model = "eepa"') + """[material]
-youngs_modulus = { value = 5, unit = "MPa" }
-poisson_ratio = 0.3
-restitution = 0.5
-density = 6000
-friction_wall = 0.3
-rolling_friction = 0.1
-rolling_friction_wall = 0.1
-
-[parameters.plasticity_ratio]
-low = 1.5
-high = 10
-scale = "log"
-
-[parameters.friction]
-low = 0.2
-high = 0.8
-"""
-    (exp / "experiment.toml").write_text(text)
+    Hertz gain the piston chattered and no EEPA run held its steps (README); at the EEPA gains each
+    step holds its force within the 2 % the result checks."""
+    exp = eepa_compressibility
+    text = (exp / "experiment.toml").read_text()
+    old = "normal_stresses_kPa = [0.5, 1, 2, 4, 6, 8, 10, 12, 15]"
+    assert old in text
+    (exp / "experiment.toml").write_text(text.replace(old, "normal_stresses_kPa = [1, 6]"))
     r = _simulate(exp, tmp_path / "ws", liggghts_bin, capsys, plasticity_ratio=10, friction=0.5)
     assert r["deck"]["contact_model"] == "eepa"
     curve = pd.read_csv(Path(tmp_path / "ws" / "runs" / r["run_id"] / "compressibility.csv"))

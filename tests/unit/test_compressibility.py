@@ -52,41 +52,13 @@ def test_a_stiffer_or_plastic_material_gets_a_softer_servo():
     assert deck.servo_gain(soft, 1e-5) == pytest.approx(2 * g)
 
 
-def _eepa(tmp_path: Path) -> Path:
-    """The shipped experiment with an EEPA material (k2/k1 and friction the parameters)."""
-    path = _experiment(tmp_path)
-    text = (path / "experiment.toml").read_text()
-    start, end = text.index("[material]"), text.index("[measured]")
-    material = """[material]
-youngs_modulus = { value = 5, unit = "MPa" }
-poisson_ratio = 0.3
-restitution = 0.5
-density = 6000
-friction_wall = 0.3
-rolling_friction = 0.1
-
-[parameters.plasticity_ratio]
-low = 1.5
-high = 10
-scale = "log"
-
-[parameters.friction]
-low = 0.2
-high = 0.8
-
-"""
-    text = (text[:start] + material + text[end:]).replace('contact_model = "hertz_sjkr2"', 'contact_model = "eepa"')
-    (path / "experiment.toml").write_text(text)
-    return path
-
-
-def test_an_eepa_bed_is_pressed_at_a_fixed_low_gain_and_held_only_once_the_force_is_near(tmp_path):
+def test_an_eepa_bed_is_pressed_at_a_fixed_low_gain_and_held_only_once_the_force_is_near(eepa_compressibility):
     hertz = load_experiment(SHIPPED)
     hp = plan_from_spec(compressibility_spec(hertz, hertz.values_at(), build=BUILD))
     check = hp.preset.check_interval
     # Hertz: the hold speed binds at every step (the servo is fast: its P error there is under 1 %)
     assert hp.hold_dz == pytest.approx((hp.settings.hold_speed * check,) * len(hp.forces))
-    eepa = load_experiment(_eepa(tmp_path))
+    eepa = load_experiment(eepa_compressibility)
     ep = plan_from_spec(compressibility_spec(eepa, eepa.values_at({"plasticity_ratio": 10.0}), build=BUILD))
     per_newton = np.array(ep.gains) / np.array(ep.forces)
     assert np.allclose(per_newton[1:], deck.EEPA_PRESSING_GAIN / deck.EEPA_GAIN * per_newton[0])
