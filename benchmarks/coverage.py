@@ -89,7 +89,8 @@ def main() -> None:
         before = table[table["twin_seed"] == seed] if len(table) else table
         if len(before) and not args.again:
             continue
-        rows = one_twin(exp, seed, args.out, binary, args.jobs, before if len(before) else None)
+        kept = len(before) and (args.out / f"ws_{seed}" / "history.csv").is_file()
+        rows = one_twin(exp, seed, args.out, binary, args.jobs, before if kept else None)
         if len(before):
             table = table[table["twin_seed"] != seed]
         table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)

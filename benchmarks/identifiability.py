@@ -26,7 +26,8 @@ quickstart's Hertz ones on every rig, so this script draws in the quickstart's H
 (``--space`` names the experiment whose space and material it takes: only ``quickstart_cycle`` is
 wired).  Resumable: every calibration's workspace is kept under ``--out`` (``calib optimise``
 resumes), and a (twin, calibration) whose rows are in the table is not run again (``--again``
-recomputes them from the kept runs: a new posterior on the same calibration).  A seed whose twin
+samples its posterior again from the kept workspace, without a run: a changed posterior on the same
+calibration).  A seed whose twin
 simulation fails (a lost particle, an unstable contact) is skipped, named, for the next seed.
 """
 
@@ -42,6 +43,7 @@ from worked import calibrate_and_sample, coded_interval
 
 from calib.errors import CalibError
 from calib.experiment import load_experiment
+from calib.posterior import posterior, write_posterior
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv, atomic_write_text
 from calib.twin import draw_values, make_twin
@@ -120,6 +122,24 @@ def calibrate(exp_dir: Path, ws: Path, shared_runs: Path, binary: str, jobs: int
     return rows
 
 
+def resample(exp_dir: Path, ws: Path, before: pd.DataFrame, values: dict) -> list[dict]:
+    """The rows of a finished calibration with a new posterior on its kept history and replicates
+    (no run: a resumed calibration would re-run every run whose deck has changed since); the
+    calibration's own columns are kept."""
+    exp = load_experiment(exp_dir)
+    write_posterior(exp, ws, posterior(exp, ws))
+    band = coded_interval(exp, ws, 0.95)
+    rows = []
+    for p in exp.space:
+        row = before[before["parameter"] == p.name].iloc[0].to_dict()
+        truth = p.to_coded(values[p.name])
+        lo, hi = band[p.name]
+        row.update({"low95": p.to_physical(lo) / p.display_factor, "high95": p.to_physical(hi) / p.display_factor,
+                    "width95_of_range": (hi - lo) / 2.0, "inside95": bool(lo <= truth <= hi)})
+        rows.append(row)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--twins", type=int, default=3,
@@ -130,7 +150,8 @@ def main() -> None:
     ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/identifiability.csv)")
     ap.add_argument("--space", default="quickstart_cycle", choices=["quickstart_cycle"])
     ap.add_argument("--again", action="store_true",
-                    help="recompute these twins' rows (their runs are kept: the calibrations resume, the posteriors are new)")
+                    help="sample the finished twins' posteriors again from their kept workspaces (no run; the "
+                         "calibration's columns are kept)")
     args = ap.parse_args()
     binary = find_liggghts()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -150,13 +171,17 @@ def main() -> None:
                 print(f"twin {seed} skipped: {exc}", flush=True)
                 continue
         seeds.append(seed)
-        if args.again and len(table):
-            table = table[table["twin_seed"] != seed].reset_index(drop=True)
         shared = args.out / f"runs_{seed}"
         for which, exp_dir in (("joint", twin_dir), ("bfe", bfe_only(twin_dir, args.out / f"twin_{seed}_bfe"))):
-            if len(table) and ((table["twin_seed"] == seed) & (table["calibration"] == which)).any():
-                continue
-            rows = calibrate(exp_dir, args.out / f"ws_{seed}_{which}", shared, binary, args.jobs, values, seed, which)
+            ws = args.out / f"ws_{seed}_{which}"
+            mine = (table["twin_seed"] == seed) & (table["calibration"] == which) if len(table) else None
+            if mine is not None and mine.any():
+                if not (args.again and (ws / "history.csv").is_file()):
+                    continue
+                rows = resample(exp_dir, ws, table[mine], values)
+                table = table[~mine]
+            else:
+                rows = calibrate(exp_dir, ws, shared, binary, args.jobs, values, seed, which)
             table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)
             atomic_write_csv(table_path, table)
             t = pd.DataFrame(rows)

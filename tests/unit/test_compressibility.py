@@ -44,7 +44,7 @@ def test_the_plan_presses_with_the_stress_times_the_bore():
     assert set(rig.targets(exp)) == set(rig.observables)  # the twin's curve covers every stress
 
 
-def test_a_stiffer_or_plastic_material_gets_a_softer_servo():
+def test_a_stiffer_hertz_material_or_a_shorter_step_gets_its_gain_by_the_rule():
     exp = load_experiment(SHIPPED)
     soft = exp.material(exp.values_at())
     g = deck.servo_gain(soft, 2e-5)

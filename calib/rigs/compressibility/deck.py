@@ -7,8 +7,9 @@ split volume.  Here: fill and settle as the FT4 BFE deck does (poured, not condi
 conditioning blade is the BFE rig's), split; the piston, a disk ``PISTON_GAP`` sphere radii
 narrower than the bore, starts ``piston_clearance`` above the bed's highest sphere and is driven by
 LIGGGHTS' servo wall (``mesh/surface/stress/servo``, force control along z) to each stress's force
-(stress x the bore's area).  A step holds when the piston moved less than ``hold_speed`` x one
-check interval over a check interval; a step that never holds fails the run.
+(stress x the bore's area).  A step holds when the piston moved less than one check interval
+times ``hold_speed`` (or a slower speed where the servo is slow: below) over a check interval; a
+step that never holds fails the run.
 
 The bed's height is read where the piston first holds, at ``touch_stress`` (50 Pa, a tenth of the
 FT4's first step): the compressibility at a stress is 100 (h_touch - h) / h_touch.  At the meso
@@ -32,7 +33,8 @@ material at k2/k1 = 10, friction 0.5, dt = 5.9e-6 s, on two seeds:
   to 0.1 %.  The touch kept 0.068: few contacts, no chatter.
 - At k2/k1 = 1.5 the divided rule gives 6.7 times more, and both seeds failed (the held force 10 %
   off at 1 kPa, 3.7 % at the touch).  So k2/k1 does not set the bound the way the rule assumed, and
-  the EEPA gains are the two that held, fixed (scaled only by 5 MPa / E).
+  the EEPA gains are the two that held, fixed (scaled only by 5 MPa / E).  They were checked on the
+  tiny preset only (dt = 5.9e-6 s); another preset's step may need its own check.
 
 A P servo that follows a bed creeping at speed v holds the force v / G short of its target.  So a
 step holds only once the piston is slower than 0.5 x ``FORCE_TOLERANCE`` x G x F as well as

@@ -7,7 +7,7 @@ bed fails (the peak of the shear stress: a shear point); each shear point follow
 pre-shear.  The shear points give the yield locus (:mod:`.analysis`).
 
 Here: fill, settle and split as the compressibility rig does; the head is LIGGGHTS' servo wall
-(``mesh/surface/stress/servo``: force control along z, the compressibility rig's gain rule).
+(``mesh/surface/stress/servo``: force control along z, the compressibility rig's pressing gain).
 The servo cannot also turn (LIGGGHTS refuses a moving-mesh fix on a servo mesh), so the *vessel*
 turns under the head at ``rim_speed`` instead: the same relative motion, at speeds where the
 bed's rotation inertia is negligible (centripetal acceleration at the rim ``rim_speed^2 / R``,
@@ -218,7 +218,7 @@ def plan_shear_cell(settings: ShearCellSettings, material: Material, preset: Pre
     ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
     head_radius = vessel.radius - PISTON_GAP * r
     omega = settings.rim_speed / vessel.radius
-    g = servo_gain(material, ts.dt)
+    g = servo_gain(material, ts.dt, pressing=True)  # every stage presses (1-9 kPa); EEPA: not yet run
     area = math.pi * head_radius**2
     gamma_dot = settings.rim_speed / (BAND_LENGTHS * length)
 
