@@ -427,18 +427,28 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     logs = {t: draws[t] for t in terms if t in targets}
     for curve in curves:
         logs.update(curve.points_of(np.column_stack([draws[t] for t in curve.terms])))
+    point_scatter = {}  # a curve point's scatter (log units) from its components' scatter
+    for curve in curves:
+        spread = np.array([terms[t].noise for t in curve.terms])
+        for j, name in enumerate(curve.points):
+            point_scatter[name] = float(np.sqrt(np.sum((curve.pca.components_[:len(curve.terms), j] * spread) ** 2)))
     pred_rows = []
     for name in targets:
         draw = np.exp(logs[name])
         t = targets[name]
         key = trials.relative_tolerances(experiment)[name][0]
         label, unit = emulated[name]
-        cv, source = (replicates[name], "replicates (noise.json)") if name in replicates else noise.get(name, (math.nan, ""))
+        if name in replicates:
+            cv, source = replicates[name], "replicates (noise.json)"
+        elif name in point_scatter:
+            cv, source = point_scatter[name], "the curve's components"
+        else:
+            cv, source = noise[name]
         pred_rows.append({"observable": name, "label": label, "unit": unit, "target": t, "tolerance": tol[key],
                           "predictive_median": float(np.median(draw)), "predictive_low90": float(np.percentile(draw, 5)),
                           "predictive_high90": float(np.percentile(draw, 95)),
                           "within_tolerance": float(np.mean(np.abs(draw - t) <= tol[key] * abs(t))),
-                          "noise_cv": cv, "noise_from": source or "the curve's components"})
+                          "noise_cv": cv, "noise_from": source})
     return PosteriorResult(names, chain, summary, corr, pd.DataFrame(pred_rows), noise, acceptance, tau, notes,
                            emulators, [c.describe() for c in curves])
 

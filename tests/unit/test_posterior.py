@@ -189,3 +189,5 @@ def test_a_curve_whose_points_move_together_counts_once(tmp_path):
     pred = result.predictive.set_index("observable")
     assert list(pred.index) == points  # the predictive is per point, rebuilt from the components
     assert (pred["predictive_low90"] < pred["target"]).all() and (pred["target"] < pred["predictive_high90"]).all()
+    # each point's scatter, from its components' (no replicates here: their fitted white noise): the 5 %
+    assert pred["noise_cv"].between(0.03, 0.08).all(), pred["noise_cv"].tolist()
