@@ -27,10 +27,9 @@ import time
 from pathlib import Path
 
 import pandas as pd
-from worked import calibrate_and_sample
+from worked import calibrate_and_sample, sample_posterior
 
 from calib.experiment import load_experiment
-from calib.posterior import posterior, write_posterior
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv
 from calib.twin import draw_values, make_twin
@@ -50,8 +49,7 @@ def one_twin(exp, seed: int, out: Path, binary: str, jobs: int, before: pd.DataF
     twin = load_experiment(twin_dir)
     started = time.perf_counter()
     if before is not None and len(before):
-        result = posterior(twin, ws)
-        write_posterior(twin, ws, result)
+        result = sample_posterior(twin, ws)
         kept = before.iloc[0]
         converged, runs, wall = bool(kept["converged"]), int(kept["runs"]), float(kept["wall_s"])
     else:

@@ -39,11 +39,10 @@ from pathlib import Path
 
 import pandas as pd
 import tomlkit
-from worked import calibrate_and_sample, coded_interval
+from worked import calibrate_and_sample, coded_interval, sample_posterior
 
 from calib.errors import CalibError
 from calib.experiment import load_experiment
-from calib.posterior import posterior, write_posterior
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv, atomic_write_text
 from calib.twin import draw_values, make_twin
@@ -127,7 +126,7 @@ def resample(exp_dir: Path, ws: Path, before: pd.DataFrame, values: dict) -> lis
     (no run: a resumed calibration would re-run every run whose deck has changed since); the
     calibration's own columns are kept."""
     exp = load_experiment(exp_dir)
-    write_posterior(exp, ws, posterior(exp, ws))
+    sample_posterior(exp, ws)
     band = coded_interval(exp, ws, 0.95)
     rows = []
     for p in exp.space:

@@ -25,9 +25,14 @@ def calibrate_and_sample(exp, ws: Path, binary: str, jobs: int, replicates: int 
                     backend=backend, progress=False)
     finally:
         backend.close()
+    return cal, sample_posterior(exp, ws)
+
+
+def sample_posterior(exp, ws: Path):
+    """``calib posterior`` on the workspace's history and replicates, its files written."""
     result = posterior(exp, ws)
     write_posterior(exp, ws, result)
-    return cal, result
+    return result
 
 
 def coded_interval(exp, ws: Path, mass: float) -> dict[str, tuple[float, float]]:

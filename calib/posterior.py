@@ -301,19 +301,28 @@ class Curve:
 CURVE_VARIANCE = 0.99
 
 
+def _term(emulator: Emulator, target: float, scatter: float | None, measured: str, simulated: bool) -> Term:
+    """A term whose scatter is ``scatter`` where replicates measured it (``measured`` says how), else
+    its emulator's white noise."""
+    if scatter is not None:
+        return Term(emulator, target, scatter, measured, simulated)
+    return Term(emulator, target, max(emulator.noise_std, 1e-12), "the emulator's white-noise term", simulated)
+
+
 def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, X: np.ndarray,
-                     targets: dict[str, float], seed: int) -> tuple[dict[str, Term], list[Curve]]:
+                     targets: dict[str, float], replicates: dict[str, float],
+                     seed: int) -> tuple[dict[str, Term], list[Curve]]:
     """The likelihood's terms: each lone observable in logarithms, and each curve (the points of
-    one measurement sharing a tolerance) as its principal components (``Curve``)."""
+    one measurement sharing a tolerance) as its principal components (``Curve``); ``replicates``
+    are the observables' replicate CVs (``replicate_noise``)."""
     from sklearn.decomposition import PCA
 
-    replicates = replicate_noise(workspace, targets)
     reps = replicate_responses(experiment, workspace)
     simulated = simulated_targets(experiment)
-    tolerance = {name: key for name, (key, _) in trials.relative_tolerances(experiment).items()}
+    relative = trials.relative_tolerances(experiment)
     groups: dict[str, list[str]] = {}
     for name in targets:
-        groups.setdefault(tolerance[name], []).append(name)
+        groups.setdefault(relative[name][0], []).append(name)
 
     def logs(frame: pd.DataFrame, names: list[str]) -> np.ndarray:
         v = frame[names].to_numpy(float)
@@ -325,9 +334,8 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
         if len(names) == 1:
             name = names[0]
             em = fit_emulator(X, logs(ok, names)[:, 0], seed, replicates.get(name))
-            terms[name] = Term(em, math.log(targets[name]), replicates[name] if name in replicates else max(em.noise_std, 1e-12),
-                               "replicates (noise.json)" if name in replicates else "the emulator's white-noise term",
-                               name in simulated)
+            terms[name] = _term(em, math.log(targets[name]), replicates.get(name), "replicates (noise.json)",
+                                name in simulated)
             continue
         Y = logs(ok, names)
         full = np.all(np.isfinite(Y), axis=1)
@@ -345,14 +353,12 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
             R = R[np.all(np.isfinite(R), axis=1)]
             if len(R) >= 2:
                 spread = pca.transform(R)[:, :k].std(axis=0, ddof=1)
-        label = trials.relative_tolerances(experiment)[names[0]][1].split(" at ")[0]
+        label = relative[names[0]][1].split(" at ")[0]
         curve = Curve(names, pca, [f"{label}, component {c + 1}" for c in range(k)])
         for c, term in enumerate(curve.terms):
             s = float(spread[c]) if spread is not None and spread[c] > 0 else None
-            em = fit_emulator(X, scores[:, c], seed, s)
-            terms[term] = Term(em, float(target[c]), s if s is not None else max(em.noise_std, 1e-12),
-                               "replicates projected on the component" if s is not None
-                               else "the emulator's white-noise term", any(n in simulated for n in names))
+            terms[term] = _term(fit_emulator(X, scores[:, c], seed, s), float(target[c]), s,
+                                "replicates projected on the component", any(n in simulated for n in names))
         curves.append(curve)
     return terms, curves
 
@@ -390,7 +396,7 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     tol = dict(experiment.tolerances)
     notes: list[str] = []
     replicates = replicate_noise(workspace, emulated)
-    terms, curves = likelihood_terms(experiment, workspace, ok, X, targets, seed)
+    terms, curves = likelihood_terms(experiment, workspace, ok, X, targets, replicates, seed)
     if not replicates:
         notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
                      "`calib noise EXPERIMENT --at best` measures it")

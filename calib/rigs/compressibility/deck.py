@@ -147,7 +147,7 @@ class CompressibilityPlan:
     gains: tuple[float, ...]  # kp per step, the touch first
     output_every: int
     check_steps: int
-    hold_dz: tuple[float, ...] = ()  # m per check interval below which a step holds, the touch first
+    hold_dz: tuple[float, ...]  # m per check interval below which a step holds, the touch first
 
     @property
     def dt(self) -> float:
