@@ -1,6 +1,7 @@
 """Simulations needed to calibrate, on twin targets: calib optimise against CMA-ES and random search.
 
     python benchmarks/calibration.py [--targets 5] [--first-target 0] [--budget 24] [--jobs 2] [--seed 0]
+                                     [--keep DIR]
 
 Twin targets are drawn uniformly in the quickstart's parameter space (tiny preset, real LIGGGHTS
 runs).  Each method gets the same budget of simulations and is judged by the same rule: the first
@@ -10,6 +11,8 @@ included).  CMA-ES (the ``cma`` package) searches the coded box [-1, 1]^k from i
 sigma0 = 0.5 and a population of ``--jobs`` x 2; random search draws uniformly.  Runs are shared
 through one workspace (a point that two methods both ask for is simulated once, but counted by
 both).  The output is one line per target and method, then the median and worst per method.
+The workspaces are temporary unless ``--keep DIR`` names a directory for them (each method's
+``proposals.json`` and ``history.csv`` can then be read).
 """
 
 from __future__ import annotations
@@ -119,7 +122,11 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", default=["calib optimise", "CMA-ES", "random search"],
                     help="of: calib optimise (the paper strategy), calib feasibility ([calibration] strategy = "
                          "\"feasibility\"), CMA-ES, random search")
+    ap.add_argument("--keep", type=Path, default=None,
+                    help="keep the workspaces in this (new) directory instead of a temporary one")
     args = ap.parse_args()
+    if args.keep is not None and args.keep.exists():
+        ap.error(f"--keep {args.keep}: exists; name a new directory")
     binary = find_liggghts()
     base = load_experiment(REPO / "experiments" / "quickstart")
     tol = tolerances_of(base)
@@ -129,8 +136,9 @@ def main() -> None:
           f"torque NRMSE {tol['torque_nrmse'] * 100:g} %")
     counts: dict[str, list[int | None]] = {m: [] for m in args.methods}
     backend = LocalBackend(args.jobs)
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = Path(scratch) if args.keep is None else args.keep
+        tmp.mkdir(parents=True, exist_ok=True)
         shared = tmp / "runs-shared"
         for t in range(args.first_target, args.first_target + args.targets):
             twin_dir = tmp / f"twin{t}"

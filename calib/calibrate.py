@@ -10,7 +10,8 @@ proposed runs in order, and each run directory holds its result, so an interrupt
 continues the same history.
 
 The ``feasibility`` strategy (``[calibration] strategy``) runs the screening in batches and stops
-it once the surrogates expect a match sooner than the design's rest would end, then proposes where
+it once a run where the surrogates expect a match is likelier to meet the targets than the design's
+next trials, then proposes where
 P(a run meets every tolerance) is highest.  ``identify`` (``--identify N``) adds N runs after the
 match where they shrink the posterior most.
 
@@ -306,9 +307,11 @@ def _screen_until_feasible(ws: Workspace, experiment: Experiment, state: LoopSta
                            pb_unique: list[list[dict]], targets: dict, tol: dict, screen, jobs: int, seed: int,
                            notes: list[str]):
     """The feasibility strategy's screening: the design's trials in order, ``jobs`` at a time after a
-    first k + 2, until one meets every target, the design is done, or the surrogates of the runs so
-    far expect a match sooner than the rest of the design would end (the likeliest point's P(meet)
-    times the trials left >= 1).  Returns the last runner report and how many trials were run."""
+    first k + 2, until one meets every target, the design is done, or a run where the surrogates of
+    the runs so far put their likeliest match is likelier to meet every target than any trial the
+    design has left (its P(meet) is higher than theirs: the design's trials sit at the box's
+    corners, where the target seldom is).  Returns the last runner report and how many trials were
+    run."""
     k = len(experiment.space)
     total = len(pb_unique)
     rows = state.screening_rows or min(total, jobs * math.ceil((k + 2) / jobs))
@@ -320,8 +323,8 @@ def _screen_until_feasible(ws: Workspace, experiment: Experiment, state: LoopSta
             state.screening_rows = rows
             state.save(ws.root)
         if state.screening_stopped:
-            notes.append(f"the screening stopped after {rows} of its {total} trials: the model expected a match "
-                         "sooner than the rest of the design")
+            notes.append(f"the screening stopped after {rows} of its {total} trials: a run where the model "
+                         "expects a match was likelier to meet the targets than the design's trials left")
             return report, rows
         if rows >= total:
             return report, rows
@@ -338,13 +341,14 @@ def _screen_until_feasible(ws: Workspace, experiment: Experiment, state: LoopSta
             if prob is not None:
                 _, p = propose_feasible(prob, 1, np.array([coded_of[e["run_id"]] for e in done]),
                                         X[np.argsort(ok["score"].to_numpy())[:4]], state.rng)
-                left = total - rows
-                if len(p) and p[0] * left >= 1.0:
+                rest = np.array([coded_of[trials.trial_id(s)] for s in pb_unique[rows:]])
+                design = float(np.max(prob(rest)))
+                if len(p) and p[0] > design:
                     state.screening_stopped = True
                     state.save(ws.root)
                     notes.append(f"the screening stopped after {rows} of its {total} trials: the model's likeliest "
-                                 f"point meets every target with P = {p[0]:.2f}, a match expected sooner than "
-                                 f"from the {left} trials left")
+                                 f"point meets every target with P = {p[0]:.2f}, the likeliest of the "
+                                 f"{total - rows} trials left with P = {design:.2f}")
                     return report, rows
         rows = min(total, rows + jobs)
 

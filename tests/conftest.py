@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+import calib  # noqa: F401  (first: it keeps numpy's BLAS to one thread; see calib/__init__.py)
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -36,6 +38,21 @@ def liggghts_bin() -> str:
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO
+
+
+@pytest.fixture(scope="session")
+def sphere_quickstart(tmp_path_factory) -> Path:
+    """The quickstart as a cheaper deck for the driver's logic on real runs: spheres (no fix
+    multisphere) and the blade at twice the standard tip speed (half the descent's steps), a run in
+    about 45 % of the quickstart's time.  Copy it before editing it."""
+    exp = tmp_path_factory.mktemp("sphere_quickstart") / "quickstart"
+    shutil.copytree(REPO / "experiments" / "quickstart", exp)
+    text = (exp / "experiment.toml").read_text()
+    text = (text.replace('particle_shape = "bisphere"', 'particle_shape = "sphere"')
+            .replace("aspect_ratio = 1.25\n", "").replace("tip_speed_mm_s = 100", "tip_speed_mm_s = 200"))
+    assert 'particle_shape = "sphere"' in text and "tip_speed_mm_s = 200" in text and "aspect_ratio" not in text
+    (exp / "experiment.toml").write_text(text)
+    return exp
 
 
 EEPA_MATERIAL = """[material]

@@ -7,6 +7,7 @@ are errors (StrictUndefined), so a template never renders a silent blank into a 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from pathlib import Path
 
@@ -55,9 +56,8 @@ def render(name: str, context: dict, user_dir: Path | None = None) -> str:
 
 def template_version(name: str, user_dir: Path | None = None) -> str:
     """Hash of the template and of every template it includes, as resolved on the search path
-    (so a user override changes it, and an unrelated template does not)."""
-    from jinja2 import meta
-
+    (so a user override changes it, and an unrelated template does not).  The sources are read
+    each time (an edited template is another version); only their parse is remembered."""
     env = environment(user_dir)
     h = hashlib.sha256()
     todo, seen = [name], set()
@@ -71,5 +71,14 @@ def template_version(name: str, user_dir: Path | None = None) -> str:
         except jinja2.TemplateNotFound:
             raise CalibError(f"template {current!r} not found", path=user_dir or data_dir("templates")) from None
         h.update(current.encode() + b"\0" + source.encode())
-        todo.extend(sorted(t for t in meta.find_referenced_templates(env.parse(source)) if t))
+        todo.extend(_referenced(source))
     return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=256)
+def _referenced(source: str) -> tuple[str, ...]:
+    """The templates a source includes or imports, sorted.  Parsing the FT4 deck takes some 30 ms
+    and a calibration asks for a spec's version hundreds of times."""
+    from jinja2 import meta
+
+    return tuple(sorted(t for t in meta.find_referenced_templates(environment().parse(source)) if t))

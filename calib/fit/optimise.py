@@ -145,6 +145,7 @@ class Surrogate:
         k = X.shape[1]
         self.names_ = list(names)
         self.models_ = {}
+        self._kernels: dict[str, tuple] = {}
         for j, name in enumerate(names):
             y = Y[:, j]
             ok = np.isfinite(y)
@@ -155,18 +156,47 @@ class Surrogate:
             with _quiet():
                 gp.fit(X[ok], y[ok])
             self.models_[name] = gp
+            self._kernels[name] = _kernel_numbers(gp)
         return self
 
     def predict(self, X: np.ndarray, names: Sequence[str]) -> np.ndarray:
         X = np.atleast_2d(X)
-        return np.column_stack([self.models_[n].predict(X) for n in names])
+        return np.column_stack([self._mean_std(n, X, False)[0] for n in names])
 
     def predict_std(self, X: np.ndarray, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
         """Mean and standard deviation of one new run's response at each point: the GP's own
         uncertainty and its white noise (the run-to-run scatter) together."""
         X = np.atleast_2d(X)
-        out = [self.models_[n].predict(X, return_std=True) for n in names]
+        out = [self._mean_std(n, X, True) for n in names]
         return np.column_stack([m for m, _ in out]), np.column_stack([s for _, s in out])
+
+    def _mean_std(self, name: str, X: np.ndarray, with_std: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """``GaussianProcessRegressor.predict`` of the fitted kernel, evaluated in numpy.
+
+        scikit-learn's ``predict`` validates its input and walks the kernel tree on every call, some
+        0.7 ms; the proposals' optimiser calls it for one point at a time, about 40,000 times a
+        calibration, and spent half of a fake-backend calibration's time there. The fitted
+        constant x RBF + white kernel is three numbers and a length-scale vector, so the mean is
+        one kernel row against ``alpha_``; the test compares the two to 1e-10."""
+        from scipy.linalg import solve_triangular
+        from scipy.spatial.distance import cdist
+
+        gp = self.models_[name]
+        c, length, noise = self._kernels[name]
+        k_star = c * np.exp(-0.5 * cdist(X / length, gp.X_train_ / length, "sqeuclidean"))
+        mean = gp._y_train_mean + gp._y_train_std * (k_star @ gp.alpha_).ravel()
+        if not with_std:
+            return mean, None
+        v = solve_triangular(gp.L_, k_star.T, lower=True, check_finite=False)
+        var = np.clip(c + noise - np.sum(v * v, axis=0), 0.0, None)
+        return mean, np.sqrt(var) * gp._y_train_std
+
+
+def _kernel_numbers(gp) -> tuple[float, np.ndarray, float]:
+    """(constant, length scales, white noise) of a fitted ConstantKernel x RBF + WhiteKernel."""
+    kernel = gp.kernel_
+    return (float(kernel.k1.k1.constant_value), np.asarray(kernel.k1.k2.length_scale, dtype=float),
+            float(kernel.k2.noise_level))
 
 
 class _quiet:
@@ -219,6 +249,13 @@ def propose_surrogate(surrogate: Surrogate, targets: Mapping[str, float], scales
     return np.array(chosen)
 
 
+def _own_seed(rng: np.random.Generator) -> int:
+    """A seed for a scipy QMC engine drawn from ``rng``.  Handed the Generator itself, scipy spawns
+    a child from its SeedSequence, whose spawn count is not in ``bit_generator.state``: a loop
+    resumed from its saved state drew other candidates than the uninterrupted one."""
+    return int(rng.integers(2**63))
+
+
 def fill_points(n: int, existing: np.ndarray, rng: np.random.Generator, candidates: int = 256) -> np.ndarray:
     """``n`` coded points in [-1, 1]^k far from the existing ones (greedy max-min distance over
     Latin-hypercube candidates): runs that replace failed ones where no model can be fitted yet."""
@@ -226,7 +263,7 @@ def fill_points(n: int, existing: np.ndarray, rng: np.random.Generator, candidat
 
     existing = np.atleast_2d(np.asarray(existing, dtype=float))
     k = existing.shape[1]
-    pool = 2.0 * qmc.LatinHypercube(d=k, seed=rng).random(candidates) - 1.0
+    pool = 2.0 * qmc.LatinHypercube(d=k, seed=_own_seed(rng)).random(candidates) - 1.0
     chosen: list[np.ndarray] = []
     for _ in range(n):
         ref = np.vstack([existing, *chosen]) if chosen else existing
@@ -257,7 +294,7 @@ def candidates(existing: np.ndarray, best: np.ndarray, rng: np.random.Generator,
     from scipy.stats import qmc
 
     k = existing.shape[1]
-    pool = [2.0 * qmc.Sobol(d=k, seed=rng).random(spread) - 1.0]
+    pool = [2.0 * qmc.Sobol(d=k, seed=_own_seed(rng)).random(spread) - 1.0]
     for b in np.atleast_2d(best):
         pool.append(np.clip(b + rng.normal(0.0, width, size=(local, k)), -1.0, 1.0))
     return np.vstack(pool)

@@ -1,8 +1,9 @@
 """The Dask backend on a real LocalCluster (two one-core workers on the loopback interface).
 
-The same Plackett-Burman study (3 parameters, 4 runs) runs on the local backend and on Dask, one
+Two runs of a Plackett-Burman study (3 parameters) run on the local backend and on Dask, one
 Dask worker killed during a run: the run is retried, and as LIGGGHTS on one core is
-deterministic every run's physics must be identical.  Killing the worker twice records the run
+deterministic every run's physics must be identical.  (Two runs, not the design's four: two are
+what two workers need, and each tiny run costs some 20 s of a core.)  Killing the worker twice records the run
 as failed (with a stand-in binary that only sleeps, as does the cancel test).
 """
 
@@ -29,7 +30,7 @@ from calib.runs.dask_backend import DaskBackend, run_on_worker
 from calib.runs.liggghts import Cancelled, build_id
 from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace, read_result
-from calib.study import pb_design, run_plackett_burman, specs_for
+from calib.study import pb_design, specs_for
 
 # one xdist worker for the module: its module-scoped fixtures are computed once
 pytestmark = [pytest.mark.liggghts, pytest.mark.xdist_group("dask")]
@@ -99,15 +100,24 @@ def experiment(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def local_results(experiment, liggghts_bin, tmp_path_factory):
-    ws = tmp_path_factory.mktemp("ws_local")
+def two_specs(experiment, liggghts_bin):
+    """The design's first two runs (distinct points)."""
+    specs = [row[0] for row in specs_for(experiment, pb_design(experiment), build_id(liggghts_bin))[:2]]
+    assert specs[0]["material"] != specs[1]["material"]
+    return specs
+
+
+@pytest.fixture(scope="module")
+def local_results(two_specs, liggghts_bin, tmp_path_factory):
+    ws = Workspace(tmp_path_factory.mktemp("ws_local"))
     backend = LocalBackend(2)
     try:
-        study = run_plackett_burman(experiment, ws, binary=liggghts_bin, backend=backend, progress=False)
+        with ws:
+            report = run_specs(ws, two_specs, binary=liggghts_bin, backend=backend, progress=False)
     finally:
         backend.close()
-    assert len(study.design) == 4
-    return results_by_run(ws)
+    assert report.executed == 2
+    return results_by_run(ws.root)
 
 
 @pytest.fixture(scope="module")
@@ -117,24 +127,23 @@ def backend():
     b.close()
 
 
-def test_dask_study_equals_local_study_with_a_killed_worker(experiment, local_results, backend, liggghts_bin,
-                                                           tmp_path):
+def test_dask_runs_equal_local_runs_with_a_killed_worker(two_specs, local_results, backend, liggghts_bin,
+                                                         tmp_path):
     """Every run bit-identical to the local backend's, although one worker is killed mid-run."""
-    ws = tmp_path / "ws_dask"
-    victim_dir = Workspace(ws).run_dir(specs_for(experiment, pb_design(experiment), build_id(liggghts_bin))[0][0])
-    thread, box = in_thread(run_plackett_burman, experiment, ws, binary=liggghts_bin, backend=backend,
-                            progress=False)
-    sim = process_in(victim_dir, set(backend.worker_pids().values()))
-    time.sleep(1.0)  # well into the run
-    killed_at = time.time()
-    os.kill(sim.ppid(), signal.SIGKILL)
-    # the orphaned LIGGGHTS is reaped, so it cannot race its retry in the same directory
-    assert gone(sim), "LIGGGHTS outlived its killed worker"
-    thread.join(timeout=300)  # a hang guard, not a timing assertion (4 tiny runs and a retry)
+    ws = Workspace(tmp_path / "ws_dask")
+    victim_dir = ws.run_dir(two_specs[0])
+    with ws:
+        thread, box = in_thread(run_specs, ws, two_specs, binary=liggghts_bin, backend=backend, progress=False)
+        sim = process_in(victim_dir, set(backend.worker_pids().values()))
+        time.sleep(1.0)  # well into the run
+        killed_at = time.time()
+        os.kill(sim.ppid(), signal.SIGKILL)
+        # the orphaned LIGGGHTS is reaped, so it cannot race its retry in the same directory
+        assert gone(sim), "LIGGGHTS outlived its killed worker"
+        thread.join(timeout=300)  # a hang guard, not a timing assertion (2 tiny runs and a retry)
     assert not thread.is_alive() and "error" not in box, box.get("error")
-    study = box["value"]
-    assert study.report.executed == 4
-    dask_results = results_by_run(ws)
+    assert box["value"].executed == 2
+    dask_results = results_by_run(ws.root)
     assert set(dask_results) == set(local_results)
     for rid, result in dask_results.items():
         # a run may fail on its own (a lost particle is a recorded outcome); then it must fail the
@@ -142,8 +151,7 @@ def test_dask_study_equals_local_study_with_a_killed_worker(experiment, local_re
         assert result["particles"] > 0 and result["bfe_mJ"] > 0
         # deterministic on one core: bit-identical physics, whichever process ran it
         assert physics(result) == physics(local_results[rid]), rid
-    # the 4 runs span the design: not all the same point
-    assert len({r["bfe_mJ"] for r in dask_results.values()}) == 4
+    assert len({r["bfe_mJ"] for r in dask_results.values()}) == 2  # two points, two results
     # the killed run was run again from the start, after the kill
     retried = time.mktime(time.strptime(dask_results[victim_dir.name]["started_at"], "%Y-%m-%dT%H:%M:%S"))
     assert retried >= int(killed_at)

@@ -34,18 +34,13 @@ smallest_design = true
 
 
 @pytest.fixture(scope="module")
-def base(tmp_path_factory, liggghts_bin):
+def base(tmp_path_factory, liggghts_bin, sphere_quickstart):
     """A 3-parameter quickstart of spheres (4 screening runs) and a twin target made by `calib twin`."""
     root = tmp_path_factory.mktemp("opt")
     exp = root / "exp"
-    shutil.copytree(QUICKSTART, exp)
+    shutil.copytree(sphere_quickstart, exp)
     text = (exp / "experiment.toml").read_text()
     text = text.replace("[parameters.rolling_friction]\nlow = 0.02\nhigh = 0.3\nscale = \"log\"\n", "")
-    # A cheaper deck for the loop's logic: spheres (no fix multisphere) and the blade at twice the
-    # standard tip speed (half the descent's steps): a run in about 45 % of the quickstart's time.
-    text = (text.replace('particle_shape = "bisphere"', 'particle_shape = "sphere"')
-            .replace("aspect_ratio = 1.25\n", "").replace("tip_speed_mm_s = 100", "tip_speed_mm_s = 200"))
-    assert 'particle_shape = "sphere"' in text and "tip_speed_mm_s = 200" in text
     text = text.split("[targets]")[0].split("[calibration]")[0] + TARGETS
     (exp / "experiment.toml").write_text(text)
     twin = root / "twin"

@@ -34,9 +34,10 @@ def small_experiment(tmp_path: Path, extra: str = "") -> Path:
     return exp
 
 
-def test_full_study_on_the_tiny_deck(liggghts_bin, tmp_path, capsys):
+def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, capsys):
+    """The paper's 12-run study over the quickstart's four parameters, on the cheaper sphere deck."""
     ws = tmp_path / "ws"
-    code = main(["run", "plackett-burman", str(QUICKSTART), "--workspace", str(ws), "--jobs", "2",
+    code = main(["run", "plackett-burman", str(sphere_quickstart), "--workspace", str(ws), "--jobs", "2",
                  "--liggghts", liggghts_bin, "--no-progress"])
     out = capsys.readouterr().out
     assert code in (0, 1), out  # 1: some runs failed, which the study reports and survives

@@ -250,7 +250,9 @@ def test_the_feasibility_strategy_stops_the_screening_and_resumes_to_the_same_hi
     assert any(f"the screening stopped after {screened} of its 11 trials" in n for n in whole.notes)
     state = json.loads((tmp_path / "whole" / PROPOSALS).read_text())
     assert state["screening"] == {"rows": screened, "stopped": True}
-    assert all(p["kind"] == "feasibility" and 0 < p["p_meet"] <= 1 for p in state["proposals"])
+    assert all(p["kind"] == "feasibility" and 0 < p.get("p_meet", 1) <= 1 for p in state["proposals"])
+    # the screening stopped for a point with a chance: the first proposal is there, with its P
+    assert state["proposals"][0]["p_meet"] > 0
     ws = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
         optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2, interrupt_after=7), progress=False,

@@ -9,6 +9,7 @@ from calib.designs import plackett_burman
 from calib.fit.optimise import (
     Residuals,
     Surrogate,
+    candidates,
     fill_points,
     identifiability,
     propose,
@@ -70,6 +71,40 @@ def test_surrogate_proposal_approaches_a_curved_optimum():
     assert pts.shape == (2, 2) and np.linalg.norm(pts[0] - pts[1]) > 0.05
     got = f(pts[:1])[0]
     assert abs(got[0] - target["bulk_density_g_ml"]) < 0.03 and abs(got[1] - 2.0) < 0.15
+
+
+def test_the_surrogate_predicts_what_scikit_learn_predicts():
+    """The numpy evaluation of the fitted kernels is scikit-learn's predict, mean and std, with a
+    response that has a missing run (its own training set) and one on another scale."""
+    rng = np.random.default_rng(4)
+    X = rng.uniform(-1, 1, size=(15, 3))
+    Y = np.column_stack([100 + 30 * np.sin(2 * X[:, 0]) + 5 * X[:, 1] + rng.normal(0, 1, 15),
+                         1.2 - 0.1 * X[:, 2] ** 2])
+    Y[4, 1] = np.nan
+    s = Surrogate(0).fit(X, Y, ["bfe_mJ", "bulk_density_g_ml"])
+    new = rng.uniform(-1, 1, size=(40, 3))
+    mean, std = s.predict_std(new, ["bfe_mJ", "bulk_density_g_ml"])
+    np.testing.assert_array_equal(s.predict(new, ["bfe_mJ", "bulk_density_g_ml"]), mean)
+    for j, name in enumerate(["bfe_mJ", "bulk_density_g_ml"]):
+        m, sd = s.models_[name].predict(new, return_std=True)
+        np.testing.assert_allclose(mean[:, j], m, rtol=1e-10)
+        np.testing.assert_allclose(std[:, j], sd, rtol=1e-8, atol=1e-12)
+    assert len(s.models_["bulk_density_g_ml"].X_train_) == 14
+
+
+def test_the_proposals_random_points_follow_from_the_saved_random_state_alone():
+    """A resumed loop restores its generator from ``bit_generator.state``: the candidates and the
+    space-filling points drawn from it must be those the running loop drew (scipy's QMC engines
+    spawn from a Generator's SeedSequence, whose spawn count that state does not hold)."""
+    existing, best = np.zeros((3, 4)), np.zeros((1, 4))
+    running = np.random.default_rng(5)
+    candidates(existing, best, running)  # the loop has drawn before
+    fill_points(2, existing, running)
+    saved = running.bit_generator.state
+    resumed = np.random.default_rng(5)
+    resumed.bit_generator.state = saved
+    np.testing.assert_array_equal(candidates(existing, best, running), candidates(existing, best, resumed))
+    np.testing.assert_array_equal(fill_points(3, existing, running), fill_points(3, existing, resumed))
 
 
 def test_identifiability_flags_a_parameter_without_influence():
