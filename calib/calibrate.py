@@ -494,9 +494,7 @@ def _history(experiment: Experiment, done: list[dict], targets: dict, tol: dict)
     rows = []
     for order, e in enumerate(done, start=1):
         r = responses_row(experiment, e["results"])
-        ok = r["status"] == "ok"
-        errs = trials.errors(experiment, r, targets) if ok else trials.nan_errors(experiment)
-        s = trials.score(experiment, errs, tol) if ok else math.inf
+        errs, s = trials.judge(experiment, r, targets, tol)
         row = {"run": order, "run_id": e["run_id"], "source": e["source"], "iteration": e["iteration"]}
         row.update({f"coded_{n}": float(v) for n, v in zip(names, e["coded"], strict=True)})
         row.update({"status": r["status"], "reason": r["reason"], **{k: r[k] for k in trials.main_responses(experiment)},

@@ -84,9 +84,7 @@ def evaluate(experiment: Experiment, workspace: Path, points: list[dict[str, flo
         rows = []
         for values, trial_specs, res in zip(points, specs, results, strict=True):
             r = trials.responses(experiment, res)
-            ok = r["status"] == "ok"
-            errs = trials.errors(experiment, r, targets) if ok else trials.nan_errors(experiment)
-            score = trials.score(experiment, errs, tol) if ok else math.inf
+            errs, score = trials.judge(experiment, r, targets, tol)
             row = {p.name: values[p.name] / p.display_factor for p in experiment.space}
             row.update({"run_id": trials.trial_id(trial_specs), "status": r["status"], "reason": r["reason"],
                         **{k: r[k] for k in trials.response_names(experiment)}, **errs,

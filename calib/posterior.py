@@ -45,6 +45,9 @@ def observables(experiment: Experiment) -> dict[str, tuple[str, str]]:
     with a relative error (FT4: the BFE and the poured bulk density)."""
     units = trials.observable_units(experiment)
     return {name: (label, units.get(name, "")) for name, (_, label) in trials.relative_tolerances(experiment).items()}
+#: an emulator whose leave-one-out errors ask for more than this factor on its variance is said so in
+#: the notes (posterior.json holds every emulator's factor)
+WIDE_INFLATION = 10.0
 #: a parameter whose 90 % interval spans more than this fraction of its range is not identified by the
 #: data (the prior's own 90 % interval spans 0.9 of it)
 NOT_IDENTIFIED_WIDTH = 0.6
@@ -401,6 +404,11 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
         notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
                      "`calib noise EXPERIMENT --at best` measures it")
     emulators = {t: term.emulator for t, term in terms.items()}
+    wide = {t: e.inflation for t, e in emulators.items() if e.inflation > WIDE_INFLATION}
+    if wide:
+        notes.append("the emulator of " + ", ".join(f"{t} (x{a:.3g})" for t, a in wide.items())
+                     + " predicts its left-out runs far worse than its own variance says, and its variance was "
+                     "widened by that factor: more runs there, or fewer parameters, before its interval means much")
     noise = {t: (term.noise, term.noise_from) for t, term in terms.items()}
     chain, acceptance, tau = sample(emulators, {t: term.target for t, term in terms.items()},
                                     {t: term.noise for t, term in terms.items()},
@@ -439,10 +447,11 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
         for j, name in enumerate(curve.points):
             point_scatter[name] = float(np.sqrt(np.sum((curve.pca.components_[:len(curve.terms), j] * spread) ** 2)))
     pred_rows = []
+    relative = trials.relative_tolerances(experiment)
     for name in targets:
         draw = np.exp(logs[name])
         t = targets[name]
-        key = trials.relative_tolerances(experiment)[name][0]
+        key = relative[name][0]
         label, unit = emulated[name]
         if name in replicates:
             cv, source = replicates[name], "replicates (noise.json)"
@@ -500,6 +509,8 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
         "strongest_pair": None if pair is None else {"a": pair[0], "b": pair[1], "correlation": pair[2]},
         "predictive": result.predictive.to_dict(orient="records"),
         "samples": int(len(result.coded)), "acceptance": result.acceptance, "autocorr_steps": result.autocorr_steps,
+        # per likelihood term (an observable, or a curve's component): its leave-one-out widening
+        "emulators": {t: {"variance_factor": float(e.inflation)} for t, e in result.emulators.items()},
         "notes": result.notes})
     _corner(_log_axes(samples, experiment), result, written[2])
     _predictive_plot(result, written[3])

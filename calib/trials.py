@@ -127,6 +127,16 @@ def score(experiment: Experiment, errs: Mapping[str, float], tolerances: Mapping
     return worst_ratio(errs, error_tolerances(experiment), tolerances)
 
 
+def judge(experiment: Experiment, row: Mapping, trial_targets: Mapping,
+          tolerances: Mapping[str, float]) -> tuple[dict[str, float], float]:
+    """A trial's errors and score against the targets (NaN errors and an infinite score unless its
+    status is ok): what the loop's history, ``calib evaluate`` and the twin benchmarks judge by."""
+    if row["status"] != "ok":
+        return nan_errors(experiment), math.inf
+    errs = errors(experiment, row, trial_targets)
+    return errs, score(experiment, errs, tolerances)
+
+
 def residual_terms(experiment: Experiment, trial_targets: Mapping, tolerances: Mapping,
                    known) -> list[tuple[str, float, float]]:
     known = list(known)

@@ -34,14 +34,14 @@ from calib.study import pb_design, specs_for
 
 # one xdist worker for the module: its module-scoped fixtures are computed once
 pytestmark = [pytest.mark.liggghts, pytest.mark.xdist_group("dask")]
-QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 PHYSICS = ("status", "bfe_mJ", "bulk_density_g_ml", "particles", "torque_curve")
 
 
-def small_experiment(root: Path) -> Path:
-    """The quickstart with 3 parameters (cohesion fixed) and the smallest design: 4 runs."""
+def small_experiment(root: Path, source: Path) -> Path:
+    """A quickstart (``source``: the cheaper sphere deck) with 3 parameters (cohesion fixed) and the
+    smallest design: 4 runs."""
     target = root / "quickstart3"
-    shutil.copytree(QUICKSTART, target)
+    shutil.copytree(source, target)
     toml = (target / "experiment.toml").read_text()
     toml = re.sub(r"\[parameters\.cohesion_energy_density\][^\[]*", "", toml)
     toml = toml.replace("[material]\n", '[material]\ncohesion_energy_density = { value = 10, unit = "kJ/m3" }\n', 1)
@@ -95,8 +95,8 @@ def in_thread(fn, *args, **kwargs):
 
 
 @pytest.fixture(scope="module")
-def experiment(tmp_path_factory):
-    return load_experiment(small_experiment(tmp_path_factory.mktemp("exp")))
+def experiment(tmp_path_factory, sphere_quickstart):
+    return load_experiment(small_experiment(tmp_path_factory.mktemp("exp"), sphere_quickstart))
 
 
 @pytest.fixture(scope="module")

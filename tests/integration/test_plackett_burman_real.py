@@ -22,10 +22,11 @@ pytestmark = pytest.mark.liggghts
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 
 
-def small_experiment(tmp_path: Path, extra: str = "") -> Path:
-    """The quickstart with three parameters and the smallest design (4 runs)."""
+def small_experiment(tmp_path: Path, source: Path, extra: str = "") -> Path:
+    """A quickstart (``source``: the cheaper sphere deck here) with three parameters and the
+    smallest design (4 runs)."""
     exp = tmp_path / "small"
-    shutil.copytree(QUICKSTART, exp)
+    shutil.copytree(source, exp)
     text = (exp / "experiment.toml").read_text()
     text = text.replace("[parameters.rolling_friction]\nlow = 0.02\nhigh = 0.3\nscale = \"log\"\n", "")
     text += "\n[calibration]\nsmallest_design = true\n" + extra
@@ -87,12 +88,12 @@ def test_dry_run_is_reproducible(tmp_path):
     assert np.array_equal(np.sort(coded.to_numpy(), axis=0), np.sort(plackett_burman(4).coded, axis=0))
 
 
-def test_kill_9_leaves_no_liggghts_and_resumes_cleanly(liggghts_bin, tmp_path):
+def test_kill_9_leaves_no_liggghts_and_resumes_cleanly(liggghts_bin, sphere_quickstart, tmp_path):
     """kill -9 of calib (no clean-up at all): its LIGGGHTS runs die with it, a second command is
     refused while the resume holds the workspace, and the resume runs only what has no result."""
     from calib.runs.liggghts import PIDFILE, running_in
 
-    exp = small_experiment(tmp_path)
+    exp = small_experiment(tmp_path, sphere_quickstart)
     ws = tmp_path / "ws"
     argv = [sys.executable, "-m", "calib.cli", "run", "plackett-burman", str(exp), "--workspace", str(ws),
             "--jobs", "2", "--liggghts", liggghts_bin, "--no-progress"]
@@ -137,8 +138,8 @@ def test_kill_9_leaves_no_liggghts_and_resumes_cleanly(liggghts_bin, tmp_path):
     assert {p.parent.name: p.stat().st_mtime_ns for p in ws.glob("runs/*/result.json")} == after
 
 
-def test_time_outs_are_recorded_and_the_study_goes_on(liggghts_bin, tmp_path, capsys):
-    exp = small_experiment(tmp_path)
+def test_time_outs_are_recorded_and_the_study_goes_on(liggghts_bin, sphere_quickstart, tmp_path, capsys):
+    exp = small_experiment(tmp_path, sphere_quickstart)
     ws = tmp_path / "ws"
     code = main(["run", "plackett-burman", str(exp), "--workspace", str(ws), "--jobs", "2", "--timeout", "2",
                  "--liggghts", liggghts_bin, "--no-progress"])

@@ -158,7 +158,7 @@ def test_the_loop_calibrates_against_every_measurement(tmp_path, binary):  # noq
     assert "slow.bulk_density_error" in h.columns and h["slow.bulk_density_error"].isna().all()  # no target
     ok = h[h["status"] == "ok"]
     worst = ok[["fast.bfe_error", "slow.bfe_error"]].div([0.25, 0.3]).max(axis=1)
-    assert (ok["score"] >= worst * (1 - 1e-9)).all()
+    assert (ok["score"] >= worst * (1 - 1e-8)).all()  # history.csv keeps 9 significant digits
     # two runs per trial (the tip speeds differ), each submitted once
     assert len(backend.submits) == 2 * h["run_id"].nunique() and max(backend.submits.values()) == 1
     data = tomllib.loads((tmp_path / "ws" / "calibrated.toml").read_text())

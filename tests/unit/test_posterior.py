@@ -133,6 +133,8 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path):
     data = json.loads((ws / "posterior.json").read_text())
     assert {r["noise_from"] for r in data["predictive"]} == {"replicates (noise.json)"}
     assert [r["noise_cv"] for r in data["predictive"]] == pytest.approx([0.1, 0.008])
+    assert set(data["emulators"]) == {"bfe_mJ", "bulk_density_g_ml"}
+    assert all(e["variance_factor"] >= 1.0 for e in data["emulators"].values())
     samples = pd.read_csv(ws / "posterior.csv")
     assert list(samples.columns) == [p.label for p in exp.space] and len(samples) > 500
     assert data["strongest_pair"]["a"] in exp.space.names and abs(data["strongest_pair"]["correlation"]) <= 1
