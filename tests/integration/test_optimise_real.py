@@ -74,13 +74,15 @@ def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys):
     assert "converged after" in out
     history = pd.read_csv(ws / "history.csv")
     assert history["run_id"].nunique() <= 20
-    best = history[history["meets_targets"]].iloc[0]
+    cal = tomllib.loads((ws / "calibrated.toml").read_text())
+    assert cal["converged"] is True and cal["contact_model"] == "hertz_sjkr2"
+    # the best run is the lowest score (when a batch's two runs both meet the targets, not the first)
+    best = history[history["run_id"] == cal["run_id"]].iloc[0]
+    assert best["meets_targets"] and best["score"] == history["score"].min()
     # the verdict is recomputed from the run's own result, against the measured targets
     result = json.loads((ws / "runs" / best["run_id"] / "result.json").read_text())
     measured = load_experiment(twin).measured
     assert abs(result["bulk_density_g_ml"] / measured.bulk_density_g_ml - 1) <= 0.02
-    cal = tomllib.loads((ws / "calibrated.toml").read_text())
-    assert cal["converged"] is True and cal["contact_model"] == "hertz_sjkr2"
     spec = json.loads((ws / "runs" / best["run_id"] / "spec.json").read_text())
     assert cal["material"] == pytest.approx(spec["material"])  # the full material of the best run
     for png in ("calibration_curves.png", "calibration_bfe.png", "calibration_convergence.png"):
