@@ -286,6 +286,15 @@ class Curve:
     points: list[str]
     pca: object
     terms: list[str]
+    #: finished runs left out of the curve: one of their points is not positive (no logarithm)
+    dropped: int = 0
+    #: the measured curve's log deviation that the kept components cannot express (RMS over its
+    #: points), and the same for the runs: a target far outside the runs' span is a shape the
+    #: posterior does not see
+    target_outside: float = 0.0
+    runs_outside: float = 0.0
+    #: the curve's tolerance in log units: a departure below it is not worth a note
+    tolerance: float = 0.0
 
     def points_of(self, scores: np.ndarray) -> dict[str, np.ndarray]:
         """The points' logarithms from the kept components' scores (samples, components)."""
@@ -297,7 +306,32 @@ class Curve:
     def describe(self) -> dict:
         share = self.pca.explained_variance_ratio_
         return {"points": self.points, "components": len(self.terms),
-                "variance_share": float(np.sum(share[:len(self.terms)]))}
+                "variance_share": float(np.sum(share[:len(self.terms)])), "runs_dropped": self.dropped,
+                "target_outside_rms": self.target_outside, "runs_outside_rms": self.runs_outside}
+
+    def notes(self, label: str) -> list[str]:
+        out = []
+        if self.dropped:
+            out.append(f"{self.dropped} finished run(s) left out of the {label}: a point not above 0 "
+                       "has no logarithm")
+        if self.target_outside > max(OUTSIDE_FACTOR * self.runs_outside, self.tolerance):
+            out.append(f"the measured {label} departs from the shapes the runs span by "
+                       f"{self.target_outside:.3g} in log units (RMS over its points; the runs: "
+                       f"{self.runs_outside:.3g}; its tolerance: {self.tolerance:.3g}): that part of it is "
+                       "not in the likelihood, and no run in the box may reach it")
+        return out
+
+
+def _outside(pca, k: int, Y: np.ndarray) -> np.ndarray:
+    """RMS over the points of each row's log deviation from its projection on the first k components."""
+    scores = pca.transform(Y)
+    scores[:, k:] = 0.0
+    return np.sqrt(np.mean((Y - pca.inverse_transform(scores)) ** 2, axis=1))
+
+
+#: a measured curve this many times further outside the kept components than the runs' median (and
+#: beyond its tolerance) is noted
+OUTSIDE_FACTOR = 3.0
 
 
 #: a curve keeps the fewest components that carry this share of its variance over the runs
@@ -357,7 +391,11 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
             if len(R) >= 2:
                 spread = pca.transform(R)[:, :k].std(axis=0, ddof=1)
         label = relative[names[0]][1].split(" at ")[0]
-        curve = Curve(names, pca, [f"{label}, component {c + 1}" for c in range(k)])
+        log_target = np.log([[targets[n] for n in names]])
+        curve = Curve(names, pca, [f"{label}, component {c + 1}" for c in range(k)],
+                      dropped=int(len(Y) - full.sum()), target_outside=float(_outside(pca, k, log_target)[0]),
+                      runs_outside=float(np.median(_outside(pca, k, Y[full]))),
+                      tolerance=math.log1p(experiment.tolerances.get(relative[names[0]][0], 0.0)))
         for c, term in enumerate(curve.terms):
             s = float(spread[c]) if spread is not None and spread[c] > 0 else None
             terms[term] = _term(fit_emulator(X, scores[:, c], seed, s), float(target[c]), s,
@@ -403,6 +441,8 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     if not replicates:
         notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
                      "`calib noise EXPERIMENT --at best` measures it")
+    for curve in curves:
+        notes.extend(curve.notes(curve.terms[0].split(", component")[0]))
     emulators = {t: term.emulator for t, term in terms.items()}
     wide = {t: e.inflation for t, e in emulators.items() if e.inflation > WIDE_INFLATION}
     if wide:

@@ -193,3 +193,38 @@ def test_a_curve_whose_points_move_together_counts_once(tmp_path):
     assert (pred["predictive_low90"] < pred["target"]).all() and (pred["target"] < pred["predictive_high90"]).all()
     # each point's scatter, from its components' (no replicates here: their fitted white noise): the 5 %
     assert pred["noise_cv"].between(0.03, 0.08).all(), pred["noise_cv"].tolist()
+
+
+def _curve_history(ws: Path, exp, t: dict, points: list[str], target_shape: np.ndarray, zero_run: bool) -> None:
+    """Forty runs whose nine points move with the first parameter; their shape is the target's
+    divided by ``target_shape`` (ones: the target is a shape the runs span)."""
+    rng = np.random.default_rng(6)
+    X = rng.uniform(-1, 1, size=(40, len(exp.space)))
+    table = pd.DataFrame({f"coded_{name}": X[:, j] for j, name in enumerate(exp.space.names)})
+    table["status"] = "ok"
+    common = rng.normal(0, 0.05, len(X))
+    for j, name in enumerate(points):
+        table[name] = t[name] / target_shape[j] * np.exp(0.5 * (X[:, 0] - TRUTH[0]) + common
+                                                          + rng.normal(0, 0.002, len(X)))
+    if zero_run:
+        table.loc[3, points[0]] = 0.0  # a bed that did not move at the first step
+    ws.mkdir()
+    table.to_csv(ws / "history.csv", index=False)
+
+
+def test_a_measured_curve_outside_the_runs_shapes_and_a_dropped_run_are_said(tmp_path):
+    exp = load_experiment(Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility")
+    t = measured_targets(exp)
+    points = [k for k in t if k.startswith("compressibility_pct_at_")]
+    plain = tmp_path / "plain"
+    _curve_history(plain, exp, t, points, np.ones(len(points)), zero_run=False)
+    notes = " ".join(posterior(exp, plain, steps=600, burn=200, seed=2).notes)
+    assert "departs from the shapes" not in notes and "left out of" not in notes
+    # the measured curve zig-zags by +-40 % about every shape the runs take (beyond its 25 % tolerance)
+    zigzag = tmp_path / "zigzag"
+    _curve_history(zigzag, exp, t, points, np.exp(0.34 * (-1.0) ** np.arange(len(points))), zero_run=True)
+    result = posterior(exp, zigzag, steps=600, burn=200, seed=2)
+    notes = " ".join(result.notes)
+    assert "the measured compressibility curve departs from the shapes the runs span" in notes, notes
+    assert "1 finished run(s) left out of the compressibility curve" in notes, notes
+    assert result.curves[0]["runs_dropped"] == 1 and result.curves[0]["target_outside_rms"] > 0.3
