@@ -121,7 +121,7 @@ def main() -> None:
                     help="calib optimise screens with the smallest Plackett-Burman design (8 runs for 4 parameters)")
     ap.add_argument("--methods", nargs="+", default=["calib optimise", "CMA-ES", "random search"],
                     help="of: calib optimise (the paper strategy), calib feasibility ([calibration] strategy = "
-                         "\"feasibility\"), CMA-ES, random search")
+                         "\"feasibility\"), calib space-filling (strategy = \"space-filling\"), CMA-ES, random search")
     ap.add_argument("--keep", type=Path, default=None,
                     help="keep the workspaces in this (new) directory instead of a temporary one")
     args = ap.parse_args()
@@ -170,6 +170,10 @@ def main() -> None:
                 feas = tmp / f"feas{t}"
                 link_runs(own / "runs", feas / "runs")  # the screening runs the paper strategy made, shared
                 found["calib feasibility"] = ours(twin_dir, feas, args.budget, binary, backend, "feasibility")
+            if "calib space-filling" in args.methods:
+                sf = tmp / f"sf{t}"
+                link_runs(own / "runs", sf / "runs")
+                found["calib space-filling"] = ours(twin_dir, sf, args.budget, binary, backend, "space-filling")
             if "CMA-ES" in args.methods:
                 found["CMA-ES"] = cma_search(ws, exp, targets, tol, args.budget, binary, backend, args.seed + t)
             if "random search" in args.methods:

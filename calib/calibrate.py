@@ -12,7 +12,9 @@ continues the same history.
 The ``feasibility`` strategy (``[calibration] strategy``) runs the screening in batches and stops
 it once a run where the surrogates expect a match is likelier to meet the targets than the design's
 next trials, then proposes where
-P(a run meets every tolerance) is highest.  ``identify`` (``--identify N``) adds N runs after the
+P(a run meets every tolerance) is highest.  The ``space-filling`` strategy starts instead from a
+Latin hypercube of k + 2 runs (no screening design, no linear first estimate) and then proposes as
+the feasibility strategy does.  ``identify`` (``--identify N``) adds N runs after the
 match where they shrink the posterior most.
 
 Outputs: ``history.csv`` (one row per run in order), ``calibrated.toml`` (the best run's parameters
@@ -37,6 +39,7 @@ from .decks.adhesion import bond_of
 from .decks.materials import CATALOGUE
 from .decks.presets import sphere_radius
 from .decks.timestep import Numerics
+from .designs import design_table, space_filling
 from .errors import CalibError
 from .experiment import Experiment
 from .fit.optimise import (
@@ -128,7 +131,12 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             state = _load_state(ws.root, experiment, targets, tol, seed)
             state.save(ws.root)  # the fingerprint is kept from the first run on
             rng = state.rng
-            table = pb_design(experiment)
+            k = len(names)
+            if experiment.strategy == "space-filling":  # inside the box, not on its corners (the
+                # design is the experiment's alone, never the --jobs: a resumed loop finds its runs)
+                table = design_table(experiment.space, space_filling(k, k + 2, experiment.seed))
+            else:
+                table = pb_design(experiment)
             pb_specs = specs_for(experiment, table, build)  # per row, its trial's runs
             table.insert(1, "run_id", [trials.trial_id(s) for s in pb_specs])
             atomic_write_csv(ws.root / "design.csv", table)
@@ -205,7 +213,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                     finished = history["status"].to_numpy() == "ok"
                     X = existing[finished]
                     Y = _responses(experiment, [e["results"] for e in done])[finished].reset_index(drop=True)
-                    if experiment.strategy == "feasibility":
+                    if experiment.strategy in ("feasibility", "space-filling"):
                         kind = "feasibility"
                         points, probs = _feasible_points(experiment, X, Y, ok["score"].to_numpy(), targets, tol,
                                                          n_new, existing, rng, seed)

@@ -97,6 +97,19 @@ def coded_column(name: str) -> str:
     return f"coded_{name}"
 
 
+def space_filling(factors: int, runs: int, seed: int) -> Design:
+    """A Latin hypercube of ``runs`` points over the coded box [-1, 1]^factors (scipy's, its centred
+    L2 discrepancy improved by coordinate swaps; the same points for the same seed): the
+    ``space-filling`` strategy's first runs.  A two-level design puts every run on a corner of the
+    box, where a measured powder seldom is; these sample its inside."""
+    from scipy.stats import qmc
+
+    if runs < 2:
+        raise CalibError(f"a space-filling design needs at least 2 runs, got {runs}")
+    unit = qmc.LatinHypercube(d=factors, optimization="random-cd", seed=seed).random(runs)
+    return Design(2.0 * unit - 1.0, factors)
+
+
 def design_table(space: ParameterSpace, design: Design) -> pd.DataFrame:
     """One row per run: ``run`` (1..n), ``coded_<name>``, ``coded_dummy_k``, then ``p.label``.
 

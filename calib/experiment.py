@@ -43,8 +43,10 @@ _PARAM_KEYS = ("low", "high", "unit", "scale", "description")
 _MATERIAL_TABLE_KEYS = ("value", "unit")
 _CALIBRATION_KEYS = ("max_runs", "smallest_design", "strategy")
 #: calib optimise's strategies: "paper" (the whole screening design, then the iterations), "feasibility"
-#: (the screening stopped once a match is likelier from the model than from the design's rest)
-STRATEGIES = ("paper", "feasibility")
+#: (the screening stopped once a match is likelier from the model than from the design's rest),
+#: "space-filling" (a Latin hypercube of k + 2 runs instead of the screening design, then the
+#: feasibility strategy's iterations)
+STRATEGIES = ("paper", "feasibility", "space-filling")
 
 
 def measurement_key(name: str, k: str) -> str:

@@ -16,6 +16,7 @@ from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from calib.calibrate import PROPOSALS, optimise
@@ -259,6 +260,41 @@ def test_the_feasibility_strategy_stops_the_screening_and_resumes_to_the_same_hi
                  max_runs=24)
     resumed = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
     assert resumed.history["run_id"].tolist() == whole.history["run_id"].tolist()
+
+
+def test_the_space_filling_strategy_starts_inside_the_box_and_resumes_to_the_same_history(experiment_dir, binary,
+                                                                                         tmp_path):
+    """k + 2 Latin-hypercube runs (none on a corner, one per stratum of each parameter, the same for
+    the same experiment seed whatever the --jobs), then proposals where P(meet) is highest; an
+    interrupted calibration resumes to the same runs."""
+    path = experiment_dir / "experiment.toml"
+    path.write_text(path.read_text() + '\n[calibration]\nstrategy = "space-filling"\n')
+    exp = load_experiment(experiment_dir)
+    k = len(exp.space)
+    truth = [0.2, -0.1, 0.0, 0.3]
+    whole = optimise(exp, tmp_path / "whole", binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False,
+                     max_runs=24)
+    h = whole.history
+    first = h[h["source"] == "screening"]
+    assert len(first) == k + 2 and h["source"].iloc[:k + 2].eq("screening").all()
+    coded = first[[f"coded_{n}" for n in exp.space.names]].to_numpy()
+    assert np.all(np.abs(coded) < 1.0)
+    strata = np.floor((coded + 1.0) / 2.0 * (k + 2)).astype(int)  # a Latin hypercube: each stratum once
+    assert all(sorted(strata[:, j]) == list(range(k + 2)) for j in range(k))
+    design = pd.read_csv(tmp_path / "whole" / "design.csv")
+    assert len(design) == k + 2 and not [c for c in design.columns if c.startswith("coded_dummy")]
+    state = json.loads((tmp_path / "whole" / PROPOSALS).read_text())
+    assert state["proposals"] and all(p["kind"] == "feasibility" for p in state["proposals"])
+    assert whole.converged, whole.notes
+    one_job = optimise(exp, tmp_path / "one", binary=binary, backend=FakeBackend(exp, truth, jobs=1), progress=False,
+                       max_runs=k + 2)
+    assert one_job.history["run_id"].tolist() == first["run_id"].tolist()
+    ws = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2, interrupt_after=8), progress=False,
+                 max_runs=24)
+    resumed = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
+    assert resumed.history["run_id"].tolist() == h["run_id"].tolist()
 
 
 def test_identify_adds_runs_after_the_match_where_the_posterior_is_and_resumes(experiment_dir, binary, tmp_path):
