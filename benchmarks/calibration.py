@@ -6,8 +6,8 @@
 Twin targets are drawn uniformly in the quickstart's parameter space (tiny preset, real LIGGGHTS
 runs).  Each method gets the same budget of simulations and is judged by the same rule: the first
 run whose BFE, bulk density and torque curve are all within the experiment's tolerances (its
-score, the largest error / tolerance, is <= 1).  calib optimise counts its screening runs (PB
-included).  CMA-ES (the ``cma`` package) searches the coded box [-1, 1]^k from its centre with
+score, the largest error / tolerance, is <= 1).  calib optimise counts its first runs (the
+Plackett-Burman screening, or the space-filling strategy's Latin hypercube).  CMA-ES (the ``cma`` package) searches the coded box [-1, 1]^k from its centre with
 sigma0 = 0.5 and a population of ``--jobs`` x 2; random search draws uniformly.  Runs are shared
 through one workspace (a point that two methods both ask for is simulated once, but counted by
 both).  The output is one line per target and method, then the median and worst per method.
@@ -131,7 +131,8 @@ def main() -> None:
     base = load_experiment(REPO / "experiments" / "quickstart")
     tol = tolerances_of(base)
     print(f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, budget {args.budget}, "
-          f"screening {'smallest' if args.smallest_design else '12-run'} Plackett-Burman, "
+          f"first runs: the {'smallest' if args.smallest_design else '12-run'} Plackett-Burman design (paper, "
+          f"feasibility) or {len(base.space) + 2} Latin-hypercube runs (space-filling), "
           f"tolerances BFE {tol['bfe'] * 100:g} %, bulk density {tol['bulk_density'] * 100:g} %, "
           f"torque NRMSE {tol['torque_nrmse'] * 100:g} %")
     counts: dict[str, list[int | None]] = {m: [] for m in args.methods}
