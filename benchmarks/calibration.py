@@ -18,7 +18,6 @@ The workspaces are temporary unless ``--keep DIR`` names a directory for them (e
 from __future__ import annotations
 
 import argparse
-import math
 import shutil
 import statistics
 import tempfile
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import tomlkit
 
+from calib import trials
 from calib.calibrate import optimise, tolerances_of
 from calib.experiment import load_experiment
 from calib.rigs.ft4.spec import ft4_spec
@@ -49,8 +49,8 @@ def evaluate(ws: Workspace, exp, points: np.ndarray, binary: str, backend) -> li
 
 
 def run_score(exp, result: dict, targets: dict, tol: dict) -> float:
-    row = responses_row(exp, [result])
-    return exp.rig.score(exp.rig.errors(row, targets), tol) if row["status"] == "ok" else math.inf
+    """The loop's own verdict on one run (inf unless it finished)."""
+    return trials.judge(exp, responses_row(exp, [result]), targets, tol)[1]
 
 
 def random_search(ws, exp, targets, tol, budget, binary, backend, rng) -> int | None:

@@ -286,6 +286,8 @@ class Curve:
     points: list[str]
     pca: object
     terms: list[str]
+    #: what the notes call it ("compressibility curve")
+    label: str = "curve"
     #: finished runs left out of the curve: one of their points is not positive (no logarithm)
     dropped: int = 0
     #: the measured curve's log deviation that the kept components cannot express (RMS over its
@@ -309,7 +311,8 @@ class Curve:
                 "variance_share": float(np.sum(share[:len(self.terms)])), "runs_dropped": self.dropped,
                 "target_outside_rms": self.target_outside, "runs_outside_rms": self.runs_outside}
 
-    def notes(self, label: str) -> list[str]:
+    def notes(self) -> list[str]:
+        label = self.label
         out = []
         if self.dropped:
             out.append(f"{self.dropped} finished run(s) left out of the {label}: a point not above 0 "
@@ -383,7 +386,8 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
         k = min(int(np.searchsorted(np.cumsum(pca.explained_variance_ratio_), CURVE_VARIANCE) + 1), len(names))
         scores = np.full((len(Y), k), np.nan)
         scores[full] = pca.transform(Y[full])[:, :k]
-        target = pca.transform(np.log([[targets[n] for n in names]]))[0, :k]
+        log_target = np.log([[targets[n] for n in names]])
+        target = pca.transform(log_target)[0, :k]
         spread = None
         if reps is not None and all(n in reps.columns for n in names):
             R = logs(reps, names)
@@ -391,8 +395,7 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
             if len(R) >= 2:
                 spread = pca.transform(R)[:, :k].std(axis=0, ddof=1)
         label = relative[names[0]][1].split(" at ")[0]
-        log_target = np.log([[targets[n] for n in names]])
-        curve = Curve(names, pca, [f"{label}, component {c + 1}" for c in range(k)],
+        curve = Curve(names, pca, [f"{label}, component {c + 1}" for c in range(k)], label=label,
                       dropped=int(len(Y) - full.sum()), target_outside=float(_outside(pca, k, log_target)[0]),
                       runs_outside=float(np.median(_outside(pca, k, Y[full]))),
                       tolerance=math.log1p(experiment.tolerances.get(relative[names[0]][0], 0.0)))
@@ -442,7 +445,7 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
         notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
                      "`calib noise EXPERIMENT --at best` measures it")
     for curve in curves:
-        notes.extend(curve.notes(curve.terms[0].split(", component")[0]))
+        notes.extend(curve.notes())
     emulators = {t: term.emulator for t, term in terms.items()}
     wide = {t: e.inflation for t, e in emulators.items() if e.inflation > WIDE_INFLATION}
     if wide:
