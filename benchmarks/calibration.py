@@ -1,7 +1,7 @@
 """Simulations needed to calibrate, on twin targets: calib optimise against CMA-ES and random search.
 
     python benchmarks/calibration.py [--targets 5] [--first-target 0] [--budget 24] [--jobs 2] [--seed 0]
-                                     [--keep DIR]
+                                     [--keep DIR] [--noise-seeds N]
 
 Twin targets are drawn uniformly in the quickstart's parameter space (tiny preset, real LIGGGHTS
 runs).  Each method gets the same budget of simulations and is judged by the same rule: the first
@@ -13,6 +13,11 @@ through one workspace (a point that two methods both ask for is simulated once, 
 both).  The output is one line per target and method, then the median and worst per method.
 The workspaces are temporary unless ``--keep DIR`` names a directory for them (each method's
 ``proposals.json`` and ``history.csv`` can then be read).
+
+``--noise-seeds N`` first runs ``calib noise`` once, N insertion seeds at the box's centre, and
+puts those replicates in every calib method's workspace: the loop's surrogates then take their
+measured run-to-run scatter as their white noise.  The N runs measure the deck, not a twin; they
+are printed once and not counted in any twin's simulations.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import tomlkit
 from calib import trials
 from calib.calibrate import optimise, tolerances_of
 from calib.experiment import load_experiment
+from calib.noise import noise_study
 from calib.rigs.ft4.spec import ft4_spec
 from calib.runs.backends import LocalBackend
 from calib.runs.liggghts import build_id, find_liggghts
@@ -87,7 +93,8 @@ def cma_search(ws, exp, targets, tol, budget, binary, backend, seed) -> int | No
     return None
 
 
-def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend, strategy: str = "paper") -> int | None:
+def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend, strategy: str = "paper",
+         noise: Path | None = None) -> int | None:
     if strategy != "paper":
         path = twin_dir / "experiment.toml"
         doc = tomlkit.parse(path.read_text())
@@ -95,6 +102,9 @@ def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend, strat
         twin_dir = twin_dir.parent / f"{twin_dir.name}-{strategy}"
         shutil.copytree(path.parent, twin_dir, dirs_exist_ok=True)
         (twin_dir / "experiment.toml").write_text(tomlkit.dumps(doc))
+    if noise is not None:  # calib noise's replicates, in this workspace too
+        link_runs(noise / "runs", ws_root / "runs")
+        shutil.copy(noise / "noise.json", ws_root / "noise.json")
     exp = load_experiment(twin_dir)
     cal = optimise(exp, ws_root, binary=binary, max_runs=budget, backend=backend, progress=False)
     h = cal.history
@@ -124,6 +134,9 @@ def main() -> None:
                          "\"feasibility\"), calib space-filling (strategy = \"space-filling\"), CMA-ES, random search")
     ap.add_argument("--keep", type=Path, default=None,
                     help="keep the workspaces in this (new) directory instead of a temporary one")
+    ap.add_argument("--noise-seeds", type=int, default=0,
+                    help="first measure the deck's run-to-run scatter with this many replicates at the centre "
+                         "(calib noise), given to every calib method")
     args = ap.parse_args()
     if args.keep is not None and args.keep.exists():
         ap.error(f"--keep {args.keep}: exists; name a new directory")
@@ -141,6 +154,16 @@ def main() -> None:
         tmp = Path(scratch) if args.keep is None else args.keep
         tmp.mkdir(parents=True, exist_ok=True)
         shared = tmp / "runs-shared"
+        noise = None
+        if args.noise_seeds:
+            noise = tmp / "noise"
+            report = noise_study(base, noise, base.values_at(), "the centre of the parameter space",
+                                 seeds=args.noise_seeds, binary=binary, tolerances=tol, backend=backend, progress=False)
+            sd = ", ".join(f"{r['observable']} CV {100 * r['std'] / abs(r['mean']):.2g} %"
+                           for r in report.table.to_dict(orient="records")
+                           if r["observable"] in ("bfe_mJ", "bulk_density_g_ml") and r.get("mean"))
+            print(f"calib noise: {args.noise_seeds} replicates at the centre ({len(report.failed)} failed): {sd}; "
+                  "not counted per twin", flush=True)
         for t in range(args.first_target, args.first_target + args.targets):
             twin_dir = tmp / f"twin{t}"
             for attempt in range(3):  # a twin whose run failed is drawn again (another point)
@@ -166,15 +189,15 @@ def main() -> None:
             link_runs(shared / "runs", own / "runs")
             found = {}
             if "calib optimise" in args.methods:
-                found["calib optimise"] = ours(twin_dir, own, args.budget, binary, backend)
+                found["calib optimise"] = ours(twin_dir, own, args.budget, binary, backend, noise=noise)
             if "calib feasibility" in args.methods:
                 feas = tmp / f"feas{t}"
                 link_runs(own / "runs", feas / "runs")  # the screening runs the paper strategy made, shared
-                found["calib feasibility"] = ours(twin_dir, feas, args.budget, binary, backend, "feasibility")
+                found["calib feasibility"] = ours(twin_dir, feas, args.budget, binary, backend, "feasibility", noise)
             if "calib space-filling" in args.methods:
                 sf = tmp / f"sf{t}"
                 link_runs(own / "runs", sf / "runs")
-                found["calib space-filling"] = ours(twin_dir, sf, args.budget, binary, backend, "space-filling")
+                found["calib space-filling"] = ours(twin_dir, sf, args.budget, binary, backend, "space-filling", noise)
             if "CMA-ES" in args.methods:
                 found["CMA-ES"] = cma_search(ws, exp, targets, tol, args.budget, binary, backend, args.seed + t)
             if "random search" in args.methods:

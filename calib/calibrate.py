@@ -132,6 +132,10 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             state.save(ws.root)  # the fingerprint is kept from the first run on
             rng = state.rng
             k = len(names)
+            scatter = replicate_scatter(experiment, ws.root)
+            if scatter:
+                notes.append(f"the surrogates' white noise is fixed at the run-to-run scatter of calib noise's "
+                             f"replicates (noise.json) for {len(scatter)} response(s)")
             if experiment.strategy == "space-filling":  # inside the box, not on its corners (the
                 # design is the experiment's alone, never the --jobs: a resumed loop finds its runs)
                 table = design_table(experiment.space, space_filling(k, k + 2, experiment.seed))
@@ -151,7 +155,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
 
             if experiment.strategy == "feasibility":
                 report, rows = _screen_until_feasible(ws, experiment, state, table, pb_unique, targets, tol, screen,
-                                                      backend.jobs, seed, notes)
+                                                      backend.jobs, seed, notes, scatter)
                 kept = {trials.trial_id(s) for s in pb_unique[:rows]}
                 keep = table["run_id"].isin(kept).to_numpy()
                 table = table[keep].reset_index(drop=True)
@@ -216,7 +220,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                     if experiment.strategy in ("feasibility", "space-filling"):
                         kind = "feasibility"
                         points, probs = _feasible_points(experiment, X, Y, ok["score"].to_numpy(), targets, tol,
-                                                         n_new, existing, rng, seed)
+                                                         n_new, existing, rng, seed, scatter)
                     else:
                         linear = LinearResponseModel().fit(X, Y)
                         residuals = Residuals.build(trials.residual_terms(experiment, targets, tol, linear.response_names_), linear)
@@ -227,7 +231,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                             # the paper's step: first estimates from the screening's linear model ...
                             points = propose(linear, residuals, np.zeros(len(names)), 1.0, 1, existing, rng)
                         if len(points) < n_new:  # ... then (or with more jobs, as well) the surrogate's best guesses
-                            surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+                            surrogate = Surrogate(seed, noise=scatter).fit(X, Y.to_numpy(), list(Y.columns))
                             more = propose_surrogate(surrogate, used, scales, n_new - len(points),
                                                      np.vstack([existing, points]), rng)
                             points = np.vstack([points, more])
@@ -282,9 +286,26 @@ def _verdict(experiment: Experiment, names: list[str], targets: dict, tol: dict)
     return verdict
 
 
-def _probability(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, targets: dict, tol: dict, seed: int):
-    """The surrogates of the finished runs, and P(meet) over coded points (None: no response modelled)."""
-    surrogate = Surrogate(seed).fit(X, Y.to_numpy(), list(Y.columns))
+def replicate_scatter(experiment: Experiment, workspace: Path) -> dict[str, float]:
+    """Each response's run-to-run standard deviation (its units) from the replicates ``calib noise``
+    left in the workspace ({} without them).  Fitted to six to a dozen runs, a surrogate's white
+    noise runs to its lower bound (BFE 0.002 mJ where replicates scatter by 0.3 mJ, on the strategy
+    benchmark's twin 13/3), and P(meet) then trusts one lucky run: the loop's surrogates take the
+    measured scatter instead."""
+    from .posterior import replicate_responses
+
+    reps = replicate_responses(experiment, workspace)
+    if reps is None:
+        return {}
+    sd = reps[[n for n in response_names(experiment) if n in reps.columns]].astype(float).std(ddof=1)
+    return {n: float(v) for n, v in sd.items() if math.isfinite(v) and v > 0}
+
+
+def _probability(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, targets: dict, tol: dict, seed: int,
+                 noise: dict | None = None):
+    """The surrogates of the finished runs (white noise ``noise`` where measured), and P(meet) over
+    coded points (None: no response modelled)."""
+    surrogate = Surrogate(seed, noise=noise).fit(X, Y.to_numpy(), list(Y.columns))
     names = [n for n in Y.columns if n in surrogate.models_]
     if not names:
         return surrogate, None
@@ -294,10 +315,10 @@ def _probability(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, targets
 
 def _feasible_points(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, scores: np.ndarray, targets: dict,
                      tol: dict, n: int, existing: np.ndarray, rng: np.random.Generator,
-                     seed: int) -> tuple[np.ndarray, np.ndarray]:
+                     seed: int, noise: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``n`` points where a run most likely meets every target (and their P); where no candidate has
     a chance, the surrogates' least-residual points (the paper strategy's iterations) instead."""
-    surrogate, prob = _probability(experiment, X, Y, targets, tol, seed)
+    surrogate, prob = _probability(experiment, X, Y, targets, tol, seed, noise)
     best = X[np.argsort(scores)[:4]]
     points, probs = (propose_feasible(prob, n, existing, best, rng) if prob is not None
                      else (np.empty((0, X.shape[1])), np.empty(0)))
@@ -313,7 +334,7 @@ def _feasible_points(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, sco
 
 def _screen_until_feasible(ws: Workspace, experiment: Experiment, state: LoopState, table: pd.DataFrame,
                            pb_unique: list[list[dict]], targets: dict, tol: dict, screen, jobs: int, seed: int,
-                           notes: list[str]):
+                           notes: list[str], noise: dict | None = None):
     """The feasibility strategy's screening: the design's trials in order, ``jobs`` at a time after a
     first k + 2, until one meets every target, the design is done, or a run where the surrogates of
     the runs so far put their likeliest match is likelier to meet every target than any trial the
@@ -345,7 +366,7 @@ def _screen_until_feasible(ws: Workspace, experiment: Experiment, state: LoopSta
         if len(ok) >= k + 2:
             X = np.array([coded_of[r] for r in ok["run_id"]])
             Y = _responses(experiment, [e["results"] for e in done if e["run_id"] in set(ok["run_id"])])
-            _, prob = _probability(experiment, X, Y.reset_index(drop=True), targets, tol, seed)
+            _, prob = _probability(experiment, X, Y.reset_index(drop=True), targets, tol, seed, noise)
             if prob is not None:
                 _, p = propose_feasible(prob, 1, np.array([coded_of[e["run_id"]] for e in done]),
                                         X[np.argsort(ok["score"].to_numpy())[:4]], state.rng)

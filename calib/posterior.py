@@ -84,31 +84,6 @@ class Emulator:
         return self.centre + self.scale * np.ravel(mean), self.scale * np.sqrt(latent_var)
 
 
-def loo_inflation(gp) -> float:
-    """The factor a >= 1 on a fitted GP's latent variance that makes its leave-one-out errors
-    standard: mean(r_i^2 / (a s_i^2 + n^2)) = 1, with r_i and s_i^2 + n^2 the closed-form
-    leave-one-out residual and predictive variance at fixed hyperparameters (Rasmussen & Williams,
-    2006, section 5.4.2) and n^2 the white noise.  A GP fitted to two dozen runs in four to six
-    dimensions predicts its left-out runs 1.1-2.4 times worse than its own variance says (the
-    identifiability benchmark's twin 400), and a posterior built on it excludes the truth."""
-    from scipy.linalg import cho_solve
-    from scipy.optimize import brentq
-
-    inv = cho_solve((gp.L_, True), np.eye(len(gp.L_)))
-    d = np.diag(inv)
-    r2 = (np.ravel(gp.alpha_) / d) ** 2
-    noise = float(gp.kernel_.k2.noise_level)
-    latent = np.clip(1.0 / d - noise, 0.0, None)
-
-    def excess(a: float) -> float:
-        return float(np.mean(r2 / (a * latent + noise))) - 1.0
-
-    if len(d) < 3 or excess(1.0) <= 0.0 or not np.any(latent > 0):
-        return 1.0
-    top = 1e4
-    return top if excess(top) > 0.0 else float(brentq(excess, 1.0, top, xtol=1e-3))
-
-
 def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float | None = None) -> Emulator:
     """Constant x anisotropic RBF + white noise (as the loop's surrogate), on the finite values.
     With ``noise_std`` (replicates measured it) the white noise is fixed at it instead of fitted:
@@ -117,7 +92,7 @@ def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float |
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, WhiteKernel
 
-    from .fit.optimise import _quiet
+    from .fit.optimise import _quiet, loo_inflation
 
     ok = np.isfinite(y)
     if ok.sum() < X.shape[1] + 2:

@@ -133,31 +133,50 @@ class Surrogate:
     responses are far from linear over the box (cohesion acts like a threshold on the bulk density),
     so the iterations model each response with a GP (anisotropic RBF plus a white-noise term that
     absorbs the run-to-run scatter) fitted to every finished run: it is good where the runs are.
+
+    Its latent variance is widened by ``loo_inflation`` (``widen``, the default), as the posterior's
+    emulators are: fitted to six to a dozen runs, a GP's own variance understates its errors, and
+    P(meet) built on it was sure of matches that missed.  The mean is not changed.
     """
 
-    def __init__(self, seed: int = 0):
+    def __init__(self, seed: int = 0, widen: bool = True, noise: Mapping[str, float] | None = None):
         self.seed = seed
+        self.widen = widen
+        self.noise = dict(noise or {})
 
     def fit(self, X: np.ndarray, Y: np.ndarray, names: Sequence[str]) -> Surrogate:
         from sklearn.gaussian_process import GaussianProcessRegressor
-        from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+        from sklearn.gaussian_process.kernels import RBF, ConstantKernel
 
         k = X.shape[1]
         self.names_ = list(names)
         self.models_ = {}
         self._kernels: dict[str, tuple] = {}
+        self.inflation_: dict[str, float] = {}
         for j, name in enumerate(names):
             y = Y[:, j]
             ok = np.isfinite(y)
             if ok.sum() < 3:
                 continue
-            kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(k), (0.05, 20.0)) + WhiteKernel(0.1, (1e-6, 1.0))
+            kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(k), (0.05, 20.0)) + self._white(name, y[ok])
             gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=2, random_state=self.seed)
             with _quiet():
                 gp.fit(X[ok], y[ok])
             self.models_[name] = gp
             self._kernels[name] = _kernel_numbers(gp)
+            self.inflation_[name] = loo_inflation(gp) if self.widen else 1.0
         return self
+
+    def _white(self, name: str, y: np.ndarray):
+        """The white-noise term (in the standardised units ``normalize_y`` fits in): fitted, or fixed
+        at the measured run-to-run scatter ``noise[name]`` (response units) where there is one."""
+        from sklearn.gaussian_process.kernels import WhiteKernel
+
+        sigma = self.noise.get(name)
+        if sigma is None or not math.isfinite(sigma) or sigma <= 0:
+            return WhiteKernel(0.1, (1e-6, 1.0))
+        level = (sigma / (float(np.std(y)) or 1.0)) ** 2
+        return WhiteKernel(max(level, 1e-10), "fixed")
 
     def predict(self, X: np.ndarray, names: Sequence[str]) -> np.ndarray:
         X = np.atleast_2d(X)
@@ -165,7 +184,7 @@ class Surrogate:
 
     def predict_std(self, X: np.ndarray, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
         """Mean and standard deviation of one new run's response at each point: the GP's own
-        uncertainty and its white noise (the run-to-run scatter) together."""
+        uncertainty (widened, see the class) and its white noise (the run-to-run scatter) together."""
         X = np.atleast_2d(X)
         out = [self._mean_std(n, X, True) for n in names]
         return np.column_stack([m for m, _ in out]), np.column_stack([s for _, s in out])
@@ -177,7 +196,7 @@ class Surrogate:
         0.7 ms; the proposals' optimiser calls it for one point at a time, about 40,000 times a
         calibration, and spent half of a fake-backend calibration's time there. The fitted
         constant x RBF + white kernel is three numbers and a length-scale vector, so the mean is
-        one kernel row against ``alpha_``; the test compares the two to 1e-10."""
+        one kernel row against ``alpha_``; the test compares the two to 1e-10 (unwidened)."""
         from scipy.linalg import solve_triangular
         from scipy.spatial.distance import cdist
 
@@ -188,8 +207,35 @@ class Surrogate:
         if not with_std:
             return mean, None
         v = solve_triangular(gp.L_, k_star.T, lower=True, check_finite=False)
-        var = np.clip(c + noise - np.sum(v * v, axis=0), 0.0, None)
+        var = np.clip(c - np.sum(v * v, axis=0), 0.0, None) * self.inflation_[name] + noise
         return mean, np.sqrt(var) * gp._y_train_std
+
+
+def loo_inflation(gp) -> float:
+    """The factor a >= 1 on a fitted GP's latent variance that makes its leave-one-out errors
+    standard: mean(r_i^2 / (a s_i^2 + n^2)) = 1, with r_i and s_i^2 + n^2 the closed-form
+    leave-one-out residual and predictive variance at fixed hyperparameters (Rasmussen & Williams,
+    2006, section 5.4.2) and n^2 the white noise.  A GP fitted to two dozen runs in four to six
+    dimensions predicts its left-out runs 1.1-2.4 times worse than its own variance says (the
+    identifiability benchmark's twin 400), and a posterior built on it excludes the truth.  The loop's
+    surrogates were 0.88-1.0 sure of a match six runs in a row that missed (the strategy benchmark's
+    twin 13/3): their P(meet) uses the same widening."""
+    from scipy.linalg import cho_solve
+    from scipy.optimize import brentq
+
+    inv = cho_solve((gp.L_, True), np.eye(len(gp.L_)))
+    d = np.diag(inv)
+    r2 = (np.ravel(gp.alpha_) / d) ** 2
+    noise = float(gp.kernel_.k2.noise_level)
+    latent = np.clip(1.0 / d - noise, 0.0, None)
+
+    def excess(a: float) -> float:
+        return float(np.mean(r2 / (a * latent + noise))) - 1.0
+
+    if len(d) < 3 or excess(1.0) <= 0.0 or not np.any(latent > 0):
+        return 1.0
+    top = 1e4
+    return top if excess(top) > 0.0 else float(brentq(excess, 1.0, top, xtol=1e-3))
 
 
 def _kernel_numbers(gp) -> tuple[float, np.ndarray, float]:

@@ -297,6 +297,42 @@ def test_the_space_filling_strategy_starts_inside_the_box_and_resumes_to_the_sam
     assert resumed.history["run_id"].tolist() == h["run_id"].tolist()
 
 
+class ScatterBackend(FakeBackend):
+    """The fake responses, with a BFE that differs by insertion seed (a replicate's scatter)."""
+
+    def _result(self, run_dir: Path, spec: dict) -> dict:
+        result = super()._result(run_dir, spec)
+        result["bfe_mJ"] *= 1.0 + 0.04 * (spec["seed"] - 2)
+        atomic_write_json(run_dir / RESULT, result)
+        return result
+
+
+def test_the_loop_takes_its_surrogates_noise_from_calib_noise_replicates(experiment_dir, binary, tmp_path):
+    """calib noise's replicates in the workspace set the loop's white noise: the standard deviation
+    of each response over the seeds, said in the notes; without them the notes say nothing of it."""
+    from calib.calibrate import replicate_scatter
+    from calib.noise import noise_study
+
+    path = experiment_dir / "experiment.toml"
+    path.write_text(path.read_text() + '\n[calibration]\nstrategy = "space-filling"\n')
+    exp = load_experiment(experiment_dir)
+    truth = [0.2, -0.1, 0.0, 0.3]
+    ws = tmp_path / "ws"
+    assert replicate_scatter(exp, ws) == {}
+    rep = noise_study(exp, ws, exp.values_at(), "centre", seeds=3, binary=binary,
+                      tolerances={"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.6},
+                      backend=ScatterBackend(exp, truth), progress=False)
+    scatter = replicate_scatter(exp, ws)
+    bfe = rep.table.set_index("observable").loc["bfe_mJ"]
+    assert scatter["bfe_mJ"] == pytest.approx(bfe["std"]) and bfe["std"] == pytest.approx(0.04 * bfe["mean"])
+    assert "bulk_density_g_ml" not in scatter  # the same for every seed: nothing to fix it at
+    cal = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
+    assert any("white noise is fixed at the run-to-run scatter" in n for n in cal.notes)
+    plain = optimise(exp, tmp_path / "plain", binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False,
+                     max_runs=24)
+    assert not any("white noise" in n for n in plain.notes)
+
+
 def test_identify_adds_runs_after_the_match_where_the_posterior_is_and_resumes(experiment_dir, binary, tmp_path):
     """--identify N: once a run meets every target, N more runs, among the posterior's samples; a
     second call with the same N submits nothing."""

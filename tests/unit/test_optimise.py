@@ -81,7 +81,7 @@ def test_the_surrogate_predicts_what_scikit_learn_predicts():
     Y = np.column_stack([100 + 30 * np.sin(2 * X[:, 0]) + 5 * X[:, 1] + rng.normal(0, 1, 15),
                          1.2 - 0.1 * X[:, 2] ** 2])
     Y[4, 1] = np.nan
-    s = Surrogate(0).fit(X, Y, ["bfe_mJ", "bulk_density_g_ml"])
+    s = Surrogate(0, widen=False).fit(X, Y, ["bfe_mJ", "bulk_density_g_ml"])
     new = rng.uniform(-1, 1, size=(40, 3))
     mean, std = s.predict_std(new, ["bfe_mJ", "bulk_density_g_ml"])
     np.testing.assert_array_equal(s.predict(new, ["bfe_mJ", "bulk_density_g_ml"]), mean)
@@ -90,6 +90,34 @@ def test_the_surrogate_predicts_what_scikit_learn_predicts():
         np.testing.assert_allclose(mean[:, j], m, rtol=1e-10)
         np.testing.assert_allclose(std[:, j], sd, rtol=1e-8, atol=1e-12)
     assert len(s.models_["bulk_density_g_ml"].X_train_) == 14
+
+
+def test_the_surrogate_takes_the_measured_scatter_and_widens_its_own_uncertainty():
+    """With a response's run-to-run scatter given (calib noise's replicates), its white noise is
+    that scatter, not fitted (six runs fit it to its lower bound, and a new run then looks exactly
+    predictable); the latent variance is widened by the leave-one-out factor, the mean untouched."""
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-1, 1, size=(6, 4))
+    y = 3.0 + 1.5 * np.sin(2 * X[:, 0]) + X[:, 1] + rng.normal(0, 0.3, 6)
+    new = rng.uniform(-1, 1, size=(50, 4))
+    fitted = Surrogate(0).fit(X, y[:, None], ["bfe_mJ"])
+    measured = Surrogate(0, noise={"bfe_mJ": 0.3}).fit(X, y[:, None], ["bfe_mJ"])
+    assert fitted._kernels["bfe_mJ"][2] * fitted.models_["bfe_mJ"]._y_train_std ** 2 < 0.01 * 0.3**2
+    assert measured._kernels["bfe_mJ"][2] * measured.models_["bfe_mJ"]._y_train_std ** 2 == pytest.approx(0.09)
+    _, std = measured.predict_std(new, ["bfe_mJ"])
+    assert std.min() >= 0.3 * (1 - 1e-9)
+    assert measured.predict_std(X, ["bfe_mJ"])[1].min() > 5 * fitted.predict_std(X, ["bfe_mJ"])[1].max()
+
+    rng = np.random.default_rng(1)  # a threshold, like cohesion on the bulk density: LOO errors exceed the variance
+    X = rng.uniform(-1, 1, size=(14, 3))
+    y = np.tanh(8 * X[:, 0]) + 0.3 * X[:, 1] + rng.normal(0, 0.02, 14)
+    plain, wide = (Surrogate(0, widen=w).fit(X, y[:, None], ["bfe_mJ"]) for w in (False, True))
+    a = wide.inflation_["bfe_mJ"]
+    assert plain.inflation_["bfe_mJ"] == 1.0 and a > 1.0
+    noise = wide._kernels["bfe_mJ"][2] * wide.models_["bfe_mJ"]._y_train_std ** 2
+    (m0, s0), (m1, s1) = plain.predict_std(new[:, :3], ["bfe_mJ"]), wide.predict_std(new[:, :3], ["bfe_mJ"])
+    np.testing.assert_allclose(m1, m0, rtol=1e-12)
+    np.testing.assert_allclose(s1**2 - noise, a * (s0**2 - noise), rtol=1e-6, atol=1e-12)
 
 
 def test_the_proposals_random_points_follow_from_the_saved_random_state_alone():
