@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import tomlkit
+from worked import with_strategy
 
 from calib import trials
 from calib.calibrate import optimise, tolerances_of
@@ -95,13 +96,7 @@ def cma_search(ws, exp, targets, tol, budget, binary, backend, seed) -> int | No
 
 def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend, strategy: str = "paper",
          noise: Path | None = None) -> int | None:
-    if strategy != "paper":
-        path = twin_dir / "experiment.toml"
-        doc = tomlkit.parse(path.read_text())
-        doc.setdefault("calibration", tomlkit.table())["strategy"] = strategy
-        twin_dir = twin_dir.parent / f"{twin_dir.name}-{strategy}"
-        shutil.copytree(path.parent, twin_dir, dirs_exist_ok=True)
-        (twin_dir / "experiment.toml").write_text(tomlkit.dumps(doc))
+    twin_dir = with_strategy(twin_dir, strategy)
     if noise is not None:  # calib noise's replicates, in this workspace too
         link_runs(noise / "runs", ws_root / "runs")
         shutil.copy(noise / "noise.json", ws_root / "noise.json")

@@ -1,13 +1,13 @@
 """Coverage of calib's posterior, measured: how often the truth lies inside the 90 % interval.
 
     python benchmarks/coverage.py [--twins 10] [--seed 100] [--jobs 2] [--out calib-runs/coverage]
-                                  [--table FILE] [--again]
+                                  [--table FILE] [--again] [--strategy paper|feasibility|space-filling]
 
 Each twin is drawn uniformly in the quickstart's parameter space with the seed ``--seed + k``
 (``calib twin``: one real tiny simulation at the drawn parameters, insertion seed 2, becomes the
 measured data), then calibrated as the README's worked example does: ``calib optimise`` (jobs at
 once), ``calib noise --seeds 4 --at best`` (the replicate scatter the likelihood uses) and
-``calib posterior`` (default steps).  Per twin and parameter: the truth, the posterior's median and
+``calib posterior`` (default steps), with the ``--strategy`` it is given (``[calibration] strategy``).  Per twin and parameter: the truth, the posterior's median and
 90 % interval, whether the truth is inside, and the interval's width in units of the range.
 
 Resumable: every twin's workspace is kept under ``--out``, and a twin whose rows are in the table
@@ -29,7 +29,7 @@ from pathlib import Path
 import pandas as pd
 from worked import calibrate_and_sample, sample_posterior
 
-from calib.experiment import load_experiment
+from calib.experiment import STRATEGIES, load_experiment
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv
 from calib.twin import draw_values, make_twin
@@ -37,7 +37,8 @@ from calib.twin import draw_values, make_twin
 REPO = Path(__file__).resolve().parents[1]
 
 
-def one_twin(exp, seed: int, out: Path, binary: str, jobs: int, before: pd.DataFrame | None = None) -> list[dict]:
+def one_twin(exp, seed: int, out: Path, binary: str, jobs: int, before: pd.DataFrame | None = None,
+             strategy: str = "paper") -> list[dict]:
     """The twin's rows; with ``before`` (its earlier rows) only the posterior is new: it is sampled
     again from the workspace's history and replicates, and the calibration's columns are kept (a
     resumed calibration would re-run every run whose deck has changed since)."""
@@ -53,7 +54,7 @@ def one_twin(exp, seed: int, out: Path, binary: str, jobs: int, before: pd.DataF
         kept = before.iloc[0]
         converged, runs, wall = bool(kept["converged"]), int(kept["runs"]), float(kept["wall_s"])
     else:
-        cal, result = calibrate_and_sample(twin, ws, binary, jobs)
+        cal, result = calibrate_and_sample(twin, ws, binary, jobs, strategy=strategy)
         converged, runs = cal.converged, int(cal.history["run_id"].nunique())
         wall = round(time.perf_counter() - started, 1)
     rows = []
@@ -76,6 +77,8 @@ def main() -> None:
     ap.add_argument("--again", action="store_true",
                     help="sample the measured twins' posteriors again from their kept workspaces (the same runs; "
                          "the calibration's columns are kept)")
+    ap.add_argument("--strategy", default="paper", choices=STRATEGIES,
+                    help="the calibration's [calibration] strategy (give it its own --out)")
     args = ap.parse_args()
     exp = load_experiment(REPO / "experiments" / "quickstart")
     binary = find_liggghts()
@@ -88,7 +91,7 @@ def main() -> None:
         if len(before) and not args.again:
             continue
         kept = len(before) and (args.out / f"ws_{seed}" / "history.csv").is_file()
-        rows = one_twin(exp, seed, args.out, binary, args.jobs, before if kept else None)
+        rows = one_twin(exp, seed, args.out, binary, args.jobs, before if kept else None, args.strategy)
         if len(before):
             table = table[table["twin_seed"] != seed]
         table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)

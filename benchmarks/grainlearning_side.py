@@ -4,11 +4,14 @@
                                             [--budget N] [--calib-from calib-runs/coverage]
                                             [--calib-table benchmarks/results/coverage_quickstart.csv]
                                             [--out calib-runs/grainlearning] [--table FILE]
+                                            [--strategy paper|feasibility|space-filling]
 
 The twins are the coverage benchmark's (``benchmarks/coverage.py``: drawn uniformly in the
 quickstart's space with the seed ``--seed + k``, one real tiny run each).  calib's side is that
 benchmark's calibration of the twin (``calib optimise``, ``calib noise --seeds 4 --at best``,
-``calib posterior``), read from its workspace under ``--calib-from`` and run there when missing.
+``calib posterior``), read from its workspace under ``--calib-from`` and run there when missing;
+``--strategy`` sets the calibration's ``[calibration] strategy`` (its rows are then named ``calib
+STRATEGY``; give it a ``--calib-from`` and ``--out`` of its own).
 
 GrainLearning's side is its iterative Bayesian filter (GrainLearning 2.0.5 from PyPI, in its own
 virtual environment ``OUT/venv``, built here when missing: it needs numpy < 2, calib numpy >= 2).
@@ -45,7 +48,7 @@ import pandas as pd
 from worked import calibrate_and_sample, coded_interval
 
 from calib import trials
-from calib.experiment import load_experiment
+from calib.experiment import STRATEGIES, load_experiment
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv, atomic_write_json
 from calib.twin import draw_values, make_twin
@@ -74,13 +77,14 @@ def weighted_interval(x: np.ndarray, w: np.ndarray, lo: float = 0.05, hi: float 
     return float(np.interp(lo, cdf, x)), float(np.interp(hi, cdf, x))
 
 
-def calib_side(twin, seed: int, ws: Path, binary: str, jobs: int, table: pd.DataFrame | None) -> dict:
+def calib_side(twin, seed: int, ws: Path, binary: str, jobs: int, table: pd.DataFrame | None,
+               strategy: str = "paper") -> dict:
     """calib's calibration of the twin (run when its workspace has no posterior): its simulations,
     its first match, its 90 % intervals in coded units and its wall time."""
     started = time.perf_counter()
     wall = None
     if not (ws / "posterior.csv").is_file():
-        calibrate_and_sample(twin, ws, binary, jobs)
+        calibrate_and_sample(twin, ws, binary, jobs, strategy=strategy)
         wall = time.perf_counter() - started
     elif table is not None and (table["twin_seed"] == seed).any():
         wall = float(table.loc[table["twin_seed"] == seed, "wall_s"].iloc[0])
@@ -163,6 +167,8 @@ def main() -> None:
     ap.add_argument("--calib-table", type=Path, default=REPO / "benchmarks" / "results" / "coverage_quickstart.csv",
                     help="the coverage table (calib's wall times)")
     ap.add_argument("--out", type=Path, default=Path("calib-runs/grainlearning"))
+    ap.add_argument("--strategy", default="paper", choices=STRATEGIES,
+                    help="calib's [calibration] strategy (give it its own --calib-from and --out)")
     ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/grainlearning_side.csv)")
     args = ap.parse_args()
     binary = find_liggghts()
@@ -173,6 +179,7 @@ def main() -> None:
     table = pd.read_csv(table_path) if table_path.is_file() else pd.DataFrame()
     cov = pd.read_csv(args.calib_table) if args.calib_table.is_file() else None
     seeds = [args.seed + k for k in range(args.twins)]
+    mine = "calib" if args.strategy == "paper" else f"calib {args.strategy}"
     for seed in seeds:
         if len(table) and (table["twin_seed"] == seed).any():
             continue
@@ -182,13 +189,13 @@ def main() -> None:
             make_twin(base, twin_dir, values, args.calib_from / "twin_runs", binary, insertion_seed=base.seed + 1)
         twin = load_experiment(twin_dir)
         truth = {p.name: values[p.name] / p.display_factor for p in twin.space}
-        ours = calib_side(twin, seed, args.calib_from / f"ws_{seed}", binary, args.jobs, cov)
+        ours = calib_side(twin, seed, args.calib_from / f"ws_{seed}", binary, args.jobs, cov, args.strategy)
         gl = grainlearning_side(twin, twin_dir, seed, args.budget or ours["sims"], args.iterations, ours["cv"],
                                 args.out, python, binary, args.jobs)
-        rows = rows_of(twin, seed, "calib", ours, truth) + rows_of(twin, seed, "grainlearning", gl, truth)
+        rows = rows_of(twin, seed, mine, ours, truth) + rows_of(twin, seed, "grainlearning", gl, truth)
         table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)
         atomic_write_csv(table_path, table)
-        for name, side in (("calib", ours), ("grainlearning", gl)):
+        for name, side in ((mine, ours), ("grainlearning", gl)):
             t = pd.DataFrame(rows_of(twin, seed, name, side, truth))
             print(f"twin {seed} {name:>13}: {side['sims']} simulations, first match "
                   f"{side['first_match'] or 'none'}; " + ", ".join(

@@ -4,10 +4,12 @@ likelihood uses) and ``calib posterior`` (default steps), in one workspace."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import tomlkit
 
 from calib.calibrate import Calibration, optimise, tolerances_of
 from calib.noise import noise_study, point_at
@@ -15,8 +17,27 @@ from calib.posterior import posterior, write_posterior
 from calib.runs.backends import LocalBackend
 
 
-def calibrate_and_sample(exp, ws: Path, binary: str, jobs: int, replicates: int = 4) -> tuple[Calibration, object]:
-    """The calibration and its posterior (``posterior.csv`` and the rest written to ``ws``)."""
+def with_strategy(experiment_dir: Path, strategy: str) -> Path:
+    """The experiment with ``[calibration] strategy`` set: itself for the paper strategy, else a copy
+    beside it (``NAME-STRATEGY``) whose experiment.toml says so."""
+    experiment_dir = Path(experiment_dir)
+    if strategy == "paper":
+        return experiment_dir
+    doc = tomlkit.parse((experiment_dir / "experiment.toml").read_text())
+    doc.setdefault("calibration", tomlkit.table())["strategy"] = strategy
+    out = experiment_dir.parent / f"{experiment_dir.name}-{strategy}"
+    shutil.copytree(experiment_dir, out, dirs_exist_ok=True)
+    (out / "experiment.toml").write_text(tomlkit.dumps(doc))
+    return out
+
+
+def calibrate_and_sample(exp, ws: Path, binary: str, jobs: int, replicates: int = 4,
+                         strategy: str = "paper") -> tuple[Calibration, object]:
+    """The calibration (``[calibration] strategy`` set to ``strategy``) and its posterior
+    (``posterior.csv`` and the rest written to ``ws``)."""
+    from calib.experiment import load_experiment
+
+    exp = load_experiment(with_strategy(exp.directory, strategy))
     backend = LocalBackend(jobs)
     try:
         cal = optimise(exp, ws, binary=binary, backend=backend, progress=False)
