@@ -1,0 +1,98 @@
+"""How well P(meet) foretold each proposal's outcome, replayed on kept calibration workspaces.
+
+    python benchmarks/pmeet_replay.py DIR [DIR ...] [--noise calib-runs/X/noise]
+
+Each DIR is a ``benchmarks/calibration.py --keep`` directory; every space-filling or feasibility
+workspace in it (``sf*``, ``feas*``) is replayed.  For each proposed run, the surrogates are fitted
+again to the finished runs before it, as the loop fitted them, and P(meet) at the proposed point is
+compared with what the run did (met every tolerance or not), for three surrogates:
+
+* ``fitted``: white noise fitted to the runs, no widening (the loop until session 14);
+* ``widened``: the same, latent variance widened by its leave-one-out factor (``loo_inflation``);
+* ``measured``: white noise fixed at the scatter of ``calib noise``'s replicates (``--noise``: a
+  workspace with a ``noise.json``, such as the calibration benchmark's ``--noise-seeds`` one), and
+  widened (the loop with replicates in its workspace).
+
+Printed per surrogate: the mean P against the share of proposals that met, the Brier score (a
+constant guess at the share scores share x (1 - share)), and the z-scores of the proposed runs'
+BFE and bulk density against the surrogate's predictive mean and standard deviation (a predictive
+distribution that is honest gives a median |z| of 0.67).  No simulation is run.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from calib.calibrate import _responses, _verdict, replicate_scatter, tolerances_of
+from calib.experiment import load_experiment
+from calib.fit.optimise import Surrogate, meet_probability
+from calib.runs.workspace import read_result
+from calib.study import measured_targets
+
+
+def replay(root: Path, noise: dict[str, float] | None) -> list[dict]:
+    rows = []
+    for ws in sorted([*root.glob("sf[0-9]*"), *root.glob("feas[0-9]*")]):
+        strategy = "space-filling" if ws.name.startswith("sf") else "feasibility"
+        t = ws.name.lstrip("sfea")
+        exp = load_experiment(root / f"twin{t}-{strategy}")
+        targets, tol = measured_targets(exp), tolerances_of(exp)
+        h = pd.read_csv(ws / "history.csv")
+        Y = _responses(exp, [[read_result(ws / "runs" / rid) or {"status": "failed"}] for rid in h["run_id"]])
+        X = h[[f"coded_{n}" for n in exp.space.names]].to_numpy()
+        ok = (h["status"] == "ok").to_numpy()
+        variants = {"fitted": Surrogate(0, widen=False), "widened": Surrogate(0)}
+        if noise:
+            variants["measured"] = Surrogate(0, noise=noise)
+        for n in range(len(h)):
+            if h["source"].iloc[n] == "screening" or ok[:n].sum() < len(exp.space) + 2:
+                continue
+            before = ok & (np.arange(len(h)) < n)
+            row = {"dir": root.name, "workspace": ws.name, "run": n + 1, "met": bool(h["meets_targets"].iloc[n])}
+            for name, surrogate in variants.items():
+                surrogate.fit(X[before], Y[before].to_numpy(), list(Y.columns))
+                names = [c for c in Y.columns if c in surrogate.models_]
+                row[f"p_{name}"] = float(meet_probability(surrogate, names, _verdict(exp, names, targets, tol),
+                                                          X[n:n + 1], seed=0)[0])
+                if ok[n]:
+                    mean, std = surrogate.predict_std(X[n:n + 1], names)
+                    for c, m, s in zip(names, mean[0], std[0], strict=True):
+                        if c in ("bfe_mJ", "bulk_density_g_ml"):
+                            row[f"z_{c}_{name}"] = float((Y[c].iloc[n] - m) / s)
+            rows.append(row)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("dirs", nargs="+", type=Path)
+    ap.add_argument("--noise", type=Path, default=None, help="a workspace holding calib noise's noise.json and runs")
+    ap.add_argument("--csv", type=Path, default=None, help="write the per-proposal table here")
+    args = ap.parse_args()
+    noise = None
+    if args.noise is not None:
+        noise = replicate_scatter(load_experiment(Path(__file__).resolve().parents[1] / "experiments" / "quickstart"),
+                                  args.noise)
+        print("measured scatter: " + ", ".join(f"{k} {v:.3g}" for k, v in noise.items()
+                                               if k in ("bfe_mJ", "bulk_density_g_ml")))
+    df = pd.DataFrame([r for d in args.dirs for r in replay(d, noise)])
+    if args.csv:
+        df.to_csv(args.csv, index=False)
+    share = df["met"].mean()
+    print(f"{len(df)} proposals in {len(df.groupby(['dir', 'workspace']))} calibrations; {share:.0%} met every tolerance "
+          f"(a constant guess of that share: Brier {share * (1 - share):.3f})")
+    for name in ("fitted", "widened", "measured"):
+        if f"p_{name}" not in df:
+            continue
+        p = df[f"p_{name}"]
+        z = {c: df[f"z_{c}_{name}"].abs().median() for c in ("bfe_mJ", "bulk_density_g_ml")}
+        print(f"{name:>9}: mean P(meet) {p.mean():.2f} against {share:.2f} met; Brier {((p - df['met']) ** 2).mean():.3f}; "
+              f"median |z| BFE {z['bfe_mJ']:.2f}, bulk density {z['bulk_density_g_ml']:.2f} (honest: 0.67)")
+
+
+if __name__ == "__main__":
+    main()
