@@ -10,8 +10,10 @@ compared with what the run did (met every tolerance or not), for three surrogate
 * ``fitted``: white noise fitted to the runs, no widening (the loop until session 14);
 * ``widened``: the same, latent variance widened by its leave-one-out factor (``loo_inflation``);
 * ``measured``: white noise fixed at the scatter of ``calib noise``'s replicates (``--noise``: a
-  workspace with a ``noise.json``, such as the calibration benchmark's ``--noise-seeds`` one), and
-  widened (the loop with replicates in its workspace).
+  workspace with a ``noise.json``, such as the calibration benchmark's ``--noise-seeds`` one), their
+  CV at the target's value, and widened (the loop with replicates in its workspace);
+* ``absolute``: as ``measured``, but the replicates' standard deviation itself (their CV at their
+  own mean), the choice the loop did not make.
 
 Printed per surrogate: the mean P against the share of proposals that met, the Brier score (a
 constant guess at the share scores share x (1 - share)), and the z-scores of the proposed runs'
@@ -34,7 +36,7 @@ from calib.runs.workspace import read_result
 from calib.study import measured_targets
 
 
-def replay(root: Path, noise: dict[str, float] | None) -> list[dict]:
+def replay(root: Path, noise: Path | None) -> list[dict]:
     rows = []
     for ws in sorted([*root.glob("sf[0-9]*"), *root.glob("feas[0-9]*")]):
         strategy = "space-filling" if ws.name.startswith("sf") else "feasibility"
@@ -46,8 +48,9 @@ def replay(root: Path, noise: dict[str, float] | None) -> list[dict]:
         X = h[[f"coded_{n}" for n in exp.space.names]].to_numpy()
         ok = (h["status"] == "ok").to_numpy()
         variants = {"fitted": Surrogate(0, widen=False), "widened": Surrogate(0)}
-        if noise:
-            variants["measured"] = Surrogate(0, noise=noise)
+        if noise is not None:
+            variants["measured"] = Surrogate(0, noise=replicate_scatter(exp, noise, targets))
+            variants["absolute"] = Surrogate(0, noise=replicate_scatter(exp, noise))
         for n in range(len(h)):
             if h["source"].iloc[n] == "screening" or ok[:n].sum() < len(exp.space) + 2:
                 continue
@@ -73,19 +76,13 @@ def main() -> None:
     ap.add_argument("--noise", type=Path, default=None, help="a workspace holding calib noise's noise.json and runs")
     ap.add_argument("--csv", type=Path, default=None, help="write the per-proposal table here")
     args = ap.parse_args()
-    noise = None
-    if args.noise is not None:
-        noise = replicate_scatter(load_experiment(Path(__file__).resolve().parents[1] / "experiments" / "quickstart"),
-                                  args.noise)
-        print("measured scatter: " + ", ".join(f"{k} {v:.3g}" for k, v in noise.items()
-                                               if k in ("bfe_mJ", "bulk_density_g_ml")))
-    df = pd.DataFrame([r for d in args.dirs for r in replay(d, noise)])
+    df = pd.DataFrame([r for d in args.dirs for r in replay(d, args.noise)])
     if args.csv:
         df.to_csv(args.csv, index=False)
     share = df["met"].mean()
     print(f"{len(df)} proposals in {len(df.groupby(['dir', 'workspace']))} calibrations; {share:.0%} met every tolerance "
           f"(a constant guess of that share: Brier {share * (1 - share):.3f})")
-    for name in ("fitted", "widened", "measured"):
+    for name in ("fitted", "widened", "measured", "absolute"):
         if f"p_{name}" not in df:
             continue
         p = df[f"p_{name}"]

@@ -132,10 +132,10 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             state.save(ws.root)  # the fingerprint is kept from the first run on
             rng = state.rng
             k = len(names)
-            scatter = replicate_scatter(experiment, ws.root)
+            scatter = replicate_scatter(experiment, ws.root, targets)
             if scatter:
                 notes.append(f"the surrogates' white noise is fixed at the run-to-run scatter of calib noise's "
-                             f"replicates (noise.json) for {len(scatter)} response(s)")
+                             f"replicates (noise.json: their CV at the target) for {len(scatter)} response(s)")
             if experiment.strategy == "space-filling":  # inside the box, not on its corners (the
                 # design is the experiment's alone, never the --jobs: a resumed loop finds its runs)
                 table = design_table(experiment.space, space_filling(k, k + 2, experiment.seed))
@@ -286,19 +286,27 @@ def _verdict(experiment: Experiment, names: list[str], targets: dict, tol: dict)
     return verdict
 
 
-def replicate_scatter(experiment: Experiment, workspace: Path) -> dict[str, float]:
+def replicate_scatter(experiment: Experiment, workspace: Path, targets: dict | None = None) -> dict[str, float]:
     """Each response's run-to-run standard deviation (its units) from the replicates ``calib noise``
-    left in the workspace ({} without them).  Fitted to six to a dozen runs, a surrogate's white
-    noise runs to its lower bound (BFE 0.002 mJ where replicates scatter by 0.3 mJ, on the strategy
-    benchmark's twin 13/3), and P(meet) then trusts one lucky run: the loop's surrogates take the
-    measured scatter instead."""
+    left in the workspace ({} without them): their coefficient of variation times the target's
+    value (times their mean where there is no target).  Fitted to six to a dozen runs, a
+    surrogate's white noise runs to its lower bound (BFE 0.002 mJ on the strategy benchmark's twin
+    13/3, whose replicates scatter by 10-25 %), and P(meet) then trusts one lucky run.  The CV, not
+    the standard deviation, goes from the replicates' point to the target's: the BFE spans 1-6 mJ
+    over the quickstart's box, and the posterior's likelihood takes the same CVs on logarithms."""
     from .posterior import replicate_responses
 
     reps = replicate_responses(experiment, workspace)
     if reps is None:
         return {}
-    sd = reps[[n for n in response_names(experiment) if n in reps.columns]].astype(float).std(ddof=1)
-    return {n: float(v) for n, v in sd.items() if math.isfinite(v) and v > 0}
+    frame = reps[[n for n in response_names(experiment) if n in reps.columns]].astype(float)
+    out = {}
+    for n in frame.columns:
+        mean, sd = float(frame[n].mean()), float(frame[n].std(ddof=1))
+        at = abs(float((targets or {}).get(n, mean)))
+        if math.isfinite(sd) and sd > 0 and mean != 0 and math.isfinite(at) and at > 0:
+            out[n] = sd / abs(mean) * at
+    return out
 
 
 def _probability(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, targets: dict, tol: dict, seed: int,

@@ -322,9 +322,11 @@ def test_the_loop_takes_its_surrogates_noise_from_calib_noise_replicates(experim
     rep = noise_study(exp, ws, exp.values_at(), "centre", seeds=3, binary=binary,
                       tolerances={"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.6},
                       backend=ScatterBackend(exp, truth), progress=False)
-    scatter = replicate_scatter(exp, ws)
     bfe = rep.table.set_index("observable").loc["bfe_mJ"]
-    assert scatter["bfe_mJ"] == pytest.approx(bfe["std"]) and bfe["std"] == pytest.approx(0.04 * bfe["mean"])
+    assert bfe["std"] == pytest.approx(0.04 * bfe["mean"])
+    assert replicate_scatter(exp, ws)["bfe_mJ"] == pytest.approx(bfe["std"])  # no target: at the replicates' mean
+    scatter = replicate_scatter(exp, ws, {"bfe_mJ": 2.5})
+    assert scatter["bfe_mJ"] == pytest.approx(0.04 * 2.5)  # their CV at the target
     assert "bulk_density_g_ml" not in scatter  # the same for every seed: nothing to fix it at
     cal = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
     assert any("white noise is fixed at the run-to-run scatter" in n for n in cal.notes)
