@@ -5,7 +5,9 @@
 Each DIR is a ``benchmarks/calibration.py --keep`` directory; every space-filling or feasibility
 workspace in it (``sf*``, ``feas*``) is replayed.  For each proposed run, the surrogates are fitted
 again to the finished runs before it, as the loop fitted them, and P(meet) at the proposed point is
-compared with what the run did (met every tolerance or not), for three surrogates:
+compared with what the run did (met every tolerance or not), for these surrogates (fitted to the
+runs of the iterations before the proposal's: the ``measured`` one gives the P the loop recorded when
+it ran with those replicates):
 
 * ``fitted``: white noise fitted to the runs, no widening (the loop until session 14);
 * ``widened``: the same, latent variance widened by its leave-one-out factor (``loo_inflation``);
@@ -26,7 +28,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from calib.calibrate import _responses, _verdict, replicate_scatter, tolerances_of
@@ -52,9 +53,9 @@ def replay(root: Path, noise: Path | None) -> list[dict]:
             variants["measured"] = Surrogate(0, noise=replicate_scatter(exp, noise, targets))
             variants["absolute"] = Surrogate(0, noise=replicate_scatter(exp, noise))
         for n in range(len(h)):
-            if h["source"].iloc[n] == "screening" or ok[:n].sum() < len(exp.space) + 2:
+            if h["source"].iloc[n] == "screening":
                 continue
-            before = ok & (np.arange(len(h)) < n)
+            before = ok & (h["iteration"].to_numpy() < h["iteration"].iloc[n])  # what the loop had
             row = {"dir": root.name, "workspace": ws.name, "run": n + 1, "met": bool(h["meets_targets"].iloc[n])}
             for name, surrogate in variants.items():
                 surrogate.fit(X[before], Y[before].to_numpy(), list(Y.columns))
