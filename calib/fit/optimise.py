@@ -134,9 +134,12 @@ class Surrogate:
     so the iterations model each response with a GP (anisotropic RBF plus a white-noise term that
     absorbs the run-to-run scatter) fitted to every finished run: it is good where the runs are.
 
-    Its latent variance is widened by ``loo_inflation`` (``widen``, the default), as the posterior's
-    emulators are: fitted to six to a dozen runs, a GP's own variance understates its errors, and
-    P(meet) built on it was sure of matches that missed.  The mean is not changed.
+    ``noise`` (response units; ``calibrate.replicate_scatter`` from calib noise's replicates) fixes a
+    response's white noise instead of fitting it: fitted to six to a dozen runs it runs to its lower
+    bound, the GP interpolates every run, and P(meet) next to a lucky run is near 1.  The latent
+    variance is widened by ``loo_inflation`` (``widen``, the default), as the posterior's emulators
+    are; on the loop's fits the factor is 1.0-1.44 and changes P(meet) little (benchmarks/
+    pmeet_replay.py): the noise is what matters.  The mean is not changed by the widening.
     """
 
     def __init__(self, seed: int = 0, widen: bool = True, noise: Mapping[str, float] | None = None):
@@ -218,8 +221,7 @@ def loo_inflation(gp) -> float:
     2006, section 5.4.2) and n^2 the white noise.  A GP fitted to two dozen runs in four to six
     dimensions predicts its left-out runs 1.1-2.4 times worse than its own variance says (the
     identifiability benchmark's twin 400), and a posterior built on it excludes the truth.  The loop's
-    surrogates were 0.88-1.0 sure of a match six runs in a row that missed (the strategy benchmark's
-    twin 13/3): their P(meet) uses the same widening."""
+    surrogates use it too (1.0-1.44 on their fits)."""
     from scipy.linalg import cho_solve
     from scipy.optimize import brentq
 
