@@ -308,8 +308,9 @@ class ScatterBackend(FakeBackend):
 
 
 def test_the_loop_takes_its_surrogates_noise_from_calib_noise_replicates(experiment_dir, binary, tmp_path):
-    """calib noise's replicates in the workspace set the loop's white noise: the standard deviation
-    of each response over the seeds, said in the notes; without them the notes say nothing of it."""
+    """calib noise's replicates in the workspace set the loop's white noise: each response's CV over
+    the seeds times its target (times their mean without one), said in the notes; without them the
+    notes say nothing of it."""
     from calib.calibrate import replicate_scatter
     from calib.noise import noise_study
 
