@@ -294,17 +294,13 @@ def replicate_scatter(experiment: Experiment, workspace: Path, targets: dict | N
     13/3, whose replicates scatter by 10-25 %), and P(meet) then trusts one lucky run.  The CV, not
     the standard deviation, goes from the replicates' point to the target's: the BFE spans 1-6 mJ
     over the quickstart's box, and the posterior's likelihood takes the same CVs on logarithms."""
-    from .posterior import replicate_responses
+    from .posterior import replicate_scatter_table
 
-    reps = replicate_responses(experiment, workspace)
-    if reps is None:
-        return {}
-    frame = reps[[n for n in response_names(experiment) if n in reps.columns]].astype(float)
+    names = set(response_names(experiment))
     out = {}
-    for n in frame.columns:
-        mean, sd = float(frame[n].mean()), float(frame[n].std(ddof=1))
+    for n, (mean, sd) in replicate_scatter_table(workspace).items():
         at = abs(float((targets or {}).get(n, mean)))
-        if math.isfinite(sd) and sd > 0 and mean != 0 and math.isfinite(at) and at > 0:
+        if n in names and sd > 0 and math.isfinite(at) and at > 0:
             out[n] = sd / abs(mean) * at
     return out
 

@@ -195,9 +195,10 @@ def simulated_targets(experiment: Experiment) -> set[str]:
     return trials.simulated_targets(experiment) & set(observables(experiment))
 
 
-def replicate_noise(workspace: Path, names) -> dict[str, float]:
-    """Coefficients of variation (std / mean) of the observables from ``calib noise`` in the
-    workspace (none: {})."""
+def replicate_scatter_table(workspace: Path) -> dict[str, tuple[float, float]]:
+    """Each observable's (mean, standard deviation) over ``calib noise``'s replicates in the
+    workspace, from its noise.json (none: {}; an observable without a finite, non-zero mean and a
+    finite standard deviation is left out)."""
     import json
 
     path = Path(workspace) / "noise.json"
@@ -205,12 +206,18 @@ def replicate_noise(workspace: Path, names) -> dict[str, float]:
         return {}
     out = {}
     for r in json.loads(path.read_text()).get("observables", []):
-        if r.get("observable") not in names or r.get("std") is None or not r.get("mean"):
+        if r.get("observable") is None or r.get("std") is None or not r.get("mean"):
             continue
-        cv = float(r["std"]) / abs(float(r["mean"]))
-        if math.isfinite(cv):
-            out[r["observable"]] = cv
+        mean, std = float(r["mean"]), float(r["std"])
+        if math.isfinite(std / abs(mean)):
+            out[r["observable"]] = (mean, std)
     return out
+
+
+def replicate_noise(workspace: Path, names) -> dict[str, float]:
+    """Coefficients of variation (std / mean) of the observables from ``calib noise`` in the
+    workspace (none: {})."""
+    return {n: std / abs(mean) for n, (mean, std) in replicate_scatter_table(workspace).items() if n in names}
 
 
 def replicate_responses(experiment: Experiment, workspace: Path) -> pd.DataFrame | None:
