@@ -90,9 +90,9 @@ def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float |
     a dozen runs in six dimensions cannot tell scatter from structure, and a fitted noise level
     runs to its bound."""
     from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct, WhiteKernel
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct
 
-    from .fit.optimise import _quiet, loo_inflation
+    from .fit.optimise import _quiet, loo_inflation, white_noise
 
     ok = np.isfinite(y)
     if ok.sum() < X.shape[1] + 2:
@@ -100,8 +100,7 @@ def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float |
                          f"(at least {X.shape[1] + 2})", field="history.csv")
     centre, scale = float(np.mean(y[ok])), float(np.std(y[ok])) or 1.0
     def white():
-        return (WhiteKernel(0.1, (1e-6, 1.0)) if noise_std is None
-                else WhiteKernel(max((noise_std / scale) ** 2, 1e-10), "fixed"))
+        return white_noise(noise_std, scale)
 
     def smooth():
         return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0))

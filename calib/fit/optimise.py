@@ -173,13 +173,9 @@ class Surrogate:
     def _white(self, name: str, y: np.ndarray):
         """The white-noise term (in the standardised units ``normalize_y`` fits in): fitted, or fixed
         at the measured run-to-run scatter ``noise[name]`` (response units) where there is one."""
-        from sklearn.gaussian_process.kernels import WhiteKernel
-
         sigma = self.noise.get(name)
-        if sigma is None or not math.isfinite(sigma) or sigma <= 0:
-            return WhiteKernel(0.1, (1e-6, 1.0))
-        level = (sigma / (float(np.std(y)) or 1.0)) ** 2
-        return WhiteKernel(max(level, 1e-10), "fixed")
+        valid = sigma is not None and math.isfinite(sigma) and sigma > 0
+        return white_noise(sigma if valid else None, float(np.std(y)) or 1.0)
 
     def predict(self, X: np.ndarray, names: Sequence[str]) -> np.ndarray:
         X = np.atleast_2d(X)
@@ -212,6 +208,16 @@ class Surrogate:
         v = solve_triangular(gp.L_, k_star.T, lower=True, check_finite=False)
         var = np.clip(c - np.sum(v * v, axis=0), 0.0, None) * self.inflation_[name] + noise
         return mean, np.sqrt(var) * gp._y_train_std
+
+
+def white_noise(sigma: float | None, scale: float):
+    """The white-noise term of a GP fitted to a response divided by ``scale``: fitted (``sigma``
+    None), or fixed at the run-to-run scatter ``sigma`` (the response's units)."""
+    from sklearn.gaussian_process.kernels import WhiteKernel
+
+    if sigma is None:
+        return WhiteKernel(0.1, (1e-6, 1.0))
+    return WhiteKernel(max((sigma / scale) ** 2, 1e-10), "fixed")
 
 
 def loo_inflation(gp) -> float:
