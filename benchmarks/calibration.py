@@ -154,9 +154,8 @@ def main() -> None:
             noise = tmp / "noise"
             report = noise_study(base, noise, base.values_at(), "the centre of the parameter space",
                                  seeds=args.noise_seeds, binary=binary, tolerances=tol, backend=backend, progress=False)
-            sd = ", ".join(f"{r['observable']} CV {100 * r['std'] / abs(r['mean']):.2g} %"
-                           for r in report.table.to_dict(orient="records")
-                           if r["observable"] in ("bfe_mJ", "bulk_density_g_ml") and r.get("mean"))
+            sd = ", ".join(f"{r['observable']} CV {r['cv_pct']:.2g} %" for r in report.table.to_dict(orient="records")
+                           if r["observable"] in ("bfe_mJ", "bulk_density_g_ml"))
             print(f"calib noise: {args.noise_seeds} replicates at the centre ({len(report.failed)} failed): {sd}; "
                   "not counted per twin", flush=True)
         for t in range(args.first_target, args.first_target + args.targets):

@@ -12,6 +12,7 @@ import pandas as pd
 import tomlkit
 
 from calib.calibrate import Calibration, optimise, tolerances_of
+from calib.experiment import load_experiment
 from calib.noise import noise_study, point_at
 from calib.posterior import posterior, write_posterior
 from calib.runs.backends import LocalBackend
@@ -35,8 +36,6 @@ def calibrate_and_sample(exp, ws: Path, binary: str, jobs: int, replicates: int 
                          strategy: str = "paper") -> tuple[Calibration, object]:
     """The calibration (``[calibration] strategy`` set to ``strategy``) and its posterior
     (``posterior.csv`` and the rest written to ``ws``)."""
-    from calib.experiment import load_experiment
-
     exp = load_experiment(with_strategy(exp.directory, strategy))
     backend = LocalBackend(jobs)
     try:
