@@ -2,8 +2,10 @@
 
     python benchmarks/coverage.py [--twins 10] [--seed 100] [--jobs 2] [--out calib-runs/coverage]
                                   [--table FILE] [--again] [--strategy paper|feasibility|space-filling]
+                                  [--experiment experiments/quickstart]
 
-Each twin is drawn uniformly in the quickstart's parameter space with the seed ``--seed + k``
+Each twin is drawn uniformly in the experiment's parameter space (``--experiment``, default the
+quickstart's; ``experiments/powder1_free_flowing`` for an EEPA powder's) with the seed ``--seed + k``
 (``calib twin``: one real tiny simulation at the drawn parameters, insertion seed 2, becomes the
 measured data), then calibrated as the README's worked example does: ``calib optimise`` (jobs at
 once), ``calib noise --seeds 4 --at best`` (the replicate scatter the likelihood uses) and
@@ -79,8 +81,10 @@ def main() -> None:
                          "the calibration's columns are kept)")
     ap.add_argument("--strategy", default="paper", choices=STRATEGIES,
                     help="the calibration's [calibration] strategy (give it its own --out)")
+    ap.add_argument("--experiment", type=Path, default=REPO / "experiments" / "quickstart",
+                    help="the experiment whose parameter space, deck and tolerances the twins take")
     args = ap.parse_args()
-    exp = load_experiment(REPO / "experiments" / "quickstart")
+    exp = load_experiment(args.experiment)
     binary = find_liggghts()
     args.out.mkdir(parents=True, exist_ok=True)
     table_path = args.table or args.out / "coverage.csv"
