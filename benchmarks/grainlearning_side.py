@@ -5,6 +5,7 @@
                                             [--calib-table benchmarks/results/coverage_quickstart.csv]
                                             [--out calib-runs/grainlearning] [--table FILE]
                                             [--strategy paper|feasibility|space-filling]
+                                            [--calib-posterior]
 
 The twins are the coverage benchmark's (``benchmarks/coverage.py``: drawn uniformly in the
 quickstart's space with the seed ``--seed + k``, one real tiny run each).  calib's side is that
@@ -24,6 +25,12 @@ CV², from the twin's ``noise.json``); each parameter in its own scale (log10 fo
 per twin as many simulations as calib spent on it (optimise and noise), in ``--iterations`` rounds
 (Halton first, then its Gaussian-mixture resampling).  Its other settings are its defaults (target
 effective sample size 0.3), with two mixture components.
+
+With ``--calib-posterior`` every twin whose GrainLearning side is in the table also gets the rows
+``grainlearning runs, calib posterior``: calib's posterior (``calib posterior``'s emulators and
+emcee, the replicates of calib's own workspace of the twin) sampled on GrainLearning's simulations
+instead of calib's.  No simulation is run.  It puts both sets of runs through one inference, which
+separates what each method's runs hold from what its posterior makes of them.
 
 Per twin, method and parameter: the simulations spent, the first that met every tolerance (the
 loop's criterion, the same for both), the 90 % interval (calib: its emcee posterior; GrainLearning:
@@ -141,6 +148,22 @@ def grainlearning_side(twin, twin_dir: Path, seed: int, budget: int, iterations:
             "iterations": len(weighted), "failure": result.get("failure")}
 
 
+def calib_posterior_of_runs(twin, runs: list[Path], calib_ws: Path, side: dict) -> dict:
+    """``side`` (GrainLearning's) with its 90 % intervals from calib's posterior on the runs of
+    ``runs`` (GrainLearning's ``iterN_eval.csv`` tables, physical values in the experiment's units)
+    and the replicates in ``calib_ws``."""
+    from calib.posterior import posterior
+
+    evals = pd.concat([pd.read_csv(f) for f in runs], ignore_index=True)
+    physical = np.column_stack([evals[p.name].to_numpy(float) * p.display_factor for p in twin.space])
+    coded = twin.space.to_coded(physical)
+    history = evals.assign(**{f"coded_{p.name}": coded[:, j] for j, p in enumerate(twin.space)})
+    result = posterior(twin, calib_ws, history=history)
+    lo, hi = np.percentile(result.coded, [5.0, 95.0], axis=0)
+    return {**side, "coded90": {n: (float(a), float(b)) for n, a, b in zip(result.names, lo, hi, strict=True)},
+            "wall_s": None, "failure": ""}
+
+
 def rows_of(twin, seed: int, method: str, side: dict, truth: dict) -> list[dict]:
     rows = []
     for p in twin.space:
@@ -153,6 +176,34 @@ def rows_of(twin, seed: int, method: str, side: dict, truth: dict) -> list[dict]
                      "wall_s": None if side["wall_s"] is None else round(side["wall_s"], 1),
                      "note": side.get("failure") or ""})
     return rows
+
+
+POSTERIOR_OF_GL = "grainlearning runs, calib posterior"
+
+
+def add_calib_posterior(table: pd.DataFrame, seeds: list[int], base, calib_from: Path, out: Path,
+                        table_path: Path) -> pd.DataFrame:
+    """The table with (fresh) ``POSTERIOR_OF_GL`` rows for every twin of ``seeds`` with GrainLearning rows."""
+    for seed in seeds:
+        gl = table[(table["twin_seed"] == seed) & (table["method"] == "grainlearning")]
+        if not len(gl):
+            continue
+        twin = load_experiment(calib_from / f"twin_{seed}")
+        values = draw_values(base, {}, seed)
+        truth = {p.name: values[p.name] / p.display_factor for p in twin.space}
+        first = gl.iloc[0]
+        side = {"sims": int(first["sims"]),
+                "first_match": None if pd.isna(first["first_match"]) else int(first["first_match"])}
+        side = calib_posterior_of_runs(twin, sorted((out / f"gl_{seed}").glob("iter*_eval.csv")),
+                                       calib_from / f"ws_{seed}", side)
+        rows = rows_of(twin, seed, POSTERIOR_OF_GL, side, truth)
+        table = pd.concat([table[~((table["twin_seed"] == seed) & (table["method"] == POSTERIOR_OF_GL))],
+                           pd.DataFrame(rows)], ignore_index=True)
+        atomic_write_csv(table_path, table)
+        print(f"twin {seed} {POSTERIOR_OF_GL}: " + ", ".join(
+            f"{r['parameter']} 90 % {r['width90_of_range']:.0%}{'' if r['inside90'] else ' (truth outside)'}"
+            for r in rows), flush=True)
+    return table
 
 
 def main() -> None:
@@ -170,6 +221,8 @@ def main() -> None:
     ap.add_argument("--strategy", default="paper", choices=STRATEGIES,
                     help="calib's [calibration] strategy (give it its own --calib-from and --out)")
     ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/grainlearning_side.csv)")
+    ap.add_argument("--calib-posterior", action="store_true",
+                    help="add calib's posterior on GrainLearning's simulations (no run) for the twins in the table")
     args = ap.parse_args()
     binary = find_liggghts()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -204,6 +257,8 @@ def main() -> None:
                   + (f"; {side['wall_s']:.0f} s" if side["wall_s"] is not None else "")
                   + (f"; stopped after {side['iterations']} weighted iterations: {side['failure']}"
                      if side.get("failure") else ""), flush=True)
+    if args.calib_posterior and len(table):
+        table = add_calib_posterior(table, seeds, base, args.calib_from, args.out, table_path)
     done = table[table["twin_seed"].isin(seeds)] if len(table) else table
     if len(done):
         print()
