@@ -354,6 +354,79 @@ def candidates(existing: np.ndarray, best: np.ndarray, rng: np.random.Generator,
     return np.vstack(pool)
 
 
+def resampling_weights(scores: np.ndarray, share: float = 0.3) -> np.ndarray:
+    """Each run's weight exp(-(s / tau)^2 / 2) from its score ``s`` (the largest error / tolerance:
+    <= 1 meets every target; inf or nan: 0), normalised, with tau set so that the weights' effective
+    sample size (sum w)^2 / sum w^2 is ``share`` of the scored runs (at least 2, at most all).  The
+    share is GrainLearning's default target (0.3): its filter sets its noise level the same way."""
+    s = np.asarray(scores, dtype=float)
+    ok = np.isfinite(s)
+    w = np.zeros(len(s))
+    if not ok.any():
+        return w
+    if ok.sum() == 1:
+        w[ok] = 1.0
+        return w
+    target = min(float(ok.sum()), max(2.0, share * ok.sum()))
+    excess = s[ok] ** 2 - float(np.min(s[ok])) ** 2  # the best run weighs 1 whatever tau is
+
+    def weights(log_tau: float) -> np.ndarray:
+        return np.exp(-0.5 * excess / np.exp(2.0 * log_tau))
+
+    def ess(log_tau: float) -> float:
+        v = weights(log_tau)
+        return float(v.sum() ** 2 / np.sum(v**2))
+
+    lo, hi = math.log(1e-6), math.log(1e6)
+    if ess(hi) <= target:  # every run as good as the best: equal weights
+        lo = hi
+    else:
+        for _ in range(60):  # ess grows with tau: bisect on log tau
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if ess(mid) < target else (lo, mid)
+    w[ok] = weights(lo)
+    return w / w.sum()
+
+
+def propose_resampled(X: np.ndarray, scores: np.ndarray, n: int, existing: np.ndarray, rng: np.random.Generator,
+                      share: float = 0.3, floor: float = 0.05, min_sep: float = 0.05, tries: int = 2000) -> np.ndarray:
+    """Up to ``n`` coded points drawn about the runs nearest to meeting the targets (population
+    Monte Carlo, as ABC-SMC and GrainLearning's resampling do): a run of ``X`` is picked by its
+    ``resampling_weights`` and moved by an isotropic Gaussian whose step, sigma sqrt(k), is half
+    the distance to its nearest other run (sigma at least ``floor``, coded units).  The kernel
+    stays in the picked run's own neighbourhood and shrinks as runs gather about a near miss
+    (GrainLearning's mixture does that per component; a kernel of the whole population's spread
+    would put six Latin-hypercube runs' draws anywhere in the box).  A draw outside [-1, 1]^k or
+    within ``min_sep`` of a run in ``existing`` or of the batch is drawn again.
+
+    Where the parameters are not identified the set of points that meet every target is wide, and
+    a kernel about a near miss lands in it more often than a surrogate fitted to six runs points
+    at it (README, "Both sets of runs through one posterior")."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    k = X.shape[1]
+    w = resampling_weights(scores, share)
+    if w.sum() <= 0.0:
+        return np.empty((0, k))
+    d = np.linalg.norm(X[:, None, :] - X[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    nearest = np.min(d, axis=1) if len(X) > 1 else np.full(1, 2.0 * math.sqrt(k))
+    sigma = np.maximum(floor, 0.5 * nearest / math.sqrt(k))
+    ref = np.atleast_2d(np.asarray(existing, dtype=float))
+    chosen: list[np.ndarray] = []
+    for _ in range(tries):
+        if len(chosen) >= n:
+            break
+        i = int(rng.choice(len(X), p=w))
+        x = X[i] + sigma[i] * rng.standard_normal(k)
+        if np.any(np.abs(x) > 1.0):
+            continue
+        others = np.vstack([ref, *chosen]) if chosen else ref
+        if others.size and np.min(np.linalg.norm(others - x, axis=1)) <= min_sep:
+            continue
+        chosen.append(x)
+    return np.array(chosen) if chosen else np.empty((0, k))
+
+
 def propose_feasible(probability: Callable[[np.ndarray], np.ndarray], n: int, existing: np.ndarray, best: np.ndarray,
                      rng: np.random.Generator, spacing: float = 0.25, min_sep: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
     """Up to ``n`` coded points where a run most likely meets every tolerance (``probability``:
