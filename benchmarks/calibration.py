@@ -1,7 +1,7 @@
 """Simulations needed to calibrate, on twin targets: calib optimise against CMA-ES and random search.
 
     python benchmarks/calibration.py [--targets 5] [--first-target 0] [--budget 24] [--jobs 2] [--seed 0]
-                                     [--keep DIR] [--noise-seeds N]
+                                     [--keep DIR] [--noise-seeds N] [--reuse-runs DIR ...]
 
 Twin targets are drawn uniformly in the quickstart's parameter space (tiny preset, real LIGGGHTS
 runs).  Each method gets the same budget of simulations and is judged by the same rule: the first
@@ -12,7 +12,9 @@ sigma0 = 0.5 and a population of ``--jobs`` x 2; random search draws uniformly. 
 through one workspace (a point that two methods both ask for is simulated once, but counted by
 both).  The output is one line per target and method, then the median and worst per method.
 The workspaces are temporary unless ``--keep DIR`` names a directory for them (each method's
-``proposals.json`` and ``history.csv`` can then be read).
+``proposals.json`` and ``history.csv`` can then be read).  ``--reuse-runs DIR`` links the finished
+run directories under DIR (an earlier ``--keep``) into this benchmark's runs: a point simulated
+there is not simulated again, and it counts for every method that asks for it as before.
 
 ``--noise-seeds N`` first runs ``calib noise`` once, N insertion seeds at the box's centre, and
 puts those replicates in every calib method's workspace: the loop's surrogates then take their
@@ -40,7 +42,7 @@ from calib.rigs.ft4.spec import ft4_spec
 from calib.runs.backends import LocalBackend
 from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.runner import run_specs
-from calib.runs.workspace import Workspace
+from calib.runs.workspace import RESULT, Workspace
 from calib.study import measured_targets, responses_row
 from calib.twin import draw_values, make_twin
 
@@ -107,10 +109,13 @@ def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend, strat
     return int(h.loc[hits[0], "run"]) if len(hits) else None
 
 
-def link_runs(src: Path, dst: Path) -> None:
-    """Every run directory under ``src`` linked into ``dst`` (a method's own workspace shares the runs)."""
+def link_runs(src: Path, dst: Path, finished_only: bool = False) -> None:
+    """Every run directory under ``src`` linked into ``dst`` (a method's own workspace shares the
+    runs); with ``finished_only``, only those with a result."""
     dst.mkdir(parents=True, exist_ok=True)
     for d in src.iterdir():
+        if finished_only and not (d / RESULT).is_file():
+            continue
         if not (dst / d.name).exists():
             (dst / d.name).symlink_to(d.resolve())
 
@@ -130,6 +135,8 @@ def main() -> None:
                          "(strategy = \"resampling\"), CMA-ES, random search")
     ap.add_argument("--keep", type=Path, default=None,
                     help="keep the workspaces in this (new) directory instead of a temporary one")
+    ap.add_argument("--reuse-runs", type=Path, nargs="+", default=[],
+                    help="earlier --keep directories whose finished runs are linked in, not run again")
     ap.add_argument("--noise-seeds", type=int, default=0,
                     help="first measure the deck's run-to-run scatter with this many replicates at the centre "
                          "(calib noise), given to every calib method")
@@ -150,6 +157,9 @@ def main() -> None:
         tmp = Path(scratch) if args.keep is None else args.keep
         tmp.mkdir(parents=True, exist_ok=True)
         shared = tmp / "runs-shared"
+        for earlier in args.reuse_runs:
+            for runs in earlier.glob("*/runs"):
+                link_runs(runs, shared / "runs", finished_only=True)
         noise = None
         if args.noise_seeds:
             noise = tmp / "noise"
