@@ -131,8 +131,7 @@ def main() -> None:
                     help="calib optimise screens with the smallest Plackett-Burman design (8 runs for 4 parameters)")
     ap.add_argument("--methods", nargs="+", default=["calib optimise", "CMA-ES", "random search"],
                     help="of: calib optimise (the paper strategy), calib feasibility ([calibration] strategy = "
-                         "\"feasibility\"), calib space-filling (strategy = \"space-filling\"), calib resampling "
-                         "(strategy = \"resampling\"), CMA-ES, random search")
+                         "\"feasibility\"), calib space-filling (strategy = \"space-filling\"), CMA-ES, random search")
     ap.add_argument("--keep", type=Path, default=None,
                     help="keep the workspaces in this (new) directory instead of a temporary one")
     ap.add_argument("--reuse-runs", type=Path, nargs="+", default=[],
@@ -148,7 +147,7 @@ def main() -> None:
     tol = tolerances_of(base)
     print(f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, budget {args.budget}, "
           f"first runs: the {'smallest' if args.smallest_design else '12-run'} Plackett-Burman design (paper, "
-          f"feasibility) or {len(base.space) + 2} Latin-hypercube runs (space-filling, resampling), "
+          f"feasibility) or {len(base.space) + 2} Latin-hypercube runs (space-filling), "
           f"tolerances BFE {tol['bfe'] * 100:g} %, bulk density {tol['bulk_density'] * 100:g} %, "
           f"torque NRMSE {tol['torque_nrmse'] * 100:g} %")
     counts: dict[str, list[int | None]] = {m: [] for m in args.methods}
@@ -203,10 +202,6 @@ def main() -> None:
                 sf = tmp / f"sf{t}"
                 link_runs(own / "runs", sf / "runs")
                 found["calib space-filling"] = ours(twin_dir, sf, args.budget, binary, backend, "space-filling", noise)
-            if "calib resampling" in args.methods:
-                rs = tmp / f"rs{t}"
-                link_runs(own / "runs", rs / "runs")
-                found["calib resampling"] = ours(twin_dir, rs, args.budget, binary, backend, "resampling", noise)
             if "CMA-ES" in args.methods:
                 found["CMA-ES"] = cma_search(ws, exp, targets, tol, args.budget, binary, backend, args.seed + t)
             if "random search" in args.methods:

@@ -14,10 +14,7 @@ it once a run where the surrogates expect a match is likelier to meet the target
 next trials, then proposes where
 P(a run meets every tolerance) is highest.  The ``space-filling`` strategy starts instead from a
 Latin hypercube of k + 2 runs (no screening design, no linear first estimate) and then proposes as
-the feasibility strategy does.  The ``resampling`` strategy starts from the same Latin hypercube and
-then draws each batch about the runs nearest to meeting the targets (``propose_resampled``:
-weights from their scores, a kernel of each run's own neighbourhood), as GrainLearning's filter
-resamples; it uses no surrogate.  ``identify`` (``--identify N``) adds N runs after the
+the feasibility strategy does.  ``identify`` (``--identify N``) adds N runs after the
 match where they shrink the posterior most.
 
 Outputs: ``history.csv`` (one row per run in order), ``calibrated.toml`` (the best run's parameters
@@ -53,7 +50,6 @@ from .fit.optimise import (
     meet_probability,
     propose,
     propose_feasible,
-    propose_resampled,
     propose_surrogate,
     trust_weights,
 )
@@ -140,7 +136,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
             if scatter:
                 notes.append(f"the surrogates' white noise is fixed at the run-to-run scatter of calib noise's "
                              f"replicates (noise.json: their CV at the target) for {len(scatter)} response(s)")
-            if experiment.strategy in ("space-filling", "resampling"):  # inside the box, not on its corners (the
+            if experiment.strategy == "space-filling":  # inside the box, not on its corners (the
                 # design is the experiment's alone, never the --jobs: a resumed loop finds its runs)
                 table = design_table(experiment.space, space_filling(k, k + 2, experiment.seed))
             else:
@@ -221,13 +217,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                     finished = history["status"].to_numpy() == "ok"
                     X = existing[finished]
                     Y = _responses(experiment, [e["results"] for e in done])[finished].reset_index(drop=True)
-                    if experiment.strategy == "resampling":
-                        kind = "resample"
-                        points = propose_resampled(X, ok["score"].to_numpy(), n_new, existing, rng)
-                        if len(points) < n_new:  # nothing left to draw near the best runs: fill the space
-                            points = np.vstack([points, fill_points(n_new - len(points), np.vstack([existing, points]),
-                                                                    rng)])
-                    elif experiment.strategy in ("feasibility", "space-filling"):
+                    if experiment.strategy in ("feasibility", "space-filling"):
                         kind = "feasibility"
                         points, probs = _feasible_points(experiment, X, Y, ok["score"].to_numpy(), targets, tol,
                                                          n_new, existing, rng, seed, scatter)

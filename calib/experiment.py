@@ -45,9 +45,8 @@ _CALIBRATION_KEYS = ("max_runs", "smallest_design", "strategy")
 #: calib optimise's strategies: "paper" (the whole screening design, then the iterations), "feasibility"
 #: (the screening stopped once a match is likelier from the model than from the design's rest),
 #: "space-filling" (a Latin hypercube of k + 2 runs instead of the screening design, then the
-#: feasibility strategy's iterations), "resampling" (the same Latin hypercube, then batches drawn about
-#: the runs nearest to meeting the targets)
-STRATEGIES = ("paper", "feasibility", "space-filling", "resampling")
+#: feasibility strategy's iterations)
+STRATEGIES = ("paper", "feasibility", "space-filling")
 
 
 def measurement_key(name: str, k: str) -> str:

@@ -179,7 +179,7 @@ def test_unknown_key_lists_the_known_ones(tmp_path):
     (table("calibration", "max_runs = 12.0"), "calibration.max_runs", "positive integer, got 12.0"),
     (table("calibration", "max_runs = 0"), "calibration.max_runs", "positive integer, got 0"),
     (table("calibration", "max_runs = true"), "calibration.max_runs", "positive integer, got True"),
-    (table("calibration", 'strategy = "fast"'), "calibration.strategy", "must be one of paper, feasibility, space-filling, resampling"),
+    (table("calibration", 'strategy = "fast"'), "calibration.strategy", "must be one of paper, feasibility, space-filling"),
     (top("calibration = 3"), "calibration", "must be a table"),
     (top("seed = true"), "seed", "got True"),
     (top("seed = 2.0"), "seed", "got 2.0"),

@@ -297,38 +297,6 @@ def test_the_space_filling_strategy_starts_inside_the_box_and_resumes_to_the_sam
     assert resumed.history["run_id"].tolist() == h["run_id"].tolist()
 
 
-def test_the_resampling_strategy_draws_about_its_best_runs_and_resumes_to_the_same_history(experiment_dir, binary,
-                                                                                           tmp_path):
-    """The Latin hypercube first (the space-filling strategy's), then batches of "resample" runs, each
-    nearer a screening run of low score than a random point is; an interrupted calibration resumes
-    to the same runs."""
-    path = experiment_dir / "experiment.toml"
-    path.write_text(path.read_text() + '\n[calibration]\nstrategy = "resampling"\n')
-    exp = load_experiment(experiment_dir)
-    k = len(exp.space)
-    truth = [0.2, -0.1, 0.0, 0.3]
-    whole = optimise(exp, tmp_path / "whole", binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False,
-                     max_runs=24)
-    h = whole.history
-    assert h["source"].iloc[:k + 2].eq("screening").all() and not h["source"].iloc[k + 2:].eq("screening").any()
-    state = json.loads((tmp_path / "whole" / PROPOSALS).read_text())
-    assert state["proposals"] and all(p["kind"] == "resample" for p in state["proposals"])
-    assert whole.converged, whole.notes
-    columns = [f"coded_{n}" for n in exp.space.names]
-    screening = h[h["source"] == "screening"]
-    best = screening.nsmallest(2, "score")[columns].to_numpy()
-    first = np.array(state["proposals"][0]["coded"])
-    spread = 2.0 * np.random.default_rng(0).random((500, k)) - 1.0
-    typical = np.median(np.min(np.linalg.norm(spread[:, None, :] - best[None], axis=2), axis=1))
-    assert np.min(np.linalg.norm(best - first, axis=1)) < typical
-    ws = tmp_path / "cut"
-    with pytest.raises(KeyboardInterrupt):
-        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2, interrupt_after=8), progress=False,
-                 max_runs=24)
-    resumed = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
-    assert resumed.history["run_id"].tolist() == h["run_id"].tolist()
-
-
 class ScatterBackend(FakeBackend):
     """The fake responses, with a BFE that differs by insertion seed (a replicate's scatter)."""
 

@@ -13,9 +13,7 @@ from calib.fit.optimise import (
     fill_points,
     identifiability,
     propose,
-    propose_resampled,
     propose_surrogate,
-    resampling_weights,
 )
 from calib.fit.response import LinearResponseModel
 from calib.rigs.ft4.rig import RIG
@@ -147,39 +145,6 @@ def test_identifiability_flags_a_parameter_without_influence():
     assert ident.poorly_determined == ["c"]
     # sigma of a = noise / slope = 0.1 / 2
     assert ident.std_coded[0] == pytest.approx(0.05, rel=1e-6)
-
-
-def test_resampling_weights_reach_their_effective_sample_size_and_favour_the_lowest_scores():
-    scores = np.array([4.9, 1.5, 4.8, 1.4, 3.8, 1.5, np.inf, np.nan])
-    w = resampling_weights(scores)
-    assert w.sum() == pytest.approx(1.0) and np.all(w[6:] == 0.0)  # a run without a score weighs nothing
-    assert w.sum() ** 2 / np.sum(w**2) == pytest.approx(2.0, rel=1e-6)  # 0.3 x 6 scored runs, at least 2
-    assert np.argmax(w) == 3 and np.all(np.diff(w[np.argsort(scores[:6])]) <= 1e-15)  # ordered by score
-    many = resampling_weights(np.linspace(0.5, 5.0, 40))
-    assert many.sum() ** 2 / np.sum(many**2) == pytest.approx(12.0, rel=1e-6)
-    np.testing.assert_allclose(resampling_weights(np.full(3, 2.0)), np.full(3, 1 / 3))
-    assert np.all(resampling_weights(np.array([np.inf, np.inf])) == 0.0)
-
-
-def test_resampled_points_gather_about_the_near_misses_inside_the_box():
-    """Draws land near the two low-score runs (each kernel's step half its nearest neighbour's
-    distance), inside [-1, 1]^k, apart from every run and each other; uniform draws do not."""
-    X = np.array([[-0.8, -0.8, -0.8], [0.6, 0.6, 0.6], [0.6, -0.6, 0.6], [-0.6, 0.6, -0.6], [0.8, -0.8, -0.8]])
-    scores = np.array([1.2, 1.1, 6.0, 7.0, 5.0])
-    pts = propose_resampled(X, scores, 40, X, np.random.default_rng(3))
-    assert pts.shape == (40, 3) and np.all(np.abs(pts) <= 1.0)
-    d = np.linalg.norm(pts[:, None, :] - X[None, :, :], axis=2)
-    uniform = 2.0 * np.random.default_rng(4).random((2000, 3)) - 1.0
-    du = np.linalg.norm(uniform[:, None, :] - X[None, :, :], axis=2)
-    assert np.mean(np.argmin(du, axis=1) <= 1) < 0.5  # a uniform draw is nearest a near miss less than half the time
-    assert np.mean(np.argmin(d, axis=1) <= 1) > 0.8  # these, most of the time
-    assert np.median(np.min(d[:, :2], axis=1)) < 0.5 * np.median(np.min(du[:, :2], axis=1))
-    assert np.min(d) > 0.05
-    pair = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=2)
-    assert np.min(pair[np.triu_indices(len(pts), 1)]) > 0.05
-    again = propose_resampled(X, scores, 40, X, np.random.default_rng(3))
-    np.testing.assert_array_equal(pts, again)  # the loop's saved random state gives the same batch
-    assert propose_resampled(X, np.full(5, np.inf), 2, X, np.random.default_rng(0)).shape == (0, 3)
 
 
 def test_fill_points_replace_failed_runs_far_from_the_finished_ones():
