@@ -16,8 +16,9 @@ Resumable: every twin's workspace is kept under ``--out``, and a twin whose rows
 (``--table``, default ``OUT/coverage.csv``) is not run again; run the same command again to go on
 (``--again`` samples the measured twins' posteriors again from their workspaces: a changed
 posterior on the same calibrations, no run).
-``benchmarks/results/coverage_quickstart.csv`` holds the twins measured so far: pass it as
-``--table`` to add the missing ones.  The output is one line per
+``benchmarks/results/coverage_quickstart.csv`` holds the quickstart's twins measured so far and
+``benchmarks/results/coverage_powder1.csv`` powder 1's (EEPA): pass one as ``--table`` to add the
+missing ones.  The output is one line per
 twin, then the coverage over every (twin, parameter) pair and per parameter.  A well calibrated
 90 % interval covers about 90 % of the pairs; the target is 75-98 %.
 """

@@ -52,10 +52,11 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from worked import calibrate_and_sample, coded_interval
+from worked import calibrate_and_sample, central_interval, coded_interval
 
 from calib import trials
 from calib.experiment import STRATEGIES, load_experiment
+from calib.posterior import posterior
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv, atomic_write_json
 from calib.twin import draw_values, make_twin
@@ -152,16 +153,12 @@ def calib_posterior_of_runs(twin, runs: list[Path], calib_ws: Path, side: dict) 
     """``side`` (GrainLearning's) with its 90 % intervals from calib's posterior on the runs of
     ``runs`` (GrainLearning's ``iterN_eval.csv`` tables, physical values in the experiment's units)
     and the replicates in ``calib_ws``."""
-    from calib.posterior import posterior
-
     evals = pd.concat([pd.read_csv(f) for f in runs], ignore_index=True)
     physical = np.column_stack([evals[p.name].to_numpy(float) * p.display_factor for p in twin.space])
     coded = twin.space.to_coded(physical)
     history = evals.assign(**{f"coded_{p.name}": coded[:, j] for j, p in enumerate(twin.space)})
     result = posterior(twin, calib_ws, history=history)
-    lo, hi = np.percentile(result.coded, [5.0, 95.0], axis=0)
-    return {**side, "coded90": {n: (float(a), float(b)) for n, a, b in zip(result.names, lo, hi, strict=True)},
-            "wall_s": None, "failure": ""}
+    return {**side, "coded90": central_interval(result.coded, result.names, 0.9), "wall_s": None, "failure": ""}
 
 
 def rows_of(twin, seed: int, method: str, side: dict, truth: dict) -> list[dict]:

@@ -59,9 +59,13 @@ def coded_interval(exp, ws: Path, mass: float) -> dict[str, tuple[float, float]]
     """Each parameter's central interval holding ``mass`` (0.9, 0.95) of the samples in
     ``posterior.csv``, in coded units ([-1, 1] over the range, log parameters in log)."""
     samples = pd.read_csv(Path(ws) / "posterior.csv")
+    coded = np.column_stack([[p.to_coded(v * p.display_factor) for v in samples[column].to_numpy()]
+                             for p, column in zip(exp.space, samples.columns, strict=True)])
+    return central_interval(coded, exp.space.names, mass)
+
+
+def central_interval(coded: np.ndarray, names: list[str], mass: float) -> dict[str, tuple[float, float]]:
+    """Each column's central interval holding ``mass`` of the (samples, parameters) array ``coded``."""
     tail = 50.0 * (1.0 - mass)
-    out = {}
-    for p, column in zip(exp.space, samples.columns, strict=True):
-        coded = np.array([p.to_coded(v * p.display_factor) for v in samples[column].to_numpy()])
-        out[p.name] = tuple(float(x) for x in np.percentile(coded, [tail, 100.0 - tail]))
-    return out
+    lo, hi = np.percentile(coded, [tail, 100.0 - tail], axis=0)
+    return {n: (float(a), float(b)) for n, a, b in zip(names, lo, hi, strict=True)}
