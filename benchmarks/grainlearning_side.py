@@ -55,6 +55,7 @@ import pandas as pd
 from worked import calibrate_and_sample, central_interval, coded_interval
 
 from calib import trials
+from calib.errors import CalibError
 from calib.experiment import STRATEGIES, load_experiment
 from calib.posterior import posterior
 from calib.runs.liggghts import find_liggghts
@@ -191,8 +192,12 @@ def add_calib_posterior(table: pd.DataFrame, seeds: list[int], base, calib_from:
         first = gl.iloc[0]
         side = {"sims": int(first["sims"]),
                 "first_match": None if pd.isna(first["first_match"]) else int(first["first_match"])}
-        side = calib_posterior_of_runs(twin, sorted((out / f"gl_{seed}").glob("iter*_eval.csv")),
-                                       calib_from / f"ws_{seed}", side)
+        try:
+            side = calib_posterior_of_runs(twin, sorted((out / f"gl_{seed}").glob("iter*_eval.csv")),
+                                           calib_from / f"ws_{seed}", side)
+        except CalibError as exc:  # too few of GrainLearning's runs finished to emulate the parameters
+            print(f"twin {seed} {POSTERIOR_OF_GL}: none ({exc.detail})", flush=True)
+            continue
         rows = rows_of(twin, seed, POSTERIOR_OF_GL, side, truth)
         table = pd.concat([table[~((table["twin_seed"] == seed) & (table["method"] == POSTERIOR_OF_GL))],
                            pd.DataFrame(rows)], ignore_index=True)
