@@ -176,6 +176,17 @@ def rows_of(twin, seed: int, method: str, side: dict, truth: dict) -> list[dict]
     return rows
 
 
+def truth_of(twin, values: dict[str, float]) -> dict[str, float]:
+    """The twin's drawn parameters (SI, ``draw_values``) in the experiment's units."""
+    return {p.name: values[p.name] / p.display_factor for p in twin.space}
+
+
+def intervals_text(rows: list[dict]) -> str:
+    """A twin's rows of one method as the printed line's widths: 'friction 90 % 85%, ...'."""
+    return ", ".join(f"{r['parameter']} 90 % {r['width90_of_range']:.0%}{'' if r['inside90'] else ' (truth outside)'}"
+                     for r in rows)
+
+
 POSTERIOR_OF_GL = "grainlearning runs, calib posterior"
 
 
@@ -187,8 +198,7 @@ def add_calib_posterior(table: pd.DataFrame, seeds: list[int], base, calib_from:
         if not len(gl):
             continue
         twin = load_experiment(calib_from / f"twin_{seed}")
-        values = draw_values(base, {}, seed)
-        truth = {p.name: values[p.name] / p.display_factor for p in twin.space}
+        truth = truth_of(twin, draw_values(base, {}, seed))
         first = gl.iloc[0]
         side = {"sims": int(first["sims"]),
                 "first_match": None if pd.isna(first["first_match"]) else int(first["first_match"])}
@@ -202,9 +212,7 @@ def add_calib_posterior(table: pd.DataFrame, seeds: list[int], base, calib_from:
         table = pd.concat([table[~((table["twin_seed"] == seed) & (table["method"] == POSTERIOR_OF_GL))],
                            pd.DataFrame(rows)], ignore_index=True)
         atomic_write_csv(table_path, table)
-        print(f"twin {seed} {POSTERIOR_OF_GL}: " + ", ".join(
-            f"{r['parameter']} 90 % {r['width90_of_range']:.0%}{'' if r['inside90'] else ' (truth outside)'}"
-            for r in rows), flush=True)
+        print(f"twin {seed} {POSTERIOR_OF_GL}: " + intervals_text(rows), flush=True)
     return table
 
 
@@ -243,19 +251,18 @@ def main() -> None:
         if not (twin_dir / "experiment.toml").is_file():
             make_twin(base, twin_dir, values, args.calib_from / "twin_runs", binary, insertion_seed=base.seed + 1)
         twin = load_experiment(twin_dir)
-        truth = {p.name: values[p.name] / p.display_factor for p in twin.space}
+        truth = truth_of(twin, values)
         ours = calib_side(twin, seed, args.calib_from / f"ws_{seed}", binary, args.jobs, cov, args.strategy)
         gl = grainlearning_side(twin, twin_dir, seed, args.budget or ours["sims"], args.iterations, ours["cv"],
                                 args.out, python, binary, args.jobs)
-        rows = rows_of(twin, seed, mine, ours, truth) + rows_of(twin, seed, "grainlearning", gl, truth)
-        table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)
+        per_method = {mine: rows_of(twin, seed, mine, ours, truth),
+                      "grainlearning": rows_of(twin, seed, "grainlearning", gl, truth)}
+        table = pd.concat([table, pd.DataFrame([r for rows in per_method.values() for r in rows])],
+                          ignore_index=True)
         atomic_write_csv(table_path, table)
         for name, side in ((mine, ours), ("grainlearning", gl)):
-            t = pd.DataFrame(rows_of(twin, seed, name, side, truth))
             print(f"twin {seed} {name:>13}: {side['sims']} simulations, first match "
-                  f"{side['first_match'] or 'none'}; " + ", ".join(
-                      f"{r.parameter} 90 % {r.width90_of_range:.0%}{'' if r.inside90 else ' (truth outside)'}"
-                      for r in t.itertuples())
+                  f"{side['first_match'] or 'none'}; " + intervals_text(per_method[name])
                   + (f"; {side['wall_s']:.0f} s" if side["wall_s"] is not None else "")
                   + (f"; stopped after {side['iterations']} weighted iterations: {side['failure']}"
                      if side.get("failure") else ""), flush=True)
