@@ -20,13 +20,13 @@ from pathlib import Path
 
 import tomlkit
 
-from calib.experiment import load_experiment
-from calib.runs.backends import LocalBackend
-from calib.runs.dask_backend import DaskBackend
+from calib.config.experiment import load_experiment
+from calib.runner.backends.dask import DaskBackend
+from calib.runner.backends.local import LocalBackend
+from calib.runner.batch import run_specs
 from calib.runs.liggghts import build_id, find_liggghts
-from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
-from calib.study import pb_design, specs_for
+from calib.study.screening import pb_design, specs_for
 
 QUICKSTART = Path(__file__).resolve().parents[1] / "experiments" / "quickstart"
 

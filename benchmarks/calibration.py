@@ -34,17 +34,17 @@ import numpy as np
 import tomlkit
 from worked import with_strategy
 
-from calib import trials
-from calib.calibrate import optimise, tolerances_of
-from calib.experiment import load_experiment
-from calib.noise import noise_study
+from calib.calibrate.loop import optimise, tolerances_of
+from calib.config.experiment import load_experiment
 from calib.rigs.ft4.spec import ft4_spec
-from calib.runs.backends import LocalBackend
+from calib.runner.backends.local import LocalBackend
+from calib.runner.batch import run_specs
 from calib.runs.liggghts import build_id, find_liggghts
-from calib.runs.runner import run_specs
 from calib.runs.workspace import RESULT, Workspace
-from calib.study import measured_targets, responses_row
-from calib.twin import draw_values, make_twin
+from calib.study import trial as trials
+from calib.study.noise import noise_study
+from calib.study.screening import measured_targets, responses_row
+from calib.study.twin import draw_values, make_twin
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -17,7 +17,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from calib.fields.coarse_grain import Contacts, Grid, coarse_grain_frame, contact_stress, deposit  # noqa: E402
-from calib.results.dumps import read_dump  # noqa: E402
+from calib.fields.dumps import read_dump  # noqa: E402
 
 RADIUS = 0.8e-3
 BOX_SIDE = 0.075  # 1.2e5 spheres of 0.8 mm at a volume fraction of ~0.6

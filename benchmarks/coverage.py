@@ -32,10 +32,10 @@ from pathlib import Path
 import pandas as pd
 from worked import calibrate_and_sample, sample_posterior
 
-from calib.experiment import STRATEGIES, load_experiment
+from calib.config.experiment import STRATEGIES, load_experiment
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv
-from calib.twin import draw_values, make_twin
+from calib.study.twin import draw_values, make_twin
 
 REPO = Path(__file__).resolve().parents[1]
 

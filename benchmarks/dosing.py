@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.decks.materials import Material
+from calib.material.properties import Material
 from calib.rigs.dosing import analyse
 from calib.rigs.dosing.deck import get_preset
 from calib.rigs.dosing.geometry import DosingGeometry
@@ -23,12 +23,13 @@ from calib.runs.liggghts import find_liggghts
 
 
 def run_preset(name: str, binary: str, keep: Path | None = None) -> None:
-    from calib.rigs.dosing.run import analyse_run, run_dosing
+    from calib.rigs.dosing.run import analyse_run
+    from calib.study.dosing import run_dosing
 
     material = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6})
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        [(run_dir, r)] = run_dosing(material, None, material_toml=None, speed_rpm=None, time_s=None, preset=name,
+        [(run_dir, r)] = run_dosing(material, speed_rpm=None, time_s=None, preset=name,
                                 workspace=keep or Path(tmp), binary=binary, timeout_s=None, force=True)
         t1 = time.perf_counter()
         s = analyse_run(run_dir)

@@ -38,13 +38,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calib.decks.adhesion import reference_overlap
-from calib.decks.timestep import Numerics
-from calib.experiment import load_experiment
+from calib.config.experiment import load_experiment
+from calib.material.adhesion import reference_overlap
+from calib.material.timestep import Numerics
 from calib.rigs.ft4.spec import ft4_spec
-from calib.runs.backends import LocalBackend
+from calib.runner.backends.local import LocalBackend
+from calib.runner.batch import run_specs
 from calib.runs.liggghts import build_id, find_liggghts
-from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
 
 REPO = Path(__file__).resolve().parents[1]

@@ -32,14 +32,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from calib.decks.timestep import Numerics
-from calib.experiment import Experiment, load_experiment
+from calib.config.experiment import Experiment, load_experiment
+from calib.material.timestep import Numerics
 from calib.rigs.ft4.spec import ft4_spec
-from calib.runs.backends import LocalBackend
+from calib.runner.backends.local import LocalBackend
+from calib.runner.batch import run_specs
 from calib.runs.liggghts import build_id, find_liggghts
-from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
-from calib.study import pb_design
+from calib.study.screening import pb_design
 
 REPO = Path(__file__).resolve().parents[1]
 EXP = REPO / "experiments"

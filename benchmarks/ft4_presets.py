@@ -15,8 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from calib.decks.particles import spheres_per_body
-from calib.experiment import load_experiment
+from calib.config.experiment import load_experiment
+from calib.material.particles import spheres_per_body
 from calib.rigs.ft4.rig import RIG
 from calib.rigs.ft4.spec import ft4_spec, plan_from_spec
 from calib.runs.liggghts import SCREEN, build_id, find_liggghts

@@ -54,13 +54,13 @@ import numpy as np
 import pandas as pd
 from worked import calibrate_and_sample, central_interval, coded_interval
 
-from calib import trials
+from calib.calibrate.posterior import posterior
+from calib.config.experiment import STRATEGIES, load_experiment
 from calib.errors import CalibError
-from calib.experiment import STRATEGIES, load_experiment
-from calib.posterior import posterior
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv, atomic_write_json
-from calib.twin import draw_values, make_twin
+from calib.study import trial as trials
+from calib.study.twin import draw_values, make_twin
 
 REPO = Path(__file__).resolve().parents[1]
 GRAINLEARNING = "grainlearning==2.0.5"

@@ -41,11 +41,11 @@ import pandas as pd
 import tomlkit
 from worked import calibrate_and_sample, coded_interval, sample_posterior
 
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv, atomic_write_text
-from calib.twin import draw_values, make_twin
+from calib.study.twin import draw_values, make_twin
 
 REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = REPO / "experiments"

@@ -30,14 +30,14 @@ import numpy as np
 import pandas as pd
 import tomllib
 
-from calib import trials
-from calib.calibrate import optimise
-from calib.evaluate import evaluate
-from calib.experiment import load_experiment
-from calib.posterior import posterior, write_posterior
-from calib.runs.backends import LocalBackend
+from calib.calibrate.loop import optimise
+from calib.calibrate.posterior import posterior, write_posterior
+from calib.config.experiment import load_experiment
+from calib.runner.backends.local import LocalBackend
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv
+from calib.study import trial as trials
+from calib.study.evaluate import evaluate
 
 FILES = ("history.csv", "proposals.json", "noise.json", "noise.csv", "design.csv", "calibrated.toml")
 

@@ -38,10 +38,10 @@ import pandas as pd
 import tomlkit
 from worked import calibrate_and_sample
 
-from calib.experiment import load_experiment
+from calib.config.experiment import load_experiment
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv, atomic_write_text
-from calib.twin import draw_values, make_twin
+from calib.study.twin import draw_values, make_twin
 
 REPO = Path(__file__).resolve().parents[1]
 CYCLE = REPO / "experiments" / "quickstart_cycle"

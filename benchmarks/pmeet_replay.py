@@ -30,11 +30,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from calib.calibrate import _responses, _verdict, replicate_scatter, tolerances_of
-from calib.experiment import load_experiment
-from calib.fit.optimise import Surrogate, meet_probability
+from calib.calibrate.loop import _responses, _verdict, replicate_scatter, tolerances_of
+from calib.calibrate.proposals import Surrogate, meet_probability
+from calib.config.experiment import load_experiment
 from calib.runs.workspace import read_result
-from calib.study import measured_targets
+from calib.study.screening import measured_targets
 
 
 def replay(root: Path, noise: Path | None) -> list[dict]:

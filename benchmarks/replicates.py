@@ -22,14 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.calibrate import tolerances_of
-from calib.experiment import load_experiment
-from calib.noise import point_at, replicate_specs, summarise
+from calib.calibrate.loop import tolerances_of
+from calib.config.experiment import load_experiment
 from calib.rigs.ft4 import presets
-from calib.runs.backends import LocalBackend
+from calib.runner.backends.local import LocalBackend
 from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.workspace import Workspace
-from calib.trials import run_trials
+from calib.study.noise import point_at, replicate_specs, summarise
+from calib.study.trial import run_trials
 
 REPO = Path(__file__).resolve().parents[1]
 

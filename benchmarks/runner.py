@@ -17,12 +17,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from calib.experiment import load_experiment
-from calib.runs.backends import LocalBackend
+from calib.config.experiment import load_experiment
+from calib.runner.backends.local import LocalBackend
+from calib.runner.batch import run_specs
 from calib.runs.liggghts import build_id, find_liggghts
-from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace
-from calib.study import pb_design, specs_for
+from calib.study.screening import pb_design, specs_for
 
 REPO = Path(__file__).resolve().parents[1]
 

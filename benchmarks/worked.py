@@ -11,11 +11,11 @@ import numpy as np
 import pandas as pd
 import tomlkit
 
-from calib.calibrate import Calibration, optimise, tolerances_of
-from calib.experiment import load_experiment
-from calib.noise import noise_study, point_at
-from calib.posterior import posterior, write_posterior
-from calib.runs.backends import LocalBackend
+from calib.calibrate.loop import Calibration, optimise, tolerances_of
+from calib.calibrate.posterior import posterior, write_posterior
+from calib.config.experiment import load_experiment
+from calib.runner.backends.local import LocalBackend
+from calib.study.noise import noise_study, point_at
 
 
 def with_strategy(experiment_dir: Path, strategy: str) -> Path:

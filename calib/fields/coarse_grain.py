@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.errors import CalibError
+from ..errors import CalibError
 
 FIELD_UNITS = {
     "density": "kg/m3",

@@ -31,11 +31,11 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import CalibError
-from calib.fields import coarse_grain as cg
-from calib.fields.export import FieldsH5, plot_slices, write_vtr
-from calib.results.dumps import Frame, iter_dump
-from calib.runs.workspace import default_file_mode
+from ..errors import CalibError
+from ..runs.workspace import default_file_mode
+from . import coarse_grain as cg
+from .dumps import Frame, iter_dump
+from .export import FieldsH5, plot_slices, write_vtr
 
 _KEYWORD_WIDTH = {
     "pos": 6, "vel": 6, "id": 3, "force": 3, "force_normal": 3, "force_tangential": 3,

@@ -26,7 +26,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from calib.fields.coarse_grain import FIELD_UNITS, Grid
+from .coarse_grain import FIELD_UNITS, Grid
 
 
 class FieldsH5:

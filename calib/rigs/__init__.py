@@ -21,7 +21,8 @@ from .base import CalibratedRig, Rig
 __all__ = ["CalibratedRig", "Rig", "get_rig", "rig_cli_modules", "rig_names"]
 
 BUILT_IN = {"ft4_bfe": "calib.rigs.ft4.rig", "dosing_wheel": "calib.rigs.dosing.rig", "heap": "calib.rigs.heap.rig",
-            "compressibility": "calib.rigs.compressibility.rig", "shear_cell": "calib.rigs.shear_cell.rig"}
+            "compressibility": "calib.rigs.compressibility.rig", "shear_cell": "calib.rigs.shear_cell.rig",
+            "contact": "calib.rigs.contact.rig"}
 
 
 @cache

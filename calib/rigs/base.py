@@ -13,8 +13,14 @@ import time
 from pathlib import Path
 
 from .. import __version__
+from .. import checks as ck
+from ..errors import CalibError
+from ..material.catalogue import CONTACT_MODELS
+from ..material.particles import spheres
 from ..runs import liggghts
-from ..runs.workspace import RESULT, atomic_write_json, run_id
+from ..runs.spec import run_id
+from ..runs.workspace import RESULT, atomic_write_json
+from .render import template_version
 
 
 def template_dir_of(spec: dict) -> Path | None:
@@ -75,7 +81,6 @@ def run_spec(experiment, values: dict[str, float], *, deck: str, result_version:
     the preset and seed, the rig's settings (under its deck's name), the material at the preset's
     particle size (stress Bond numbers become SI values there), the numerics and, ignored by the run
     id, where the templates are.  The rig adds its plan's summary and its meshes' digest."""
-    from ..decks.render import template_version
 
     material = experiment.material(values).at_size(sphere_radius, where=f"{experiment.path}: material")
     return {
@@ -116,9 +121,6 @@ def load_settings_table(path: Path, name: str, raw, keys: dict, cls, *, list_hin
     ``("list", factor)`` a list of positive numbers each times factor, or a number's factor to SI.
     The settings validate themselves; the contact model must be one calib knows.  Every mistake is
     one :class:`~calib.errors.CalibError` naming the file and the field."""
-    from .. import checks as ck
-    from ..decks.materials import CONTACT_MODELS
-    from ..errors import CalibError
 
     table = ck.table(path, name, raw)
     ck.check_keys(path, name, table, keys)
@@ -185,7 +187,7 @@ class Rig:
     outputs: tuple[str, ...] = ()
     observables: dict[str, str] = {}
     #: ``{preset name: what it means for this rig's deck}``: the presets a user can choose (empty:
-    #: the rig takes any of calib's preset names, calib.decks.presets)
+    #: the rig takes any of calib's preset names, calib.rigs.presets)
     presets: dict = {}
 
     def plan_from_spec(self, spec: dict):
@@ -203,7 +205,6 @@ class Rig:
     def spheres(self, plan) -> int:
         """The spheres a run inserts (the stall watch scales with it): its particles times the
         spheres per particle of its shape."""
-        from ..decks.particles import spheres
 
         return spheres(plan)
 
@@ -226,7 +227,7 @@ class Rig:
 
     def execute(self, run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, mpi: int = 1,
                 cancel=None) -> dict:
-        """Render, run and parse one run; ``result.json`` last (see :mod:`calib.runs.execute`)."""
+        """Render, run and parse one run; ``result.json`` last (see :mod:`calib.runner.execute`)."""
         run_dir = Path(run_dir)
         started = time.time()
         plan = self.plan_from_spec(spec)

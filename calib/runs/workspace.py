@@ -1,10 +1,6 @@
-"""A workspace of runs keyed by their spec.
+"""A workspace of runs keyed by their spec (:mod:`calib.runs.spec` names each run directory).
 
-A run directory is named by the hash of its canonical spec: what determines the result (deck,
-template content, preset and plan, material, seed, LIGGGHTS build; floats normalised to 12
-significant digits) and nothing else.  Where the run finds things on this machine (a user template
-directory) goes under the spec's ``paths`` key, which is written to ``spec.json`` but not hashed:
-the same physics asked from two places, or by two experiments, is one run.  ``spec.json`` is written first,
+``spec.json`` is written first,
 ``result.json`` last and atomically; a run is done exactly when ``result.json`` parses.  So an
 interrupted study resumes by re-running what has no result, and a repeated point is never
 simulated twice.  A lock file keeps two commands from sharing a workspace.
@@ -12,9 +8,7 @@ simulated twice.  A lock file keeps two commands from sharing a workspace.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 import os
 import tempfile
 from pathlib import Path
@@ -23,46 +17,11 @@ from typing import Any
 from filelock import FileLock, Timeout
 
 from ..errors import CalibError
+from .spec import normalise, run_id
 
 SPEC = "spec.json"
 RESULT = "result.json"
 LOCK = ".calib.lock"
-
-
-def normalise(value: Any) -> Any:
-    """Canonical form for hashing: floats to 12 significant digits, dict keys sorted."""
-    if isinstance(value, bool) or value is None or isinstance(value, str):
-        return value
-    if isinstance(value, int):
-        return value
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ValueError(f"cannot hash a non-finite value {value!r}")
-        v = float(f"{value:.12g}")
-        return 0.0 if v == 0 else v
-    if isinstance(value, dict):
-        return {str(k): normalise(v) for k, v in sorted(value.items())}
-    if isinstance(value, (list, tuple)):
-        return [normalise(v) for v in value]
-    if hasattr(value, "item"):  # numpy scalar
-        return normalise(value.item())
-    raise TypeError(f"cannot put {type(value).__name__} into a run spec")
-
-
-IDENTITY_EXCLUDED = ("paths",)
-
-
-def identity(spec: dict) -> dict:
-    """The part of a spec that names the run (everything but where things are on this machine)."""
-    return {k: v for k, v in spec.items() if k not in IDENTITY_EXCLUDED}
-
-
-def canonical_json(spec: dict) -> str:
-    return json.dumps(normalise(identity(spec)), sort_keys=True, separators=(",", ":"))
-
-
-def run_id(spec: dict) -> str:
-    return hashlib.sha256(canonical_json(spec).encode()).hexdigest()[:16]
 
 
 def current_umask() -> int:

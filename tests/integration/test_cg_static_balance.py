@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from calib.fields.command import coarse_grain_files
-from calib.results.dumps import read_dump
+from calib.fields.dumps import read_dump
 
 DECK = Path(__file__).resolve().parents[1] / "data" / "cg_column.liggghts"
 G = 9.81

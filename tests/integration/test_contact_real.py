@@ -1,4 +1,4 @@
-"""Real LIGGGHTS single-contact runs against calib's closed forms (calib.contact).
+"""Real LIGGGHTS single-contact runs against calib's closed forms (calib.material.contact).
 
 Each case presses one 1 mm sphere onto another (or onto a plane wall), unloads and pulls off,
 and requires max |F_LIGGGHTS - F_closed form| <= 1 % of the peak force at every sample.  The
@@ -12,9 +12,9 @@ import json
 import pandas as pd
 import pytest
 
-from calib.contact.deck import ContactSettings
-from calib.contact.run import run_contact
-from calib.decks.materials import Material
+from calib.material.properties import Material
+from calib.rigs.contact.deck import ContactSettings
+from calib.rigs.contact.rig import run_contact
 
 pytestmark = pytest.mark.liggghts
 

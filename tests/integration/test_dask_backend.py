@@ -22,15 +22,15 @@ from pathlib import Path
 import psutil
 import pytest
 
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
-from calib.runs import dask_backend
-from calib.runs.backends import LocalBackend
-from calib.runs.dask_backend import DaskBackend, run_on_worker
+from calib.runner.backends import dask as dask_backend
+from calib.runner.backends.dask import DaskBackend, run_on_worker
+from calib.runner.backends.local import LocalBackend
+from calib.runner.batch import run_specs
 from calib.runs.liggghts import Cancelled, build_id
-from calib.runs.runner import run_specs
 from calib.runs.workspace import Workspace, read_result
-from calib.study import pb_design, specs_for
+from calib.study.screening import pb_design, specs_for
 
 # one xdist worker for the module: its module-scoped fixtures are computed once
 pytestmark = [pytest.mark.liggghts, pytest.mark.xdist_group("dask")]

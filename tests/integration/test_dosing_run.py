@@ -6,39 +6,35 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.calibrated import load_material_toml
 from calib.cli import main
-from calib.decks.materials import Material
 from calib.errors import CalibError
-from calib.rigs.dosing.run import (
-    analyse_run,
-    max_speed,
-    plan_from_spec,
-    read_raw,
-    run_dosing,
-)
+from calib.material.properties import Material
+from calib.rigs.dosing.analyse import read_raw
+from calib.rigs.dosing.run import analyse_run, max_speed, plan_from_spec
+from calib.study.calibrated import load_material_toml, material_source
+from calib.study.dosing import run_dosing
 
 
 @pytest.mark.liggghts
 def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin, capsys):
     """A real dosing run on the Dask backend (a one-worker LocalCluster), resumed afterwards on the
     local one: the runner treats it like any other run."""
-    from calib.runs.backends import LocalBackend
-    from calib.runs.dask_backend import DaskBackend
+    from calib.runner.backends.dask import DaskBackend
+    from calib.runner.backends.local import LocalBackend
 
     material = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "restitution": 0.5})
-    kwargs = dict(material_toml=None, speed_rpm=60.0, time_s=1.0, preset="tiny", workspace=tmp_path,
+    kwargs = dict(speed_rpm=60.0, time_s=1.0, preset="tiny", workspace=tmp_path,
                   binary=liggghts_bin, timeout_s=85)
     dask = DaskBackend.local(n_workers=1, threads_per_worker=1)
     try:
-        [(run_dir, result)] = run_dosing(material, None, backend=dask, **kwargs)
+        [(run_dir, result)] = run_dosing(material, backend=dask, **kwargs)
     finally:
         dask.close()
     assert result["status"] == "ok", result["reason"]
     # asked again: the finished result, not a second simulation
     local = LocalBackend(1)
     try:
-        assert run_dosing(material, None, backend=local, **kwargs) == [(run_dir, result)]
+        assert run_dosing(material, backend=local, **kwargs) == [(run_dir, result)]
     finally:
         local.close()
     assert result["particles_inserted"] >= 0.9 * result["particles_planned"]
@@ -90,8 +86,8 @@ def test_dosing_seed_is_the_insertion_seed_and_is_checked(tmp_path, monkeypatch,
     """``calib dosing run --seed N`` makes a replicate: the same physics, another insertion (its own
     run directory); ``--replicates K`` runs seeds N .. N+K-1, each once (a finished run is resumed);
     a bad seed is one line naming --seed, exit 2."""
-    import calib.runs.backends as backends
-    from calib.runs.execute import record_failure
+    import calib.runner.backends.local as backends
+    from calib.runner.execute import record_failure
 
     exe = tmp_path / "fake-liggghts"
     exe.write_text("#!/bin/sh\necho 'LIGGGHTS (Version fake)'\n")
@@ -106,7 +102,7 @@ def test_dosing_seed_is_the_insertion_seed_and_is_checked(tmp_path, monkeypatch,
 
     monkeypatch.setattr(backends, "execute_spec", fake)
     for seed in (None, 7):
-        run_dosing(None, None, material_toml=toml, speed_rpm=None, time_s=None, preset="tiny",
+        run_dosing(material_source(toml), speed_rpm=None, time_s=None, preset="tiny",
                    workspace=tmp_path / "ws", binary=str(exe), timeout_s=10, seed=seed)
     (dir_1, spec_1), (dir_7, spec_7) = seen
     assert (spec_1["seed"], spec_7["seed"]) == (1, 7) and dir_1 != dir_7

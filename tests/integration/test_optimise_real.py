@@ -14,7 +14,7 @@ import pytest
 import tomllib
 
 from calib.cli import main
-from calib.experiment import load_experiment
+from calib.config.experiment import load_experiment
 
 # one xdist worker for the module: its module-scoped fixtures are computed once
 pytestmark = [pytest.mark.liggghts, pytest.mark.xdist_group("optimise")]

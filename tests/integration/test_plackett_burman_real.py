@@ -15,8 +15,8 @@ import pytest
 import tomllib
 
 from calib.cli import main
-from calib.designs import plackett_burman
-from calib.experiment import load_experiment
+from calib.config.experiment import load_experiment
+from calib.doe.designs import plackett_burman
 
 pytestmark = pytest.mark.liggghts
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from calib.contact.model import contact_of, eepa_force, hertz_sjkr2_force
-from calib.decks import adhesion
-from calib.decks.materials import Material
 from calib.errors import CalibError
+from calib.material import adhesion
+from calib.material.contact import contact_of, eepa_force, hertz_sjkr2_force
+from calib.material.properties import Material
 
 EEPA = {"density": 9000.0, "youngs_modulus": 5e6, "poisson_ratio": 0.3, "plasticity_ratio": 5.0}
 
@@ -19,7 +19,7 @@ def test_pull_off_bond_is_a_force_over_sigma_d_squared():
     assert m["pull_off_force"] == pytest.approx(-0.25 * 1e3 * (2e-3) ** 2)  # -1 mN
     assert m.resolved and "pull_off_bond" not in m.values
     # and back; no f0 is 0, not -0 (calibrated.toml printed "pull_off_bond = -0.0")
-    from calib.decks.adhesion import bond_of
+    from calib.material.adhesion import bond_of
 
     assert bond_of("pull_off_bond", m.values, "eepa", 1e-3) == pytest.approx(0.25)
     zero = Material.build("eepa", {**EEPA, "pull_off_bond": 0.0}, radius=1e-3)

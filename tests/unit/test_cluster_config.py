@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from calib.config.cluster import job_script, load_cluster_config
 from calib.errors import CalibError
-from calib.runs.cluster_config import job_script, load_cluster_config
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "experiments" / "cluster.example.toml"
 

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
 from calib.rigs.compressibility import deck
 from calib.rigs.compressibility.parse import parse
 from calib.rigs.compressibility.rig import curve_targets, read_curve

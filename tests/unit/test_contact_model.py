@@ -1,4 +1,4 @@
-"""Closed forms of one contact (calib.contact.model) against hand values."""
+"""Closed forms of one contact (calib.material.contact) against hand values."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from calib.contact.deck import ContactSettings, imposed_history, plan_contact
-from calib.contact.model import (
+from calib.errors import CalibError
+from calib.material.contact import (
     ADHESIVE,
     LOADING,
     UNLOADING,
@@ -16,11 +16,11 @@ from calib.contact.model import (
     eepa_force,
     eepa_k_adh,
     hertz_sjkr2_force,
-    lens_radius,
     overlap_at_force,
 )
-from calib.decks.materials import Material
-from calib.errors import CalibError
+from calib.material.mechanics import lens_radius
+from calib.material.properties import Material
+from calib.rigs.contact.deck import ContactSettings, imposed_history, plan_contact
 
 R = 1e-3  # m
 Y_PAIR = 5e6 / (2 * (1 - 0.3**2))  # two spheres, E = 5 MPa, nu = 0.3
@@ -189,7 +189,7 @@ def test_imposed_history_hits_every_turn_on_a_sampled_step():
 
 
 def test_a_failed_run_is_data_and_bad_input_names_its_field(tmp_path):
-    from calib.contact.run import run_contact
+    from calib.rigs.contact.rig import run_contact
 
     result = run_contact(eepa(), out_dir=tmp_path, binary="/bin/false", radius_m=R, peak_force_N=5e-3)
     assert result["status"] == "failed"

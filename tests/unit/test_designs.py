@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.designs import (
+from calib.doe.designs import (
     coded_from_table,
     design_table,
     dummies_from_table,

@@ -3,7 +3,7 @@ fall in the deck fails, with the reason."""
 
 import json
 
-from calib.decks.materials import Material
+from calib.material.properties import Material
 from calib.rigs.dosing.run import RAW, dosing_spec, max_speed, parse, plan_from_spec
 from calib.runs import liggghts
 
@@ -38,7 +38,7 @@ def test_a_run_planned_by_another_version_is_not_analysed_with_todays_plan(tmp_p
 
     from calib.errors import CalibError
     from calib.rigs.dosing.run import analyse_run
-    from calib.runs.workspace import normalise
+    from calib.runs.spec import normalise
 
     spec = normalise(fake_run(tmp_path, [0.3]))
     (tmp_path / "spec.json").write_text(json.dumps(spec))

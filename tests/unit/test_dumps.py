@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from calib.errors import CalibError
-from calib.results.dumps import read_dump
+from calib.fields.dumps import read_dump
 
 
 def _frame_text(step: int, names: list[str], rows: np.ndarray, kind: str = "ATOMS") -> str:

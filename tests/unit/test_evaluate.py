@@ -11,12 +11,13 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from calib import trials
 from calib.cli import main
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.evaluate import evaluate, read_points
-from calib.experiment import load_experiment
-from calib.runs.workspace import RESULT, atomic_write_json, run_id
+from calib.runs.spec import run_id
+from calib.runs.workspace import RESULT, atomic_write_json
+from calib.study import trial as trials
+from calib.study.evaluate import evaluate, read_points
 
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 

@@ -6,18 +6,18 @@ from pathlib import Path
 
 import pytest
 
-from calib.calibrate import max_runs_of, tolerances_of
+from calib.calibrate.loop import max_runs_of, tolerances_of
 from calib.cli import main
-from calib.decks.materials import CATALOGUE
-from calib.decks.particles import MAX_SEED, MAX_STREAM, PRIME_GAP, check_seed, prime_seed
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
+from calib.material.catalogue import CATALOGUE
+from calib.material.particles import MAX_SEED, MAX_STREAM, PRIME_GAP, check_seed, prime_seed
 from calib.rigs.dosing.deck import _pocket_regions
 from calib.rigs.dosing.geometry import DosingGeometry
 from calib.rigs.ft4.deck import plan_ft4, write_ft4_deck
 from calib.rigs.ft4.presets import get_preset
 from calib.rigs.ft4.rig import RIG as FT4_RIG
-from calib.study import pb_design
+from calib.study.screening import pb_design
 
 BASE = """
 name = "t"

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
 from calib.rigs.ft4 import deck
 from calib.rigs.ft4.geometry import BladeSpec, blade_mesh
 from calib.rigs.ft4.parse import parse

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from calib.decks.geometry import write_stl
 from calib.rigs.ft4 import geometry as g
+from calib.rigs.geometry import write_stl
 
 
 @pytest.mark.parametrize("bore, blade", [(0.025, 0.0235), (0.050, 0.048)])

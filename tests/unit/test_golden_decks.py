@@ -13,15 +13,15 @@ from pathlib import Path
 
 import pytest
 
-from calib import trials
-from calib.calibrated import load_material_toml, load_numerics_toml
-from calib.contact.deck import plan_contact, write_contact_deck
-from calib.decks.materials import Material
-from calib.experiment import load_experiment
+from calib.config.experiment import load_experiment
+from calib.material.properties import Material
 from calib.rigs import get_rig
+from calib.rigs.contact.deck import plan_contact, write_contact_deck
 from calib.rigs.dosing.run import dosing_spec
-from calib.runs.workspace import run_id
-from calib.study import pb_design, specs_for
+from calib.runs.spec import run_id
+from calib.study import trial as trials
+from calib.study.calibrated import load_material_toml, load_numerics_toml
+from calib.study.screening import pb_design, specs_for
 
 BUILD = "LIGGGHTS (Version test build)"
 REPO = Path(__file__).resolve().parents[2]

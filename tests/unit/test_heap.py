@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
 from calib.rigs import get_rig
 from calib.rigs.heap import analysis
 from calib.rigs.heap.spec import heap_spec, plan_from_spec

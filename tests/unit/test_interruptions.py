@@ -15,11 +15,11 @@ from pathlib import Path
 
 import pytest
 
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
 from calib.rigs.ft4.spec import ft4_spec
+from calib.runner.execute import ERROR_FILE, execute_spec
 from calib.runs import liggghts
-from calib.runs.execute import ERROR_FILE, execute_spec
 from calib.runs.liggghts import PIDFILE, reap_stale, running_in
 from calib.runs.workspace import RESULT, Workspace, read_result
 
@@ -159,7 +159,7 @@ def test_a_signal_during_the_launch_is_deferred_until_the_run_can_be_stopped(tmp
     and CPython still runs the handler in the main thread."""
     import threading
 
-    from calib import cli
+    from calib.runner import interrupt
 
     exe = fake(tmp_path, """
         import time
@@ -183,16 +183,16 @@ def test_a_signal_during_the_launch_is_deferred_until_the_run_can_be_stopped(tmp
     other = threading.Thread(target=stop.wait, daemon=True)
     other.start()
     monkeypatch.setattr(liggghts.subprocess, "Popen", popen)
-    cli._RECEIVED.clear()
-    previous = signal.signal(signal.SIGHUP, cli._on_signal)
+    interrupt.RECEIVED.clear()
+    previous = signal.signal(signal.SIGHUP, interrupt.on_signal)
     try:
-        with pytest.raises(cli.Terminated):
+        with pytest.raises(interrupt.Terminated):
             liggghts.run(exe, run_dir, timeout_s=30)
     finally:
         signal.signal(signal.SIGHUP, previous)
         stop.set()
-    assert cli._RECEIVED == [signal.SIGHUP]
-    cli._RECEIVED.clear()
+    assert interrupt.RECEIVED == [signal.SIGHUP]
+    interrupt.RECEIVED.clear()
     assert seen["proc"].poll() is not None  # started, then stopped: not left running
     assert running_in(run_dir) == []
     assert liggghts.defer(RuntimeError("later")) is False  # outside a launch: raise at once

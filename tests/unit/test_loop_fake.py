@@ -19,14 +19,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.calibrate import PROPOSALS, optimise
+from calib.calibrate.loop import PROPOSALS, optimise
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
 from calib.rigs.ft4 import analysis as ft4_results
 from calib.rigs.ft4.spec import ft4_spec
-from calib.runs.execute import ERROR_FILE
-from calib.runs.runner import run_specs
-from calib.runs.workspace import RESULT, Workspace, atomic_write_json, read_result, run_id
+from calib.runner.batch import run_specs
+from calib.runner.execute import ERROR_FILE
+from calib.runs.spec import run_id
+from calib.runs.workspace import RESULT, Workspace, atomic_write_json, read_result
 
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 BUILD = "LIGGGHTS (Version fake build for the loop tests)"
@@ -311,8 +312,8 @@ def test_the_loop_takes_its_surrogates_noise_from_calib_noise_replicates(experim
     """calib noise's replicates in the workspace set the loop's white noise: each response's CV over
     the seeds times its target (times their mean without one), said in the notes; without them the
     notes say nothing of it."""
-    from calib.calibrate import replicate_scatter
-    from calib.noise import noise_study
+    from calib.calibrate.loop import replicate_scatter
+    from calib.study.noise import noise_study
 
     path = experiment_dir / "experiment.toml"
     path.write_text(path.read_text() + '\n[calibration]\nstrategy = "space-filling"\n')

@@ -14,11 +14,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from calib import trials
-from calib.calibrate import optimise
+from calib.calibrate.loop import optimise
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
-from calib.runs.workspace import run_id
+from calib.runs.spec import run_id
+from calib.study import trial as trials
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_loop_fake import QUICKSTART, FakeBackend, binary  # noqa: E402,F401  (binary: a fixture)

@@ -12,10 +12,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
-from calib.noise import noise_study, point_at
-from calib.runs.workspace import RESULT, atomic_write_json, run_id
+from calib.runs.spec import run_id
+from calib.runs.workspace import RESULT, atomic_write_json
+from calib.study.noise import noise_study, point_at
 
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 BFE = {1: 10.0, 2: 11.0, 3: 12.0}  # by insertion seed
@@ -116,8 +117,8 @@ def test_the_point(tmp_path):
 def test_measurements_sharing_a_run_are_summarised_once():
     """Two beds of quickstart_two_beds ask for the same physics: each replicate is one run whose
     result both measurements read, so the printout shows each observable once."""
-    from calib.experiment import load_experiment
-    from calib.noise import summarise
+    from calib.config.experiment import load_experiment
+    from calib.study.noise import summarise
 
     exp = load_experiment(Path(__file__).resolve().parents[2] / "experiments" / "quickstart_two_beds")
     torque = {f"torque_mNm_at_{p}pct": 0.3 for p in range(10, 100, 10)}

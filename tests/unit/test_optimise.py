@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from calib.designs import plackett_burman
-from calib.fit.optimise import (
+from calib.calibrate.proposals import (
     Residuals,
     Surrogate,
     candidates,
@@ -15,7 +14,8 @@ from calib.fit.optimise import (
     propose,
     propose_surrogate,
 )
-from calib.fit.response import LinearResponseModel
+from calib.doe.designs import plackett_burman
+from calib.doe.response import LinearResponseModel
 from calib.rigs.ft4.rig import RIG
 
 errors, score = RIG.errors, RIG.score

@@ -82,7 +82,7 @@ def test_installed_wheel_carries_its_data(tmp_path):
 
 
 def test_shipped_experiments_load_and_say_what_is_measured():
-    from calib.experiment import load_experiment
+    from calib.config.experiment import load_experiment
 
     for name, bulk in (("powder1_free_flowing", 2.85), ("powder2_cohesive", 4.30)):
         exp = load_experiment(data_dir("experiments") / name)

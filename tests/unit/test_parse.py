@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.experiment import load_experiment
+from calib.config.experiment import load_experiment
 from calib.rigs.ft4.parse import MAX_SPEED_TIP_SPEEDS, parse
 from calib.rigs.ft4.spec import ft4_spec, plan_from_spec
 from calib.runs import liggghts

@@ -15,10 +15,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from calib.calibrate.posterior import fit_emulator, posterior
 from calib.cli import main
-from calib.experiment import load_experiment
-from calib.posterior import fit_emulator, posterior
-from calib.study import measured_targets
+from calib.config.experiment import load_experiment
+from calib.study.screening import measured_targets
 
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 TRUTH = np.array([0.3, -0.4, 0.0, 0.0])  # coded

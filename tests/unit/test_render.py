@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from calib.decks.materials import Material
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
+from calib.material.properties import Material
 from calib.rigs.ft4 import deck
 from calib.rigs.ft4.presets import get_preset
 from calib.rigs.ft4.spec import ft4_spec, plan_from_spec
@@ -116,7 +116,7 @@ def test_a_modulus_outside_liggghts_si_limits_switches_it_on_and_only_then_chang
     """LIGGGHTS refuses a Young's modulus below 5 MPa or above 1 GPa in SI units unless told
     (soft_particles / hard_particles yes); the deck says so before its properties, and such a
     deck's plan (hashed into the run id) says so too.  Between the limits the deck is unchanged."""
-    from calib.runs.workspace import run_id
+    from calib.runs.spec import run_id
 
     exp = load_experiment(QUICKSTART)
     base = ft4_spec(exp, exp.values_at(), build=BUILD)

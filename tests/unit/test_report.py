@@ -6,10 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.designs import plackett_burman
+from calib.doe.designs import plackett_burman
+from calib.doe.response import LinearResponseModel, ranking
 from calib.errors import CalibError
-from calib.fit.response import LinearResponseModel, ranking
-from calib.report import (
+from calib.report.effects import (
     DPI,
     PANEL_SIZE,
     label_for,

@@ -6,10 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.designs import design_table, plackett_burman
+from calib.doe.designs import design_table, plackett_burman
+from calib.doe.estimate import Estimate, estimate_toml, first_estimate, write_estimate_toml
+from calib.doe.response import LinearResponseModel, ranking, sensitivity_matrix, t_critical
 from calib.errors import CalibError
-from calib.fit.estimate import Estimate, estimate_toml, first_estimate, write_estimate_toml
-from calib.fit.response import LinearResponseModel, ranking, sensitivity_matrix, t_critical
 from calib.parameters import Parameter, ParameterSpace
 
 try:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.experiment import load_experiment
 from calib.rigs.shear_cell import analysis, deck
 from calib.rigs.shear_cell.spec import plan_from_spec, shear_cell_spec
 

@@ -5,9 +5,11 @@ import math
 
 import pytest
 
-from calib.decks.materials import Material, rayleigh_time
-from calib.decks.particles import bisphere_offsets, particle_volume
-from calib.decks.timestep import (
+from calib.errors import CalibError
+from calib.material.mechanics import rayleigh_time
+from calib.material.particles import bisphere_offsets, particle_volume
+from calib.material.properties import Material
+from calib.material.timestep import (
     CONTACTS_PER_BODY,
     DAMPING_LIMIT,
     RAYLEIGH_FRACTION,
@@ -15,7 +17,6 @@ from calib.decks.timestep import (
     body,
     stable_timestep,
 )
-from calib.errors import CalibError
 
 BASE = {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0, "plasticity_ratio": 1.5,
         "restitution": 0.5}

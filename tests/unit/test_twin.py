@@ -5,10 +5,10 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from calib.experiment import load_experiment
+from calib.config.experiment import load_experiment
 from calib.parameters import Parameter, ParameterSpace
 from calib.resources import data_dir
-from calib.twin import truth_toml, twin_experiment_toml
+from calib.study.twin import truth_toml, twin_experiment_toml
 
 try:
     import tomllib
@@ -139,7 +139,7 @@ def test_truth_toml_in_display_units_with_unit_comments():
 def test_make_twin_writes_the_edited_experiment_and_truth(tmp_path, monkeypatch):
     import pandas as pd
 
-    from calib import twin
+    from calib.study import twin
 
     source = _experiment_dir(tmp_path, COMMENTED.replace('curve = "lab.csv"', 'curve = "measured_ft4.csv"'))
     exp = load_experiment(source)
@@ -177,7 +177,7 @@ def test_a_twin_of_several_measurements_keeps_each_ones_keys(tmp_path, monkeypat
     numbers with the run's, keeps only the keys each had, and simulates the shared run once."""
     import pandas as pd
 
-    from calib import twin
+    from calib.study import twin
 
     cycle = Path(__file__).resolve().parents[2] / "experiments" / "quickstart_cycle"
     exp = load_experiment(cycle)
@@ -213,8 +213,8 @@ def test_a_twin_of_a_curve_given_as_lists_writes_the_twins_curve(tmp_path, monke
     is the twin's form (a CSV file), so it takes the twin's table whole and keeps its targets."""
     import pandas as pd
 
-    from calib import twin
     from calib.rigs.compressibility.deck import stress_key
+    from calib.study import twin
 
     src = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
     exp_dir = tmp_path / "joint"

@@ -49,15 +49,15 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...decks.geometry import disk_mesh, write_stl
-from ...decks.materials import Material
-from ...decks.particles import check_particles
-from ...decks.render import render
-from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
+from ...material.particles import check_particles
+from ...material.properties import Material
+from ...material.timestep import Numerics, stable_timestep
 from ..base import check_count
 from ..ft4.bed import bed_context, plan_bed
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
+from ..geometry import disk_mesh, write_stl
+from ..render import render
 from .presets import Preset
 
 TEMPLATE = "compressibility.liggghts.j2"

@@ -1,12 +1,12 @@
 """The compressibility rig's presets: the particle size every calibration rig shares at a preset
-(:mod:`calib.decks.presets`) and the bed, as the FT4 rig's (the same vessel and split height)."""
+(:mod:`calib.rigs.presets`) and the bed, as the FT4 rig's (the same vessel and split height)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ...decks.presets import SPHERE_RADIUS
 from ...errors import CalibError
+from ..presets import SPHERE_RADIUS
 
 
 @dataclass(frozen=True)

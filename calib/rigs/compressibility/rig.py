@@ -22,7 +22,7 @@ import pandas as pd
 
 from ... import checks as ck
 from ...errors import CalibError
-from ..base import load_settings_table
+from ..base import calib_lines, load_settings_table
 from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, finite, read_xy_csv, xy_from_table
 from . import deck
 from .parse import CURVE, parse
@@ -101,7 +101,6 @@ class Compressibility(ScalarRig):
         return parse(run_dir, spec, plan or plan_from_spec(spec))
 
     def watch(self, run_dir: Path) -> tuple[str, int]:
-        from ..base import calib_lines
 
         marks = calib_lines(Path(run_dir))
         held = sum(1 for k in marks if k.startswith("step_"))

@@ -36,11 +36,23 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ...fields.dumps import iter_dump
 from .geometry import DosingGeometry, bin_order, pocket_index
 
 FLOOR_MESH_ID = 3  # position of the floor in the deck's fix wall/gran mesh list
 
 # --- bodies --------------------------------------------------------------------------------
+
+
+RAW = "dosing_raw.txt"
+
+
+def read_raw(path: Path) -> pd.DataFrame:
+    """The deck's time series (``dosing_raw.txt``: a header line of column names, then rows)."""
+    path = Path(path)
+    with path.open() as fh:
+        header = fh.readline().lstrip("#").split()
+    return pd.read_csv(path, sep=r"\s+", comment="#", names=header, header=None)
 
 
 def bodies(data: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -263,9 +275,6 @@ def _plt():
 
 def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_layers: int = 4) -> dict:
     """Read the dumps of ``run_dir`` and write the four analyses into ``out``; return a summary."""
-    from ...results.dumps import iter_dump
-    from .run import RAW, read_raw
-
     run_dir, out = Path(run_dir), Path(out)
     out.mkdir(parents=True, exist_ok=True)
     g: DosingGeometry = plan.geometry

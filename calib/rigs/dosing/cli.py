@@ -2,21 +2,28 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated, Literal
 
+import pandas as pd
 import typer
 
-from ...cliopts import (
+from ...cli.options import (
     BackendOpt,
     ClusterConfigOpt,
     ClusterOpt,
     LiggghtsOpt,
     SchedulerOpt,
-    _backend,
-    _echo,
+    echo,
 )
 from ...errors import CalibError
+from ...material.particles import MAX_SEED, check_seed
+from ...runner.backends import make_backend
+from ...runs.liggghts import find_liggghts
+from ...study.calibrated import material_source
+from ...study.dosing import run_dosing
+from .run import analyse_run, compare_runs
 
 dosing_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
                          help="The dosing-wheel deck with a (calibrated) powder, and its analyses.")
@@ -49,9 +56,6 @@ def dosing_run(
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
     """Run the dosing wheel (hopper, wheel with dose units, vibrating floor)."""
-    from ...runs.liggghts import find_liggghts
-    from .run import run_dosing
-
     if (experiment_dir is None) == (material is None):
         raise CalibError("give an EXPERIMENT_DIR or --material calibrated.toml (one of them)", field="EXPERIMENT_DIR/--material")
     if speed_rpm is not None and not speed_rpm > 0:
@@ -60,18 +64,15 @@ def dosing_run(
         raise CalibError("must be positive", field="--time-s")
     if replicates < 1:
         raise CalibError(f"must be at least 1, got {replicates}", field="--replicates")
-    if jobs is not None and jobs < 1:
-        raise CalibError("must be at least 1", field="--jobs")
     if seed is not None:
-        from ...decks.particles import MAX_SEED, check_seed
-
         check_seed(seed, "--seed")
         if seed + replicates - 1 > MAX_SEED:
             raise CalibError(f"the last seed, {seed + replicates - 1}, is above {MAX_SEED}", field="--replicates")
     binary = find_liggghts(liggghts)
-    backend = _backend(backend_kind, jobs, scheduler, cluster, cluster_config, workspace)
+    backend = make_backend(backend_kind, jobs=jobs, scheduler=scheduler, cluster=cluster,
+                           cluster_config=cluster_config, workspace=workspace)
     try:
-        runs = run_dosing(None, experiment_dir, material_toml=material, speed_rpm=speed_rpm, time_s=time_s,
+        runs = run_dosing(material_source(experiment_dir or material), speed_rpm=speed_rpm, time_s=time_s,
                           preset=preset, workspace=workspace, binary=binary, timeout_s=timeout, force=force,
                           seed=seed, replicates=replicates, backend=backend, progress=not no_progress)
     finally:
@@ -82,40 +83,34 @@ def dosing_run(
              ("mass_balance_error", "mass balance error", "{:.2g}", " (relative)"),
              ("lost_particles", "lost particles", "{}", ""), ("wall_time_s", "wall time", "{:.1f}", " s"))
     for run_dir, result in runs:
-        _echo(f"run directory       {run_dir}")
-        _echo(f"{'insertion seed':<20}{json_seed(run_dir)}")
+        echo(f"run directory       {run_dir}")
+        echo(f"{'insertion seed':<20}{json_seed(run_dir)}")
         for key, label, fmt, unit in shown:
             if result.get(key) is not None:
-                _echo(f"{label:<20}{fmt.format(result[key])}{unit}")
+                echo(f"{label:<20}{fmt.format(result[key])}{unit}")
     if any(result.get("status") != "ok" for _, result in runs):
         raise typer.Exit(1)
 
 
 def json_seed(run_dir: Path) -> int:
-    import json
-
     return int(json.loads((Path(run_dir) / "spec.json").read_text())["seed"])
 
 
 @dosing_app.command("analyse")
 def dosing_analyse(run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="a dosing run directory")]) -> None:
     """Mass per dose unit, mass flow rate, floor coverage, force profile: CSV and PNG in RUN_DIR/analysis."""
-    from .run import analyse_run
-
     if not (run_dir / "result.json").is_file():
         raise CalibError("not a finished dosing run directory (no result.json)", path=run_dir)
     summary = analyse_run(run_dir)
-    _echo(f"analysis in {run_dir / 'analysis'}")
+    echo(f"analysis in {run_dir / 'analysis'}")
     for key, value in summary.items():
         if isinstance(value, (int, float, str)):
-            _echo(f"  {key:<32} {value:.4g}" if isinstance(value, float) else f"  {key:<32} {value}")
-    import pandas as pd
-
+            echo(f"  {key:<32} {value:.4g}" if isinstance(value, float) else f"  {key:<32} {value}")
     bins = pd.read_csv(run_dir / "analysis" / "bin_reduction.csv")
-    _echo("  dose-unit bins (1 bottom .. 4 top at the start of discharge):")
-    _echo(f"  {'bin':>5} {'start g':>9} {'end g':>9} {'first pass %':>13} {'start to end %':>15}")
+    echo("  dose-unit bins (1 bottom .. 4 top at the start of discharge):")
+    echo(f"  {'bin':>5} {'start g':>9} {'end g':>9} {'first pass %':>13} {'start to end %':>15}")
     for row in bins.itertuples():
-        _echo(f"  {row.bin:>5} {row.mass_start_g:>9.3f} {row.mass_end_g:>9.3f} {row.reduction_rate_pct:>13.1f} "
+        echo(f"  {row.bin:>5} {row.mass_start_g:>9.3f} {row.mass_end_g:>9.3f} {row.reduction_rate_pct:>13.1f} "
               f"{row.net_change_pct:>15.1f}")
 
 
@@ -128,11 +123,9 @@ def dosing_compare(
     label_b: Annotated[str | None, typer.Option("--label-b", metavar="TEXT", help="name of the second powder (default: its run id)")] = None,
 ) -> None:
     """Two powders side by side: one table and overlaid plots."""
-    from .run import compare_runs
-
     for d in (run_a, run_b):
         if not (d / "result.json").is_file():
             raise CalibError("not a finished dosing run directory (no result.json)", path=d)
     table = compare_runs(run_a, run_b, out, (label_a, label_b))
-    _echo(table.to_string())
-    _echo(f"written to {out}")
+    echo(table.to_string())
+    echo(f"written to {out}")

@@ -22,18 +22,17 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from ... import __version__
-from ...decks.materials import Material
-from ...decks.particles import (
+from ...errors import CalibError
+from ...material.particles import (
     SHAPES,
     bisphere_offsets,
-    partials_context,
     particle_volume,
     prime_seed,
     spheres_per_body,
 )
-from ...decks.render import render, template_version
-from ...decks.timestep import Numerics, stable_timestep
-from ...errors import CalibError
+from ...material.properties import Material
+from ...material.timestep import Numerics, stable_timestep
+from ..render import partials_context, render, template_version
 from .geometry import MESHES, DosingGeometry, sink_half_extent, write_meshes
 
 TEMPLATE = "dosing_wheel.liggghts.j2"

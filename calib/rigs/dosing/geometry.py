@@ -47,8 +47,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ...decks.geometry import write_stl
 from ...errors import CalibError
+from ..geometry import write_stl
 
 MESHES = ("wheel", "housing", "hopper", "floor", "outlet", "sink")
 

@@ -1,9 +1,9 @@
 """One dosing-wheel simulation: spec -> run directory -> ``result.json``; and the analyses of
 finished runs (:func:`analyse_run`, :func:`compare_runs`).
 
-The material comes from exactly one of: a :class:`~calib.decks.materials.Material`, a
+The material comes from exactly one of: a :class:`~calib.material.properties.Material`, a
 ``calibrated.toml`` (``material_toml``: a ``[material]`` table of SI values keyed by the names
-of :data:`calib.decks.materials.CATALOGUE` and a top-level ``contact_model``), or an experiment
+of :data:`calib.material.properties.CATALOGUE` and a top-level ``contact_model``), or an experiment
 directory (its fixed material at the centre of its parameter space).  A failed simulation is
 data (``status``/``reason`` in ``result.json``), never an exception.
 """
@@ -19,40 +19,25 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...calibrated import load_material_toml, load_numerics_toml
-from ...decks.geometry import mesh_digest
-from ...decks.materials import Material
-from ...decks.particles import MAX_SEED, spheres_per_body
-from ...decks.render import template_version
-from ...decks.timestep import Numerics
 from ...errors import CalibError
+from ...fields.dumps import read_dump
+from ...material.particles import spheres_per_body
+from ...material.properties import Material
+from ...material.timestep import Numerics
 from ...runs import liggghts
-from ...runs.workspace import SPEC, Workspace, normalise
+from ...runs.spec import normalise
+from ...runs.workspace import SPEC
 from ..base import calib_lines
+from ..geometry import mesh_digest
+from ..render import template_version
 from . import analyse
+from .analyse import RAW, read_raw
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level
 from .geometry import DosingGeometry, meshes
 
-RAW = "dosing_raw.txt"
 RESULT_VERSION = 1  # bump when the parsed results change meaning (it renames every run)
 OUTPUTS = (RAW, "particles.dump", "contacts_pp.dump", "contacts_pw.dump", "final.dump")
 _INSERTED = re.compile(r"^INFO: Particle insertion \S+: inserted (\d+) particle templates \(mass ([0-9.eE+-]+)\)", re.M)
-
-
-def _resolve_material(material: Material | None, experiment_dir: Path | None,
-                      material_toml: Path | None) -> tuple[Material, int, Numerics]:
-    given = [x is not None for x in (material, experiment_dir, material_toml)]
-    if sum(given) != 1:
-        raise CalibError("give exactly one of a material, an experiment directory or a calibrated.toml",
-                         field="material")
-    if material is not None:
-        return material, 1, Numerics()
-    if material_toml is not None:
-        return load_material_toml(material_toml), 1, load_numerics_toml(material_toml)
-    from ...experiment import load_experiment
-
-    exp = load_experiment(experiment_dir)
-    return exp.material(exp.values_at()), exp.seed, exp.numerics
 
 
 def dosing_spec(material: Material, *, build: str, speed_rpm: float, time_s: float, preset: str, seed: int = 1,
@@ -136,8 +121,6 @@ def parse(run_dir: Path, spec: dict) -> dict:
         result["particles_out"] = float(marks["outlet"][1])
     final = run_dir / "final.dump"
     if final.is_file() and "done" in marks:
-        from ...results.dumps import read_dump
-
         frames = read_dump(final)
         if frames:
             # nothing is deleted (the sink is a catch plate): every body inserted is in the final
@@ -175,51 +158,6 @@ def parse(run_dir: Path, spec: dict) -> dict:
         fail("no dosing_raw.txt output")
     result["particles_per_body"] = per_body
     return result
-
-
-def read_raw(path: Path) -> pd.DataFrame:
-    path = Path(path)
-    with path.open() as fh:
-        header = fh.readline().lstrip("#").split()
-    df = pd.read_csv(path, sep=r"\s+", comment="#", names=header, header=None)
-    return df
-
-
-def run_dosing(material: Material | None, experiment_dir: Path | None, *, material_toml: Path | None,
-               speed_rpm: float | None, time_s: float | None, preset: str, workspace: Path, binary: str,
-               timeout_s: float | None, force: bool = False, numerics: Numerics | None = None,
-               seed: int | None = None, replicates: int = 1, backend=None,
-               progress: bool = False) -> list[tuple[Path, dict]]:
-    """Run the dosing wheel in ``workspace`` (or reuse its finished results): one run per insertion
-    seed ``seed``, ``seed + 1``, ... (``replicates`` of them, differing only in the seed).
-
-    ``speed_rpm`` and ``time_s`` of None take the preset's values (tiny: 60 rpm for 1 s).  The
-    numerics are ``numerics``, else the experiment's, else the defaults; the first insertion seed
-    is ``seed``, else the experiment's, else 1.  The runs go through the runner on ``backend``
-    (default: local processes): resumed, locked, shown with progress, on Dask when asked.  With
-    ``force`` a finished result is archived and the run made again.
-    """
-    from ...runs.runner import run_specs
-
-    if isinstance(replicates, bool) or not isinstance(replicates, int) or replicates < 1:
-        raise CalibError(f"must be a positive integer, got {replicates!r}", field="--replicates")
-    mat, own_seed, own = _resolve_material(material, experiment_dir, material_toml)
-    first = own_seed if seed is None else seed
-    if first + replicates - 1 > MAX_SEED:
-        raise CalibError(f"the last insertion seed, {first + replicates - 1}, is above {MAX_SEED}", field="--replicates")
-    p = get_preset(preset)
-    build = liggghts.build_id(binary)
-    specs = [dosing_spec(mat, build=build, speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
-                         time_s=p.time_s if time_s is None else time_s, preset=preset, seed=first + k,
-                         numerics=numerics or own) for k in range(replicates)]
-    ws = Workspace(workspace)
-    with ws:
-        if force:
-            for spec in specs:
-                ws.archive_result(ws.prepare(spec))
-        report = run_specs(ws, specs, binary=binary, backend=backend, timeout_s=timeout_s, progress=progress,
-                           label="dosing")
-    return [(d, r) for d, r in zip(report.run_dirs, report.results, strict=True)]
 
 
 def load_spec(run_dir: Path) -> dict:

@@ -16,10 +16,10 @@ import numpy as np
 import pandas as pd
 
 from ... import __version__
-from ...decks.particles import bounding_radius, partials_context, particle_volume, spheres_per_body
-from ...decks.render import template_version
-from ...results.dumps import read_dump
+from ...fields.dumps import read_dump
+from ...material.particles import bounding_radius, particle_volume, spheres_per_body
 from ..base import calib_lines, fill_checks
+from ..render import partials_context, template_version
 from .analysis import bulk_density, read_columns
 from .geometry import VesselSpec
 

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from ...cliopts import _echo
+from ...cli.options import echo
 from ...errors import CalibError
+from .analysis import bfe_from_curve
+from .measurement import _read_curve
 
 
 def register(app: typer.Typer) -> None:
@@ -21,10 +24,6 @@ def bfe(
     helix_angle_deg: Annotated[float, typer.Option(metavar="DEG", help="helix angle (deg)")] = -5.0,
 ) -> None:
     """Basic flowability energy (Eq. 1) of a torque and force curve, in mJ."""
-    import math
-
-    from .analysis import bfe_from_curve
-    from .measurement import _read_curve
 
     if not csv.is_file():
         raise CalibError("no such file", path=csv)
@@ -34,5 +33,5 @@ def bfe(
         raise CalibError("must be between -90 and 90 deg and not zero", field="--helix-angle-deg")
     curve = _read_curve(csv, "curve")
     energy = bfe_from_curve(curve, blade_diameter_mm * 1e-3, math.radians(helix_angle_deg))
-    _echo(f"BFE = {energy * 1e3:.4f} mJ  ({len(curve)} samples, {curve['height_mm'].min():.2f} to "
+    echo(f"BFE = {energy * 1e3:.4f} mJ  ({len(curve)} samples, {curve['height_mm'].min():.2f} to "
           f"{curve['height_mm'].max():.2f} mm, blade {blade_diameter_mm:g} mm, helix {helix_angle_deg:g} deg)")

@@ -21,12 +21,12 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 from ... import __version__
-from ...decks.geometry import write_stl
-from ...decks.materials import Material
-from ...decks.particles import SHAPES, bounding_radius, partials_context, particle_volume
-from ...decks.render import render, template_version
-from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
+from ...material.particles import SHAPES, bounding_radius, particle_volume
+from ...material.properties import Material
+from ...material.timestep import Numerics, stable_timestep
+from ..geometry import write_stl
+from ..render import partials_context, render, template_version
 from .geometry import BladeSpec, VesselSpec, blade_for_vessel, blade_mesh, vessel_mesh
 from .presets import Preset
 

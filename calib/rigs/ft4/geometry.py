@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from ...decks.geometry import cup_mesh
 from ...errors import CalibError
+from ..geometry import cup_mesh
 
 #: vessel bore (m) -> (blade diameter (m), split volume (m3))
 FT4_SIZES = {

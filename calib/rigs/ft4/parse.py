@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...decks.particles import spheres_per_body
-from ...results.dumps import read_dump
+from ...fields.dumps import read_dump
+from ...material.particles import spheres_per_body
 from ..base import calib_lines
 from . import analysis as ft4_results
 from . import deck as ft4_deck

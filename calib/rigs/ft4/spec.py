@@ -8,18 +8,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from ...decks.geometry import mesh_digest
-from ...decks.materials import Material
-from ...decks.timestep import Numerics
+from ...material.properties import Material
+from ...material.timestep import Numerics
 from ..base import run_spec
+from ..geometry import mesh_digest
 from . import deck as ft4_deck
 from .geometry import blade_mesh, vessel_mesh
 from .presets import get_preset
-
-if TYPE_CHECKING:
-    from ...experiment import Experiment
 
 RAW = ft4_deck.RAW
 SPEED = ft4_deck.SPEED
@@ -28,7 +24,7 @@ RESULT_VERSION = 2  # bump when the parsed responses change meaning (it renames 
 CURVE = "ft4.csv"
 
 
-def ft4_spec(experiment: Experiment, values: dict[str, float], *, build: str, preset: str | None = None,
+def ft4_spec(experiment, values: dict[str, float], *, build: str, preset: str | None = None,
              template_dir: Path | None = None) -> dict:
     """The canonical spec of one FT4 run at the given parameter values (SI), made with the
     LIGGGHTS ``build`` (:func:`calib.runs.liggghts.build_id`).

@@ -17,13 +17,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ... import __version__
-from ...decks.geometry import cup_mesh, write_stl
-from ...decks.materials import Material
-from ...decks.particles import bounding_radius, check_particles, partials_context, particle_volume
-from ...decks.render import render, template_version
-from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
+from ...material.particles import bounding_radius, check_particles, particle_volume
+from ...material.properties import Material
+from ...material.timestep import Numerics, stable_timestep
 from ..base import check_count
+from ..geometry import cup_mesh, write_stl
+from ..render import partials_context, render, template_version
 from .presets import Preset
 
 TEMPLATE = "heap.liggghts.j2"

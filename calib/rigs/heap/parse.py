@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...decks.particles import spheres_per_body
-from ...results.dumps import read_dump
+from ...fields.dumps import read_dump
+from ...material.particles import spheres_per_body
 from ..base import calib_lines, fill_checks
 from ..ft4.analysis import read_columns
 from . import analysis

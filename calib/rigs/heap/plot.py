@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...results.dumps import read_dump
+from ...fields.dumps import read_dump
 from . import analysis
 from .parse import HEAP_DUMP
 

@@ -1,12 +1,12 @@
 """The heap rig's presets: the particle size every calibration rig shares at a preset
-(:mod:`calib.decks.presets`) and the cylinder's bore, which sets how many particles make the heap."""
+(:mod:`calib.rigs.presets`) and the cylinder's bore, which sets how many particles make the heap."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ...decks.presets import SPHERE_RADIUS
 from ...errors import CalibError
+from ..presets import SPHERE_RADIUS
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..base import load_settings_table
+from ..base import calib_lines, load_settings_table
 from ..scalar import Measured, Scalar, ScalarRig, load_scalars
 from . import deck
 from .parse import HEAP_DUMP, SPEED, parse
+from .plot import plot_heap
 from .presets import PRESETS
 from .spec import heap_spec, plan_from_spec
 
@@ -56,7 +57,6 @@ class Heap(ScalarRig):
         return parse(run_dir, spec, plan or plan_from_spec(spec))
 
     def watch(self, run_dir: Path) -> tuple[str, int]:
-        from ..base import calib_lines
 
         marks = calib_lines(Path(run_dir))
         for mark, stage in (("lifted", "the heap settling"), ("bed_top", "lifting the cylinder"),
@@ -92,7 +92,6 @@ class Heap(ScalarRig):
 
     def plot_calibration(self, root: Path, history, best_dir: Path, experiment, targets: dict, tol: dict) -> None:
         """``calibration_heap.png``: the best run's heap seen from the side, with its fitted flanks."""
-        from .plot import plot_heap
 
         plot_heap(Path(best_dir), Path(root) / "calibration_heap.png", targets.get("angle_of_repose_deg"))
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from ...decks.geometry import mesh_digest
-from ...decks.materials import Material
-from ...decks.timestep import Numerics
+from ...material.properties import Material
+from ...material.timestep import Numerics
 from ..base import run_spec
+from ..geometry import mesh_digest
 from . import deck
 from .presets import get_preset
 

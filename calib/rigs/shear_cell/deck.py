@@ -33,16 +33,16 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ...decks.geometry import write_stl
-from ...decks.materials import Material
-from ...decks.particles import bounding_radius, check_particles
-from ...decks.render import render
-from ...decks.timestep import Numerics, stable_timestep
 from ...errors import CalibError
+from ...material.particles import bounding_radius, check_particles
+from ...material.properties import Material
+from ...material.timestep import Numerics, stable_timestep
 from ..base import check_count
 from ..compressibility.deck import PISTON_GAP, approach_time, check_servo, servo_gain
 from ..ft4.bed import bed_context, plan_bed
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
+from ..geometry import write_stl
+from ..render import render
 from .presets import Preset
 
 TEMPLATE = "shear_cell.liggghts.j2"

@@ -1,0 +1,650 @@
+"""``calib posterior``: the calibrated parameters as a posterior, not a point.
+
+After ``calib optimise`` the workspace holds every run of the calibration (``history.csv``).  Each
+observable (BFE, poured bulk density) gets a Gaussian-process emulator fitted to those runs; a
+curve (a rig's points under one tolerance: compressibility steps, shear points) is emulated as the
+principal components of its logarithms, because its points scatter together (``Curve``).  The
+likelihood of a parameter point is that of the measured value under the emulator's prediction,
+with a variance that adds
+
+* the emulator's own uncertainty at that point (its latent variance: large far from the runs),
+  widened until its leave-one-out errors fit it (``loo_inflation``),
+* the run-to-run scatter of the simulation (``calib noise`` replicates in the workspace when there
+  are any, else the emulator's fitted white-noise term), and
+* that scatter once more when the target is itself a simulation (a twin target, a stand-in curve):
+  it is one draw, not the mean.
+
+The prior is uniform over the experiment's box in its coded coordinates (so log-uniform for a
+log-scale parameter).  emcee's affine-invariant ensemble sampler draws from the posterior; the
+torque curve's shape is not in the likelihood (it is a distance between curves, not an observable
+with a scatter; the loop still scores it).
+
+Written to the workspace: ``posterior.csv`` (the samples, in the experiment's units),
+``posterior.json`` (per parameter: median, 90 % interval, its width as a fraction of the range;
+the correlations; the sampler's diagnostics), ``posterior_corner.png`` and
+``posterior_predictive.png``, and a ``[posterior]`` table in ``calibrated.toml``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..config.experiment import Experiment
+from ..errors import CalibError
+from ..runs.workspace import atomic_write_csv, atomic_write_json, atomic_write_text, read_result
+from ..study import trial as trials
+from ..study.screening import measured_targets
+from .proposals import _quiet, loo_inflation, white_noise
+
+
+def observables(experiment: Experiment) -> dict[str, tuple[str, str]]:
+    """The observables the posterior emulates, {response: (label, unit)}: the rig's responses
+    with a relative error (FT4: the BFE and the poured bulk density)."""
+    units = trials.observable_units(experiment)
+    return {name: (label, units.get(name, "")) for name, (_, label) in trials.relative_tolerances(experiment).items()}
+#: an emulator whose leave-one-out errors ask for more than this factor on its variance is said so in
+#: the notes (posterior.json holds every emulator's factor)
+WIDE_INFLATION = 10.0
+#: a parameter whose 90 % interval spans more than this fraction of its range is not identified by the
+#: data (the prior's own 90 % interval spans 0.9 of it)
+NOT_IDENTIFIED_WIDTH = 0.6
+
+
+@dataclass
+class Emulator:
+    """A GP of one observable over the coded box, fitted to the observable standardised by
+    ``centre`` and ``scale``: mean and latent standard deviation in the observable's units (the
+    white noise it fitted, the run-to-run scatter, is apart, as ``noise_std``).
+
+    ``predict`` evaluates the fitted kernel with scikit-learn's own factorisation, without
+    ``GaussianProcessRegressor.predict``'s checks (7 ms a call on a few dozen points; the sampler
+    calls it some 10^4 times; the test compares the two)."""
+
+    gp: object
+    centre: float
+    scale: float
+    inflation: float = 1.0  # the latent variance's factor its leave-one-out errors ask for (>= 1)
+
+    @property
+    def noise_std(self) -> float:
+        return math.sqrt(self.gp.kernel_.k2.noise_level) * self.scale
+
+    def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        from scipy.linalg import solve_triangular
+
+        X = np.atleast_2d(X)
+        signal = self.gp.kernel_.k1  # the kernel without its white noise
+        k_star = signal(X, self.gp.X_train_)  # (points, runs)
+        mean = k_star @ self.gp.alpha_
+        v = solve_triangular(self.gp.L_, k_star.T, lower=True, check_finite=False)
+        latent_var = np.clip(signal.diag(X) - np.sum(v * v, axis=0), 0.0, None) * self.inflation
+        return self.centre + self.scale * np.ravel(mean), self.scale * np.sqrt(latent_var)
+
+
+def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float | None = None) -> Emulator:
+    """Constant x anisotropic RBF + white noise (as the loop's surrogate), on the finite values.
+    With ``noise_std`` (replicates measured it) the white noise is fixed at it instead of fitted:
+    a dozen runs in six dimensions cannot tell scatter from structure, and a fitted noise level
+    runs to its bound."""
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct
+
+    ok = np.isfinite(y)
+    if ok.sum() < X.shape[1] + 2:
+        raise CalibError(f"{int(ok.sum())} finished runs are too few to emulate {X.shape[1]} parameters "
+                         f"(at least {X.shape[1] + 2})", field="history.csv")
+    centre, scale = float(np.mean(y[ok])), float(np.std(y[ok])) or 1.0
+    def white():
+        return white_noise(noise_std, scale)
+
+    def smooth():
+        return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0))
+
+    # two kernels, the better by its marginal likelihood: the smooth one alone, and with a linear
+    # trend (a dozen runs in six dimensions show a trend, as the screening's main effects do, long
+    # before they show curvature)
+    best = None
+    for kernel in (smooth() + white(), smooth() + ConstantKernel(0.1, (1e-4, 1e2)) * DotProduct(1.0, "fixed") + white()):
+        gp = GaussianProcessRegressor(kernel, normalize_y=False, n_restarts_optimizer=3, random_state=seed)
+        with _quiet():
+            gp.fit(X[ok], (y[ok] - centre) / scale)
+        if best is None or gp.log_marginal_likelihood_value_ > best.log_marginal_likelihood_value_:
+            best = gp
+    return Emulator(best, centre, scale, loo_inflation(best))
+
+
+@dataclass
+class PosteriorResult:
+    names: list[str]
+    coded: np.ndarray  # (samples, parameters), in [-1, 1]
+    summary: pd.DataFrame  # per parameter, experiment's units
+    correlations: pd.DataFrame
+    predictive: pd.DataFrame  # per observable: target, tolerance, predictive median / 90 %, share within tolerance
+    noise: dict[str, tuple[float, str]]  # observable -> (coefficient of variation, where it came from)
+    acceptance: float
+    autocorr_steps: float
+    notes: list[str] = field(default_factory=list)
+    emulators: dict = field(default_factory=dict)  # likelihood term -> its Emulator (log units)
+    curves: list = field(default_factory=list)  # per curve: its points, components kept, their share
+
+    @property
+    def strongest_pair(self) -> tuple[str, str, float] | None:
+        c = self.correlations.to_numpy(copy=True)
+        if c.shape[0] < 2:
+            return None
+        np.fill_diagonal(c, 0.0)
+        i, j = np.unravel_index(np.argmax(np.abs(c)), c.shape)
+        return self.names[i], self.names[j], float(c[i, j])
+
+
+def log_posterior(emulators: dict[str, Emulator], targets: dict[str, float], noise: dict[str, float],
+                  simulated: set[str]):
+    """The (vectorised) log-posterior over coded points: uniform prior on [-1, 1]^k."""
+    names = list(emulators)
+
+    def f(X: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(X)
+        inside = np.all(np.abs(X) <= 1.0, axis=1)
+        out = np.full(len(X), -np.inf)
+        if not inside.any():
+            return out
+        total = np.zeros(int(inside.sum()))
+        for name in names:
+            mean, latent = emulators[name].predict(X[inside])
+            var = latent**2 + noise[name] ** 2 * (2.0 if name in simulated else 1.0)
+            total += -0.5 * (targets[name] - mean) ** 2 / var - 0.5 * np.log(2 * math.pi * var)
+        out[inside] = total
+        return out
+
+    return f
+
+
+def sample(emulators: dict[str, Emulator], targets: dict[str, float], noise: dict[str, float], simulated: set[str],
+           k: int, *, walkers: int | None = None, steps: int = 10000, burn: int = 2000, seed: int = 0):
+    """emcee draws: (coded samples, acceptance fraction, mean integrated autocorrelation time in steps)."""
+    import emcee
+
+    walkers = walkers or max(32, 4 * k)
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-1.0, 1.0, size=(walkers, k))
+    sampler = emcee.EnsembleSampler(walkers, k, log_posterior(emulators, targets, noise, simulated),
+                                    vectorize=True)
+    sampler.random_state = np.random.RandomState(seed).get_state()
+    sampler.run_mcmc(start, steps, progress=False)
+    import logging
+
+    quiet = logging.getLogger("emcee.autocorr")
+    level, quiet.level = quiet.level, logging.ERROR  # a short chain is reported in the notes instead
+    try:
+        tau = float(np.mean(sampler.get_autocorr_time(discard=burn, quiet=True)))
+    finally:
+        quiet.level = level
+    thin = max(1, int(tau // 2)) if math.isfinite(tau) else 1
+    chain = sampler.get_chain(discard=burn, thin=thin, flat=True)
+    return chain, float(np.mean(sampler.acceptance_fraction)), tau
+
+
+def simulated_targets(experiment: Experiment) -> set[str]:
+    """The targets that are themselves one simulation (they carry the run-to-run scatter)."""
+    return trials.simulated_targets(experiment) & set(observables(experiment))
+
+
+def replicate_scatter_table(workspace: Path) -> dict[str, tuple[float, float]]:
+    """Each observable's (mean, standard deviation) over ``calib noise``'s replicates in the
+    workspace, from its noise.json (none: {}; an observable without a finite, non-zero mean and a
+    finite standard deviation is left out)."""
+    import json
+
+    path = Path(workspace) / "noise.json"
+    if not path.is_file():
+        return {}
+    out = {}
+    for r in json.loads(path.read_text()).get("observables", []):
+        if r.get("observable") is None or r.get("std") is None or not r.get("mean"):
+            continue
+        mean, std = float(r["mean"]), float(r["std"])
+        if math.isfinite(std / abs(mean)):
+            out[r["observable"]] = (mean, std)
+    return out
+
+
+def replicate_noise(workspace: Path, names) -> dict[str, float]:
+    """Coefficients of variation (std / mean) of the observables from ``calib noise`` in the
+    workspace (none: {})."""
+    return {n: std / abs(mean) for n, (mean, std) in replicate_scatter_table(workspace).items() if n in names}
+
+
+def replicate_responses(experiment: Experiment, workspace: Path) -> pd.DataFrame | None:
+    """The responses of each finished replicate of ``calib noise`` in the workspace, one row a
+    seed, read back from its runs (None without replicates)."""
+    import json
+
+    path = Path(workspace) / "noise.json"
+    if not path.is_file():
+        return None
+    data = json.loads(path.read_text())
+    seeds, ids = data.get("seeds") or [], data.get("run_ids") or []
+    if not seeds or len(ids) % len(seeds):
+        return None
+    per = len(ids) // len(seeds)
+    rows = [trials.responses(experiment, [read_result(Path(workspace) / "runs" / r) for r in ids[i * per:(i + 1) * per]])
+            for i in range(len(seeds))]
+    ok = [r for r in rows if r["status"] == "ok"]
+    return pd.DataFrame(ok) if len(ok) >= 2 else None
+
+
+@dataclass
+class Term:
+    """One term of the likelihood, independent of the others: an observable's logarithm, or one
+    principal component of a curve's logarithms; its emulator, the measured value and the
+    run-to-run scatter (standard deviation) in the same units."""
+
+    emulator: Emulator
+    target: float
+    noise: float
+    noise_from: str
+    simulated: bool
+
+
+@dataclass
+class Curve:
+    """A curve's points (a rig's responses sharing one tolerance: the compressibility at each
+    normal stress, the shear stress at each point) as the principal components of their
+    logarithms over the runs.  The points of one run move together (the compressibility steps of
+    the identifiability benchmark's replicates correlate at 0.87-1.0 from 1 kPa up), so as
+    independent observables nine points count one curve's scatter nine times.  Their components
+    over the runs are uncorrelated across the design (scikit-learn's PCA), each gets its own
+    emulator, and its scatter is that of the replicates projected on it (Higdon et al., 2008,
+    "Computer model calibration using high-dimensional output")."""
+
+    points: list[str]
+    pca: object
+    terms: list[str]
+    #: what the notes call it ("compressibility curve")
+    label: str = "curve"
+    #: finished runs left out of the curve: one of their points is not positive (no logarithm)
+    dropped: int = 0
+    #: the measured curve's log deviation that the kept components cannot express (RMS over its
+    #: points), and the same for the runs: a target far outside the runs' span is a shape the
+    #: posterior does not see
+    target_outside: float = 0.0
+    runs_outside: float = 0.0
+    #: the curve's tolerance in log units: a departure below it is not worth a note
+    tolerance: float = 0.0
+
+    def points_of(self, scores: np.ndarray) -> dict[str, np.ndarray]:
+        """The points' logarithms from the kept components' scores (samples, components)."""
+        full = np.zeros((len(scores), self.pca.n_components_))
+        full[:, :len(self.terms)] = scores
+        logs = self.pca.inverse_transform(full)
+        return {name: logs[:, j] for j, name in enumerate(self.points)}
+
+    def describe(self) -> dict:
+        share = self.pca.explained_variance_ratio_
+        return {"points": self.points, "components": len(self.terms),
+                "variance_share": float(np.sum(share[:len(self.terms)])), "runs_dropped": self.dropped,
+                "target_outside_rms": self.target_outside, "runs_outside_rms": self.runs_outside}
+
+    def notes(self) -> list[str]:
+        label = self.label
+        out = []
+        if self.dropped:
+            out.append(f"{self.dropped} finished run(s) left out of the {label}: a point not above 0 "
+                       "has no logarithm")
+        if self.target_outside > max(OUTSIDE_FACTOR * self.runs_outside, self.tolerance):
+            out.append(f"the measured {label} departs from the shapes the runs span by "
+                       f"{self.target_outside:.3g} in log units (RMS over its points; the runs: "
+                       f"{self.runs_outside:.3g}; its tolerance: {self.tolerance:.3g}): that part of it is "
+                       "not in the likelihood, and no run in the box may reach it")
+        return out
+
+
+def _outside(pca, k: int, Y: np.ndarray) -> np.ndarray:
+    """RMS over the points of each row's log deviation from its projection on the first k components."""
+    scores = pca.transform(Y)
+    scores[:, k:] = 0.0
+    return np.sqrt(np.mean((Y - pca.inverse_transform(scores)) ** 2, axis=1))
+
+
+#: a measured curve this many times further outside the kept components than the runs' median (and
+#: beyond its tolerance) is noted
+OUTSIDE_FACTOR = 3.0
+
+
+#: a curve keeps the fewest components that carry this share of its variance over the runs
+CURVE_VARIANCE = 0.99
+
+
+def _term(emulator: Emulator, target: float, scatter: float | None, measured: str, simulated: bool) -> Term:
+    """A term whose scatter is ``scatter`` where replicates measured it (``measured`` says how), else
+    its emulator's white noise."""
+    if scatter is not None:
+        return Term(emulator, target, scatter, measured, simulated)
+    return Term(emulator, target, max(emulator.noise_std, 1e-12), "the emulator's white-noise term", simulated)
+
+
+def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, X: np.ndarray,
+                     targets: dict[str, float], replicates: dict[str, float],
+                     seed: int) -> tuple[dict[str, Term], list[Curve]]:
+    """The likelihood's terms: each lone observable in logarithms, and each curve (the points of
+    one measurement sharing a tolerance) as its principal components (``Curve``); ``replicates``
+    are the observables' replicate CVs (``replicate_noise``)."""
+    from sklearn.decomposition import PCA
+
+    reps = replicate_responses(experiment, workspace)
+    simulated = simulated_targets(experiment)
+    relative = trials.relative_tolerances(experiment)
+    groups: dict[str, list[str]] = {}
+    for name in targets:
+        groups.setdefault(relative[name][0], []).append(name)
+
+    def logs(frame: pd.DataFrame, names: list[str]) -> np.ndarray:
+        v = frame[names].to_numpy(float)
+        return np.log(np.where(v > 0, v, np.nan))
+
+    terms: dict[str, Term] = {}
+    curves: list[Curve] = []
+    for names in groups.values():
+        if len(names) == 1:
+            name = names[0]
+            em = fit_emulator(X, logs(ok, names)[:, 0], seed, replicates.get(name))
+            terms[name] = _term(em, math.log(targets[name]), replicates.get(name), "replicates (noise.json)",
+                                name in simulated)
+            continue
+        Y = logs(ok, names)
+        full = np.all(np.isfinite(Y), axis=1)
+        if full.sum() < X.shape[1] + 2:
+            raise CalibError(f"{int(full.sum())} finished runs with the whole curve are too few to emulate "
+                             f"{X.shape[1]} parameters (at least {X.shape[1] + 2})", field=names[0])
+        pca = PCA().fit(Y[full])
+        k = min(int(np.searchsorted(np.cumsum(pca.explained_variance_ratio_), CURVE_VARIANCE) + 1), len(names))
+        scores = np.full((len(Y), k), np.nan)
+        scores[full] = pca.transform(Y[full])[:, :k]
+        log_target = np.log([[targets[n] for n in names]])
+        target = pca.transform(log_target)[0, :k]
+        spread = None
+        if reps is not None and all(n in reps.columns for n in names):
+            R = logs(reps, names)
+            R = R[np.all(np.isfinite(R), axis=1)]
+            if len(R) >= 2:
+                spread = pca.transform(R)[:, :k].std(axis=0, ddof=1)
+        label = relative[names[0]][1].split(" at ")[0]
+        curve = Curve(names, pca, [f"{label}, component {c + 1}" for c in range(k)], label=label,
+                      dropped=int(len(Y) - full.sum()), target_outside=float(_outside(pca, k, log_target)[0]),
+                      runs_outside=float(np.median(_outside(pca, k, Y[full]))),
+                      tolerance=math.log1p(experiment.tolerances.get(relative[names[0]][0], 0.0)))
+        for c, term in enumerate(curve.terms):
+            s = float(spread[c]) if spread is not None and spread[c] > 0 else None
+            terms[term] = _term(fit_emulator(X, scores[:, c], seed, s), float(target[c]), s,
+                                "replicates projected on the component", any(n in simulated for n in names))
+        curves.append(curve)
+    return terms, curves
+
+
+def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, burn: int = 2000, seed: int = 0,
+              walkers: int | None = None, history: pd.DataFrame | None = None) -> PosteriorResult:
+    """Emulate, sample and summarise; pure of files except the inputs read here.
+
+    Every observable is positive and its scatter about proportional to it (the BFE over a box spans
+    a factor of 20 at a CV of ~10 %), so each is emulated and compared in logarithms: the noise is
+    a coefficient of variation, and a GP of log BFE predicts a left-out run (its leave-one-out error
+    0.18-0.42 in log units on the shipped powders' calibrations, at a spread of 0.84-0.88) where a
+    GP of the BFE itself did not (error above the spread)."""
+
+    workspace = Path(workspace)
+    path = workspace / "history.csv"
+    if history is None:  # the loop passes its own (the file is written when it ends)
+        if not path.is_file():
+            raise CalibError("no history.csv: run calib optimise on this experiment first", path=path)
+        history = pd.read_csv(path)
+    space = experiment.space
+    names = space.names
+    columns = [f"coded_{n}" for n in names]
+    missing = [c for c in columns + ["status"] if c not in history.columns]
+    if missing:
+        raise CalibError(f"not this experiment's calibration (no column {missing[0]})", path=path, field=missing[0])
+    ok = history[history["status"] == "ok"]
+    X = ok[columns].to_numpy(float)
+    emulated = observables(experiment)
+    targets = {k: v for k, v in measured_targets(experiment).items() if k in emulated and v > 0}
+    if not targets:
+        raise CalibError(f"the experiment has no measured {' or '.join(label for label, _ in emulated.values())}",
+                         path=experiment.path, field="measured")
+    tol = dict(experiment.tolerances)
+    notes: list[str] = []
+    replicates = replicate_noise(workspace, emulated)
+    terms, curves = likelihood_terms(experiment, workspace, ok, X, targets, replicates, seed)
+    if not replicates:
+        notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
+                     "`calib noise EXPERIMENT --at best` measures it")
+    for curve in curves:
+        notes.extend(curve.notes())
+    emulators = {t: term.emulator for t, term in terms.items()}
+    wide = {t: e.inflation for t, e in emulators.items() if e.inflation > WIDE_INFLATION}
+    if wide:
+        notes.append("the emulator of " + ", ".join(f"{t} (x{a:.3g})" for t, a in wide.items())
+                     + " predicts its left-out runs far worse than its own variance says, and its variance was "
+                     "widened by that factor: more runs there, or fewer parameters, before its interval means much")
+    noise = {t: (term.noise, term.noise_from) for t, term in terms.items()}
+    chain, acceptance, tau = sample(emulators, {t: term.target for t, term in terms.items()},
+                                    {t: term.noise for t, term in terms.items()},
+                                    {t for t, term in terms.items() if term.simulated},
+                                    len(names), walkers=walkers, steps=steps, burn=burn, seed=seed)
+    if not math.isfinite(tau) or steps - burn < 50 * tau:
+        notes.append(f"the chains are short against their autocorrelation time ({tau:.0f} steps): "
+                     "give more --steps for stable intervals")
+    phys = space.to_physical(chain)
+    rows = []
+    for j, p in enumerate(space):
+        lo, hi = np.percentile(chain[:, j], [5, 95])
+        width = (hi - lo) / 2.0  # of the coded range [-1, 1]
+        v = phys[:, j] / p.display_factor
+        rows.append({"parameter": p.name, "unit": p.display_unit or p.unit,
+                     "median": float(np.median(v)), "low90": float(np.percentile(v, 5)),
+                     "high90": float(np.percentile(v, 95)), "width_of_range": float(width),
+                     "identified": bool(width < NOT_IDENTIFIED_WIDTH)})
+    summary = pd.DataFrame(rows)
+    corr = pd.DataFrame(np.corrcoef(chain, rowvar=False) if len(names) > 1 else np.ones((1, 1)),
+                        index=names, columns=names)
+    # posterior predictive: the emulators' prediction at the samples, with the scatter of one run;
+    # a curve's points rebuilt from its components' draws
+    rng = np.random.default_rng(seed + 1)
+    pick = chain[rng.choice(len(chain), size=min(2000, len(chain)), replace=False)]
+    draws = {}
+    for t, term in terms.items():
+        mean, latent = term.emulator.predict(pick)
+        draws[t] = mean + rng.normal(0.0, 1.0, len(mean)) * np.sqrt(latent**2 + term.noise**2)
+    logs = {t: draws[t] for t in terms if t in targets}
+    for curve in curves:
+        logs.update(curve.points_of(np.column_stack([draws[t] for t in curve.terms])))
+    point_scatter = {}  # a curve point's scatter (log units) from its components' scatter
+    for curve in curves:
+        spread = np.array([terms[t].noise for t in curve.terms])
+        for j, name in enumerate(curve.points):
+            point_scatter[name] = float(np.sqrt(np.sum((curve.pca.components_[:len(curve.terms), j] * spread) ** 2)))
+    pred_rows = []
+    relative = trials.relative_tolerances(experiment)
+    for name in targets:
+        draw = np.exp(logs[name])
+        t = targets[name]
+        key = relative[name][0]
+        label, unit = emulated[name]
+        if name in replicates:
+            cv, source = replicates[name], "replicates (noise.json)"
+        elif name in point_scatter:
+            cv, source = point_scatter[name], "the curve's components"
+        else:
+            cv, source = noise[name]
+        pred_rows.append({"observable": name, "label": label, "unit": unit, "target": t, "tolerance": tol[key],
+                          "predictive_median": float(np.median(draw)), "predictive_low90": float(np.percentile(draw, 5)),
+                          "predictive_high90": float(np.percentile(draw, 95)),
+                          "within_tolerance": float(np.mean(np.abs(draw - t) <= tol[key] * abs(t))),
+                          "noise_cv": cv, "noise_from": source})
+    return PosteriorResult(names, chain, summary, corr, pd.DataFrame(pred_rows), noise, acceptance, tau, notes,
+                           emulators, [c.describe() for c in curves])
+
+
+def shrinking_points(result: PosteriorResult, n: int, existing: np.ndarray, rng: np.random.Generator,
+                     spacing: float = 0.25, min_sep: float = 0.05, pool: int = 1000) -> np.ndarray:
+    """Up to ``n`` coded points where a run shrinks the posterior most: among the posterior's own
+    samples (where its mass is), those where the emulators' uncertainty is the largest share of the
+    likelihood's variance (latent² / (latent² + scatter²), summed over the observables: the part a
+    run there removes; where the run-to-run scatter dominates, another run cannot sharpen the
+    likelihood).  Each is at least ``spacing`` from the others and ``min_sep`` from every run."""
+    coded = result.coded
+    S = coded[rng.choice(len(coded), size=min(pool, len(coded)), replace=False)]
+    gain = np.zeros(len(S))
+    for name, em in result.emulators.items():
+        _, latent = em.predict(S)
+        gain += latent**2 / (latent**2 + result.noise[name][0] ** 2)
+    d_runs = np.min(np.linalg.norm(S[:, None, :] - np.atleast_2d(existing)[None, :, :], axis=2), axis=1)
+    gain = np.where(d_runs > min_sep, gain, -np.inf)
+    chosen = []
+    for _ in range(n):
+        i = int(np.argmax(gain))
+        if not np.isfinite(gain[i]):
+            break
+        chosen.append(S[i])
+        gain = np.where(np.linalg.norm(S - S[i], axis=1) > spacing, gain, -np.inf)
+    return np.array(chosen) if chosen else np.empty((0, coded.shape[1]))
+
+
+def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorResult) -> list[Path]:
+    """The files of a posterior (see the module docstring); returns their paths."""
+    workspace = Path(workspace)
+    space = experiment.space
+    phys = space.to_physical(result.coded)
+    samples = pd.DataFrame({p.label: phys[:, j] / p.display_factor for j, p in enumerate(space)})
+    written = [workspace / "posterior.csv", workspace / "posterior.json", workspace / "posterior_corner.png",
+               workspace / "posterior_predictive.png"]
+    atomic_write_csv(written[0], samples)
+    pair = result.strongest_pair
+    atomic_write_json(written[1], {
+        "parameters": result.summary.to_dict(orient="records"),
+        "correlations": {a: {b: float(result.correlations.loc[a, b]) for b in result.names} for a in result.names},
+        "strongest_pair": None if pair is None else {"a": pair[0], "b": pair[1], "correlation": pair[2]},
+        "predictive": result.predictive.to_dict(orient="records"),
+        "samples": int(len(result.coded)), "acceptance": result.acceptance, "autocorr_steps": result.autocorr_steps,
+        # per likelihood term (an observable, or a curve's component): its leave-one-out widening
+        "emulators": {t: {"variance_factor": float(e.inflation)} for t, e in result.emulators.items()},
+        "notes": result.notes})
+    _corner(_log_axes(samples, experiment), result, written[2])
+    _predictive_plot(result, written[3])
+    if pair is not None:
+        written.append(workspace / "posterior_profile.png")
+        _profile_plot(samples, experiment, pair, written[-1])
+    calibrated = workspace / "calibrated.toml"
+    if calibrated.is_file():
+        _add_to_calibrated(calibrated, experiment, result)
+        written.append(calibrated)
+    return written
+
+
+def _log_axes(samples: pd.DataFrame, experiment: Experiment) -> pd.DataFrame:
+    """A log-scale parameter on a log10 axis, where its (log-uniform) prior is flat."""
+    out = {}
+    for p in experiment.space:
+        if p.scale == "log":
+            out[f"log10 {p.label}"] = np.log10(samples[p.label].to_numpy())
+        else:
+            out[p.label] = samples[p.label]
+    return pd.DataFrame(out)
+
+
+def _corner(samples: pd.DataFrame, result: PosteriorResult, path: Path) -> None:
+    import corner
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import logging
+
+    import matplotlib.pyplot as plt
+
+    root = logging.getLogger()
+    level, root.level = root.level, logging.ERROR  # corner warns on the root logger of sparse contours
+    try:
+        fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95], plot_datapoints=False,
+                            show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8},
+                            label_kwargs={"fontsize": 8})
+    finally:
+        root.level = level
+    fig.text(0.98, 0.98, "posterior of the calibrated parameters\n(5 %, 50 %, 95 % dashed)", ha="right", va="top",
+             fontsize=10)  # the empty upper triangle
+    fig.savefig(path, dpi=60 if samples.shape[1] > 4 else 90)  # a 7 x 7 corner at 90 dpi is 0.8 MB
+    plt.close(fig)
+
+
+def _predictive_plot(result: PosteriorResult, path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    rows = list(result.predictive.itertuples())
+    fig = Figure(figsize=(4.2 * len(rows), 3.4), dpi=110)
+    for i, r in enumerate(rows):
+        ax = fig.add_subplot(1, len(rows), i + 1)
+        label, unit = r.label, r.unit
+        ax.errorbar([0], [r.predictive_median], yerr=[[r.predictive_median - r.predictive_low90],
+                                                      [r.predictive_high90 - r.predictive_median]],
+                    fmt="o", capsize=6, label="posterior predictive (median, 90 %)")
+        ax.axhline(r.target, color="k", ls="--", label="target")
+        ax.axhspan(r.target * (1 - r.tolerance), r.target * (1 + r.tolerance), color="0.85", label="tolerance")
+        ax.set_xticks([])
+        ax.set_ylabel(f"{label} ({unit})")
+        ax.set_title(f"{label}: {r.within_tolerance:.0%} of draws within tolerance", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _profile_plot(samples: pd.DataFrame, experiment: Experiment, pair: tuple[str, str, float], path: Path) -> None:
+    """How the strongest-correlated pair compensates: the second parameter's posterior median and
+    90 % band in bins of the first."""
+    from matplotlib.figure import Figure
+
+    a, b = (experiment.space[n] for n in pair[:2])
+    x, y = samples[a.label].to_numpy(), samples[b.label].to_numpy()
+    log = a.scale == "log"
+    edges = np.geomspace(x.min(), x.max(), 13) if log else np.linspace(x.min(), x.max(), 13)
+    mids, med, lo, hi = [], [], [], []
+    for left, right in zip(edges[:-1], edges[1:], strict=True):
+        inside = y[(x >= left) & (x <= right)]
+        if len(inside) >= 20:
+            mids.append(math.sqrt(left * right) if log else 0.5 * (left + right))
+            lo_, med_, hi_ = np.percentile(inside, [5, 50, 95])
+            med.append(med_), lo.append(lo_), hi.append(hi_)
+    fig = Figure(figsize=(5.5, 3.8), dpi=110)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.fill_between(mids, lo, hi, alpha=0.3, label="90 % of the posterior")
+    ax.plot(mids, med, "o-", label="median")
+    ax.set_xlabel(a.label)
+    ax.set_ylabel(b.label)
+    if log:
+        ax.set_xscale("log")
+    if b.scale == "log":
+        ax.set_yscale("log")
+    ax.set_title(f"the strongest compensation: correlation {pair[2]:+.2f}", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _add_to_calibrated(path: Path, experiment: Experiment, result: PosteriorResult) -> None:
+    """A ``[posterior]`` table in calibrated.toml (replaced if there is one): median and 90 % interval
+    of every parameter, and the parameters the data do not identify."""
+    import tomlkit
+
+    doc = tomlkit.parse(path.read_text())
+    table = tomlkit.table().comment("calib posterior: median and 90 % interval of each parameter, experiment's units")
+    for r in result.summary.itertuples():
+        entry = tomlkit.inline_table()
+        entry.update({"median": float(r.median), "interval90": [float(r.low90), float(r.high90)]})
+        table.add(r.parameter, entry)
+    table.add("not_identified", [str(r.parameter) for r in result.summary.itertuples() if not r.identified])
+    if "posterior" in doc:
+        del doc["posterior"]
+    doc.add("posterior", table)
+    atomic_write_text(path, tomlkit.dumps(doc))

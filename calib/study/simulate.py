@@ -1,0 +1,56 @@
+"""``calib simulate``: one run of an experiment's rig in a workspace (or its finished result), with a
+status line that follows the deck's stages."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+from ..runner.execute import execute_spec
+from ..runs import liggghts
+from ..runs.workspace import Workspace, read_result
+
+
+def simulate(experiment, values: dict[str, float], workspace: Path, binary: str, *,
+             preset: str | None = None, timeout_s: float | None = None, mpi: int = 1,
+             template_dir: Path | None = None, force: bool = False, progress: bool = False) -> tuple[Path, dict]:
+    """Run one simulation of the experiment's rig in ``workspace`` (or reuse its finished result);
+    with ``progress`` a status line on stderr follows the run's stages (the rig's ``watch``)."""
+
+    rig = experiment.rig
+    spec = rig.spec(experiment, values, build=liggghts.build_id(binary), preset=preset, template_dir=template_dir)
+    ws = Workspace(workspace)
+    with ws:
+        run_dir = ws.prepare(spec)
+        done = read_result(run_dir)
+        if done is not None and not force:
+            return run_dir, done
+        ws.archive_result(run_dir)
+        timeout = timeout_s or experiment.timeout_s
+        if not progress:
+            return run_dir, execute_spec(run_dir, spec, binary, timeout_s=timeout, mpi=mpi)
+        from concurrent.futures import ThreadPoolExecutor
+
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        samples = max(1, rig.progress_total(rig.plan_from_spec(spec)))
+        columns = [TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[stage]}"), TimeElapsedColumn()]
+        with ThreadPoolExecutor(1) as pool, Progress(*columns, console=Console(stderr=True)) as bar:
+            task = bar.add_task(f"{rig.label or rig.name} run", total=samples, stage="rendering")
+            cancel = threading.Event()
+            future = pool.submit(execute_spec, run_dir, spec, binary, timeout_s=timeout, mpi=mpi, cancel=cancel)
+            try:
+                while not future.done():
+                    try:
+                        stage, done_samples = rig.watch(run_dir)
+                    except Exception:  # a half-written output file: the display waits, the run goes on
+                        stage, done_samples = "running", 0
+                    bar.update(task, completed=done_samples, stage=stage)
+                    time.sleep(0.5)
+            except BaseException:
+                cancel.set()  # Ctrl-C: stop LIGGGHTS; the run keeps no result and runs again next time
+                raise
+            bar.update(task, completed=samples, stage="done")
+            return run_dir, future.result()
