@@ -39,7 +39,7 @@ from ..errors import CalibError
 from ..runs.workspace import atomic_write_csv, atomic_write_json, atomic_write_text, read_result
 from ..study import trial as trials
 from ..study.screening import measured_targets
-from .proposals import _quiet, loo_inflation, white_noise
+from .surrogate import Emulator, fit_emulator
 
 
 def observables(experiment: Experiment) -> dict[str, tuple[str, str]]:
@@ -53,69 +53,6 @@ WIDE_INFLATION = 10.0
 #: a parameter whose 90 % interval spans more than this fraction of its range is not identified by the
 #: data (the prior's own 90 % interval spans 0.9 of it)
 NOT_IDENTIFIED_WIDTH = 0.6
-
-
-@dataclass
-class Emulator:
-    """A GP of one observable over the coded box, fitted to the observable standardised by
-    ``centre`` and ``scale``: mean and latent standard deviation in the observable's units (the
-    white noise it fitted, the run-to-run scatter, is apart, as ``noise_std``).
-
-    ``predict`` evaluates the fitted kernel with scikit-learn's own factorisation, without
-    ``GaussianProcessRegressor.predict``'s checks (7 ms a call on a few dozen points; the sampler
-    calls it some 10^4 times; the test compares the two)."""
-
-    gp: object
-    centre: float
-    scale: float
-    inflation: float = 1.0  # the latent variance's factor its leave-one-out errors ask for (>= 1)
-
-    @property
-    def noise_std(self) -> float:
-        return math.sqrt(self.gp.kernel_.k2.noise_level) * self.scale
-
-    def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from scipy.linalg import solve_triangular
-
-        X = np.atleast_2d(X)
-        signal = self.gp.kernel_.k1  # the kernel without its white noise
-        k_star = signal(X, self.gp.X_train_)  # (points, runs)
-        mean = k_star @ self.gp.alpha_
-        v = solve_triangular(self.gp.L_, k_star.T, lower=True, check_finite=False)
-        latent_var = np.clip(signal.diag(X) - np.sum(v * v, axis=0), 0.0, None) * self.inflation
-        return self.centre + self.scale * np.ravel(mean), self.scale * np.sqrt(latent_var)
-
-
-def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float | None = None) -> Emulator:
-    """Constant x anisotropic RBF + white noise (as the loop's surrogate), on the finite values.
-    With ``noise_std`` (replicates measured it) the white noise is fixed at it instead of fitted:
-    a dozen runs in six dimensions cannot tell scatter from structure, and a fitted noise level
-    runs to its bound."""
-    from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct
-
-    ok = np.isfinite(y)
-    if ok.sum() < X.shape[1] + 2:
-        raise CalibError(f"{int(ok.sum())} finished runs are too few to emulate {X.shape[1]} parameters "
-                         f"(at least {X.shape[1] + 2})", field="history.csv")
-    centre, scale = float(np.mean(y[ok])), float(np.std(y[ok])) or 1.0
-    def white():
-        return white_noise(noise_std, scale)
-
-    def smooth():
-        return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0))
-
-    # two kernels, the better by its marginal likelihood: the smooth one alone, and with a linear
-    # trend (a dozen runs in six dimensions show a trend, as the screening's main effects do, long
-    # before they show curvature)
-    best = None
-    for kernel in (smooth() + white(), smooth() + ConstantKernel(0.1, (1e-4, 1e2)) * DotProduct(1.0, "fixed") + white()):
-        gp = GaussianProcessRegressor(kernel, normalize_y=False, n_restarts_optimizer=3, random_state=seed)
-        with _quiet():
-            gp.fit(X[ok], (y[ok] - centre) / scale)
-        if best is None or gp.log_marginal_likelihood_value_ > best.log_marginal_likelihood_value_:
-            best = gp
-    return Emulator(best, centre, scale, loo_inflation(best))
 
 
 @dataclass

@@ -1,5 +1,6 @@
 """The pure parts of the calibration loop: a trust-region proposal from a weighted linear response
-model, the Gaussian-process surrogate's proposals, identifiability and an uncertainty band.
+model, the surrogates' proposals (:mod:`calib.calibrate.surrogate`), identifiability and an
+uncertainty band.
 
 What is compared with what is the rig's (:class:`~calib.rigs.base.CalibratedRig`): its errors
 against the measured targets, their tolerances (the experiment's ``[targets]``) and the residual
@@ -29,6 +30,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..doe.response import LinearResponseModel
+from .surrogate import Surrogate
 
 
 @dataclass(frozen=True)
@@ -124,145 +126,6 @@ def identifiability(model: LinearResponseModel, residuals: Residuals, parameter_
     std = np.where(unseen, np.inf, np.sqrt(var))
     poor = [n for n, s in zip(parameter_names, std, strict=True) if 1.96 * s > 1.0]
     return Identifiability(list(parameter_names), std, s_full, poor)
-
-
-class Surrogate:
-    """Gaussian-process response surfaces (scikit-learn), one per response, for the iterations.
-
-    The screening's linear model ranks the parameters and gives the first estimate; after it the
-    responses are far from linear over the box (cohesion acts like a threshold on the bulk density),
-    so the iterations model each response with a GP (anisotropic RBF plus a white-noise term that
-    absorbs the run-to-run scatter) fitted to every finished run: it is good where the runs are.
-
-    ``noise`` (response units; ``calibrate.replicate_scatter`` from calib noise's replicates) fixes a
-    response's white noise instead of fitting it: fitted to six to a dozen runs it runs to its lower
-    bound, the GP interpolates every run, and P(meet) next to a lucky run is near 1.  The latent
-    variance is widened by ``loo_inflation`` (``widen``, the default), as the posterior's emulators
-    are; on the loop's fits the factor is 1.0-1.44 and changes P(meet) little (benchmarks/
-    pmeet_replay.py): the noise is what matters.  The mean is not changed by the widening.
-    """
-
-    def __init__(self, seed: int = 0, widen: bool = True, noise: Mapping[str, float] | None = None):
-        self.seed = seed
-        self.widen = widen
-        self.noise = dict(noise or {})
-
-    def fit(self, X: np.ndarray, Y: np.ndarray, names: Sequence[str]) -> Surrogate:
-        from sklearn.gaussian_process import GaussianProcessRegressor
-        from sklearn.gaussian_process.kernels import RBF, ConstantKernel
-
-        k = X.shape[1]
-        self.names_ = list(names)
-        self.models_ = {}
-        self._kernels: dict[str, tuple] = {}
-        self.inflation_: dict[str, float] = {}
-        for j, name in enumerate(names):
-            y = Y[:, j]
-            ok = np.isfinite(y)
-            if ok.sum() < 3:
-                continue
-            kernel = ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(k), (0.05, 20.0)) + self._white(name, y[ok])
-            gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=2, random_state=self.seed)
-            with _quiet():
-                gp.fit(X[ok], y[ok])
-            self.models_[name] = gp
-            self._kernels[name] = _kernel_numbers(gp)
-            self.inflation_[name] = loo_inflation(gp) if self.widen else 1.0
-        return self
-
-    def _white(self, name: str, y: np.ndarray):
-        """The white-noise term (in the standardised units ``normalize_y`` fits in): fitted, or fixed
-        at the measured run-to-run scatter ``noise[name]`` (response units) where there is one."""
-        sigma = self.noise.get(name)
-        valid = sigma is not None and math.isfinite(sigma) and sigma > 0
-        return white_noise(sigma if valid else None, float(np.std(y)) or 1.0)
-
-    def predict(self, X: np.ndarray, names: Sequence[str]) -> np.ndarray:
-        X = np.atleast_2d(X)
-        return np.column_stack([self._mean_std(n, X, False)[0] for n in names])
-
-    def predict_std(self, X: np.ndarray, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and standard deviation of one new run's response at each point: the GP's own
-        uncertainty (widened, see the class) and its white noise (the run-to-run scatter) together."""
-        X = np.atleast_2d(X)
-        out = [self._mean_std(n, X, True) for n in names]
-        return np.column_stack([m for m, _ in out]), np.column_stack([s for _, s in out])
-
-    def _mean_std(self, name: str, X: np.ndarray, with_std: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        """``GaussianProcessRegressor.predict`` of the fitted kernel, evaluated in numpy.
-
-        scikit-learn's ``predict`` validates its input and walks the kernel tree on every call, some
-        0.7 ms; the proposals' optimiser calls it for one point at a time, about 40,000 times a
-        calibration, and spent half of a fake-backend calibration's time there. The fitted
-        constant x RBF + white kernel is three numbers and a length-scale vector, so the mean is
-        one kernel row against ``alpha_``; the test compares the two to 1e-10 (unwidened)."""
-        from scipy.linalg import solve_triangular
-        from scipy.spatial.distance import cdist
-
-        gp = self.models_[name]
-        c, length, noise = self._kernels[name]
-        k_star = c * np.exp(-0.5 * cdist(X / length, gp.X_train_ / length, "sqeuclidean"))
-        mean = gp._y_train_mean + gp._y_train_std * (k_star @ gp.alpha_).ravel()
-        if not with_std:
-            return mean, None
-        v = solve_triangular(gp.L_, k_star.T, lower=True, check_finite=False)
-        var = np.clip(c - np.sum(v * v, axis=0), 0.0, None) * self.inflation_[name] + noise
-        return mean, np.sqrt(var) * gp._y_train_std
-
-
-def white_noise(sigma: float | None, scale: float):
-    """The white-noise term of a GP fitted to a response divided by ``scale``: fitted (``sigma``
-    None), or fixed at the run-to-run scatter ``sigma`` (the response's units)."""
-    from sklearn.gaussian_process.kernels import WhiteKernel
-
-    if sigma is None:
-        return WhiteKernel(0.1, (1e-6, 1.0))
-    return WhiteKernel(max((sigma / scale) ** 2, 1e-10), "fixed")
-
-
-def loo_inflation(gp) -> float:
-    """The factor a >= 1 on a fitted GP's latent variance that makes its leave-one-out errors
-    standard: mean(r_i^2 / (a s_i^2 + n^2)) = 1, with r_i and s_i^2 + n^2 the closed-form
-    leave-one-out residual and predictive variance at fixed hyperparameters (Rasmussen & Williams,
-    2006, section 5.4.2) and n^2 the white noise.  A GP fitted to two dozen runs in four to six
-    dimensions predicts its left-out runs 1.1-2.4 times worse than its own variance says (the
-    identifiability benchmark's twin 400), and a posterior built on it excludes the truth.  The loop's
-    surrogates use it too (1.0-1.44 on their fits)."""
-    from scipy.linalg import cho_solve
-    from scipy.optimize import brentq
-
-    inv = cho_solve((gp.L_, True), np.eye(len(gp.L_)))
-    d = np.diag(inv)
-    r2 = (np.ravel(gp.alpha_) / d) ** 2
-    noise = float(gp.kernel_.k2.noise_level)
-    latent = np.clip(1.0 / d - noise, 0.0, None)
-
-    def excess(a: float) -> float:
-        return float(np.mean(r2 / (a * latent + noise))) - 1.0
-
-    if len(d) < 3 or excess(1.0) <= 0.0 or not np.any(latent > 0):
-        return 1.0
-    top = 1e4
-    return top if excess(top) > 0.0 else float(brentq(excess, 1.0, top, xtol=1e-3))
-
-
-def _kernel_numbers(gp) -> tuple[float, np.ndarray, float]:
-    """(constant, length scales, white noise) of a fitted ConstantKernel x RBF + WhiteKernel."""
-    kernel = gp.kernel_
-    return (float(kernel.k1.k1.constant_value), np.asarray(kernel.k1.k2.length_scale, dtype=float),
-            float(kernel.k2.noise_level))
-
-
-class _quiet:
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore")
-
-    def __exit__(self, *exc):
-        self._w.__exit__(*exc)
 
 
 def propose_surrogate(surrogate: Surrogate, targets: Mapping[str, float], scales: Mapping[str, float], n: int,

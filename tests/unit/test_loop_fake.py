@@ -290,10 +290,11 @@ def test_the_space_filling_strategy_starts_inside_the_box_and_resumes_to_the_sam
     one_job = optimise(exp, tmp_path / "one", binary=binary, backend=FakeBackend(exp, truth, jobs=1), progress=False,
                        max_runs=k + 2)
     assert one_job.history["run_id"].tolist() == first["run_id"].tolist()
+    assert len(h) > k + 2, "the loop should have needed proposals for the resume to mean anything"
     ws = tmp_path / "cut"
-    with pytest.raises(KeyboardInterrupt):
-        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2, interrupt_after=8), progress=False,
-                 max_runs=24)
+    with pytest.raises(KeyboardInterrupt):  # cut inside the last batch of proposals
+        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2, interrupt_after=len(h) - 1),
+                 progress=False, max_runs=24)
     resumed = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
     assert resumed.history["run_id"].tolist() == h["run_id"].tolist()
 

@@ -7,13 +7,13 @@ import pytest
 
 from calib.calibrate.proposals import (
     Residuals,
-    Surrogate,
     candidates,
     fill_points,
     identifiability,
     propose,
     propose_surrogate,
 )
+from calib.calibrate.surrogate import Surrogate
 from calib.doe.designs import plackett_burman
 from calib.doe.response import LinearResponseModel
 from calib.rigs.ft4.rig import RIG
@@ -86,10 +86,23 @@ def test_the_surrogate_predicts_what_scikit_learn_predicts():
     mean, std = s.predict_std(new, ["bfe_mJ", "bulk_density_g_ml"])
     np.testing.assert_array_equal(s.predict(new, ["bfe_mJ", "bulk_density_g_ml"]), mean)
     for j, name in enumerate(["bfe_mJ", "bulk_density_g_ml"]):
-        m, sd = s.models_[name].predict(new, return_std=True)
-        np.testing.assert_allclose(mean[:, j], m, rtol=1e-10)
-        np.testing.assert_allclose(std[:, j], sd, rtol=1e-8, atol=1e-12)
-    assert len(s.models_["bulk_density_g_ml"].X_train_) == 14
+        em = s.models_[name]
+        m, sd = em.gp.predict(new, return_std=True)  # scikit-learn's, in standardised units
+        np.testing.assert_allclose(mean[:, j], em.centre + em.scale * m, rtol=1e-10)
+        np.testing.assert_allclose(std[:, j], em.scale * sd, rtol=1e-8, atol=1e-12)
+    assert len(s.models_["bulk_density_g_ml"].gp.X_train_) == 14
+    # both kernels of the family are the fast path's: the smooth one alone and with a linear trend
+    trends = {hasattr(s.models_[n].gp.kernel_.k1.k1, "k1") for n in s.models_}
+    for trend in (False, True):
+        X2 = rng.uniform(-1, 1, size=(12, 2))
+        y2 = 3 * X2[:, 0] + (0 if trend else 2 * np.sin(4 * X2[:, 1]))
+        em = Surrogate(0, widen=False).fit(X2, y2[:, None], ["y"]).models_["y"]
+        trends.add(hasattr(em.gp.kernel_.k1.k1, "k1"))
+        m, sd = em.gp.predict(new[:, :2], return_std=True)
+        mine, run = em.predict_run(new[:, :2])
+        np.testing.assert_allclose(mine, em.centre + em.scale * m, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(run, em.scale * sd, rtol=1e-8, atol=1e-12)
+    assert trends == {False, True}
 
 
 def test_the_surrogate_takes_the_measured_scatter_and_widens_its_own_uncertainty():
@@ -102,19 +115,21 @@ def test_the_surrogate_takes_the_measured_scatter_and_widens_its_own_uncertainty
     new = rng.uniform(-1, 1, size=(50, 4))
     fitted = Surrogate(0).fit(X, y[:, None], ["bfe_mJ"])
     measured = Surrogate(0, noise={"bfe_mJ": 0.3}).fit(X, y[:, None], ["bfe_mJ"])
-    assert fitted._kernels["bfe_mJ"][2] * fitted.models_["bfe_mJ"]._y_train_std ** 2 < 0.01 * 0.3**2
-    assert measured._kernels["bfe_mJ"][2] * measured.models_["bfe_mJ"]._y_train_std ** 2 == pytest.approx(0.09)
+    assert fitted.models_["bfe_mJ"].noise_std ** 2 < 0.01 * 0.3**2
+    assert measured.models_["bfe_mJ"].noise_std ** 2 == pytest.approx(0.09)
     _, std = measured.predict_std(new, ["bfe_mJ"])
     assert std.min() >= 0.3 * (1 - 1e-9)
     assert measured.predict_std(X, ["bfe_mJ"])[1].min() > 5 * fitted.predict_std(X, ["bfe_mJ"])[1].max()
 
-    rng = np.random.default_rng(1)  # a threshold, like cohesion on the bulk density: LOO errors exceed the variance
-    X = rng.uniform(-1, 1, size=(14, 3))
-    y = np.tanh(8 * X[:, 0]) + 0.3 * X[:, 1] + rng.normal(0, 0.02, 14)
+    # a threshold, like cohesion on the bulk density, whose left-out runs miss by more than the
+    # variance says (20 runs of this draw: the factor is 1.26)
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-1, 1, size=(20, 3))
+    y = np.tanh(8 * X[:, 0]) + 0.3 * X[:, 1] + rng.normal(0, 0.02, 20)
     plain, wide = (Surrogate(0, widen=w).fit(X, y[:, None], ["bfe_mJ"]) for w in (False, True))
     a = wide.inflation_["bfe_mJ"]
     assert plain.inflation_["bfe_mJ"] == 1.0 and a > 1.0
-    noise = wide._kernels["bfe_mJ"][2] * wide.models_["bfe_mJ"]._y_train_std ** 2
+    noise = wide.models_["bfe_mJ"].noise_std ** 2
     (m0, s0), (m1, s1) = plain.predict_std(new[:, :3], ["bfe_mJ"]), wide.predict_std(new[:, :3], ["bfe_mJ"])
     np.testing.assert_allclose(m1, m0, rtol=1e-12)
     np.testing.assert_allclose(s1**2 - noise, a * (s0**2 - noise), rtol=1e-6, atol=1e-12)

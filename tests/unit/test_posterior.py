@@ -15,7 +15,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.calibrate.posterior import fit_emulator, posterior
+from calib.calibrate.posterior import posterior
+from calib.calibrate.surrogate import fit_emulator
 from calib.cli import main
 from calib.config.experiment import load_experiment
 from calib.study.screening import measured_targets
