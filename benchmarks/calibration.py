@@ -36,14 +36,13 @@ from worked import with_strategy
 
 from calib.calibrate.loop import optimise, tolerances_of
 from calib.config.experiment import load_experiment
-from calib.rigs.ft4.spec import ft4_spec
 from calib.runner.backends.local import LocalBackend
 from calib.runner.batch import run_specs
 from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.workspace import RESULT, Workspace
 from calib.study import trial as trials
 from calib.study.noise import noise_study
-from calib.study.screening import measured_targets, responses_row
+from calib.study.trial import first_spec
 from calib.study.twin import draw_values, make_twin
 
 REPO = Path(__file__).resolve().parents[1]
@@ -51,7 +50,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def evaluate(ws: Workspace, exp, points: np.ndarray, binary: str, backend) -> list[dict]:
     build = build_id(binary)
-    specs = [ft4_spec(exp, exp.space.as_dict(exp.space.to_physical(x[None, :])[0]), build=build) for x in points]
+    specs = [first_spec(exp, exp.space.as_dict(exp.space.to_physical(x[None, :])[0]), build=build) for x in points]
     with ws:
         report = run_specs(ws, specs, binary=binary, backend=backend, progress=False)
     return report.results
@@ -59,7 +58,7 @@ def evaluate(ws: Workspace, exp, points: np.ndarray, binary: str, backend) -> li
 
 def run_score(exp, result: dict, targets: dict, tol: dict) -> float:
     """The loop's own verdict on one run (inf unless it finished)."""
-    return trials.judge(exp, responses_row(exp, [result]), targets, tol)[1]
+    return trials.judge(exp, trials.responses(exp, [result]), targets, tol)[1]
 
 
 def random_search(ws, exp, targets, tol, budget, binary, backend, rng) -> int | None:
@@ -186,7 +185,7 @@ def main() -> None:
                 doc.setdefault("calibration", tomlkit.table())["smallest_design"] = True
                 path.write_text(tomlkit.dumps(doc))
             exp = load_experiment(twin_dir)
-            targets = measured_targets(exp)
+            targets = trials.targets(exp)
             ws = Workspace(shared)
             # calib optimise keeps its proposals in its workspace: give each target its own, sharing runs
             own = tmp / f"opt{t}"

@@ -41,11 +41,11 @@ import pandas as pd
 from calib.config.experiment import load_experiment
 from calib.material.adhesion import reference_overlap
 from calib.material.timestep import Numerics
-from calib.rigs.ft4.spec import ft4_spec
 from calib.runner.backends.local import LocalBackend
 from calib.runner.batch import run_specs
 from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.workspace import Workspace
+from calib.study.trial import first_spec
 
 REPO = Path(__file__).resolve().parents[1]
 #: variant -> (numerics, material overrides (SI), the variant its t is taken against)
@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             numerics, overrides, _ = VARIANTS[variant]
             for seed in range(1, args.seeds + 1):
                 e = dataclasses.replace(exp, seed=seed, numerics=numerics)
-                todo.append((name, variant, seed, ft4_spec(e, {**exp.values_at(), **overrides}, build=build)))
+                todo.append((name, variant, seed, first_spec(e, {**exp.values_at(), **overrides}, build=build)))
     print(f"{len(todo)} runs", file=sys.stderr, flush=True)
     with Workspace(args.workspace) as ws:
         report = run_specs(ws, [t[3] for t in todo], binary=binary, backend=LocalBackend(args.jobs), progress=True)

@@ -34,12 +34,12 @@ import pandas as pd
 
 from calib.config.experiment import Experiment, load_experiment
 from calib.material.timestep import Numerics
-from calib.rigs.ft4.spec import ft4_spec
 from calib.runner.backends.local import LocalBackend
 from calib.runner.batch import run_specs
 from calib.runs.liggghts import build_id, find_liggghts
 from calib.runs.workspace import Workspace
 from calib.study.screening import pb_design
+from calib.study.trial import first_spec
 
 REPO = Path(__file__).resolve().parents[1]
 EXP = REPO / "experiments"
@@ -101,7 +101,7 @@ def cases() -> list[Case]:
 def spec_of(case: Case, scale: float, build: str, tangential_damping: bool) -> dict:
     numerics = Numerics(timestep_scale=scale, tangential_damping=tangential_damping)
     exp = dataclasses.replace(case.experiment, seed=case.seed, numerics=numerics)
-    return ft4_spec(exp, case.values, build=build, preset=case.preset)
+    return first_spec(exp, case.values, build=build, preset=case.preset)
 
 
 def _print_differences(title: str, a: pd.DataFrame, b: pd.DataFrame) -> None:

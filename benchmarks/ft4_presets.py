@@ -18,9 +18,10 @@ from pathlib import Path
 from calib.config.experiment import load_experiment
 from calib.material.particles import spheres_per_body
 from calib.rigs.ft4.rig import RIG
-from calib.rigs.ft4.spec import ft4_spec, plan_from_spec
+from calib.rigs.ft4.spec import plan_from_spec
 from calib.runs.liggghts import SCREEN, build_id, find_liggghts
 from calib.runs.workspace import Workspace
+from calib.study.trial import first_spec
 
 REPO = Path(__file__).resolve().parents[1]
 LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) atoms")
@@ -50,13 +51,13 @@ def main() -> None:
     args = ap.parse_args()
     exp = load_experiment(args.experiment)
     binary = find_liggghts()
-    print(f"experiment {exp.name} ({exp.material_model}, {exp.settings.particle_shape}), one core per run")
+    print(f"experiment {exp.name} ({exp.material_model}, {exp.measurements[0].settings.particle_shape}), one core per run")
     print(f"{'preset':<7} {'particles':>9} {'spheres':>8} {'dt (s)':>8} {'steps':>9} {'wall (s)':>9} "
           f"{'steps/s':>8} {'sphere-steps/s':>15}  note")
     with tempfile.TemporaryDirectory() as tmp:
         ws = Workspace(Path(tmp))
         for preset in args.presets:
-            spec = ft4_spec(exp, exp.values_at(), build=build_id(binary), preset=preset)
+            spec = first_spec(exp, exp.values_at(), build=build_id(binary), preset=preset)
             plan = plan_from_spec(spec)
             run_dir = ws.prepare(spec)
             limit = args.paper_seconds if preset == "paper" else None

@@ -114,7 +114,7 @@ def grainlearning_side(twin, twin_dir: Path, seed: int, budget: int, iterations:
     work = out / f"gl_{seed}"
     targets = trials.targets(twin)
     # the observables calib's posterior uses (its emulated responses), with their replicate scatter
-    obs_names = [n for n in trials.relative_tolerances(twin) if n in targets and math.isfinite(cv.get(n, math.nan))]
+    obs_names = [n for n in twin.relative_tolerances if n in targets and math.isfinite(cv.get(n, math.nan))]
     samples = math.ceil(budget / iterations)
     job = {
         "work": str(work), "seed": seed, "iterations": iterations, "samples": samples,

@@ -36,7 +36,6 @@ from calib.config.experiment import load_experiment
 from calib.runner.backends.local import LocalBackend
 from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv
-from calib.study import trial as trials
 from calib.study.evaluate import evaluate
 
 FILES = ("history.csv", "proposals.json", "noise.json", "noise.csv", "design.csv", "calibrated.toml")
@@ -68,7 +67,7 @@ def random_control(twin, ws: Path, n: int, binary: str, backend, seed: int) -> p
         coded = twin.space.to_coded(twin.space.from_dict(values)[None, :])[0]
         rows.append({"run": len(history) + len(rows) + 1, "run_id": r["run_id"], "source": "control",
                      **{f"coded_{p.name}": float(c) for p, c in zip(twin.space, coded, strict=True)},
-                     "status": r["status"], **{k: r[k] for k in trials.main_responses(twin)}})
+                     "status": r["status"], **{k: r[k] for k in twin.main_responses}})
     return pd.concat([history, pd.DataFrame(rows)], ignore_index=True)
 
 

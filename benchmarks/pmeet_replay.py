@@ -34,7 +34,7 @@ from calib.calibrate.loop import _responses, _verdict, replicate_scatter, tolera
 from calib.calibrate.proposals import Surrogate, meet_probability
 from calib.config.experiment import load_experiment
 from calib.runs.workspace import read_result
-from calib.study.screening import measured_targets
+from calib.study import trial as trials
 
 
 def replay(root: Path, noise: Path | None) -> list[dict]:
@@ -43,7 +43,7 @@ def replay(root: Path, noise: Path | None) -> list[dict]:
         strategy = "space-filling" if ws.name.startswith("sf") else "feasibility"
         t = ws.name.lstrip("sfea")
         exp = load_experiment(root / f"twin{t}-{strategy}")
-        targets, tol = measured_targets(exp), tolerances_of(exp)
+        targets, tol = trials.targets(exp), tolerances_of(exp)
         h = pd.read_csv(ws / "history.csv")
         Y = _responses(exp, [[read_result(ws / "runs" / rid) or {"status": "failed"}] for rid in h["run_id"]])
         X = h[[f"coded_{n}" for n in exp.space.names]].to_numpy()

@@ -48,7 +48,7 @@ from ..runs.liggghts import build_id
 from ..runs.spec import normalise, run_id
 from ..runs.workspace import Workspace, atomic_write_csv, atomic_write_text, read_result
 from ..study import trial as trials
-from ..study.screening import measured_targets, pb_design, response_names, responses_row, specs_for
+from ..study.screening import pb_design, specs_for
 from .posterior import posterior, replicate_scatter_table, shrinking_points
 from .proposals import (
     Residuals,
@@ -107,7 +107,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
     if identify < 0:
         raise CalibError(f"must be a non-negative integer, got {identify}", field="--identify")
     console = console or Console(stderr=True)
-    targets = measured_targets(experiment)
+    targets = trials.targets(experiment)
     if not targets:
         raise CalibError("the experiment has no [measured] data to calibrate against", path=experiment.path, field="measured")
     tol = tolerances_of(experiment)
@@ -145,7 +145,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 raise CalibError(f"the budget ({budget} runs) is smaller than the screening design ({len(pb_unique)} runs)",
                                  field="--max-runs")
             def screen(unique: list[list[dict]]):
-                return run_specs(ws, trials.flat(unique), binary=binary, backend=backend, timeout_s=timeout,
+                return run_specs(ws, [s for specs in unique for s in specs], binary=binary, backend=backend, timeout_s=timeout,
                                  progress=progress, console=console, label="screening", retry_failed=retry_failed)
 
             if experiment.strategy == "feasibility":
@@ -164,7 +164,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 notes.append(f"{len(moved)} proposed run(s) have a new run id (the deck or the LIGGGHTS build "
                              "changed since they were proposed): they are run at their stored values")
             if retry_failed:
-                again = run_specs(ws, trials.flat(e["specs"] for e in entries if e["source"] != "screening"), binary=binary,
+                again = run_specs(ws, [s for e in entries if e["source"] != "screening" for s in e["specs"]], binary=binary,
                                   backend=backend, timeout_s=timeout, progress=progress, console=console,
                                   label="retry", retry_failed=True)
                 report.retried += again.retried
@@ -175,7 +175,7 @@ def optimise(experiment: Experiment, workspace: Path, *, binary: str, jobs: int 
                 done = [e for e in entries if e["results"] is not None]
                 pending = [e for e in entries if e["results"] is None]
                 if pending:  # proposed before an interruption: run them first
-                    run_specs(ws, trials.flat(e["specs"] for e in pending), binary=binary, backend=backend, timeout_s=timeout,
+                    run_specs(ws, [s for e in pending for s in e["specs"]], binary=binary, backend=backend, timeout_s=timeout,
                               progress=progress, console=console, label="calibration")
                     still = [e["run_id"] for e in pending if _results(ws, e["specs"]) is None]
                     if still:  # never submit the same runs in a loop
@@ -268,7 +268,7 @@ def _shrinking(experiment: Experiment, root: Path, history: pd.DataFrame, n: int
 def _verdict(experiment: Experiment, names: list[str], targets: dict, tol: dict):
     """Rows of predicted responses (columns ``names``) -> the loop's score of each (inf where an
     error cannot be computed: a response no model predicts never counts as met)."""
-    others = dict.fromkeys(trials.response_names(experiment), math.nan)
+    others = dict.fromkeys(experiment.response_names, math.nan)
 
     def verdict(Y: np.ndarray) -> np.ndarray:
         out = np.empty(len(Y))
@@ -289,7 +289,7 @@ def replicate_scatter(experiment: Experiment, workspace: Path, targets: dict | N
     the standard deviation, goes from the replicates' point to the target's: the BFE spans 1-6 mJ
     over the quickstart's box, and the posterior's likelihood takes the same CVs on logarithms."""
 
-    names = set(response_names(experiment))
+    names = set(experiment.response_names)
     out = {}
     for n, (mean, sd) in replicate_scatter_table(workspace).items():
         at = abs(float((targets or {}).get(n, mean)))
@@ -462,8 +462,8 @@ def _load_state(root: Path, experiment: Experiment, targets: dict, tol: dict, se
 
 def _responses(experiment: Experiment, results: list[dict | None]) -> pd.DataFrame:
     """The modelled responses of these runs, one row each (NaN where a run failed or is missing)."""
-    rows = [responses_row(experiment, r) for r in results]
-    return pd.DataFrame(rows)[response_names(experiment)].astype(float)
+    rows = [trials.responses(experiment, r) for r in results]
+    return pd.DataFrame(rows)[experiment.response_names].astype(float)
 
 
 def _run_noise(experiment: Experiment, table: pd.DataFrame, done: list[dict]) -> dict[str, float]:
@@ -519,11 +519,11 @@ def _history(experiment: Experiment, done: list[dict], targets: dict, tol: dict)
     names = experiment.space.names
     rows = []
     for order, e in enumerate(done, start=1):
-        r = responses_row(experiment, e["results"])
+        r = trials.responses(experiment, e["results"])
         errs, s = trials.judge(experiment, r, targets, tol)
         row = {"run": order, "run_id": e["run_id"], "source": e["source"], "iteration": e["iteration"]}
         row.update({f"coded_{n}": float(v) for n, v in zip(names, e["coded"], strict=True)})
-        row.update({"status": r["status"], "reason": r["reason"], **{k: r[k] for k in trials.main_responses(experiment)},
+        row.update({"status": r["status"], "reason": r["reason"], **{k: r[k] for k in experiment.main_responses},
                     **errs, "score": s, "meets_targets": s <= 1.0})
         rows.append(row)
     return pd.DataFrame(rows)
@@ -546,7 +546,7 @@ def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: lis
         return cal
     # noise floor against the tolerances: say when a tolerance is below the run-to-run noise
     if noise:
-        for resp, (key, name) in trials.relative_tolerances(experiment).items():
+        for resp, (key, name) in experiment.relative_tolerances.items():
             if resp in noise and resp in targets and math.isfinite(noise[resp]):
                 rel = noise[resp] / abs(targets[resp])
                 if rel > tol[key]:
@@ -580,7 +580,7 @@ def _finish(experiment: Experiment, root: Path, history: pd.DataFrame, done: lis
         notes.append(f"no uncertainty band: {exc.detail}")
     cal.uncertainty, cal.poorly_determined = unc, poor
     best_entry = next(e for e in done if e["run_id"] == best["run_id"])
-    best_row = responses_row(experiment, best_entry["results"])
+    best_row = trials.responses(experiment, best_entry["results"])
     best_dirs = [root / "runs" / run_id(s) for s in best_entry["specs"]]
     _write_calibrated(root / "calibrated.toml", experiment, best, best_row, best_dirs, converged, unc, poor, tol)
     _plots(root, history, best_dirs, experiment, targets, tol)
@@ -611,7 +611,7 @@ def _write_calibrated(path: Path, experiment: Experiment, best: pd.Series, resul
     doc.add(tomlkit.comment(f"experiment {experiment.path}"))
     doc.add("contact_model", str(spec["contact_model"]))
     doc.add("run_id", str(best["run_id"]))
-    if experiment.measurements:
+    if "measurements" in experiment.raw:
         doc.add("run_ids", [str(d.name) for d in run_dirs])  # one per measurement
     doc.add("converged", bool(converged))
     doc.add("preset", str(spec["preset"]))
@@ -639,7 +639,7 @@ def _write_calibrated(path: Path, experiment: Experiment, best: pd.Series, resul
     identifiability = tomlkit.table()
     identifiability.add("not_pinned_down", [str(n) for n in poor])
     fit = tomlkit.table().comment("errors of the best run against the measured targets, and the tolerances")
-    for k in trials.error_tolerances(experiment):
+    for k in experiment.error_tolerances:
         v = float(best[k])
         if math.isfinite(v):
             fit.add(k, v)
@@ -647,7 +647,7 @@ def _write_calibrated(path: Path, experiment: Experiment, best: pd.Series, resul
             fit.add(tomlkit.comment(f"{k}: no target"))
     for k, v in tol.items():
         fit.add(f"tolerance_{k}", float(v))
-    for k in trials.main_responses(experiment):
+    for k in experiment.main_responses:
         fit.add(k, float(result[k]))
     numerics = tomlkit.table().comment("the solver settings the runs used (calib dosing run uses them too)")
     for k, v in Numerics.of(spec.get("numerics")).as_dict().items():
@@ -666,7 +666,7 @@ def _plots(root: Path, history: pd.DataFrame, best_dirs: list[Path], experiment:
     # convergence of each error
     fig = Figure(figsize=(6, 3.5), dpi=120)
     ax = fig.subplots()
-    for col, (key, label) in trials.error_tolerances(experiment).items():
+    for col, (key, label) in experiment.error_tolerances.items():
         line, = ax.semilogy(history["run"], history[col].clip(lower=1e-4), "o-", label=label)
         ax.axhline(tol[key], color=line.get_color(), ls="--", lw=0.8)
     ax.set_xlabel("run")

@@ -38,15 +38,14 @@ from ..config.experiment import Experiment
 from ..errors import CalibError
 from ..runs.workspace import atomic_write_csv, atomic_write_json, atomic_write_text, read_result
 from ..study import trial as trials
-from ..study.screening import measured_targets
 from .surrogate import Emulator, fit_emulator
 
 
 def observables(experiment: Experiment) -> dict[str, tuple[str, str]]:
     """The observables the posterior emulates, {response: (label, unit)}: the rig's responses
     with a relative error (FT4: the BFE and the poured bulk density)."""
-    units = trials.observable_units(experiment)
-    return {name: (label, units.get(name, "")) for name, (_, label) in trials.relative_tolerances(experiment).items()}
+    units = experiment.observable_units
+    return {name: (label, units.get(name, "")) for name, (_, label) in experiment.relative_tolerances.items()}
 #: an emulator whose leave-one-out errors ask for more than this factor on its variance is said so in
 #: the notes (posterior.json holds every emulator's factor)
 WIDE_INFLATION = 10.0
@@ -275,7 +274,7 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
 
     reps = replicate_responses(experiment, workspace)
     simulated = simulated_targets(experiment)
-    relative = trials.relative_tolerances(experiment)
+    relative = experiment.relative_tolerances
     groups: dict[str, list[str]] = {}
     for name in targets:
         groups.setdefault(relative[name][0], []).append(name)
@@ -348,7 +347,7 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     ok = history[history["status"] == "ok"]
     X = ok[columns].to_numpy(float)
     emulated = observables(experiment)
-    targets = {k: v for k, v in measured_targets(experiment).items() if k in emulated and v > 0}
+    targets = {k: v for k, v in trials.targets(experiment).items() if k in emulated and v > 0}
     if not targets:
         raise CalibError(f"the experiment has no measured {' or '.join(label for label, _ in emulated.values())}",
                          path=experiment.path, field="measured")
@@ -405,7 +404,7 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
         for j, name in enumerate(curve.points):
             point_scatter[name] = float(np.sqrt(np.sum((curve.pca.components_[:len(curve.terms), j] * spread) ** 2)))
     pred_rows = []
-    relative = trials.relative_tolerances(experiment)
+    relative = experiment.relative_tolerances
     for name in targets:
         draw = np.exp(logs[name])
         t = targets[name]

@@ -14,7 +14,6 @@ from ..config.experiment import load_experiment
 from ..errors import CalibError
 from ..runner.backends import make_backend
 from ..runs.liggghts import find_liggghts
-from ..study import trial as trials
 from .options import (
     BackendOpt,
     ClusterConfigOpt,
@@ -69,7 +68,7 @@ def optimise_cmd(
         verdict = f"converged after {n} runs" if cal.converged else f"not converged: the budget ran out after {n} runs"
         echo(verdict + f"; best run {b['run']} ({b['run_id']}, {b['source']})")
         # an error without a target (a measurement of the SE alone has no BFE) is not shown
-        shown = {col: kl for col, kl in trials.error_tolerances(exp).items() if math.isfinite(float(b[col]))}
+        shown = {col: kl for col, kl in exp.error_tolerances.items() if math.isfinite(float(b[col]))}
         width = max((len(label) for _, label in shown.values()), default=20)
         for col, (key, label) in shown.items():
             v = b[col]

@@ -51,7 +51,7 @@ def simulate(
 
 def _print_result(run_dir: Path, r: dict, experiment) -> None:
     echo(f"run directory   {run_dir}")
-    for line in experiment.rig.describe(r):
+    for line in experiment.measurements[0].rig.describe(r):
         echo(line)
     if r.get("status") == "ok":
         echo(f"wall time       {r.get('wall_time_s', float('nan')):.1f} s")

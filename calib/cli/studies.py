@@ -13,7 +13,6 @@ from ..errors import CalibError
 from ..material.particles import check_seed
 from ..runner.backends import make_backend
 from ..runs.liggghts import find_liggghts
-from ..study import trial as trials
 from ..study.evaluate import evaluate, read_points
 from ..study.noise import noise_study, point_at
 from ..study.twin import draw_values, make_twin
@@ -59,10 +58,10 @@ def twin_cmd(
     binary = find_liggghts(liggghts)
     path, result = make_twin(exp, out, values, workspace_of(workspace, exp.name), binary,
                              insertion_seed=insertion_seed)
-    labels = {n: label for n, (_, label) in trials.relative_tolerances(exp).items()}
-    units = trials.observable_units(exp)
+    labels = {n: label for n, (_, label) in exp.relative_tolerances.items()}
+    units = exp.observable_units
     shown = ", ".join(f"{labels.get(n, n)} {result[n]:.4g} {units.get(n, '')}".rstrip()
-                      for n in trials.main_responses(exp) if n in result)
+                      for n in exp.main_responses if n in result)
     echo(f"twin experiment {path}: {shown}")
     for p in exp.space:
         echo(f"  {p.name:<28} {values[p.name] / p.display_factor:.4g} {p.display_unit or p.unit}")
@@ -140,7 +139,7 @@ def noise_cmd(
     echo(f"replicates      {ok} ok, {len(rep.failed)} failed" + "".join(f"\n  seed {s}: {r}" for s, r in rep.failed))
     # a measurement sharing its runs with an earlier one repeats its rows: each is shown once
     for row in rep.table.itertuples():
-        if row.observable in trials.plotted_responses(exp) and not row.repeat:
+        if row.observable in exp.plotted_responses and not row.repeat:
             echo(f"  {row.observable:<22} mean {row.mean:.4g} {row.unit}, std {row.std:.3g}, CV {row.cv_pct:.2f} %")
     if len(rep.pair_errors):
         echo("replicate against replicate (every ordered pair), as the loop measures a run against its target:")

@@ -6,11 +6,12 @@ field.  The format is documented in the README ("The experiment file").
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import re
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -50,20 +51,38 @@ _CALIBRATION_KEYS = ("max_runs", "smallest_design", "strategy")
 STRATEGIES = ("paper", "feasibility", "space-filling")
 
 
-def measurement_key(name: str, k: str) -> str:
-    """A measurement's key as an experiment with several names it: ``k``, or ``name.k``."""
-    return f"{name}{SEP}{k}" if name else k
-
-
 @dataclass(frozen=True)
 class Measurement:
-    """One ``[[measurements]]`` entry: a rig, its settings, its measured data and tolerances."""
+    """One measurement of the powder: a rig, its settings, its measured data and tolerances.  An
+    experiment file's single ``[measured]`` table is the measurement with the empty name; each
+    ``[[measurements]]`` entry has its own, which prefixes its keys in a trial's columns
+    (``slow.bfe_mJ``)."""
 
     name: str
-    deck: str
+    rig_name: str
     settings: Any
     measured: Any
     tolerances: dict[str, float]
+
+    @cached_property
+    def rig(self) -> CalibratedRig:
+        """The rig as this measurement's settings configure it."""
+        return get_rig(self.rig_name).configured(self.settings)
+
+    def key(self, k: str) -> str:
+        """``k`` as an experiment's trial names it: ``name.k``, or ``k`` for the unnamed one."""
+        return f"{self.name}{SEP}{k}" if self.name else k
+
+    def named(self, table: Mapping[str, Any]) -> dict[str, Any]:
+        """A table of this measurement's own keys, keyed as the experiment names them."""
+        return {self.key(k): v for k, v in table.items()}
+
+    def own(self, table: Mapping[str, Any]) -> dict[str, Any]:
+        """This measurement's entries of an experiment's table, under its own keys."""
+        if not self.name:
+            return dict(table)
+        head = f"{self.name}{SEP}"
+        return {k[len(head):]: v for k, v in table.items() if k.startswith(head)}
 
 
 @dataclass(frozen=True)
@@ -71,43 +90,59 @@ class Experiment:
     path: Path  # the experiment.toml
     name: str
     description: str
-    deck: str
     preset: str
     seed: int
-    settings: Any  # the rig's settings (its table, e.g. [ft4])
     material_model: str
     fixed: dict[str, float]  # SI values of the fixed material properties
     space: ParameterSpace
-    measured: Any  # the rig's measured data ([measured])
     timeout_s: float
+    #: every measurement calibrated together, in the file's order (at least one)
+    measurements: tuple[Measurement, ...]
     raw: dict[str, Any] = field(repr=False, default_factory=dict)
-    #: [targets]: tolerance of each error as a fraction, keyed like the rig's default_tolerances
-    tolerances: dict[str, float] = field(default_factory=dict)
     max_runs: int = DEFAULT_MAX_RUNS  # [calibration]: budget of calib optimise, screening included
     smallest_design: bool = False  # [calibration]: the smallest Plackett-Burman design, not 12 runs
     strategy: str = "paper"  # [calibration]: one of STRATEGIES
     numerics: Numerics = Numerics()  # [numerics]: the solver settings (step scale, tangential damping)
-    #: [[measurements]]: several measurements calibrated together (empty: the one of [measured])
-    measurements: tuple[Measurement, ...] = ()
 
     @property
     def directory(self) -> Path:
         return self.path.parent
 
     @property
-    def rig(self) -> CalibratedRig:
-        """The rig of the experiment's measurement (``deck``; of the first with several), as its
-        settings configure it."""
-        return get_rig(self.deck).configured(self.settings)
+    def tolerances(self) -> dict[str, float]:
+        """Each error's tolerance (a fraction), keyed as the trials name them."""
+        return {k: v for m in self.measurements for k, v in m.named(m.tolerances).items()}
 
-    def parts(self) -> list[tuple[str, Experiment]]:
-        """(name, the experiment as that measurement alone) per measurement: one with the empty
-        name when the file has a single ``[measured]`` (see :mod:`calib.study.trial`)."""
-        if not self.measurements:
-            return [("", self)]
-        return [(m.name, dataclasses.replace(self, deck=m.deck, settings=m.settings, measured=m.measured,
-                                             tolerances=dict(m.tolerances), measurements=()))
-                for m in self.measurements]
+    # what the trials of this experiment measure, over every measurement and keyed as they name it
+    @cached_property
+    def response_names(self) -> list[str]:
+        return [m.key(r) for m in self.measurements for r in m.rig.response_names()]
+
+    @cached_property
+    def main_responses(self) -> list[str]:
+        return [m.key(r) for m in self.measurements for r in m.rig.main_responses]
+
+    @cached_property
+    def plotted_responses(self) -> list[str]:
+        return [m.key(r) for m in self.measurements for r in m.rig.plotted_responses]
+
+    @cached_property
+    def observable_units(self) -> dict[str, str]:
+        return {m.key(r): u for m in self.measurements for r, u in m.rig.observables.items()}
+
+    @cached_property
+    def error_tolerances(self) -> dict[str, tuple[str, str]]:
+        """{error: (tolerance key, label)}; a named measurement's labels carry its name."""
+        return self._named("error_tolerances")
+
+    @cached_property
+    def relative_tolerances(self) -> dict[str, tuple[str, str]]:
+        """{response: (tolerance key, label)} of the responses with a relative error."""
+        return self._named("relative_tolerances")
+
+    def _named(self, attribute: str) -> dict[str, tuple[str, str]]:
+        return {m.key(k): (m.key(t), f"{m.name} {label}" if m.name else label)
+                for m in self.measurements for k, (t, label) in getattr(m.rig, attribute).items()}
 
     def material(self, values: dict[str, float]) -> Material:
         """The full material: fixed values, then the given parameter values (SI)."""
@@ -365,24 +400,22 @@ def load_experiment(location: str | Path) -> Experiment:
     timeout_s = ck.number(path, "timeout_s", raw.get("timeout_s", 3600.0), positive=True)
 
     measurements = _measurements(path, raw, deck)
-    for m in measurements or (Measurement("", deck, None, None, {}),):
-        if get_rig(m.deck).presets and preset not in get_rig(m.deck).presets:
-            raise ck.fail(path, "preset", f"the {m.deck} rig has no {preset!r} preset; it has "
-                          f"{', '.join(get_rig(m.deck).presets)}")
+    for rig_name in [m.rig_name for m in measurements] or [deck]:
+        presets = get_rig(rig_name).presets
+        if presets and preset not in presets:
+            raise ck.fail(path, "preset", f"the {rig_name} rig has no {preset!r} preset; it has {', '.join(presets)}")
     if measurements:
-        settings, deck = measurements[0].settings, measurements[0].deck
+        settings = measurements[0].settings
     else:
         settings = rig.load_settings(path, ck.table(path, rig.settings_table, raw.get(rig.settings_table, {})))
         rig = rig.configured(settings)
     model = settings.contact_model
     fixed = _material(path, raw.get("material", {}), model)
     space = _space(path, raw.get("parameters", {}), model, fixed)
-    if measurements:
-        measured = measurements[0].measured
-        tolerances = {measurement_key(m.name, k): v for m in measurements for k, v in m.tolerances.items()}
-    else:
+    if not measurements:  # the file's one [measured] table: the measurement without a name
         measured = rig.load_measurement(path, ck.table(path, "measured", raw.get("measured", {})))
         tolerances = _tolerances(path, raw.get("targets", {}), rig.default_tolerances)
+        measurements = (Measurement("", deck, settings, measured, tolerances),)
     cal = ck.table(path, "calibration", raw.get("calibration", {}))
     ck.check_keys(path, "calibration", cal, _CALIBRATION_KEYS)
     max_runs = ck.positive_int(path, "calibration.max_runs", cal.get("max_runs", DEFAULT_MAX_RUNS))
@@ -390,9 +423,8 @@ def load_experiment(location: str | Path) -> Experiment:
     strategy = ck.choice(path, "calibration.strategy", cal.get("strategy", "paper"), STRATEGIES)
     numerics = numerics_table(path, raw.get("numerics", {}))
 
-    exp = Experiment(path.resolve(), name, description, deck, preset, seed, settings, model, fixed,
-                     space, measured, timeout_s, raw, tolerances=tolerances, max_runs=max_runs,
-                     smallest_design=smallest, strategy=strategy, numerics=numerics, measurements=measurements)
+    exp = Experiment(path.resolve(), name, description, preset, seed, model, fixed, space, timeout_s, measurements,
+                     raw, max_runs=max_runs, smallest_design=smallest, strategy=strategy, numerics=numerics)
     # the centre of the space (the fixed values alone when there are no parameters) must be a
     # valid material; Material.build fills what neither gives with the contact model's defaults
     try:

@@ -17,6 +17,8 @@ from .. import checks as ck
 from ..errors import CalibError
 from ..material.catalogue import CONTACT_MODELS
 from ..material.particles import spheres
+from ..material.properties import Material
+from ..material.timestep import Numerics
 from ..runs import liggghts
 from ..runs.spec import run_id
 from ..runs.workspace import RESULT, atomic_write_json
@@ -75,25 +77,25 @@ def _finite_or_none(d: dict) -> dict:
     return out
 
 
-def run_spec(experiment, values: dict[str, float], *, deck: str, result_version: int, template: str,
-             settings_key: str, settings: dict, build: str, preset: str, sphere_radius: float, template_dir: Path | None) -> dict:
+def run_spec(material: Material, *, deck: str, result_version: int, template: str, settings_key: str,
+             settings: dict, build: str, preset: str, seed: int, numerics: Numerics, sphere_radius: float,
+             template_dir: Path | None, where: str = "material") -> dict:
     """What every rig's run spec holds before its plan: the rig, its versions, the LIGGGHTS build,
     the preset and seed, the rig's settings (under its deck's name), the material at the preset's
     particle size (stress Bond numbers become SI values there), the numerics and, ignored by the run
     id, where the templates are.  The rig adds its plan's summary and its meshes' digest."""
-
-    material = experiment.material(values).at_size(sphere_radius, where=f"{experiment.path}: material")
+    material = material.at_size(sphere_radius, where=where)
     return {
         "deck": deck,
         "result_version": result_version,
         "template_version": template_version(template, template_dir),
         "liggghts": build,
         "preset": preset,
-        "seed": experiment.seed,
+        "seed": seed,
         settings_key: settings,
         "contact_model": material.model,
         "material": dict(sorted(material.values.items())),
-        "numerics": experiment.numerics.as_dict(),
+        "numerics": numerics.as_dict(),
         "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
     }
 
@@ -152,14 +154,6 @@ def load_settings_table(path: Path, name: str, raw, keys: dict, cls, *, list_hin
     return settings
 
 
-def worst_ratio(errors, error_tolerances, tolerances) -> float:
-    """The largest error / tolerance over the errors that have a target (inf when none has): <= 1
-    means every target is met.  ``error_tolerances`` maps an error to (its tolerance key, label)."""
-    present = [errors[e] / tolerances[key] for e, (key, _) in error_tolerances.items()
-               if e in errors and not math.isnan(errors[e])]
-    return max(present) if present else math.inf
-
-
 class Rig:
     """One instrument or test, as the core sees it.
 
@@ -190,6 +184,10 @@ class Rig:
     #: the rig takes any of calib's preset names, calib.rigs.presets)
     presets: dict = {}
 
+    def spec(self, settings, material: Material, *, preset: str, seed: int, numerics: Numerics, build: str,
+             template_dir: Path | None = None) -> dict:
+        raise NotImplementedError
+
     def plan_from_spec(self, spec: dict):
         raise NotImplementedError
 
@@ -205,7 +203,6 @@ class Rig:
     def spheres(self, plan) -> int:
         """The spheres a run inserts (the stall watch scales with it): its particles times the
         spheres per particle of its shape."""
-
         return spheres(plan)
 
     def configured(self, settings) -> Rig:
@@ -246,8 +243,7 @@ class CalibratedRig(Rig):
     - ``settings_table``: the experiment file's table of the rig's settings (``[ft4]``);
     - ``load_settings(path, table)`` and ``load_measurement(path, table)``: that table and the
       ``[measured]`` one, checked (every mistake one :class:`~calib.errors.CalibError`);
-    - ``spec(experiment, values, build=..., preset=..., template_dir=...)``: one run's spec;
-    - ``targets(experiment, preset)``: the measured numbers, keyed like the responses;
+    - ``targets(measured, settings, preset)``: the measured numbers, keyed like the responses;
     - ``response_names()``, ``responses(result)``: the numbers a response model is fitted to;
     - ``errors(responses, targets)``: each error (a fraction), keyed like ``error_tolerances``,
       which maps an error to its tolerance key in ``[targets]`` and a label;
@@ -255,10 +251,11 @@ class CalibratedRig(Rig):
       loop minimises, the scale being the tolerance in response units;
     - ``relative_tolerances``: ``{response: (tolerance key, label)}`` of the responses whose error
       is relative (the loop compares their run-to-run scatter with the tolerance);
-    - ``fingerprint(experiment)``: the rig's settings, for the calibration's fingerprint;
+    - ``fingerprint(settings)``: the rig's settings, for the calibration's fingerprint;
     - ``twin_measurement(run_dir, result, out_dir)``: a run as a twin experiment's ``[measured]``
       table (files it names written to ``out_dir``);
-    - ``plot_calibration(root, history, best_dir, experiment, targets, tol)``: the rig's plots of
+    - ``simulated_targets(measured)``: the targets that are themselves one simulation;
+    - ``plot_calibration(root, history, best_dir, measured, targets, tol)``: the rig's plots of
       a calibration (the best run over the measured data).
     """
 
@@ -277,11 +274,7 @@ class CalibratedRig(Rig):
     def load_measurement(self, path: Path, table: dict):
         raise NotImplementedError
 
-    def spec(self, experiment, values: dict[str, float], *, build: str, preset: str | None = None,
-             template_dir: Path | None = None) -> dict:
-        raise NotImplementedError
-
-    def targets(self, experiment, preset: str | None = None) -> dict[str, float]:
+    def targets(self, measured, settings, preset: str) -> dict[str, float]:
         raise NotImplementedError
 
     def response_names(self) -> list[str]:
@@ -312,20 +305,17 @@ class CalibratedRig(Rig):
     def residual_terms(self, targets, tolerances, known) -> list[tuple[str, float, float]]:
         raise NotImplementedError
 
-    def fingerprint(self, experiment) -> dict:
+    def fingerprint(self, settings) -> dict:
         raise NotImplementedError
 
     def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
         """The run as a twin's measured table; files it names go to ``out_dir``, named after ``name``."""
         raise NotImplementedError
 
-    def simulated_targets(self, experiment) -> set[str]:
+    def simulated_targets(self, measured) -> set[str]:
         """The targets that are themselves a simulation (they carry its run-to-run scatter)."""
         return set()
 
-    def plot_calibration(self, root: Path, history, best_dir: Path, experiment, targets: dict, tol: dict) -> None:
+    def plot_calibration(self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict) -> None:
         raise NotImplementedError
 
-    def score(self, errors, tolerances) -> float:
-        """The largest error / tolerance over this rig's errors (:func:`worst_ratio`)."""
-        return worst_ratio(errors, self.error_tolerances, tolerances)

@@ -117,8 +117,8 @@ class ScalarRig(CalibratedRig):
         if not self.main_responses:
             self.main_responses = tuple(self.observables)
 
-    def targets(self, experiment, preset: str | None = None) -> dict[str, float]:
-        return {k: float(v) for k, v in experiment.measured.values.items() if k in self.observables}
+    def targets(self, measured, settings, preset: str) -> dict[str, float]:
+        return {k: float(v) for k, v in measured.values.items() if k in self.observables}
 
     def responses_of(self, result: dict) -> dict[str, float]:
         return {k: result.get(k, np.nan) if finite(result.get(k)) else np.nan for k in self.observables}
@@ -158,11 +158,11 @@ class ScalarRig(CalibratedRig):
             raise CalibError(f"the twin run measured no {', '.join(missing)}", path=run_dir)
         return {k: float(result[k]) for k in self.observables}
 
-    def simulated_targets(self, experiment) -> set[str]:
-        return set(self.response_names()) if experiment.measured.curve_kind == "twin target" else set()
+    def simulated_targets(self, measured) -> set[str]:
+        return set(self.response_names()) if measured.curve_kind == "twin target" else set()
 
-    def fingerprint(self, experiment) -> dict:
-        return asdict(experiment.settings)
+    def fingerprint(self, settings) -> dict:
+        return asdict(settings)
 
 
 def read_xy_csv(path: Path, where: str, columns: tuple[str, str], what: str) -> pd.DataFrame:

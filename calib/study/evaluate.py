@@ -86,7 +86,7 @@ def evaluate(experiment: Experiment, workspace: Path, points: list[dict[str, flo
             errs, score = trials.judge(experiment, r, targets, tol)
             row = {p.name: values[p.name] / p.display_factor for p in experiment.space}
             row.update({"run_id": trials.trial_id(trial_specs), "status": r["status"], "reason": r["reason"],
-                        **{k: r[k] for k in trials.response_names(experiment)}, **errs,
+                        **{k: r[k] for k in experiment.response_names}, **errs,
                         "score": score, "meets_targets": bool(score <= 1.0)})
             rows.append(row)
         table = pd.DataFrame(rows)

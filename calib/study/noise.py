@@ -30,7 +30,6 @@ from ..runs.liggghts import build_id
 from ..runs.spec import run_id
 from ..runs.workspace import Workspace, atomic_write_csv, atomic_write_json
 from . import trial as trials
-from .screening import response_names, responses_row
 
 
 @dataclass
@@ -90,13 +89,13 @@ def summarise(experiment: Experiment, results: list[list[dict | None]], seeds: l
               tolerances: dict[str, float]) -> tuple:
     """Scatter of every observable over the finished replicates (per seed, its trial's results),
     and the pairwise errors."""
-    units = trials.observable_units(experiment)
-    error_tolerances = trials.error_tolerances(experiment)
-    rows = [responses_row(experiment, r) for r in results]
+    units = experiment.observable_units
+    error_tolerances = experiment.error_tolerances
+    rows = [trials.responses(experiment, r) for r in results]
     ok = [r for r in rows if r["status"] == "ok"]
     failed = [(s, r["reason"]) for s, r in zip(seeds, rows, strict=True) if r["status"] != "ok"]
     table = []
-    for name in response_names(experiment):
+    for name in experiment.response_names:
         v = np.array([r[name] for r in ok], dtype=float)
         v = v[np.isfinite(v)]
         mean = float(v.mean()) if len(v) else math.nan

@@ -34,21 +34,6 @@ from ..runs.workspace import Workspace, atomic_write_csv
 from . import trial as trials
 
 
-def response_names(experiment: Experiment) -> list[str]:
-    return trials.response_names(experiment)
-
-
-def responses_row(experiment: Experiment, results: list[dict | None]) -> dict:
-    """The responses of one trial (its runs' results; NaN where one failed or is missing), with its
-    status and reason."""
-    return trials.responses(experiment, results)
-
-
-def measured_targets(experiment: Experiment, preset: str | None = None) -> dict[str, float]:
-    """The measured responses the trials are compared with."""
-    return trials.targets(experiment, preset)
-
-
 @dataclass
 class StudyResult:
     workspace: Path
@@ -110,7 +95,7 @@ def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str 
         study.report = report
         rows = []
         for (_, design_row), result in zip(table.iterrows(), results, strict=True):
-            rows.append({"run": int(design_row["run"]), "run_id": design_row["run_id"], **responses_row(experiment, result)})
+            rows.append({"run": int(design_row["run"]), "run_id": design_row["run_id"], **trials.responses(experiment, result)})
         responses = pd.DataFrame(rows)
         atomic_write_csv(ws.root / "responses.csv", responses)
         study.responses = responses
@@ -138,7 +123,7 @@ def analyse(experiment: Experiment, study: StudyResult, preset: str | None = Non
     X = table[[f"coded_{p}" for p in names]]
     dummy_cols = [c for c in table.columns if c.startswith("coded_dummy_")]
     D = table[dummy_cols] if dummy_cols else None
-    Y = responses[response_names(experiment)].astype(float)
+    Y = responses[experiment.response_names].astype(float)
     model = LinearResponseModel()
     try:
         model.fit(X, Y, dummies=D)
@@ -149,10 +134,10 @@ def analyse(experiment: Experiment, study: StudyResult, preset: str | None = Non
     effects = ranking(model)
     study.effects = effects
     atomic_write_csv(root / "effects.csv", effects)
-    shown = trials.plotted_responses(experiment)
+    shown = experiment.plotted_responses
     plot_effects_pareto(effects, root / "effects.png", responses=list(shown))
     plot_main_effects(X[ok.to_numpy()], Y[ok.to_numpy()], names, root / "main_effects.png", response_names=list(shown))
-    targets = measured_targets(experiment, preset)
+    targets = trials.targets(experiment, preset)
     if not targets:
         study.notes.append("no measured data in the experiment: no first estimate")
         return

@@ -7,19 +7,24 @@ import threading
 import time
 from pathlib import Path
 
+from ..config.experiment import Experiment, Measurement
 from ..runner.execute import execute_spec
 from ..runs import liggghts
 from ..runs.workspace import Workspace, read_result
+from . import trial
 
 
-def simulate(experiment, values: dict[str, float], workspace: Path, binary: str, *,
-             preset: str | None = None, timeout_s: float | None = None, mpi: int = 1,
-             template_dir: Path | None = None, force: bool = False, progress: bool = False) -> tuple[Path, dict]:
-    """Run one simulation of the experiment's rig in ``workspace`` (or reuse its finished result);
-    with ``progress`` a status line on stderr follows the run's stages (the rig's ``watch``)."""
-
-    rig = experiment.rig
-    spec = rig.spec(experiment, values, build=liggghts.build_id(binary), preset=preset, template_dir=template_dir)
+def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, binary: str, *,
+             measurement: Measurement | None = None, preset: str | None = None, timeout_s: float | None = None,
+             mpi: int = 1, template_dir: Path | None = None, force: bool = False,
+             progress: bool = False) -> tuple[Path, dict]:
+    """Run one simulation of a measurement's rig (default: the experiment's first) in
+    ``workspace``, or reuse its finished result; with ``progress`` a status line on stderr follows
+    the run's stages (the rig's ``watch``)."""
+    measurement = measurement or experiment.measurements[0]
+    rig = measurement.rig
+    spec = trial.spec(experiment, measurement, values, build=liggghts.build_id(binary), preset=preset,
+                      template_dir=template_dir)
     ws = Workspace(workspace)
     with ws:
         run_dir = ws.prepare(spec)

@@ -28,7 +28,7 @@ import numpy as np
 import tomlkit
 from tomlkit.items import Comment, Table, Whitespace
 
-from ..config.experiment import Experiment, load_experiment, measurement_key
+from ..config.experiment import Experiment, load_experiment
 from ..errors import CalibError
 from ..material.particles import check_seed
 from ..parameters import ParameterSpace
@@ -112,15 +112,16 @@ def _measurement_tables(experiment: Experiment, values: dict[str, float], sample
     """Each measurement's new measured table, and the trial's responses keyed like its columns."""
 
     tables, combined, run_ids, seen = [], {}, [], set()
-    for (name, part), entry in zip(sample.parts(), experiment.raw["measurements"], strict=True):
-        run_dir, result = simulate(part, values, workspace, binary, timeout_s=timeout_s)
+    for m, entry in zip(sample.measurements, experiment.raw["measurements"], strict=True):
+        name = m.name
+        run_dir, result = simulate(sample, values, workspace, binary, measurement=m, timeout_s=timeout_s)
         if result.get("status") != "ok":
             raise CalibError(f"the twin simulation of measurement {name} failed ({result.get('reason')}); try "
                              "another --seed", path=run_dir)
-        full = part.rig.twin_measurement(run_dir, result, tmp, name=name)
+        full = m.rig.twin_measurement(run_dir, result, tmp, name=name)
         had = [k for k in entry.get("measured", {}) if k != "source"]
         # one curve given in either form (a file, or its columns as lists) counts as the other form
-        for key, columns in getattr(part.rig, "measured_forms", {}).items():
+        for key, columns in getattr(m.rig, "measured_forms", {}).items():
             if key in full and any(c in had for c in columns):
                 had.append(key)
         kept = {k: v for k, v in full.items() if not had or k in had}
@@ -130,10 +131,10 @@ def _measurement_tables(experiment: Experiment, values: dict[str, float], sample
             if k not in kept and isinstance(v, str) and (tmp / v).is_file():
                 (tmp / v).unlink()
         tables.append({"source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)", **kept})
-        for k in part.rig.main_responses:  # each response once: measurements sharing a run repeat it
+        for k in m.rig.main_responses:  # each response once: measurements sharing a run repeat it
             if k in result and (k, result[k]) not in seen:
                 seen.add((k, result[k]))
-                combined[measurement_key(name, k)] = result[k]
+                combined[m.key(k)] = result[k]
         if result["run_id"] not in run_ids:
             run_ids.append(result["run_id"])
     combined["run_id"] = ", ".join(run_ids)
@@ -154,7 +155,7 @@ def make_twin(experiment: Experiment, out: Path, values: dict[str, float], works
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
-    if experiment.measurements:
+    if "measurements" in experiment.raw:  # [[measurements]]: each one's measured table
         tables, result = _measurement_tables(experiment, values, sample, workspace, binary, timeout_s, tmp)
         text = measurements_toml(experiment.path.read_text(), out.name, tables)
         main = tuple(k for k in result if k != "run_id")
@@ -164,10 +165,10 @@ def make_twin(experiment: Experiment, out: Path, values: dict[str, float], works
             shutil.rmtree(tmp)
             raise CalibError(f"the twin simulation failed ({result.get('reason')}); try another --seed", path=run_dir)
         measured = {"source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)",
-                    **experiment.rig.twin_measurement(run_dir, result, tmp)}
+                    **experiment.measurements[0].rig.twin_measurement(run_dir, result, tmp)}
         note = ("TWIN TARGET written by calib twin: a simulation at the parameters in truth.toml",)
         text = twin_experiment_toml(experiment.path.read_text(), out.name, measured, note)
-        main = experiment.rig.main_responses
+        main = experiment.measurements[0].rig.main_responses
     atomic_write_text(tmp / "experiment.toml", text)
     atomic_write_text(tmp / "truth.toml", truth_toml(experiment.space, values, result, insertion_seed, experiment.seed,
                                                      main))

@@ -12,6 +12,7 @@ from calib.calibrate.loop import _write_calibrated, tolerances_of
 from calib.config.experiment import load_experiment
 from calib.resources import data_dir
 from calib.study.calibrated import load_material_toml
+from calib.study.trial import first_spec
 
 try:
     import tomllib
@@ -85,12 +86,11 @@ def test_calibrated_toml_is_read_by_calib_dosing(tmp_path):
 def test_calibrated_bond_numbers_stay_bond_numbers_and_scale_with_the_particle(tmp_path):
     """A calibrated stress Bond number is written as itself, so a dosing run at another particle size
     gets the adhesion that number means there; the SI values it set at the FT4 preset come back."""
-    from calib.rigs.ft4.spec import ft4_spec
     from calib.study.calibrated import load_numerics_toml
 
     exp = load_experiment(data_dir("experiments") / "powder2_cohesive")
     values = exp.values_at({"surface_energy_bond": 0.3, "pull_off_bond": 0.2})
-    spec = ft4_spec(exp, values, build="LIGGGHTS (Version test build)")
+    spec = first_spec(exp, values, build="LIGGGHTS (Version test build)")
     run = tmp_path / "runs" / RUN_ID
     run.mkdir(parents=True)
     (run / "spec.json").write_text(json.dumps(spec))

@@ -12,8 +12,9 @@ from calib.errors import CalibError
 from calib.rigs.compressibility import deck
 from calib.rigs.compressibility.parse import parse
 from calib.rigs.compressibility.rig import curve_targets, read_curve
-from calib.rigs.compressibility.spec import compressibility_spec, plan_from_spec
+from calib.rigs.compressibility.spec import plan_from_spec
 from calib.runs import liggghts
+from calib.study.trial import first_spec
 
 BUILD = "LIGGGHTS (Version test build)"
 SHIPPED = Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility"
@@ -32,16 +33,16 @@ def _experiment(tmp_path: Path, old: str = "", new: str = "") -> Path:
 
 def test_the_plan_presses_with_the_stress_times_the_bore():
     exp = load_experiment(SHIPPED)
-    plan = plan_from_spec(compressibility_spec(exp, exp.values_at(), build=BUILD))
+    plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD))
     area = math.pi * 0.0125**2
     assert plan.forces[0] == pytest.approx(50 * area)  # the touch
     assert plan.forces[-1] == pytest.approx(15e3 * area)
     # kp = G F / vel_max: the same gain per newton at every step
     assert np.allclose(np.array(plan.gains) / np.array(plan.forces), plan.gains[0] / plan.forces[0])
     assert plan.piston_radius < plan.vessel.radius - 0.4 * plan.preset.sphere_radius
-    rig = exp.rig
-    assert list(rig.observables) == [deck.stress_key(s) for s in exp.settings.normal_stresses]
-    assert set(rig.targets(exp)) == set(rig.observables)  # the twin's curve covers every stress
+    rig = exp.measurements[0].rig
+    assert list(rig.observables) == [deck.stress_key(s) for s in exp.measurements[0].settings.normal_stresses]
+    assert set(rig.targets(exp.measurements[0].measured, exp.measurements[0].settings, exp.preset)) == set(rig.observables)  # the twin's curve covers every stress
 
 
 def test_a_stiffer_hertz_material_or_a_shorter_step_gets_its_gain_by_the_rule():
@@ -54,16 +55,16 @@ def test_a_stiffer_hertz_material_or_a_shorter_step_gets_its_gain_by_the_rule():
 
 def test_an_eepa_bed_is_pressed_at_a_fixed_low_gain_and_held_only_once_the_force_is_near(eepa_compressibility):
     hertz = load_experiment(SHIPPED)
-    hp = plan_from_spec(compressibility_spec(hertz, hertz.values_at(), build=BUILD))
+    hp = plan_from_spec(first_spec(hertz, hertz.values_at(), build=BUILD))
     check = hp.preset.check_interval
     # Hertz: the hold speed binds at every step (the servo is fast: its P error there is under 1 %)
     assert hp.hold_dz == pytest.approx((hp.settings.hold_speed * check,) * len(hp.forces))
     eepa = load_experiment(eepa_compressibility)
-    ep = plan_from_spec(compressibility_spec(eepa, eepa.values_at({"plasticity_ratio": 10.0}), build=BUILD))
+    ep = plan_from_spec(first_spec(eepa, eepa.values_at({"plasticity_ratio": 10.0}), build=BUILD))
     per_newton = np.array(ep.gains) / np.array(ep.forces)
     assert np.allclose(per_newton[1:], deck.EEPA_PRESSING_GAIN / deck.EEPA_GAIN * per_newton[0])
     # the EEPA gains are fixed: neither k2/k1 nor the time step raises them (k2/k1 = 1.5 chattered)
-    low = plan_from_spec(compressibility_spec(eepa, eepa.values_at({"plasticity_ratio": 1.5}), build=BUILD))
+    low = plan_from_spec(first_spec(eepa, eepa.values_at({"plasticity_ratio": 1.5}), build=BUILD))
     assert low.gains == pytest.approx(ep.gains)
     g_touch = ep.gains[0] * ep.settings.approach_speed / ep.forces[0]  # G, (m/s)/N
     # a P servo following a creep v holds v / G short: the touch holds below 1 % of its force's worth
@@ -137,7 +138,7 @@ def _run_dir(tmp_path: Path, plan, heights, forces=None, held=None) -> Path:
 
 def test_parse_reads_each_held_step_against_the_touch(tmp_path):
     exp = load_experiment(SHIPPED)
-    plan = plan_from_spec(compressibility_spec(exp, exp.values_at(), build=BUILD))
+    plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD))
     heights = [0.0090 - 0.0001 * k for k in range(len(plan.forces))]
     result = parse(_run_dir(tmp_path, plan, heights), {}, plan)
     assert result["status"] == "ok", result["reason"]
@@ -149,7 +150,7 @@ def test_parse_reads_each_held_step_against_the_touch(tmp_path):
 
 def test_a_step_that_never_held_or_a_wrong_force_fails_the_run(tmp_path):
     exp = load_experiment(SHIPPED)
-    plan = plan_from_spec(compressibility_spec(exp, exp.values_at(), build=BUILD))
+    plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD))
     n = len(plan.forces)
     heights = [0.0090 - 0.0001 * k for k in range(n)]
     held = [1] * n
@@ -166,7 +167,7 @@ def test_the_first_step_waits_for_the_servo_to_come_down_on_a_stiff_material():
     """The servo approaches at min(kp, 1) x vel_max and kp falls with the Young's modulus: the
     touch's hold budget grows with it, the other steps' does not."""
     exp = load_experiment(SHIPPED)
-    spec = compressibility_spec(exp, exp.values_at(), build=BUILD)
+    spec = first_spec(exp, exp.values_at(), build=BUILD)
     soft = plan_from_spec(spec)
     stiff_spec = dict(spec, material={**spec["material"], "youngs_modulus": 2e8})
     stiff = plan_from_spec(stiff_spec)
@@ -178,7 +179,7 @@ def test_the_first_step_waits_for_the_servo_to_come_down_on_a_stiff_material():
 
 
 def test_every_point_of_the_curve_is_a_column_and_modelled_by_the_posterior():
-    rig = load_experiment(SHIPPED).rig
+    rig = load_experiment(SHIPPED).measurements[0].rig
     assert list(rig.main_responses) == list(rig.observables)
     assert set(rig.relative_tolerances) == set(rig.observables)
     assert {key for key, _ in rig.relative_tolerances.values()} == {"compressibility_nrmse"}

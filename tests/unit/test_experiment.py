@@ -317,7 +317,7 @@ def test_experiment_without_parameters_is_simulable(tmp_path):
     assert (mat["friction"], mat["friction_wall"]) == (0.3, 0.3)
     assert mat["cohesion_energy_density_wall"] == mat["cohesion_energy_density"] == 1e4
     assert mat["restitution"] == CATALOGUE["restitution"].default == 0.5
-    plan = plan_ft4(exp.settings, mat, get_preset(exp.preset), exp.seed)
+    plan = plan_ft4(exp.measurements[0].settings, mat, get_preset(exp.preset), exp.seed)
     deck = write_ft4_deck(tmp_path / "run", plan)
     text = deck.read_text()
     assert "density constant 1500 " in text and f"insert/pack seed {prime_seed(1, 2)} " in text
@@ -339,7 +339,7 @@ def test_shipped_experiments_load():
              "conditioned_bulk_density": 0.02}
     for path in EXPERIMENTS:
         exp = load_experiment(path)
-        for name, _ in exp.parts() if exp.deck == "ft4_bfe" else ():
+        for name in [m.name for m in exp.measurements] if exp.measurements[0].rig_name == "ft4_bfe" else ():
             prefix = f"{name}." if name else ""
             expected = cycle if exp.name == "quickstart_cycle" else {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.60}
             assert {k: exp.tolerances[prefix + k] for k in expected} == expected, path

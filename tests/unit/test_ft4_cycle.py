@@ -13,8 +13,10 @@ from calib.errors import CalibError
 from calib.rigs.ft4 import deck
 from calib.rigs.ft4.geometry import BladeSpec, blade_mesh
 from calib.rigs.ft4.parse import parse
-from calib.rigs.ft4.spec import ft4_spec, plan_from_spec
+from calib.rigs.ft4.spec import plan_from_spec
 from calib.runs import liggghts
+from calib.study import trial as trials
+from calib.study.trial import first_spec
 
 BUILD = "LIGGGHTS (Version test build)"
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
@@ -34,7 +36,7 @@ def _cycle_experiment(tmp_path: Path, ft4: str, measured: str = "") -> Path:
 
 def test_the_paper_method_plans_one_descent_and_keeps_its_spec():
     exp = load_experiment(QUICKSTART)
-    spec = ft4_spec(exp, exp.values_at(), build=BUILD)
+    spec = first_spec(exp, exp.values_at(), build=BUILD)
     plan = plan_from_spec(spec)
     (t,) = plan.traverses
     assert (t.stage, t.direction, t.sense, t.raw) == ("test", -1, deck.LIFTING_SENSE, deck.RAW)
@@ -42,14 +44,14 @@ def test_the_paper_method_plans_one_descent_and_keeps_its_spec():
     assert plan.bfe_traverse is t
     # none of the cycle's settings is in a spec at its default: the paper's runs keep their spec
     assert not set(spec["ft4"]) & set(deck.CYCLE_SETTINGS)
-    assert exp.rig.response_names() == type(exp.rig).response_names(exp.rig)
-    assert "specific_energy_mJ_g" not in exp.rig.observables
+    assert exp.measurements[0].rig.response_names() == type(exp.measurements[0].rig).response_names(exp.measurements[0].rig)
+    assert "specific_energy_mJ_g" not in exp.measurements[0].rig.observables
 
 
 def test_a_conditioned_cycle_plans_conditioning_then_test_down_and_up(tmp_path):
     exp = load_experiment(_cycle_experiment(tmp_path, 'conditioning = true\nupward_traverse = true\n'
                                                       'test_cycles = 2\ndescent_face = "compacting"'))
-    plan = plan_from_spec(ft4_spec(exp, exp.values_at(), build=BUILD))
+    plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD))
     labels = [t.label for t in plan.traverses]
     assert labels == ["conditioning down", "conditioning up", "test 1 down", "test 1 up",
                       "conditioning 2 down", "conditioning 2 up", "test 2 down", "test 2 up"]
@@ -61,7 +63,7 @@ def test_a_conditioned_cycle_plans_conditioning_then_test_down_and_up(tmp_path):
     assert len({t.raw for t in plan.traverses}) == len(plan.traverses)
     c = plan.traverses[1]
     assert c.tip_speed == pytest.approx(0.04) and c.vertical_speed == pytest.approx(0.04 * math.sin(math.radians(5)))
-    assert set(exp.rig.cycle_keys) == {"conditioned_bulk_density_g_ml", "specific_energy_mJ_g", "stability_index"}
+    assert set(exp.measurements[0].rig.cycle_keys) == {"conditioned_bulk_density_g_ml", "specific_energy_mJ_g", "stability_index"}
 
 
 @pytest.mark.parametrize("ft4, field, words", [
@@ -114,7 +116,7 @@ def test_energies_and_indices_from_the_traverses(tmp_path):
     exp_dir.mkdir()
     exp = load_experiment(_cycle_experiment(exp_dir, 'conditioning = true\nupward_traverse = true\ntest_cycles = 2\n'
                                                      'flow_rate_speeds_mm_s = [100, 10]\ndescent_face = "compacting"'))
-    spec = ft4_spec(exp, exp.values_at(), build=BUILD)
+    spec = first_spec(exp, exp.values_at(), build=BUILD)
     plan = plan_from_spec(spec)
     run = tmp_path / "run"
     run.mkdir()
@@ -151,7 +153,7 @@ def test_energies_and_indices_from_the_traverses(tmp_path):
     assert result["bulk_density_g_ml"] == pytest.approx(4e-4 / plan.vessel.split_volume * 1e-3)
     assert (run / "ft4_traverses.csv").is_file()
 
-    rig = exp.rig
+    rig = exp.measurements[0].rig
     row = rig.responses(result)
     assert row["specific_energy_mJ_g"] == pytest.approx(result["specific_energy_mJ_g"])
     targets = {"specific_energy_mJ_g": 1.1 * result["specific_energy_mJ_g"], "stability_index": result["stability_index"]}
@@ -160,20 +162,20 @@ def test_energies_and_indices_from_the_traverses(tmp_path):
     assert errors["stability_index_error"] == pytest.approx(0.0)
     assert math.isnan(errors["bfe_error"]) and math.isnan(errors["flow_rate_index_error"])
     tol = exp.tolerances
-    assert rig.score(errors, tol) == pytest.approx(errors["specific_energy_error"] / tol["specific_energy"])
+    assert trials.score(exp, errors, tol) == pytest.approx(errors["specific_energy_error"] / tol["specific_energy"])
 
 
 def test_a_slow_traverse_is_judged_against_free_fall_not_its_tip_speed(tmp_path):
     from calib.rigs.ft4.parse import speed_limit
 
     exp = load_experiment(_cycle_experiment(tmp_path, "upward_traverse = true\nflow_rate_speeds_mm_s = [100, 10]"))
-    plan = plan_from_spec(ft4_spec(exp, exp.values_at(), build=BUILD))
+    plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD))
     slow = [t for t in plan.traverses if math.isclose(t.tip_speed, 0.01)][0]
     fast = plan.traverses[0]
     fall = math.sqrt(2 * 9.81 * plan.vessel.height)
     assert speed_limit(plan, slow) == pytest.approx(2 * fall) and speed_limit(plan, fast) == pytest.approx(2.0)
     # the paper's 100 mm/s descent keeps its bound of 20 tip speeds
-    default = plan_from_spec(ft4_spec(load_experiment(QUICKSTART), exp.values_at(), build=BUILD))
+    default = plan_from_spec(first_spec(load_experiment(QUICKSTART), exp.values_at(), build=BUILD))
     assert speed_limit(default, default.traverses[0]) == pytest.approx(20 * 0.1)
     assert dataclasses.is_dataclass(slow)
 

@@ -12,7 +12,8 @@ from calib.config.experiment import load_experiment
 from calib.errors import CalibError
 from calib.rigs import get_rig
 from calib.rigs.heap import analysis
-from calib.rigs.heap.spec import heap_spec, plan_from_spec
+from calib.rigs.heap.spec import plan_from_spec
+from calib.study.trial import first_spec
 
 BUILD = "LIGGGHTS (Version test build)"
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
@@ -65,10 +66,10 @@ def test_too_few_columns_give_no_angle():
 
 def test_the_shipped_heap_twin_loads_and_plans():
     exp = load_experiment(EXPERIMENTS / "quickstart_heap")
-    rig = exp.rig
+    rig = exp.measurements[0].rig
     assert rig.name == "heap" and rig.observables == {"angle_of_repose_deg": "deg"}
-    assert rig.targets(exp) == {"angle_of_repose_deg": pytest.approx(exp.measured.values["angle_of_repose_deg"])}
-    spec = heap_spec(exp, exp.values_at(), build=BUILD)
+    assert rig.targets(exp.measurements[0].measured, exp.measurements[0].settings, exp.preset) == {"angle_of_repose_deg": pytest.approx(exp.measurements[0].measured.values["angle_of_repose_deg"])}
+    spec = first_spec(exp, exp.values_at(), build=BUILD)
     plan = plan_from_spec(spec)
     assert plan.settings.lift_speed == pytest.approx(0.01)
     assert 200 < plan.n_particles < 600
@@ -109,9 +110,9 @@ def test_a_heap_measurement_takes_the_ft4_measurements_particles(tmp_path):
     (tmp_path / "experiment.toml").write_text(text)
     exp = load_experiment(tmp_path)
     heap = next(m for m in exp.measurements if m.name == "heap")
-    assert heap.deck == "heap" and heap.settings.contact_model == "hertz_sjkr2"
+    assert heap.rig_name == "heap" and heap.settings.contact_model == "hertz_sjkr2"
     assert exp.tolerances["heap.angle_of_repose"] == pytest.approx(0.05)
-    names = [n for n, _ in exp.parts()]
+    names = [m.name for m in exp.measurements]
     assert names == ["bfe", "se", "cbd", "heap"]
     assert get_rig("heap").configured(heap.settings).name == "heap"
 

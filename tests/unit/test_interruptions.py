@@ -17,11 +17,11 @@ import pytest
 
 from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.rigs.ft4.spec import ft4_spec
 from calib.runner.execute import ERROR_FILE, execute_spec
 from calib.runs import liggghts
 from calib.runs.liggghts import PIDFILE, reap_stale, running_in
 from calib.runs.workspace import RESULT, Workspace, read_result
+from calib.study.trial import first_spec
 
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 REPO = QUICKSTART.parents[1]
@@ -39,7 +39,7 @@ def test_an_exception_while_parsing_is_a_failed_result_not_an_error(tmp_path, mo
     from calib.rigs.ft4.rig import RIG
 
     exp = load_experiment(QUICKSTART)
-    spec = ft4_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
+    spec = first_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
     run_dir = Workspace(tmp_path / "ws").prepare(spec)
 
     def cut_off(*args, **kwargs):
@@ -56,7 +56,7 @@ def test_an_exception_while_parsing_is_a_failed_result_not_an_error(tmp_path, mo
 def test_liggghts_that_cannot_start_stops_the_study(tmp_path):
     """Not a run's failure but the machine's: raised (a SetupError), and no result is written."""
     exp = load_experiment(QUICKSTART)
-    spec = ft4_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
+    spec = first_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
     run_dir = Workspace(tmp_path / "ws").prepare(spec)
     not_executable = tmp_path / "liggghts"
     not_executable.write_text("not a program")

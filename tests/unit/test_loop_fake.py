@@ -23,11 +23,11 @@ from calib.calibrate.loop import PROPOSALS, optimise
 from calib.config.experiment import load_experiment
 from calib.errors import CalibError
 from calib.rigs.ft4 import analysis as ft4_results
-from calib.rigs.ft4.spec import ft4_spec
 from calib.runner.batch import run_specs
 from calib.runner.execute import ERROR_FILE
 from calib.runs.spec import run_id
 from calib.runs.workspace import RESULT, Workspace, atomic_write_json, read_result
+from calib.study.trial import first_spec
 
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 BUILD = "LIGGGHTS (Version fake build for the loop tests)"
@@ -61,7 +61,7 @@ class FakeBackend:
         self.interrupt_after = interrupt_after
         self.submits: dict[str, int] = {}
         self.n = 0
-        curve = experiment.measured.curve
+        curve = experiment.measurements[0].measured.curve
         self.curve = curve
 
     def submit(self, run_dir, spec, *, binary, timeout_s, mpi):
@@ -88,8 +88,8 @@ class FakeBackend:
         blade = 19.5e-3
         result = {
             "status": "ok", "reason": None, "run_id": run_id(spec),
-            "bfe_mJ": ft4_results.bfe_from_curve(curve, blade, self.experiment.settings.helix_angle) * 1e3,
-            "bulk_density_g_ml": self.experiment.measured.bulk_density_g_ml * (1 + 0.02 * d[0] + 0.03 * d[2] - 0.04 * d[3]),
+            "bfe_mJ": ft4_results.bfe_from_curve(curve, blade, self.experiment.measurements[0].settings.helix_angle) * 1e3,
+            "bulk_density_g_ml": self.experiment.measurements[0].measured.bulk_density_g_ml * (1 + 0.02 * d[0] + 0.03 * d[2] - 0.04 * d[3]),
             "torque_curve": ft4_results.torque_at_fractions(curve),
         }
         atomic_write_json(run_dir / RESULT, result)
@@ -148,7 +148,7 @@ def test_an_interrupted_calibration_resumes_to_the_same_history(experiment_dir, 
     assert state["format"] == 2 and state["rng_state"]["bit_generator"] == "PCG64"
     assert "screening" not in state  # the paper strategy runs the whole design, and keeps no screening state
     for p in state["proposals"]:  # each proposal names its run and its physical values
-        spec = ft4_spec(exp, p["values"], build=BUILD)
+        spec = first_spec(exp, p["values"], build=BUILD)
         assert run_id(spec) == p["run_id"] and (ws / "runs" / p["run_id"] / RESULT).is_file()
 
 
@@ -186,7 +186,7 @@ def test_a_changed_experiment_stops_a_resumed_calibration(experiment_dir, binary
 
 def test_the_runner_writes_a_failed_result_for_any_exception_and_retries_only_on_request(experiment_dir, tmp_path):
     exp = load_experiment(experiment_dir)
-    specs = [ft4_spec(exp, exp.values_at({"friction": f}), build=BUILD) for f in (0.3, 0.4)]
+    specs = [first_spec(exp, exp.values_at({"friction": f}), build=BUILD) for f in (0.3, 0.4)]
     ws = Workspace(tmp_path / "ws")
     backend = FakeBackend(exp, [0, 0, 0, 0], raise_for={1})
     with ws:
@@ -203,22 +203,22 @@ def test_the_runner_writes_a_failed_result_for_any_exception_and_retries_only_on
 def test_run_identity_is_the_physics(experiment_dir, tmp_path):
     """The run id hashes what determines the result and nothing else."""
     exp = load_experiment(experiment_dir)
-    spec = ft4_spec(exp, exp.values_at(), build=BUILD)
+    spec = first_spec(exp, exp.values_at(), build=BUILD)
     # pinned: if this changes, the identity of every run changed (a template, the plan, the spec's
     # keys); make sure that is meant, then update the value
     assert run_id(spec) == "c13c08dfac2f12f8"
     assert "parameters" not in spec and "template_dir" not in spec
     # another LIGGGHTS build is another run
-    assert run_id(ft4_spec(exp, exp.values_at(), build=BUILD + " 2")) != run_id(spec)
+    assert run_id(first_spec(exp, exp.values_at(), build=BUILD + " 2")) != run_id(spec)
     # the same templates from another directory: the same run (their content is hashed, not their path)
     from calib.resources import data_dir
 
     copy = tmp_path / "my templates"
     shutil.copytree(data_dir("templates"), copy)
-    moved = ft4_spec(exp, exp.values_at(), build=BUILD, template_dir=copy)
+    moved = first_spec(exp, exp.values_at(), build=BUILD, template_dir=copy)
     assert moved["paths"]["templates"] == str(copy.resolve()) and run_id(moved) == run_id(spec)
     (copy / "ft4_bfe.liggghts.j2").write_text((copy / "ft4_bfe.liggghts.j2").read_text() + "\n# edited\n")
-    assert run_id(ft4_spec(exp, exp.values_at(), build=BUILD, template_dir=copy)) != run_id(spec)
+    assert run_id(first_spec(exp, exp.values_at(), build=BUILD, template_dir=copy)) != run_id(spec)
     # the same material asked by an experiment that fixes friction instead of calibrating it: one run
     text = (experiment_dir / "experiment.toml").read_text()
     friction = exp.values_at()["friction"]
@@ -229,7 +229,7 @@ def test_run_identity_is_the_physics(experiment_dir, tmp_path):
             "poisson_ratio = 0.3\n", f"poisson_ratio = 0.3\nfriction = {friction!r}\n"))
     exp2 = load_experiment(other)
     assert "friction" not in exp2.space.names
-    assert run_id(ft4_spec(exp2, exp2.values_at(), build=BUILD)) == run_id(spec)
+    assert run_id(first_spec(exp2, exp2.values_at(), build=BUILD)) == run_id(spec)
 
 
 def _feasibility(experiment_dir: Path) -> Path:

@@ -63,17 +63,17 @@ def two_measurements(tmp_path: Path, extra: str = TWO, drop_measured: bool = Tru
 
 def test_a_single_measured_table_is_one_unnamed_measurement():
     exp = load_experiment(QUICKSTART)
-    assert exp.measurements == () and [n for n, _ in exp.parts()] == [""]
-    assert trials.response_names(exp) == exp.rig.response_names()
+    assert [m.name for m in exp.measurements] == [""]
+    assert exp.response_names == exp.measurements[0].rig.response_names()
     assert trials.trial_id(trials.specs(exp, exp.values_at(), build=BUILD)) == run_id(
-        exp.rig.spec(exp, exp.values_at(), build=BUILD))
+        trials.first_spec(exp, exp.values_at(), build=BUILD))
 
 
 def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(tmp_path):
     exp = load_experiment(two_measurements(tmp_path))
-    names = [n for n, _ in exp.parts()]
+    names = [m.name for m in exp.measurements]
     assert names == ["fast", "slow"]
-    (_, fast), (_, slow) = exp.parts()
+    fast, slow = exp.measurements
     assert fast.settings.tip_speed == pytest.approx(0.1) and slow.settings.tip_speed == pytest.approx(0.05)
     # the top-level [ft4] is shared; a measurement's own table overrides it
     assert slow.settings.helix_angle_deg == fast.settings.helix_angle_deg == -5.0
@@ -90,7 +90,7 @@ def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(tmp_
     assert trials.trial_id(specs) not in {run_id(s) for s in specs}
     # the fast measurement is the single-measurement experiment's run: shared physics, one run
     single = load_experiment(QUICKSTART)
-    assert run_id(specs[0]) == run_id(single.rig.spec(single, single.values_at(), build=BUILD))
+    assert run_id(specs[0]) == run_id(trials.first_spec(single, single.values_at(), build=BUILD))
 
 
 def test_a_trial_scores_its_worst_measurement():

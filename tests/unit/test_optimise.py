@@ -16,9 +16,17 @@ from calib.calibrate.proposals import (
 from calib.calibrate.surrogate import Surrogate
 from calib.doe.designs import plackett_burman
 from calib.doe.response import LinearResponseModel
+from calib.config.experiment import load_experiment
+from calib.resources import data_dir
 from calib.rigs.ft4.rig import RIG
+from calib.study import trial as trials
 
-errors, score = RIG.errors, RIG.score
+errors = RIG.errors
+QUICKSTART = load_experiment(data_dir("experiments") / "quickstart")
+
+
+def score(errs, tol):
+    return trials.score(QUICKSTART, errs, tol)
 
 
 def residuals(targets, tol, model):

@@ -86,8 +86,8 @@ def test_shipped_experiments_load_and_say_what_is_measured():
 
     for name, bulk in (("powder1_free_flowing", 2.85), ("powder2_cohesive", 4.30)):
         exp = load_experiment(data_dir("experiments") / name)
-        assert exp.measured.bulk_density_g_ml == bulk  # the paper's Table 1
-        assert exp.material_model == "eepa" and exp.settings.particle_shape == "bisphere"
-        assert "STAND-IN" in exp.measured.curve_path.read_text().splitlines()[0]
+        assert exp.measurements[0].measured.bulk_density_g_ml == bulk  # the paper's Table 1
+        assert exp.material_model == "eepa" and exp.measurements[0].settings.particle_shape == "bisphere"
+        assert "STAND-IN" in exp.measurements[0].measured.curve_path.read_text().splitlines()[0]
     quick = load_experiment(data_dir("experiments") / "quickstart")
-    assert "twin" in quick.measured.source
+    assert "twin" in quick.measurements[0].measured.source

@@ -7,8 +7,9 @@ import pytest
 
 from calib.config.experiment import load_experiment
 from calib.rigs.ft4.parse import MAX_SPEED_TIP_SPEEDS, parse
-from calib.rigs.ft4.spec import ft4_spec, plan_from_spec
+from calib.rigs.ft4.spec import plan_from_spec
 from calib.runs import liggghts
+from calib.study.trial import first_spec
 
 BUILD = "LIGGGHTS (Version test build)"  # run ids name a LIGGGHTS build; any fixed string
 
@@ -18,7 +19,7 @@ QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 @pytest.fixture
 def run(tmp_path):
     exp = load_experiment(QUICKSTART)
-    spec = ft4_spec(exp, exp.values_at(), build=BUILD)
+    spec = first_spec(exp, exp.values_at(), build=BUILD)
     plan = plan_from_spec(spec)
     atoms = 2 * plan.n_particles
 

@@ -19,7 +19,7 @@ from calib.calibrate.posterior import posterior
 from calib.calibrate.surrogate import fit_emulator
 from calib.cli import main
 from calib.config.experiment import load_experiment
-from calib.study.screening import measured_targets
+from calib.study import trial as trials
 
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 TRUTH = np.array([0.3, -0.4, 0.0, 0.0])  # coded
@@ -28,7 +28,7 @@ BFE_NOISE, BULK_NOISE = 0.08, 0.004
 
 def synthetic_history(path: Path, experiment, n: int = 40, seed: int = 3) -> None:
     rng = np.random.default_rng(seed)
-    t = measured_targets(experiment)
+    t = trials.targets(experiment)
     X = rng.uniform(-1, 1, size=(n, len(experiment.space)))
     bfe = t["bfe_mJ"] + 1.5 * (X[:, 0] - TRUTH[0]) + rng.normal(0, BFE_NOISE, n)
     bulk = t["bulk_density_g_ml"] + 0.08 * (X[:, 1] - TRUTH[1]) + rng.normal(0, BULK_NOISE, n)
@@ -165,7 +165,7 @@ def test_a_curve_whose_points_move_together_counts_once(tmp_path):
     point's information: the posterior's interval is the closed form's for one observable, not a
     third of it (nine independent observables would give that)."""
     exp = load_experiment(Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility")
-    t = measured_targets(exp)
+    t = trials.targets(exp)
     points = [k for k in t if k.startswith("compressibility_pct_at_")]
     assert len(points) == 9
     rng = np.random.default_rng(5)
@@ -215,7 +215,7 @@ def _curve_history(ws: Path, exp, t: dict, points: list[str], target_shape: np.n
 
 def test_a_measured_curve_outside_the_runs_shapes_and_a_dropped_run_are_said(tmp_path):
     exp = load_experiment(Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility")
-    t = measured_targets(exp)
+    t = trials.targets(exp)
     points = [k for k in t if k.startswith("compressibility_pct_at_")]
     plain = tmp_path / "plain"
     _curve_history(plain, exp, t, points, np.ones(len(points)), zero_run=False)

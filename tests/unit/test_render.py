@@ -15,7 +15,8 @@ from calib.errors import CalibError
 from calib.material.properties import Material
 from calib.rigs.ft4 import deck
 from calib.rigs.ft4.presets import get_preset
-from calib.rigs.ft4.spec import ft4_spec, plan_from_spec
+from calib.rigs.ft4.spec import plan_from_spec
+from calib.study.trial import first_spec
 
 BUILD = "LIGGGHTS (Version test build)"  # run ids name a LIGGGHTS build; any fixed string
 
@@ -31,7 +32,7 @@ def rendered(tmp_path, spec):
 @pytest.mark.parametrize("name, model", [("ft4_tiny_hertz_sjkr2.liggghts", "hertz_sjkr2"), ("ft4_tiny_eepa.liggghts", "eepa")])
 def test_golden(tmp_path, name, model):
     exp = load_experiment(QUICKSTART)
-    spec = ft4_spec(exp, exp.values_at(), build=BUILD)
+    spec = first_spec(exp, exp.values_at(), build=BUILD)
     if model == "eepa":
         spec["contact_model"] = "eepa"
         spec["ft4"]["contact_model"] = "eepa"
@@ -47,7 +48,7 @@ def test_golden(tmp_path, name, model):
 
 def test_deck_holds_the_ft4_kinematics(tmp_path):
     exp = load_experiment(QUICKSTART)
-    plan = plan_from_spec(ft4_spec(exp, exp.values_at(), build=BUILD))
+    plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD))
     v_rot = plan.kin.omega * plan.blade.radius
     assert math.hypot(v_rot, plan.kin.descent_speed) == pytest.approx(0.1)  # tip speed 100 mm/s
     assert math.degrees(math.atan2(plan.kin.descent_speed, v_rot)) == pytest.approx(5.0)
@@ -60,7 +61,7 @@ def test_deck_holds_the_ft4_kinematics(tmp_path):
 
 def test_presets_scale_the_bed_not_the_kinematics():
     exp = load_experiment(QUICKSTART)
-    plans = {p: plan_from_spec(ft4_spec(exp, exp.values_at(), build=BUILD, preset=p)) for p in ("tiny", "quick", "paper")}
+    plans = {p: plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD, preset=p)) for p in ("tiny", "quick", "paper")}
     for plan in plans.values():  # the tip keeps the FT4 speed and helix angle on every blade
         v_rot = plan.kin.omega * plan.blade.radius
         assert math.hypot(v_rot, plan.kin.descent_speed) == pytest.approx(0.1)
@@ -72,7 +73,7 @@ def test_presets_scale_the_bed_not_the_kinematics():
 def test_coarse_presets_narrow_the_blade_until_the_longest_particle_passes_the_gap():
     exp = load_experiment(QUICKSTART)
     for name in ("tiny", "quick", "paper"):
-        plan = plan_from_spec(ft4_spec(exp, exp.values_at(), build=BUILD, preset=name))
+        plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD, preset=name))
         gap = 0.5 * (plan.vessel.bore - plan.blade.diameter)
         length = 2 * plan.bounding_radius
         if name == "paper":  # the FT4 blade itself
@@ -87,10 +88,10 @@ def test_user_template_overrides_a_partial(tmp_path):
     (tmp_path / "partials").mkdir()
     (tmp_path / "partials" / "settle.j2").write_text("# my own settling {{ check_steps }}\n")
     exp = load_experiment(QUICKSTART)
-    spec = ft4_spec(exp, exp.values_at(), build=BUILD, template_dir=tmp_path)
+    spec = first_spec(exp, exp.values_at(), build=BUILD, template_dir=tmp_path)
     text = deck.write_ft4_deck(tmp_path / "run", plan_from_spec(spec), tmp_path).read_text()
     assert "# my own settling" in text and "label settle_loop" not in text
-    assert spec["template_version"] != ft4_spec(exp, exp.values_at(), build=BUILD)["template_version"]
+    assert spec["template_version"] != first_spec(exp, exp.values_at(), build=BUILD)["template_version"]
 
 
 def test_undefined_template_variable_is_an_error(tmp_path):
@@ -98,7 +99,7 @@ def test_undefined_template_variable_is_an_error(tmp_path):
     (tmp_path / "partials" / "settle.j2").write_text("{{ no_such_variable }}\n")
     exp = load_experiment(QUICKSTART)
     with pytest.raises(CalibError, match="no_such_variable"):
-        deck.write_ft4_deck(tmp_path / "run", plan_from_spec(ft4_spec(exp, exp.values_at(), build=BUILD)), tmp_path)
+        deck.write_ft4_deck(tmp_path / "run", plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD)), tmp_path)
 
 
 def test_parameter_out_of_physical_range_is_refused():
@@ -119,12 +120,12 @@ def test_a_modulus_outside_liggghts_si_limits_switches_it_on_and_only_then_chang
     from calib.runs.spec import run_id
 
     exp = load_experiment(QUICKSTART)
-    base = ft4_spec(exp, exp.values_at(), build=BUILD)
+    base = first_spec(exp, exp.values_at(), build=BUILD)
     assert not any(k in base["plan"] for k in ("soft_particles", "hard_particles"))
     assert "_particles yes" not in rendered(tmp_path / "base", base)
     particle, wall = moduli
     values = {**exp.values_at(), "youngs_modulus": particle, **({"youngs_modulus_wall": wall} if wall else {})}
-    spec = ft4_spec(exp, values, build=BUILD)
+    spec = first_spec(exp, values, build=BUILD)
     assert spec["plan"][switch] is True
     text = rendered(tmp_path / "switched", spec)
     assert text.index(f"{switch} yes") < text.index("property/global youngsModulus")

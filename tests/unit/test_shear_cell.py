@@ -9,7 +9,8 @@ import pytest
 from calib.config.experiment import load_experiment
 from calib.errors import CalibError
 from calib.rigs.shear_cell import analysis, deck
-from calib.rigs.shear_cell.spec import plan_from_spec, shear_cell_spec
+from calib.rigs.shear_cell.spec import plan_from_spec
+from calib.study.trial import first_spec
 
 BUILD = "LIGGGHTS (Version test build)"
 SHIPPED = Path(__file__).resolve().parents[2] / "experiments" / "quickstart_shear_cell"
@@ -51,7 +52,7 @@ def test_a_preshear_point_above_the_locus_ends_the_locus_there():
 
 def test_the_plan_shears_each_point_after_its_own_preshear():
     exp = load_experiment(SHIPPED)
-    plan = plan_from_spec(shear_cell_spec(exp, exp.values_at(), build=BUILD))
+    plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD))
     kinds = [(s.kind, round(s.stress)) for s in plan.stages]
     assert kinds == [("preshear", 3000), ("shear", 2000), ("preshear", 3000), ("shear", 1500), ("preshear", 3000),
                      ("shear", 1000)]
@@ -61,9 +62,9 @@ def test_the_plan_shears_each_point_after_its_own_preshear():
     assert plan.shear_stress(1e-3) == pytest.approx(3e-3 / (2 * math.pi * plan.head_radius**3))
     head = deck.head_mesh(plan.head_radius, 18, plan.blade_height)
     assert head.bounds[0, 2] == pytest.approx(-plan.blade_height) and head.bounds[1, 2] == pytest.approx(0.0)
-    rig = exp.rig
+    rig = exp.measurements[0].rig
     assert set(rig.observables) == {deck.point_key(v) for v in (2000, 1500, 1000)} | {deck.PRESHEAR_KEY}
-    assert set(rig.targets(exp)) == set(rig.observables)
+    assert set(rig.targets(exp.measurements[0].measured, exp.measurements[0].settings, exp.preset)) == set(rig.observables)
 
 
 def _with(tmp_path: Path, old: str, new: str) -> Path:
@@ -95,7 +96,7 @@ def test_a_measured_export_covering_no_shear_point_is_refused(tmp_path):
 
 def test_a_rim_speed_that_shears_as_a_rapid_flow_is_refused():
     exp = load_experiment(SHIPPED)
-    spec = shear_cell_spec(exp, exp.values_at(), build=BUILD)
+    spec = first_spec(exp, exp.values_at(), build=BUILD)
     spec["shear_cell"] = {**spec["shear_cell"], "rim_speed": 0.15}
     with pytest.raises(CalibError, match="inertial number") as info:
         plan_from_spec(spec)

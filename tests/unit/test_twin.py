@@ -91,9 +91,9 @@ def test_twin_edit_keeps_the_comments_and_replaces_measured_and_name(tmp_path):
     assert data["targets"] == {"bfe_tolerance": 0.25}
     exp = load_experiment(_experiment_dir(tmp_path, out))
     assert exp.name == "twin7"
-    assert exp.measured.bulk_density_g_ml == 1.2676739999999995  # exact, not rounded
-    assert exp.measured.bfe_mJ is None
-    assert exp.measured.curve_path.name == "measured_ft4.csv"
+    assert exp.measurements[0].measured.bulk_density_g_ml == 1.2676739999999995  # exact, not rounded
+    assert exp.measurements[0].measured.bfe_mJ is None
+    assert exp.measurements[0].measured.curve_path.name == "measured_ft4.csv"
     assert exp.space.names == ["friction", "cohesion_energy_density"]
 
 
@@ -152,7 +152,7 @@ def test_make_twin_writes_the_edited_experiment_and_truth(tmp_path, monkeypatch)
               "bulk_density_g_ml": 1.2676739999999995}  # fmt: skip
     seen = {}
 
-    def fake_simulate(sample, values, workspace, binary, timeout_s=None):
+    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
         seen["seed"] = sample.seed
         return run_dir, result
 
@@ -162,8 +162,8 @@ def test_make_twin_writes_the_edited_experiment_and_truth(tmp_path, monkeypatch)
     assert seen["seed"] == 2  # the experiment's seed + 1
     made = load_experiment(out)
     assert made.name == "batch7-twin"
-    assert made.measured.bulk_density_g_ml == 1.2676739999999995
-    assert made.measured.curve["torque_mNm"].tolist() == [0.1, 0.2, 0.3]
+    assert made.measurements[0].measured.bulk_density_g_ml == 1.2676739999999995
+    assert made.measurements[0].measured.curve["torque_mNm"].tolist() == [0.1, 0.2, 0.3]
     text = (out / "experiment.toml").read_text()
     assert "# tolerances agreed with the client\n[targets]" in text and "# the 25 mm vessel" in text
     truth = tomllib.loads((out / "truth.toml").read_text())
@@ -189,7 +189,7 @@ def test_a_twin_of_several_measurements_keeps_each_ones_keys(tmp_path, monkeypat
               "conditioned_bulk_density_g_ml": 1.31, "specific_energy_mJ_g": 0.3}
     calls = []
 
-    def fake_simulate(sample, values, workspace, binary, timeout_s=None):
+    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
         calls.append(sample.seed)
         return run_dir, result
 
@@ -237,8 +237,8 @@ def test_a_twin_of_a_curve_given_as_lists_writes_the_twins_curve(tmp_path, monke
     pd.DataFrame({"normal_stress_kPa": [1.0, 2.0], "compressibility_pct": [4.0, 6.5]}).to_csv(
         runs["cps"] / "compressibility.csv", index=False)
 
-    def fake_simulate(sample, values, workspace, binary, timeout_s=None):
-        if sample.deck == "compressibility":
+    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
+        if measurement.rig_name == "compressibility":
             return runs["cps"], {"status": "ok", "run_id": "cps", stress_key(1000.0): 4.0, stress_key(2000.0): 6.5}
         return runs["ft4"], {"status": "ok", "run_id": "ft4", "bfe_mJ": 4.2, "bulk_density_g_ml": 1.25}
 

@@ -143,11 +143,12 @@ class Compressibility(ScalarRig):
             raise ck.fail(path, "measured", "the measured curve covers none of compressibility.normal_stresses_kPa")
         return Measured(values, source)
 
-    def spec(self, experiment, values, *, build, preset=None, template_dir=None) -> dict:
-        return compressibility_spec(experiment, values, build=build, preset=preset, template_dir=template_dir)
+    def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
+        return compressibility_spec(settings, material, preset=preset, seed=seed, numerics=numerics, build=build,
+                                    template_dir=template_dir)
 
-    def fingerprint(self, experiment) -> dict:
-        return settings_dict(experiment.settings)
+    def fingerprint(self, settings) -> dict:
+        return settings_dict(settings)
 
     def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
         keys = self.curves[0].keys
@@ -161,7 +162,7 @@ class Compressibility(ScalarRig):
             curve[list(COLUMNS)].to_csv(fh, index=False, float_format="%.9g")
         return {"curve": file}
 
-    def plot_calibration(self, root: Path, history, best_dir: Path, experiment, targets: dict, tol: dict) -> None:
+    def plot_calibration(self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict) -> None:
         """``calibration_compressibility.png``: the best run's curve over the measured points."""
         from matplotlib.figure import Figure
 
@@ -173,7 +174,7 @@ class Compressibility(ScalarRig):
         stresses = [s for s in (self.settings or deck.CompressibilitySettings()).normal_stresses
                     if deck.stress_key(s) in targets]
         ax.plot([s * 1e-3 for s in stresses], [targets[deck.stress_key(s)] for s in stresses], "ks--",
-                label=experiment.measured.curve_kind)
+                label=measured.curve_kind)
         ax.set_xlabel("normal stress (kPa)")
         ax.set_ylabel("compressibility (% of the split volume)")
         ax.legend(fontsize=7)

@@ -22,13 +22,13 @@ def settings_dict(settings: deck.CompressibilitySettings) -> dict:
     return out
 
 
-def compressibility_spec(experiment, values: dict[str, float], *, build: str, preset: str | None = None,
+def compressibility_spec(settings, material: Material, *, preset: str, seed: int, numerics: Numerics, build: str,
                          template_dir: Path | None = None) -> dict:
-    name = preset or experiment.preset
-    spec = run_spec(experiment, values, deck="compressibility", result_version=RESULT_VERSION,
-                    template=deck.TEMPLATE, settings_key="compressibility",
-                    settings=settings_dict(experiment.settings), build=build, preset=name,
-                    sphere_radius=get_preset(name).sphere_radius, template_dir=template_dir)
+    """The canonical spec of one run of these settings and this material at ``preset`` (its hash
+    names the run directory): what determines the result and nothing else."""
+    spec = run_spec(material, deck="compressibility", result_version=RESULT_VERSION, template=deck.TEMPLATE,
+                    settings_key="compressibility", settings=settings_dict(settings), build=build, preset=preset, seed=seed,
+                    numerics=numerics, sphere_radius=get_preset(preset).sphere_radius, template_dir=template_dir)
     plan = plan_from_spec(spec)
     spec["plan"] = plan.summary()
     spec["meshes"] = mesh_digest(deck.meshes(plan).values())

@@ -1,11 +1,6 @@
 """One dosing-wheel simulation: spec -> run directory -> ``result.json``; and the analyses of
-finished runs (:func:`analyse_run`, :func:`compare_runs`).
-
-The material comes from exactly one of: a :class:`~calib.material.properties.Material`, a
-``calibrated.toml`` (``material_toml``: a ``[material]`` table of SI values keyed by the names
-of :data:`calib.material.properties.CATALOGUE` and a top-level ``contact_model``), or an experiment
-directory (its fixed material at the centre of its parameter space).  A failed simulation is
-data (``status``/``reason`` in ``result.json``), never an exception.
+finished runs (:func:`analyse_run`, :func:`compare_runs`).  A failed simulation is data
+(``status``/``reason`` in ``result.json``), never an exception.
 """
 
 from __future__ import annotations

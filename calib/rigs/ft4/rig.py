@@ -148,19 +148,20 @@ class FT4(CalibratedRig):
     def load_measurement(self, path: Path, table: dict) -> measurement.Measured:
         return measurement.load_measured(path, table, self.settings)
 
-    def spec(self, experiment, values, *, build, preset=None, template_dir=None) -> dict:
-        return ft4_spec(experiment, values, build=build, preset=preset, template_dir=template_dir)
+    def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
+        return ft4_spec(settings, material, preset=preset, seed=seed, numerics=numerics, build=build,
+                        template_dir=template_dir)
 
-    def targets(self, experiment, preset: str | None = None) -> dict[str, float]:
+    def targets(self, measured, settings, preset: str) -> dict[str, float]:
         """The measured responses: BFE (given, else Eq. 1 on the measured curve), bulk density,
         torque at fractions of the measured traverse."""
-        m = experiment.measured
+        m = measured
         targets: dict[str, float] = {}
         if m.curve is not None:
             # the blade the simulations use (the coarse presets narrow it), so that measured and
             # simulated BFE go through Eq. 1 with the same radius
-            blade = deck.deck_blade(experiment.settings, get_preset(preset or experiment.preset))
-            targets["bfe_mJ"] = analysis.bfe_from_curve(m.curve, blade.diameter, experiment.settings.helix_angle) * 1e3
+            blade = deck.deck_blade(settings, get_preset(preset))
+            targets["bfe_mJ"] = analysis.bfe_from_curve(m.curve, blade.diameter, settings.helix_angle) * 1e3
             targets.update(analysis.torque_at_fractions(m.curve))
         if m.bfe_mJ is not None:
             targets["bfe_mJ"] = m.bfe_mJ
@@ -228,20 +229,20 @@ class FT4(CalibratedRig):
         return {"bulk_density_g_ml": float(result["bulk_density_g_ml"]), "curve": f"{name}_ft4.csv",
                 **{k: float(result[k]) for k in self.cycle_keys}}
 
-    def simulated_targets(self, experiment) -> set[str]:
+    def simulated_targets(self, measured) -> set[str]:
         """The targets that are themselves one simulation: all of a twin target's, the BFE of a
         stand-in curve (the bulk density beside it is measured), none of a measurement's."""
-        kind = experiment.measured.curve_kind
+        kind = measured.curve_kind
         if kind == "twin target":
             return set(self.response_names())
         if kind == "stand-in":
             return {"bfe_mJ", *(k for k in self.response_names() if k.startswith(TORQUE_PREFIX))}
         return set()
 
-    def fingerprint(self, experiment) -> dict:
-        return deck.settings_dict(experiment.settings)
+    def fingerprint(self, settings) -> dict:
+        return deck.settings_dict(settings)
 
-    def plot_calibration(self, root: Path, history: pd.DataFrame, best_dir: Path, experiment, targets: dict,
+    def plot_calibration(self, root: Path, history: pd.DataFrame, best_dir: Path, measured, targets: dict,
                          tol: dict) -> None:
         """``calibration_curves.png``: the best run's torque and force curves over the measured ones,
         against the fraction of the traverse; ``calibration_bfe.png``: every run's BFE and the target."""
@@ -251,7 +252,7 @@ class FT4(CalibratedRig):
         curve = pd.read_csv(best_dir / CURVE)
         fig = Figure(figsize=(9, 3.5), dpi=120)
         axes = fig.subplots(1, 2)
-        meas = experiment.measured.curve
+        meas = measured.curve
 
         def frac(h):
             return (h.max() - h) / (h.max() - h.min())
@@ -259,7 +260,7 @@ class FT4(CalibratedRig):
         for ax, col, label in ((axes[0], "torque_mNm", "Torque (mN·m)"), (axes[1], "force_N", "Vertical force (N)")):
             ax.plot(frac(curve["height_mm"]), curve[col], label=f"simulated (best run {best_dir.name[:8]})")
             if meas is not None:
-                ax.plot(frac(meas["height_mm"]), meas[col], "k--", label=experiment.measured.curve_kind)
+                ax.plot(frac(meas["height_mm"]), meas[col], "k--", label=measured.curve_kind)
             ax.set_xlabel("fraction of the traverse (0 = top)")
             ax.set_ylabel(label)
             ax.legend(fontsize=7)

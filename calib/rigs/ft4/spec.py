@@ -1,6 +1,6 @@
 """One FT4 run's spec and plan, and the files it writes.
 
-:func:`ft4_spec` turns an experiment and parameter values into the run's self-contained spec
+:func:`ft4_spec` turns the FT4 settings and a material into the run's self-contained spec
 (everything that defines the run and nothing else: the hash of it names the run directory);
 :func:`plan_from_spec` derives every number of the deck from it.
 """
@@ -24,20 +24,19 @@ RESULT_VERSION = 2  # bump when the parsed responses change meaning (it renames 
 CURVE = "ft4.csv"
 
 
-def ft4_spec(experiment, values: dict[str, float], *, build: str, preset: str | None = None,
+def ft4_spec(settings, material: Material, *, preset: str, seed: int, numerics: Numerics, build: str,
              template_dir: Path | None = None) -> dict:
-    """The canonical spec of one FT4 run at the given parameter values (SI), made with the
-    LIGGGHTS ``build`` (:func:`calib.runs.liggghts.build_id`).
+    """The canonical spec of one FT4 run of these settings and this material at ``preset``, made
+    with the LIGGGHTS ``build`` (:func:`calib.runs.liggghts.build_id`).
 
     It holds what determines the result and nothing else: not the names of the calibrated
     parameters (the material holds every value), not where the templates are (their content is
-    hashed; the directory goes under ``paths``, which the run id ignores)."""
-    preset_name = preset or experiment.preset
-    # stress Bond numbers become SI values for this preset's particles (decks/adhesion.py)
-    spec = run_spec(experiment, values, deck="ft4_bfe", result_version=RESULT_VERSION, template=ft4_deck.TEMPLATE,
-                    settings_key="ft4", settings=ft4_deck.settings_dict(experiment.settings), build=build,
-                    preset=preset_name,
-                    sphere_radius=get_preset(preset_name).sphere_radius, template_dir=template_dir)
+    hashed; the directory goes under ``paths``, which the run id ignores).  Stress Bond numbers
+    become SI values for this preset's particles (:mod:`calib.material.adhesion`)."""
+    spec = run_spec(material, deck="ft4_bfe", result_version=RESULT_VERSION, template=ft4_deck.TEMPLATE,
+                    settings_key="ft4", settings=ft4_deck.settings_dict(settings), build=build, preset=preset,
+                    seed=seed, numerics=numerics, sphere_radius=get_preset(preset).sphere_radius,
+                    template_dir=template_dir)
     # every number the deck is built from (time step, particle count, blade, steps) is part of the
     # run's identity: a change in how calib derives them must not reuse results of the old decks
     plan = plan_from_spec(spec)

@@ -87,10 +87,11 @@ class Heap(ScalarRig):
         values, source = load_scalars(path, table, self.scalars)
         return Measured(values, source)
 
-    def spec(self, experiment, values, *, build, preset=None, template_dir=None) -> dict:
-        return heap_spec(experiment, values, build=build, preset=preset, template_dir=template_dir)
+    def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
+        return heap_spec(settings, material, preset=preset, seed=seed, numerics=numerics, build=build,
+                         template_dir=template_dir)
 
-    def plot_calibration(self, root: Path, history, best_dir: Path, experiment, targets: dict, tol: dict) -> None:
+    def plot_calibration(self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict) -> None:
         """``calibration_heap.png``: the best run's heap seen from the side, with its fitted flanks."""
 
         plot_heap(Path(best_dir), Path(root) / "calibration_heap.png", targets.get("angle_of_repose_deg"))

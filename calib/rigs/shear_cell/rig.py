@@ -150,11 +150,12 @@ class ShearCell(ScalarRig):
             values[deck.PRESHEAR_KEY] = v
         return Measured(values, source)
 
-    def spec(self, experiment, values, *, build, preset=None, template_dir=None) -> dict:
-        return shear_cell_spec(experiment, values, build=build, preset=preset, template_dir=template_dir)
+    def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
+        return shear_cell_spec(settings, material, preset=preset, seed=seed, numerics=numerics, build=build,
+                               template_dir=template_dir)
 
-    def fingerprint(self, experiment) -> dict:
-        return deck.settings_dict(experiment.settings)
+    def fingerprint(self, settings) -> dict:
+        return deck.settings_dict(settings)
 
     def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
         """The run's shear points as ``<name>_shear_cell.csv`` and its pre-shear's stress."""
@@ -172,7 +173,7 @@ class ShearCell(ScalarRig):
             curve.to_csv(fh, index=False, float_format="%.9g")
         return {"curve": file, deck.PRESHEAR_KEY: float(result[deck.PRESHEAR_KEY])}
 
-    def plot_calibration(self, root: Path, history, best_dir: Path, experiment, targets: dict, tol: dict) -> None:
+    def plot_calibration(self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict) -> None:
         """``calibration_shear_cell.png``: the best run's shear points and yield locus over the measured ones."""
         from matplotlib.figure import Figure
 
@@ -186,7 +187,7 @@ class ShearCell(ScalarRig):
         s = self.settings or deck.ShearCellSettings()
         meas = [(v * 1e-3, targets[deck.point_key(v)]) for v in s.shear_stresses if deck.point_key(v) in targets]
         if meas:
-            ax.plot(*zip(*meas, strict=True), "ks", mfc="none", label=experiment.measured.curve_kind)
+            ax.plot(*zip(*meas, strict=True), "ks", mfc="none", label=measured.curve_kind)
         if deck.PRESHEAR_KEY in targets:
             ax.plot([s.preshear_stress * 1e-3], [targets[deck.PRESHEAR_KEY]], "k^", mfc="none")
         ax.set_xlim(left=0)

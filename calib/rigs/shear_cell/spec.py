@@ -15,12 +15,13 @@ from .presets import get_preset
 RESULT_VERSION = 4  # 4: a shear point is its flowing mean; 2-3: signed torque, own pre-shear, head area
 
 
-def shear_cell_spec(experiment, values: dict[str, float], *, build: str, preset: str | None = None,
+def shear_cell_spec(settings, material: Material, *, preset: str, seed: int, numerics: Numerics, build: str,
                     template_dir: Path | None = None) -> dict:
-    name = preset or experiment.preset
-    spec = run_spec(experiment, values, deck="shear_cell", result_version=RESULT_VERSION, template=deck.TEMPLATE,
-                    settings_key="shear_cell", settings=deck.settings_dict(experiment.settings), build=build,
-                    preset=name, sphere_radius=get_preset(name).sphere_radius, template_dir=template_dir)
+    """The canonical spec of one run of these settings and this material at ``preset`` (its hash
+    names the run directory): what determines the result and nothing else."""
+    spec = run_spec(material, deck="shear_cell", result_version=RESULT_VERSION, template=deck.TEMPLATE,
+                    settings_key="shear_cell", settings=deck.settings_dict(settings), build=build, preset=preset, seed=seed,
+                    numerics=numerics, sphere_radius=get_preset(preset).sphere_radius, template_dir=template_dir)
     plan = plan_from_spec(spec)
     spec["plan"] = plan.summary()
     spec["meshes"] = mesh_digest(deck.meshes(plan).values())
