@@ -14,9 +14,9 @@ from calib.calibrate.proposals import (
     propose_surrogate,
 )
 from calib.calibrate.surrogate import Surrogate
+from calib.config.experiment import load_experiment
 from calib.doe.designs import plackett_burman
 from calib.doe.response import LinearResponseModel
-from calib.config.experiment import load_experiment
 from calib.resources import data_dir
 from calib.rigs.ft4.rig import RIG
 from calib.study import trial as trials
