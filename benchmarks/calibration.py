@@ -34,7 +34,7 @@ import numpy as np
 import tomlkit
 from worked import with_strategy
 
-from calib.calibrate.loop import optimise, tolerances_of
+from calib.calibrate.loop import optimise
 from calib.config.experiment import load_experiment
 from calib.runner.backends.local import LocalBackend
 from calib.runner.batch import run_specs
@@ -143,7 +143,7 @@ def main() -> None:
         ap.error(f"--keep {args.keep}: exists; name a new directory")
     binary = find_liggghts()
     base = load_experiment(REPO / "experiments" / "quickstart")
-    tol = tolerances_of(base)
+    tol = dict(base.tolerances)
     print(f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, budget {args.budget}, "
           f"first runs: the {'smallest' if args.smallest_design else '12-run'} Plackett-Burman design (paper, "
           f"feasibility) or {len(base.space) + 2} Latin-hypercube runs (space-filling), "

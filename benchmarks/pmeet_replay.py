@@ -30,11 +30,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from calib.calibrate.loop import _responses, _verdict, replicate_scatter, tolerances_of
+from calib.calibrate.objective import verdict
 from calib.calibrate.proposals import Surrogate, meet_probability
 from calib.config.experiment import load_experiment
 from calib.runs.workspace import read_result
 from calib.study import trial as trials
+from calib.study.artefacts import replicate_scatter, responses_table
 
 
 def replay(root: Path, noise: Path | None) -> list[dict]:
@@ -43,9 +44,9 @@ def replay(root: Path, noise: Path | None) -> list[dict]:
         strategy = "space-filling" if ws.name.startswith("sf") else "feasibility"
         t = ws.name.lstrip("sfea")
         exp = load_experiment(root / f"twin{t}-{strategy}")
-        targets, tol = trials.targets(exp), tolerances_of(exp)
+        targets, tol = trials.targets(exp), dict(exp.tolerances)
         h = pd.read_csv(ws / "history.csv")
-        Y = _responses(exp, [[read_result(ws / "runs" / rid) or {"status": "failed"}] for rid in h["run_id"]])
+        Y = responses_table(exp, [[read_result(ws / "runs" / rid) or {"status": "failed"}] for rid in h["run_id"]])
         X = h[[f"coded_{n}" for n in exp.space.names]].to_numpy()
         ok = (h["status"] == "ok").to_numpy()
         variants = {"fitted": Surrogate(0, widen=False), "widened": Surrogate(0)}
@@ -60,7 +61,7 @@ def replay(root: Path, noise: Path | None) -> list[dict]:
             for name, surrogate in variants.items():
                 surrogate.fit(X[before], Y[before].to_numpy(), list(Y.columns))
                 names = [c for c in Y.columns if c in surrogate.models_]
-                row[f"p_{name}"] = float(meet_probability(surrogate, names, _verdict(exp, names, targets, tol),
+                row[f"p_{name}"] = float(meet_probability(surrogate, names, verdict(exp, names, targets, tol),
                                                           X[n:n + 1], seed=0)[0])
                 if ok[n]:
                     mean, std = surrogate.predict_std(X[n:n + 1], names)

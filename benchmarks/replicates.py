@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.calibrate.loop import tolerances_of
 from calib.config.experiment import load_experiment
 from calib.rigs.ft4 import presets
 from calib.runner.backends.local import LocalBackend
@@ -56,7 +55,7 @@ def main() -> None:
         with Workspace(Path(tmp)) as ws:
             report, results = run_trials(ws, specs, binary=binary, backend=LocalBackend(args.jobs), progress=False)
     plan_blade = report.results[0].get("deck", {}).get("blade_diameter_mm") if report.results else None
-    tol = tolerances_of(exp)
+    tol = dict(exp.tolerances)
     table, pair_errors, meets, failed = summarise(exp, results, seeds, tol)
     n_ok = len(seeds) - len(failed)
     print(f"{exp.name} at {where}, preset {preset}, blade {plan_blade} mm, {args.seeds} insertion seeds: "

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import tomlkit
 
-from calib.calibrate.loop import Calibration, optimise, tolerances_of
+from calib.calibrate.loop import Calibration, optimise
 from calib.calibrate.posterior import posterior, write_posterior
 from calib.config.experiment import load_experiment
 from calib.runner.backends.local import LocalBackend
@@ -41,7 +41,7 @@ def calibrate_and_sample(exp, ws: Path, binary: str, jobs: int, replicates: int 
     try:
         cal = optimise(exp, ws, binary=binary, backend=backend, progress=False)
         at, where = point_at(exp, ["best"], ws)
-        noise_study(exp, ws, at, where, seeds=replicates, binary=binary, tolerances=tolerances_of(exp),
+        noise_study(exp, ws, at, where, seeds=replicates, binary=binary, tolerances=dict(exp.tolerances),
                     backend=backend, progress=False)
     finally:
         backend.close()

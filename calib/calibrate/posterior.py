@@ -36,8 +36,10 @@ import pandas as pd
 
 from ..config.experiment import Experiment
 from ..errors import CalibError
-from ..runs.workspace import atomic_write_csv, atomic_write_json, atomic_write_text, read_result
+from ..runs.workspace import atomic_write_csv, atomic_write_json
+from ..study import artefacts
 from ..study import trial as trials
+from ..study.calibrated import CALIBRATED, Band, replace_band
 from .surrogate import Emulator, fit_emulator
 
 
@@ -128,50 +130,6 @@ def sample(emulators: dict[str, Emulator], targets: dict[str, float], noise: dic
 def simulated_targets(experiment: Experiment) -> set[str]:
     """The targets that are themselves one simulation (they carry the run-to-run scatter)."""
     return trials.simulated_targets(experiment) & set(observables(experiment))
-
-
-def replicate_scatter_table(workspace: Path) -> dict[str, tuple[float, float]]:
-    """Each observable's (mean, standard deviation) over ``calib noise``'s replicates in the
-    workspace, from its noise.json (none: {}; an observable without a finite, non-zero mean and a
-    finite standard deviation is left out)."""
-    import json
-
-    path = Path(workspace) / "noise.json"
-    if not path.is_file():
-        return {}
-    out = {}
-    for r in json.loads(path.read_text()).get("observables", []):
-        if r.get("observable") is None or r.get("std") is None or not r.get("mean"):
-            continue
-        mean, std = float(r["mean"]), float(r["std"])
-        if math.isfinite(std / abs(mean)):
-            out[r["observable"]] = (mean, std)
-    return out
-
-
-def replicate_noise(workspace: Path, names) -> dict[str, float]:
-    """Coefficients of variation (std / mean) of the observables from ``calib noise`` in the
-    workspace (none: {})."""
-    return {n: std / abs(mean) for n, (mean, std) in replicate_scatter_table(workspace).items() if n in names}
-
-
-def replicate_responses(experiment: Experiment, workspace: Path) -> pd.DataFrame | None:
-    """The responses of each finished replicate of ``calib noise`` in the workspace, one row a
-    seed, read back from its runs (None without replicates)."""
-    import json
-
-    path = Path(workspace) / "noise.json"
-    if not path.is_file():
-        return None
-    data = json.loads(path.read_text())
-    seeds, ids = data.get("seeds") or [], data.get("run_ids") or []
-    if not seeds or len(ids) % len(seeds):
-        return None
-    per = len(ids) // len(seeds)
-    rows = [trials.responses(experiment, [read_result(Path(workspace) / "runs" / r) for r in ids[i * per:(i + 1) * per]])
-            for i in range(len(seeds))]
-    ok = [r for r in rows if r["status"] == "ok"]
-    return pd.DataFrame(ok) if len(ok) >= 2 else None
 
 
 @dataclass
@@ -269,10 +227,10 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
                      seed: int) -> tuple[dict[str, Term], list[Curve]]:
     """The likelihood's terms: each lone observable in logarithms, and each curve (the points of
     one measurement sharing a tolerance) as its principal components (``Curve``); ``replicates``
-    are the observables' replicate CVs (``replicate_noise``)."""
+    are the observables' replicate CVs (``study.artefacts.replicate_cv``)."""
     from sklearn.decomposition import PCA
 
-    reps = replicate_responses(experiment, workspace)
+    reps = artefacts.replicate_responses(experiment, workspace)
     simulated = simulated_targets(experiment)
     relative = experiment.relative_tolerances
     groups: dict[str, list[str]] = {}
@@ -333,19 +291,12 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     GP of the BFE itself did not (error above the spread)."""
 
     workspace = Path(workspace)
-    path = workspace / "history.csv"
     if history is None:  # the loop passes its own (the file is written when it ends)
-        if not path.is_file():
-            raise CalibError("no history.csv: run calib optimise on this experiment first", path=path)
-        history = pd.read_csv(path)
+        history = artefacts.read_history(workspace, experiment)
     space = experiment.space
     names = space.names
-    columns = [f"coded_{n}" for n in names]
-    missing = [c for c in columns + ["status"] if c not in history.columns]
-    if missing:
-        raise CalibError(f"not this experiment's calibration (no column {missing[0]})", path=path, field=missing[0])
     ok = history[history["status"] == "ok"]
-    X = ok[columns].to_numpy(float)
+    X = ok[artefacts.coded_columns(experiment)].to_numpy(float)
     emulated = observables(experiment)
     targets = {k: v for k, v in trials.targets(experiment).items() if k in emulated and v > 0}
     if not targets:
@@ -353,7 +304,7 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
                          path=experiment.path, field="measured")
     tol = dict(experiment.tolerances)
     notes: list[str] = []
-    replicates = replicate_noise(workspace, emulated)
+    replicates = artefacts.replicate_cv(workspace, emulated)
     terms, curves = likelihood_terms(experiment, workspace, ok, X, targets, replicates, seed)
     if not replicates:
         notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
@@ -474,9 +425,9 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
     if pair is not None:
         written.append(workspace / "posterior_profile.png")
         _profile_plot(samples, experiment, pair, written[-1])
-    calibrated = workspace / "calibrated.toml"
+    calibrated = workspace / CALIBRATED
     if calibrated.is_file():
-        _add_to_calibrated(calibrated, experiment, result)
+        replace_band(calibrated, experiment, posterior_band(experiment, result))
         written.append(calibrated)
     return written
 
@@ -568,19 +519,12 @@ def _profile_plot(samples: pd.DataFrame, experiment: Experiment, pair: tuple[str
     fig.savefig(path)
 
 
-def _add_to_calibrated(path: Path, experiment: Experiment, result: PosteriorResult) -> None:
-    """A ``[posterior]`` table in calibrated.toml (replaced if there is one): median and 90 % interval
-    of every parameter, and the parameters the data do not identify."""
-    import tomlkit
-
-    doc = tomlkit.parse(path.read_text())
-    table = tomlkit.table().comment("calib posterior: median and 90 % interval of each parameter, experiment's units")
-    for r in result.summary.itertuples():
-        entry = tomlkit.inline_table()
-        entry.update({"median": float(r.median), "interval90": [float(r.low90), float(r.high90)]})
-        table.add(r.parameter, entry)
-    table.add("not_identified", [str(r.parameter) for r in result.summary.itertuples() if not r.identified])
-    if "posterior" in doc:
-        del doc["posterior"]
-    doc.add("posterior", table)
-    atomic_write_text(path, tomlkit.dumps(doc))
+def posterior_band(experiment: Experiment, result: PosteriorResult) -> Band:
+    """The posterior's 90 % interval and median of every parameter (SI), and the parameters whose
+    interval spans more than :data:`NOT_IDENTIFIED_WIDTH` of their range."""
+    phys = experiment.space.to_physical(result.coded)
+    bounds = {p.name: (float(np.percentile(phys[:, j], 5)), float(np.percentile(phys[:, j], 95)))
+              for j, p in enumerate(experiment.space)}
+    median = {p.name: float(np.median(phys[:, j])) for j, p in enumerate(experiment.space)}
+    unidentified = tuple(str(r.parameter) for r in result.summary.itertuples() if not r.identified)
+    return Band("posterior", 0.90, bounds, unidentified, median)

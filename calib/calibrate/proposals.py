@@ -49,6 +49,16 @@ class Residuals:
         return cls([n for n, _, _ in kept], np.array([v for _, v, _ in kept], dtype=float),
                    np.array([s for _, _, s in kept], dtype=float))
 
+    @property
+    def aims(self) -> dict[str, float]:
+        """{response: target} of the residuals."""
+        return dict(zip(self.names, self.target.tolist(), strict=True))
+
+    @property
+    def scales(self) -> dict[str, float]:
+        """{response: tolerance in response units} of the residuals."""
+        return dict(zip(self.names, self.scale.tolist(), strict=True))
+
     def matrix(self, model: LinearResponseModel) -> tuple[np.ndarray, np.ndarray]:
         """(A, b) with residual(x) = A x + b, in tolerance units."""
         idx = [model.response_names_.index(n) for n in self.names]

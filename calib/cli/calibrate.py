@@ -75,12 +75,14 @@ def optimise_cmd(
             mark = "ok" if v <= tol[key] else "MISSED"
             echo(f"  {label:<{width}} error {v * 100:6.2f} %   tolerance {tol[key] * 100:g} %   {mark}")
         echo(f"calibrated      {cal.workspace / 'calibrated.toml'}")
-        for name, (lo, hi) in cal.uncertainty.items():
+        band = cal.band
+        for name, (lo, hi) in (band.bounds if band else {}).items():
             p = exp.space[name]
-            value = b[p.label]
-            echo(f"  {name:<28} {value:.4g}  95 % band [{lo / p.display_factor:.4g}, {hi / p.display_factor:.4g}] {p.display_unit or p.unit}")
-        if cal.poorly_determined:
-            echo("not pinned down by these targets: " + ", ".join(cal.poorly_determined))
+            echo(f"  {name:<28} {b[p.label]:.4g}  95 % band [{lo / p.display_factor:.4g}, "
+                 f"{hi / p.display_factor:.4g}] {p.display_unit or p.unit} (screening estimate)")
+        if band and band.not_identified:
+            echo("not pinned down by these targets (screening estimate; calib posterior decides): "
+                 + ", ".join(band.not_identified))
     echo(f"history         {cal.workspace / 'history.csv'}")
     for note in cal.notes:
         echo(f"note: {note}")

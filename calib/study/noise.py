@@ -28,8 +28,10 @@ from ..material.particles import check_seed
 from ..runner.backends.local import Backend
 from ..runs.liggghts import build_id
 from ..runs.spec import run_id
-from ..runs.workspace import Workspace, atomic_write_csv, atomic_write_json
+from ..runs.workspace import Workspace
 from . import trial as trials
+from .artefacts import write_noise
+from .calibrated import CALIBRATED, load_parameters
 
 
 @dataclass
@@ -48,11 +50,6 @@ def point_at(experiment: Experiment, at: list[str], workspace: Path | None = Non
     """The parameter point ``--at`` names: ``centre`` (default), ``truth`` (truth.toml beside the
     experiment), ``best`` (the workspace's calibrated.toml), or ``NAME=VALUE`` items (in the
     experiment's units; the others at the centre)."""
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-        import tomli as tomllib
-
     words = [a for a in at if "=" not in a]
     sets = [a for a in at if "=" in a]
     if len(words) > 1 or (words and sets):
@@ -63,17 +60,10 @@ def point_at(experiment: Experiment, at: list[str], workspace: Path | None = Non
     if word == "centre":
         return experiment.values_at(), "the centre of the parameter space"
     if word in ("truth", "best"):
-        path = experiment.directory / "truth.toml" if word == "truth" else Path(workspace or ".") / "calibrated.toml"
+        path = experiment.directory / "truth.toml" if word == "truth" else Path(workspace or ".") / CALIBRATED
         if not path.is_file():
             raise CalibError(f"no {path.name} here (--at {word})", path=path)
-        try:
-            given = tomllib.loads(path.read_text()).get("parameters", {})
-        except tomllib.TOMLDecodeError as exc:
-            raise CalibError(f"malformed TOML: {exc}", path=path) from None
-        missing = [p.name for p in experiment.space if p.name not in given]
-        if missing:
-            raise CalibError(f"no value for {', '.join(missing)}", path=path, field="parameters")
-        return {p.name: float(given[p.name]) * p.display_factor for p in experiment.space}, str(path)
+        return load_parameters(path, experiment), str(path)
     raise CalibError(f"unknown point {word!r}; give centre, truth, best, or NAME=VALUE items", field="--at")
 
 
@@ -144,9 +134,8 @@ def noise_study(experiment: Experiment, workspace: Path, values: dict[str, float
         table, pair_errors, meets, failed = summarise(experiment, results, seed_list, tolerances)
         out = NoiseReport(where, values, seed_list, table, pair_errors, meets, failed,
                           [run_id(s) for t in specs for s in t])
-        atomic_write_csv(ws.root / "noise.csv", table)
-        atomic_write_json(ws.root / "noise.json", {
+        write_noise(ws.root, {
             "where": where, "values_si": values, "seeds": seed_list, "run_ids": out.run_ids,
-            "observables": table.to_dict(orient="records"), "pair_errors": pair_errors.to_dict(orient="records"),
-            "pairs_meeting_all_tolerances": meets, "failed": [{"seed": s, "reason": r} for s, r in failed]})
+            "pair_errors": pair_errors.to_dict(orient="records"), "pairs_meeting_all_tolerances": meets,
+            "failed": [{"seed": s, "reason": r} for s, r in failed]}, table)
     return out

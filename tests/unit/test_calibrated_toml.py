@@ -8,10 +8,9 @@ import math
 import pandas as pd
 import pytest
 
-from calib.calibrate.loop import _write_calibrated, tolerances_of
 from calib.config.experiment import load_experiment
 from calib.resources import data_dir
-from calib.study.calibrated import load_material_toml
+from calib.study.calibrated import Band, load_material_toml, replace_band, write_calibrated
 from calib.study.trial import first_spec
 
 try:
@@ -35,15 +34,21 @@ def _inputs(tmp_path):
     best = pd.Series({"run_id": RUN_ID, "bfe_error": math.nan, "bulk_density_error": 1 / 3 * 1e-2,
                       "torque_nrmse": 0.41000000000000003})  # fmt: skip
     result = {"bfe_mJ": 3.1943597287416146, "bulk_density_g_ml": 1.2676739999999995}
-    unc = {"friction": (0.2, 0.4000000000000001), "cohesion_energy_density": (1000.0, 33333.33333333333)}
-    poor = ["rolling_friction", "friction_wall"]
-    return exp, spec, best, result, unc, poor, tolerances_of(exp)
+    band = Band("screening estimate", 0.95, {"friction": (0.2, 0.4000000000000001),
+                                             "cohesion_energy_density": (1000.0, 33333.33333333333)},
+                ("rolling_friction", "friction_wall"))
+    return exp, spec, best, result, band, dict(exp.tolerances)
+
+
+def _write(path, exp, best, result, run_dirs, converged, band, tol):
+    write_calibrated(path, exp, run_id=str(best["run_id"]), run_dirs=run_dirs, converged=converged, errors=best,
+                     responses=result, tolerances=tol, band=band)
 
 
 def test_calibrated_toml_parses_and_keeps_every_float(tmp_path):
-    exp, spec, best, result, unc, poor, tol = _inputs(tmp_path)
+    exp, spec, best, result, band, tol = _inputs(tmp_path)
     path = tmp_path / "calibrated.toml"
-    _write_calibrated(path, exp, best, result, [tmp_path / "runs" / RUN_ID], True, unc, poor, tol)
+    _write(path, exp, best, result, [tmp_path / "runs" / RUN_ID], True, band, tol)
     text = path.read_text()
     data = tomllib.loads(text)
     assert data["contact_model"] == "hertz_sjkr2"
@@ -53,9 +58,21 @@ def test_calibrated_toml_parses_and_keeps_every_float(tmp_path):
     assert data["parameters"] == {"friction": 0.30000000000000004, "friction_wall": 0.35,
                                   "rolling_friction": spec["material"]["rolling_friction"],
                                   "cohesion_energy_density": 12345.678901234567 / 1000}  # fmt: skip
-    assert data["uncertainty"] == {"friction": [0.2, 0.4000000000000001],
-                                   "cohesion_energy_density": [1.0, 33333.33333333333 / 1000]}  # fmt: skip
-    assert data["identifiability"] == {"not_pinned_down": ["rolling_friction", "friction_wall"]}
+    # one band per parameter and one verdict, labelled by where they came from
+    assert data["uncertainty"] == {"source": "screening estimate", "level": 0.95,
+                                   "friction": [0.2, 0.4000000000000001],
+                                   "cohesion_energy_density": [1.0, 33333.33333333333 / 1000],
+                                   "not_identified": ["rolling_friction", "friction_wall"]}  # fmt: skip
+    assert "identifiability" not in data and "posterior" not in data
+    # the posterior replaces the screening estimate with its interval, median and verdict
+    replace_band(path, exp, Band("posterior", 0.9, {p.name: (p.low, p.high) for p in exp.space}, ("friction",),
+                                 {p.name: p.low for p in exp.space}))
+    after = tomllib.loads(path.read_text())
+    assert after["uncertainty"]["source"] == "posterior" and after["uncertainty"]["level"] == 0.9
+    assert after["uncertainty"]["cohesion_energy_density"] == [1.0, 50.0]
+    assert after["uncertainty"]["median"]["cohesion_energy_density"] == 1.0
+    assert after["uncertainty"]["not_identified"] == ["friction"]
+    assert {k: v for k, v in after.items() if k != "uncertainty"} == {k: v for k, v in data.items() if k != "uncertainty"}
     # a missing target is said in a comment, not written as nan
     assert "bfe_error" not in data["fit"] and "# bfe_error: no target" in text
     assert data["fit"] == {
@@ -71,15 +88,14 @@ def test_calibrated_toml_parses_and_keeps_every_float(tmp_path):
 
 
 def test_calibrated_toml_is_read_by_calib_dosing(tmp_path):
-    exp, spec, best, result, unc, poor, tol = _inputs(tmp_path)
+    exp, spec, best, result, _, tol = _inputs(tmp_path)
     path = tmp_path / "calibrated.toml"
-    _write_calibrated(path, exp, best, result, [tmp_path / "runs" / RUN_ID], False, {}, [], tol)
+    _write(path, exp, best, result, [tmp_path / "runs" / RUN_ID], False, None, tol)
     material = load_material_toml(path)
     assert material.model == "hertz_sjkr2"
     assert material.values == spec["material"]
     data = tomllib.loads(path.read_text())
     assert data["converged"] is False and data["uncertainty"] == {}
-    assert data["identifiability"] == {"not_pinned_down": []}
 
 
 
@@ -96,8 +112,7 @@ def test_calibrated_bond_numbers_stay_bond_numbers_and_scale_with_the_particle(t
     (run / "spec.json").write_text(json.dumps(spec))
     best = pd.Series({"run_id": RUN_ID, "bfe_error": 0.1, "bulk_density_error": 0.01, "torque_nrmse": 0.3})
     path = tmp_path / "calibrated.toml"
-    _write_calibrated(path, exp, best, {"bfe_mJ": 10.0, "bulk_density_g_ml": 4.3}, [run], True, {}, [],
-                      tolerances_of(exp))
+    _write(path, exp, best, {"bfe_mJ": 10.0, "bulk_density_g_ml": 4.3}, [run], True, None, dict(exp.tolerances))
     data = tomllib.loads(path.read_text())
     assert data["parameters"]["surface_energy_bond"] == pytest.approx(0.3, rel=1e-12)
     assert data["parameters"]["pull_off_bond"] == pytest.approx(0.2, rel=1e-12)

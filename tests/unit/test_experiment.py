@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from calib.calibrate.loop import max_runs_of, tolerances_of
+from calib.calibrate.loop import max_runs_of
 from calib.cli import main
 from calib.config.experiment import load_experiment
 from calib.errors import CalibError
@@ -221,7 +221,6 @@ def test_targets_and_calibration_are_parsed(tmp_path):
     exp = load_experiment(write(tmp_path, text))
     assert exp.tolerances == {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 1.0}
     assert (exp.max_runs, exp.smallest_design) == (12, True)
-    assert tolerances_of(exp) == exp.tolerances
     assert max_runs_of(exp, None) == 12 and max_runs_of(exp, 30) == 30
     with pytest.raises(CalibError) as info:
         max_runs_of(exp, 0)

@@ -313,7 +313,7 @@ def test_the_loop_takes_its_surrogates_noise_from_calib_noise_replicates(experim
     """calib noise's replicates in the workspace set the loop's white noise: each response's CV over
     the seeds times its target (times their mean without one), said in the notes; without them the
     notes say nothing of it."""
-    from calib.calibrate.loop import replicate_scatter
+    from calib.study.artefacts import replicate_scatter
     from calib.study.noise import noise_study
 
     path = experiment_dir / "experiment.toml"

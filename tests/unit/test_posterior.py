@@ -146,12 +146,14 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path):
     cal = tomllib.loads((ws / "calibrated.toml").read_text())
     assert cal["parameters"] == {"friction": 0.5}  # kept
     first = exp.space.names[0]
-    lo, hi = cal["posterior"][first]["interval90"]
-    assert lo < cal["posterior"][first]["median"] < hi
-    assert set(cal["posterior"]["not_identified"]) == set(exp.space.names[2:])
+    band = cal["uncertainty"]  # the posterior's, which replaced the screening estimate
+    assert band["source"] == "posterior" and band["level"] == 0.9
+    lo, hi = band[first]
+    assert lo < band["median"][first] < hi
+    assert set(band["not_identified"]) == set(exp.space.names[2:])
     # twice: the table is replaced, not repeated
     assert main(["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]) == 0
-    assert (ws / "calibrated.toml").read_text().count("[posterior]") == 1
+    assert (ws / "calibrated.toml").read_text().count("[uncertainty]") == 1
 
 
 def test_without_a_calibration_it_is_one_line_and_exit_2(tmp_path, capsys):
