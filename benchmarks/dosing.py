@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.material.properties import Material
-from calib.rigs.dosing import analyse
+from calib.rigs.dosing import analysis
 from calib.rigs.dosing.deck import get_preset
 from calib.rigs.dosing.geometry import DosingGeometry
 from calib.runs.liggghts import find_liggghts
@@ -64,27 +64,27 @@ def synthetic(n_bodies: int, n_frames: int, seed: int = 11) -> None:
         xj = xi + rng.normal(0, r, (n_contacts, 3))
         f = rng.normal(0, 1e-3, (n_contacts, 3))
         t0 = time.perf_counter()
-        b = analyse.bodies(data)
+        b = analysis.bodies(data)
         t1 = time.perf_counter()
         series_frames.append((0.1 * k, 0.05 * k, b))
-        analyse.bin_mass(b, 0.05 * k, g)
+        analysis.bin_mass(b, 0.05 * k, g)
         t2 = time.perf_counter()
-        fc = analyse.compressive_normal_force(xi, xj, f)
-        per_frame.append(analyse.layer_force_mass(0.5 * (xi + xj), fc, b, edges, g.housing_radius))
+        fc = analysis.compressive_normal_force(xi, xj, f)
+        per_frame.append(analysis.layer_force_mass(0.5 * (xi + xj), fc, b, edges, g.housing_radius))
         t3 = time.perf_counter()
-        mask = analyse.on_floor(b, g, 1.25 * r)
-        analyse.covered_area(b["x"][mask], b["y"][mask], 2.5 * r, 0.5 * g.floor_x, 0.5 * g.floor_y)
+        mask = analysis.on_floor(b, g, 1.25 * r)
+        analysis.covered_area(b["x"][mask], b["y"][mask], 2.5 * r, 0.5 * g.floor_x, 0.5 * g.floor_y)
         t4 = time.perf_counter()
         timers["bodies"] += t1 - t0
         timers["bins"] += t2 - t1
         timers["layers"] += t3 - t2
         timers["floor"] += t4 - t3
     t0 = time.perf_counter()
-    series = analyse.bin_mass_series(series_frames, g)
-    analyse.reduction_rates(series, g)
-    analyse.layer_profile(per_frame, edges)
+    series = analysis.bin_mass_series(series_frames, g)
+    analysis.reduction_rates(series, g)
+    analysis.layer_profile(per_frame, edges)
     t = np.linspace(0, 22, 221)
-    analyse.peakiness(analyse.flow_rate(t, np.cumsum(rng.uniform(0, 1e-4, 221)))["flow_rate_g_s"])
+    analysis.peakiness(analysis.flow_rate(t, np.cumsum(rng.uniform(0, 1e-4, 221)))["flow_rate_g_s"])
     timers["series+flow"] = time.perf_counter() - t0
     total = sum(timers.values())
     print(f"synthetic analyses: {n_bodies} bi-spheres ({2 * n_bodies} spheres), {n_contacts} contacts per frame, "

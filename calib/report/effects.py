@@ -17,6 +17,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from ..doe.designs import coded_column
 from ..errors import CalibError
 
 DPI = 120
@@ -187,7 +188,7 @@ def plot_main_effects(
     """
     names = list(names)
     if isinstance(X, pd.DataFrame):
-        cols = [f"coded_{n}" if f"coded_{n}" in X.columns else n for n in names]
+        cols = [coded_column(n) if coded_column(n) in X.columns else n for n in names]
         missing = [c for c in cols if c not in X.columns]
         if missing:
             raise CalibError(f"design table has no column(s) {', '.join(missing)}")

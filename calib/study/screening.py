@@ -20,7 +20,7 @@ import pandas as pd
 from rich.console import Console
 
 from ..config.experiment import Experiment
-from ..doe.designs import design_table, plackett_burman
+from ..doe.designs import design_table, dummies_from_table, plackett_burman
 from ..doe.estimate import Estimate, first_estimate, write_estimate_toml
 from ..doe.response import LinearResponseModel, ranking
 from ..errors import CalibError
@@ -31,6 +31,7 @@ from ..runner.batch import RunReport
 from ..runs.liggghts import build_id, find_liggghts
 from ..runs.spec import run_id
 from ..runs.workspace import Workspace, atomic_write_csv
+from . import artefacts
 from . import trial as trials
 
 
@@ -58,7 +59,7 @@ def pb_design(experiment: Experiment, *, smallest: bool | None = None, seed: int
 def specs_for(experiment: Experiment, table: pd.DataFrame, build: str, preset: str | None = None,
               template_dir: Path | None = None) -> list[list[dict]]:
     """Per design row, the specs of its trial's runs (one per measurement)."""
-    coded = table[[f"coded_{n}" for n in experiment.space.names]].to_numpy()
+    coded = table[artefacts.coded_columns(experiment)].to_numpy()
     physical = experiment.space.to_physical(coded)
     return [trials.specs(experiment, experiment.space.as_dict(row), build=build, preset=preset,
                          template_dir=template_dir) for row in physical]
@@ -77,7 +78,7 @@ def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str 
         table = pb_design(experiment)
         specs = specs_for(experiment, table, _build(binary), preset, template_dir)
         table.insert(1, "run_id", [trials.trial_id(s) for s in specs])
-        atomic_write_csv(ws.root / "design.csv", table)
+        artefacts.write_design(ws.root, table)
         study = StudyResult(ws.root, table)
         if dry_run:
             decks = {run_id(s): s for t in specs for s in t}
@@ -120,9 +121,9 @@ def analyse(experiment: Experiment, study: StudyResult, preset: str | None = Non
     n_ok, n = int(ok.sum()), len(responses)
     if n_ok < n:
         study.notes.append(f"{n - n_ok} of {n} runs failed; the model is fitted to the {n_ok} finished ones")
-    X = table[[f"coded_{p}" for p in names]]
-    dummy_cols = [c for c in table.columns if c.startswith("coded_dummy_")]
-    D = table[dummy_cols] if dummy_cols else None
+    X = table[artefacts.coded_columns(experiment)]
+    D = dummies_from_table(table)
+    D = D if D.shape[1] else None
     Y = responses[experiment.response_names].astype(float)
     model = LinearResponseModel()
     try:

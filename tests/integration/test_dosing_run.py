@@ -9,7 +9,7 @@ import pytest
 from calib.cli import main
 from calib.errors import CalibError
 from calib.material.properties import Material
-from calib.rigs.dosing.analyse import read_raw
+from calib.rigs.dosing.analysis import read_raw
 from calib.rigs.dosing.run import analyse_run, max_speed, plan_from_spec
 from calib.study.calibrated import load_material_toml, material_source
 from calib.study.dosing import run_dosing

@@ -25,8 +25,8 @@ from ...runs.workspace import SPEC
 from ..base import calib_lines
 from ..geometry import mesh_digest
 from ..render import template_version
-from . import analyse
-from .analyse import RAW, read_raw
+from . import analysis
+from .analysis import RAW, read_raw
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level
 from .geometry import DosingGeometry, meshes
 
@@ -120,7 +120,7 @@ def parse(run_dir: Path, spec: dict) -> dict:
         if frames:
             # nothing is deleted (the sink is a catch plate): every body inserted is in the final
             # dump unless it left the domain, and the sink holds those below the floor
-            b = analyse.bodies(frames[-1].data)
+            b = analysis.bodies(frames[-1].data)
             on_sink = b["z"] < sink_level(plan)
             result["particles_final"] = int(len(b["mass"]))
             result["particles_sink"] = int(on_sink.sum())
@@ -137,7 +137,7 @@ def parse(run_dir: Path, spec: dict) -> dict:
         df = read_raw(raw)
         result["samples"] = int(len(df))
         if len(df) >= 2:
-            flow = analyse.flow_rate(df["time_s"].to_numpy(), df["outlet_mass_kg"].to_numpy())
+            flow = analysis.flow_rate(df["time_s"].to_numpy(), df["outlet_mass_kg"].to_numpy())
             result["mean_flow_rate_g_s"] = float(flow["flow_rate_g_s"].mean())
             vals = df.drop(columns=["time_s"]).to_numpy()
             if not np.all(np.isfinite(vals)):
@@ -182,7 +182,7 @@ def analyse_run(run_dir: Path) -> dict:
     if "discharge_start_step" not in marks:
         raise CalibError("the run never reached its discharge (no CALIB discharge_start_step)", path=run_dir)
     start_step = int(marks["discharge_start_step"][0])
-    return analyse.analyse_directory(run_dir, plan, start_step, run_dir / "analysis")
+    return analysis.analyse_directory(run_dir, plan, start_step, run_dir / "analysis")
 
 
 def compare_runs(run_a: Path, run_b: Path, out_dir: Path,
@@ -191,4 +191,4 @@ def compare_runs(run_a: Path, run_b: Path, out_dir: Path,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     sa, sb = analyse_run(run_a), analyse_run(run_b)
-    return analyse.compare(Path(run_a), Path(run_b), sa, sb, out_dir, labels)
+    return analysis.compare(Path(run_a), Path(run_b), sa, sb, out_dir, labels)

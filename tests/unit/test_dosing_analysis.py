@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.rigs.dosing import analyse
+from calib.rigs.dosing import analysis
 from calib.rigs.dosing.geometry import DosingGeometry
 
 G = DosingGeometry()
@@ -19,12 +19,12 @@ def _pocket_points(angle_rad: float, pockets: list[int], radius: float | None = 
 def test_bodies_count_bisphere_mass_once_and_centre_is_the_mean():
     data = {"mol": np.array([7, 7, 3, 3]), "mass": np.array([2.0, 2.0, 5.0, 5.0]),
             "x": np.array([0.0, 2.0, 1.0, 1.0]), "y": np.zeros(4), "z": np.array([0.0, 0.0, 4.0, 6.0])}
-    b = analyse.bodies(data)
+    b = analysis.bodies(data)
     assert b["id"].tolist() == [3, 7]
     assert b["mass"].tolist() == [5.0, 2.0]
     assert b["x"].tolist() == [1.0, 1.0]
     assert b["z"].tolist() == [5.0, 0.0]
-    empty = analyse.bodies({})
+    empty = analysis.bodies({})
     assert len(empty["mass"]) == 0
 
 
@@ -33,10 +33,10 @@ def test_bin_mass_known_bins_after_a_turn():
     # pockets 0..3 are Bins 4, 3, 1, 2; put 1 g in pocket 2 (Bin 1), 2 g + 3 g in pocket 3 (Bin 2)
     x, z = _pocket_points(turn, [2, 3, 3])
     b = {"x": np.r_[x, 0.0], "y": np.zeros(4), "z": np.r_[z, 0.03], "mass": np.array([1e-3, 2e-3, 3e-3, 9e-3])}
-    m = analyse.bin_mass(b, turn, G)
+    m = analysis.bin_mass(b, turn, G)
     assert m.tolist() == pytest.approx([1e-3, 5e-3, 0.0, 0.0])
     # the same bodies judged at the start angle are outside every pocket (the wheel turned 40 deg)
-    assert analyse.bin_mass(b, 0.0, G).sum() == 0.0
+    assert analysis.bin_mass(b, 0.0, G).sum() == 0.0
 
 
 def test_bin_series_empty_frame_and_reduction_rates():
@@ -44,21 +44,21 @@ def test_bin_series_empty_frame_and_reduction_rates():
     full = {"x": x, "y": np.zeros(4), "z": z, "mass": np.full(4, 1e-3)}
     x3, z3 = _pocket_points(0.5, [2, 2, 2])
     three = {"x": x3, "y": np.zeros(3), "z": z3, "mass": np.full(3, 1e-3)}  # one body left the domain
-    series = analyse.bin_mass_series([(0.0, 0.0, full), (0.5, 0.5, three), (1.0, 1.0, analyse.bodies({}))], G)
+    series = analysis.bin_mass_series([(0.0, 0.0, full), (0.5, 0.5, three), (1.0, 1.0, analysis.bodies({}))], G)
     assert series["bin_1_mass_g"].tolist() == pytest.approx([4.0, 3.0, 0.0])
-    red = analyse.reduction_rates(series.iloc[:2])
+    red = analysis.reduction_rates(series.iloc[:2])
     assert red.loc[red.bin == 1, "net_change_pct"].item() == pytest.approx(-25.0)  # signed like the paper
     assert math.isnan(red.loc[red.bin == 2, "net_change_pct"].item())  # started empty
 
 
 def test_pass_reduction_uses_the_outlet_window():
-    w = analyse.discharge_window_deg(G)
+    w = analysis.discharge_window_deg(G)
     # Bin 1 (centre 235 deg) meets the opening (255 deg) after 5 deg and leaves it after 65 deg
     assert w[0].tolist() == pytest.approx([5.0, 65.0])
     series = pd.DataFrame({"time_s": [0, 1, 2], "angle_deg": [0.0, 35.0, 70.0],
                            "bin_1_mass_g": [4.0, 4.0, 1.0], "bin_2_mass_g": [1.0, 1.0, 1.0],
                            "bin_3_mass_g": [1.0] * 3, "bin_4_mass_g": [1.0] * 3})
-    red = analyse.reduction_rates(series, G)
+    red = analysis.reduction_rates(series, G)
     row = red[red.bin == 1].iloc[0]
     assert row.mass_before_pass_g == pytest.approx(4.0)
     assert row.mass_after_pass_g == pytest.approx(4.0 - 3.0 * 30 / 35)
@@ -68,44 +68,44 @@ def test_pass_reduction_uses_the_outlet_window():
 
 def test_flow_rate_and_peakiness():
     t = np.linspace(0, 1, 11)
-    flow = analyse.flow_rate(t, 2e-3 * t)  # 2 g/s steady
+    flow = analysis.flow_rate(t, 2e-3 * t)  # 2 g/s steady
     assert flow["flow_rate_g_s"].to_numpy() == pytest.approx(np.full(10, 2.0))
-    assert analyse.peakiness(flow["flow_rate_g_s"]) == pytest.approx(0.0, abs=1e-12)
+    assert analysis.peakiness(flow["flow_rate_g_s"]) == pytest.approx(0.0, abs=1e-12)
     # all the mass in one interval of ten: mean 1, std 3 -> CV 3
     steps = np.r_[0.0, np.zeros(4), np.full(6, 1e-3)]
-    rate = analyse.flow_rate(np.arange(11) * 0.1, steps)["flow_rate_g_s"]
-    assert analyse.peakiness(rate) == pytest.approx(3.0)
-    assert math.isnan(analyse.peakiness(np.zeros(5)))
-    assert len(analyse.flow_rate(np.array([0.0]), np.array([0.0]))) == 0
+    rate = analysis.flow_rate(np.arange(11) * 0.1, steps)["flow_rate_g_s"]
+    assert analysis.peakiness(rate) == pytest.approx(3.0)
+    assert math.isnan(analysis.peakiness(np.zeros(5)))
+    assert len(analysis.flow_rate(np.array([0.0]), np.array([0.0]))) == 0
 
 
 def test_covered_area_counts_occupied_cells():
     cell = 1e-3
     x = np.array([0.1e-3, 0.2e-3, 1.5e-3, -2.5e-3, 50e-3])  # last one off the floor
     y = np.array([0.1e-3, 0.3e-3, 0.5e-3, -0.5e-3, 0.0])
-    area, grid = analyse.covered_area(x, y, cell, 5e-3, 4e-3)
+    area, grid = analysis.covered_area(x, y, cell, 5e-3, 4e-3)
     assert area == pytest.approx(3 * cell**2)
     assert grid.sum() == 4 and grid.shape == (8, 10)
-    assert analyse.covered_area(np.empty(0), np.empty(0), cell, 5e-3, 4e-3)[0] == 0.0
+    assert analysis.covered_area(np.empty(0), np.empty(0), cell, 5e-3, 4e-3)[0] == 0.0
 
 
 def test_compressive_force_and_layers():
     xi = np.array([[0.0, 0, -0.010], [0.0, 0, 0.010], [0.0, 0, 0.010]])
     xj = xi + np.array([[1e-3, 0, 0], [1e-3, 0, 0], [1e-3, 0, 0]])
     f = np.array([[-2.0, 0.5, 0], [-1.0, 0, 0], [3.0, 0, 0]])  # push, push, pull (tensile)
-    fc = analyse.compressive_normal_force(xi, xj, f)
+    fc = analysis.compressive_normal_force(xi, xj, f)
     assert fc.tolist() == pytest.approx([2.0, 1.0, 0.0])
     edges = np.array([-0.018, 0.0, 0.018])
     b = {"x": np.array([0.0, 0.0, 0.0, 0.5]), "z": np.array([-0.01, 0.01, 0.01, 0.0]),
          "mass": np.array([0.5, 0.25, 0.25, 9.0])}  # the last body is outside the housing in x
-    force, mass = analyse.layer_force_mass(0.5 * (xi + xj), fc, b, edges, 0.018)
+    force, mass = analysis.layer_force_mass(0.5 * (xi + xj), fc, b, edges, 0.018)
     assert force.tolist() == pytest.approx([2.0, 1.0])
     assert mass.tolist() == pytest.approx([0.5, 0.5])
-    empty = analyse.layer_force_mass(np.empty((0, 3)), np.empty(0), analyse.bodies({}), edges, 0.018)
-    prof = analyse.layer_profile([(force, mass), empty], edges)
+    empty = analysis.layer_force_mass(np.empty((0, 3)), np.empty(0), analysis.bodies({}), edges, 0.018)
+    prof = analysis.layer_profile([(force, mass), empty], edges)
     assert prof["force_per_mass_N_kg"].tolist() == pytest.approx([4.0, 2.0])
     assert prof["mean_mass_g"].tolist() == pytest.approx([250.0, 250.0])
-    assert math.isnan(analyse.layer_profile([empty], edges)["force_per_mass_N_kg"][0])
+    assert math.isnan(analysis.layer_profile([empty], edges)["force_per_mass_N_kg"][0])
 
 
 def _analysis_dir(root, name, rate, bins):
@@ -127,7 +127,7 @@ def test_compare_puts_both_powders_side_by_side_under_their_labels(tmp_path):
     sb = {"dosed_mass_g": 1.5, "flow": {"cv": 1.2}, "only_b": 7}
     out = tmp_path / "out"
     out.mkdir()
-    table = analyse.compare(a, b, sa, sb, out, ("free-flowing", "cohesive"))
+    table = analysis.compare(a, b, sa, sb, out, ("free-flowing", "cohesive"))
     assert list(table.columns) == ["metric", "free-flowing", "cohesive"]
     rows = table.set_index("metric")
     assert rows.loc["flow.cv", "free-flowing"] == 0.1 and rows.loc["flow.cv", "cohesive"] == 1.2
@@ -136,5 +136,5 @@ def test_compare_puts_both_powders_side_by_side_under_their_labels(tmp_path):
     for name in ("flow_rate", "bin_mass", "layer_force"):
         assert (out / f"compare_{name}.png").stat().st_size > 0
     # without labels the run directories name the columns; equal names are told apart
-    assert list(analyse.compare(a, b, sa, sb, out).columns) == ["metric", "1111", "2222"]
-    assert list(analyse.compare(a, b, sa, sb, out, ("x", "x")).columns) == ["metric", "x (a)", "x (b)"]
+    assert list(analysis.compare(a, b, sa, sb, out).columns) == ["metric", "1111", "2222"]
+    assert list(analysis.compare(a, b, sa, sb, out, ("x", "x")).columns) == ["metric", "x (a)", "x (b)"]
