@@ -36,6 +36,7 @@ import pandas as pd
 
 from ..config.experiment import Experiment
 from ..errors import CalibError
+from ..report.posterior import log_axes, plot_corner, plot_predictive, plot_profile
 from ..runs.workspace import atomic_write_csv, atomic_write_json
 from ..study import artefacts
 from ..study import trial as trials
@@ -149,9 +150,9 @@ class Term:
 class Curve:
     """A curve's points (a rig's responses sharing one tolerance: the compressibility at each
     normal stress, the shear stress at each point) as the principal components of their
-    logarithms over the runs.  The points of one run move together (the compressibility steps of
-    the identifiability benchmark's replicates correlate at 0.87-1.0 from 1 kPa up), so as
-    independent observables nine points count one curve's scatter nine times.  Their components
+    logarithms over the runs.  The points of one run move together (a bed that packs looser is
+    more compressible at every stress), so as independent observables nine points would count one
+    curve's scatter nine times.  Their components
     over the runs are uncorrelated across the design (scikit-learn's PCA), each gets its own
     emulator, and its scatter is that of the replicates projected on it (Higdon et al., 2008,
     "Computer model calibration using high-dimensional output")."""
@@ -284,11 +285,10 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
               walkers: int | None = None, history: pd.DataFrame | None = None) -> PosteriorResult:
     """Emulate, sample and summarise; pure of files except the inputs read here.
 
-    Every observable is positive and its scatter about proportional to it (the BFE over a box spans
-    a factor of 20 at a CV of ~10 %), so each is emulated and compared in logarithms: the noise is
-    a coefficient of variation, and a GP of log BFE predicts a left-out run (its leave-one-out error
-    0.18-0.42 in log units on the shipped powders' calibrations, at a spread of 0.84-0.88) where a
-    GP of the BFE itself did not (error above the spread)."""
+    Every observable is positive and its scatter about proportional to it (the BFE spans an order
+    of magnitude over a box at a roughly constant coefficient of variation), so each is emulated
+    and compared in logarithms: the noise is a coefficient of variation, and a GP of the logarithm
+    predicts left-out runs where a GP of the value itself does not."""
 
     workspace = Path(workspace)
     if history is None:  # the loop passes its own (the file is written when it ends)
@@ -420,103 +420,16 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
         # per likelihood term (an observable, or a curve's component): its leave-one-out widening
         "emulators": {t: {"variance_factor": float(e.inflation)} for t, e in result.emulators.items()},
         "notes": result.notes})
-    _corner(_log_axes(samples, experiment), result, written[2])
-    _predictive_plot(result, written[3])
+    plot_corner(log_axes(samples, experiment), written[2])
+    plot_predictive(result.predictive, written[3])
     if pair is not None:
         written.append(workspace / "posterior_profile.png")
-        _profile_plot(samples, experiment, pair, written[-1])
+        plot_profile(samples, experiment.space, pair, written[-1])
     calibrated = workspace / CALIBRATED
     if calibrated.is_file():
         replace_band(calibrated, experiment, posterior_band(experiment, result))
         written.append(calibrated)
     return written
-
-
-def _log_axes(samples: pd.DataFrame, experiment: Experiment) -> pd.DataFrame:
-    """A log-scale parameter on a log10 axis, where its (log-uniform) prior is flat."""
-    out = {}
-    for p in experiment.space:
-        if p.scale == "log":
-            out[f"log10 {p.label}"] = np.log10(samples[p.label].to_numpy())
-        else:
-            out[p.label] = samples[p.label]
-    return pd.DataFrame(out)
-
-
-def _corner(samples: pd.DataFrame, result: PosteriorResult, path: Path) -> None:
-    import corner
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import logging
-
-    import matplotlib.pyplot as plt
-
-    root = logging.getLogger()
-    level, root.level = root.level, logging.ERROR  # corner warns on the root logger of sparse contours
-    try:
-        fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95], plot_datapoints=False,
-                            show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8},
-                            label_kwargs={"fontsize": 8})
-    finally:
-        root.level = level
-    fig.text(0.98, 0.98, "posterior of the calibrated parameters\n(5 %, 50 %, 95 % dashed)", ha="right", va="top",
-             fontsize=10)  # the empty upper triangle
-    fig.savefig(path, dpi=60 if samples.shape[1] > 4 else 90)  # a 7 x 7 corner at 90 dpi is 0.8 MB
-    plt.close(fig)
-
-
-def _predictive_plot(result: PosteriorResult, path: Path) -> None:
-    from matplotlib.figure import Figure
-
-    rows = list(result.predictive.itertuples())
-    fig = Figure(figsize=(4.2 * len(rows), 3.4), dpi=110)
-    for i, r in enumerate(rows):
-        ax = fig.add_subplot(1, len(rows), i + 1)
-        label, unit = r.label, r.unit
-        ax.errorbar([0], [r.predictive_median], yerr=[[r.predictive_median - r.predictive_low90],
-                                                      [r.predictive_high90 - r.predictive_median]],
-                    fmt="o", capsize=6, label="posterior predictive (median, 90 %)")
-        ax.axhline(r.target, color="k", ls="--", label="target")
-        ax.axhspan(r.target * (1 - r.tolerance), r.target * (1 + r.tolerance), color="0.85", label="tolerance")
-        ax.set_xticks([])
-        ax.set_ylabel(f"{label} ({unit})")
-        ax.set_title(f"{label}: {r.within_tolerance:.0%} of draws within tolerance", fontsize=9)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path)
-
-
-def _profile_plot(samples: pd.DataFrame, experiment: Experiment, pair: tuple[str, str, float], path: Path) -> None:
-    """How the strongest-correlated pair compensates: the second parameter's posterior median and
-    90 % band in bins of the first."""
-    from matplotlib.figure import Figure
-
-    a, b = (experiment.space[n] for n in pair[:2])
-    x, y = samples[a.label].to_numpy(), samples[b.label].to_numpy()
-    log = a.scale == "log"
-    edges = np.geomspace(x.min(), x.max(), 13) if log else np.linspace(x.min(), x.max(), 13)
-    mids, med, lo, hi = [], [], [], []
-    for left, right in zip(edges[:-1], edges[1:], strict=True):
-        inside = y[(x >= left) & (x <= right)]
-        if len(inside) >= 20:
-            mids.append(math.sqrt(left * right) if log else 0.5 * (left + right))
-            lo_, med_, hi_ = np.percentile(inside, [5, 50, 95])
-            med.append(med_), lo.append(lo_), hi.append(hi_)
-    fig = Figure(figsize=(5.5, 3.8), dpi=110)
-    ax = fig.add_subplot(1, 1, 1)
-    ax.fill_between(mids, lo, hi, alpha=0.3, label="90 % of the posterior")
-    ax.plot(mids, med, "o-", label="median")
-    ax.set_xlabel(a.label)
-    ax.set_ylabel(b.label)
-    if log:
-        ax.set_xscale("log")
-    if b.scale == "log":
-        ax.set_yscale("log")
-    ax.set_title(f"the strongest compensation: correlation {pair[2]:+.2f}", fontsize=9)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path)
 
 
 def posterior_band(experiment: Experiment, result: PosteriorResult) -> Band:

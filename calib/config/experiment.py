@@ -1,7 +1,7 @@
 """``experiments/<name>/experiment.toml`` -> a validated, frozen :class:`Experiment`.
 
 Every mistake in the file raises :class:`~calib.errors.CalibError` naming the file and the
-field.  The format is documented in the README ("The experiment file").
+field.
 """
 
 from __future__ import annotations

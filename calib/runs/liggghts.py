@@ -157,7 +157,7 @@ def stall_limit(silent_steps: int, spheres: int) -> float:
     """Seconds without any file of the run directory changing after which a run counts as hung: the
     time its longest silent stretch (``silent_steps`` between two outputs) takes at the slowest
     speed a deck runs at, and at least two minutes.  LIGGGHTS 3.8.0's EEPA model can loop for ever
-    inside one step (README, *Unstable runs*); this ends such a run long before its time-out."""
+    inside one step; this ends such a run long before its time-out."""
     return max(STALL_MIN_S, silent_steps * spheres / SLOWEST_SPHERE_STEPS_PER_S)
 
 
