@@ -42,7 +42,9 @@ class Timed:
     def submit(self, run_dir, spec, **kwargs) -> Future:
         t0 = time.perf_counter()
         fut = self.inner.submit(run_dir, spec, **kwargs)
-        fut.add_done_callback(lambda f: self.latencies.append((time.perf_counter() - t0, f.result())))
+        fut.add_done_callback(
+            lambda f: self.latencies.append((time.perf_counter() - t0, f.result()))
+        )
         return fut
 
     def cancel(self) -> None:
@@ -66,7 +68,9 @@ def small_experiment(root: Path) -> Path:
     return target
 
 
-def measure(name: str, backend, specs: list[dict], workspace: Path, binary: str, workers: int) -> dict:
+def measure(
+    name: str, backend, specs: list[dict], workspace: Path, binary: str, workers: int
+) -> dict:
     timed = Timed(backend)
     ws = Workspace(workspace)
     with ws:
@@ -75,12 +79,21 @@ def measure(name: str, backend, specs: list[dict], workspace: Path, binary: str,
         wall = time.perf_counter() - t0
     failed = [r for r in report.results if r is None or r.get("status") != "ok"]
     if failed:
-        raise SystemExit(f"{name}: {len(failed)} run(s) failed: {failed[0].get('reason') if failed[0] else 'missing'}")
+        raise SystemExit(
+            f"{name}: {len(failed)} run(s) failed: {failed[0].get('reason') if failed[0] else 'missing'}"
+        )
     serial = sum(r["wall_time_s"] for r in report.results)
     overhead = [lat - r["wall_time_s"] for lat, r in timed.latencies]
-    return {"name": name, "runs": len(specs), "wall": wall, "serial": serial,
-            "efficiency": serial / (wall * workers), "overhead": statistics.mean(overhead),
-            "overhead_max": max(overhead), "results": report.results}
+    return {
+        "name": name,
+        "runs": len(specs),
+        "wall": wall,
+        "serial": serial,
+        "efficiency": serial / (wall * workers),
+        "overhead": statistics.mean(overhead),
+        "overhead_max": max(overhead),
+        "results": report.results,
+    }
 
 
 def main() -> None:
@@ -93,7 +106,11 @@ def main() -> None:
         root = Path(tmp)
         experiment = load_experiment(small_experiment(root))
         specs = specs_for(experiment, pb_design(experiment), build_id(binary))
-        rows = [measure("local", LocalBackend(args.workers), specs, root / "ws_local", binary, args.workers)]
+        rows = [
+            measure(
+                "local", LocalBackend(args.workers), specs, root / "ws_local", binary, args.workers
+            )
+        ]
         t0 = time.perf_counter()
         dask = DaskBackend.local(n_workers=args.workers, threads_per_worker=1)
         dask.check_shared(root / "ws_dask")
@@ -102,15 +119,25 @@ def main() -> None:
             rows.append(measure("dask", dask, specs, root / "ws_dask", binary, args.workers))
         finally:
             dask.close()
-    same = all(a["bfe_mJ"] == b["bfe_mJ"] and a["bulk_density_g_ml"] == b["bulk_density_g_ml"]
-               and a["torque_curve"] == b["torque_curve"] for a, b in zip(rows[0]["results"], rows[1]["results"], strict=True))
+    same = all(
+        a["bfe_mJ"] == b["bfe_mJ"]
+        and a["bulk_density_g_ml"] == b["bulk_density_g_ml"]
+        and a["torque_curve"] == b["torque_curve"]
+        for a, b in zip(rows[0]["results"], rows[1]["results"], strict=True)
+    )
     print(f"tiny Plackett-Burman study: {len(specs)} runs, {args.workers} workers, {binary}")
-    print(f"{'backend':8} {'wall s':>8} {'serial s':>9} {'efficiency':>10} {'overhead/run s':>15} {'max s':>6}")
+    print(
+        f"{'backend':8} {'wall s':>8} {'serial s':>9} {'efficiency':>10} {'overhead/run s':>15} {'max s':>6}"
+    )
     for r in rows:
-        print(f"{r['name']:8} {r['wall']:8.2f} {r['serial']:9.2f} {r['efficiency']:10.2f} {r['overhead']:15.3f} "
-              f"{r['overhead_max']:6.3f}")
+        print(
+            f"{r['name']:8} {r['wall']:8.2f} {r['serial']:9.2f} {r['efficiency']:10.2f} {r['overhead']:15.3f} "
+            f"{r['overhead_max']:6.3f}"
+        )
     extra = rows[1]["overhead"] - rows[0]["overhead"]
-    print(f"Dask path overhead per run: {extra:+.3f} s (target < 0.5 s: {'met' if extra < 0.5 else 'NOT met'})")
+    print(
+        f"Dask path overhead per run: {extra:+.3f} s (target < 0.5 s: {'met' if extra < 0.5 else 'NOT met'})"
+    )
     print(f"LocalCluster start + workspace check (once per study): {startup:.2f} s")
     print(f"physics identical on both backends: {same}")
 

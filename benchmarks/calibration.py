@@ -50,7 +50,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 def evaluate(ws: Workspace, exp, points: np.ndarray, binary: str, backend) -> list[dict]:
     build = build_id(binary)
-    specs = [first_spec(exp, exp.space.as_dict(exp.space.to_physical(x[None, :])[0]), build=build) for x in points]
+    specs = [
+        first_spec(exp, exp.space.as_dict(exp.space.to_physical(x[None, :])[0]), build=build)
+        for x in points
+    ]
     with ws:
         report = run_specs(ws, specs, binary=binary, backend=backend, progress=False)
     return report.results
@@ -77,8 +80,11 @@ def cma_search(ws, exp, targets, tol, budget, binary, backend, seed) -> int | No
     import cma
 
     k = len(exp.space)
-    es = cma.CMAEvolutionStrategy(np.zeros(k), 0.5, {"bounds": [-1, 1], "popsize": 2 * backend.jobs,
-                                                     "seed": seed + 1, "verbose": -9})
+    es = cma.CMAEvolutionStrategy(
+        np.zeros(k),
+        0.5,
+        {"bounds": [-1, 1], "popsize": 2 * backend.jobs, "seed": seed + 1, "verbose": -9},
+    )
     used = 0
     while used < budget:
         xs = es.ask()[: budget - used]
@@ -95,8 +101,15 @@ def cma_search(ws, exp, targets, tol, budget, binary, backend, seed) -> int | No
     return None
 
 
-def ours(twin_dir: Path, ws_root: Path, budget: int, binary: str, backend, strategy: str = "paper",
-         noise: Path | None = None) -> int | None:
+def ours(
+    twin_dir: Path,
+    ws_root: Path,
+    budget: int,
+    binary: str,
+    backend,
+    strategy: str = "paper",
+    noise: Path | None = None,
+) -> int | None:
     twin_dir = with_strategy(twin_dir, strategy)
     if noise is not None:  # calib noise's replicates, in this workspace too
         link_runs(noise / "runs", ws_root / "runs")
@@ -122,33 +135,57 @@ def link_runs(src: Path, dst: Path, finished_only: bool = False) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--targets", type=int, default=5)
-    ap.add_argument("--first-target", type=int, default=0, help="number of the first target (to extend a run)")
+    ap.add_argument(
+        "--first-target", type=int, default=0, help="number of the first target (to extend a run)"
+    )
     ap.add_argument("--budget", type=int, default=24)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--smallest-design", action="store_true",
-                    help="calib optimise screens with the smallest Plackett-Burman design (8 runs for 4 parameters)")
-    ap.add_argument("--methods", nargs="+", default=["calib optimise", "CMA-ES", "random search"],
-                    help="of: calib optimise (the paper strategy), calib feasibility ([calibration] strategy = "
-                         "\"feasibility\"), calib space-filling (strategy = \"space-filling\"), CMA-ES, random search")
-    ap.add_argument("--keep", type=Path, default=None,
-                    help="keep the workspaces in this (new) directory instead of a temporary one")
-    ap.add_argument("--reuse-runs", type=Path, nargs="+", default=[],
-                    help="earlier --keep directories whose finished runs are linked in, not run again")
-    ap.add_argument("--noise-seeds", type=int, default=0,
-                    help="first measure the deck's run-to-run scatter with this many replicates at the centre "
-                         "(calib noise), given to every calib method")
+    ap.add_argument(
+        "--smallest-design",
+        action="store_true",
+        help="calib optimise screens with the smallest Plackett-Burman design (8 runs for 4 parameters)",
+    )
+    ap.add_argument(
+        "--methods",
+        nargs="+",
+        default=["calib optimise", "CMA-ES", "random search"],
+        help="of: calib optimise (the paper strategy), calib feasibility ([calibration] strategy = "
+        '"feasibility"), calib space-filling (strategy = "space-filling"), CMA-ES, random search',
+    )
+    ap.add_argument(
+        "--keep",
+        type=Path,
+        default=None,
+        help="keep the workspaces in this (new) directory instead of a temporary one",
+    )
+    ap.add_argument(
+        "--reuse-runs",
+        type=Path,
+        nargs="+",
+        default=[],
+        help="earlier --keep directories whose finished runs are linked in, not run again",
+    )
+    ap.add_argument(
+        "--noise-seeds",
+        type=int,
+        default=0,
+        help="first measure the deck's run-to-run scatter with this many replicates at the centre "
+        "(calib noise), given to every calib method",
+    )
     args = ap.parse_args()
     if args.keep is not None and args.keep.exists():
         ap.error(f"--keep {args.keep}: exists; name a new directory")
     binary = find_liggghts()
     base = load_experiment(REPO / "experiments" / "quickstart")
     tol = dict(base.tolerances)
-    print(f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, budget {args.budget}, "
-          f"first runs: the {'smallest' if args.smallest_design else '12-run'} Plackett-Burman design (paper, "
-          f"feasibility) or {len(base.space) + 2} Latin-hypercube runs (space-filling), "
-          f"tolerances BFE {tol['bfe'] * 100:g} %, bulk density {tol['bulk_density'] * 100:g} %, "
-          f"torque NRMSE {tol['torque_nrmse'] * 100:g} %")
+    print(
+        f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, budget {args.budget}, "
+        f"first runs: the {'smallest' if args.smallest_design else '12-run'} Plackett-Burman design (paper, "
+        f"feasibility) or {len(base.space) + 2} Latin-hypercube runs (space-filling), "
+        f"tolerances BFE {tol['bfe'] * 100:g} %, bulk density {tol['bulk_density'] * 100:g} %, "
+        f"torque NRMSE {tol['torque_nrmse'] * 100:g} %"
+    )
     counts: dict[str, list[int | None]] = {m: [] for m in args.methods}
     backend = LocalBackend(args.jobs)
     with tempfile.TemporaryDirectory() as scratch:
@@ -161,12 +198,27 @@ def main() -> None:
         noise = None
         if args.noise_seeds:
             noise = tmp / "noise"
-            report = noise_study(base, noise, base.values_at(), "the centre of the parameter space",
-                                 seeds=args.noise_seeds, binary=binary, tolerances=tol, backend=backend, progress=False)
-            sd = ", ".join(f"{r['observable']} CV {r['cv_pct']:.2g} %" for r in report.table.to_dict(orient="records")
-                           if r["observable"] in ("bfe_mJ", "bulk_density_g_ml"))
-            print(f"calib noise: {args.noise_seeds} replicates at the centre ({len(report.failed)} failed): {sd}; "
-                  "not counted per twin", flush=True)
+            report = noise_study(
+                base,
+                noise,
+                base.values_at(),
+                "the centre of the parameter space",
+                seeds=args.noise_seeds,
+                binary=binary,
+                tolerances=tol,
+                backend=backend,
+                progress=False,
+            )
+            sd = ", ".join(
+                f"{r['observable']} CV {r['cv_pct']:.2g} %"
+                for r in report.table.to_dict(orient="records")
+                if r["observable"] in ("bfe_mJ", "bulk_density_g_ml")
+            )
+            print(
+                f"calib noise: {args.noise_seeds} replicates at the centre ({len(report.failed)} failed): {sd}; "
+                "not counted per twin",
+                flush=True,
+            )
         for t in range(args.first_target, args.first_target + args.targets):
             twin_dir = tmp / f"twin{t}"
             for attempt in range(3):  # a twin whose run failed is drawn again (another point)
@@ -192,25 +244,51 @@ def main() -> None:
             link_runs(shared / "runs", own / "runs")
             found = {}
             if "calib optimise" in args.methods:
-                found["calib optimise"] = ours(twin_dir, own, args.budget, binary, backend, noise=noise)
+                found["calib optimise"] = ours(
+                    twin_dir, own, args.budget, binary, backend, noise=noise
+                )
             if "calib feasibility" in args.methods:
                 feas = tmp / f"feas{t}"
-                link_runs(own / "runs", feas / "runs")  # the screening runs the paper strategy made, shared
-                found["calib feasibility"] = ours(twin_dir, feas, args.budget, binary, backend, "feasibility", noise)
+                link_runs(
+                    own / "runs", feas / "runs"
+                )  # the screening runs the paper strategy made, shared
+                found["calib feasibility"] = ours(
+                    twin_dir, feas, args.budget, binary, backend, "feasibility", noise
+                )
             if "calib space-filling" in args.methods:
                 sf = tmp / f"sf{t}"
                 link_runs(own / "runs", sf / "runs")
-                found["calib space-filling"] = ours(twin_dir, sf, args.budget, binary, backend, "space-filling", noise)
+                found["calib space-filling"] = ours(
+                    twin_dir, sf, args.budget, binary, backend, "space-filling", noise
+                )
             if "CMA-ES" in args.methods:
-                found["CMA-ES"] = cma_search(ws, exp, targets, tol, args.budget, binary, backend, args.seed + t)
+                found["CMA-ES"] = cma_search(
+                    ws, exp, targets, tol, args.budget, binary, backend, args.seed + t
+                )
             if "random search" in args.methods:
-                found["random search"] = random_search(ws, exp, targets, tol, args.budget, binary, backend,
-                                                       np.random.default_rng(args.seed * 100 + t))
+                found["random search"] = random_search(
+                    ws,
+                    exp,
+                    targets,
+                    tol,
+                    args.budget,
+                    binary,
+                    backend,
+                    np.random.default_rng(args.seed * 100 + t),
+                )
             for name, n in found.items():
                 counts[name].append(n)
-            truth = ", ".join(f"{p.name}={values[p.name] / p.display_factor:.3g}" for p in base.space)
-            print(f"target {t} ({truth}): " + "; ".join(
-                f"{name} {n if n is not None else f'not within {args.budget}'}" for name, n in found.items()), flush=True)
+            truth = ", ".join(
+                f"{p.name}={values[p.name] / p.display_factor:.3g}" for p in base.space
+            )
+            print(
+                f"target {t} ({truth}): "
+                + "; ".join(
+                    f"{name} {n if n is not None else f'not within {args.budget}'}"
+                    for name, n in found.items()
+                ),
+                flush=True,
+            )
     backend.close()
     print()
     for name, ns in counts.items():
@@ -223,8 +301,10 @@ def main() -> None:
         worst = max(penalised) if penalised else float("nan")
         med = f"{median:g}" if median <= args.budget else f">{args.budget}"
         wst = f"{worst:g}" if worst <= args.budget else f">{args.budget}"
-        print(f"{name:<15} median {med:>4} simulations, worst {wst:>4}; reached the tolerances on "
-              f"{len(reached)} of {len(ns)} targets ({failed} not within the budget)")
+        print(
+            f"{name:<15} median {med:>4} simulations, worst {wst:>4}; reached the tolerances on "
+            f"{len(reached)} of {len(ns)} targets ({failed} not within the budget)"
+        )
 
 
 if __name__ == "__main__":

@@ -36,7 +36,9 @@ def _write_dump(path: Path, n: int, frames: int) -> None:
                 f"ITEM: TIMESTEP\n{1000 * k}\nITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS ff ff ff\n"
                 f"0 {BOX_SIDE}\n0 {BOX_SIDE}\n0 {BOX_SIDE}\nITEM: ATOMS id type x y z vx vy vz radius mass \n"
             )
-            data = np.column_stack([np.arange(1, n + 1), np.ones(n), pos, vel, np.full(n, RADIUS), mass])
+            data = np.column_stack(
+                [np.arange(1, n + 1), np.ones(n), pos, vel, np.full(n, RADIUS), mass]
+            )
             np.savetxt(fh, data, fmt="%d %d %g %g %g %g %g %g %g %g ")
 
 
@@ -49,7 +51,9 @@ def _best(fn, repeat: int = 2) -> float:
     return min(times)
 
 
-def _reference_density(grid: Grid, pos: np.ndarray, mass: np.ndarray, width: float, cutoff: float) -> np.ndarray:
+def _reference_density(
+    grid: Grid, pos: np.ndarray, mass: np.ndarray, width: float, cutoff: float
+) -> np.ndarray:
     """Straightforward per-grid-point Gaussian sum over the particles within the cut-off."""
     xs, ys, zs = (grid.centres(k) for k in range(3))
     out = np.zeros(grid.shape)
@@ -99,7 +103,11 @@ def main() -> None:
     per_particle = []
     for n in (10_000, 30_000, 100_000, 300_000):
         p, m, v = _bed(n, 2)
-        t = _best(lambda p=p, m=m, v=v: deposit(grid, p, np.column_stack([m, m[:, None] * v]), width, cutoff))
+        t = _best(
+            lambda p=p, m=m, v=v: deposit(
+                grid, p, np.column_stack([m, m[:, None] * v]), width, cutoff
+            )
+        )
         per_particle.append(t / n)
         print(f"  {n:>7d} particles: {t:.3f} s ({t / n * 1e6:.2f} us/particle)")
 

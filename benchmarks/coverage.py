@@ -40,8 +40,15 @@ from calib.study.twin import draw_values, make_twin
 REPO = Path(__file__).resolve().parents[1]
 
 
-def one_twin(exp, seed: int, out: Path, binary: str, jobs: int, before: pd.DataFrame | None = None,
-             strategy: str = "paper") -> list[dict]:
+def one_twin(
+    exp,
+    seed: int,
+    out: Path,
+    binary: str,
+    jobs: int,
+    before: pd.DataFrame | None = None,
+    strategy: str = "paper",
+) -> list[dict]:
     """The twin's rows; with ``before`` (its earlier rows) only the posterior is new: it is sampled
     again from the workspace's history and replicates, and the calibration's columns are kept (a
     resumed calibration would re-run every run whose deck has changed since)."""
@@ -64,26 +71,53 @@ def one_twin(exp, seed: int, out: Path, binary: str, jobs: int, before: pd.DataF
     for r in result.summary.itertuples():
         p = twin.space[r.parameter]
         truth = values[r.parameter] / p.display_factor
-        rows.append({"twin_seed": seed, "parameter": r.parameter, "truth": truth, "median": r.median,
-                     "low90": r.low90, "high90": r.high90, "inside": bool(r.low90 <= truth <= r.high90),
-                     "width_of_range": r.width_of_range, "converged": converged, "runs": runs, "wall_s": wall})
+        rows.append(
+            {
+                "twin_seed": seed,
+                "parameter": r.parameter,
+                "truth": truth,
+                "median": r.median,
+                "low90": r.low90,
+                "high90": r.high90,
+                "inside": bool(r.low90 <= truth <= r.high90),
+                "width_of_range": r.width_of_range,
+                "converged": converged,
+                "runs": runs,
+                "wall_s": wall,
+            }
+        )
     return rows
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--twins", type=int, default=10)
     ap.add_argument("--seed", type=int, default=100, help="twin k is drawn with seed + k")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("calib-runs/coverage"))
-    ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/coverage.csv)")
-    ap.add_argument("--again", action="store_true",
-                    help="sample the measured twins' posteriors again from their kept workspaces (the same runs; "
-                         "the calibration's columns are kept)")
-    ap.add_argument("--strategy", default="paper", choices=STRATEGIES,
-                    help="the calibration's [calibration] strategy (give it its own --out)")
-    ap.add_argument("--experiment", type=Path, default=REPO / "experiments" / "quickstart",
-                    help="the experiment whose parameter space, deck and tolerances the twins take")
+    ap.add_argument(
+        "--table", type=Path, default=None, help="the results table (default OUT/coverage.csv)"
+    )
+    ap.add_argument(
+        "--again",
+        action="store_true",
+        help="sample the measured twins' posteriors again from their kept workspaces (the same runs; "
+        "the calibration's columns are kept)",
+    )
+    ap.add_argument(
+        "--strategy",
+        default="paper",
+        choices=STRATEGIES,
+        help="the calibration's [calibration] strategy (give it its own --out)",
+    )
+    ap.add_argument(
+        "--experiment",
+        type=Path,
+        default=REPO / "experiments" / "quickstart",
+        help="the experiment whose parameter space, deck and tolerances the twins take",
+    )
     args = ap.parse_args()
     exp = load_experiment(args.experiment)
     binary = find_liggghts()
@@ -96,22 +130,31 @@ def main() -> None:
         if len(before) and not args.again:
             continue
         kept = len(before) and (args.out / f"ws_{seed}" / "history.csv").is_file()
-        rows = one_twin(exp, seed, args.out, binary, args.jobs, before if kept else None, args.strategy)
+        rows = one_twin(
+            exp, seed, args.out, binary, args.jobs, before if kept else None, args.strategy
+        )
         if len(before):
             table = table[table["twin_seed"] != seed]
         table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)
         atomic_write_csv(table_path, table)
         t = pd.DataFrame(rows)
-        print(f"twin {seed}: {t['runs'].iloc[0]} runs, converged {t['converged'].iloc[0]}, "
-              f"inside {int(t['inside'].sum())}/{len(t)}, widths "
-              + ", ".join(f"{r.parameter} {r.width_of_range:.0%}" for r in t.itertuples())
-              + f" ({t['wall_s'].iloc[0]:.0f} s)", flush=True)
+        print(
+            f"twin {seed}: {t['runs'].iloc[0]} runs, converged {t['converged'].iloc[0]}, "
+            f"inside {int(t['inside'].sum())}/{len(t)}, widths "
+            + ", ".join(f"{r.parameter} {r.width_of_range:.0%}" for r in t.itertuples())
+            + f" ({t['wall_s'].iloc[0]:.0f} s)",
+            flush=True,
+        )
     done = table[table["twin_seed"].between(args.seed, args.seed + args.twins - 1)]
     if len(done):
-        print(f"\n{done['twin_seed'].nunique()} twins, {len(done)} (twin, parameter) pairs: truth inside the 90 % "
-              f"interval in {done['inside'].mean():.0%} (target 75-98 %)")
+        print(
+            f"\n{done['twin_seed'].nunique()} twins, {len(done)} (twin, parameter) pairs: truth inside the 90 % "
+            f"interval in {done['inside'].mean():.0%} (target 75-98 %)"
+        )
         for name, g in done.groupby("parameter", sort=False):
-            print(f"  {name:<26} inside {int(g['inside'].sum())}/{len(g)}, median width {g['width_of_range'].median():.0%}")
+            print(
+                f"  {name:<26} inside {int(g['inside'].sum())}/{len(g)}, median width {g['width_of_range'].median():.0%}"
+            )
 
 
 if __name__ == "__main__":

@@ -29,18 +29,32 @@ def run_preset(name: str, binary: str, keep: Path | None = None) -> None:
     material = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6})
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        [(run_dir, r)] = run_dosing(material, speed_rpm=None, time_s=None, preset=name,
-                                workspace=keep or Path(tmp), binary=binary, timeout_s=None, force=True)
+        [(run_dir, r)] = run_dosing(
+            material,
+            speed_rpm=None,
+            time_s=None,
+            preset=name,
+            workspace=keep or Path(tmp),
+            binary=binary,
+            timeout_s=None,
+            force=True,
+        )
         t1 = time.perf_counter()
         s = analyse_run(run_dir)
         t2 = time.perf_counter()
     p = get_preset(name)
-    print(f"preset {name}: {r['status']} ({r['reason']}); {r.get('particles_inserted')} bi-spheres, "
-          f"{p.time_s:g} s at {p.speed_rpm:g} rpm, {r['deck']['rotate_steps']} steps of {r['deck']['timestep_s']:g} s")
-    print(f"  LIGGGHTS wall time {r['wall_time_s']:.1f} s (run_dosing {t1 - t0:.1f} s), analyses {t2 - t1:.2f} s")
-    print(f"  mass inserted {r.get('mass_inserted_g', math.nan):.3f} g, out {r.get('mass_out_g', math.nan):.3f} g, "
-          f"mean flow {s['mean_flow_rate_g_s']:.3f} g/s, CV {s['flow_peakiness_cv']:.2f}, "
-          f"floor covered {s['floor_covered_area_mm2']:.0f} mm2, mass balance error {r.get('mass_balance_error')}")
+    print(
+        f"preset {name}: {r['status']} ({r['reason']}); {r.get('particles_inserted')} bi-spheres, "
+        f"{p.time_s:g} s at {p.speed_rpm:g} rpm, {r['deck']['rotate_steps']} steps of {r['deck']['timestep_s']:g} s"
+    )
+    print(
+        f"  LIGGGHTS wall time {r['wall_time_s']:.1f} s (run_dosing {t1 - t0:.1f} s), analyses {t2 - t1:.2f} s"
+    )
+    print(
+        f"  mass inserted {r.get('mass_inserted_g', math.nan):.3f} g, out {r.get('mass_out_g', math.nan):.3f} g, "
+        f"mean flow {s['mean_flow_rate_g_s']:.3f} g/s, CV {s['flow_peakiness_cv']:.2f}, "
+        f"floor covered {s['floor_covered_area_mm2']:.0f} mm2, mass balance error {r.get('mass_balance_error')}"
+    )
 
 
 def synthetic(n_bodies: int, n_frames: int, seed: int = 11) -> None:
@@ -58,8 +72,13 @@ def synthetic(n_bodies: int, n_frames: int, seed: int = 11) -> None:
         cy = rng.uniform(-0.5 * g.wheel_width, 0.5 * g.wheel_width, n_bodies)
         mol = np.repeat(np.arange(1, n_bodies + 1), 2)
         off = np.tile([-0.25 * r, 0.25 * r], n_bodies)
-        data = {"mol": mol, "mass": np.full(2 * n_bodies, 1e-6), "x": np.repeat(cx, 2) + off,
-                "y": np.repeat(cy, 2), "z": np.repeat(cz, 2)}
+        data = {
+            "mol": mol,
+            "mass": np.full(2 * n_bodies, 1e-6),
+            "x": np.repeat(cx, 2) + off,
+            "y": np.repeat(cy, 2),
+            "z": np.repeat(cz, 2),
+        }
         xi = rng.uniform(-g.housing_radius, g.housing_radius, (n_contacts, 3))
         xj = xi + rng.normal(0, r, (n_contacts, 3))
         f = rng.normal(0, 1e-3, (n_contacts, 3))
@@ -87,8 +106,10 @@ def synthetic(n_bodies: int, n_frames: int, seed: int = 11) -> None:
     analysis.peakiness(analysis.flow_rate(t, np.cumsum(rng.uniform(0, 1e-4, 221)))["flow_rate_g_s"])
     timers["series+flow"] = time.perf_counter() - t0
     total = sum(timers.values())
-    print(f"synthetic analyses: {n_bodies} bi-spheres ({2 * n_bodies} spheres), {n_contacts} contacts per frame, "
-          f"{n_frames} frames: {total:.2f} s on one core (target < 60 s)")
+    print(
+        f"synthetic analyses: {n_bodies} bi-spheres ({2 * n_bodies} spheres), {n_contacts} contacts per frame, "
+        f"{n_frames} frames: {total:.2f} s on one core (target < 60 s)"
+    )
     print("  " + ", ".join(f"{k} {v:.2f} s" for k, v in timers.items()))
 
 
@@ -99,8 +120,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--bodies", type=int, default=120_000)
     ap.add_argument("--liggghts", default=None)
-    ap.add_argument("--keep", type=Path, default=None,
-                    help="workspace that keeps the run directories (default: a temporary one)")
+    ap.add_argument(
+        "--keep",
+        type=Path,
+        default=None,
+        help="workspace that keeps the run directories (default: a temporary one)",
+    )
     args = ap.parse_args()
     if not args.no_run:
         binary = find_liggghts(args.liggghts)

@@ -64,10 +64,16 @@ VARIANTS = {
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--experiments", nargs="+", default=["powder1_free_flowing", "powder2_cohesive"])
+    ap.add_argument(
+        "--experiments", nargs="+", default=["powder1_free_flowing", "powder2_cohesive"]
+    )
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--variants", nargs="+", default=["base", "e0.9", "tdamp"], choices=list(VARIANTS))
-    ap.add_argument("--hertz", action="store_true", help="also the quickstart (Hertz), the wall-time yardstick")
+    ap.add_argument(
+        "--variants", nargs="+", default=["base", "e0.9", "tdamp"], choices=list(VARIANTS)
+    )
+    ap.add_argument(
+        "--hertz", action="store_true", help="also the quickstart (Hertz), the wall-time yardstick"
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--workspace", type=Path, default=REPO / "calib-runs" / "eepa_settings")
     ap.add_argument("--csv", type=Path, default=None)
@@ -86,28 +92,49 @@ def main(argv: list[str] | None = None) -> int:
             numerics, overrides, _ = VARIANTS[variant]
             for seed in range(1, args.seeds + 1):
                 e = dataclasses.replace(exp, seed=seed, numerics=numerics)
-                todo.append((name, variant, seed, first_spec(e, {**exp.values_at(), **overrides}, build=build)))
+                todo.append(
+                    (
+                        name,
+                        variant,
+                        seed,
+                        first_spec(e, {**exp.values_at(), **overrides}, build=build),
+                    )
+                )
     print(f"{len(todo)} runs", file=sys.stderr, flush=True)
     with Workspace(args.workspace) as ws:
-        report = run_specs(ws, [t[3] for t in todo], binary=binary, backend=LocalBackend(args.jobs), progress=True)
+        report = run_specs(
+            ws, [t[3] for t in todo], binary=binary, backend=LocalBackend(args.jobs), progress=True
+        )
     rows = []
     for (name, variant, seed, spec), res in zip(todo, report.results, strict=True):
         res = res or {}
         radius = spec["plan"]["sphere_radius_mm"] * 1e-3
         overlap = reference_overlap(spec["material"], spec["contact_model"], radius) / (2 * radius)
-        rows.append({"experiment": name, "variant": variant, "seed": seed, "timestep_s": spec["plan"]["timestep_s"],
-                     "overlap": overlap,
-                     "status": res.get("status", "missing"), "reason": res.get("reason"),
-                     "bfe_mJ": res.get("bfe_mJ"), "bulk_density_g_ml": res.get("bulk_density_g_ml"),
-                     "max_speed_m_s": res.get("max_speed_m_s"), "wall_time_s": res.get("wall_time_s")})
+        rows.append(
+            {
+                "experiment": name,
+                "variant": variant,
+                "seed": seed,
+                "timestep_s": spec["plan"]["timestep_s"],
+                "overlap": overlap,
+                "status": res.get("status", "missing"),
+                "reason": res.get("reason"),
+                "bfe_mJ": res.get("bfe_mJ"),
+                "bulk_density_g_ml": res.get("bulk_density_g_ml"),
+                "max_speed_m_s": res.get("max_speed_m_s"),
+                "wall_time_s": res.get("wall_time_s"),
+            }
+        )
     df = pd.DataFrame(rows)
     if args.csv:
         df.to_csv(args.csv, index=False)
     ok = df[df.status == "ok"]
     for name, g in df.groupby("experiment", sort=False):
         print(f"\n{name} at the centre of its box, {args.seeds} seeds")
-        print(f"  {'variant':<7} {'step':>8} {'overlap':>7} {'ok':>4} {'BFE mJ':>14} {'t':>6} {'bulk g/mL':>16} "
-              f"{'t':>6} {'fastest m/s':>11} {'wall s':>7}")
+        print(
+            f"  {'variant':<7} {'step':>8} {'overlap':>7} {'ok':>4} {'BFE mJ':>14} {'t':>6} {'bulk g/mL':>16} "
+            f"{'t':>6} {'fastest m/s':>11} {'wall s':>7}"
+        )
         for variant, v in g.groupby("variant", sort=False):
             good = v[v.status == "ok"]
             reference = VARIANTS[variant][2]
@@ -116,12 +143,18 @@ def main(argv: list[str] | None = None) -> int:
             for col in ("bfe_mJ", "bulk_density_g_ml"):
                 x, b = good[col].to_numpy(float), base[col].to_numpy(float)
                 mean, sd = (x.mean(), x.std(ddof=1)) if len(x) > 1 else (np.nan, np.nan)
-                se = np.sqrt(x.var(ddof=1) / len(x) + b.var(ddof=1) / len(b)) if len(x) > 1 and len(b) > 1 else np.nan
+                se = (
+                    np.sqrt(x.var(ddof=1) / len(x) + b.var(ddof=1) / len(b))
+                    if len(x) > 1 and len(b) > 1
+                    else np.nan
+                )
                 t = (x.mean() - b.mean()) / se if variant != reference and se > 0 else np.nan
                 cells.append(f"{mean:8.4g} ±{sd:5.2g} {t:6.1f}")
-            print(f"  {variant:<7} {v.timestep_s.iloc[0]:8.2g} {v.overlap.iloc[0]:7.2%} {len(good):>2}/{len(v):<1} "
-                  f"{cells[0]} {cells[1]:>23} "
-                  f"{good.max_speed_m_s.max():11.2f} {good.wall_time_s.median():7.0f}")
+            print(
+                f"  {variant:<7} {v.timestep_s.iloc[0]:8.2g} {v.overlap.iloc[0]:7.2%} {len(good):>2}/{len(v):<1} "
+                f"{cells[0]} {cells[1]:>23} "
+                f"{good.max_speed_m_s.max():11.2f} {good.wall_time_s.median():7.0f}"
+            )
             for r in v[v.status != "ok"].itertuples():
                 print(f"    failed {variant} seed {r.seed}: {r.reason}")
     return 0

@@ -46,16 +46,61 @@ EXP = REPO / "experiments"
 ADHESION = ("surface_energy_bond", "pull_off_bond")
 # the five failed points of the old rule (surface energy was in mJ/m2 there)
 FAILED = [
-    ("powder1_free_flowing", dict(density=5813.53163, surface_energy=9.35397963e-3, plasticity_ratio=3.95992909,
-                                  friction=0.238548019, friction_wall=0.6, rolling_friction=0.0520946582)),
-    ("powder2_cohesive", dict(density=8110.0, surface_energy=100.0e-3, plasticity_ratio=1.5, friction=0.8,
-                              friction_wall=0.6, rolling_friction=0.3)),
-    ("powder2_cohesive", dict(density=9155.05133, surface_energy=1.11913068e-3, plasticity_ratio=2.60233885,
-                              friction=0.749888856, friction_wall=0.512726471, rolling_friction=0.02)),
-    ("powder2_cohesive", dict(density=8907.11797, surface_energy=1.0e-3, plasticity_ratio=2.1516651,
-                              friction=0.37318956, friction_wall=0.598338832, rolling_friction=0.0208350625)),
-    ("powder2_cohesive", dict(density=8777.05773, surface_energy=1.04758917e-3, plasticity_ratio=2.14381372,
-                              friction=0.405177778, friction_wall=0.57529803, rolling_friction=0.023233823)),
+    (
+        "powder1_free_flowing",
+        dict(
+            density=5813.53163,
+            surface_energy=9.35397963e-3,
+            plasticity_ratio=3.95992909,
+            friction=0.238548019,
+            friction_wall=0.6,
+            rolling_friction=0.0520946582,
+        ),
+    ),
+    (
+        "powder2_cohesive",
+        dict(
+            density=8110.0,
+            surface_energy=100.0e-3,
+            plasticity_ratio=1.5,
+            friction=0.8,
+            friction_wall=0.6,
+            rolling_friction=0.3,
+        ),
+    ),
+    (
+        "powder2_cohesive",
+        dict(
+            density=9155.05133,
+            surface_energy=1.11913068e-3,
+            plasticity_ratio=2.60233885,
+            friction=0.749888856,
+            friction_wall=0.512726471,
+            rolling_friction=0.02,
+        ),
+    ),
+    (
+        "powder2_cohesive",
+        dict(
+            density=8907.11797,
+            surface_energy=1.0e-3,
+            plasticity_ratio=2.1516651,
+            friction=0.37318956,
+            friction_wall=0.598338832,
+            rolling_friction=0.0208350625,
+        ),
+    ),
+    (
+        "powder2_cohesive",
+        dict(
+            density=8777.05773,
+            surface_energy=1.04758917e-3,
+            plasticity_ratio=2.14381372,
+            friction=0.405177778,
+            friction_wall=0.57529803,
+            rolling_friction=0.023233823,
+        ),
+    ),
 ]
 
 
@@ -75,7 +120,9 @@ def _without_adhesion_params(values: dict) -> dict:
 
 def cases() -> list[Case]:
     out: list[Case] = []
-    exps = {name: load_experiment(EXP / name) for name in ("powder1_free_flowing", "powder2_cohesive")}
+    exps = {
+        name: load_experiment(EXP / name) for name in ("powder1_free_flowing", "powder2_cohesive")
+    }
     for k, (name, values) in enumerate(FAILED, 1):
         out.append(Case(f"failed{k}", exps[name], {**values, "pull_off_force": 0.0}, 1))
     for tag, name in (("pb1", "powder1_free_flowing"), ("pb2", "powder2_cohesive")):
@@ -84,16 +131,35 @@ def cases() -> list[Case]:
         coded = table[[f"coded_{n}" for n in exp.space.names]].to_numpy()
         for row, physical in enumerate(exp.space.to_physical(coded), 1):
             for seed in (1, 2):
-                out.append(Case(f"{tag}-row{row:02d}-s{seed}", exp, exp.space.as_dict(physical), seed,
-                                group=f"{tag}-row{row:02d}"))
+                out.append(
+                    Case(
+                        f"{tag}-row{row:02d}-s{seed}",
+                        exp,
+                        exp.space.as_dict(physical),
+                        seed,
+                        group=f"{tag}-row{row:02d}",
+                    )
+                )
     p2 = exps["powder2_cohesive"]
     centre = _without_adhesion_params(p2.values_at())
     out.append(Case("gamma10", p2, {**centre, "surface_energy": 10.0, "pull_off_force": 0.0}, 1))
     for mn in (0.3, 1.0):
-        out.append(Case(f"f0-{mn:g}mN", p2, {**centre, "surface_energy": 0.0, "pull_off_force": -mn * 1e-3}, 1))
+        out.append(
+            Case(
+                f"f0-{mn:g}mN",
+                p2,
+                {**centre, "surface_energy": 0.0, "pull_off_force": -mn * 1e-3},
+                1,
+            )
+        )
     quick = load_experiment(EXP / "quickstart")
-    values = {**quick.values_at(), "friction": 0.2, "friction_wall": 0.1, "rolling_friction": 0.02,
-              "cohesion_energy_density": 1.0}
+    values = {
+        **quick.values_at(),
+        "friction": 0.2,
+        "friction_wall": 0.1,
+        "rolling_friction": 0.02,
+        "cohesion_energy_density": 1.0,
+    }
     out.append(Case("hertz-quick", quick, values, 1, preset="quick"))
     return out
 
@@ -113,7 +179,9 @@ def _print_differences(title: str, a: pd.DataFrame, b: pd.DataFrame) -> None:
     for col in ("bfe_mJ", "bulk_density_g_ml"):
         x, y = a.loc[both, col].to_numpy(float), b.loc[both, col].to_numpy(float)
         d = np.abs(x - y) / np.abs(y)
-        print(f"  {col:<18} median {np.median(d) * 100:5.2f} %  p90 {np.quantile(d, 0.9) * 100:5.2f} %")
+        print(
+            f"  {col:<18} median {np.median(d) * 100:5.2f} %  p90 {np.quantile(d, 0.9) * 100:5.2f} %"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -121,8 +189,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 0.5])
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--workspace", type=Path, default=REPO / "calib-runs" / "eepa_stress")
-    ap.add_argument("--only", nargs="*", help="case names or prefixes (failed, pb1, pb2, gamma10, f0, hertz)")
-    ap.add_argument("--tangential-damping", action="store_true", help="the damping on (the rule then bounds it)")
+    ap.add_argument(
+        "--only", nargs="*", help="case names or prefixes (failed, pb1, pb2, gamma10, f0, hertz)"
+    )
+    ap.add_argument(
+        "--tangential-damping", action="store_true", help="the damping on (the rule then bounds it)"
+    )
     ap.add_argument("--csv", type=Path, default=None)
     args = ap.parse_args(argv)
     binary = find_liggghts()
@@ -133,39 +205,58 @@ def main(argv: list[str] | None = None) -> int:
         for scale in args.scales:
             specs = [spec_of(c, scale, build, args.tangential_damping) for c in todo]
             print(f"scale {scale:g}: {len(specs)} runs", file=sys.stderr, flush=True)
-            report = run_specs(ws, specs, binary=binary, backend=LocalBackend(args.jobs), progress=True)
+            report = run_specs(
+                ws, specs, binary=binary, backend=LocalBackend(args.jobs), progress=True
+            )
             for case, spec, res in zip(todo, specs, report.results, strict=True):
                 res = res or {}
                 tip = spec["ft4"]["tip_speed"]
-                rows.append({
-                    "case": case.name, "group": case.group, "seed": case.seed, "scale": scale,
-                    "timestep_s": spec["plan"]["timestep_s"], "limited_by": spec["plan"]["limited_by"],
-                    "status": res.get("status", "missing"), "reason": res.get("reason", ""),
-                    "max_speed_m_s": res.get("max_speed_m_s"),
-                    "max_speed_tip": (res.get("max_speed_m_s") or np.nan) / tip,
-                    "bfe_mJ": res.get("bfe_mJ"), "bulk_density_g_ml": res.get("bulk_density_g_ml"),
-                    "wall_time_s": res.get("wall_time_s"), "run_id": res.get("run_id"),
-                })
+                rows.append(
+                    {
+                        "case": case.name,
+                        "group": case.group,
+                        "seed": case.seed,
+                        "scale": scale,
+                        "timestep_s": spec["plan"]["timestep_s"],
+                        "limited_by": spec["plan"]["limited_by"],
+                        "status": res.get("status", "missing"),
+                        "reason": res.get("reason", ""),
+                        "max_speed_m_s": res.get("max_speed_m_s"),
+                        "max_speed_tip": (res.get("max_speed_m_s") or np.nan) / tip,
+                        "bfe_mJ": res.get("bfe_mJ"),
+                        "bulk_density_g_ml": res.get("bulk_density_g_ml"),
+                        "wall_time_s": res.get("wall_time_s"),
+                        "run_id": res.get("run_id"),
+                    }
+                )
     df = pd.DataFrame(rows)
     if args.csv:
         df.to_csv(args.csv, index=False)
     for scale, g in df.groupby("scale", sort=False):
         bad = g[g.status != "ok"]
-        print(f"\nscale {scale:g} (step {g.timestep_s.min():.2g}-{g.timestep_s.max():.2g} s): {len(g)} runs, "
-              f"{len(bad)} failed; fastest particle {g.max_speed_m_s.max():.2f} m/s "
-              f"({g.max_speed_tip.max():.1f} tip speeds); wall time per run median {g.wall_time_s.median():.0f} s, "
-              f"max {g.wall_time_s.max():.0f} s")
+        print(
+            f"\nscale {scale:g} (step {g.timestep_s.min():.2g}-{g.timestep_s.max():.2g} s): {len(g)} runs, "
+            f"{len(bad)} failed; fastest particle {g.max_speed_m_s.max():.2f} m/s "
+            f"({g.max_speed_tip.max():.1f} tip speeds); wall time per run median {g.wall_time_s.median():.0f} s, "
+            f"max {g.wall_time_s.max():.0f} s"
+        )
         for r in bad.itertuples():
             print(f"  failed {r.case}: {r.reason}")
     ok = df[df.status == "ok"]
     if len(args.scales) > 1:
         ref = ok[ok.scale == min(args.scales)].set_index("case")
         top = ok[ok.scale == max(args.scales)].set_index("case")
-        _print_differences(f"\nstep effect, scale {max(args.scales):g} against {min(args.scales):g} ({{n}} points):",
-                           top, ref)
+        _print_differences(
+            f"\nstep effect, scale {max(args.scales):g} against {min(args.scales):g} ({{n}} points):",
+            top,
+            ref,
+        )
     for scale, g in ok[ok.group.notna()].groupby("scale", sort=False):
-        _print_differences(f"seed scatter at scale {scale:g}, seed 1 against 2 ({{n}} design rows):",
-                           g[g.seed == 1].set_index("group"), g[g.seed == 2].set_index("group"))
+        _print_differences(
+            f"seed scatter at scale {scale:g}, seed 1 against 2 ({{n}} design rows):",
+            g[g.seed == 1].set_index("group"),
+            g[g.seed == 2].set_index("group"),
+        )
     return 0
 
 

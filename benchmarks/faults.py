@@ -58,7 +58,9 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--min-wait", type=float, default=3.0, help="shortest wait before a kill (s)")
     ap.add_argument("--max-wait", type=float, default=40.0, help="longest wait before a kill (s)")
-    ap.add_argument("--keep", type=Path, help="keep the workspace here (default: a temporary directory)")
+    ap.add_argument(
+        "--keep", type=Path, help="keep the workspace here (default: a temporary directory)"
+    )
     args = ap.parse_args()
     rng = random.Random(args.seed)
     signals = (list(SIGNALS) * (args.kills // len(SIGNALS) + 1))[: args.kills]
@@ -68,8 +70,19 @@ def main() -> int:
         shutil.rmtree(root)
     root.mkdir(parents=True, exist_ok=True)
     ws = root / "ws"
-    argv = [sys.executable, "-m", "calib.cli", "run", "plackett-burman", str(QUICKSTART), "--workspace", str(ws),
-            "--jobs", str(args.jobs), "--no-progress"]
+    argv = [
+        sys.executable,
+        "-m",
+        "calib.cli",
+        "run",
+        "plackett-burman",
+        str(QUICKSTART),
+        "--workspace",
+        str(ws),
+        "--jobs",
+        str(args.jobs),
+        "--no-progress",
+    ]
     rows, orphans, twice, lost, reaped = [], 0, 0, 0, 0
     start = time.monotonic()
     for k in range(1, args.kills + 1):
@@ -100,12 +113,24 @@ def main() -> int:
         lost += len(gone)
         twice += len(changed)
         reaped += out.count("killed a LIGGGHTS")
-        rows.append({"kill": k, "signal": "none (study ended)" if exited_before else signal.Signals(sig).name,
-                     "after_s": round(wait, 1), "liggghts_running": running, "calib_exit": proc.returncode,
-                     "results": len(after), "orphans": len(alive), "lost": len(gone), "changed": len(changed)})
-        print(f"kill {k}: {rows[-1]['signal']} after {wait:.1f} s with {running} LIGGGHTS running; calib exit "
-              f"{proc.returncode}; {len(after)} results; orphans {len(alive)}, lost {len(gone)}, changed {len(changed)}",
-              flush=True)
+        rows.append(
+            {
+                "kill": k,
+                "signal": "none (study ended)" if exited_before else signal.Signals(sig).name,
+                "after_s": round(wait, 1),
+                "liggghts_running": running,
+                "calib_exit": proc.returncode,
+                "results": len(after),
+                "orphans": len(alive),
+                "lost": len(gone),
+                "changed": len(changed),
+            }
+        )
+        print(
+            f"kill {k}: {rows[-1]['signal']} after {wait:.1f} s with {running} LIGGGHTS running; calib exit "
+            f"{proc.returncode}; {len(after)} results; orphans {len(alive)}, lost {len(gone)}, changed {len(changed)}",
+            flush=True,
+        )
     before = finished(ws)
     final = subprocess.run(argv, capture_output=True, text=True)
     after = finished(ws)
@@ -120,11 +145,15 @@ def main() -> int:
     print()
     print(pd.DataFrame(rows).to_string(index=False))
     print()
-    print(f"faults benchmark: {args.kills} kills (seed {args.seed}), {design['run_id'].nunique()} distinct runs, "
-          f"{args.jobs} jobs, {time.monotonic() - start:.0f} s in all")
-    print(f"kills survived   {survived} of {len(delivered)} delivered ("
-          + ", ".join(f"{n} {name}" for name, n in sorted(shares.items()))
-          + f"; the final resume completed the study: {complete}, exit {final.returncode})")
+    print(
+        f"faults benchmark: {args.kills} kills (seed {args.seed}), {design['run_id'].nunique()} distinct runs, "
+        f"{args.jobs} jobs, {time.monotonic() - start:.0f} s in all"
+    )
+    print(
+        f"kills survived   {survived} of {len(delivered)} delivered ("
+        + ", ".join(f"{n} {name}" for name, n in sorted(shares.items()))
+        + f"; the final resume completed the study: {complete}, exit {final.returncode})"
+    )
     print(f"orphans found    {orphans}")
     print(f"runs run twice   {twice}")
     print(f"results lost     {lost}")

@@ -51,9 +51,13 @@ def main() -> None:
     args = ap.parse_args()
     exp = load_experiment(args.experiment)
     binary = find_liggghts()
-    print(f"experiment {exp.name} ({exp.material_model}, {exp.measurements[0].settings.particle_shape}), one core per run")
-    print(f"{'preset':<7} {'particles':>9} {'spheres':>8} {'dt (s)':>8} {'steps':>9} {'wall (s)':>9} "
-          f"{'steps/s':>8} {'sphere-steps/s':>15}  note")
+    print(
+        f"experiment {exp.name} ({exp.material_model}, {exp.measurements[0].settings.particle_shape}), one core per run"
+    )
+    print(
+        f"{'preset':<7} {'particles':>9} {'spheres':>8} {'dt (s)':>8} {'steps':>9} {'wall (s)':>9} "
+        f"{'steps/s':>8} {'sphere-steps/s':>15}  note"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         ws = Workspace(Path(tmp))
         for preset in args.presets:
@@ -72,10 +76,14 @@ def main() -> None:
                 note = result["reason"]
             if limit is not None and result["status"] != "ok":
                 total = plan.traverse_steps + steps  # fill and settle done or nearly: a lower bound
-                note = (f"cut after {limit:g} s; the whole run needs about {total:,} steps: "
-                        f"~{total / (steps / wall) / 3600:.1f} h at this rate")
-            print(f"{preset:<7} {particles:>9} {particles * per_body:>8} {plan.timestep['timestep_s']:>8.2g} "
-                  f"{steps:>9} {wall:>9.1f} {steps / wall:>8.0f} {sphere_steps / wall:>15.3g}  {note}")
+                note = (
+                    f"cut after {limit:g} s; the whole run needs about {total:,} steps: "
+                    f"~{total / (steps / wall) / 3600:.1f} h at this rate"
+                )
+            print(
+                f"{preset:<7} {particles:>9} {particles * per_body:>8} {plan.timestep['timestep_s']:>8.2g} "
+                f"{steps:>9} {wall:>9.1f} {steps / wall:>8.0f} {sphere_steps / wall:>15.3g}  {note}"
+            )
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ FAILED_FACTOR = 1e3
 
 def to_values(job: dict, x: np.ndarray) -> list[float]:
     """GrainLearning's coordinates (log10 for log parameters) -> the experiment's units."""
-    return [float(10 ** v) if log else float(v) for v, log in zip(x, job["log"], strict=True)]
+    return [float(10**v) if log else float(v) for v, log in zip(x, job["log"], strict=True)]
 
 
 def main() -> None:
@@ -70,32 +70,48 @@ def main() -> None:
                 continue
             sim[i, :, 0] = [float(row[n]) for n in obs_names]
         system.set_sim_data(sim)
-        history.append({"iteration": k, "samples": [to_values(job, x) for x in system.param_data],
-                        "meets_targets": [row["meets_targets"] == "True" for row in rows],
-                        "failed": failed})
+        history.append(
+            {
+                "iteration": k,
+                "samples": [to_values(job, x) for x in system.param_data],
+                "meets_targets": [row["meets_targets"] == "True" for row in rows],
+                "failed": failed,
+            }
+        )
 
-    calibration = BayesianCalibration.from_dict({
-        "num_iter": job["iterations"],
-        "callback": run_sims,
-        "system": {
-            "system_type": DynamicSystem,
-            "param_names": names, "param_min": lo, "param_max": hi,
-            "num_samples": job["samples"],
-            "obs_data": [[v] for v in job["obs"]], "obs_names": obs_names,
-            "ctrl_data": [0.0], "ctrl_name": "point",
-            "inv_obs_weight": job["inv_obs_weight"],
-            "sim_name": "calib",
-        },
-        "inference": {
-            "Bayes_filter": {"ess_target": job.get("ess_target", 0.3)},
-            "sampling": {"max_num_components": job.get("components", 2), "random_state": job["seed"]},
-        },
-        "save_fig": -1,
-    })
+    calibration = BayesianCalibration.from_dict(
+        {
+            "num_iter": job["iterations"],
+            "callback": run_sims,
+            "system": {
+                "system_type": DynamicSystem,
+                "param_names": names,
+                "param_min": lo,
+                "param_max": hi,
+                "num_samples": job["samples"],
+                "obs_data": [[v] for v in job["obs"]],
+                "obs_names": obs_names,
+                "ctrl_data": [0.0],
+                "ctrl_name": "point",
+                "inv_obs_weight": job["inv_obs_weight"],
+                "sim_name": "calib",
+            },
+            "inference": {
+                "Bayes_filter": {"ess_target": job.get("ess_target", 0.3)},
+                "sampling": {
+                    "max_num_components": job.get("components", 2),
+                    "random_state": job["seed"],
+                },
+            },
+            "save_fig": -1,
+        }
+    )
     stopped, failure = False, None
     for _ in range(job["iterations"]):
         try:
-            stopped = calibration.run_one_iteration()  # its own stopping rule: sigma below its tolerance
+            stopped = (
+                calibration.run_one_iteration()
+            )  # its own stopping rule: sigma below its tolerance
         except Exception as exc:  # noqa: BLE001 - GrainLearning's own failure is a result here
             # the resampling after the last weights can fail (an ensemble whose weight sits on one
             # sample gives its mixture model nothing to fit): the weights of this iteration stand
@@ -107,8 +123,12 @@ def main() -> None:
             history[-1]["posterior"] = [float(w) for w in inference.posterior]
             history[-1]["sigma"] = float(np.ravel(calibration.system.sigma_max)[0])
             history[-1]["ess"] = float(inference.Bayes_filter.ess[-1][0])
-        (work / "result.json").write_text(json.dumps({"iterations": history, "stopped_early": bool(stopped),
-                                                      "failure": failure}, indent=1))
+        (work / "result.json").write_text(
+            json.dumps(
+                {"iterations": history, "stopped_early": bool(stopped), "failure": failure},
+                indent=1,
+            )
+        )
         if stopped or failure:
             break
 

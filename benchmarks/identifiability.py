@@ -50,7 +50,11 @@ from calib.study.twin import draw_values, make_twin
 REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = REPO / "experiments"
 #: the rigs besides the FT4 (measurement name -> shipped experiment)
-OTHERS = {"heap": "quickstart_heap", "cps": "quickstart_compressibility", "shear": "quickstart_shear_cell"}
+OTHERS = {
+    "heap": "quickstart_heap",
+    "cps": "quickstart_compressibility",
+    "shear": "quickstart_shear_cell",
+}
 
 
 def joint_experiment(out: Path) -> Path:
@@ -61,19 +65,27 @@ def joint_experiment(out: Path) -> Path:
     doc["measurements"] = [m for m in doc["measurements"] if m["name"] in ("bfe", "se")]
     del doc["targets"]["conditioned_bulk_density_tolerance"]
     out.mkdir(parents=True, exist_ok=True)
-    (out / "bfe_ft4.csv").write_bytes((EXPERIMENTS / "quickstart_cycle" / "bfe_ft4.csv").read_bytes())
+    (out / "bfe_ft4.csv").write_bytes(
+        (EXPERIMENTS / "quickstart_cycle" / "bfe_ft4.csv").read_bytes()
+    )
     for name, exp in OTHERS.items():
         other = tomlkit.parse((EXPERIMENTS / exp / "experiment.toml").read_text())
         rig = other["deck"]
         entry = tomlkit.table()
         entry.add("name", name)
         entry.add("rig", rig)
-        settings = {k: v for k, v in other[rig].items() if k not in ("particle_shape", "aspect_ratio", "contact_model")}
+        settings = {
+            k: v
+            for k, v in other[rig].items()
+            if k not in ("particle_shape", "aspect_ratio", "contact_model")
+        }
         if settings:
             entry.add(rig, settings)
         measured = dict(other["measured"])
         if "curve" in measured:
-            (out / measured["curve"]).write_bytes((EXPERIMENTS / exp / measured["curve"]).read_bytes())
+            (out / measured["curve"]).write_bytes(
+                (EXPERIMENTS / exp / measured["curve"]).read_bytes()
+            )
         entry.add("measured", measured)
         entry.add("targets", dict(other["targets"]))
         doc["measurements"].append(entry)
@@ -95,8 +107,16 @@ def bfe_only(twin_dir: Path, out: Path) -> Path:
     return out
 
 
-def calibrate(exp_dir: Path, ws: Path, shared_runs: Path, binary: str, jobs: int, values: dict, seed: int,
-              which: str) -> list[dict]:
+def calibrate(
+    exp_dir: Path,
+    ws: Path,
+    shared_runs: Path,
+    binary: str,
+    jobs: int,
+    values: dict,
+    seed: int,
+    which: str,
+) -> list[dict]:
     exp = load_experiment(exp_dir)
     ws.mkdir(parents=True, exist_ok=True)
     shared_runs.mkdir(parents=True, exist_ok=True)
@@ -110,14 +130,25 @@ def calibrate(exp_dir: Path, ws: Path, shared_runs: Path, binary: str, jobs: int
         truth = p.to_coded(values[p.name])
         best = float(cal.best[f"coded_{p.name}"]) if cal.best is not None else float("nan")
         lo, hi = band[p.name]
-        rows.append({"twin_seed": seed, "calibration": which, "parameter": p.name,
-                     "truth": values[p.name] / p.display_factor,
-                     "calibrated": p.to_physical(best) / p.display_factor if cal.best is not None else float("nan"),
-                     "distance_of_range": abs(best - truth) / 2.0,
-                     "low95": p.to_physical(lo) / p.display_factor, "high95": p.to_physical(hi) / p.display_factor,
-                     "width95_of_range": (hi - lo) / 2.0, "inside95": bool(lo <= truth <= hi),
-                     "converged": cal.converged, "trials": len(cal.history),
-                     "wall_s": round(time.perf_counter() - started, 1)})
+        rows.append(
+            {
+                "twin_seed": seed,
+                "calibration": which,
+                "parameter": p.name,
+                "truth": values[p.name] / p.display_factor,
+                "calibrated": p.to_physical(best) / p.display_factor
+                if cal.best is not None
+                else float("nan"),
+                "distance_of_range": abs(best - truth) / 2.0,
+                "low95": p.to_physical(lo) / p.display_factor,
+                "high95": p.to_physical(hi) / p.display_factor,
+                "width95_of_range": (hi - lo) / 2.0,
+                "inside95": bool(lo <= truth <= hi),
+                "converged": cal.converged,
+                "trials": len(cal.history),
+                "wall_s": round(time.perf_counter() - started, 1),
+            }
+        )
     return rows
 
 
@@ -133,24 +164,44 @@ def resample(exp_dir: Path, ws: Path, before: pd.DataFrame, values: dict) -> lis
         row = before[before["parameter"] == p.name].iloc[0].to_dict()
         truth = p.to_coded(values[p.name])
         lo, hi = band[p.name]
-        row.update({"low95": p.to_physical(lo) / p.display_factor, "high95": p.to_physical(hi) / p.display_factor,
-                    "width95_of_range": (hi - lo) / 2.0, "inside95": bool(lo <= truth <= hi)})
+        row.update(
+            {
+                "low95": p.to_physical(lo) / p.display_factor,
+                "high95": p.to_physical(hi) / p.display_factor,
+                "width95_of_range": (hi - lo) / 2.0,
+                "inside95": bool(lo <= truth <= hi),
+            }
+        )
         rows.append(row)
     return rows
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--twins", type=int, default=3,
-                    help="twins to calibrate; a seed whose twin simulation fails is skipped for the next")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--twins",
+        type=int,
+        default=3,
+        help="twins to calibrate; a seed whose twin simulation fails is skipped for the next",
+    )
     ap.add_argument("--seed", type=int, default=400, help="twin k is drawn with seed + k")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("calib-runs/identifiability"))
-    ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/identifiability.csv)")
+    ap.add_argument(
+        "--table",
+        type=Path,
+        default=None,
+        help="the results table (default OUT/identifiability.csv)",
+    )
     ap.add_argument("--space", default="quickstart_cycle", choices=["quickstart_cycle"])
-    ap.add_argument("--again", action="store_true",
-                    help="sample the finished twins' posteriors again from their kept workspaces (no run; the "
-                         "calibration's columns are kept)")
+    ap.add_argument(
+        "--again",
+        action="store_true",
+        help="sample the finished twins' posteriors again from their kept workspaces (no run; the "
+        "calibration's columns are kept)",
+    )
     args = ap.parse_args()
     binary = find_liggghts()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -165,15 +216,29 @@ def main() -> None:
         twin_dir = args.out / f"twin_{seed}"
         if not (twin_dir / "experiment.toml").is_file():
             try:  # a failed twin run is kept in twin_runs: a resumed benchmark skips it at once
-                make_twin(base, twin_dir, values, args.out / "twin_runs", binary, insertion_seed=base.seed + 1)
+                make_twin(
+                    base,
+                    twin_dir,
+                    values,
+                    args.out / "twin_runs",
+                    binary,
+                    insertion_seed=base.seed + 1,
+                )
             except CalibError as exc:
                 print(f"twin {seed} skipped: {exc}", flush=True)
                 continue
         seeds.append(seed)
         shared = args.out / f"runs_{seed}"
-        for which, exp_dir in (("joint", twin_dir), ("bfe", bfe_only(twin_dir, args.out / f"twin_{seed}_bfe"))):
+        for which, exp_dir in (
+            ("joint", twin_dir),
+            ("bfe", bfe_only(twin_dir, args.out / f"twin_{seed}_bfe")),
+        ):
             ws = args.out / f"ws_{seed}_{which}"
-            mine = (table["twin_seed"] == seed) & (table["calibration"] == which) if len(table) else None
+            mine = (
+                (table["twin_seed"] == seed) & (table["calibration"] == which)
+                if len(table)
+                else None
+            )
             if mine is not None and mine.any():
                 if not (args.again and (ws / "history.csv").is_file()):
                     continue
@@ -184,10 +249,16 @@ def main() -> None:
             table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)
             atomic_write_csv(table_path, table)
             t = pd.DataFrame(rows)
-            print(f"twin {seed} {which:>5}: {t['trials'].iloc[0]} trials, converged {t['converged'].iloc[0]}; "
-                  + ", ".join(f"{r.parameter} off by {r.distance_of_range:.0%}, 95 % band {r.width95_of_range:.0%}"
-                              f"{'' if r.inside95 else ' (truth outside)'}" for r in t.itertuples())
-                  + f" ({t['wall_s'].iloc[0]:.0f} s)", flush=True)
+            print(
+                f"twin {seed} {which:>5}: {t['trials'].iloc[0]} trials, converged {t['converged'].iloc[0]}; "
+                + ", ".join(
+                    f"{r.parameter} off by {r.distance_of_range:.0%}, 95 % band {r.width95_of_range:.0%}"
+                    f"{'' if r.inside95 else ' (truth outside)'}"
+                    for r in t.itertuples()
+                )
+                + f" ({t['wall_s'].iloc[0]:.0f} s)",
+                flush=True,
+            )
     done = table[table["twin_seed"].isin(seeds)] if len(table) else table
     if len(done):
         print()
@@ -195,11 +266,18 @@ def main() -> None:
             d = done[done["calibration"] == which]
             if not len(d):
                 continue
-            narrow = (d.groupby("twin_seed")["width95_of_range"].apply(lambda w: int((w < 0.30).sum())))
-            print(f"{which:>5}: median {d.groupby('twin_seed')['trials'].first().median():.0f} trials; truth inside "
-                  f"{d['inside95'].mean():.0%} of the bands; bands under 30 % of the range per twin: "
-                  f"{', '.join(str(n) for n in narrow)}; " + ", ".join(
-                      f"{p} width {g['width95_of_range'].median():.0%}" for p, g in d.groupby("parameter", sort=False)))
+            narrow = d.groupby("twin_seed")["width95_of_range"].apply(
+                lambda w: int((w < 0.30).sum())
+            )
+            print(
+                f"{which:>5}: median {d.groupby('twin_seed')['trials'].first().median():.0f} trials; truth inside "
+                f"{d['inside95'].mean():.0%} of the bands; bands under 30 % of the range per twin: "
+                f"{', '.join(str(n) for n in narrow)}; "
+                + ", ".join(
+                    f"{p} width {g['width95_of_range'].median():.0%}"
+                    for p, g in d.groupby("parameter", sort=False)
+                )
+            )
 
 
 if __name__ == "__main__":

@@ -38,7 +38,14 @@ from calib.runs.liggghts import find_liggghts
 from calib.runs.workspace import atomic_write_csv
 from calib.study.evaluate import evaluate
 
-FILES = ("history.csv", "proposals.json", "noise.json", "noise.csv", "design.csv", "calibrated.toml")
+FILES = (
+    "history.csv",
+    "proposals.json",
+    "noise.json",
+    "noise.csv",
+    "design.csv",
+    "calibrated.toml",
+)
 
 
 def copy_workspace(src: Path, dst: Path) -> None:
@@ -60,14 +67,26 @@ def random_control(twin, ws: Path, n: int, binary: str, backend, seed: int) -> p
     samples = pd.read_csv(ws / "posterior.csv")
     rng = np.random.default_rng(seed)
     pick = samples.iloc[rng.choice(len(samples), size=n, replace=False)]
-    points = [{p.name: float(row[p.label]) * p.display_factor for p in twin.space} for _, row in pick.iterrows()]
-    table = evaluate(twin, ws, points, binary=binary, backend=backend, progress=False, out=ws / "control.csv")
+    points = [
+        {p.name: float(row[p.label]) * p.display_factor for p in twin.space}
+        for _, row in pick.iterrows()
+    ]
+    table = evaluate(
+        twin, ws, points, binary=binary, backend=backend, progress=False, out=ws / "control.csv"
+    )
     rows = []
     for values, (_, r) in zip(points, table.iterrows(), strict=True):
         coded = twin.space.to_coded(twin.space.from_dict(values)[None, :])[0]
-        rows.append({"run": len(history) + len(rows) + 1, "run_id": r["run_id"], "source": "control",
-                     **{f"coded_{p.name}": float(c) for p, c in zip(twin.space, coded, strict=True)},
-                     "status": r["status"], **{k: r[k] for k in twin.main_responses}})
+        rows.append(
+            {
+                "run": len(history) + len(rows) + 1,
+                "run_id": r["run_id"],
+                "source": "control",
+                **{f"coded_{p.name}": float(c) for p, c in zip(twin.space, coded, strict=True)},
+                "status": r["status"],
+                **{k: r[k] for k in twin.main_responses},
+            }
+        )
     return pd.concat([history, pd.DataFrame(rows)], ignore_index=True)
 
 
@@ -75,12 +94,17 @@ def widths(twin, result, truth: dict) -> dict[str, tuple[float, bool]]:
     """Per parameter: the 90 % interval's width (of the range) and whether the truth is inside."""
     out = {}
     for r in result.summary.itertuples():
-        out[r.parameter] = (float(r.width_of_range), bool(r.low90 <= truth[r.parameter] <= r.high90))
+        out[r.parameter] = (
+            float(r.width_of_range),
+            bool(r.low90 <= truth[r.parameter] <= r.high90),
+        )
     return out
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--twins", type=int, default=3)
     ap.add_argument("--seed", type=int, default=100)
     ap.add_argument("--runs", type=int, default=6)
@@ -96,12 +120,19 @@ def main() -> None:
             twin_dir = args.calib_from / f"twin_{seed}"
             src = args.calib_from / f"ws_{seed}"
             if not (src / "posterior.csv").is_file():
-                print(f"twin {seed}: no finished calibration in {src} (run benchmarks/coverage.py first)")
+                print(
+                    f"twin {seed}: no finished calibration in {src} (run benchmarks/coverage.py first)"
+                )
                 continue
             twin = load_experiment(twin_dir)
             truth = tomllib.loads((twin_dir / "truth.toml").read_text())["parameters"]
-            before = {r["parameter"]: (float(r["width_of_range"]), bool(r["low90"] <= truth[r["parameter"]] <= r["high90"]))
-                      for r in json.loads((src / "posterior.json").read_text())["parameters"]}
+            before = {
+                r["parameter"]: (
+                    float(r["width_of_range"]),
+                    bool(r["low90"] <= truth[r["parameter"]] <= r["high90"]),
+                )
+                for r in json.loads((src / "posterior.json").read_text())["parameters"]
+            }
             results = {}
             ws = args.out / f"ws_{seed}_identify"
             copy_workspace(src, ws)
@@ -115,13 +146,25 @@ def main() -> None:
             history = random_control(twin, ws, args.runs, binary, backend, seed)
             results["random"] = widths(twin, posterior(twin, ws, history=history), truth)
             for p in twin.space:
-                rows.append({"twin_seed": seed, "parameter": p.name, "before": before[p.name][0],
-                             **{f"{v}": results[v][p.name][0] for v in results},
-                             **{f"inside_{v}": results[v][p.name][1] for v in results},
-                             "inside_before": before[p.name][1]})
+                rows.append(
+                    {
+                        "twin_seed": seed,
+                        "parameter": p.name,
+                        "before": before[p.name][0],
+                        **{f"{v}": results[v][p.name][0] for v in results},
+                        **{f"inside_{v}": results[v][p.name][1] for v in results},
+                        "inside_before": before[p.name][1],
+                    }
+                )
             t = pd.DataFrame([r for r in rows if r["twin_seed"] == seed])
-            print(f"twin {seed}, 90 % widths before -> identify / random: " + ", ".join(
-                f"{r.parameter} {r.before:.0%} -> {r.identify:.0%} / {r.random:.0%}" for r in t.itertuples()), flush=True)
+            print(
+                f"twin {seed}, 90 % widths before -> identify / random: "
+                + ", ".join(
+                    f"{r.parameter} {r.before:.0%} -> {r.identify:.0%} / {r.random:.0%}"
+                    for r in t.itertuples()
+                ),
+                flush=True,
+            )
     finally:
         backend.close()
     if rows:
@@ -131,8 +174,13 @@ def main() -> None:
         print()
         for v in ("before", "identify", "random"):
             inside = table["inside_before" if v == "before" else f"inside_{v}"]
-            print(f"{v:>8}: median width " + ", ".join(f"{p} {g[v].median():.0%}" for p, g in table.groupby("parameter", sort=False))
-                  + f"; mean {table[v].mean():.1%}; truth inside {inside.mean():.0%}")
+            print(
+                f"{v:>8}: median width "
+                + ", ".join(
+                    f"{p} {g[v].median():.0%}" for p, g in table.groupby("parameter", sort=False)
+                )
+                + f"; mean {table[v].mean():.1%}; truth inside {inside.mean():.0%}"
+            )
 
 
 if __name__ == "__main__":

@@ -94,8 +94,16 @@ def bfe_only(twin_dir: Path, out: Path) -> Path:
     return out
 
 
-def calibrate(exp_dir: Path, ws: Path, shared_runs: Path, binary: str, jobs: int, values: dict, seed: int,
-              which: str) -> list[dict]:
+def calibrate(
+    exp_dir: Path,
+    ws: Path,
+    shared_runs: Path,
+    binary: str,
+    jobs: int,
+    values: dict,
+    seed: int,
+    which: str,
+) -> list[dict]:
     exp = load_experiment(exp_dir)
     ws.mkdir(parents=True, exist_ok=True)
     shared_runs.mkdir(parents=True, exist_ok=True)
@@ -107,28 +115,49 @@ def calibrate(exp_dir: Path, ws: Path, shared_runs: Path, binary: str, jobs: int
     for r in result.summary.itertuples():
         p = exp.space[r.parameter]
         truth = values[r.parameter]
-        coded_best = float(cal.best[f"coded_{r.parameter}"]) if cal.best is not None else float("nan")
+        coded_best = (
+            float(cal.best[f"coded_{r.parameter}"]) if cal.best is not None else float("nan")
+        )
         value = p.to_physical(coded_best) if cal.best is not None else float("nan")
         distance = abs(coded_best - p.to_coded(truth)) / 2.0
-        rows.append({"twin_seed": seed, "calibration": which, "parameter": r.parameter,
-                     "truth": truth / p.display_factor, "calibrated": value / p.display_factor,
-                     "distance_of_range": distance,
-                     "median": r.median, "low90": r.low90, "high90": r.high90,
-                     "inside": bool(r.low90 <= truth / p.display_factor <= r.high90),
-                     "width_of_range": r.width_of_range, "converged": cal.converged,
-                     "runs": int(cal.history["run_id"].nunique()), "trials": len(cal.history),
-                     "wall_s": round(time.perf_counter() - started, 1)})
+        rows.append(
+            {
+                "twin_seed": seed,
+                "calibration": which,
+                "parameter": r.parameter,
+                "truth": truth / p.display_factor,
+                "calibrated": value / p.display_factor,
+                "distance_of_range": distance,
+                "median": r.median,
+                "low90": r.low90,
+                "high90": r.high90,
+                "inside": bool(r.low90 <= truth / p.display_factor <= r.high90),
+                "width_of_range": r.width_of_range,
+                "converged": cal.converged,
+                "runs": int(cal.history["run_id"].nunique()),
+                "trials": len(cal.history),
+                "wall_s": round(time.perf_counter() - started, 1),
+            }
+        )
     return rows
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--twins", type=int, default=2)
     ap.add_argument("--seed", type=int, default=300, help="twin k is drawn with seed + k")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("calib-runs/joint"))
-    ap.add_argument("--table", type=Path, default=None, help="the results table (default OUT/joint.csv)")
-    ap.add_argument("--shipped", action="store_true", help="also the shipped twin (experiments/quickstart_cycle)")
+    ap.add_argument(
+        "--table", type=Path, default=None, help="the results table (default OUT/joint.csv)"
+    )
+    ap.add_argument(
+        "--shipped",
+        action="store_true",
+        help="also the shipped twin (experiments/quickstart_cycle)",
+    )
     args = ap.parse_args()
     binary = find_liggghts()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -144,32 +173,65 @@ def main() -> None:
             values = draw_values(base, {}, seed)
             twin_dir = args.out / f"twin_{seed}"
             if not (twin_dir / "experiment.toml").is_file():
-                make_twin(base, twin_dir, values, args.out / "twin_runs", binary, insertion_seed=base.seed + 1)
+                make_twin(
+                    base,
+                    twin_dir,
+                    values,
+                    args.out / "twin_runs",
+                    binary,
+                    insertion_seed=base.seed + 1,
+                )
             shared = args.out / f"runs_{seed}"
         cases = (("joint", twin_dir), ("bfe", bfe_only(twin_dir, args.out / f"twin_{seed}_bfe")))
         for which, exp_dir in cases:
-            if len(table) and ((table["twin_seed"] == seed) & (table["calibration"] == which)).any():
+            if (
+                len(table)
+                and ((table["twin_seed"] == seed) & (table["calibration"] == which)).any()
+            ):
                 continue
-            rows = calibrate(exp_dir, args.out / f"ws_{seed}_{which}", shared, binary, args.jobs, values, seed, which)
+            rows = calibrate(
+                exp_dir,
+                args.out / f"ws_{seed}_{which}",
+                shared,
+                binary,
+                args.jobs,
+                values,
+                seed,
+                which,
+            )
             table = pd.concat([table, pd.DataFrame(rows)], ignore_index=True)
             atomic_write_csv(table_path, table)
             t = pd.DataFrame(rows)
-            print(f"twin {seed} {which:>5}: {t['trials'].iloc[0]} trials, converged {t['converged'].iloc[0]}; "
-                  + ", ".join(f"{r.parameter} off by {r.distance_of_range:.0%}, width {r.width_of_range:.0%}"
-                              f"{'' if r.inside else ' (truth outside)'}" for r in t.itertuples())
-                  + f" ({t['wall_s'].iloc[0]:.0f} s)", flush=True)
+            print(
+                f"twin {seed} {which:>5}: {t['trials'].iloc[0]} trials, converged {t['converged'].iloc[0]}; "
+                + ", ".join(
+                    f"{r.parameter} off by {r.distance_of_range:.0%}, width {r.width_of_range:.0%}"
+                    f"{'' if r.inside else ' (truth outside)'}"
+                    for r in t.itertuples()
+                )
+                + f" ({t['wall_s'].iloc[0]:.0f} s)",
+                flush=True,
+            )
     done = table[table["twin_seed"].isin(seeds)]
     if len(done):
         print()
         summary = done.groupby(["calibration", "parameter"], sort=False).agg(
-            distance=("distance_of_range", "median"), width=("width_of_range", "median"), inside=("inside", "mean"))
+            distance=("distance_of_range", "median"),
+            width=("width_of_range", "median"),
+            inside=("inside", "mean"),
+        )
         trials = done.groupby("calibration")["trials"].median()
         for which in ("bfe", "joint"):
             if which not in trials:
                 continue
-            print(f"{which:>5}: median {trials[which]:.0f} trials; " + ", ".join(
-                f"{p} off {r.distance:.0%} / width {r.width:.0%} / inside {r.inside:.0%}"
-                for (w, p), r in summary.iterrows() if w == which))
+            print(
+                f"{which:>5}: median {trials[which]:.0f} trials; "
+                + ", ".join(
+                    f"{p} off {r.distance:.0%} / width {r.width:.0%} / inside {r.inside:.0%}"
+                    for (w, p), r in summary.iterrows()
+                    if w == which
+                )
+            )
 
 
 if __name__ == "__main__":

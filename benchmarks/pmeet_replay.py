@@ -46,7 +46,9 @@ def replay(root: Path, noise: Path | None) -> list[dict]:
         exp = load_experiment(root / f"twin{t}-{strategy}")
         targets, tol = trials.targets(exp), dict(exp.tolerances)
         h = pd.read_csv(ws / "history.csv")
-        Y = responses_table(exp, [[read_result(ws / "runs" / rid) or {"status": "failed"}] for rid in h["run_id"]])
+        Y = responses_table(
+            exp, [[read_result(ws / "runs" / rid) or {"status": "failed"}] for rid in h["run_id"]]
+        )
         X = h[[f"coded_{n}" for n in exp.space.names]].to_numpy()
         ok = (h["status"] == "ok").to_numpy()
         variants = {"fitted": Surrogate(0, widen=False), "widened": Surrogate(0)}
@@ -57,14 +59,22 @@ def replay(root: Path, noise: Path | None) -> list[dict]:
             if h["source"].iloc[n] == "screening":
                 continue
             before = ok & (h["iteration"].to_numpy() < h["iteration"].iloc[n])  # what the loop had
-            row = {"dir": root.name, "workspace": ws.name, "run": n + 1, "met": bool(h["meets_targets"].iloc[n])}
+            row = {
+                "dir": root.name,
+                "workspace": ws.name,
+                "run": n + 1,
+                "met": bool(h["meets_targets"].iloc[n]),
+            }
             for name, surrogate in variants.items():
                 surrogate.fit(X[before], Y[before].to_numpy(), list(Y.columns))
                 names = [c for c in Y.columns if c in surrogate.models_]
-                row[f"p_{name}"] = float(meet_probability(surrogate, names, verdict(exp, names, targets, tol),
-                                                          X[n:n + 1], seed=0)[0])
+                row[f"p_{name}"] = float(
+                    meet_probability(
+                        surrogate, names, verdict(exp, names, targets, tol), X[n : n + 1], seed=0
+                    )[0]
+                )
                 if ok[n]:
-                    mean, std = surrogate.predict_std(X[n:n + 1], names)
+                    mean, std = surrogate.predict_std(X[n : n + 1], names)
                     for c, m, s in zip(names, mean[0], std[0], strict=True):
                         if c in ("bfe_mJ", "bulk_density_g_ml"):
                             row[f"z_{c}_{name}"] = float((Y[c].iloc[n] - m) / s)
@@ -73,24 +83,35 @@ def replay(root: Path, noise: Path | None) -> list[dict]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("dirs", nargs="+", type=Path)
-    ap.add_argument("--noise", type=Path, default=None, help="a workspace holding calib noise's noise.json and runs")
+    ap.add_argument(
+        "--noise",
+        type=Path,
+        default=None,
+        help="a workspace holding calib noise's noise.json and runs",
+    )
     ap.add_argument("--csv", type=Path, default=None, help="write the per-proposal table here")
     args = ap.parse_args()
     df = pd.DataFrame([r for d in args.dirs for r in replay(d, args.noise)])
     if args.csv:
         df.to_csv(args.csv, index=False)
     share = df["met"].mean()
-    print(f"{len(df)} proposals in {len(df.groupby(['dir', 'workspace']))} calibrations; {share:.0%} met every tolerance "
-          f"(a constant guess of that share: Brier {share * (1 - share):.3f})")
+    print(
+        f"{len(df)} proposals in {len(df.groupby(['dir', 'workspace']))} calibrations; {share:.0%} met every tolerance "
+        f"(a constant guess of that share: Brier {share * (1 - share):.3f})"
+    )
     for name in ("fitted", "widened", "measured", "absolute"):
         if f"p_{name}" not in df:
             continue
         p = df[f"p_{name}"]
         z = {c: df[f"z_{c}_{name}"].abs().median() for c in ("bfe_mJ", "bulk_density_g_ml")}
-        print(f"{name:>9}: mean P(meet) {p.mean():.2f} against {share:.2f} met; Brier {((p - df['met']) ** 2).mean():.3f}; "
-              f"median |z| BFE {z['bfe_mJ']:.2f}, bulk density {z['bulk_density_g_ml']:.2f} (honest: 0.67)")
+        print(
+            f"{name:>9}: mean P(meet) {p.mean():.2f} against {share:.2f} met; Brier {((p - df['met']) ** 2).mean():.3f}; "
+            f"median |z| BFE {z['bfe_mJ']:.2f}, bulk density {z['bulk_density_g_ml']:.2f} (honest: 0.67)"
+        )
 
 
 if __name__ == "__main__":

@@ -39,11 +39,17 @@ def main() -> None:
     ap.add_argument("--preset", default=None)
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--ft4-blade", action="store_true", help="the FT4 blade instead of the preset's narrowed one")
+    ap.add_argument(
+        "--ft4-blade",
+        action="store_true",
+        help="the FT4 blade instead of the preset's narrowed one",
+    )
     args = ap.parse_args()
     exp = load_experiment(args.experiment)
     preset = args.preset or exp.preset
-    if args.ft4_blade:  # this process only: the spec names the preset, so use a throw-away workspace
+    if (
+        args.ft4_blade
+    ):  # this process only: the spec names the preset, so use a throw-away workspace
         presets.PRESETS[preset] = dataclasses.replace(presets.PRESETS[preset], min_blade_gap=None)
     has_truth = (exp.directory / "truth.toml").is_file()
     values, where = point_at(exp, ["truth" if has_truth else "centre"])
@@ -53,24 +59,41 @@ def main() -> None:
     specs = replicate_specs(exp, values, seeds, build_id(binary), preset)
     with tempfile.TemporaryDirectory() as tmp:
         with Workspace(Path(tmp)) as ws:
-            report, results = run_trials(ws, specs, binary=binary, backend=LocalBackend(args.jobs), progress=False)
-    plan_blade = report.results[0].get("deck", {}).get("blade_diameter_mm") if report.results else None
+            report, results = run_trials(
+                ws, specs, binary=binary, backend=LocalBackend(args.jobs), progress=False
+            )
+    plan_blade = (
+        report.results[0].get("deck", {}).get("blade_diameter_mm") if report.results else None
+    )
     tol = dict(exp.tolerances)
     table, pair_errors, meets, failed = summarise(exp, results, seeds, tol)
     n_ok = len(seeds) - len(failed)
-    print(f"{exp.name} at {where}, preset {preset}, blade {plan_blade} mm, {args.seeds} insertion seeds: "
-          f"{n_ok} ok, {len(failed)} failed" + (f" ({'; '.join(r for _, r in failed)})" if failed else ""))
+    print(
+        f"{exp.name} at {where}, preset {preset}, blade {plan_blade} mm, {args.seeds} insertion seeds: "
+        f"{n_ok} ok, {len(failed)} failed"
+        + (f" ({'; '.join(r for _, r in failed)})" if failed else "")
+    )
     if n_ok < 2:
         return
     t = table.set_index("observable")
-    wall = np.array([r.get("wall_time_s", np.nan) for r in report.results if r and r.get("status") == "ok"])
-    print(f"BFE           mean {t.loc['bfe_mJ', 'mean']:.3g} mJ, CV {t.loc['bfe_mJ', 'cv_pct']:.0f} %")
-    print(f"bulk density  mean {t.loc['bulk_density_g_ml', 'mean']:.4g} g/mL, "
-          f"CV {t.loc['bulk_density_g_ml', 'cv_pct']:.2f} %")
+    wall = np.array(
+        [r.get("wall_time_s", np.nan) for r in report.results if r and r.get("status") == "ok"]
+    )
+    print(
+        f"BFE           mean {t.loc['bfe_mJ', 'mean']:.3g} mJ, CV {t.loc['bfe_mJ', 'cv_pct']:.0f} %"
+    )
+    print(
+        f"bulk density  mean {t.loc['bulk_density_g_ml', 'mean']:.4g} g/mL, "
+        f"CV {t.loc['bulk_density_g_ml', 'cv_pct']:.2f} %"
+    )
     print(f"wall time     mean {np.nanmean(wall):.1f} s per run")
-    print(f"replicate against replicate ({n_ok * (n_ok - 1)} ordered pairs):  median   p90   tolerance")
+    print(
+        f"replicate against replicate ({n_ok * (n_ok - 1)} ordered pairs):  median   p90   tolerance"
+    )
     for row in pair_errors.itertuples():
-        print(f"  {row.label:<22} {row.median * 100:6.1f} % {row.p90 * 100:5.1f} %  {row.tolerance * 100:5.0f} %")
+        print(
+            f"  {row.label:<22} {row.median * 100:6.1f} % {row.p90 * 100:5.1f} %  {row.tolerance * 100:5.0f} %"
+        )
     print(f"pairs meeting all three tolerances: {meets * 100:.0f} %")
 
 

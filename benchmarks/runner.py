@@ -39,22 +39,34 @@ def main() -> None:
     for jobs in (1, args.jobs):
         with tempfile.TemporaryDirectory() as tmp, Workspace(Path(tmp)) as ws:
             t0 = time.monotonic()
-            report = run_specs(ws, unique, binary=binary, backend=LocalBackend(jobs), progress=False)
+            report = run_specs(
+                ws, unique, binary=binary, backend=LocalBackend(jobs), progress=False
+            )
             wall = time.monotonic() - t0
-            once = {d: r for d, r in zip(report.run_dirs, report.results, strict=True)}  # a repeated point ran once
+            once = {
+                d: r for d, r in zip(report.run_dirs, report.results, strict=True)
+            }  # a repeated point ran once
             sim = sum(r["wall_time_s"] for r in once.values())
             failed = sum(r["status"] != "ok" for r in once.values())
             times[jobs] = (wall, sim, len(once))
-            print(f"jobs={jobs}: {len(unique)} design rows, {len(once)} distinct runs in {wall:.1f} s "
-                  f"(their LIGGGHTS wall time {sim:.1f} s, {failed} failed)")
+            print(
+                f"jobs={jobs}: {len(unique)} design rows, {len(once)} distinct runs in {wall:.1f} s "
+                f"(their LIGGGHTS wall time {sim:.1f} s, {failed} failed)"
+            )
     (serial_wall, serial_sim, n), (par_wall, par_sim, _) = times[1], times[args.jobs]
     overhead = (serial_wall - serial_sim) / n
     per_run = serial_sim / n
-    print(f"parallel efficiency with {args.jobs} jobs: {serial_sim / (par_wall * args.jobs) * 100:.1f} % of ideal "
-          f"(speed-up {serial_wall / par_wall:.2f}x on {args.jobs} cores)")
-    print(f"  of which the runner's scheduling: {par_sim / (par_wall * args.jobs) * 100:.1f} % of the {args.jobs} slots busy; "
-          f"LIGGGHTS itself ran {(par_sim / serial_sim - 1) * 100:+.0f} % slower with {args.jobs} at once (shared caches and memory)")
-    print(f"driver overhead per run: {overhead * 1e3:.0f} ms = {overhead / per_run * 100:.2f} % of a tiny run ({per_run:.1f} s)")
+    print(
+        f"parallel efficiency with {args.jobs} jobs: {serial_sim / (par_wall * args.jobs) * 100:.1f} % of ideal "
+        f"(speed-up {serial_wall / par_wall:.2f}x on {args.jobs} cores)"
+    )
+    print(
+        f"  of which the runner's scheduling: {par_sim / (par_wall * args.jobs) * 100:.1f} % of the {args.jobs} slots busy; "
+        f"LIGGGHTS itself ran {(par_sim / serial_sim - 1) * 100:+.0f} % slower with {args.jobs} at once (shared caches and memory)"
+    )
+    print(
+        f"driver overhead per run: {overhead * 1e3:.0f} ms = {overhead / per_run * 100:.2f} % of a tiny run ({per_run:.1f} s)"
+    )
 
 
 if __name__ == "__main__":

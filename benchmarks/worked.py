@@ -32,8 +32,9 @@ def with_strategy(experiment_dir: Path, strategy: str) -> Path:
     return out
 
 
-def calibrate_and_sample(exp, ws: Path, binary: str, jobs: int, replicates: int = 4,
-                         strategy: str = "paper") -> tuple[Calibration, object]:
+def calibrate_and_sample(
+    exp, ws: Path, binary: str, jobs: int, replicates: int = 4, strategy: str = "paper"
+) -> tuple[Calibration, object]:
     """The calibration (``[calibration] strategy`` set to ``strategy``) and its posterior
     (``posterior.csv`` and the rest written to ``ws``)."""
     exp = load_experiment(with_strategy(exp.directory, strategy))
@@ -41,8 +42,17 @@ def calibrate_and_sample(exp, ws: Path, binary: str, jobs: int, replicates: int 
     try:
         cal = optimise(exp, ws, binary=binary, backend=backend, progress=False)
         at, where = point_at(exp, ["best"], ws)
-        noise_study(exp, ws, at, where, seeds=replicates, binary=binary, tolerances=dict(exp.tolerances),
-                    backend=backend, progress=False)
+        noise_study(
+            exp,
+            ws,
+            at,
+            where,
+            seeds=replicates,
+            binary=binary,
+            tolerances=dict(exp.tolerances),
+            backend=backend,
+            progress=False,
+        )
     finally:
         backend.close()
     return cal, sample_posterior(exp, ws)
@@ -59,12 +69,18 @@ def coded_interval(exp, ws: Path, mass: float) -> dict[str, tuple[float, float]]
     """Each parameter's central interval holding ``mass`` (0.9, 0.95) of the samples in
     ``posterior.csv``, in coded units ([-1, 1] over the range, log parameters in log)."""
     samples = pd.read_csv(Path(ws) / "posterior.csv")
-    coded = np.column_stack([[p.to_coded(v * p.display_factor) for v in samples[column].to_numpy()]
-                             for p, column in zip(exp.space, samples.columns, strict=True)])
+    coded = np.column_stack(
+        [
+            [p.to_coded(v * p.display_factor) for v in samples[column].to_numpy()]
+            for p, column in zip(exp.space, samples.columns, strict=True)
+        ]
+    )
     return central_interval(coded, exp.space.names, mass)
 
 
-def central_interval(coded: np.ndarray, names: list[str], mass: float) -> dict[str, tuple[float, float]]:
+def central_interval(
+    coded: np.ndarray, names: list[str], mass: float
+) -> dict[str, tuple[float, float]]:
     """Each column's central interval holding ``mass`` of the (samples, parameters) array ``coded``."""
     tail = 50.0 * (1.0 - mass)
     lo, hi = np.percentile(coded, [tail, 100.0 - tail], axis=0)

@@ -25,8 +25,9 @@ def join(where: str, key: str) -> str:
     return f"{where}.{key}" if where else key
 
 
-def unknown(path: Path, where: str, key: str, known: Iterable[str],
-             what: str = "field") -> CalibError:
+def unknown(
+    path: Path, where: str, key: str, known: Iterable[str], what: str = "field"
+) -> CalibError:
     """``unknown field 'tolerence'; did you mean 'tolerance'? known: ...``"""
     names = sorted(known)
     close = difflib.get_close_matches(key, names, n=1)

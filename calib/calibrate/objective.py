@@ -17,10 +17,14 @@ from .proposals import Residuals, meet_probability
 from .surrogate import Surrogate
 
 
-def residuals(experiment: Experiment, model: LinearResponseModel, targets: Mapping, tol: Mapping) -> Residuals:
+def residuals(
+    experiment: Experiment, model: LinearResponseModel, targets: Mapping, tol: Mapping
+) -> Residuals:
     """The residuals of a linear model of the responses, in units of tolerance, for the targets it
     knows."""
-    return Residuals.build(trials.residual_terms(experiment, targets, tol, model.response_names_), model)
+    return Residuals.build(
+        trials.residual_terms(experiment, targets, tol, model.response_names_), model
+    )
 
 
 def verdict(experiment: Experiment, names: list[str], targets: Mapping, tol: Mapping) -> Callable:
@@ -31,15 +35,28 @@ def verdict(experiment: Experiment, names: list[str], targets: Mapping, tol: Map
     def score(Y: np.ndarray) -> np.ndarray:
         out = np.empty(len(Y))
         for i, y in enumerate(Y):
-            errs = trials.errors(experiment, {**others, **dict(zip(names, y, strict=True))}, targets)
-            out[i] = math.inf if any(math.isnan(v) for v in errs.values()) else trials.score(experiment, errs, tol)
+            errs = trials.errors(
+                experiment, {**others, **dict(zip(names, y, strict=True))}, targets
+            )
+            out[i] = (
+                math.inf
+                if any(math.isnan(v) for v in errs.values())
+                else trials.score(experiment, errs, tol)
+            )
         return out
 
     return score
 
 
-def meet_chance(experiment: Experiment, X: np.ndarray, Y: pd.DataFrame, targets: Mapping, tol: Mapping, seed: int,
-                noise: Mapping[str, float] | None = None) -> tuple[Surrogate, Callable | None]:
+def meet_chance(
+    experiment: Experiment,
+    X: np.ndarray,
+    Y: pd.DataFrame,
+    targets: Mapping,
+    tol: Mapping,
+    seed: int,
+    noise: Mapping[str, float] | None = None,
+) -> tuple[Surrogate, Callable | None]:
     """The surrogates of the finished runs (white noise ``noise`` where measured), and P(meet) over
     coded points (None: no response modelled)."""
     surrogate = Surrogate(seed, noise=noise).fit(X, Y.to_numpy(), list(Y.columns))

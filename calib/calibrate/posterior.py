@@ -48,7 +48,12 @@ def observables(experiment: Experiment) -> dict[str, tuple[str, str]]:
     """The observables the posterior emulates, {response: (label, unit)}: the rig's responses
     with a relative error (FT4: the BFE and the poured bulk density)."""
     units = experiment.observable_units
-    return {name: (label, units.get(name, "")) for name, (_, label) in experiment.relative_tolerances.items()}
+    return {
+        name: (label, units.get(name, ""))
+        for name, (_, label) in experiment.relative_tolerances.items()
+    }
+
+
 #: an emulator whose leave-one-out errors ask for more than this factor on its variance is said so in
 #: the notes (posterior.json holds every emulator's factor)
 WIDE_INFLATION = 10.0
@@ -63,13 +68,19 @@ class PosteriorResult:
     coded: np.ndarray  # (samples, parameters), in [-1, 1]
     summary: pd.DataFrame  # per parameter, experiment's units
     correlations: pd.DataFrame
-    predictive: pd.DataFrame  # per observable: target, tolerance, predictive median / 90 %, share within tolerance
-    noise: dict[str, tuple[float, str]]  # observable -> (coefficient of variation, where it came from)
+    predictive: (
+        pd.DataFrame
+    )  # per observable: target, tolerance, predictive median / 90 %, share within tolerance
+    noise: dict[
+        str, tuple[float, str]
+    ]  # observable -> (coefficient of variation, where it came from)
     acceptance: float
     autocorr_steps: float
     notes: list[str] = field(default_factory=list)
     emulators: dict = field(default_factory=dict)  # likelihood term -> its Emulator (log units)
-    curves: list = field(default_factory=list)  # per curve: its points, components kept, their share
+    curves: list = field(
+        default_factory=list
+    )  # per curve: its points, components kept, their share
 
     @property
     def strongest_pair(self) -> tuple[str, str, float] | None:
@@ -81,8 +92,12 @@ class PosteriorResult:
         return self.names[i], self.names[j], float(c[i, j])
 
 
-def log_posterior(emulators: dict[str, Emulator], targets: dict[str, float], noise: dict[str, float],
-                  simulated: set[str]):
+def log_posterior(
+    emulators: dict[str, Emulator],
+    targets: dict[str, float],
+    noise: dict[str, float],
+    simulated: set[str],
+):
     """The (vectorised) log-posterior over coded points: uniform prior on [-1, 1]^k."""
     names = list(emulators)
 
@@ -103,22 +118,36 @@ def log_posterior(emulators: dict[str, Emulator], targets: dict[str, float], noi
     return f
 
 
-def sample(emulators: dict[str, Emulator], targets: dict[str, float], noise: dict[str, float], simulated: set[str],
-           k: int, *, walkers: int | None = None, steps: int = 10000, burn: int = 2000, seed: int = 0):
+def sample(
+    emulators: dict[str, Emulator],
+    targets: dict[str, float],
+    noise: dict[str, float],
+    simulated: set[str],
+    k: int,
+    *,
+    walkers: int | None = None,
+    steps: int = 10000,
+    burn: int = 2000,
+    seed: int = 0,
+):
     """emcee draws: (coded samples, acceptance fraction, mean integrated autocorrelation time in steps)."""
     import emcee
 
     walkers = walkers or max(32, 4 * k)
     rng = np.random.default_rng(seed)
     start = rng.uniform(-1.0, 1.0, size=(walkers, k))
-    sampler = emcee.EnsembleSampler(walkers, k, log_posterior(emulators, targets, noise, simulated),
-                                    vectorize=True)
+    sampler = emcee.EnsembleSampler(
+        walkers, k, log_posterior(emulators, targets, noise, simulated), vectorize=True
+    )
     sampler.random_state = np.random.RandomState(seed).get_state()
     sampler.run_mcmc(start, steps, progress=False)
     import logging
 
     quiet = logging.getLogger("emcee.autocorr")
-    level, quiet.level = quiet.level, logging.ERROR  # a short chain is reported in the notes instead
+    level, quiet.level = (
+        quiet.level,
+        logging.ERROR,
+    )  # a short chain is reported in the notes instead
     try:
         tau = float(np.mean(sampler.get_autocorr_time(discard=burn, quiet=True)))
     finally:
@@ -175,27 +204,36 @@ class Curve:
     def points_of(self, scores: np.ndarray) -> dict[str, np.ndarray]:
         """The points' logarithms from the kept components' scores (samples, components)."""
         full = np.zeros((len(scores), self.pca.n_components_))
-        full[:, :len(self.terms)] = scores
+        full[:, : len(self.terms)] = scores
         logs = self.pca.inverse_transform(full)
         return {name: logs[:, j] for j, name in enumerate(self.points)}
 
     def describe(self) -> dict:
         share = self.pca.explained_variance_ratio_
-        return {"points": self.points, "components": len(self.terms),
-                "variance_share": float(np.sum(share[:len(self.terms)])), "runs_dropped": self.dropped,
-                "target_outside_rms": self.target_outside, "runs_outside_rms": self.runs_outside}
+        return {
+            "points": self.points,
+            "components": len(self.terms),
+            "variance_share": float(np.sum(share[: len(self.terms)])),
+            "runs_dropped": self.dropped,
+            "target_outside_rms": self.target_outside,
+            "runs_outside_rms": self.runs_outside,
+        }
 
     def notes(self) -> list[str]:
         label = self.label
         out = []
         if self.dropped:
-            out.append(f"{self.dropped} finished run(s) left out of the {label}: a point not above 0 "
-                       "has no logarithm")
+            out.append(
+                f"{self.dropped} finished run(s) left out of the {label}: a point not above 0 "
+                "has no logarithm"
+            )
         if self.target_outside > max(OUTSIDE_FACTOR * self.runs_outside, self.tolerance):
-            out.append(f"the measured {label} departs from the shapes the runs span by "
-                       f"{self.target_outside:.3g} in log units (RMS over its points; the runs: "
-                       f"{self.runs_outside:.3g}; its tolerance: {self.tolerance:.3g}): that part of it is "
-                       "not in the likelihood, and no run in the box may reach it")
+            out.append(
+                f"the measured {label} departs from the shapes the runs span by "
+                f"{self.target_outside:.3g} in log units (RMS over its points; the runs: "
+                f"{self.runs_outside:.3g}; its tolerance: {self.tolerance:.3g}): that part of it is "
+                "not in the likelihood, and no run in the box may reach it"
+            )
         return out
 
 
@@ -215,17 +253,31 @@ OUTSIDE_FACTOR = 3.0
 CURVE_VARIANCE = 0.99
 
 
-def _term(emulator: Emulator, target: float, scatter: float | None, measured: str, simulated: bool) -> Term:
+def _term(
+    emulator: Emulator, target: float, scatter: float | None, measured: str, simulated: bool
+) -> Term:
     """A term whose scatter is ``scatter`` where replicates measured it (``measured`` says how), else
     its emulator's white noise."""
     if scatter is not None:
         return Term(emulator, target, scatter, measured, simulated)
-    return Term(emulator, target, max(emulator.noise_std, 1e-12), "the emulator's white-noise term", simulated)
+    return Term(
+        emulator,
+        target,
+        max(emulator.noise_std, 1e-12),
+        "the emulator's white-noise term",
+        simulated,
+    )
 
 
-def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, X: np.ndarray,
-                     targets: dict[str, float], replicates: dict[str, float],
-                     seed: int) -> tuple[dict[str, Term], list[Curve]]:
+def likelihood_terms(
+    experiment: Experiment,
+    workspace: Path,
+    ok: pd.DataFrame,
+    X: np.ndarray,
+    targets: dict[str, float],
+    replicates: dict[str, float],
+    seed: int,
+) -> tuple[dict[str, Term], list[Curve]]:
     """The likelihood's terms: each lone observable in logarithms, and each curve (the points of
     one measurement sharing a tolerance) as its principal components (``Curve``); ``replicates``
     are the observables' replicate CVs (``study.artefacts.replicate_cv``)."""
@@ -248,16 +300,27 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
         if len(names) == 1:
             name = names[0]
             em = fit_emulator(X, logs(ok, names)[:, 0], seed, replicates.get(name))
-            terms[name] = _term(em, math.log(targets[name]), replicates.get(name), "replicates (noise.json)",
-                                name in simulated)
+            terms[name] = _term(
+                em,
+                math.log(targets[name]),
+                replicates.get(name),
+                "replicates (noise.json)",
+                name in simulated,
+            )
             continue
         Y = logs(ok, names)
         full = np.all(np.isfinite(Y), axis=1)
         if full.sum() < X.shape[1] + 2:
-            raise CalibError(f"{int(full.sum())} finished runs with the whole curve are too few to emulate "
-                             f"{X.shape[1]} parameters (at least {X.shape[1] + 2})", field=names[0])
+            raise CalibError(
+                f"{int(full.sum())} finished runs with the whole curve are too few to emulate "
+                f"{X.shape[1]} parameters (at least {X.shape[1] + 2})",
+                field=names[0],
+            )
         pca = PCA().fit(Y[full])
-        k = min(int(np.searchsorted(np.cumsum(pca.explained_variance_ratio_), CURVE_VARIANCE) + 1), len(names))
+        k = min(
+            int(np.searchsorted(np.cumsum(pca.explained_variance_ratio_), CURVE_VARIANCE) + 1),
+            len(names),
+        )
         scores = np.full((len(Y), k), np.nan)
         scores[full] = pca.transform(Y[full])[:, :k]
         log_target = np.log([[targets[n] for n in names]])
@@ -269,20 +332,39 @@ def likelihood_terms(experiment: Experiment, workspace: Path, ok: pd.DataFrame, 
             if len(R) >= 2:
                 spread = pca.transform(R)[:, :k].std(axis=0, ddof=1)
         label = relative[names[0]][1].split(" at ")[0]
-        curve = Curve(names, pca, [f"{label}, component {c + 1}" for c in range(k)], label=label,
-                      dropped=int(len(Y) - full.sum()), target_outside=float(_outside(pca, k, log_target)[0]),
-                      runs_outside=float(np.median(_outside(pca, k, Y[full]))),
-                      tolerance=math.log1p(experiment.tolerances.get(relative[names[0]][0], 0.0)))
+        curve = Curve(
+            names,
+            pca,
+            [f"{label}, component {c + 1}" for c in range(k)],
+            label=label,
+            dropped=int(len(Y) - full.sum()),
+            target_outside=float(_outside(pca, k, log_target)[0]),
+            runs_outside=float(np.median(_outside(pca, k, Y[full]))),
+            tolerance=math.log1p(experiment.tolerances.get(relative[names[0]][0], 0.0)),
+        )
         for c, term in enumerate(curve.terms):
             s = float(spread[c]) if spread is not None and spread[c] > 0 else None
-            terms[term] = _term(fit_emulator(X, scores[:, c], seed, s), float(target[c]), s,
-                                "replicates projected on the component", any(n in simulated for n in names))
+            terms[term] = _term(
+                fit_emulator(X, scores[:, c], seed, s),
+                float(target[c]),
+                s,
+                "replicates projected on the component",
+                any(n in simulated for n in names),
+            )
         curves.append(curve)
     return terms, curves
 
 
-def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, burn: int = 2000, seed: int = 0,
-              walkers: int | None = None, history: pd.DataFrame | None = None) -> PosteriorResult:
+def posterior(
+    experiment: Experiment,
+    workspace: Path,
+    *,
+    steps: int = 10000,
+    burn: int = 2000,
+    seed: int = 0,
+    walkers: int | None = None,
+    history: pd.DataFrame | None = None,
+) -> PosteriorResult:
     """Emulate, sample and summarise; pure of files except the inputs read here.
 
     Every observable is positive and its scatter about proportional to it (the BFE spans an order
@@ -300,44 +382,71 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     emulated = observables(experiment)
     targets = {k: v for k, v in trials.targets(experiment).items() if k in emulated and v > 0}
     if not targets:
-        raise CalibError(f"the experiment has no measured {' or '.join(label for label, _ in emulated.values())}",
-                         path=experiment.path, field="measured")
+        raise CalibError(
+            f"the experiment has no measured {' or '.join(label for label, _ in emulated.values())}",
+            path=experiment.path,
+            field="measured",
+        )
     tol = dict(experiment.tolerances)
     notes: list[str] = []
     replicates = artefacts.replicate_cv(workspace, emulated)
     terms, curves = likelihood_terms(experiment, workspace, ok, X, targets, replicates, seed)
     if not replicates:
-        notes.append("no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
-                     "`calib noise EXPERIMENT --at best` measures it")
+        notes.append(
+            "no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
+            "`calib noise EXPERIMENT --at best` measures it"
+        )
     for curve in curves:
         notes.extend(curve.notes())
     emulators = {t: term.emulator for t, term in terms.items()}
     wide = {t: e.inflation for t, e in emulators.items() if e.inflation > WIDE_INFLATION}
     if wide:
-        notes.append("the emulator of " + ", ".join(f"{t} (x{a:.3g})" for t, a in wide.items())
-                     + " predicts its left-out runs far worse than its own variance says, and its variance was "
-                     "widened by that factor: more runs there, or fewer parameters, before its interval means much")
+        notes.append(
+            "the emulator of "
+            + ", ".join(f"{t} (x{a:.3g})" for t, a in wide.items())
+            + " predicts its left-out runs far worse than its own variance says, and its variance was "
+            "widened by that factor: more runs there, or fewer parameters, before its interval means much"
+        )
     noise = {t: (term.noise, term.noise_from) for t, term in terms.items()}
-    chain, acceptance, tau = sample(emulators, {t: term.target for t, term in terms.items()},
-                                    {t: term.noise for t, term in terms.items()},
-                                    {t for t, term in terms.items() if term.simulated},
-                                    len(names), walkers=walkers, steps=steps, burn=burn, seed=seed)
+    chain, acceptance, tau = sample(
+        emulators,
+        {t: term.target for t, term in terms.items()},
+        {t: term.noise for t, term in terms.items()},
+        {t for t, term in terms.items() if term.simulated},
+        len(names),
+        walkers=walkers,
+        steps=steps,
+        burn=burn,
+        seed=seed,
+    )
     if not math.isfinite(tau) or steps - burn < 50 * tau:
-        notes.append(f"the chains are short against their autocorrelation time ({tau:.0f} steps): "
-                     "give more --steps for stable intervals")
+        notes.append(
+            f"the chains are short against their autocorrelation time ({tau:.0f} steps): "
+            "give more --steps for stable intervals"
+        )
     phys = space.to_physical(chain)
     rows = []
     for j, p in enumerate(space):
         lo, hi = np.percentile(chain[:, j], [5, 95])
         width = (hi - lo) / 2.0  # of the coded range [-1, 1]
         v = phys[:, j] / p.display_factor
-        rows.append({"parameter": p.name, "unit": p.display_unit or p.unit,
-                     "median": float(np.median(v)), "low90": float(np.percentile(v, 5)),
-                     "high90": float(np.percentile(v, 95)), "width_of_range": float(width),
-                     "identified": bool(width < NOT_IDENTIFIED_WIDTH)})
+        rows.append(
+            {
+                "parameter": p.name,
+                "unit": p.display_unit or p.unit,
+                "median": float(np.median(v)),
+                "low90": float(np.percentile(v, 5)),
+                "high90": float(np.percentile(v, 95)),
+                "width_of_range": float(width),
+                "identified": bool(width < NOT_IDENTIFIED_WIDTH),
+            }
+        )
     summary = pd.DataFrame(rows)
-    corr = pd.DataFrame(np.corrcoef(chain, rowvar=False) if len(names) > 1 else np.ones((1, 1)),
-                        index=names, columns=names)
+    corr = pd.DataFrame(
+        np.corrcoef(chain, rowvar=False) if len(names) > 1 else np.ones((1, 1)),
+        index=names,
+        columns=names,
+    )
     # posterior predictive: the emulators' prediction at the samples, with the scatter of one run;
     # a curve's points rebuilt from its components' draws
     rng = np.random.default_rng(seed + 1)
@@ -353,7 +462,9 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
     for curve in curves:
         spread = np.array([terms[t].noise for t in curve.terms])
         for j, name in enumerate(curve.points):
-            point_scatter[name] = float(np.sqrt(np.sum((curve.pca.components_[:len(curve.terms), j] * spread) ** 2)))
+            point_scatter[name] = float(
+                np.sqrt(np.sum((curve.pca.components_[: len(curve.terms), j] * spread) ** 2))
+            )
     pred_rows = []
     relative = experiment.relative_tolerances
     for name in targets:
@@ -367,17 +478,45 @@ def posterior(experiment: Experiment, workspace: Path, *, steps: int = 10000, bu
             cv, source = point_scatter[name], "the curve's components"
         else:
             cv, source = noise[name]
-        pred_rows.append({"observable": name, "label": label, "unit": unit, "target": t, "tolerance": tol[key],
-                          "predictive_median": float(np.median(draw)), "predictive_low90": float(np.percentile(draw, 5)),
-                          "predictive_high90": float(np.percentile(draw, 95)),
-                          "within_tolerance": float(np.mean(np.abs(draw - t) <= tol[key] * abs(t))),
-                          "noise_cv": cv, "noise_from": source})
-    return PosteriorResult(names, chain, summary, corr, pd.DataFrame(pred_rows), noise, acceptance, tau, notes,
-                           emulators, [c.describe() for c in curves])
+        pred_rows.append(
+            {
+                "observable": name,
+                "label": label,
+                "unit": unit,
+                "target": t,
+                "tolerance": tol[key],
+                "predictive_median": float(np.median(draw)),
+                "predictive_low90": float(np.percentile(draw, 5)),
+                "predictive_high90": float(np.percentile(draw, 95)),
+                "within_tolerance": float(np.mean(np.abs(draw - t) <= tol[key] * abs(t))),
+                "noise_cv": cv,
+                "noise_from": source,
+            }
+        )
+    return PosteriorResult(
+        names,
+        chain,
+        summary,
+        corr,
+        pd.DataFrame(pred_rows),
+        noise,
+        acceptance,
+        tau,
+        notes,
+        emulators,
+        [c.describe() for c in curves],
+    )
 
 
-def shrinking_points(result: PosteriorResult, n: int, existing: np.ndarray, rng: np.random.Generator,
-                     spacing: float = 0.25, min_sep: float = 0.05, pool: int = 1000) -> np.ndarray:
+def shrinking_points(
+    result: PosteriorResult,
+    n: int,
+    existing: np.ndarray,
+    rng: np.random.Generator,
+    spacing: float = 0.25,
+    min_sep: float = 0.05,
+    pool: int = 1000,
+) -> np.ndarray:
     """Up to ``n`` coded points where a run shrinks the posterior most: among the posterior's own
     samples (where its mass is), those where the emulators' uncertainty is the largest share of the
     likelihood's variance (latent² / (latent² + scatter²), summed over the observables: the part a
@@ -389,7 +528,9 @@ def shrinking_points(result: PosteriorResult, n: int, existing: np.ndarray, rng:
     for name, em in result.emulators.items():
         _, latent = em.predict(S)
         gain += latent**2 / (latent**2 + result.noise[name][0] ** 2)
-    d_runs = np.min(np.linalg.norm(S[:, None, :] - np.atleast_2d(existing)[None, :, :], axis=2), axis=1)
+    d_runs = np.min(
+        np.linalg.norm(S[:, None, :] - np.atleast_2d(existing)[None, :, :], axis=2), axis=1
+    )
     gain = np.where(d_runs > min_sep, gain, -np.inf)
     chosen = []
     for _ in range(n):
@@ -407,19 +548,36 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
     space = experiment.space
     phys = space.to_physical(result.coded)
     samples = pd.DataFrame({p.label: phys[:, j] / p.display_factor for j, p in enumerate(space)})
-    written = [workspace / "posterior.csv", workspace / "posterior.json", workspace / "posterior_corner.png",
-               workspace / "posterior_predictive.png"]
+    written = [
+        workspace / "posterior.csv",
+        workspace / "posterior.json",
+        workspace / "posterior_corner.png",
+        workspace / "posterior_predictive.png",
+    ]
     atomic_write_csv(written[0], samples)
     pair = result.strongest_pair
-    atomic_write_json(written[1], {
-        "parameters": result.summary.to_dict(orient="records"),
-        "correlations": {a: {b: float(result.correlations.loc[a, b]) for b in result.names} for a in result.names},
-        "strongest_pair": None if pair is None else {"a": pair[0], "b": pair[1], "correlation": pair[2]},
-        "predictive": result.predictive.to_dict(orient="records"),
-        "samples": int(len(result.coded)), "acceptance": result.acceptance, "autocorr_steps": result.autocorr_steps,
-        # per likelihood term (an observable, or a curve's component): its leave-one-out widening
-        "emulators": {t: {"variance_factor": float(e.inflation)} for t, e in result.emulators.items()},
-        "notes": result.notes})
+    atomic_write_json(
+        written[1],
+        {
+            "parameters": result.summary.to_dict(orient="records"),
+            "correlations": {
+                a: {b: float(result.correlations.loc[a, b]) for b in result.names}
+                for a in result.names
+            },
+            "strongest_pair": None
+            if pair is None
+            else {"a": pair[0], "b": pair[1], "correlation": pair[2]},
+            "predictive": result.predictive.to_dict(orient="records"),
+            "samples": int(len(result.coded)),
+            "acceptance": result.acceptance,
+            "autocorr_steps": result.autocorr_steps,
+            # per likelihood term (an observable, or a curve's component): its leave-one-out widening
+            "emulators": {
+                t: {"variance_factor": float(e.inflation)} for t, e in result.emulators.items()
+            },
+            "notes": result.notes,
+        },
+    )
     plot_corner(log_axes(samples, experiment), written[2])
     plot_predictive(result.predictive, written[3])
     if pair is not None:
@@ -436,8 +594,10 @@ def posterior_band(experiment: Experiment, result: PosteriorResult) -> Band:
     """The posterior's 90 % interval and median of every parameter (SI), and the parameters whose
     interval spans more than :data:`NOT_IDENTIFIED_WIDTH` of their range."""
     phys = experiment.space.to_physical(result.coded)
-    bounds = {p.name: (float(np.percentile(phys[:, j], 5)), float(np.percentile(phys[:, j], 95)))
-              for j, p in enumerate(experiment.space)}
+    bounds = {
+        p.name: (float(np.percentile(phys[:, j], 5)), float(np.percentile(phys[:, j], 95)))
+        for j, p in enumerate(experiment.space)
+    }
     median = {p.name: float(np.median(phys[:, j])) for j, p in enumerate(experiment.space)}
     unidentified = tuple(str(r.parameter) for r in result.summary.itertuples() if not r.identified)
     return Band("posterior", 0.90, bounds, unidentified, median)

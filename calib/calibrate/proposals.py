@@ -42,12 +42,17 @@ class Residuals:
     scale: np.ndarray  # tolerance in response units
 
     @classmethod
-    def build(cls, terms: Sequence[tuple[str, float, float]], model: LinearResponseModel) -> Residuals:
+    def build(
+        cls, terms: Sequence[tuple[str, float, float]], model: LinearResponseModel
+    ) -> Residuals:
         """From the rig's (response, target, scale) terms, those whose response the model knows."""
         known = set(model.response_names_)
         kept = [t for t in terms if t[0] in known]
-        return cls([n for n, _, _ in kept], np.array([v for _, v, _ in kept], dtype=float),
-                   np.array([s for _, _, s in kept], dtype=float))
+        return cls(
+            [n for n, _, _ in kept],
+            np.array([v for _, v, _ in kept], dtype=float),
+            np.array([s for _, _, s in kept], dtype=float),
+        )
 
     @property
     def aims(self) -> dict[str, float]:
@@ -67,15 +72,24 @@ class Residuals:
         return A, b
 
 
-def trust_weights(X: np.ndarray, centre: np.ndarray, radius: float, floor: float = 0.05) -> np.ndarray:
+def trust_weights(
+    X: np.ndarray, centre: np.ndarray, radius: float, floor: float = 0.05
+) -> np.ndarray:
     k = X.shape[1]
     length = max(radius, 0.3) * math.sqrt(k)
     d = np.linalg.norm(X - centre[None, :], axis=1)
     return np.maximum(np.exp(-0.5 * (d / length) ** 2), floor)
 
 
-def propose(model: LinearResponseModel, residuals: Residuals, centre: np.ndarray, radius: float, n: int,
-            existing: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def propose(
+    model: LinearResponseModel,
+    residuals: Residuals,
+    centre: np.ndarray,
+    radius: float,
+    n: int,
+    existing: np.ndarray,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """``n`` distinct coded points minimising the model residuals inside the trust box."""
     A, b = residuals.matrix(model)
     lo = np.maximum(-1.0, centre - radius)
@@ -84,8 +98,16 @@ def propose(model: LinearResponseModel, residuals: Residuals, centre: np.ndarray
     starts = [np.clip(centre, lo, hi)] + [rng.uniform(lo, hi) for _ in range(8)]
     sols = []
     for x0 in starts:
-        res = least_squares(lambda x: A @ x + b, x0, jac=lambda x: A, bounds=(lo, hi), method="trf",
-                            xtol=1e-10, ftol=1e-10, gtol=1e-10)
+        res = least_squares(
+            lambda x: A @ x + b,
+            x0,
+            jac=lambda x: A,
+            bounds=(lo, hi),
+            method="trf",
+            xtol=1e-10,
+            ftol=1e-10,
+            gtol=1e-10,
+        )
         sols.append((float(res.cost), res.x))
     sols.sort(key=lambda t: t[0])
     chosen: list[np.ndarray] = []
@@ -113,8 +135,12 @@ class Identifiability:
     poorly_determined: list[str]
 
 
-def identifiability(model: LinearResponseModel, residuals: Residuals, parameter_names: Sequence[str],
-                    noise: np.ndarray) -> Identifiability:
+def identifiability(
+    model: LinearResponseModel,
+    residuals: Residuals,
+    parameter_names: Sequence[str],
+    noise: np.ndarray,
+) -> Identifiability:
     """How well the targets pin the parameters down, from the model's sensitivity matrix.
 
     ``noise`` is the run-to-run standard deviation of each residual's response (response units).
@@ -138,8 +164,15 @@ def identifiability(model: LinearResponseModel, residuals: Residuals, parameter_
     return Identifiability(list(parameter_names), std, s_full, poor)
 
 
-def propose_surrogate(surrogate: Surrogate, targets: Mapping[str, float], scales: Mapping[str, float], n: int,
-                      existing: np.ndarray, rng: np.random.Generator, min_sep: float = 0.05) -> np.ndarray:
+def propose_surrogate(
+    surrogate: Surrogate,
+    targets: Mapping[str, float],
+    scales: Mapping[str, float],
+    n: int,
+    existing: np.ndarray,
+    rng: np.random.Generator,
+    min_sep: float = 0.05,
+) -> np.ndarray:
     """``n`` distinct coded points minimising the surrogate's squared residuals (tolerance units).
 
     A chosen point repels the next ones (a Gaussian bump of width 0.15), so a batch spreads over the
@@ -161,11 +194,16 @@ def propose_surrogate(surrogate: Surrogate, targets: Mapping[str, float], scales
         return value
 
     for _ in range(n):
-        starts = [existing[i] for i in rng.choice(len(existing), size=min(4, len(existing)), replace=False)]
+        starts = [
+            existing[i]
+            for i in rng.choice(len(existing), size=min(4, len(existing)), replace=False)
+        ]
         starts += [rng.uniform(-1, 1, size=k) for _ in range(8)]
         best = None
         for x0 in starts:
-            res = minimize(objective, np.clip(x0, -1, 1), method="L-BFGS-B", bounds=[(-1.0, 1.0)] * k)
+            res = minimize(
+                objective, np.clip(x0, -1, 1), method="L-BFGS-B", bounds=[(-1.0, 1.0)] * k
+            )
             if best is None or res.fun < best.fun:
                 best = res
         x = best.x
@@ -183,7 +221,9 @@ def _own_seed(rng: np.random.Generator) -> int:
     return int(rng.integers(2**63))
 
 
-def fill_points(n: int, existing: np.ndarray, rng: np.random.Generator, candidates: int = 256) -> np.ndarray:
+def fill_points(
+    n: int, existing: np.ndarray, rng: np.random.Generator, candidates: int = 256
+) -> np.ndarray:
     """``n`` coded points in [-1, 1]^k far from the existing ones (greedy max-min distance over
     Latin-hypercube candidates): runs that replace failed ones where no model can be fitted yet."""
     from scipy.stats import qmc
@@ -199,8 +239,14 @@ def fill_points(n: int, existing: np.ndarray, rng: np.random.Generator, candidat
     return np.array(chosen)
 
 
-def meet_probability(surrogate: Surrogate, names: Sequence[str], verdict: Callable[[np.ndarray], np.ndarray],
-                     X: np.ndarray, draws: int = 48, seed: int = 0) -> np.ndarray:
+def meet_probability(
+    surrogate: Surrogate,
+    names: Sequence[str],
+    verdict: Callable[[np.ndarray], np.ndarray],
+    X: np.ndarray,
+    draws: int = 48,
+    seed: int = 0,
+) -> np.ndarray:
     """P(one run at each coded point of ``X`` meets every tolerance), by Monte Carlo over the
     surrogate's predictive distributions (model uncertainty and run-to-run scatter, responses taken
     independent), each draw judged by ``verdict`` (rows of the responses ``names`` -> scores, <= 1
@@ -214,8 +260,14 @@ def meet_probability(surrogate: Surrogate, names: Sequence[str], verdict: Callab
     return (scores <= 1.0).mean(axis=0)
 
 
-def candidates(existing: np.ndarray, best: np.ndarray, rng: np.random.Generator, spread: int = 512,
-               local: int = 32, width: float = 0.15) -> np.ndarray:
+def candidates(
+    existing: np.ndarray,
+    best: np.ndarray,
+    rng: np.random.Generator,
+    spread: int = 512,
+    local: int = 32,
+    width: float = 0.15,
+) -> np.ndarray:
     """Where to look for the likeliest match: a scrambled Sobol set over the box, and a Gaussian
     cloud (``width`` in coded units) around each of the best runs so far."""
     from scipy.stats import qmc
@@ -227,8 +279,15 @@ def candidates(existing: np.ndarray, best: np.ndarray, rng: np.random.Generator,
     return np.vstack(pool)
 
 
-def propose_feasible(probability: Callable[[np.ndarray], np.ndarray], n: int, existing: np.ndarray, best: np.ndarray,
-                     rng: np.random.Generator, spacing: float = 0.25, min_sep: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+def propose_feasible(
+    probability: Callable[[np.ndarray], np.ndarray],
+    n: int,
+    existing: np.ndarray,
+    best: np.ndarray,
+    rng: np.random.Generator,
+    spacing: float = 0.25,
+    min_sep: float = 0.05,
+) -> tuple[np.ndarray, np.ndarray]:
     """Up to ``n`` coded points where a run most likely meets every tolerance (``probability``:
     points -> P), each at least ``spacing`` from the batch's others and ``min_sep`` from every run;
     returns the points and their probabilities (fewer points where nothing is left with P > 0)."""

@@ -37,16 +37,27 @@ class Proposal:
     p_meet: float | None = None
 
     def to_json(self) -> dict[str, Any]:
-        out = {"iteration": self.iteration, "kind": self.kind, "run_id": self.run_id, "coded": list(self.coded),
-               "values": self.values}
+        out = {
+            "iteration": self.iteration,
+            "kind": self.kind,
+            "run_id": self.run_id,
+            "coded": list(self.coded),
+            "values": self.values,
+        }
         if self.p_meet is not None:
             out["p_meet"] = self.p_meet
         return out
 
     @classmethod
     def from_json(cls, d: dict) -> Proposal:
-        return cls(int(d["iteration"]), d.get("kind", "model"), d.get("run_id", ""),
-                   tuple(float(v) for v in d["coded"]), d.get("values"), d.get("p_meet"))
+        return cls(
+            int(d["iteration"]),
+            d.get("kind", "model"),
+            d.get("run_id", ""),
+            tuple(float(v) for v in d["coded"]),
+            d.get("values"),
+            d.get("p_meet"),
+        )
 
 
 @dataclass
@@ -69,8 +80,12 @@ class LoopState:
         return max((p.iteration for p in self.proposals), default=0)
 
     def save(self) -> None:
-        data = {"format": FORMAT, "experiment": self.fingerprint, "rng_state": self.rng.bit_generator.state,
-                "proposals": [p.to_json() for p in self.proposals]}
+        data = {
+            "format": FORMAT,
+            "experiment": self.fingerprint,
+            "rng_state": self.rng.bit_generator.state,
+            "proposals": [p.to_json() for p in self.proposals],
+        }
         if self.screening_rows is not None:
             data["screening"] = {"rows": self.screening_rows, "stopped": self.screening_stopped}
         atomic_write_text(self.path, json.dumps(data, indent=1) + "\n")
@@ -79,19 +94,27 @@ class LoopState:
 def fingerprint(experiment: Experiment, targets: dict, tol: dict, seed: int) -> dict:
     """What a calibration's history means: the space, the targets, the tolerances, the fixed
     material and the rigs' settings."""
-    return normalise({
-        "parameters": {p.name: {"low": p.low, "high": p.high, "scale": p.scale} for p in experiment.space},
-        "targets": dict(targets),
-        "tolerances": dict(tol),
-        "material": {"model": experiment.material_model, **experiment.fixed},
-        "preset": experiment.preset,
-        "seed": experiment.seed,
-        **trials.fingerprint(experiment),
-        "loop_seed": seed,
-        # only when set: a history written before [numerics] existed keeps its fingerprint
-        **({"numerics": experiment.numerics.as_dict()} if experiment.numerics != Numerics() else {}),
-        **({"strategy": experiment.strategy} if experiment.strategy != "paper" else {}),
-    })
+    return normalise(
+        {
+            "parameters": {
+                p.name: {"low": p.low, "high": p.high, "scale": p.scale} for p in experiment.space
+            },
+            "targets": dict(targets),
+            "tolerances": dict(tol),
+            "material": {"model": experiment.material_model, **experiment.fixed},
+            "preset": experiment.preset,
+            "seed": experiment.seed,
+            **trials.fingerprint(experiment),
+            "loop_seed": seed,
+            # only when set: a history written before [numerics] existed keeps its fingerprint
+            **(
+                {"numerics": experiment.numerics.as_dict()}
+                if experiment.numerics != Numerics()
+                else {}
+            ),
+            **({"strategy": experiment.strategy} if experiment.strategy != "paper" else {}),
+        }
+    )
 
 
 def differences(old: Any, new: Any, where: str = "") -> list[str]:
@@ -108,7 +131,9 @@ def differences(old: Any, new: Any, where: str = "") -> list[str]:
     return [] if old == new else [where]
 
 
-def load_state(root: Path, experiment: Experiment, targets: dict, tol: dict, seed: int) -> LoopState:
+def load_state(
+    root: Path, experiment: Experiment, targets: dict, tol: dict, seed: int
+) -> LoopState:
     """The state in ``root`` (a new one where there is none); refused when the experiment changed
     since the first proposal (before it, a fix to the experiment during the screening is fine)."""
     path = Path(root) / PROPOSALS
@@ -119,19 +144,34 @@ def load_state(root: Path, experiment: Experiment, targets: dict, tol: dict, see
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError:
-        raise CalibError("corrupt calibration state; delete it to restart the iterations", path=path) from None
+        raise CalibError(
+            "corrupt calibration state; delete it to restart the iterations", path=path
+        ) from None
     if isinstance(data, list):  # format 1 (before run ids meant physics): proposals only
         return LoopState(fp, [Proposal.from_json(p) for p in data], rng, path=path)
     if not isinstance(data, dict) or not isinstance(data.get("proposals"), list):
-        raise CalibError("corrupt calibration state; delete it to restart the iterations", path=path)
+        raise CalibError(
+            "corrupt calibration state; delete it to restart the iterations", path=path
+        )
     changed = differences(data.get("experiment", {}), fp) if data["proposals"] else []
     if changed:
-        shown = ", ".join(changed[:4]) + (f" and {len(changed) - 4} more" if len(changed) > 4 else "")
-        raise CalibError(f"the experiment changed since this calibration started ({shown}); calibrate it in a "
-                         "new --workspace, or delete proposals.json to restart the iterations here",
-                         path=path, field="experiment")
+        shown = ", ".join(changed[:4]) + (
+            f" and {len(changed) - 4} more" if len(changed) > 4 else ""
+        )
+        raise CalibError(
+            f"the experiment changed since this calibration started ({shown}); calibrate it in a "
+            "new --workspace, or delete proposals.json to restart the iterations here",
+            path=path,
+            field="experiment",
+        )
     if data.get("rng_state"):
         rng.bit_generator.state = data["rng_state"]
     screening = data.get("screening") or {}
-    return LoopState(fp, [Proposal.from_json(p) for p in data["proposals"]], rng, screening.get("rows"),
-                     bool(screening.get("stopped", False)), path=path)
+    return LoopState(
+        fp,
+        [Proposal.from_json(p) for p in data["proposals"]],
+        rng,
+        screening.get("rows"),
+        bool(screening.get("stopped", False)),
+        path=path,
+    )

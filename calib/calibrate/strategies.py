@@ -44,8 +44,9 @@ class Strategy:
         loop.run(first, "screening", retry_failed=loop.retry_failed)
         return first
 
-    def propose(self, loop, n: int, X: np.ndarray, Y: pd.DataFrame, scores: np.ndarray,
-                existing: np.ndarray) -> tuple[np.ndarray, str, np.ndarray]:
+    def propose(
+        self, loop, n: int, X: np.ndarray, Y: pd.DataFrame, scores: np.ndarray, existing: np.ndarray
+    ) -> tuple[np.ndarray, str, np.ndarray]:
         """``n`` coded points, their kind and (feasibility) their P(meet)."""
         raise NotImplementedError
 
@@ -57,12 +58,22 @@ class Paper(Strategy):
         linear = LinearResponseModel().fit(X, Y)
         res = residuals(loop.experiment, linear, loop.targets, loop.tol)
         points = np.empty((0, X.shape[1]))
-        if not loop.state.count("model"):  # the paper's step: the screening's linear model's first estimate ...
+        if not loop.state.count(
+            "model"
+        ):  # the paper's step: the screening's linear model's first estimate ...
             points = propose(linear, res, np.zeros(X.shape[1]), 1.0, 1, existing, loop.state.rng)
         if len(points) < n:  # ... then (or with more jobs, as well) the surrogates' best guesses
-            surrogate = Surrogate(loop.seed, noise=loop.scatter).fit(X, Y.to_numpy(), list(Y.columns))
-            more = propose_surrogate(surrogate, res.aims, res.scales, n - len(points),
-                                     np.vstack([existing, points]), loop.state.rng)
+            surrogate = Surrogate(loop.seed, noise=loop.scatter).fit(
+                X, Y.to_numpy(), list(Y.columns)
+            )
+            more = propose_surrogate(
+                surrogate,
+                res.aims,
+                res.scales,
+                n - len(points),
+                np.vstack([existing, points]),
+                loop.state.rng,
+            )
             points = np.vstack([points, more])
         return points, "model", np.empty(0)
 
@@ -73,14 +84,27 @@ class Feasibility(Strategy):
     def propose(self, loop, n, X, Y, scores, existing):
         """Where a run most likely meets every target; where no candidate has a chance, the
         surrogates' least-residual points instead."""
-        surrogate, chance = meet_chance(loop.experiment, X, Y, loop.targets, loop.tol, loop.seed, loop.scatter)
+        surrogate, chance = meet_chance(
+            loop.experiment, X, Y, loop.targets, loop.tol, loop.seed, loop.scatter
+        )
         best = X[np.argsort(scores)[:4]]
-        points, probs = (propose_feasible(chance, n, existing, best, loop.state.rng) if chance is not None
-                         else (np.empty((0, X.shape[1])), np.empty(0)))
+        points, probs = (
+            propose_feasible(chance, n, existing, best, loop.state.rng)
+            if chance is not None
+            else (np.empty((0, X.shape[1])), np.empty(0))
+        )
         if len(points) < n:
-            res = residuals(loop.experiment, LinearResponseModel().fit(X, Y), loop.targets, loop.tol)
-            more = propose_surrogate(surrogate, res.aims, res.scales, n - len(points),
-                                     np.vstack([existing, points]), loop.state.rng)
+            res = residuals(
+                loop.experiment, LinearResponseModel().fit(X, Y), loop.targets, loop.tol
+            )
+            more = propose_surrogate(
+                surrogate,
+                res.aims,
+                res.scales,
+                n - len(points),
+                np.vstack([existing, points]),
+                loop.state.rng,
+            )
             points = np.vstack([points, more])
         return points, "feasibility", probs
 
@@ -98,8 +122,10 @@ class Feasibility(Strategy):
                 state.screening_rows = rows
                 state.save()
             if state.screening_stopped:
-                loop.notes.append(f"the screening stopped after {rows} of its {total} trials: a run where the model "
-                                  "expects a match was likelier to meet the targets than the design's trials left")
+                loop.notes.append(
+                    f"the screening stopped after {rows} of its {total} trials: a run where the model "
+                    "expects a match was likelier to meet the targets than the design's trials left"
+                )
                 return first[:rows]
             if rows >= total:
                 return first
@@ -111,18 +137,27 @@ class Feasibility(Strategy):
             if ok.sum() >= k + 2:
                 X = np.array([r.trial.coded for r in done])[ok]
                 Y = loop.responses(done)[ok].reset_index(drop=True)
-                _, chance = meet_chance(loop.experiment, X, Y, loop.targets, loop.tol, loop.seed, loop.scatter)
+                _, chance = meet_chance(
+                    loop.experiment, X, Y, loop.targets, loop.tol, loop.seed, loop.scatter
+                )
                 if chance is not None:
                     existing = np.array([r.trial.coded for r in done])
-                    _, p = propose_feasible(chance, 1, existing, X[np.argsort(history["score"][ok].to_numpy())[:4]],
-                                            state.rng)
+                    _, p = propose_feasible(
+                        chance,
+                        1,
+                        existing,
+                        X[np.argsort(history["score"][ok].to_numpy())[:4]],
+                        state.rng,
+                    )
                     design = float(np.max(chance(np.array([t.coded for t in first[rows:]]))))
                     if len(p) and p[0] > design:
                         state.screening_stopped = True
                         state.save()
-                        loop.notes.append(f"the screening stopped after {rows} of its {total} trials: the model's "
-                                          f"likeliest point meets every target with P = {p[0]:.2f}, the likeliest of "
-                                          f"the {total - rows} trials left with P = {design:.2f}")
+                        loop.notes.append(
+                            f"the screening stopped after {rows} of its {total} trials: the model's "
+                            f"likeliest point meets every target with P = {p[0]:.2f}, the likeliest of "
+                            f"the {total - rows} trials left with P = {design:.2f}"
+                        )
                         return first[:rows]
             rows = min(total, rows + jobs)
 

@@ -49,8 +49,11 @@ class Emulator:
         smooth, trend = (signal.k1, signal.k2) if hasattr(signal.k1, "k1") else (signal, None)
         self._constant = float(smooth.k1.constant_value)
         self._length = np.asarray(smooth.k2.length_scale, dtype=float)
-        self._trend = (0.0, 0.0) if trend is None else (float(trend.k1.constant_value),
-                                                         float(trend.k2.sigma_0) ** 2)
+        self._trend = (
+            (0.0, 0.0)
+            if trend is None
+            else (float(trend.k1.constant_value), float(trend.k2.sigma_0) ** 2)
+        )
 
     @property
     def noise_std(self) -> float:
@@ -59,7 +62,9 @@ class Emulator:
 
     def _kernel_row(self, X: np.ndarray) -> np.ndarray:
         train = self.gp.X_train_
-        k = self._constant * np.exp(-0.5 * cdist(X / self._length, train / self._length, "sqeuclidean"))
+        k = self._constant * np.exp(
+            -0.5 * cdist(X / self._length, train / self._length, "sqeuclidean")
+        )
         c2, s0 = self._trend
         return k + c2 * (s0 + X @ train.T) if c2 else k
 
@@ -82,8 +87,15 @@ class Emulator:
         return mean, np.sqrt(latent**2 + self.noise_std**2)
 
 
-def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float | None = None, *,
-                 widen: bool = True, min_runs: int | None = None) -> Emulator:
+def fit_emulator(
+    X: np.ndarray,
+    y: np.ndarray,
+    seed: int = 0,
+    noise_std: float | None = None,
+    *,
+    widen: bool = True,
+    min_runs: int | None = None,
+) -> Emulator:
     """The emulator of ``y`` (its finite values) over coded points ``X``.  ``noise_std`` (the
     response's units) fixes the white noise at the measured scatter; ``min_runs`` (default: the
     parameters + 2) is the fewest finished runs it is fitted to."""
@@ -93,20 +105,30 @@ def fit_emulator(X: np.ndarray, y: np.ndarray, seed: int = 0, noise_std: float |
     ok = np.isfinite(y)
     need = X.shape[1] + 2 if min_runs is None else min_runs
     if ok.sum() < need:
-        raise CalibError(f"{int(ok.sum())} finished runs are too few to emulate {X.shape[1]} parameters "
-                         f"(at least {need})", field="history.csv")
+        raise CalibError(
+            f"{int(ok.sum())} finished runs are too few to emulate {X.shape[1]} parameters "
+            f"(at least {need})",
+            field="history.csv",
+        )
     centre, scale = float(np.mean(y[ok])), float(np.std(y[ok])) or 1.0
 
     def smooth():
         return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(np.ones(X.shape[1]), (0.05, 20.0))
 
     best = None
-    for kernel in (smooth() + white_noise(noise_std, scale),
-                   smooth() + ConstantKernel(0.1, (1e-4, 1e2)) * DotProduct(1.0, "fixed")
-                   + white_noise(noise_std, scale)):
-        gp = GaussianProcessRegressor(kernel, normalize_y=False, n_restarts_optimizer=RESTARTS, random_state=seed)
+    for kernel in (
+        smooth() + white_noise(noise_std, scale),
+        smooth()
+        + ConstantKernel(0.1, (1e-4, 1e2)) * DotProduct(1.0, "fixed")
+        + white_noise(noise_std, scale),
+    ):
+        gp = GaussianProcessRegressor(
+            kernel, normalize_y=False, n_restarts_optimizer=RESTARTS, random_state=seed
+        )
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # convergence warnings at a bound: the bounds are the model's
+            warnings.simplefilter(
+                "ignore"
+            )  # convergence warnings at a bound: the bounds are the model's
             gp.fit(X[ok], (y[ok] - centre) / scale)
         if best is None or gp.log_marginal_likelihood_value_ > best.log_marginal_likelihood_value_:
             best = gp
@@ -163,7 +185,9 @@ class Surrogate:
             sigma = self.noise.get(name)
             measured = sigma if sigma is not None and math.isfinite(sigma) and sigma > 0 else None
             try:
-                self.models_[name] = fit_emulator(X, Y[:, j], self.seed, measured, widen=self.widen, min_runs=3)
+                self.models_[name] = fit_emulator(
+                    X, Y[:, j], self.seed, measured, widen=self.widen, min_runs=3
+                )
             except CalibError:
                 continue  # too few runs of this response: it is not modelled
         return self

@@ -19,8 +19,13 @@ from ..runner.interrupt import interrupted, interruptible
 from . import calibrate, fields, screening, simulate, studies
 
 # plain help (no rich markup: it would eat "[cluster.slurm]" and other bracketed words in help texts)
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None,
-                  help="Calibrate LIGGGHTS powder models against the FT4 rheometer, and run them.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    help="Calibrate LIGGGHTS powder models against the FT4 rheometer, and run them.",
+)
 for group in (simulate, screening, calibrate, studies, fields):
     group.register(app)
 for module in rig_cli_modules():
@@ -38,7 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     SIGHUP stop the running simulations and say how to resume (exit code 128 + the signal)."""
     with interruptible() as received:
         try:
-            code = app(args=argv, standalone_mode=False)  # typer turns KeyboardInterrupt into exit code 130
+            code = app(
+                args=argv, standalone_mode=False
+            )  # typer turns KeyboardInterrupt into exit code 130
         except CalibError as exc:
             if received:
                 return _stop(received[0])
@@ -49,7 +56,9 @@ def main(argv: list[str] | None = None) -> int:
         except (typer.Abort, KeyboardInterrupt):
             return _stop(received[0] if received else signal.SIGINT)
         except Exception as exc:
-            if received:  # the clean-up after a signal failed in another way: still say how to resume
+            if (
+                received
+            ):  # the clean-up after a signal failed in another way: still say how to resume
                 return _stop(received[0])
             # click's usage errors (typer vendors click, so recognise them by their interface)
             if hasattr(exc, "show") and hasattr(exc, "exit_code"):

@@ -34,15 +34,32 @@ def register(app: typer.Typer) -> None:
 
 
 def optimise_cmd(
-    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)"),
+    ],
     workspace: WorkspaceOpt = None,
-    jobs: Annotated[int | None, typer.Option(metavar="N", help="runs at once; above 1 the loop proposes several points per iteration")] = None,
-    max_runs: Annotated[int | None, typer.Option(metavar="N", help="budget of simulations, screening included (default 24)")] = None,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            metavar="N", help="runs at once; above 1 the loop proposes several points per iteration"
+        ),
+    ] = None,
+    max_runs: Annotated[
+        int | None,
+        typer.Option(metavar="N", help="budget of simulations, screening included (default 24)"),
+    ] = None,
     timeout: TimeoutOpt = None,
     liggghts: LiggghtsOpt = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
     retry_failed: RetryOpt = False,
-    identify: Annotated[int, typer.Option(metavar="N", help="once a run meets every target, N more runs (beyond --max-runs), each where it shrinks the posterior most")] = 0,
+    identify: Annotated[
+        int,
+        typer.Option(
+            metavar="N",
+            help="once a run meets every target, N more runs (beyond --max-runs), each where it shrinks the posterior most",
+        ),
+    ] = 0,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,
@@ -53,11 +70,30 @@ def optimise_cmd(
     exp = load_experiment(experiment_dir)
     binary = find_liggghts(liggghts)
     ws = workspace_of(workspace, exp.name)
-    echo(f"calib optimise: {exp.name}, {len(exp.space)} parameters, preset {exp.preset}, workspace {ws}")
-    backend = make_backend(backend_kind, jobs=jobs, scheduler=scheduler, cluster=cluster, cluster_config=cluster_config, workspace=ws)
+    echo(
+        f"calib optimise: {exp.name}, {len(exp.space)} parameters, preset {exp.preset}, workspace {ws}"
+    )
+    backend = make_backend(
+        backend_kind,
+        jobs=jobs,
+        scheduler=scheduler,
+        cluster=cluster,
+        cluster_config=cluster_config,
+        workspace=ws,
+    )
     try:
-        cal = optimise(exp, ws, binary=binary, jobs=jobs, max_runs=max_runs, timeout_s=timeout, backend=backend,
-                       progress=not no_progress, retry_failed=retry_failed, identify=identify)
+        cal = optimise(
+            exp,
+            ws,
+            binary=binary,
+            jobs=jobs,
+            max_runs=max_runs,
+            timeout_s=timeout,
+            backend=backend,
+            progress=not no_progress,
+            retry_failed=retry_failed,
+            identify=identify,
+        )
     finally:
         backend.close()
     h = cal.history
@@ -65,62 +101,86 @@ def optimise_cmd(
     tol = cal.tolerances
     if cal.best is not None:
         b = cal.best
-        verdict = f"converged after {n} runs" if cal.converged else f"not converged: the budget ran out after {n} runs"
+        verdict = (
+            f"converged after {n} runs"
+            if cal.converged
+            else f"not converged: the budget ran out after {n} runs"
+        )
         echo(verdict + f"; best run {b['run']} ({b['run_id']}, {b['source']})")
         # an error without a target (a measurement of the SE alone has no BFE) is not shown
-        shown = {col: kl for col, kl in exp.error_tolerances.items() if math.isfinite(float(b[col]))}
+        shown = {
+            col: kl for col, kl in exp.error_tolerances.items() if math.isfinite(float(b[col]))
+        }
         width = max((len(label) for _, label in shown.values()), default=20)
         for col, (key, label) in shown.items():
             v = b[col]
             mark = "ok" if v <= tol[key] else "MISSED"
-            echo(f"  {label:<{width}} error {v * 100:6.2f} %   tolerance {tol[key] * 100:g} %   {mark}")
+            echo(
+                f"  {label:<{width}} error {v * 100:6.2f} %   tolerance {tol[key] * 100:g} %   {mark}"
+            )
         echo(f"calibrated      {cal.workspace / 'calibrated.toml'}")
         band = cal.band
         for name, (lo, hi) in (band.bounds if band else {}).items():
             p = exp.space[name]
-            echo(f"  {name:<28} {b[p.label]:.4g}  95 % band [{lo / p.display_factor:.4g}, "
-                 f"{hi / p.display_factor:.4g}] {p.display_unit or p.unit} (screening estimate)")
+            echo(
+                f"  {name:<28} {b[p.label]:.4g}  95 % band [{lo / p.display_factor:.4g}, "
+                f"{hi / p.display_factor:.4g}] {p.display_unit or p.unit} (screening estimate)"
+            )
         if band and band.not_identified:
-            echo("not pinned down by these targets (screening estimate; calib posterior decides): "
-                 + ", ".join(band.not_identified))
+            echo(
+                "not pinned down by these targets (screening estimate; calib posterior decides): "
+                + ", ".join(band.not_identified)
+            )
     echo(f"history         {cal.workspace / 'history.csv'}")
     for note in cal.notes:
         echo(f"note: {note}")
     raise typer.Exit(cal.exit_code)
 
 
-
 def posterior_cmd(
-    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)"),
+    ],
     workspace: WorkspaceOpt = None,
     steps: Annotated[int, typer.Option(metavar="N", help="sampler steps per walker")] = 10000,
-    burn: Annotated[int, typer.Option(metavar="N", help="steps discarded at the start of each walker")] = 2000,
+    burn: Annotated[
+        int, typer.Option(metavar="N", help="steps discarded at the start of each walker")
+    ] = 2000,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the sampler")] = 0,
 ) -> None:
     """The parameters' posterior from a finished calibration's runs (GP emulators, replicate noise, emcee)."""
 
     exp = load_experiment(experiment_dir)
     if steps < 100 or not 0 <= burn < steps:
-        raise CalibError("give --steps of at least 100 and a --burn between 0 and --steps", field="--steps/--burn")
+        raise CalibError(
+            "give --steps of at least 100 and a --burn between 0 and --steps",
+            field="--steps/--burn",
+        )
     ws = workspace_of(workspace, exp.name)
     echo(f"calib posterior: {exp.name}, {len(exp.space)} parameters, workspace {ws}")
     result = posterior(exp, ws, steps=steps, burn=burn, seed=seed)
     written = write_posterior(exp, ws, result)
-    echo(f"samples         {len(result.coded)} (acceptance {result.acceptance:.2f}, "
-          f"autocorrelation {result.autocorr_steps:.0f} steps)")
+    echo(
+        f"samples         {len(result.coded)} (acceptance {result.acceptance:.2f}, "
+        f"autocorrelation {result.autocorr_steps:.0f} steps)"
+    )
     echo(f"{'parameter':<28} {'median':>10} {'90 % interval':>25} {'of range':>9}")
     for r in result.summary.itertuples():
         flag = "" if r.identified else "  not identified"
-        echo(f"  {r.parameter:<26} {r.median:>10.4g} [{r.low90:>10.4g}, {r.high90:>10.4g}] {r.unit:<6} "
-              f"{r.width_of_range:>6.0%}{flag}")
+        echo(
+            f"  {r.parameter:<26} {r.median:>10.4g} [{r.low90:>10.4g}, {r.high90:>10.4g}] {r.unit:<6} "
+            f"{r.width_of_range:>6.0%}{flag}"
+        )
     pair = result.strongest_pair
     if pair is not None:
         echo(f"strongest pair  {pair[0]} and {pair[1]}: correlation {pair[2]:+.2f}")
     for r in result.predictive.itertuples():
-        echo(f"  {r.observable:<20} target {r.target:.4g}, predictive {r.predictive_median:.4g} "
-              f"[{r.predictive_low90:.4g}, {r.predictive_high90:.4g}], {r.within_tolerance:.0%} within tolerance; "
-              f"scatter {r.noise_cv:.1%} (CV) from {r.noise_from}")
+        echo(
+            f"  {r.observable:<20} target {r.target:.4g}, predictive {r.predictive_median:.4g} "
+            f"[{r.predictive_low90:.4g}, {r.predictive_high90:.4g}], {r.within_tolerance:.0%} within tolerance; "
+            f"scatter {r.noise_cv:.1%} (CV) from {r.noise_from}"
+        )
     for note in result.notes:
         echo(f"note: {note}")
     echo("written         " + ", ".join(str(w) for w in written))
-

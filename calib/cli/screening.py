@@ -24,7 +24,9 @@ from .options import (
     workspace_of,
 )
 
-run_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Designed studies (many runs).")
+run_app = typer.Typer(
+    no_args_is_help=True, rich_markup_mode=None, help="Designed studies (many runs)."
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -33,15 +35,33 @@ def register(app: typer.Typer) -> None:
 
 
 def plackett_burman(
-    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)"),
+    ],
     workspace: WorkspaceOpt = None,
-    jobs: Annotated[int | None, typer.Option(metavar="N", help="LIGGGHTS processes at once (default: the number of cores)")] = None,
+    jobs: Annotated[
+        int | None,
+        typer.Option(metavar="N", help="LIGGGHTS processes at once (default: the number of cores)"),
+    ] = None,
     mpi: Annotated[int, typer.Option(metavar="N", help="MPI ranks per run (through mpirun)")] = 1,
-    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out per run (s; default: the experiment's timeout_s)")] = None,
-    dry_run: Annotated[bool, typer.Option("--dry-run", help="write the design and the rendered decks only")] = False,
-    preset: Annotated[Literal["tiny", "quick", "paper"] | None, typer.Option(help="particle size and bed of the deck (default: the experiment's)")] = None,
+    timeout: Annotated[
+        float | None,
+        typer.Option(
+            metavar="SECONDS", help="time-out per run (s; default: the experiment's timeout_s)"
+        ),
+    ] = None,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="write the design and the rendered decks only")
+    ] = False,
+    preset: Annotated[
+        Literal["tiny", "quick", "paper"] | None,
+        typer.Option(help="particle size and bed of the deck (default: the experiment's)"),
+    ] = None,
     liggghts: LiggghtsOpt = None,
-    templates: Annotated[Path | None, typer.Option(metavar="DIR", help="user template directory")] = None,
+    templates: Annotated[
+        Path | None, typer.Option(metavar="DIR", help="user template directory")
+    ] = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
     retry_failed: RetryOpt = False,
     backend_kind: BackendOpt = "local",
@@ -56,13 +76,36 @@ def plackett_burman(
         raise CalibError("must be at least 1", field="--mpi")
     binary = None if dry_run else find_liggghts(liggghts)
     ws = workspace_of(workspace, exp.name)
-    backend = None if dry_run else make_backend(backend_kind, jobs=jobs, scheduler=scheduler, cluster=cluster, cluster_config=cluster_config, workspace=ws)
-    echo(f"calib run plackett-burman: {exp.name}, {len(exp.space)} parameters, preset {preset or exp.preset}, "
-          f"workspace {ws}" + ("" if dry_run else f", {backend.jobs} job(s) at once"))
+    backend = (
+        None
+        if dry_run
+        else make_backend(
+            backend_kind,
+            jobs=jobs,
+            scheduler=scheduler,
+            cluster=cluster,
+            cluster_config=cluster_config,
+            workspace=ws,
+        )
+    )
+    echo(
+        f"calib run plackett-burman: {exp.name}, {len(exp.space)} parameters, preset {preset or exp.preset}, "
+        f"workspace {ws}" + ("" if dry_run else f", {backend.jobs} job(s) at once")
+    )
     try:
-        study = run_plackett_burman(exp, ws, binary=binary, backend=backend, timeout_s=timeout, mpi=mpi,
-                                    dry_run=dry_run, preset=preset, template_dir=templates,
-                                    progress=not no_progress, retry_failed=retry_failed)
+        study = run_plackett_burman(
+            exp,
+            ws,
+            binary=binary,
+            backend=backend,
+            timeout_s=timeout,
+            mpi=mpi,
+            dry_run=dry_run,
+            preset=preset,
+            template_dir=templates,
+            progress=not no_progress,
+            retry_failed=retry_failed,
+        )
     finally:
         if backend is not None:
             backend.close()
@@ -76,7 +119,9 @@ def _print_study(study, exp) -> None:
     echo(f"design          {root / 'design.csv'} ({len(study.design)} runs)")
     if study.report is not None:
         r = study.report
-        echo(f"runs            {r.executed} run now, {r.reused} reused from earlier, {len(r.failed)} failed")
+        echo(
+            f"runs            {r.executed} run now, {r.reused} reused from earlier, {len(r.failed)} failed"
+        )
         if r.failed:
             echo("failed runs:")
             for run_dir, reason in r.failed:
@@ -84,10 +129,14 @@ def _print_study(study, exp) -> None:
     if study.responses is not None:
         echo(f"responses       {root / 'responses.csv'}")
     if study.effects is not None:
-        echo(f"effects         {root / 'effects.csv'}, {root / 'effects.png'}, {root / 'main_effects.png'}")
+        echo(
+            f"effects         {root / 'effects.csv'}, {root / 'effects.png'}, {root / 'main_effects.png'}"
+        )
         top = study.effects[study.effects["rank"] == 1]
         for _, row in top.iterrows():
-            echo(f"  {row['response']:<24} most sensitive to {row['parameter']} (effect {row['effect']:+.4g}, R2 {row['r2']:.3f})")
+            echo(
+                f"  {row['response']:<24} most sensitive to {row['parameter']} (effect {row['effect']:+.4g}, R2 {row['r2']:.3f})"
+            )
     if study.estimate is not None:
         est = study.estimate
         echo(f"first estimate  {root / 'estimate.toml'}")
@@ -96,4 +145,3 @@ def _print_study(study, exp) -> None:
             echo(f"  {name:<28} {value / par.display_factor:.4g} {par.display_unit or par.unit}")
     for note in study.notes:
         echo(f"note: {note}")
-

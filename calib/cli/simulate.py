@@ -23,14 +23,34 @@ def register(app: typer.Typer) -> None:
 
 
 def simulate(
-    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
-    set_: Annotated[list[str] | None, typer.Option("--set", metavar="NAME=VALUE", help="NAME=VALUE, in the unit the experiment uses for NAME; repeatable")] = None,
-    preset: Annotated[Literal["tiny", "quick", "paper"] | None, typer.Option(help="particle size and bed of the deck (default: the experiment's)")] = None,
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)"),
+    ],
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            metavar="NAME=VALUE",
+            help="NAME=VALUE, in the unit the experiment uses for NAME; repeatable",
+        ),
+    ] = None,
+    preset: Annotated[
+        Literal["tiny", "quick", "paper"] | None,
+        typer.Option(help="particle size and bed of the deck (default: the experiment's)"),
+    ] = None,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
-    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out of the run (s)")] = None,
+    timeout: Annotated[
+        float | None, typer.Option(metavar="SECONDS", help="time-out of the run (s)")
+    ] = None,
     mpi: Annotated[int, typer.Option(metavar="N", help="MPI ranks for the run")] = 1,
-    templates: Annotated[Path | None, typer.Option(metavar="DIR", help="user template directory overriding the packaged templates")] = None,
+    templates: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="DIR", help="user template directory overriding the packaged templates"
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
 ) -> None:
@@ -42,8 +62,18 @@ def simulate(
     binary = find_liggghts(liggghts)
     ws = workspace_of(workspace, exp.name)
     echo(f"calib simulate: {exp.name}, preset {preset or exp.preset}, workspace {ws}")
-    run_dir, result = run_one(exp, values, ws, binary, preset=preset, timeout_s=timeout, mpi=mpi,
-                              template_dir=templates, force=force, progress=not no_progress)
+    run_dir, result = run_one(
+        exp,
+        values,
+        ws,
+        binary,
+        preset=preset,
+        timeout_s=timeout,
+        mpi=mpi,
+        template_dir=templates,
+        force=force,
+        progress=not no_progress,
+    )
     _print_result(run_dir, result, exp)
     if result.get("status") != "ok":
         raise typer.Exit(1)
@@ -57,4 +87,3 @@ def _print_result(run_dir: Path, r: dict, experiment) -> None:
         echo(f"wall time       {r.get('wall_time_s', float('nan')):.1f} s")
     else:
         echo(f"FAILED          {r.get('reason')}")
-

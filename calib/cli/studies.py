@@ -37,13 +37,26 @@ def register(app: typer.Typer) -> None:
 
 
 def twin_cmd(
-    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)"),
+    ],
     out: Annotated[Path, typer.Option("--out", metavar="DIR", help="the new experiment directory")],
-    set_: Annotated[list[str] | None, typer.Option("--set", metavar="NAME=VALUE", help="NAME=VALUE; the others are drawn with --seed")] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set", metavar="NAME=VALUE", help="NAME=VALUE; the others are drawn with --seed"
+        ),
+    ] = None,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the drawn parameters")] = 0,
-    insertion_seed: Annotated[int | None, typer.Option(metavar="N",
-        help="particle insertion seed of the twin run (default: the experiment's seed + 1, so the "
-             "target is another realisation than the calibration's runs)")] = None,
+    insertion_seed: Annotated[
+        int | None,
+        typer.Option(
+            metavar="N",
+            help="particle insertion seed of the twin run (default: the experiment's seed + 1, so the "
+            "target is another realisation than the calibration's runs)",
+        ),
+    ] = None,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
 ) -> None:
@@ -56,22 +69,39 @@ def twin_cmd(
         raise CalibError(f"must be a non-negative integer, got {seed}", field="--seed")
     values = draw_values(exp, exp.parse_set(set_ or []), seed)
     binary = find_liggghts(liggghts)
-    path, result = make_twin(exp, out, values, workspace_of(workspace, exp.name), binary,
-                             insertion_seed=insertion_seed)
+    path, result = make_twin(
+        exp, out, values, workspace_of(workspace, exp.name), binary, insertion_seed=insertion_seed
+    )
     labels = {n: label for n, (_, label) in exp.relative_tolerances.items()}
     units = exp.observable_units
-    shown = ", ".join(f"{labels.get(n, n)} {result[n]:.4g} {units.get(n, '')}".rstrip()
-                      for n in exp.main_responses if n in result)
+    shown = ", ".join(
+        f"{labels.get(n, n)} {result[n]:.4g} {units.get(n, '')}".rstrip()
+        for n in exp.main_responses
+        if n in result
+    )
     echo(f"twin experiment {path}: {shown}")
     for p in exp.space:
         echo(f"  {p.name:<28} {values[p.name] / p.display_factor:.4g} {p.display_unit or p.unit}")
 
 
-
 def evaluate_cmd(
-    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
-    points: Annotated[Path, typer.Argument(metavar="POINTS", help="CSV with one column per parameter (the experiment's units), a row per point")],
-    out: Annotated[Path | None, typer.Option("--out", metavar="FILE", help="the table written (default: WORKSPACE/evaluations.csv)")] = None,
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)"),
+    ],
+    points: Annotated[
+        Path,
+        typer.Argument(
+            metavar="POINTS",
+            help="CSV with one column per parameter (the experiment's units), a row per point",
+        ),
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", metavar="FILE", help="the table written (default: WORKSPACE/evaluations.csv)"
+        ),
+    ] = None,
     workspace: WorkspaceOpt = None,
     jobs: JobsOpt = None,
     timeout: TimeoutOpt = None,
@@ -89,28 +119,58 @@ def evaluate_cmd(
     ws = workspace_of(workspace, exp.name)
     binary = find_liggghts(liggghts)
     echo(f"calib evaluate: {exp.name}, {len(values)} points from {points}, workspace {ws}")
-    backend = make_backend(backend_kind, jobs=jobs, scheduler=scheduler, cluster=cluster,
-                           cluster_config=cluster_config, workspace=ws)
+    backend = make_backend(
+        backend_kind,
+        jobs=jobs,
+        scheduler=scheduler,
+        cluster=cluster,
+        cluster_config=cluster_config,
+        workspace=ws,
+    )
     try:
-        table = evaluate(exp, ws, values, binary=binary, backend=backend, timeout_s=timeout,
-                         progress=not no_progress, out=out)
+        table = evaluate(
+            exp,
+            ws,
+            values,
+            binary=binary,
+            backend=backend,
+            timeout_s=timeout,
+            progress=not no_progress,
+            out=out,
+        )
     finally:
         backend.close()
     failed = table[table["status"] != "ok"]
-    echo(f"points          {len(table) - len(failed)} ok, {len(failed)} failed, "
-          f"{int(table['meets_targets'].sum())} meeting every target"
-          + "".join(f"\n  {r.run_id}: {r.reason}" for r in failed.itertuples()))
+    echo(
+        f"points          {len(table) - len(failed)} ok, {len(failed)} failed, "
+        f"{int(table['meets_targets'].sum())} meeting every target"
+        + "".join(f"\n  {r.run_id}: {r.reason}" for r in failed.itertuples())
+    )
     echo(f"written         {out or ws / 'evaluations.csv'}")
     if len(failed) == len(table):
         raise typer.Exit(1)
 
 
-
 def noise_cmd(
-    experiment_dir: Annotated[Path, typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)")],
-    seeds: Annotated[int, typer.Option(metavar="N", help="replicates: the experiment's seed and the next N-1")] = 8,
-    at: Annotated[list[str] | None, typer.Option("--at", metavar="POINT", help="centre (default), truth (truth.toml), best (the workspace's calibrated.toml) or NAME=VALUE (repeatable; the experiment's units)")] = None,
-    preset: Annotated[Literal["tiny", "quick", "paper"] | None, typer.Option(help="particle size and bed of the deck (default: the experiment's)")] = None,
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)"),
+    ],
+    seeds: Annotated[
+        int, typer.Option(metavar="N", help="replicates: the experiment's seed and the next N-1")
+    ] = 8,
+    at: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--at",
+            metavar="POINT",
+            help="centre (default), truth (truth.toml), best (the workspace's calibrated.toml) or NAME=VALUE (repeatable; the experiment's units)",
+        ),
+    ] = None,
+    preset: Annotated[
+        Literal["tiny", "quick", "paper"] | None,
+        typer.Option(help="particle size and bed of the deck (default: the experiment's)"),
+    ] = None,
     workspace: WorkspaceOpt = None,
     jobs: JobsOpt = None,
     timeout: TimeoutOpt = None,
@@ -127,30 +187,61 @@ def noise_cmd(
     ws = workspace_of(workspace, exp.name)
     values, where = point_at(exp, at or [], ws)
     binary = find_liggghts(liggghts)
-    echo(f"calib noise: {exp.name} at {where}, preset {preset or exp.preset}, {seeds} replicates, workspace {ws}")
-    backend = make_backend(backend_kind, jobs=jobs, scheduler=scheduler, cluster=cluster,
-                           cluster_config=cluster_config, workspace=ws)
+    echo(
+        f"calib noise: {exp.name} at {where}, preset {preset or exp.preset}, {seeds} replicates, workspace {ws}"
+    )
+    backend = make_backend(
+        backend_kind,
+        jobs=jobs,
+        scheduler=scheduler,
+        cluster=cluster,
+        cluster_config=cluster_config,
+        workspace=ws,
+    )
     try:
-        rep = noise_study(exp, ws, values, where, seeds=seeds, binary=binary, tolerances=dict(exp.tolerances),
-                          backend=backend, preset=preset, timeout_s=timeout, progress=not no_progress)
+        rep = noise_study(
+            exp,
+            ws,
+            values,
+            where,
+            seeds=seeds,
+            binary=binary,
+            tolerances=dict(exp.tolerances),
+            backend=backend,
+            preset=preset,
+            timeout_s=timeout,
+            progress=not no_progress,
+        )
     finally:
         backend.close()
     ok = len(rep.seeds) - len(rep.failed)
-    echo(f"replicates      {ok} ok, {len(rep.failed)} failed" + "".join(f"\n  seed {s}: {r}" for s, r in rep.failed))
+    echo(
+        f"replicates      {ok} ok, {len(rep.failed)} failed"
+        + "".join(f"\n  seed {s}: {r}" for s, r in rep.failed)
+    )
     # a measurement sharing its runs with an earlier one repeats its rows: each is shown once
     for row in rep.table.itertuples():
         if row.observable in exp.plotted_responses and not row.repeat:
-            echo(f"  {row.observable:<22} mean {row.mean:.4g} {row.unit}, std {row.std:.3g}, CV {row.cv_pct:.2f} %")
+            echo(
+                f"  {row.observable:<22} mean {row.mean:.4g} {row.unit}, std {row.std:.3g}, CV {row.cv_pct:.2f} %"
+            )
     if len(rep.pair_errors):
-        echo("replicate against replicate (every ordered pair), as the loop measures a run against its target:")
+        echo(
+            "replicate against replicate (every ordered pair), as the loop measures a run against its target:"
+        )
         for row in rep.pair_errors.itertuples():
             if row.repeat:
                 continue
-            flag = "  (above the tolerance: a match within it may be chance)" if row.p90 > row.tolerance else ""
-            echo(f"  {row.label:<20} median {row.median * 100:5.1f} %   p90 {row.p90 * 100:5.1f} %   "
-                  f"tolerance {row.tolerance * 100:g} %{flag}")
+            flag = (
+                "  (above the tolerance: a match within it may be chance)"
+                if row.p90 > row.tolerance
+                else ""
+            )
+            echo(
+                f"  {row.label:<20} median {row.median * 100:5.1f} %   p90 {row.p90 * 100:5.1f} %   "
+                f"tolerance {row.tolerance * 100:g} %{flag}"
+            )
         echo(f"pairs meeting every tolerance: {rep.pairs_meeting * 100:.0f} %")
     echo(f"written         {ws / 'noise.csv'}, {ws / 'noise.json'}")
     if ok < 2:
         raise typer.Exit(1)
-

@@ -28,8 +28,21 @@ KINDS = ("slurm", "pbs")
 MPIRUN_ENV = "CALIB_MPIRUN"
 _MEMORY = re.compile(r"^\d+(\.\d+)?\s*(B|[kKMGTP]i?B)$")
 _WALLTIME = re.compile(r"^(\d+-)?\d{1,3}:\d{2}:\d{2}$")
-_FIELDS = {"queue", "account", "cores", "memory", "walltime", "mpirun", "n_jobs", "job_extra",
-           "prologue", "python", "interface", "local_directory", "log_directory"}
+_FIELDS = {
+    "queue",
+    "account",
+    "cores",
+    "memory",
+    "walltime",
+    "mpirun",
+    "n_jobs",
+    "job_extra",
+    "prologue",
+    "python",
+    "interface",
+    "local_directory",
+    "log_directory",
+}
 
 
 @dataclass(frozen=True)
@@ -59,7 +72,10 @@ class ClusterConfig:
             "walltime": self.walltime,
             "worker_extra_args": ["--resources", f"cores={self.cores}"],
             "job_extra_directives": list(self.job_extra),
-            "job_script_prologue": [*self.prologue, f"export {MPIRUN_ENV}={shlex.quote(self.mpirun)}"],
+            "job_script_prologue": [
+                *self.prologue,
+                f"export {MPIRUN_ENV}={shlex.quote(self.mpirun)}",
+            ],
             "job_name": "calib-worker",
         }
         if self.queue:
@@ -73,23 +89,33 @@ class ClusterConfig:
         return kwargs
 
 
-def parse_cluster_section(kind: str, section: Any, *, source: str | Path | None = None) -> ClusterConfig:
+def parse_cluster_section(
+    kind: str, section: Any, *, source: str | Path | None = None
+) -> ClusterConfig:
     """Validate one ``[cluster.<kind>]`` table (a dict) into a :class:`ClusterConfig`."""
     where = f"cluster.{kind}"
     if kind not in KINDS:
-        raise CalibError(f"unknown cluster kind {kind!r}; expected one of {', '.join(KINDS)}",
-                         path=source, field="cluster")
+        raise CalibError(
+            f"unknown cluster kind {kind!r}; expected one of {', '.join(KINDS)}",
+            path=source,
+            field="cluster",
+        )
     if not isinstance(section, dict):
         raise CalibError("must be a table", path=source, field=where)
     unknown = sorted(set(section) - _FIELDS)
     if unknown:
-        raise CalibError(f"unknown field(s) {', '.join(unknown)}; expected some of {', '.join(sorted(_FIELDS))}",
-                         path=source, field=f"{where}.{unknown[0]}")
+        raise CalibError(
+            f"unknown field(s) {', '.join(unknown)}; expected some of {', '.join(sorted(_FIELDS))}",
+            path=source,
+            field=f"{where}.{unknown[0]}",
+        )
 
     def fail(name: str, message: str) -> CalibError:
         return CalibError(message, path=source, field=f"{where}.{name}")
 
-    def text(name: str, required: bool = False, pattern: re.Pattern | None = None, hint: str = "") -> str | None:
+    def text(
+        name: str, required: bool = False, pattern: re.Pattern | None = None, hint: str = ""
+    ) -> str | None:
         value = section.get(name)
         if value is None:
             if required:
@@ -163,20 +189,27 @@ def job_class(kind: str):
     """The dask-jobqueue job class of a cluster kind."""
     if kind == "slurm":
         from dask_jobqueue.slurm import SLURMJob
+
         return SLURMJob
     if kind == "pbs":
         from dask_jobqueue.pbs import PBSJob
+
         return PBSJob
-    raise CalibError(f"unknown cluster kind {kind!r}; expected one of {', '.join(KINDS)}", field="cluster")
+    raise CalibError(
+        f"unknown cluster kind {kind!r}; expected one of {', '.join(KINDS)}", field="cluster"
+    )
 
 
 def cluster_class(kind: str):
     """The dask-jobqueue cluster class of a cluster kind."""
     job_class(kind)
     import dask_jobqueue
+
     return dask_jobqueue.SLURMCluster if kind == "slurm" else dask_jobqueue.PBSCluster
 
 
 def job_script(config: ClusterConfig, scheduler: str = "tcp://SCHEDULER:8786") -> str:
     """The batch script one worker job would run (no scheduler started, no sbatch/qsub needed)."""
-    return job_class(config.kind)(scheduler=scheduler, name="calib-worker", **config.cluster_kwargs()).job_script()
+    return job_class(config.kind)(
+        scheduler=scheduler, name="calib-worker", **config.cluster_kwargs()
+    ).job_script()

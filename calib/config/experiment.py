@@ -34,8 +34,21 @@ else:  # pragma: no cover
 DEFAULT_MAX_RUNS = 24
 
 #: the top-level tables besides the rig's own settings table (``[ft4]``)
-_TOP_KEYS = ("name", "description", "deck", "preset", "seed", "timeout_s", "material",
-             "parameters", "measured", "measurements", "targets", "calibration", "numerics")
+_TOP_KEYS = (
+    "name",
+    "description",
+    "deck",
+    "preset",
+    "seed",
+    "timeout_s",
+    "material",
+    "parameters",
+    "measured",
+    "measurements",
+    "targets",
+    "calibration",
+    "numerics",
+)
 _MEASUREMENT_KEYS = ("name", "rig", "measured", "targets")
 #: a measurement's name: it prefixes the trial's columns (``slow.bfe_mJ``)
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
@@ -82,7 +95,7 @@ class Measurement:
         if not self.name:
             return dict(table)
         head = f"{self.name}{SEP}"
-        return {k[len(head):]: v for k, v in table.items() if k.startswith(head)}
+        return {k[len(head) :]: v for k, v in table.items() if k.startswith(head)}
 
 
 @dataclass(frozen=True)
@@ -102,7 +115,9 @@ class Experiment:
     max_runs: int = DEFAULT_MAX_RUNS  # [calibration]: budget of calib optimise, screening included
     smallest_design: bool = False  # [calibration]: the smallest Plackett-Burman design, not 12 runs
     strategy: str = "paper"  # [calibration]: one of STRATEGIES
-    numerics: Numerics = Numerics()  # [numerics]: the solver settings (step scale, tangential damping)
+    numerics: Numerics = (
+        Numerics()
+    )  # [numerics]: the solver settings (step scale, tangential damping)
 
     @property
     def directory(self) -> Path:
@@ -141,8 +156,11 @@ class Experiment:
         return self._named("relative_tolerances")
 
     def _named(self, attribute: str) -> dict[str, tuple[str, str]]:
-        return {m.key(k): (m.key(t), f"{m.name} {label}" if m.name else label)
-                for m in self.measurements for k, (t, label) in getattr(m.rig, attribute).items()}
+        return {
+            m.key(k): (m.key(t), f"{m.name} {label}" if m.name else label)
+            for m in self.measurements
+            for k, (t, label) in getattr(m.rig, attribute).items()
+        }
 
     def material(self, values: dict[str, float]) -> Material:
         """The full material: fixed values, then the given parameter values (SI)."""
@@ -240,8 +258,9 @@ def _parameter(path: Path, pname: str, spec: Any) -> Parameter:
         except CalibError as exc:
             raise ck.reraise(exc, path, f"{where}.{k}") from None
     try:
-        return Parameter(pname, bounds["low"], bounds["high"], prop.unit, scale, unit, f,
-                         description)
+        return Parameter(
+            pname, bounds["low"], bounds["high"], prop.unit, scale, unit, f, description
+        )
     except CalibError as exc:
         raise ck.reraise(exc, path, where) from None
 
@@ -258,11 +277,18 @@ def _space(path: Path, raw: Any, model: str, fixed: dict[str, float]) -> Paramet
         for other in (target, bond):
             if other is not None and (other in fixed or other in table):
                 where = "[material]" if other in fixed else "[parameters]"
-                raise ck.fail(path, f"parameters.{pname}", f"{other} in {where} sets the same property; keep one")
+                raise ck.fail(
+                    path,
+                    f"parameters.{pname}",
+                    f"{other} in {where} sets the same property; keep one",
+                )
         params.append(_parameter(path, pname, spec))
     if len(params) > 11:
-        raise ck.fail(path, "parameters",
-                    f"{len(params)} parameters; a 12-run Plackett-Burman design takes at most 11")
+        raise ck.fail(
+            path,
+            "parameters",
+            f"{len(params)} parameters; a 12-run Plackett-Burman design takes at most 11",
+        )
     return ParameterSpace(tuple(params))
 
 
@@ -272,9 +298,13 @@ def numerics_table(path: Path, raw: Any) -> Numerics:
     ck.check_keys(path, "numerics", table, _NUMERICS_KEYS)
     kwargs: dict[str, Any] = {}
     if "timestep_scale" in table:
-        kwargs["timestep_scale"] = ck.number(path, "numerics.timestep_scale", table["timestep_scale"], positive=True)
+        kwargs["timestep_scale"] = ck.number(
+            path, "numerics.timestep_scale", table["timestep_scale"], positive=True
+        )
     if "tangential_damping" in table:
-        kwargs["tangential_damping"] = ck.boolean(path, "numerics.tangential_damping", table["tangential_damping"])
+        kwargs["tangential_damping"] = ck.boolean(
+            path, "numerics.tangential_damping", table["tangential_damping"]
+        )
     numerics = Numerics(**kwargs)
     try:
         numerics.validate()
@@ -292,8 +322,11 @@ def _tolerances(path: Path, raw: Any, defaults: dict[str, float]) -> dict[str, f
     for key, value in table.items():
         v = ck.number(path, f"targets.{key}", value)
         if not 0 < v < 10:
-            raise ck.fail(path, f"targets.{key}",
-                          f"must be a fraction in (0, 10), e.g. 0.05 for 5 %, got {value!r}")
+            raise ck.fail(
+                path,
+                f"targets.{key}",
+                f"must be a fraction in (0, 10), e.g. 0.05 for 5 %, got {value!r}",
+            )
         tolerances[keys[key]] = v
     return tolerances
 
@@ -311,7 +344,9 @@ def _settings_tables(raw: dict, deck: str) -> list[str]:
     for m in raw.get("measurements", []) if isinstance(raw.get("measurements"), list) else []:
         if isinstance(m, dict) and isinstance(m.get("rig"), str) and m["rig"] in rig_names():
             names.add(m["rig"])
-    return [get_rig(n).settings_table for n in sorted(names) if isinstance(get_rig(n), CalibratedRig)]
+    return [
+        get_rig(n).settings_table for n in sorted(names) if isinstance(get_rig(n), CalibratedRig)
+    ]
 
 
 #: the settings every rig's table holds that describe the particles (one material: the same in all)
@@ -326,10 +361,20 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
     if "measurements" not in raw:
         return ()
     entries = raw["measurements"]
-    if not isinstance(entries, list) or not entries or not all(isinstance(m, dict) for m in entries):
-        raise ck.fail(path, "measurements", "must be an array of tables ([[measurements]]), at least one")
+    if (
+        not isinstance(entries, list)
+        or not entries
+        or not all(isinstance(m, dict) for m in entries)
+    ):
+        raise ck.fail(
+            path, "measurements", "must be an array of tables ([[measurements]]), at least one"
+        )
     if "measured" in raw:
-        raise ck.fail(path, "measured", "give the measured data in [[measurements]] or in [measured], not both")
+        raise ck.fail(
+            path,
+            "measured",
+            "give the measured data in [[measurements]] or in [measured], not both",
+        )
     out: list[Measurement] = []
     top_targets = ck.table(path, "targets", raw.get("targets", {}))
     known_anywhere: set[str] = set()
@@ -341,7 +386,11 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
         ck.check_keys(path, where, entry, (*_MEASUREMENT_KEYS, rig.settings_table))
         mname = ck.string(path, f"{where}.name", entry.get("name", f"m{i}"))
         if not _NAME.match(mname):
-            raise ck.fail(path, f"{where}.name", f"{mname!r}: a letter, then letters, digits, _ or - (up to 32)")
+            raise ck.fail(
+                path,
+                f"{where}.name",
+                f"{mname!r}: a letter, then letters, digits, _ or - (up to 32)",
+            )
         if any(m.name == mname for m in out):
             raise ck.fail(path, f"{where}.name", f"{mname!r} names two measurements")
         table = rig.settings_table
@@ -356,23 +405,32 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
         try:
             settings = rig.load_settings(path, merged)
             rig = rig.configured(settings)
-            measured = rig.load_measurement(path, ck.table(path, f"{where}.measured", entry.get("measured", {})))
+            measured = rig.load_measurement(
+                path, ck.table(path, f"{where}.measured", entry.get("measured", {}))
+            )
             own_targets = ck.table(path, f"{where}.targets", entry.get("targets", {}))
             # the file's [targets] holds the tolerances of every measurement: each takes its own
             known = {f"{k}_tolerance" for k in rig.default_tolerances}
             known_anywhere |= known
             shared_targets = {k: v for k, v in top_targets.items() if k in known}
-            tolerances = _tolerances(path, {**shared_targets, **own_targets}, rig.default_tolerances)
+            tolerances = _tolerances(
+                path, {**shared_targets, **own_targets}, rig.default_tolerances
+            )
         except CalibError as exc:
-            raise CalibError(exc.detail, path=path, field=f"{where}.{exc.field}" if exc.field else where) from None
+            raise CalibError(
+                exc.detail, path=path, field=f"{where}.{exc.field}" if exc.field else where
+            ) from None
         out.append(Measurement(mname, rig_name, settings, measured, tolerances))
     ck.check_keys(path, "targets", top_targets, sorted(known_anywhere))
     first = out[0].settings
     for m in out[1:]:
         for attr in PARTICLE_KEYS:
             if getattr(m.settings, attr, None) != getattr(first, attr, None):
-                raise ck.fail(path, f"measurements[{out.index(m) + 1}]",
-                              f"its {attr} differs from the first measurement's: the measurements are of one material")
+                raise ck.fail(
+                    path,
+                    f"measurements[{out.index(m) + 1}]",
+                    f"its {attr} differs from the first measurement's: the measurements are of one material",
+                )
     return tuple(out)
 
 
@@ -403,11 +461,17 @@ def load_experiment(location: str | Path) -> Experiment:
     for rig_name in [m.rig_name for m in measurements] or [deck]:
         presets = get_rig(rig_name).presets
         if presets and preset not in presets:
-            raise ck.fail(path, "preset", f"the {rig_name} rig has no {preset!r} preset; it has {', '.join(presets)}")
+            raise ck.fail(
+                path,
+                "preset",
+                f"the {rig_name} rig has no {preset!r} preset; it has {', '.join(presets)}",
+            )
     if measurements:
         settings = measurements[0].settings
     else:
-        settings = rig.load_settings(path, ck.table(path, rig.settings_table, raw.get(rig.settings_table, {})))
+        settings = rig.load_settings(
+            path, ck.table(path, rig.settings_table, raw.get(rig.settings_table, {}))
+        )
         rig = rig.configured(settings)
     model = settings.contact_model
     fixed = _material(path, raw.get("material", {}), model)
@@ -423,8 +487,23 @@ def load_experiment(location: str | Path) -> Experiment:
     strategy = ck.choice(path, "calibration.strategy", cal.get("strategy", "paper"), STRATEGIES)
     numerics = numerics_table(path, raw.get("numerics", {}))
 
-    exp = Experiment(path.resolve(), name, description, preset, seed, model, fixed, space, timeout_s, measurements,
-                     raw, max_runs=max_runs, smallest_design=smallest, strategy=strategy, numerics=numerics)
+    exp = Experiment(
+        path.resolve(),
+        name,
+        description,
+        preset,
+        seed,
+        model,
+        fixed,
+        space,
+        timeout_s,
+        measurements,
+        raw,
+        max_runs=max_runs,
+        smallest_design=smallest,
+        strategy=strategy,
+        numerics=numerics,
+    )
     # the centre of the space (the fixed values alone when there are no parameters) must be a
     # valid material; Material.build fills what neither gives with the contact model's defaults
     try:
@@ -453,5 +532,8 @@ def _check_bond_numbers(exp: Experiment, path: Path) -> None:
             exp.material(values).at_size(radius, where="parameters")
         except CalibError as exc:
             at = ", ".join(f"{n} = {v:g}" for n, v in zip(names, corner, strict=True))
-            raise CalibError(f"{exc.detail} (at the corner {at} of the box, preset {exp.preset})",
-                             path=path, field=exc.field) from None
+            raise CalibError(
+                f"{exc.detail} (at the corner {at} of the box, preset {exp.preset})",
+                path=path,
+                field=exc.field,
+            ) from None

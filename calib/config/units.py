@@ -28,5 +28,7 @@ def factor_to_si(unit: str | None, si_unit: str, *, where: str = "") -> float:
     table = CONVERSIONS.get(si_unit, {si_unit: 1.0})
     if unit not in table:
         accepted = ", ".join(repr(u) for u in table if u)
-        raise CalibError(f"unit {unit!r} is not a unit of {si_unit}; use one of {accepted}", field=where or None)
+        raise CalibError(
+            f"unit {unit!r} is not a unit of {si_unit}; use one of {accepted}", field=where or None
+        )
     return table[unit]

@@ -242,11 +242,19 @@ def estimate_toml(estimate: Estimate, space: ParameterSpace) -> str:
     units = {p.name: p.display_unit or p.unit for p in space}
     coded = {p.name: float(estimate.coded[j]) for j, p in enumerate(space)}
     doc = tomlkit.document()
-    doc.add(tomlkit.comment("First estimate of the parameters from the Plackett-Burman linear response model."))
+    doc.add(
+        tomlkit.comment(
+            "First estimate of the parameters from the Plackett-Burman linear response model."
+        )
+    )
     doc.add(tomlkit.nl())
     tables = {
         "estimate": _toml_table(
-            {"success": estimate.success, "cost": estimate.cost, "at_bounds": list(estimate.at_bounds)}
+            {
+                "success": estimate.success,
+                "cost": estimate.cost,
+                "at_bounds": list(estimate.at_bounds),
+            }
         ),
         "parameters": _toml_table(values, "in the units of [units]"),
         "units": _toml_table(units),

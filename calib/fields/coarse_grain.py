@@ -87,7 +87,9 @@ class Grid:
         """
         box = np.asarray(box, dtype=np.float64)
         if box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 1] <= box[:, 0]):
-            raise CalibError(f"box must be 3 (lo, hi) pairs with hi > lo, got {box.tolist()}", field="box")
+            raise CalibError(
+                f"box must be 3 (lo, hi) pairs with hi > lo, got {box.tolist()}", field="box"
+            )
         length = box[:, 1] - box[:, 0]
         if (spacing is None) == (cells is None):
             raise CalibError("give exactly one of spacing or cells", field="spacing")
@@ -98,7 +100,9 @@ class Grid:
         else:
             shape = tuple(int(n) for n in cells)  # type: ignore[union-attr]
             if len(shape) != 3 or min(shape) < 1:
-                raise CalibError(f"cells must be 3 positive integers, got {list(cells)}", field="cells")
+                raise CalibError(
+                    f"cells must be 3 positive integers, got {list(cells)}", field="cells"
+                )
         if np.prod(shape, dtype=np.float64) > 5e8:
             raise CalibError(f"grid of {shape} cells is too large", field="cells")
         return cls(box[:, 0].copy(), box[:, 1].copy(), shape)  # type: ignore[arg-type]
@@ -249,7 +253,9 @@ def deposit(
             r0, r1 = starts[g0], stops[g1 - 1]
             zdense = np.zeros((r1 - r0, zwidth))
             np.put_along_axis(zdense, z_cols[r0:r1], wz[r0:r1], axis=1)
-            right = (values[r0:r1, :, None] * zdense[:, None, :]).reshape(r1 - r0, n_fields * zwidth)
+            right = (values[r0:r1, :, None] * zdense[:, None, :]).reshape(
+                r1 - r0, n_fields * zwidth
+            )
             xy = (wx[r0:r1, :, None] * wy[r0:r1, None, :]).reshape(r1 - r0, kx * ky)
             a = ix[r0]
             for s0, s1 in zip(starts[g0:g1] - r0, stops[g0:g1] - r0, strict=True):
@@ -268,7 +274,9 @@ def contact_stress(
 ) -> np.ndarray:
     """Contact stress ``-sum_c f_c (x) b_c psi_c`` (Eq. 2, tension positive) as ``(nx, ny, nz, 3, 3)`` Pa."""
     if mode not in ("line", "point"):
-        raise CalibError(f"contact mode must be 'line' or 'point', got {mode!r}", field="contact_mode")
+        raise CalibError(
+            f"contact mode must be 'line' or 'point', got {mode!r}", field="contact_mode"
+        )
     force = np.asarray(contacts.force, dtype=np.float64).reshape(-1, 3)
     a = np.asarray(contacts.centre_a, dtype=np.float64).reshape(-1, 3)
     b = np.asarray(contacts.centre_b, dtype=np.float64).reshape(-1, 3)
@@ -294,7 +302,9 @@ def contact_stress(
             for s, wt in zip(nodes, weights, strict=True):
                 all_points.append(start + s * (end - start))
                 all_values.append(wt * tensor)
-        fields = deposit(grid, np.concatenate(all_points), np.concatenate(all_values), width, cutoff)
+        fields = deposit(
+            grid, np.concatenate(all_points), np.concatenate(all_values), width, cutoff
+        )
     return np.moveaxis(fields, 0, -1).reshape(*grid.shape, 3, 3)
 
 
@@ -452,11 +462,20 @@ def merge_clumps(
     mass = np.bincount(inverse, weights=masses, minlength=nb)
     if np.any(mass <= 0):
         raise CalibError("a clump has no positive mass", field="mass")
-    centre = np.column_stack(
-        [np.bincount(inverse, weights=masses * positions[:, k], minlength=nb) for k in range(3)]
-    ) / mass[:, None]
-    velocity = np.column_stack(
-        [np.bincount(inverse, weights=masses * velocities[:, k], minlength=nb) for k in range(3)]
-    ) / mass[:, None]
+    centre = (
+        np.column_stack(
+            [np.bincount(inverse, weights=masses * positions[:, k], minlength=nb) for k in range(3)]
+        )
+        / mass[:, None]
+    )
+    velocity = (
+        np.column_stack(
+            [
+                np.bincount(inverse, weights=masses * velocities[:, k], minlength=nb)
+                for k in range(3)
+            ]
+        )
+        / mass[:, None]
+    )
     volume = np.bincount(inverse, weights=volumes, minlength=nb)
     return Clumps(unique, centre, mass, velocity, volume, inverse)

@@ -62,7 +62,11 @@ def contact_columns(frame: Frame, keywords: Sequence[str] | None = None) -> dict
         )
     prefix = prefixes.pop()
     if keywords is None:
-        inferred = {9: ["pos", "force"], 12: ["pos", "id", "force"], 15: ["pos", "id", "force", "contactPoint"]}
+        inferred = {
+            9: ["pos", "force"],
+            12: ["pos", "id", "force"],
+            15: ["pos", "id", "force", "contactPoint"],
+        }
         if len(names) not in inferred:
             raise CalibError(
                 f"cannot infer the compute pair/gran/local keywords from {len(names)} columns; "
@@ -72,7 +76,9 @@ def contact_columns(frame: Frame, keywords: Sequence[str] | None = None) -> dict
         keywords = inferred[len(names)]
     unknown = [k for k in keywords if k not in _KEYWORD_WIDTH]
     if unknown:
-        raise CalibError(f"unsupported contact keyword {unknown[0]!r}", path=frame.path, field=unknown[0])
+        raise CalibError(
+            f"unsupported contact keyword {unknown[0]!r}", path=frame.path, field=unknown[0]
+        )
     mapping: dict[str, str] = {}
     column = 1
     for keyword in sorted(keywords, key=list(_KEYWORD_WIDTH).index):
@@ -87,7 +93,9 @@ def contact_columns(frame: Frame, keywords: Sequence[str] | None = None) -> dict
         )
     for needed in ("x1", "fx"):
         if needed not in mapping:
-            raise CalibError("contact dump needs the pos and force keywords", path=frame.path, field=needed)
+            raise CalibError(
+                "contact dump needs the pos and force keywords", path=frame.path, field=needed
+            )
     return mapping
 
 
@@ -106,7 +114,11 @@ def _particles(frame: Frame) -> dict[str, np.ndarray]:
     elif "density" in frame.data:
         mass = frame["density"] * volume
     else:
-        raise CalibError("missing column 'mass' (or 'density') in the particle dump", path=frame.path, field="mass")
+        raise CalibError(
+            "missing column 'mass' (or 'density') in the particle dump",
+            path=frame.path,
+            field="mass",
+        )
     if "density" in frame.data:
         volume = mass / frame["density"]
     body = None
@@ -120,7 +132,9 @@ def _particles(frame: Frame) -> dict[str, np.ndarray]:
     }  # fmt: skip
 
 
-def _contacts(frame: Frame, keywords: Sequence[str] | None, particles: dict) -> tuple[cg.Contacts, int]:
+def _contacts(
+    frame: Frame, keywords: Sequence[str] | None, particles: dict
+) -> tuple[cg.Contacts, int]:
     cols = contact_columns(frame, keywords)
     x1 = frame.stack([cols["x1"], cols["y1"], cols["z1"]])
     x2 = frame.stack([cols["x2"], cols["y2"], cols["z2"]])
@@ -132,7 +146,9 @@ def _contacts(frame: Frame, keywords: Sequence[str] | None, particles: dict) -> 
     n_periodic = int(np.count_nonzero(~keep))
     body = particles["body"]
     if body is None:
-        return cg.Contacts(x1[keep], x2[keep], force[keep], None if point is None else point[keep]), n_periodic
+        return cg.Contacts(
+            x1[keep], x2[keep], force[keep], None if point is None else point[keep]
+        ), n_periodic
     if "id1" not in cols:
         raise CalibError("clumps need the contact dump's 'id' keyword", path=frame.path, field="id")
     clumps = particles["clumps"]
@@ -154,7 +170,11 @@ def _contacts(frame: Frame, keywords: Sequence[str] | None, particles: dict) -> 
     if point is None:
         point = 0.5 * (x1 + x2)
     contacts = cg.Contacts(
-        clumps.positions[b1[keep]], clumps.positions[b2[keep]], force[keep], point[keep], via_point=True
+        clumps.positions[b1[keep]],
+        clumps.positions[b2[keep]],
+        force[keep],
+        point[keep],
+        via_point=True,
     )
     return contacts, n_periodic
 
@@ -173,7 +193,9 @@ def _paired(
         if pending is not None and pending.timestep == frame.timestep:
             yield frame, pending
         else:
-            warnings.warn(f"no contact frame at timestep {frame.timestep}; frame skipped", stacklevel=2)
+            warnings.warn(
+                f"no contact frame at timestep {frame.timestep}; frame skipped", stacklevel=2
+            )
 
 
 def coarse_grain_files(
@@ -271,7 +293,9 @@ def coarse_grain_files(
                 if average:
                     averager.add(fields)
                 if vtk_dir is not None:
-                    path = write_vtr(Path(vtk_dir) / f"fields_{frame.timestep:09d}.vtr", grid, fields)
+                    path = write_vtr(
+                        Path(vtk_dir) / f"fields_{frame.timestep:09d}.vtr", grid, fields
+                    )
                     summary["vtk_files"].append(str(path))
                 summary["frames"] += 1
                 summary["timesteps"].append(frame.timestep)
@@ -286,9 +310,13 @@ def coarse_grain_files(
                 label = "mean"
                 h5.write_mean(shown, summary["timesteps"])
                 if vtk_dir is not None:
-                    summary["vtk_files"].append(str(write_vtr(Path(vtk_dir) / "fields_mean.vtr", grid, shown)))
+                    summary["vtk_files"].append(
+                        str(write_vtr(Path(vtk_dir) / "fields_mean.vtr", grid, shown))
+                    )
             if plots_dir is not None and shown is not None:
-                summary["plots"] = [str(p) for p in plot_slices(Path(plots_dir), grid, shown, label=label)]
+                summary["plots"] = [
+                    str(p) for p in plot_slices(Path(plots_dir), grid, shown, label=label)
+                ]
         tmp.replace(out)
     except BaseException:
         tmp.unlink(missing_ok=True)

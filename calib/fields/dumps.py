@@ -184,9 +184,7 @@ def _parse_rows(
     return out
 
 
-def _frames_of_file(
-    path: Path, columns: Sequence[str] | None, strict: bool
-) -> Iterator[Frame]:
+def _frames_of_file(path: Path, columns: Sequence[str] | None, strict: bool) -> Iterator[Frame]:
     stream = _open(path)
     reader = _Reader(stream)
     bytes_per_row = 128.0
@@ -276,7 +274,11 @@ def _frames_of_file(
                 columns=tuple(names),
             )
     except (OSError, EOFError, gzip.BadGzipFile) as exc:
-        if isinstance(exc, EOFError) or "end-of-stream" in str(exc) or "Compressed file ended" in str(exc):
+        if (
+            isinstance(exc, EOFError)
+            or "end-of-stream" in str(exc)
+            or "Compressed file ended" in str(exc)
+        ):
             yield from _truncated(path, n_frames, None, strict)
             return
         raise CalibError(f"cannot read: {exc}", path=path) from None

@@ -45,7 +45,9 @@ class FieldsH5:
         g.attrs["shape"] = np.asarray(grid.shape)
         for key, value in (attrs or {}).items():
             self.file.attrs[key] = value
-        self.timestep = self.file.create_dataset("timestep", shape=(0,), maxshape=(None,), dtype="i8")
+        self.timestep = self.file.create_dataset(
+            "timestep", shape=(0,), maxshape=(None,), dtype="i8"
+        )
         self.fields = self.file.create_group("fields")
         self.n_frames = 0
 
@@ -171,7 +173,9 @@ def plot_slices(
         speed = np.linalg.norm(fields["velocity"], axis=-1)
         specs.append(("velocity_magnitude", speed, "velocity magnitude |V| (m/s)", True))
     if "pressure" in fields:
-        specs.append(("pressure", fields["pressure"], "hydrostatic pressure -tr(sigma)/3 (Pa)", False))
+        specs.append(
+            ("pressure", fields["pressure"], "hydrostatic pressure -tr(sigma)/3 (Pa)", False)
+        )
     if "momentum_density" in fields:
         specs.append(
             ("momentum_density", np.linalg.norm(fields["momentum_density"], axis=-1),
@@ -179,7 +183,9 @@ def plot_slices(
         )  # fmt: skip
     for name, value, title, arrows in specs:
         fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
-        image = ax.pcolormesh(u, v, np.ma.masked_invalid(cut(value)), shading="nearest", cmap="viridis")
+        image = ax.pcolormesh(
+            u, v, np.ma.masked_invalid(cut(value)), shading="nearest", cmap="viridis"
+        )
         fig.colorbar(image, ax=ax, label=title)
         if arrows:
             vel = fields["velocity"]

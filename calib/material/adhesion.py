@@ -95,8 +95,11 @@ def to_si(name: str, bond: float, values: dict[str, float], model: str, radius: 
         if a <= 0.0:
             if bond == 0.0:
                 return 0.0
-            raise CalibError("an elastic EEPA contact (plasticity_ratio 1) keeps no plastic overlap, so "
-                             "surface energy gives it no adhesion; use pull_off_bond", field=name)
+            raise CalibError(
+                "an elastic EEPA contact (plasticity_ratio 1) keeps no plastic overlap, so "
+                "surface energy gives it no adhesion; use pull_off_bond",
+                field=name,
+            )
         return bond * f_ref / (1.5 * math.pi * a)
     if name == "cohesion_bond":
         delta = reference_overlap(values, model, radius)
@@ -117,5 +120,10 @@ def capped_fraction(values: dict[str, float], radius: float) -> float:
     f_min = 1.5 * math.pi * values["surface_energy"] * a
     if f_min == 0.0:
         return math.inf
-    f_lim = 0.5 * values["plasticity_ratio"] * _eepa_k1(values, radius) * delta_p ** values["overlap_exponent"]
+    f_lim = (
+        0.5
+        * values["plasticity_ratio"]
+        * _eepa_k1(values, radius)
+        * delta_p ** values["overlap_exponent"]
+    )
     return f_lim / f_min

@@ -113,14 +113,26 @@ def contact_of(material: Material, pair: str, radius: float) -> Contact:
     else:
         y_eff = effective(material)["Y_eff"]  # the pair modulus the time-step rule uses
         r_j, r_eff, m_eff = radius, 0.5 * radius, 0.5 * mass
-    common = dict(model=material.model, pair=pair, radius_i=radius, radius_j=r_j, r_eff=r_eff,
-                  y_eff=y_eff, m_eff=m_eff, restitution=v[f"restitution{suffix}"])
+    common = dict(
+        model=material.model,
+        pair=pair,
+        radius_i=radius,
+        radius_j=r_j,
+        r_eff=r_eff,
+        y_eff=y_eff,
+        m_eff=m_eff,
+        restitution=v[f"restitution{suffix}"],
+    )
     if material.model == "eepa":
-        return Contact(**common, plasticity_ratio=v["plasticity_ratio"],
-                       surface_energy=v[f"surface_energy{suffix}"], pull_off_force=v["pull_off_force"],
-                       adhesion_exponent=v["adhesion_exponent"], overlap_exponent=v["overlap_exponent"])
+        return Contact(
+            **common,
+            plasticity_ratio=v["plasticity_ratio"],
+            surface_energy=v[f"surface_energy{suffix}"],
+            pull_off_force=v["pull_off_force"],
+            adhesion_exponent=v["adhesion_exponent"],
+            overlap_exponent=v["overlap_exponent"],
+        )
     return Contact(**common, cohesion_energy_density=v[f"cohesion_energy_density{suffix}"])
-
 
 
 def eepa_k_adh(c: Contact, delta_p_max: float, d: float) -> float:
@@ -150,7 +162,9 @@ def _velocities(delta: np.ndarray, vn: np.ndarray | float | None) -> np.ndarray:
     return np.broadcast_to(np.asarray(vn, dtype=float), delta.shape)
 
 
-def eepa_force(delta: np.ndarray, contact: Contact, vn: np.ndarray | float | None = None) -> ContactForces:
+def eepa_force(
+    delta: np.ndarray, contact: Contact, vn: np.ndarray | float | None = None
+) -> ContactForces:
     """EEPA normal force (N) along the overlap history ``delta`` (m), one value per sample.
 
     The history (delta_p,max and the previous overlap) is carried from sample to sample as
@@ -191,7 +205,9 @@ def eepa_force(delta: np.ndarray, contact: Contact, vn: np.ndarray | float | Non
                 # at a new maximum the two branches agree but for rounding: name it loading
                 f, name = f_unload, LOADING if lam * dn >= dp_max else UNLOADING
                 break
-            if dn > old:  # re-loading from the adhesive branch: the unloading line through the last sample
+            if (
+                dn > old
+            ):  # re-loading from the adhesive branch: the unloading line through the last sample
                 dp_max = (old**dex + (k_adh / k2) * old**cex) ** (1.0 / dex)
                 continue
             # below delta_p without adhesion the contact force is nil (f0 and damping remain)
@@ -205,7 +221,9 @@ def eepa_force(delta: np.ndarray, contact: Contact, vn: np.ndarray | float | Non
     return ContactForces(np.array(force), np.array(branch, dtype=object))
 
 
-def hertz_sjkr2_force(delta: np.ndarray, contact: Contact, vn: np.ndarray | float | None = None) -> ContactForces:
+def hertz_sjkr2_force(
+    delta: np.ndarray, contact: Contact, vn: np.ndarray | float | None = None
+) -> ContactForces:
     """Hertz normal force with its damping, plus the sJKR2 cohesion force (N), per sample."""
     c = contact
     delta = np.asarray(delta, dtype=float)
@@ -217,14 +235,19 @@ def hertz_sjkr2_force(delta: np.ndarray, contact: Contact, vn: np.ndarray | floa
     log_e = math.log(c.restitution)
     beta = log_e / math.sqrt(log_e**2 + math.pi**2)
     gamma_n = -2.0 * math.sqrt(5.0 / 6.0) * beta * np.sqrt(2.0 * c.y_eff * sqrt_rd * c.m_eff)
-    area = (2.0 * math.pi * c.radius_i if c.is_wall
-            else 2.0 * math.pi * (2.0 * c.radius_i * c.radius_j / (c.radius_i + c.radius_j))) * dn
+    area = (
+        2.0 * math.pi * c.radius_i
+        if c.is_wall
+        else 2.0 * math.pi * (2.0 * c.radius_i * c.radius_j / (c.radius_i + c.radius_j))
+    ) * dn
     force = np.where(on, elastic - gamma_n * vn - c.cohesion_energy_density * area, 0.0)
     branch = np.where(on, CONTACT, SEPARATED).astype(object)
     return ContactForces(force, branch)
 
 
-def normal_force(delta: np.ndarray, contact: Contact, vn: np.ndarray | float | None = None) -> ContactForces:
+def normal_force(
+    delta: np.ndarray, contact: Contact, vn: np.ndarray | float | None = None
+) -> ContactForces:
     """The contact model's force along an overlap history (dispatch on ``contact.model``)."""
     if contact.model == "eepa":
         return eepa_force(delta, contact, vn)
@@ -247,8 +270,17 @@ def overlap_at_force(force: float, contact: Contact) -> float:
     r = contact.radius_i
     lo = 0.0
     if contact.model == "hertz_sjkr2" and contact.cohesion_energy_density > 0:
-        lo = float(minimize_scalar(lambda x: loading_force(x, contact), bounds=(0.0, r), method="bounded").x)
+        lo = float(
+            minimize_scalar(
+                lambda x: loading_force(x, contact), bounds=(0.0, r), method="bounded"
+            ).x
+        )
     if not force > loading_force(lo, contact) or not force < loading_force(0.5 * r, contact):
-        raise CalibError(f"peak force {force * 1e3:g} mN is not reached on first loading between "
-                         f"{lo * 1e6:.3g} um and half the radius ({0.5 * r * 1e6:.3g} um)", field="peak_force_mN")
-    return float(brentq(lambda x: loading_force(x, contact) - force, lo, 0.5 * r, xtol=1e-15, rtol=1e-13))
+        raise CalibError(
+            f"peak force {force * 1e3:g} mN is not reached on first loading between "
+            f"{lo * 1e6:.3g} um and half the radius ({0.5 * r * 1e6:.3g} um)",
+            field="peak_force_mN",
+        )
+    return float(
+        brentq(lambda x: loading_force(x, contact) - force, lo, 0.5 * r, xtol=1e-15, rtol=1e-13)
+    )

@@ -22,9 +22,14 @@ def rayleigh_time(material: Mapping[str, float], radius: float) -> float:
     g = effective(material)["G"]
     return math.pi * radius * math.sqrt(material["density"] / g) / (0.1631 * nu + 0.8766)
 
+
 def lens_radius(d: float, r_i: float, r_j: float) -> float:
     """Radius (m) of the circle where spheres r_i and r_j at centre distance d intersect
     (EEPA's ``a``; 0 for a wall, where LIGGGHTS passes d = r_i and r_j = 0)."""
-    dsq, risq, rjsq = d * d, r_i * r_i, r_j * r_j  # the code's order of operations: 0 exactly at a wall
+    dsq, risq, rjsq = (
+        d * d,
+        r_i * r_i,
+        r_j * r_j,
+    )  # the code's order of operations: 0 exactly at a wall
     s = 4.0 * dsq * risq - (dsq - rjsq + risq) ** 2
     return math.sqrt(max(s, 0.0)) / (2.0 * d)

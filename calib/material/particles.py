@@ -62,16 +62,22 @@ def prime_seed(seed: int, stream: int) -> int:
 def check_particles(shape: str, aspect_ratio: float, where: str) -> None:
     """A rig's particle settings: a known shape, a bi-sphere's aspect ratio in (1, 2)."""
     if shape not in SHAPES:
-        raise CalibError(f"particle_shape must be one of {SHAPES}, got {shape!r}", field=f"{where}.particle_shape")
+        raise CalibError(
+            f"particle_shape must be one of {SHAPES}, got {shape!r}",
+            field=f"{where}.particle_shape",
+        )
     if not 1.0 < aspect_ratio < 2.0:
-        raise CalibError(f"aspect_ratio must be in (1, 2), got {aspect_ratio:g}", field=f"{where}.aspect_ratio")
+        raise CalibError(
+            f"aspect_ratio must be in (1, 2), got {aspect_ratio:g}", field=f"{where}.aspect_ratio"
+        )
 
 
 def check_seed(value: object, where: str, *, path: object | None = None) -> int:
     """An insertion seed: an integer in [0, MAX_SEED], else a CalibError naming ``where``."""
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
-        raise CalibError(f"must be an integer in [0, {MAX_SEED}], got {value!r}", path=path,
-                         field=where)
+        raise CalibError(
+            f"must be an integer in [0, {MAX_SEED}], got {value!r}", path=path, field=where
+        )
     return value
 
 

@@ -24,12 +24,21 @@ class Material:
     values: dict[str, float] = field(default_factory=dict)
 
     @classmethod
-    def build(cls, model: str, values: dict[str, float], *, where: str = "material",
-              radius: float | None = None) -> Material:
+    def build(
+        cls,
+        model: str,
+        values: dict[str, float],
+        *,
+        where: str = "material",
+        radius: float | None = None,
+    ) -> Material:
         """The material of ``values`` (SI) over the model's defaults.  A stress Bond number
         stays unresolved until the sphere ``radius`` (m) is known (here or :meth:`at_size`)."""
         if model not in CONTACT_MODELS:
-            raise CalibError(f"contact_model must be one of {CONTACT_MODELS}, got {model!r}", field="contact_model")
+            raise CalibError(
+                f"contact_model must be one of {CONTACT_MODELS}, got {model!r}",
+                field="contact_model",
+            )
         full: dict[str, float] = {}
         for name, prop in CATALOGUE.items():
             if model in prop.models and prop.sets is None:
@@ -82,8 +91,11 @@ class Material:
     def check_resolved(self) -> None:
         """Refuse a material whose stress Bond numbers are not SI values yet."""
         if not self.resolved:
-            raise CalibError("a stress Bond number has no SI value before the particle size is known "
-                             "(Material.at_size)", field="material")
+            raise CalibError(
+                "a stress Bond number has no SI value before the particle size is known "
+                "(Material.at_size)",
+                field="material",
+            )
 
     def at_size(self, radius: float, *, where: str = "material") -> Material:
         """This material for spheres of ``radius`` (m): stress Bond numbers become SI values."""
@@ -100,9 +112,11 @@ class Material:
                 raise CalibError(exc.detail, field=f"{where}.{name}") from None
             prop = CATALOGUE[target]
             if not prop.low <= si <= prop.high:
-                raise CalibError(f"{name} = {bond:g} is {target} = {si:.4g} {prop.unit} for spheres of "
-                                 f"{radius * 1e3:g} mm, outside its range [{prop.low:g}, {prop.high:g}] {prop.unit}",
-                                 field=f"{where}.{name}")
+                raise CalibError(
+                    f"{name} = {bond:g} is {target} = {si:.4g} {prop.unit} for spheres of "
+                    f"{radius * 1e3:g} mm, outside its range [{prop.low:g}, {prop.high:g}] {prop.unit}",
+                    field=f"{where}.{name}",
+                )
             values[target] = si
             twin = f"{target}_wall"
             if twin in CATALOGUE and twin not in values:
@@ -137,7 +151,11 @@ class Material:
     def switches(self) -> dict[str, bool]:
         """The LIGGGHTS switches this material needs (for a deck's plan, hashed into its run id):
         empty for a material between the two limits, so that its decks keep their ids."""
-        return {k: True for k, on in (("soft_particles", self.soft), ("hard_particles", self.hard)) if on}
+        return {
+            k: True
+            for k, on in (("soft_particles", self.soft), ("hard_particles", self.hard))
+            if on
+        }
 
     def property_lines(self) -> list[str]:
         """``fix ... property/global`` lines for LIGGGHTS (2 atom types)."""
@@ -159,14 +177,24 @@ class Material:
         lines.append(pair_line("mur", "coefficientRollingFriction", "rolling_friction"))
         if self.model == "eepa":
             k = v["plasticity_ratio"]
-            lines.append(f"fix m_k2 all property/global UnloadingStiffness peratomtypepair 2 {k:.9g} {k:.9g} {k:.9g} {k:.9g}")
+            lines.append(
+                f"fix m_k2 all property/global UnloadingStiffness peratomtypepair 2 {k:.9g} {k:.9g} {k:.9g} {k:.9g}"
+            )
             kc = v["adhesion_stiffness_ratio"]
-            lines.append(f"fix m_kc all property/global coefficientAdhesionStiffness peratomtypepair 2 {kc:.9g} {kc:.9g} {kc:.9g} {kc:.9g}")
+            lines.append(
+                f"fix m_kc all property/global coefficientAdhesionStiffness peratomtypepair 2 {kc:.9g} {kc:.9g} {kc:.9g} {kc:.9g}"
+            )
             f0 = v["pull_off_force"]
-            lines.append(f"fix m_f0 all property/global pullOffForce peratomtypepair 2 {f0:.9g} {f0:.9g} {f0:.9g} {f0:.9g}")
+            lines.append(
+                f"fix m_f0 all property/global pullOffForce peratomtypepair 2 {f0:.9g} {f0:.9g} {f0:.9g} {f0:.9g}"
+            )
             lines.append(pair_line("gs", "surfaceEnergy", "surface_energy"))
-            lines.append(f"fix m_cex all property/global adhesionExponent scalar {v['adhesion_exponent']:.9g}")
-            lines.append(f"fix m_dex all property/global overlapExponent scalar {v['overlap_exponent']:.9g}")
+            lines.append(
+                f"fix m_cex all property/global adhesionExponent scalar {v['adhesion_exponent']:.9g}"
+            )
+            lines.append(
+                f"fix m_dex all property/global overlapExponent scalar {v['overlap_exponent']:.9g}"
+            )
         else:
             lines.append(pair_line("ced", "cohesionEnergyDensity", "cohesion_energy_density"))
         return lines

@@ -68,10 +68,14 @@ class Numerics:
     def validate(self, where: str = "numerics") -> None:
         s = self.timestep_scale
         if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0.05 <= s <= 1.0:
-            raise CalibError(f"must be a number in [0.05, 1], got {s!r}", field=f"{where}.timestep_scale")
+            raise CalibError(
+                f"must be a number in [0.05, 1], got {s!r}", field=f"{where}.timestep_scale"
+            )
         if not isinstance(self.tangential_damping, bool):
-            raise CalibError(f"must be true or false, got {self.tangential_damping!r}",
-                             field=f"{where}.tangential_damping")
+            raise CalibError(
+                f"must be true or false, got {self.tangential_damping!r}",
+                field=f"{where}.tangential_damping",
+            )
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -152,7 +156,9 @@ def _impact_overlap(c, speed: float) -> float:
     return (15.0 * c.m_eff * speed**2 / (16.0 * c.y_eff * math.sqrt(c.r_eff))) ** 0.4
 
 
-def damping_coefficients(material: Material, pair: str, radius: float, m_star: float) -> dict[str, float]:
+def damping_coefficients(
+    material: Material, pair: str, radius: float, m_star: float
+) -> dict[str, float]:
     """gamma_n and gamma_t (kg/s) of ``pair`` as LIGGGHTS computes them, for its m* (kg)."""
     c = contact_of(material, pair, radius)
     e = c.restitution
@@ -176,14 +182,22 @@ def _wall_g_eff(material: Material) -> float:
     return 1.0 / (f / material["youngs_modulus"] + f / material["youngs_modulus_wall"])
 
 
-def stable_timestep(material: Material, sphere_radius: float, *, shape: str = "sphere",
-                    aspect_ratio: float = 1.25, numerics: Numerics | None = None) -> TimestepReport:
+def stable_timestep(
+    material: Material,
+    sphere_radius: float,
+    *,
+    shape: str = "sphere",
+    aspect_ratio: float = 1.25,
+    numerics: Numerics | None = None,
+) -> TimestepReport:
     """The integration step (s) for ``material`` and particles of spheres ``sphere_radius`` (m)."""
     numerics = numerics or Numerics()
     numerics.validate()
     material.check_resolved()
     t_r = rayleigh_time(material, sphere_radius)
-    y_pp, y_pw = (contact_of(material, pair, sphere_radius).y_eff for pair in ("sphere-sphere", "sphere-wall"))
+    y_pp, y_pw = (
+        contact_of(material, pair, sphere_radius).y_eff for pair in ("sphere-sphere", "sphere-wall")
+    )
     wall = min(1.0, math.sqrt(math.sqrt(2.0) * y_pp / y_pw))
     elastic = RAYLEIGH_FRACTION * t_r / math.sqrt(stiffest_branch(material)) * wall
     b = body(material, sphere_radius, shape=shape, aspect_ratio=aspect_ratio)

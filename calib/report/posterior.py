@@ -32,15 +32,31 @@ def plot_corner(samples: pd.DataFrame, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     root = logging.getLogger()
-    level, root.level = root.level, logging.ERROR  # corner warns on the root logger of sparse contours
+    level, root.level = (
+        root.level,
+        logging.ERROR,
+    )  # corner warns on the root logger of sparse contours
     try:
-        fig = corner.corner(samples.to_numpy(), labels=list(samples.columns), quantiles=[0.05, 0.5, 0.95], plot_datapoints=False,
-                            show_titles=True, title_fmt=".3g", title_kwargs={"fontsize": 8},
-                            label_kwargs={"fontsize": 8})
+        fig = corner.corner(
+            samples.to_numpy(),
+            labels=list(samples.columns),
+            quantiles=[0.05, 0.5, 0.95],
+            plot_datapoints=False,
+            show_titles=True,
+            title_fmt=".3g",
+            title_kwargs={"fontsize": 8},
+            label_kwargs={"fontsize": 8},
+        )
     finally:
         root.level = level
-    fig.text(0.98, 0.98, "posterior of the calibrated parameters\n(5 %, 50 %, 95 % dashed)", ha="right", va="top",
-             fontsize=10)  # the empty upper triangle
+    fig.text(
+        0.98,
+        0.98,
+        "posterior of the calibrated parameters\n(5 %, 50 %, 95 % dashed)",
+        ha="right",
+        va="top",
+        fontsize=10,
+    )  # the empty upper triangle
     fig.savefig(path, dpi=60 if samples.shape[1] > 4 else 90)  # a 7 x 7 corner at 90 dpi is 0.8 MB
     plt.close(fig)
 
@@ -53,11 +69,24 @@ def plot_predictive(predictive: pd.DataFrame, path: Path) -> None:
     for i, r in enumerate(rows):
         ax = fig.add_subplot(1, len(rows), i + 1)
         label, unit = r.label, r.unit
-        ax.errorbar([0], [r.predictive_median], yerr=[[r.predictive_median - r.predictive_low90],
-                                                      [r.predictive_high90 - r.predictive_median]],
-                    fmt="o", capsize=6, label="posterior predictive (median, 90 %)")
+        ax.errorbar(
+            [0],
+            [r.predictive_median],
+            yerr=[
+                [r.predictive_median - r.predictive_low90],
+                [r.predictive_high90 - r.predictive_median],
+            ],
+            fmt="o",
+            capsize=6,
+            label="posterior predictive (median, 90 %)",
+        )
         ax.axhline(r.target, color="k", ls="--", label="target")
-        ax.axhspan(r.target * (1 - r.tolerance), r.target * (1 + r.tolerance), color="0.85", label="tolerance")
+        ax.axhspan(
+            r.target * (1 - r.tolerance),
+            r.target * (1 + r.tolerance),
+            color="0.85",
+            label="tolerance",
+        )
         ax.set_xticks([])
         ax.set_ylabel(f"{label} ({unit})")
         ax.set_title(f"{label}: {r.within_tolerance:.0%} of draws within tolerance", fontsize=9)

@@ -20,9 +20,14 @@ from .base import CalibratedRig, Rig
 
 __all__ = ["CalibratedRig", "Rig", "get_rig", "rig_cli_modules", "rig_names"]
 
-BUILT_IN = {"ft4_bfe": "calib.rigs.ft4.rig", "dosing_wheel": "calib.rigs.dosing.rig", "heap": "calib.rigs.heap.rig",
-            "compressibility": "calib.rigs.compressibility.rig", "shear_cell": "calib.rigs.shear_cell.rig",
-            "contact": "calib.rigs.contact.rig"}
+BUILT_IN = {
+    "ft4_bfe": "calib.rigs.ft4.rig",
+    "dosing_wheel": "calib.rigs.dosing.rig",
+    "heap": "calib.rigs.heap.rig",
+    "compressibility": "calib.rigs.compressibility.rig",
+    "shear_cell": "calib.rigs.shear_cell.rig",
+    "contact": "calib.rigs.contact.rig",
+}
 
 
 @cache
@@ -45,7 +50,9 @@ def get_rig(name: str) -> Rig:
         raise CalibError(f"no rig named {name!r}; known: {', '.join(rig_names())}", field="deck")
     rig = importlib.import_module(module).RIG
     if rig.name != name:
-        raise CalibError(f"the rig in {module} calls itself {rig.name!r}, registered as {name!r}", field="deck")
+        raise CalibError(
+            f"the rig in {module} calls itself {rig.name!r}, registered as {name!r}", field="deck"
+        )
     return rig
 
 

@@ -44,7 +44,9 @@ def calib_lines(run_dir: Path) -> dict[str, list[str]]:
     return out
 
 
-def record(run_dir: Path, spec: dict, outcome: liggghts.Outcome, result: dict, started: float, **extra) -> dict:
+def record(
+    run_dir: Path, spec: dict, outcome: liggghts.Outcome, result: dict, started: float, **extra
+) -> dict:
     """Merge the process outcome into the parsed result and write ``result.json`` last, atomically.
 
     A run that failed as a process is failed whatever its outputs say; its reason is the ERROR
@@ -53,14 +55,16 @@ def record(run_dir: Path, spec: dict, outcome: liggghts.Outcome, result: dict, s
     if not outcome.ok:
         result["status"] = "failed"
         result["reason"] = outcome.error or result.get("reason") or "LIGGGHTS failed"
-    result.update({
-        "run_id": run_id(spec),
-        "wall_time_s": round(outcome.wall_time_s, 3),
-        "returncode": outcome.returncode,
-        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
-        "calib_version": __version__,
-        **extra,
-    })
+    result.update(
+        {
+            "run_id": run_id(spec),
+            "wall_time_s": round(outcome.wall_time_s, 3),
+            "returncode": outcome.returncode,
+            "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
+            "calib_version": __version__,
+            **extra,
+        }
+    )
     atomic_write_json(Path(run_dir) / RESULT, _finite_or_none(result))
     return result
 
@@ -77,9 +81,22 @@ def _finite_or_none(d: dict) -> dict:
     return out
 
 
-def run_spec(material: Material, *, deck: str, result_version: int, template: str, settings_key: str,
-             settings: dict, build: str, preset: str, seed: int, numerics: Numerics, sphere_radius: float,
-             template_dir: Path | None, where: str = "material") -> dict:
+def run_spec(
+    material: Material,
+    *,
+    deck: str,
+    result_version: int,
+    template: str,
+    settings_key: str,
+    settings: dict,
+    build: str,
+    preset: str,
+    seed: int,
+    numerics: Numerics,
+    sphere_radius: float,
+    template_dir: Path | None,
+    where: str = "material",
+) -> dict:
     """What every rig's run spec holds before its plan: the rig, its versions, the LIGGGHTS build,
     the preset and seed, the rig's settings (under its deck's name), the material at the preset's
     particle size (stress Bond numbers become SI values there), the numerics and, ignored by the run
@@ -105,7 +122,9 @@ def check_count(seconds: float, interval: float) -> int:
     return max(1, int(math.ceil(seconds / interval)))
 
 
-def fill_checks(marks: dict[str, list[str]], n_particles: int, per_body: int, max_settle_time: float, fail) -> None:
+def fill_checks(
+    marks: dict[str, list[str]], n_particles: int, per_body: int, max_settle_time: float, fail
+) -> None:
     """The checks every filled deck's parse makes: the deck reached its end, every particle was
     inserted, the fill settled (``fail(reason)`` for each that did not)."""
     if "done" not in marks:
@@ -139,8 +158,10 @@ def load_settings_table(path: Path, name: str, raw, keys: dict, cls, *, list_hin
         elif isinstance(kind, tuple):
             if not isinstance(value, list) or not value:
                 raise ck.fail(path, where, f"must be a list of {list_hint}, got {value!r}")
-            kwargs[attr] = tuple(ck.number(path, f"{where}[{i}]", v, positive=True) * kind[1]
-                                 for i, v in enumerate(value, 1))
+            kwargs[attr] = tuple(
+                ck.number(path, f"{where}[{i}]", v, positive=True) * kind[1]
+                for i, v in enumerate(value, 1)
+            )
         else:
             kwargs[attr] = ck.number(path, where, value) * kind
     settings = cls(**kwargs)
@@ -149,8 +170,11 @@ def load_settings_table(path: Path, name: str, raw, keys: dict, cls, *, list_hin
     except CalibError as exc:
         raise ck.reraise(exc, path) from None
     if settings.contact_model not in CONTACT_MODELS:
-        raise ck.fail(path, f"{name}.contact_model",
-                      f"must be one of {', '.join(CONTACT_MODELS)}, got {settings.contact_model!r}")
+        raise ck.fail(
+            path,
+            f"{name}.contact_model",
+            f"must be one of {', '.join(CONTACT_MODELS)}, got {settings.contact_model!r}",
+        )
     return settings
 
 
@@ -184,8 +208,17 @@ class Rig:
     #: the rig takes any of calib's preset names, calib.rigs.presets)
     presets: dict = {}
 
-    def spec(self, settings, material: Material, *, preset: str, seed: int, numerics: Numerics, build: str,
-             template_dir: Path | None = None) -> dict:
+    def spec(
+        self,
+        settings,
+        material: Material,
+        *,
+        preset: str,
+        seed: int,
+        numerics: Numerics,
+        build: str,
+        template_dir: Path | None = None,
+    ) -> dict:
         raise NotImplementedError
 
     def plan_from_spec(self, spec: dict):
@@ -222,8 +255,16 @@ class Rig:
         """The stage a running deck has reached and the progress made, from its files so far."""
         return "running", 0
 
-    def execute(self, run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, mpi: int = 1,
-                cancel=None) -> dict:
+    def execute(
+        self,
+        run_dir: Path,
+        spec: dict,
+        binary: str,
+        *,
+        timeout_s: float | None = None,
+        mpi: int = 1,
+        cancel=None,
+    ) -> dict:
         """Render, run and parse one run; ``result.json`` last (see :mod:`calib.runner.execute`)."""
         run_dir = Path(run_dir)
         started = time.time()
@@ -233,8 +274,12 @@ class Rig:
             for stale in run_dir.glob(pattern):
                 stale.unlink(missing_ok=True)
         stall = liggghts.stall_limit(self.silent_steps(plan), self.spheres(plan))
-        outcome = liggghts.run(binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel, stall_s=stall)
-        return record(run_dir, spec, outcome, self.parse(run_dir, spec, plan), started, mpi_ranks=mpi)
+        outcome = liggghts.run(
+            binary, run_dir, timeout_s=timeout_s, mpi=mpi, cancel=cancel, stall_s=stall
+        )
+        return record(
+            run_dir, spec, outcome, self.parse(run_dir, spec, plan), started, mpi_ranks=mpi
+        )
 
 
 class CalibratedRig(Rig):
@@ -308,7 +353,9 @@ class CalibratedRig(Rig):
     def fingerprint(self, settings) -> dict:
         raise NotImplementedError
 
-    def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
+    def twin_measurement(
+        self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"
+    ) -> dict:
         """The run as a twin's measured table; files it names go to ``out_dir``, named after ``name``."""
         raise NotImplementedError
 
@@ -316,6 +363,7 @@ class CalibratedRig(Rig):
         """The targets that are themselves a simulation (they carry its run-to-run scatter)."""
         return set()
 
-    def plot_calibration(self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict) -> None:
+    def plot_calibration(
+        self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict
+    ) -> None:
         raise NotImplementedError
-

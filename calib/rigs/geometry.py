@@ -34,7 +34,9 @@ def _ring(radius: float, segments: int) -> np.ndarray:
     return np.column_stack([radius * np.cos(theta), radius * np.sin(theta)])
 
 
-def cup_mesh(radius: float, height: float, segments: int = 64, *, floor: bool = True) -> trimesh.Trimesh:
+def cup_mesh(
+    radius: float, height: float, segments: int = 64, *, floor: bool = True
+) -> trimesh.Trimesh:
     """An upright cylinder standing on z = 0 with its axis on z: the wall from 0 to ``height`` and,
     if ``floor``, the floor as a fan around the centre (an open-topped vessel; without the floor an
     open tube)."""
@@ -56,4 +58,6 @@ def disk_mesh(radius: float, segments: int = 64, z: float = 0.0) -> trimesh.Trim
     n = segments
     vertices = np.vstack([np.column_stack([_ring(radius, n), np.full(n, z)]), [[0.0, 0.0, z]]])
     i = np.arange(n)
-    return trimesh.Trimesh(vertices=vertices, faces=np.column_stack([np.full(n, n), i, (i + 1) % n]), process=True)
+    return trimesh.Trimesh(
+        vertices=vertices, faces=np.column_stack([np.full(n, n), i, (i + 1) % n]), process=True
+    )

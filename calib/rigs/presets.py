@@ -24,4 +24,6 @@ def sphere_radius(name: str) -> float:
     try:
         return SPHERE_RADIUS[name]
     except KeyError:
-        raise CalibError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset") from None
+        raise CalibError(
+            f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset"
+        ) from None

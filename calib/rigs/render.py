@@ -50,11 +50,17 @@ def render(name: str, context: dict, user_dir: Path | None = None) -> str:
     try:
         return env.get_template(name).render(**context)
     except jinja2.TemplateNotFound as exc:
-        raise CalibError(f"template {exc.name!r} not found", path=user_dir or data_dir("templates")) from None
+        raise CalibError(
+            f"template {exc.name!r} not found", path=user_dir or data_dir("templates")
+        ) from None
     except jinja2.UndefinedError as exc:
-        raise CalibError(f"template {name}: {exc.message}", path=user_dir or data_dir("templates")) from None
+        raise CalibError(
+            f"template {name}: {exc.message}", path=user_dir or data_dir("templates")
+        ) from None
     except jinja2.TemplateSyntaxError as exc:
-        raise CalibError(f"template syntax error line {exc.lineno}: {exc.message}", path=exc.filename) from None
+        raise CalibError(
+            f"template syntax error line {exc.lineno}: {exc.message}", path=exc.filename
+        ) from None
 
 
 def template_version(name: str, user_dir: Path | None = None) -> str:
@@ -72,7 +78,9 @@ def template_version(name: str, user_dir: Path | None = None) -> str:
         try:
             source, filename, _ = env.loader.get_source(env, current)
         except jinja2.TemplateNotFound:
-            raise CalibError(f"template {current!r} not found", path=user_dir or data_dir("templates")) from None
+            raise CalibError(
+                f"template {current!r} not found", path=user_dir or data_dir("templates")
+            ) from None
         h.update(current.encode() + b"\0" + source.encode())
         todo.extend(_referenced(source))
     return h.hexdigest()[:16]
@@ -84,14 +92,27 @@ def _referenced(source: str) -> tuple[str, ...]:
     and a calibration asks for a spec's version hundreds of times."""
     from jinja2 import meta
 
-    return tuple(sorted(t for t in meta.find_referenced_templates(environment().parse(source)) if t))
+    return tuple(
+        sorted(t for t in meta.find_referenced_templates(environment().parse(source)) if t)
+    )
 
 
-def partials_context(material: Material, *, shape: str, sphere_radius: float, aspect_ratio: float,
-                     seed: int, n_particles: int, numerics: Numerics) -> dict:
+def partials_context(
+    material: Material,
+    *,
+    shape: str,
+    sphere_radius: float,
+    aspect_ratio: float,
+    seed: int,
+    n_particles: int,
+    numerics: Numerics,
+) -> dict:
     """The variables of the shared material and particle partials (every deck that includes them)."""
     return {
-        "seeds": {name: prime_seed(seed, i) for i, name in enumerate(("template", "distribution", "insert"))},
+        "seeds": {
+            name: prime_seed(seed, i)
+            for i, name in enumerate(("template", "distribution", "insert"))
+        },
         "material": material,
         "property_lines": material.property_lines(),
         "pair_model": material.pair_style(),

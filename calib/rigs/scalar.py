@@ -57,7 +57,12 @@ def _point_label(curve: CurveSet, key: str) -> str:
 
 
 def finite(v) -> bool:
-    return v is not None and isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return (
+        v is not None
+        and isinstance(v, (int, float))
+        and not isinstance(v, bool)
+        and math.isfinite(v)
+    )
 
 
 @dataclass(frozen=True)
@@ -69,13 +74,18 @@ class Measured:
 
     @property
     def curve_kind(self) -> str:
-        """"twin target" when the numbers are a simulation's (``source`` starts with "twin"), else
+        """ "twin target" when the numbers are a simulation's (``source`` starts with "twin"), else
         "measured"."""
         return "twin target" if (self.source or "").lower().startswith("twin") else "measured"
 
 
-def load_scalars(path: Path, table: dict, scalars: dict[str, Scalar], where: str = "measured",
-                 extra: tuple[str, ...] = ()) -> tuple[dict, str]:
+def load_scalars(
+    path: Path,
+    table: dict,
+    scalars: dict[str, Scalar],
+    where: str = "measured",
+    extra: tuple[str, ...] = (),
+) -> tuple[dict, str]:
     """The ``[measured]`` numbers of ``scalars`` (each checked against its plausible range) and the
     source; ``extra`` keys are left to the caller."""
     ck.check_keys(path, where, table, (*scalars, "source", *extra))
@@ -85,8 +95,11 @@ def load_scalars(path: Path, table: dict, scalars: dict[str, Scalar], where: str
             v = ck.number(path, f"{where}.{key}", table[key])
             lo, hi = s.plausible
             if not lo <= v <= hi:
-                raise ck.fail(path, f"{where}.{key}", f"{v:g} {s.unit} is outside the plausible range "
-                              f"[{lo:g}, {hi:g}] {s.unit}")
+                raise ck.fail(
+                    path,
+                    f"{where}.{key}",
+                    f"{v:g} {s.unit} is outside the plausible range [{lo:g}, {hi:g}] {s.unit}",
+                )
             values[key] = v
     source = ck.string(path, f"{where}.source", table.get("source", ""))
     return values, source
@@ -104,16 +117,24 @@ class ScalarRig(CalibratedRig):
     def _derive(self) -> None:
         """The interface's tables from ``scalars`` and ``curves`` (again when a configured rig
         changes them)."""
-        self.observables = {**{k: s.unit for k, s in self.scalars.items()},
-                            **{k: c.unit for c in self.curves for k in c.keys}}
-        self.default_tolerances = {**{s.tolerance: s.default for s in self.scalars.values()},
-                                   **{c.tolerance: c.default for c in self.curves}}
-        self.error_tolerances = {**{s.error: (s.tolerance, s.label) for s in self.scalars.values()},
-                                 **{c.tolerance: (c.tolerance, c.label) for c in self.curves}}
+        self.observables = {
+            **{k: s.unit for k, s in self.scalars.items()},
+            **{k: c.unit for c in self.curves for k in c.keys},
+        }
+        self.default_tolerances = {
+            **{s.tolerance: s.default for s in self.scalars.values()},
+            **{c.tolerance: c.default for c in self.curves},
+        }
+        self.error_tolerances = {
+            **{s.error: (s.tolerance, s.label) for s in self.scalars.values()},
+            **{c.tolerance: (c.tolerance, c.label) for c in self.curves},
+        }
         # a curve's points too: the loop compares each one's scatter with the curve's tolerance, and
         # the posterior models each one
-        self.relative_tolerances = {**{k: (s.tolerance, s.label) for k, s in self.scalars.items()},
-                                    **{k: (c.tolerance, _point_label(c, k)) for c in self.curves for k in c.keys}}
+        self.relative_tolerances = {
+            **{k: (s.tolerance, s.label) for k, s in self.scalars.items()},
+            **{k: (c.tolerance, _point_label(c, k)) for c in self.curves for k in c.keys},
+        }
         if not self.main_responses:
             self.main_responses = tuple(self.observables)
 
@@ -121,7 +142,9 @@ class ScalarRig(CalibratedRig):
         return {k: float(v) for k, v in measured.values.items() if k in self.observables}
 
     def responses_of(self, result: dict) -> dict[str, float]:
-        return {k: result.get(k, np.nan) if finite(result.get(k)) else np.nan for k in self.observables}
+        return {
+            k: result.get(k, np.nan) if finite(result.get(k)) else np.nan for k in self.observables
+        }
 
     def errors(self, responses, targets) -> dict[str, float]:
         """Each scalar's |sim - measured| / |measured|, each curve's RMS of (sim - measured) over the
@@ -137,22 +160,32 @@ class ScalarRig(CalibratedRig):
             if keys and all(finite(responses.get(k)) for k in keys):
                 sim = np.array([responses[k] for k in keys])
                 ref = np.array([targets[k] for k in keys])
-                out[c.tolerance] = float(np.sqrt(np.mean((sim - ref) ** 2)) / max(np.sqrt(np.mean(ref**2)), 1e-30))
+                out[c.tolerance] = float(
+                    np.sqrt(np.mean((sim - ref) ** 2)) / max(np.sqrt(np.mean(ref**2)), 1e-30)
+                )
         return out
 
     def residual_terms(self, targets, tolerances, known) -> list[tuple[str, float, float]]:
         """Each scalar with its tolerance times its target as the scale; each curve point with the
         curve's tolerance times the curve's RMS times sqrt(n), so that a curve weighs as one error."""
-        terms = [(k, targets[k], tolerances[s.tolerance] * max(abs(targets[k]), 1e-30))
-                 for k, s in self.scalars.items() if k in targets and k in known]
+        terms = [
+            (k, targets[k], tolerances[s.tolerance] * max(abs(targets[k]), 1e-30))
+            for k, s in self.scalars.items()
+            if k in targets and k in known
+        ]
         for c in self.curves:
             keys = [k for k in c.keys if k in targets and k in known]
             if keys:
                 rms = max(float(np.sqrt(np.mean([targets[k] ** 2 for k in keys]))), 1e-30)
-                terms += [(k, targets[k], tolerances[c.tolerance] * rms * math.sqrt(len(keys))) for k in keys]
+                terms += [
+                    (k, targets[k], tolerances[c.tolerance] * rms * math.sqrt(len(keys)))
+                    for k in keys
+                ]
         return terms
 
-    def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
+    def twin_measurement(
+        self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"
+    ) -> dict:
         missing = [k for k in self.observables if not finite(result.get(k))]
         if missing:
             raise CalibError(f"the twin run measured no {', '.join(missing)}", path=run_dir)
@@ -173,28 +206,41 @@ def read_xy_csv(path: Path, where: str, columns: tuple[str, str], what: str) -> 
         raise CalibError(f"cannot read the {what}: {exc}", path=path, field=where) from None
     missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise CalibError(f"missing column(s) {', '.join(missing)}; a {what} needs {', '.join(columns)}",
-                         path=path, field=where)
+        raise CalibError(
+            f"missing column(s) {', '.join(missing)}; a {what} needs {', '.join(columns)}",
+            path=path,
+            field=where,
+        )
     return checked_xy(df[list(columns)].apply(pd.to_numeric, errors="coerce"), path, where, what)
 
 
 def checked_xy(df: pd.DataFrame, path: Path, where: str, what: str) -> pd.DataFrame:
     a = df.to_numpy(dtype=float)
     if len(df) < 2 or not np.isfinite(a).all():
-        raise CalibError(f"the {what} needs at least 2 rows of finite numbers", path=path, field=where)
+        raise CalibError(
+            f"the {what} needs at least 2 rows of finite numbers", path=path, field=where
+        )
     if (a[:, 0] <= 0).any() or (np.diff(a[:, 0]) <= 0).any():
         raise CalibError(f"{df.columns[0]} must be positive and rising", path=path, field=where)
     return df
 
 
-def xy_from_table(path: Path, table: dict, columns: tuple[str, str], what: str) -> pd.DataFrame | None:
+def xy_from_table(
+    path: Path, table: dict, columns: tuple[str, str], what: str
+) -> pd.DataFrame | None:
     """The curve of ``[measured]``: a CSV file named by ``curve``, or the two columns as lists in the
     table; None when the table gives neither."""
     if "curve" in table:
         if any(c in table for c in columns):
-            raise ck.fail(path, "measured.curve", "give the curve as a file or as the two lists, not both")
-        return read_xy_csv(Path(path).parent / ck.string(path, "measured.curve", table["curve"]), "measured.curve",
-                           columns, what)
+            raise ck.fail(
+                path, "measured.curve", "give the curve as a file or as the two lists, not both"
+            )
+        return read_xy_csv(
+            Path(path).parent / ck.string(path, "measured.curve", table["curve"]),
+            "measured.curve",
+            columns,
+            what,
+        )
     if all(c in table for c in columns):
         cols = {}
         for c in columns:
@@ -217,4 +263,8 @@ def at_abscissae(curve: pd.DataFrame, xs, factor: float, key) -> dict[str, float
     y = curve.iloc[:, 1].to_numpy(dtype=float)
     lo, hi = x.min(), x.max()
     order = np.argsort(x)
-    return {key(v): float(np.interp(v, x[order], y[order])) for v in xs if lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9)}
+    return {
+        key(v): float(np.interp(v, x[order], y[order]))
+        for v in xs
+        if lo * (1 - 1e-9) <= v <= hi * (1 + 1e-9)
+    }

@@ -46,9 +46,19 @@ class RunReport:
     retried: int = 0
 
 
-def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backend: Backend | None = None,
-              timeout_s: float | None = None, mpi: int = 1, progress: bool = True,
-              console: Console | None = None, label: str = "runs", retry_failed: bool = False) -> RunReport:
+def run_specs(
+    workspace: Workspace,
+    specs: Sequence[dict],
+    *,
+    binary: str,
+    backend: Backend | None = None,
+    timeout_s: float | None = None,
+    mpi: int = 1,
+    progress: bool = True,
+    console: Console | None = None,
+    label: str = "runs",
+    retry_failed: bool = False,
+) -> RunReport:
     """Run every spec that has no result yet (and, with ``retry_failed``, once more every spec
     whose result is a failure); the workspace must be locked by the caller."""
     console = console or Console(stderr=True)
@@ -56,8 +66,11 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
     results: list[dict | None] = [read_result(d) for d in run_dirs]
     report = RunReport(run_dirs, results)
     if retry_failed:
-        for d in dict.fromkeys(d for d, r in zip(run_dirs, results, strict=True)
-                               if r is not None and r.get("status") != "ok"):
+        for d in dict.fromkeys(
+            d
+            for d, r in zip(run_dirs, results, strict=True)
+            if r is not None and r.get("status") != "ok"
+        ):
             workspace.archive_result(d)
             report.retried += 1
         results[:] = [read_result(d) for d in run_dirs]
@@ -69,20 +82,30 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
     report.reused = len(specs) - len(todo)
     own_backend = backend is None
     backend = backend or LocalBackend()
-    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[state]}"), TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn()]
+    columns = [
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[state]}"),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
+    ]
     done_ok = sum(1 for r in results if r is not None and r.get("status") == "ok")
     done_failed = sum(1 for r in results if r is not None and r.get("status") != "ok")
     with Progress(*columns, console=console, disable=not progress, transient=False) as bar:
-        task = bar.add_task(label, total=len(specs), completed=report.reused,
-                            state=_state(done_ok, done_failed, 0))
+        task = bar.add_task(
+            label, total=len(specs), completed=report.reused, state=_state(done_ok, done_failed, 0)
+        )
         pending = {}
         queue = list(unique.items())
         try:
             while queue or pending:
                 while queue and len(pending) < backend.jobs:
                     run_dir, idx = queue.pop(0)
-                    fut = backend.submit(run_dir, specs[idx[0]], binary=binary, timeout_s=timeout_s, mpi=mpi)
+                    fut = backend.submit(
+                        run_dir, specs[idx[0]], binary=binary, timeout_s=timeout_s, mpi=mpi
+                    )
                     pending[fut] = (run_dir, idx)
                     bar.update(task, state=_state(done_ok, done_failed, len(pending)))
                 finished, _ = wait(list(pending), timeout=1.0, return_when=FIRST_COMPLETED)
@@ -92,9 +115,13 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
                         result = fut.result()
                     except Cancelled:
                         continue
-                    except SetupError:  # no run can start here (no LIGGGHTS, workspace not shared): stop
+                    except (
+                        SetupError
+                    ):  # no run can start here (no LIGGGHTS, workspace not shared): stop
                         raise
-                    except Exception as exc:  # a bug or a broken worker: a failed result, the study goes on
+                    except (
+                        Exception
+                    ) as exc:  # a bug or a broken worker: a failed result, the study goes on
                         result = record_failure(run_dir, specs[idx[0]], exc)
                     for i in idx:
                         results[i] = result
@@ -104,7 +131,9 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
                     else:
                         done_failed += len(idx)
                         report.failed.append((run_dir, str(result.get("reason"))))
-                    bar.update(task, advance=len(idx), state=_state(done_ok, done_failed, len(pending)))
+                    bar.update(
+                        task, advance=len(idx), state=_state(done_ok, done_failed, len(pending))
+                    )
         except BaseException:
             backend.cancel()
             deadline = time.monotonic() + 30
@@ -117,7 +146,11 @@ def run_specs(workspace: Workspace, specs: Sequence[dict], *, binary: str, backe
             if own_backend:
                 backend.close()
     for i, r in enumerate(results):
-        if r is not None and r.get("status") != "ok" and all(d != run_dirs[i] for d, _ in report.failed):
+        if (
+            r is not None
+            and r.get("status") != "ok"
+            and all(d != run_dirs[i] for d, _ in report.failed)
+        ):
             report.failed.append((run_dirs[i], str(r.get("reason"))))
     return report
 

@@ -26,15 +26,21 @@ from ..runs.workspace import RESULT, atomic_write_json, atomic_write_text, read_
 ERROR_FILE = "calib_error.txt"
 
 
-def execute_spec(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | None = None, mpi: int = 1,
-                 cancel=None) -> dict:
+def execute_spec(
+    run_dir: Path,
+    spec: dict,
+    binary: str,
+    *,
+    timeout_s: float | None = None,
+    mpi: int = 1,
+    cancel=None,
+) -> dict:
     """Run one spec in its directory; always returns (and has written) its result, or raises
     Cancelled / SetupError."""
     run_dir = Path(run_dir)
     started = time.time()
     (run_dir / ERROR_FILE).unlink(missing_ok=True)  # an earlier attempt's
     try:
-
         try:
             rig = get_rig(str(spec.get("deck")))
         except CalibError as exc:  # a spec of a rig this installation lacks: that run's failure
@@ -46,7 +52,9 @@ def execute_spec(run_dir: Path, spec: dict, binary: str, *, timeout_s: float | N
         return record_failure(run_dir, spec, exc, started)
 
 
-def record_failure(run_dir: Path, spec: dict, exc: BaseException, started: float | None = None) -> dict:
+def record_failure(
+    run_dir: Path, spec: dict, exc: BaseException, started: float | None = None
+) -> dict:
     """Write a failed ``result.json`` for a run that ended in an exception (keeps a finished one)."""
     run_dir = Path(run_dir)
     done = read_result(run_dir)
@@ -54,9 +62,15 @@ def record_failure(run_dir: Path, spec: dict, exc: BaseException, started: float
         return done
     reason = f"calib failed inside the run: {type(exc).__name__}: {exc}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / ERROR_FILE, "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
-    result = {"status": "failed", "reason": reason.splitlines()[0], "run_id": run_id(spec),
-              "calib_version": __version__,
-              "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started or time.time()))}
+    atomic_write_text(
+        run_dir / ERROR_FILE, "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+    )
+    result = {
+        "status": "failed",
+        "reason": reason.splitlines()[0],
+        "run_id": run_id(spec),
+        "calib_version": __version__,
+        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started or time.time())),
+    }
     atomic_write_json(run_dir / RESULT, result)
     return result

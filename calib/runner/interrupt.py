@@ -52,5 +52,7 @@ def interruptible() -> Iterator[list[int]]:
 def interrupted(signum: int) -> tuple[str, int]:
     """The line to print and the exit code (128 + the signal) of an interrupted command."""
     name = signal.Signals(signum).name
-    return (f"calib: interrupted ({name}); the running LIGGGHTS processes were stopped; {RESUME_HINT}",
-            128 + int(signum))
+    return (
+        f"calib: interrupted ({name}); the running LIGGGHTS processes were stopped; {RESUME_HINT}",
+        128 + int(signum),
+    )

@@ -49,15 +49,22 @@ PR_SET_PDEATHSIG = 1
 
 def find_liggghts(explicit: str | os.PathLike | None = None) -> str:
     """Absolute path of the LIGGGHTS binary, or a CalibError saying how to get one."""
-    for source, candidate in (("--liggghts", explicit), ("CALIB_LIGGGHTS", os.environ.get("CALIB_LIGGGHTS"))):
+    for source, candidate in (
+        ("--liggghts", explicit),
+        ("CALIB_LIGGGHTS", os.environ.get("CALIB_LIGGGHTS")),
+    ):
         if candidate:
             found = shutil.which(str(candidate))
             if found is None:
-                raise CalibError(f"{source} points to {candidate}, which is not an executable; {INSTALL_HINT}")
+                raise CalibError(
+                    f"{source} points to {candidate}, which is not an executable; {INSTALL_HINT}"
+                )
             return os.path.abspath(found)
     found = shutil.which("liggghts")
     if found is None:
-        raise CalibError(f"LIGGGHTS not found (no --liggghts, no CALIB_LIGGGHTS, no liggghts on PATH); {INSTALL_HINT}")
+        raise CalibError(
+            f"LIGGGHTS not found (no --liggghts, no CALIB_LIGGGHTS, no liggghts on PATH); {INSTALL_HINT}"
+        )
     return found
 
 
@@ -69,8 +76,14 @@ def _build_id(path: str, mtime_ns: int, size: int) -> str:
             proc = None
             try:
                 with launching():  # a Ctrl-C in the fork must not be lost (see there)
-                    proc = subprocess.Popen([path, "-log", "none", "-h"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                            stderr=subprocess.PIPE, cwd=scratch, preexec_fn=_die_with_parent())
+                    proc = subprocess.Popen(
+                        [path, "-log", "none", "-h"],
+                        stdin=subprocess.PIPE,
+                        stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE,
+                        cwd=scratch,
+                        preexec_fn=_die_with_parent(),
+                    )
                 out = proc.communicate(b"", timeout=60)[0]
             finally:
                 if proc is not None and proc.poll() is None:
@@ -171,9 +184,17 @@ def _last_change(run_dir: Path) -> float:
     return latest
 
 
-def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: float | None = None,
-        mpi: int = 1, mpirun: str | None = None, cancel: threading.Event | None = None,
-        stall_s: float | None = None) -> Outcome:
+def run(
+    binary: str,
+    run_dir: Path,
+    deck: str = "in.liggghts",
+    *,
+    timeout_s: float | None = None,
+    mpi: int = 1,
+    mpirun: str | None = None,
+    cancel: threading.Event | None = None,
+    stall_s: float | None = None,
+) -> Outcome:
     """Run LIGGGHTS in ``run_dir``; never raises for a failed simulation.
 
     ``cancel`` (set by another thread, e.g. on Ctrl-C) kills the process and raises
@@ -183,7 +204,9 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     """
     run_dir = Path(run_dir)
     if shutil.which(binary) is None:  # a path: an executable file; a name: one on PATH
-        raise LaunchError(f"cannot start LIGGGHTS ({binary}): not an executable file; {INSTALL_HINT}")
+        raise LaunchError(
+            f"cannot start LIGGGHTS ({binary}): not an executable file; {INSTALL_HINT}"
+        )
     argv = command(binary, deck, mpi, mpirun)
     start = time.monotonic()
     env = dict(os.environ)
@@ -203,11 +226,21 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
         try:
             with launching():  # a stop signal meanwhile is raised at its end, with proc known
                 try:
-                    proc = subprocess.Popen(argv, cwd=run_dir, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                            start_new_session=True, env=env, preexec_fn=_die_with_parent())
+                    proc = subprocess.Popen(
+                        argv,
+                        cwd=run_dir,
+                        stdout=out,
+                        stderr=err,
+                        stdin=subprocess.DEVNULL,
+                        start_new_session=True,
+                        env=env,
+                        preexec_fn=_die_with_parent(),
+                    )
                 except OSError as exc:
                     if exc.errno in (errno.ENOENT, errno.EACCES, errno.ENOEXEC):
-                        raise LaunchError(f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}") from None
+                        raise LaunchError(
+                            f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}"
+                        ) from None
                     raise  # a failure of this launch (no memory, too many files): the run's failure, not the machine's
                 _record(run_dir, proc.pid)
             while True:
@@ -242,8 +275,10 @@ def run(binary: str, run_dir: Path, deck: str = "in.liggghts", *, timeout_s: flo
     if timed_out:
         error = f"timed out after {timeout_s:g} s" + (f" ({error})" if error else "")
     elif stalled:
-        error = (f"LIGGGHTS hung: no output for {stall_s:.0f} s (no file of the run directory changed), "
-                 "so it was stopped; LIGGGHTS 3.8.0's EEPA model can loop for ever inside one step")
+        error = (
+            f"LIGGGHTS hung: no output for {stall_s:.0f} s (no file of the run directory changed), "
+            "so it was stopped; LIGGGHTS 3.8.0's EEPA model can loop for ever inside one step"
+        )
     elif proc.returncode != 0 and error is None:
         error = f"LIGGGHTS exited with code {proc.returncode} and printed no ERROR line"
     return Outcome(proc.returncode, wall, timed_out, error)
@@ -290,7 +325,9 @@ def launching():
         yield
     finally:
         _Launching.depth -= 1
-        if _Launching.depth == 0:  # (when the section raised, its own exception goes on: the signal is on record)
+        if (
+            _Launching.depth == 0
+        ):  # (when the section raised, its own exception goes on: the signal is on record)
             exc, _Launching.deferred = _Launching.deferred, None
     if exc is not None:
         raise exc
@@ -337,7 +374,7 @@ def _stat_fields(pid: int | str) -> list[str] | None:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
-    fields = stat[stat.rindex(")") + 2:].split()
+    fields = stat[stat.rindex(")") + 2 :].split()
     return None if fields[0] == "Z" else fields
 
 
@@ -348,9 +385,16 @@ def _start_ticks(pid: int) -> int | None:
 
 
 def _record(run_dir: Path, pid: int) -> None:
-    record = {"pid": pid, "pgid": pid, "host": socket.gethostname(), "boot_id": _boot_id(),
-              "start_ticks": _start_ticks(pid), "calib_pid": os.getpid(), "calib_start_ticks": _start_ticks(os.getpid()),
-              "started_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    record = {
+        "pid": pid,
+        "pgid": pid,
+        "host": socket.gethostname(),
+        "boot_id": _boot_id(),
+        "start_ticks": _start_ticks(pid),
+        "calib_pid": os.getpid(),
+        "calib_start_ticks": _start_ticks(os.getpid()),
+        "started_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
     tmp = run_dir / f".{PIDFILE}.tmp"
     tmp.write_text(json.dumps(record) + "\n")
     os.replace(tmp, run_dir / PIDFILE)
@@ -415,9 +459,11 @@ def reap_stale(run_dir: Path) -> str | None:
         path.unlink(missing_ok=True)
         return None
     if rec.get("host") != socket.gethostname():
-        raise RunDirBusy(f"a run may still be going on host {rec.get('host')} (pid {pid}, started "
-                         f"{rec.get('started_at')}); wait for it, or delete {PIDFILE} there if it is gone",
-                         path=run_dir)
+        raise RunDirBusy(
+            f"a run may still be going on host {rec.get('host')} (pid {pid}, started "
+            f"{rec.get('started_at')}); wait for it, or delete {PIDFILE} there if it is gone",
+            path=run_dir,
+        )
     if rec.get("boot_id", "") != _boot_id():
         path.unlink(missing_ok=True)  # the machine rebooted since: nothing of it is alive
         return None
@@ -429,9 +475,14 @@ def reap_stale(run_dir: Path) -> str | None:
         path.unlink(missing_ok=True)  # finished, nothing of it left
         return None
     owner = rec.get("calib_pid")
-    if owner is not None and (int(owner) == os.getpid() or _same_process(int(owner), rec.get("calib_start_ticks"))):
-        raise RunDirBusy(f"LIGGGHTS (pid {pid}) of a calib that is still running (pid {owner}) is using this run "
-                         "directory", path=run_dir)
+    if owner is not None and (
+        int(owner) == os.getpid() or _same_process(int(owner), rec.get("calib_start_ticks"))
+    ):
+        raise RunDirBusy(
+            f"LIGGGHTS (pid {pid}) of a calib that is still running (pid {owner}) is using this run "
+            "directory",
+            path=run_dir,
+        )
     for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(pgid, sig)
@@ -443,8 +494,10 @@ def reap_stale(run_dir: Path) -> str | None:
         if not _group_alive(pgid):
             break
     path.unlink(missing_ok=True)
-    return (f"{run_dir}: killed a LIGGGHTS (pid {pid}) that an earlier calib (pid {owner}) left running there, "
-            "before using the directory again")
+    return (
+        f"{run_dir}: killed a LIGGGHTS (pid {pid}) that an earlier calib (pid {owner}) left running there, "
+        "before using the directory again"
+    )
 
 
 def running_in(root: Path, name: str | None = None) -> list[tuple[int, Path]]:

@@ -57,7 +57,11 @@ def read_history(root: Path, experiment: Experiment) -> pd.DataFrame:
     history = pd.read_csv(path)
     missing = [c for c in [*coded_columns(experiment), "status"] if c not in history.columns]
     if missing:
-        raise CalibError(f"not this experiment's calibration (no column {missing[0]})", path=path, field=missing[0])
+        raise CalibError(
+            f"not this experiment's calibration (no column {missing[0]})",
+            path=path,
+            field=missing[0],
+        )
     return history
 
 
@@ -89,10 +93,14 @@ def replicate_scatter_table(root: Path) -> dict[str, tuple[float, float]]:
 
 def replicate_cv(root: Path, names) -> dict[str, float]:
     """Coefficients of variation (std / mean) of the observables ``names`` over the replicates."""
-    return {n: std / abs(mean) for n, (mean, std) in replicate_scatter_table(root).items() if n in names}
+    return {
+        n: std / abs(mean) for n, (mean, std) in replicate_scatter_table(root).items() if n in names
+    }
 
 
-def replicate_scatter(experiment: Experiment, root: Path, targets: dict | None = None) -> dict[str, float]:
+def replicate_scatter(
+    experiment: Experiment, root: Path, targets: dict | None = None
+) -> dict[str, float]:
     """Each response's run-to-run standard deviation (its units) from the replicates: their
     coefficient of variation times the target's value (times their mean where there is no
     target).  The CV, not the standard deviation, goes from the replicates' point to the
@@ -117,15 +125,25 @@ def replicate_responses(experiment: Experiment, root: Path) -> pd.DataFrame | No
     if not seeds or len(ids) % len(seeds):
         return None
     per = len(ids) // len(seeds)
-    rows = [trials.responses(experiment, [read_result(Path(root) / "runs" / r) for r in ids[i * per:(i + 1) * per]])
-            for i in range(len(seeds))]
+    rows = [
+        trials.responses(
+            experiment, [read_result(Path(root) / "runs" / r) for r in ids[i * per : (i + 1) * per]]
+        )
+        for i in range(len(seeds))
+    ]
     ok = [r for r in rows if r["status"] == "ok"]
     return pd.DataFrame(ok) if len(ok) >= 2 else None
 
 
-def responses_table(experiment: Experiment, results: list[list[dict | None] | None]) -> pd.DataFrame:
+def responses_table(
+    experiment: Experiment, results: list[list[dict | None] | None]
+) -> pd.DataFrame:
     """The modelled responses of these trials, one row each (NaN where a run failed or is missing)."""
-    rows = [trials.responses(experiment, r or [None] * len(experiment.measurements)) for r in results]
-    return pd.DataFrame(rows)[experiment.response_names].astype(float) if rows else \
-        pd.DataFrame(columns=experiment.response_names, dtype=float)
-
+    rows = [
+        trials.responses(experiment, r or [None] * len(experiment.measurements)) for r in results
+    ]
+    return (
+        pd.DataFrame(rows)[experiment.response_names].astype(float)
+        if rows
+        else pd.DataFrame(columns=experiment.response_names, dtype=float)
+    )

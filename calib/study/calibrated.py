@@ -49,17 +49,35 @@ def load_material_toml(path: Path) -> Material:
         raise CalibError(f"not valid TOML: {exc}", path=path) from None
     model = raw.get("contact_model")
     if model not in CONTACT_MODELS:
-        raise CalibError(f"contact_model must be one of {CONTACT_MODELS}, got {model!r}", path=path, field="contact_model")
+        raise CalibError(
+            f"contact_model must be one of {CONTACT_MODELS}, got {model!r}",
+            path=path,
+            field="contact_model",
+        )
     table = raw.get("material")
     if not isinstance(table, dict) or not table:
-        raise CalibError("missing [material] table of SI property values", path=path, field="material")
+        raise CalibError(
+            "missing [material] table of SI property values", path=path, field="material"
+        )
     values: dict[str, float] = {}
     for name, value in table.items():
         where = f"material.{name}"
         if name not in CATALOGUE:
-            raise CalibError(f"unknown material property; known: {', '.join(sorted(CATALOGUE))}", path=path, field=where)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise CalibError(f"must be a finite number (SI, {CATALOGUE[name].unit}), got {value!r}", path=path, field=where)
+            raise CalibError(
+                f"unknown material property; known: {', '.join(sorted(CATALOGUE))}",
+                path=path,
+                field=where,
+            )
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+        ):
+            raise CalibError(
+                f"must be a finite number (SI, {CATALOGUE[name].unit}), got {value!r}",
+                path=path,
+                field=where,
+            )
         values[name] = float(value)
     try:
         return Material.build(model, values, where="material")
@@ -112,7 +130,9 @@ def material_source(source: Path, assignments: list[str] | None = None) -> Mater
     if overrides:
         material = material.replaced(overrides)
     preset = tomllib.loads(source.read_text()).get("preset")
-    return MaterialSource(material, load_numerics_toml(source), 1, None if preset is None else str(preset))
+    return MaterialSource(
+        material, load_numerics_toml(source), 1, None if preset is None else str(preset)
+    )
 
 
 @dataclass(frozen=True)
@@ -130,8 +150,10 @@ class Band:
     def comment(self) -> str:
         if self.source == "posterior":
             return f"calib posterior: the {self.level * 100:g} % interval and the median of each parameter, experiment's units"
-        return (f"screening estimate: the {self.level * 100:g} % band of each parameter from a linear response model "
-                "around the best run, experiment's units (calib posterior replaces it)")
+        return (
+            f"screening estimate: the {self.level * 100:g} % band of each parameter from a linear response model "
+            "around the best run, experiment's units (calib posterior replaces it)"
+        )
 
 
 def calibrated_values(experiment, spec: dict) -> dict[str, float]:
@@ -142,17 +164,34 @@ def calibrated_values(experiment, spec: dict) -> dict[str, float]:
         if CATALOGUE[p.name].sets is None:
             out[p.name] = float(spec["material"][p.name])
         else:
-            out[p.name] = bond_of(p.name, spec["material"], spec["contact_model"], sphere_radius(spec["preset"]))
+            out[p.name] = bond_of(
+                p.name, spec["material"], spec["contact_model"], sphere_radius(spec["preset"])
+            )
     return out
 
 
-def write_calibrated(path: Path, experiment, *, run_id: str, run_dirs: Sequence[Path], converged: bool,
-                     errors: Mapping[str, float], responses: Mapping[str, float], tolerances: Mapping[str, float],
-                     band: Band | None) -> None:
+def write_calibrated(
+    path: Path,
+    experiment,
+    *,
+    run_id: str,
+    run_dirs: Sequence[Path],
+    converged: bool,
+    errors: Mapping[str, float],
+    responses: Mapping[str, float],
+    tolerances: Mapping[str, float],
+    band: Band | None,
+) -> None:
     """``calibrated.toml`` (tomlkit): floats exactly; an error without a target is a comment, not nan."""
-    spec = json.loads((Path(run_dirs[0]) / "spec.json").read_text())  # every run of the trial has its material
+    spec = json.loads(
+        (Path(run_dirs[0]) / "spec.json").read_text()
+    )  # every run of the trial has its material
     doc = tomlkit.document()
-    doc.add(tomlkit.comment("calibrated by calib optimise: the best run of the calibration and its full material"))
+    doc.add(
+        tomlkit.comment(
+            "calibrated by calib optimise: the best run of the calibration and its full material"
+        )
+    )
     doc.add(tomlkit.comment(f"experiment {experiment.path}"))
     doc.add("contact_model", str(spec["contact_model"]))
     doc.add("run_id", str(run_id))
@@ -165,17 +204,22 @@ def write_calibrated(path: Path, experiment, *, run_id: str, run_dirs: Sequence[
     bonds = {CATALOGUE[name].sets: name for name in values if CATALOGUE[name].sets}
     material = tomlkit.table().comment(
         "SI units, every property of the contact model; a calibrated stress Bond number stands for "
-        "the SI property it sets, so that the material scales with the particle size")
+        "the SI property it sets, so that the material scales with the particle size"
+    )
     for k, v in sorted(spec["material"].items()):
         if k in bonds:
             material.add(bonds[k], float(values[bonds[k]]))
         elif not (k.endswith("_wall") and k[:-5] in bonds and v == spec["material"][k[:-5]]):
-            material.add(k, float(v))  # (a wall twin that followed a Bond number's target follows it again)
+            material.add(
+                k, float(v)
+            )  # (a wall twin that followed a Bond number's target follows it again)
     parameters = tomlkit.table().comment("the calibrated parameters, in the experiment's units")
     for p in experiment.space:
         value = tomlkit.item(float(values[p.name]) / p.display_factor)
         parameters.add(p.name, value.comment(p.display_unit or p.unit))
-    fit = tomlkit.table().comment("errors of the best run against the measured targets, and the tolerances")
+    fit = tomlkit.table().comment(
+        "errors of the best run against the measured targets, and the tolerances"
+    )
     for k in experiment.error_tolerances:
         v = float(errors[k])
         if math.isfinite(v):
@@ -186,11 +230,18 @@ def write_calibrated(path: Path, experiment, *, run_id: str, run_dirs: Sequence[
         fit.add(f"tolerance_{k}", float(v))
     for k in experiment.main_responses:
         fit.add(k, float(responses[k]))
-    numerics = tomlkit.table().comment("the solver settings the runs used (calib dosing run uses them too)")
+    numerics = tomlkit.table().comment(
+        "the solver settings the runs used (calib dosing run uses them too)"
+    )
     for k, v in Numerics.of(spec.get("numerics")).as_dict().items():
         numerics.add(k, v)
-    for name, table in (("material", material), ("parameters", parameters), ("numerics", numerics),
-                        ("uncertainty", _band_table(experiment, band)), ("fit", fit)):
+    for name, table in (
+        ("material", material),
+        ("parameters", parameters),
+        ("numerics", numerics),
+        ("uncertainty", _band_table(experiment, band)),
+        ("fit", fit),
+    ):
         doc.add(name, table)
     atomic_write_text(Path(path), tomlkit.dumps(doc))
 
@@ -218,8 +269,13 @@ def _band_table(experiment, band: Band | None):
             table.add(p.name, [float(lo) / p.display_factor, float(hi) / p.display_factor])
     if band.median:
         median = tomlkit.inline_table()
-        median.update({p.name: float(band.median[p.name]) / p.display_factor
-                       for p in experiment.space if p.name in band.median})
+        median.update(
+            {
+                p.name: float(band.median[p.name]) / p.display_factor
+                for p in experiment.space
+                if p.name in band.median
+            }
+        )
         table.add("median", median)
     table.add("not_identified", [str(n) for n in band.not_identified])
     return table

@@ -18,10 +18,21 @@ from .calibrated import MaterialSource
 DOSING = "dosing_wheel"
 
 
-def run_dosing(source: MaterialSource | Material, *, preset: str, workspace: Path, binary: str,
-               speed_rpm: float | None = None, time_s: float | None = None, timeout_s: float | None = None,
-               seed: int | None = None, replicates: int = 1, force: bool = False,
-               backend: Backend | None = None, progress: bool = False) -> list[tuple[Path, dict]]:
+def run_dosing(
+    source: MaterialSource | Material,
+    *,
+    preset: str,
+    workspace: Path,
+    binary: str,
+    speed_rpm: float | None = None,
+    time_s: float | None = None,
+    timeout_s: float | None = None,
+    seed: int | None = None,
+    replicates: int = 1,
+    force: bool = False,
+    backend: Backend | None = None,
+    progress: bool = False,
+) -> list[tuple[Path, dict]]:
     """Run the dosing wheel in ``workspace`` (or reuse its finished results): one run per insertion
     seed ``seed``, ``seed + 1``, ... (``replicates`` of them, differing only in the seed).
 
@@ -36,17 +47,35 @@ def run_dosing(source: MaterialSource | Material, *, preset: str, workspace: Pat
         raise CalibError(f"must be a positive integer, got {replicates!r}", field="--replicates")
     first = source.seed if seed is None else check_seed(seed, "--seed")
     if first + replicates - 1 > MAX_SEED:
-        raise CalibError(f"the last insertion seed, {first + replicates - 1}, is above {MAX_SEED}",
-                         field="--replicates")
+        raise CalibError(
+            f"the last insertion seed, {first + replicates - 1}, is above {MAX_SEED}",
+            field="--replicates",
+        )
     rig = get_rig(DOSING)
     settings = rig.settings(preset, speed_rpm=speed_rpm, time_s=time_s)
     build = build_id(binary)
-    specs = [rig.spec(settings, source.material, preset=preset, seed=first + k, numerics=source.numerics,
-                      build=build) for k in range(replicates)]
+    specs = [
+        rig.spec(
+            settings,
+            source.material,
+            preset=preset,
+            seed=first + k,
+            numerics=source.numerics,
+            build=build,
+        )
+        for k in range(replicates)
+    ]
     with Workspace(workspace) as ws:
         if force:
             for spec in specs:
                 ws.archive_result(ws.prepare(spec))
-        report = run_specs(ws, specs, binary=binary, backend=backend, timeout_s=timeout_s, progress=progress,
-                           label="dosing")
+        report = run_specs(
+            ws,
+            specs,
+            binary=binary,
+            backend=backend,
+            timeout_s=timeout_s,
+            progress=progress,
+            label="dosing",
+        )
     return list(zip(report.run_dirs, report.results, strict=True))

@@ -38,8 +38,11 @@ def read_points(experiment: Experiment, path: Path) -> list[dict[str, float]]:
         raise CalibError(f"not a CSV table: {str(exc).splitlines()[0]}", path=path) from None
     missing = [n for n in experiment.space.names if n not in table.columns]
     if missing:
-        raise CalibError(f"no column for {', '.join(missing)} (one column per parameter, in the experiment's units)",
-                         path=path, field=missing[0])
+        raise CalibError(
+            f"no column for {', '.join(missing)} (one column per parameter, in the experiment's units)",
+            path=path,
+            field=missing[0],
+        )
     if not len(table):
         raise CalibError("no points (the table has a header and no rows)", path=path)
     points = []
@@ -50,24 +53,38 @@ def read_points(experiment: Experiment, path: Path) -> list[dict[str, float]]:
             try:
                 v = float(getattr(row, p.name))
             except (TypeError, ValueError):
-                raise CalibError(f"{getattr(row, p.name)!r} is not a number", path=path, field=where) from None
+                raise CalibError(
+                    f"{getattr(row, p.name)!r} is not a number", path=path, field=where
+                ) from None
             if not math.isfinite(v):
                 raise CalibError(f"{v} is not a finite number", path=path, field=where)
             si = v * p.display_factor
             slack = EDGE * (p.high - p.low)
             if not p.low - slack <= si <= p.high + slack:
                 unit = "" if (p.display_unit or p.unit) == "-" else f" {p.display_unit or p.unit}"
-                raise CalibError(f"{v:g} lies outside the parameter's range [{p.low / p.display_factor:g}, "
-                                 f"{p.high / p.display_factor:g}]{unit}", path=path, field=where)
+                raise CalibError(
+                    f"{v:g} lies outside the parameter's range [{p.low / p.display_factor:g}, "
+                    f"{p.high / p.display_factor:g}]{unit}",
+                    path=path,
+                    field=where,
+                )
             values[p.name] = min(max(si, p.low), p.high)
             check_value(p.name, values[p.name], where=f"{path}: {where}")
         points.append(values)
     return points
 
 
-def evaluate(experiment: Experiment, workspace: Path, points: list[dict[str, float]], *, binary: str,
-             backend: Backend | None = None, timeout_s: float | None = None, progress: bool = True,
-             out: Path | None = None) -> pd.DataFrame:
+def evaluate(
+    experiment: Experiment,
+    workspace: Path,
+    points: list[dict[str, float]],
+    *,
+    binary: str,
+    backend: Backend | None = None,
+    timeout_s: float | None = None,
+    progress: bool = True,
+    out: Path | None = None,
+) -> pd.DataFrame:
     """Run one trial per point (SI values) in ``workspace`` and return (and write to ``out``,
     default ``workspace/evaluations.csv``) one row per point: the point in the experiment's units,
     the trial's id, status and reason, its main responses, its errors, its score (the largest error
@@ -77,17 +94,31 @@ def evaluate(experiment: Experiment, workspace: Path, points: list[dict[str, flo
     targets = trials.targets(experiment)
     tol = dict(experiment.tolerances)
     with Workspace(workspace) as ws:
-        _, results = trials.run_trials(ws, specs, binary=binary, backend=backend,
-                                       timeout_s=timeout_s or experiment.timeout_s, progress=progress,
-                                       label="points")
+        _, results = trials.run_trials(
+            ws,
+            specs,
+            binary=binary,
+            backend=backend,
+            timeout_s=timeout_s or experiment.timeout_s,
+            progress=progress,
+            label="points",
+        )
         rows = []
         for values, trial_specs, res in zip(points, specs, results, strict=True):
             r = trials.responses(experiment, res)
             errs, score = trials.judge(experiment, r, targets, tol)
             row = {p.name: values[p.name] / p.display_factor for p in experiment.space}
-            row.update({"run_id": trials.trial_id(trial_specs), "status": r["status"], "reason": r["reason"],
-                        **{k: r[k] for k in experiment.response_names}, **errs,
-                        "score": score, "meets_targets": bool(score <= 1.0)})
+            row.update(
+                {
+                    "run_id": trials.trial_id(trial_specs),
+                    "status": r["status"],
+                    "reason": r["reason"],
+                    **{k: r[k] for k in experiment.response_names},
+                    **errs,
+                    "score": score,
+                    "meets_targets": bool(score <= 1.0),
+                }
+            )
             rows.append(row)
         table = pd.DataFrame(rows)
         atomic_write_csv(out or ws.root / "evaluations.csv", table)

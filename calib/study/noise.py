@@ -46,7 +46,9 @@ class NoiseReport:
     run_ids: list[str] = field(default_factory=list)
 
 
-def point_at(experiment: Experiment, at: list[str], workspace: Path | None = None) -> tuple[dict[str, float], str]:
+def point_at(
+    experiment: Experiment, at: list[str], workspace: Path | None = None
+) -> tuple[dict[str, float], str]:
     """The parameter point ``--at`` names: ``centre`` (default), ``truth`` (truth.toml beside the
     experiment), ``best`` (the workspace's calibrated.toml), or ``NAME=VALUE`` items (in the
     experiment's units; the others at the centre)."""
@@ -56,27 +58,47 @@ def point_at(experiment: Experiment, at: list[str], workspace: Path | None = Non
         raise CalibError("give one of centre, truth, best, or NAME=VALUE items", field="--at")
     word = words[0] if words else "centre"
     if sets:
-        return experiment.values_at(experiment.parse_set(sets)), "the given values (others at the centre)"
+        return experiment.values_at(
+            experiment.parse_set(sets)
+        ), "the given values (others at the centre)"
     if word == "centre":
         return experiment.values_at(), "the centre of the parameter space"
     if word in ("truth", "best"):
-        path = experiment.directory / "truth.toml" if word == "truth" else Path(workspace or ".") / CALIBRATED
+        path = (
+            experiment.directory / "truth.toml"
+            if word == "truth"
+            else Path(workspace or ".") / CALIBRATED
+        )
         if not path.is_file():
             raise CalibError(f"no {path.name} here (--at {word})", path=path)
         return load_parameters(path, experiment), str(path)
-    raise CalibError(f"unknown point {word!r}; give centre, truth, best, or NAME=VALUE items", field="--at")
+    raise CalibError(
+        f"unknown point {word!r}; give centre, truth, best, or NAME=VALUE items", field="--at"
+    )
 
 
-def replicate_specs(experiment: Experiment, values: dict[str, float], seeds: list[int], build: str,
-                    preset: str | None = None) -> list[list[dict]]:
+def replicate_specs(
+    experiment: Experiment,
+    values: dict[str, float],
+    seeds: list[int],
+    build: str,
+    preset: str | None = None,
+) -> list[list[dict]]:
     """Per seed, the specs of one trial's runs at ``values`` (one per measurement)."""
     for s in seeds:
         check_seed(s, "--seeds")
-    return [trials.specs(dataclasses.replace(experiment, seed=s), values, build=build, preset=preset) for s in seeds]
+    return [
+        trials.specs(dataclasses.replace(experiment, seed=s), values, build=build, preset=preset)
+        for s in seeds
+    ]
 
 
-def summarise(experiment: Experiment, results: list[list[dict | None]], seeds: list[int],
-              tolerances: dict[str, float]) -> tuple:
+def summarise(
+    experiment: Experiment,
+    results: list[list[dict | None]],
+    seeds: list[int],
+    tolerances: dict[str, float],
+) -> tuple:
     """Scatter of every observable over the finished replicates (per seed, its trial's results),
     and the pairwise errors."""
     units = experiment.observable_units
@@ -91,18 +113,44 @@ def summarise(experiment: Experiment, results: list[list[dict | None]], seeds: l
         mean = float(v.mean()) if len(v) else math.nan
         std = float(v.std(ddof=1)) if len(v) >= 2 else math.nan
         unit = units.get(name, "")
-        table.append({"observable": name, "unit": unit, "replicates": len(v), "mean": mean, "std": std,
-                      "cv_pct": 100 * std / abs(mean) if mean else math.nan})
+        table.append(
+            {
+                "observable": name,
+                "unit": unit,
+                "replicates": len(v),
+                "mean": mean,
+                "std": std,
+                "cv_pct": 100 * std / abs(mean) if mean else math.nan,
+            }
+        )
     pairs = [trials.errors(experiment, a, b) for a, b in itertools.permutations(ok, 2)]
     err_rows, meets = [], math.nan
     if pairs:
         for key, (tol_key, label) in error_tolerances.items():
             e = np.array([p[key] for p in pairs], dtype=float)
-            err_rows.append({"error": key, "label": label, "median": float(np.nanmedian(e)),
-                             "p90": float(np.nanpercentile(e, 90)), "tolerance": tolerances[tol_key],
-                             "_values": e})
-        meets = float(np.mean([all(p[k] <= tolerances[t] for k, (t, _) in error_tolerances.items()) for p in pairs]))
-    _mark_repeats(table, "observable", [np.array([r[t["observable"]] for r in ok], dtype=float) for t in table])
+            err_rows.append(
+                {
+                    "error": key,
+                    "label": label,
+                    "median": float(np.nanmedian(e)),
+                    "p90": float(np.nanpercentile(e, 90)),
+                    "tolerance": tolerances[tol_key],
+                    "_values": e,
+                }
+            )
+        meets = float(
+            np.mean(
+                [
+                    all(p[k] <= tolerances[t] for k, (t, _) in error_tolerances.items())
+                    for p in pairs
+                ]
+            )
+        )
+    _mark_repeats(
+        table,
+        "observable",
+        [np.array([r[t["observable"]] for r in ok], dtype=float) for t in table],
+    )
     _mark_repeats(err_rows, "error", [r.pop("_values") for r in err_rows])
     return pd.DataFrame(table), pd.DataFrame(err_rows), meets, failed
 
@@ -115,27 +163,65 @@ def _mark_repeats(rows: list[dict], key: str, values: list[np.ndarray]) -> None:
     seen: list[tuple[str, np.ndarray]] = []
     for row, v in zip(rows, values, strict=True):
         base = row[key].split(SEP, 1)[-1]
-        row["repeat"] = any(b == base and a.shape == v.shape and np.array_equal(a, v, equal_nan=True) for b, a in seen)
+        row["repeat"] = any(
+            b == base and a.shape == v.shape and np.array_equal(a, v, equal_nan=True)
+            for b, a in seen
+        )
         if not row["repeat"]:
             seen.append((base, v))
 
 
-def noise_study(experiment: Experiment, workspace: Path, values: dict[str, float], where: str, *, seeds: int,
-                binary: str, tolerances: dict[str, float], backend: Backend | None = None,
-                preset: str | None = None, timeout_s: float | None = None, progress: bool = True) -> NoiseReport:
+def noise_study(
+    experiment: Experiment,
+    workspace: Path,
+    values: dict[str, float],
+    where: str,
+    *,
+    seeds: int,
+    binary: str,
+    tolerances: dict[str, float],
+    backend: Backend | None = None,
+    preset: str | None = None,
+    timeout_s: float | None = None,
+    progress: bool = True,
+) -> NoiseReport:
     """Run ``seeds`` replicates at ``values`` (SI) in ``workspace`` (resumed) and write the scatter."""
     if seeds < 2:
         raise CalibError(f"needs at least 2 replicates, got {seeds}", field="--seeds")
     seed_list = [experiment.seed + i for i in range(seeds)]
     specs = replicate_specs(experiment, values, seed_list, build_id(binary), preset)
     with Workspace(workspace) as ws:
-        _, results = trials.run_trials(ws, specs, binary=binary, backend=backend,
-                                       timeout_s=timeout_s or experiment.timeout_s, progress=progress, label="replicates")
+        _, results = trials.run_trials(
+            ws,
+            specs,
+            binary=binary,
+            backend=backend,
+            timeout_s=timeout_s or experiment.timeout_s,
+            progress=progress,
+            label="replicates",
+        )
         table, pair_errors, meets, failed = summarise(experiment, results, seed_list, tolerances)
-        out = NoiseReport(where, values, seed_list, table, pair_errors, meets, failed,
-                          [run_id(s) for t in specs for s in t])
-        write_noise(ws.root, {
-            "where": where, "values_si": values, "seeds": seed_list, "run_ids": out.run_ids,
-            "pair_errors": pair_errors.to_dict(orient="records"), "pairs_meeting_all_tolerances": meets,
-            "failed": [{"seed": s, "reason": r} for s, r in failed]}, table)
+        out = NoiseReport(
+            where,
+            values,
+            seed_list,
+            table,
+            pair_errors,
+            meets,
+            failed,
+            [run_id(s) for t in specs for s in t],
+        )
+        write_noise(
+            ws.root,
+            {
+                "where": where,
+                "values_si": values,
+                "seeds": seed_list,
+                "run_ids": out.run_ids,
+                "pair_errors": pair_errors.to_dict(orient="records"),
+                "pairs_meeting_all_tolerances": meets,
+                "failed": [{"seed": s, "reason": r} for s, r in failed],
+            },
+            table,
+        )
     return out

@@ -47,29 +47,57 @@ class StudyResult:
     notes: list[str] = field(default_factory=list)
 
 
-def pb_design(experiment: Experiment, *, smallest: bool | None = None, seed: int | None = None) -> pd.DataFrame:
+def pb_design(
+    experiment: Experiment, *, smallest: bool | None = None, seed: int | None = None
+) -> pd.DataFrame:
     if len(experiment.space) == 0:
-        raise CalibError("the experiment has no [parameters] to screen", path=experiment.path, field="parameters")
+        raise CalibError(
+            "the experiment has no [parameters] to screen", path=experiment.path, field="parameters"
+        )
     smallest = experiment.smallest_design if smallest is None else smallest
-    design = plackett_burman(len(experiment.space), smallest=smallest,
-                             seed=experiment.seed if seed is None else seed)
+    design = plackett_burman(
+        len(experiment.space), smallest=smallest, seed=experiment.seed if seed is None else seed
+    )
     return design_table(experiment.space, design)
 
 
-def specs_for(experiment: Experiment, table: pd.DataFrame, build: str, preset: str | None = None,
-              template_dir: Path | None = None) -> list[list[dict]]:
+def specs_for(
+    experiment: Experiment,
+    table: pd.DataFrame,
+    build: str,
+    preset: str | None = None,
+    template_dir: Path | None = None,
+) -> list[list[dict]]:
     """Per design row, the specs of its trial's runs (one per measurement)."""
     coded = table[artefacts.coded_columns(experiment)].to_numpy()
     physical = experiment.space.to_physical(coded)
-    return [trials.specs(experiment, experiment.space.as_dict(row), build=build, preset=preset,
-                         template_dir=template_dir) for row in physical]
+    return [
+        trials.specs(
+            experiment,
+            experiment.space.as_dict(row),
+            build=build,
+            preset=preset,
+            template_dir=template_dir,
+        )
+        for row in physical
+    ]
 
 
-def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str | None,
-                        backend: Backend | None = None, timeout_s: float | None = None, mpi: int = 1,
-                        dry_run: bool = False, preset: str | None = None, template_dir: Path | None = None,
-                        progress: bool = True, console: Console | None = None,
-                        retry_failed: bool = False) -> StudyResult:
+def run_plackett_burman(
+    experiment: Experiment,
+    workspace: Path,
+    *,
+    binary: str | None,
+    backend: Backend | None = None,
+    timeout_s: float | None = None,
+    mpi: int = 1,
+    dry_run: bool = False,
+    preset: str | None = None,
+    template_dir: Path | None = None,
+    progress: bool = True,
+    console: Console | None = None,
+    retry_failed: bool = False,
+) -> StudyResult:
     """The screening study in ``workspace``; ``binary`` may be None for a dry run only (the run ids
     then name the build of the LIGGGHTS found on PATH, or an unknown build when there is none)."""
     console = console or Console(stderr=True)
@@ -88,15 +116,30 @@ def run_plackett_burman(experiment: Experiment, workspace: Path, *, binary: str 
             study.notes.append(f"dry run: wrote design.csv and {len(decks)} rendered decks")
             return study
         assert binary is not None
-        report, results = trials.run_trials(ws, specs, binary=binary, backend=backend,
-                                            timeout_s=timeout_s or experiment.timeout_s, mpi=mpi, progress=progress,
-                                            console=console, label="Plackett-Burman", retry_failed=retry_failed)
+        report, results = trials.run_trials(
+            ws,
+            specs,
+            binary=binary,
+            backend=backend,
+            timeout_s=timeout_s or experiment.timeout_s,
+            mpi=mpi,
+            progress=progress,
+            console=console,
+            label="Plackett-Burman",
+            retry_failed=retry_failed,
+        )
         if report.retried:
             study.notes.append(f"{report.retried} failed run(s) were run again (--retry-failed)")
         study.report = report
         rows = []
         for (_, design_row), result in zip(table.iterrows(), results, strict=True):
-            rows.append({"run": int(design_row["run"]), "run_id": design_row["run_id"], **trials.responses(experiment, result)})
+            rows.append(
+                {
+                    "run": int(design_row["run"]),
+                    "run_id": design_row["run_id"],
+                    **trials.responses(experiment, result),
+                }
+            )
         responses = pd.DataFrame(rows)
         atomic_write_csv(ws.root / "responses.csv", responses)
         study.responses = responses
@@ -120,7 +163,9 @@ def analyse(experiment: Experiment, study: StudyResult, preset: str | None = Non
     ok = responses["status"] == "ok"
     n_ok, n = int(ok.sum()), len(responses)
     if n_ok < n:
-        study.notes.append(f"{n - n_ok} of {n} runs failed; the model is fitted to the {n_ok} finished ones")
+        study.notes.append(
+            f"{n - n_ok} of {n} runs failed; the model is fitted to the {n_ok} finished ones"
+        )
     X = table[artefacts.coded_columns(experiment)]
     D = dummies_from_table(table)
     D = D if D.shape[1] else None
@@ -137,7 +182,13 @@ def analyse(experiment: Experiment, study: StudyResult, preset: str | None = Non
     atomic_write_csv(root / "effects.csv", effects)
     shown = experiment.plotted_responses
     plot_effects_pareto(effects, root / "effects.png", responses=list(shown))
-    plot_main_effects(X[ok.to_numpy()], Y[ok.to_numpy()], names, root / "main_effects.png", response_names=list(shown))
+    plot_main_effects(
+        X[ok.to_numpy()],
+        Y[ok.to_numpy()],
+        names,
+        root / "main_effects.png",
+        response_names=list(shown),
+    )
     targets = trials.targets(experiment, preset)
     if not targets:
         study.notes.append("no measured data in the experiment: no first estimate")

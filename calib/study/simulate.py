@@ -14,17 +14,33 @@ from ..runs.workspace import Workspace, read_result
 from . import trial
 
 
-def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, binary: str, *,
-             measurement: Measurement | None = None, preset: str | None = None, timeout_s: float | None = None,
-             mpi: int = 1, template_dir: Path | None = None, force: bool = False,
-             progress: bool = False) -> tuple[Path, dict]:
+def simulate(
+    experiment: Experiment,
+    values: dict[str, float],
+    workspace: Path,
+    binary: str,
+    *,
+    measurement: Measurement | None = None,
+    preset: str | None = None,
+    timeout_s: float | None = None,
+    mpi: int = 1,
+    template_dir: Path | None = None,
+    force: bool = False,
+    progress: bool = False,
+) -> tuple[Path, dict]:
     """Run one simulation of a measurement's rig (default: the experiment's first) in
     ``workspace``, or reuse its finished result; with ``progress`` a status line on stderr follows
     the run's stages (the rig's ``watch``)."""
     measurement = measurement or experiment.measurements[0]
     rig = measurement.rig
-    spec = trial.spec(experiment, measurement, values, build=liggghts.build_id(binary), preset=preset,
-                      template_dir=template_dir)
+    spec = trial.spec(
+        experiment,
+        measurement,
+        values,
+        build=liggghts.build_id(binary),
+        preset=preset,
+        template_dir=template_dir,
+    )
     ws = Workspace(workspace)
     with ws:
         run_dir = ws.prepare(spec)
@@ -41,16 +57,25 @@ def simulate(experiment: Experiment, values: dict[str, float], workspace: Path, 
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         samples = max(1, rig.progress_total(rig.plan_from_spec(spec)))
-        columns = [TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[stage]}"), TimeElapsedColumn()]
+        columns = [
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.fields[stage]}"),
+            TimeElapsedColumn(),
+        ]
         with ThreadPoolExecutor(1) as pool, Progress(*columns, console=Console(stderr=True)) as bar:
             task = bar.add_task(f"{rig.label or rig.name} run", total=samples, stage="rendering")
             cancel = threading.Event()
-            future = pool.submit(execute_spec, run_dir, spec, binary, timeout_s=timeout, mpi=mpi, cancel=cancel)
+            future = pool.submit(
+                execute_spec, run_dir, spec, binary, timeout_s=timeout, mpi=mpi, cancel=cancel
+            )
             try:
                 while not future.done():
                     try:
                         stage, done_samples = rig.watch(run_dir)
-                    except Exception:  # a half-written output file: the display waits, the run goes on
+                    except (
+                        Exception
+                    ):  # a half-written output file: the display waits, the run goes on
                         stage, done_samples = "running", 0
                     bar.update(task, completed=done_samples, stage=stage)
                     time.sleep(0.5)

@@ -62,30 +62,65 @@ class TrialResult:
         return self.results is not None
 
 
-def trial_of(experiment: Experiment, coded: np.ndarray, *, build: str, preset: str | None = None,
-             template_dir: Path | None = None, **where) -> Trial:
+def trial_of(
+    experiment: Experiment,
+    coded: np.ndarray,
+    *,
+    build: str,
+    preset: str | None = None,
+    template_dir: Path | None = None,
+    **where,
+) -> Trial:
     """The trial at coded coordinates ``coded``."""
     coded = np.asarray(coded, dtype=float)
     values = experiment.space.as_dict(experiment.space.to_physical(coded[None, :])[0])
-    return Trial(coded, values, tuple(specs(experiment, values, build=build, preset=preset,
-                                            template_dir=template_dir)), **where)
+    return Trial(
+        coded,
+        values,
+        tuple(specs(experiment, values, build=build, preset=preset, template_dir=template_dir)),
+        **where,
+    )
 
 
-def specs(experiment: Experiment, values: dict[str, float], *, build: str, preset: str | None = None,
-          template_dir: Path | None = None) -> list[dict]:
+def specs(
+    experiment: Experiment,
+    values: dict[str, float],
+    *,
+    build: str,
+    preset: str | None = None,
+    template_dir: Path | None = None,
+) -> list[dict]:
     """The specs of one trial's runs at ``values`` (SI), one per measurement."""
-    return [spec(experiment, m, values, build=build, preset=preset, template_dir=template_dir)
-            for m in experiment.measurements]
+    return [
+        spec(experiment, m, values, build=build, preset=preset, template_dir=template_dir)
+        for m in experiment.measurements
+    ]
 
 
-def spec(experiment: Experiment, measurement: Measurement, values: dict[str, float], *, build: str,
-         preset: str | None = None, template_dir: Path | None = None) -> dict:
+def spec(
+    experiment: Experiment,
+    measurement: Measurement,
+    values: dict[str, float],
+    *,
+    build: str,
+    preset: str | None = None,
+    template_dir: Path | None = None,
+) -> dict:
     """The spec of one measurement's run at ``values`` (SI): the experiment's material at the
     preset's particle size, seed and numerics, the measurement's rig and settings."""
     preset = preset or experiment.preset
-    material = experiment.material(values).at_size(sphere_radius(preset), where=f"{experiment.path}: material")
-    return measurement.rig.spec(measurement.settings, material, preset=preset, seed=experiment.seed,
-                                numerics=experiment.numerics, build=build, template_dir=template_dir)
+    material = experiment.material(values).at_size(
+        sphere_radius(preset), where=f"{experiment.path}: material"
+    )
+    return measurement.rig.spec(
+        measurement.settings,
+        material,
+        preset=preset,
+        seed=experiment.seed,
+        numerics=experiment.numerics,
+        build=build,
+        template_dir=template_dir,
+    )
 
 
 def trial_id(trial_specs: Sequence[dict]) -> str:
@@ -104,7 +139,9 @@ def responses(experiment: Experiment, results: Sequence[dict | None]) -> dict:
     timed: set = set()  # a run two measurements share is timed once
     for m, result in zip(experiment.measurements, results, strict=True):
         r = m.rig.responses(result)
-        row.update(m.named({k: v for k, v in r.items() if k not in ("status", "reason", "wall_time_s")}))
+        row.update(
+            m.named({k: v for k, v in r.items() if k not in ("status", "reason", "wall_time_s")})
+        )
         rid = (result or {}).get("run_id", id(result))
         if r["status"] != "missing" and rid not in timed:
             timed.add(rid)
@@ -117,26 +154,40 @@ def responses(experiment: Experiment, results: Sequence[dict | None]) -> dict:
 
 def targets(experiment: Experiment, preset: str | None = None) -> dict[str, float]:
     """The measured numbers the trials are compared with, keyed like their responses."""
-    return {k: v for m in experiment.measurements
-            for k, v in m.named(m.rig.targets(m.measured, m.settings, preset or experiment.preset)).items()}
+    return {
+        k: v
+        for m in experiment.measurements
+        for k, v in m.named(
+            m.rig.targets(m.measured, m.settings, preset or experiment.preset)
+        ).items()
+    }
 
 
 def errors(experiment: Experiment, row: Mapping, trial_targets: Mapping) -> dict[str, float]:
     """Each error of a trial's responses against the targets (NaN where one cannot be computed)."""
-    return {k: v for m in experiment.measurements
-            for k, v in m.named(m.rig.errors(m.own(row), m.own(trial_targets))).items()}
+    return {
+        k: v
+        for m in experiment.measurements
+        for k, v in m.named(m.rig.errors(m.own(row), m.own(trial_targets))).items()
+    }
 
 
-def score(experiment: Experiment, errs: Mapping[str, float], tolerances: Mapping[str, float]) -> float:
+def score(
+    experiment: Experiment, errs: Mapping[str, float], tolerances: Mapping[str, float]
+) -> float:
     """The largest error / tolerance over the errors that have a target (inf when none has): <= 1
     means the trial meets every target."""
-    present = [errs[e] / tolerances[key] for e, (key, _) in experiment.error_tolerances.items()
-               if e in errs and not math.isnan(errs[e])]
+    present = [
+        errs[e] / tolerances[key]
+        for e, (key, _) in experiment.error_tolerances.items()
+        if e in errs and not math.isnan(errs[e])
+    ]
     return max(present) if present else math.inf
 
 
-def judge(experiment: Experiment, row: Mapping, trial_targets: Mapping,
-          tolerances: Mapping[str, float]) -> tuple[dict[str, float], float]:
+def judge(
+    experiment: Experiment, row: Mapping, trial_targets: Mapping, tolerances: Mapping[str, float]
+) -> tuple[dict[str, float], float]:
     """A trial's errors and score against the targets (NaN errors and an infinite score unless its
     status is ok)."""
     if row["status"] != "ok":
@@ -145,12 +196,18 @@ def judge(experiment: Experiment, row: Mapping, trial_targets: Mapping,
     return errs, score(experiment, errs, tolerances)
 
 
-def residual_terms(experiment: Experiment, trial_targets: Mapping, tolerances: Mapping,
-                   known) -> list[tuple[str, float, float]]:
+def residual_terms(
+    experiment: Experiment, trial_targets: Mapping, tolerances: Mapping, known
+) -> list[tuple[str, float, float]]:
     """(response, target, scale) of every residual a model of the responses ``known`` can give."""
     known = dict.fromkeys(known)
-    return [(m.key(r), target, scale) for m in experiment.measurements
-            for r, target, scale in m.rig.residual_terms(m.own(trial_targets), m.own(tolerances), set(m.own(known)))]
+    return [
+        (m.key(r), target, scale)
+        for m in experiment.measurements
+        for r, target, scale in m.rig.residual_terms(
+            m.own(trial_targets), m.own(tolerances), set(m.own(known))
+        )
+    ]
 
 
 def simulated_targets(experiment: Experiment) -> set[str]:
@@ -164,33 +221,59 @@ def fingerprint(experiment: Experiment) -> dict:
     ms = experiment.measurements
     if len(ms) == 1 and not ms[0].name:
         return {ms[0].rig.settings_table: ms[0].rig.fingerprint(ms[0].settings)}
-    return {"measurements": {m.name: {"rig": m.rig.name, **m.rig.fingerprint(m.settings)} for m in ms}}
+    return {
+        "measurements": {m.name: {"rig": m.rig.name, **m.rig.fingerprint(m.settings)} for m in ms}
+    }
 
 
-def plot_calibration(experiment: Experiment, root: Path, history, best_dirs: Sequence[Path],
-                     trial_targets: Mapping, tolerances: Mapping) -> None:
+def plot_calibration(
+    experiment: Experiment,
+    root: Path,
+    history,
+    best_dirs: Sequence[Path],
+    trial_targets: Mapping,
+    tolerances: Mapping,
+) -> None:
     """Each measurement's rig's plots of the calibration (a named measurement's in its folder)."""
     for m, best_dir in zip(experiment.measurements, best_dirs, strict=True):
         head = f"{m.name}."
-        own = history.rename(columns={c: c[len(head):] for c in history.columns if m.name and c.startswith(head)})
+        own = history.rename(
+            columns={c: c[len(head) :] for c in history.columns if m.name and c.startswith(head)}
+        )
         out = Path(root) / m.name if m.name else Path(root)
         out.mkdir(parents=True, exist_ok=True)
-        m.rig.plot_calibration(out, own, best_dir, m.measured, m.own(trial_targets), m.own(tolerances))
+        m.rig.plot_calibration(
+            out, own, best_dir, m.measured, m.own(trial_targets), m.own(tolerances)
+        )
 
 
-def run_trials(workspace, trial_specs: Sequence[Sequence[dict]], **runner) -> tuple[RunReport, list[list]]:
+def run_trials(
+    workspace, trial_specs: Sequence[Sequence[dict]], **runner
+) -> tuple[RunReport, list[list]]:
     """Run every trial's runs (each run once, whichever trials share it) on the runner; returns the
     runner's report and, per trial, its runs' results in measurement order."""
     report = run_specs(workspace, [s for specs in trial_specs for s in specs], **runner)
     grouped, i = [], 0
     for t in trial_specs:
-        grouped.append(list(report.results[i:i + len(t)]))
+        grouped.append(list(report.results[i : i + len(t)]))
         i += len(t)
     return report, grouped
 
 
-def first_spec(experiment: Experiment, values: dict[str, float], *, build: str, preset: str | None = None,
-               template_dir: Path | None = None) -> dict:
+def first_spec(
+    experiment: Experiment,
+    values: dict[str, float],
+    *,
+    build: str,
+    preset: str | None = None,
+    template_dir: Path | None = None,
+) -> dict:
     """The spec of the experiment's first measurement's run at ``values`` (SI)."""
-    return spec(experiment, experiment.measurements[0], values, build=build, preset=preset,
-                template_dir=template_dir)
+    return spec(
+        experiment,
+        experiment.measurements[0],
+        values,
+        build=build,
+        preset=preset,
+        template_dir=template_dir,
+    )

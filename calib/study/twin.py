@@ -44,7 +44,9 @@ def draw_values(experiment: Experiment, given: dict[str, float], seed: int) -> d
     return values
 
 
-def twin_experiment_toml(text: str, name: str, measured: Mapping[str, object], comments: tuple[str, ...] = ()) -> str:
+def twin_experiment_toml(
+    text: str, name: str, measured: Mapping[str, object], comments: tuple[str, ...] = ()
+) -> str:
     """``experiment.toml`` text with the top-level ``name`` and the ``[measured]`` table replaced.
 
     Edited with tomlkit, so everything else, the user's comments included, is kept as written.  The
@@ -62,12 +64,20 @@ def twin_experiment_toml(text: str, name: str, measured: Mapping[str, object], c
     if isinstance(old, Table):
         body = old.value.body
         last_key = max((i for i, (key, _) in enumerate(body) if key is not None), default=-1)
-        trailing = [item for key, item in body[last_key + 1 :] if key is None and isinstance(item, Comment | Whitespace)]
+        trailing = [
+            item
+            for key, item in body[last_key + 1 :]
+            if key is None and isinstance(item, Comment | Whitespace)
+        ]
         for item in trailing:
             table.add(item)
         doc["measured"] = table
         new_body = doc["measured"].value.body
-        if trailing and isinstance(trailing[-1], Comment) and isinstance(new_body[-1][1], Whitespace):
+        if (
+            trailing
+            and isinstance(trailing[-1], Comment)
+            and isinstance(new_body[-1][1], Whitespace)
+        ):
             new_body.pop()  # tomlkit's blank line after a replaced table would part the comment from its table
     else:
         if old is not None:
@@ -76,19 +86,33 @@ def twin_experiment_toml(text: str, name: str, measured: Mapping[str, object], c
     return tomlkit.dumps(doc)
 
 
-def truth_toml(space: ParameterSpace, values: Mapping[str, float], result: Mapping[str, object],
-               insertion_seed: int, seed: int, main_responses: tuple[str, ...]) -> str:
+def truth_toml(
+    space: ParameterSpace,
+    values: Mapping[str, float],
+    result: Mapping[str, object],
+    insertion_seed: int,
+    seed: int,
+    main_responses: tuple[str, ...],
+) -> str:
     """``truth.toml``: the twin's parameters in the experiment's display units, its responses."""
     doc = tomlkit.document()
     doc.add(tomlkit.comment("the parameters of the twin simulation, in the experiment's units"))
     parameters = tomlkit.table()
     for p in space:
-        parameters.add(p.name, tomlkit.item(float(values[p.name]) / p.display_factor).comment(p.display_unit or p.unit))
+        parameters.add(
+            p.name,
+            tomlkit.item(float(values[p.name]) / p.display_factor).comment(
+                p.display_unit or p.unit
+            ),
+        )
     responses = tomlkit.table()
     for name in main_responses:
         responses.add(name, float(result[name]))
     responses.add("run_id", str(result["run_id"]))
-    responses.add("insertion_seed", tomlkit.item(int(insertion_seed)).comment(f"the calibration's runs use seed = {seed}"))
+    responses.add(
+        "insertion_seed",
+        tomlkit.item(int(insertion_seed)).comment(f"the calibration's runs use seed = {seed}"),
+    )
     doc.add("parameters", parameters)
     doc.add("responses", responses)
     return tomlkit.dumps(doc)
@@ -107,17 +131,29 @@ def measurements_toml(text: str, name: str, measured: list[Mapping[str, object]]
     return tomlkit.dumps(doc)
 
 
-def _measurement_tables(experiment: Experiment, values: dict[str, float], sample: Experiment, workspace: Path,
-                        binary: str, timeout_s: float | None, tmp: Path) -> tuple[list[dict], dict]:
+def _measurement_tables(
+    experiment: Experiment,
+    values: dict[str, float],
+    sample: Experiment,
+    workspace: Path,
+    binary: str,
+    timeout_s: float | None,
+    tmp: Path,
+) -> tuple[list[dict], dict]:
     """Each measurement's new measured table, and the trial's responses keyed like its columns."""
 
     tables, combined, run_ids, seen = [], {}, [], set()
     for m, entry in zip(sample.measurements, experiment.raw["measurements"], strict=True):
         name = m.name
-        run_dir, result = simulate(sample, values, workspace, binary, measurement=m, timeout_s=timeout_s)
+        run_dir, result = simulate(
+            sample, values, workspace, binary, measurement=m, timeout_s=timeout_s
+        )
         if result.get("status") != "ok":
-            raise CalibError(f"the twin simulation of measurement {name} failed ({result.get('reason')}); try "
-                             "another --seed", path=run_dir)
+            raise CalibError(
+                f"the twin simulation of measurement {name} failed ({result.get('reason')}); try "
+                "another --seed",
+                path=run_dir,
+            )
         full = m.rig.twin_measurement(run_dir, result, tmp, name=name)
         had = [k for k in entry.get("measured", {}) if k != "source"]
         # one curve given in either form (a file, or its columns as lists) counts as the other form
@@ -125,12 +161,19 @@ def _measurement_tables(experiment: Experiment, values: dict[str, float], sample
             if key in full and any(c in had for c in columns):
                 had.append(key)
         kept = {k: v for k, v in full.items() if not had or k in had}
-        if had and not kept:  # none of its keys is the twin's form (a curve given as lists): the twin's own
+        if (
+            had and not kept
+        ):  # none of its keys is the twin's form (a curve given as lists): the twin's own
             kept = dict(full)
         for k, v in full.items():  # a file the measurement does not keep is not left behind
             if k not in kept and isinstance(v, str) and (tmp / v).is_file():
                 (tmp / v).unlink()
-        tables.append({"source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)", **kept})
+        tables.append(
+            {
+                "source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)",
+                **kept,
+            }
+        )
         for k in m.rig.main_responses:  # each response once: measurements sharing a run repeat it
             if k in result and (k, result[k]) not in seen:
                 seen.add((k, result[k]))
@@ -141,37 +184,56 @@ def _measurement_tables(experiment: Experiment, values: dict[str, float], sample
     return tables, combined
 
 
-def make_twin(experiment: Experiment, out: Path, values: dict[str, float], workspace: Path, binary: str, *,
-              timeout_s: float | None = None, insertion_seed: int | None = None) -> tuple[Path, dict]:
+def make_twin(
+    experiment: Experiment,
+    out: Path,
+    values: dict[str, float],
+    workspace: Path,
+    binary: str,
+    *,
+    timeout_s: float | None = None,
+    insertion_seed: int | None = None,
+) -> tuple[Path, dict]:
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise CalibError("the output directory exists and is not empty", path=out)
     insertion_seed = experiment.seed + 1 if insertion_seed is None else insertion_seed
     check_seed(insertion_seed, "insertion_seed")
     if insertion_seed == experiment.seed:
-        raise CalibError("the twin's insertion seed must differ from the experiment's seed", field="seed")
+        raise CalibError(
+            "the twin's insertion seed must differ from the experiment's seed", field="seed"
+        )
     sample = dataclasses.replace(experiment, seed=insertion_seed)
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     if "measurements" in experiment.raw:  # [[measurements]]: each one's measured table
-        tables, result = _measurement_tables(experiment, values, sample, workspace, binary, timeout_s, tmp)
+        tables, result = _measurement_tables(
+            experiment, values, sample, workspace, binary, timeout_s, tmp
+        )
         text = measurements_toml(experiment.path.read_text(), out.name, tables)
         main = tuple(k for k in result if k != "run_id")
     else:
         run_dir, result = simulate(sample, values, workspace, binary, timeout_s=timeout_s)
         if result.get("status") != "ok":
             shutil.rmtree(tmp)
-            raise CalibError(f"the twin simulation failed ({result.get('reason')}); try another --seed", path=run_dir)
-        measured = {"source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)",
-                    **experiment.measurements[0].rig.twin_measurement(run_dir, result, tmp)}
+            raise CalibError(
+                f"the twin simulation failed ({result.get('reason')}); try another --seed",
+                path=run_dir,
+            )
+        measured = {
+            "source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)",
+            **experiment.measurements[0].rig.twin_measurement(run_dir, result, tmp),
+        }
         note = ("TWIN TARGET written by calib twin: a simulation at the parameters in truth.toml",)
         text = twin_experiment_toml(experiment.path.read_text(), out.name, measured, note)
         main = experiment.measurements[0].rig.main_responses
     atomic_write_text(tmp / "experiment.toml", text)
-    atomic_write_text(tmp / "truth.toml", truth_toml(experiment.space, values, result, insertion_seed, experiment.seed,
-                                                     main))
+    atomic_write_text(
+        tmp / "truth.toml",
+        truth_toml(experiment.space, values, result, insertion_seed, experiment.seed, main),
+    )
     # copy any other file the experiment refers to (nothing else is needed for the twin)
     load_experiment(tmp)  # the new experiment must load
     if out.exists():

@@ -92,38 +92,64 @@ class CompressibilitySettings:
 
     def validate(self, where: str = "compressibility") -> None:
         if self.vessel_bore not in FT4_SIZES:
-            raise CalibError(f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}",
-                             field=f"{where}.vessel_bore_mm")
+            raise CalibError(
+                f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}",
+                field=f"{where}.vessel_bore_mm",
+            )
         s = self.normal_stresses
-        if not s or any(not 0 < v <= 1e6 for v in s) or any(b <= a for a, b in zip(s, s[1:], strict=False)):
-            raise CalibError("normal_stresses_kPa must be rising stresses in (0, 1000] kPa, e.g. [0.5, 1, 2, 4, 6, 8, "
-                             "10, 12, 15]", field=f"{where}.normal_stresses_kPa")
+        if (
+            not s
+            or any(not 0 < v <= 1e6 for v in s)
+            or any(b <= a for a, b in zip(s, s[1:], strict=False))
+        ):
+            raise CalibError(
+                "normal_stresses_kPa must be rising stresses in (0, 1000] kPa, e.g. [0.5, 1, 2, 4, 6, 8, "
+                "10, 12, 15]",
+                field=f"{where}.normal_stresses_kPa",
+            )
         if len({stress_key(v) for v in s}) < len(s):
-            raise CalibError("normal_stresses_kPa: two stresses round to the same Pa", field=f"{where}.normal_stresses_kPa")
+            raise CalibError(
+                "normal_stresses_kPa: two stresses round to the same Pa",
+                field=f"{where}.normal_stresses_kPa",
+            )
         check_particles(self.particle_shape, self.aspect_ratio, where)
         check_servo(self, where)
         if not 0 <= self.piston_clearance <= 5e-3:
-            raise CalibError(f"piston_clearance_mm must be in [0, 5], got {self.piston_clearance * 1e3:g}",
-                             field=f"{where}.piston_clearance_mm")
+            raise CalibError(
+                f"piston_clearance_mm must be in [0, 5], got {self.piston_clearance * 1e3:g}",
+                field=f"{where}.piston_clearance_mm",
+            )
         if not 0 < self.touch_stress < s[0]:
-            raise CalibError(f"touch_stress_kPa must be above 0 and below the first normal stress ({s[0] * 1e-3:g} kPa), "
-                             f"got {self.touch_stress * 1e-3:g}", field=f"{where}.touch_stress_kPa")
+            raise CalibError(
+                f"touch_stress_kPa must be above 0 and below the first normal stress ({s[0] * 1e-3:g} kPa), "
+                f"got {self.touch_stress * 1e-3:g}",
+                field=f"{where}.touch_stress_kPa",
+            )
 
 
 def check_servo(settings, where: str) -> None:
     """The settings of a servo wall that presses the bed (``approach_speed``, ``hold_speed``) and of
     the bed under it (``fill_factor``, ``settle_speed``): the compressibility's and the shear cell's."""
     if not 1.0 <= settings.fill_factor <= 3.0:
-        raise CalibError(f"fill_factor must be in [1, 3], got {settings.fill_factor:g}", field=f"{where}.fill_factor")
+        raise CalibError(
+            f"fill_factor must be in [1, 3], got {settings.fill_factor:g}",
+            field=f"{where}.fill_factor",
+        )
     if not 1e-4 <= settings.approach_speed <= 0.1:
-        raise CalibError(f"approach_speed_mm_s must be in [0.1, 100], got {settings.approach_speed * 1e3:g}",
-                         field=f"{where}.approach_speed_mm_s")
+        raise CalibError(
+            f"approach_speed_mm_s must be in [0.1, 100], got {settings.approach_speed * 1e3:g}",
+            field=f"{where}.approach_speed_mm_s",
+        )
     if not 0 < settings.hold_speed <= 1e-2:
-        raise CalibError(f"hold_speed_mm_s must be in (0, 10], got {settings.hold_speed * 1e3:g}",
-                         field=f"{where}.hold_speed_mm_s")
+        raise CalibError(
+            f"hold_speed_mm_s must be in (0, 10], got {settings.hold_speed * 1e3:g}",
+            field=f"{where}.hold_speed_mm_s",
+        )
     if not 0 < settings.settle_speed <= 0.1:
-        raise CalibError(f"settle_speed_mm_s must be in (0, 100], got {settings.settle_speed * 1e3:g}",
-                         field=f"{where}.settle_speed_mm_s")
+        raise CalibError(
+            f"settle_speed_mm_s must be in (0, 100], got {settings.settle_speed * 1e3:g}",
+            field=f"{where}.settle_speed_mm_s",
+        )
 
 
 def stress_key(stress: float) -> str:
@@ -195,29 +221,66 @@ def servo_gain(material: Material, dt: float, *, pressing: bool = False) -> floa
     return SERVO_GAIN * softer * (dt_ref / dt)
 
 
-def plan_compressibility(settings: CompressibilitySettings, material: Material, preset: Preset, seed: int,
-                         numerics: Numerics | None = None) -> CompressibilityPlan:
+def plan_compressibility(
+    settings: CompressibilitySettings,
+    material: Material,
+    preset: Preset,
+    seed: int,
+    numerics: Numerics | None = None,
+) -> CompressibilityPlan:
     numerics = numerics or Numerics()
     settings.validate()
     r = preset.sphere_radius
     shape, ar = settings.particle_shape, settings.aspect_ratio
-    bed = plan_bed(settings.vessel_bore, settings.fill_factor, preset.split_height_fraction, shape, r, ar,
-                   settings.piston_clearance)
+    bed = plan_bed(
+        settings.vessel_bore,
+        settings.fill_factor,
+        preset.split_height_fraction,
+        shape,
+        r,
+        ar,
+        settings.piston_clearance,
+    )
     vessel, n, bounding = bed.vessel, bed.n_particles, bed.bounding_radius
     ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
     area = math.pi * vessel.radius**2
     forces = tuple(s * area for s in (settings.touch_stress, *settings.normal_stresses))
-    step_gains = (servo_gain(material, ts.dt), *([servo_gain(material, ts.dt, pressing=True)] * len(settings.normal_stresses)))
-    gains = tuple(gk * f / settings.approach_speed for gk, f in zip(step_gains, forces, strict=True))
-    hold_dz = tuple(preset.check_interval * min(settings.hold_speed, 0.5 * FORCE_TOLERANCE * gk * f)
-                    for gk, f in zip(step_gains, forces, strict=True))
+    step_gains = (
+        servo_gain(material, ts.dt),
+        *([servo_gain(material, ts.dt, pressing=True)] * len(settings.normal_stresses)),
+    )
+    gains = tuple(
+        gk * f / settings.approach_speed for gk, f in zip(step_gains, forces, strict=True)
+    )
+    hold_dz = tuple(
+        preset.check_interval * min(settings.hold_speed, 0.5 * FORCE_TOLERANCE * gk * f)
+        for gk, f in zip(step_gains, forces, strict=True)
+    )
     out_every = max(1, int(round(preset.output_interval / ts.dt)))
     check = max(1, int(round(preset.check_interval / ts.dt)))
     if settings.approach_speed >= 0.4 * r / (2 * ts.dt):
-        raise CalibError("approach_speed_mm_s is too fast for the time step (LIGGGHTS' servo needs it below "
-                         "skin / (2 dt))", field="compressibility.approach_speed_mm_s")
-    return CompressibilityPlan(settings, preset, material, seed, numerics, ts.as_dict(), vessel, n, bounding,
-                               vessel.radius - PISTON_GAP * r, forces, gains, out_every, check, hold_dz)
+        raise CalibError(
+            "approach_speed_mm_s is too fast for the time step (LIGGGHTS' servo needs it below "
+            "skin / (2 dt))",
+            field="compressibility.approach_speed_mm_s",
+        )
+    return CompressibilityPlan(
+        settings,
+        preset,
+        material,
+        seed,
+        numerics,
+        ts.as_dict(),
+        vessel,
+        n,
+        bounding,
+        vessel.radius - PISTON_GAP * r,
+        forces,
+        gains,
+        out_every,
+        check,
+        hold_dz,
+    )
 
 
 def meshes(plan: CompressibilityPlan) -> dict:
@@ -233,10 +296,25 @@ def context(plan: CompressibilityPlan, user_templates: Path | None = None) -> di
     return {
         **bed_context(plan, TEMPLATE, user_templates),
         "start_offset": plan.preset.sphere_radius + s.piston_clearance,
-        "steps": [{"index": k, "stress_kPa": st * 1e-3, "force": f, "kp": kp, "hold_dz": dz,
-                   "max_checks": hold_checks(plan, first=k == 0)}
-                  for k, (st, f, kp, dz) in enumerate(zip((s.touch_stress, *s.normal_stresses), plan.forces,
-                                                          plan.gains, plan.hold_dz, strict=True))],
+        "steps": [
+            {
+                "index": k,
+                "stress_kPa": st * 1e-3,
+                "force": f,
+                "kp": kp,
+                "hold_dz": dz,
+                "max_checks": hold_checks(plan, first=k == 0),
+            }
+            for k, (st, f, kp, dz) in enumerate(
+                zip(
+                    (s.touch_stress, *s.normal_stresses),
+                    plan.forces,
+                    plan.gains,
+                    plan.hold_dz,
+                    strict=True,
+                )
+            )
+        ],
         "raw": RAW,
     }
 
@@ -255,12 +333,18 @@ def hold_checks(plan, *, first: bool) -> int:
     p = plan.preset
     budget = p.max_hold_time
     if first:
-        budget += approach_time(plan.settings.piston_clearance, 2 * plan.bounding_radius, plan.gains[0],
-                                plan.settings.approach_speed)
+        budget += approach_time(
+            plan.settings.piston_clearance,
+            2 * plan.bounding_radius,
+            plan.gains[0],
+            plan.settings.approach_speed,
+        )
     return check_count(budget, p.check_interval)
 
 
-def write_compressibility_deck(run_dir: Path, plan: CompressibilityPlan, user_templates: Path | None = None) -> Path:
+def write_compressibility_deck(
+    run_dir: Path, plan: CompressibilityPlan, user_templates: Path | None = None
+) -> Path:
     run_dir = Path(run_dir)
     for name, mesh in meshes(plan).items():
         write_stl(mesh, run_dir / "meshes" / f"{name}.stl")

@@ -35,8 +35,10 @@ def parse(run_dir: Path, spec: dict, plan: CompressibilityPlan) -> dict:
             fail(f"the deck stopped before the {stress * 1e-3:g} kPa step")
             break
         if mark[0] != "1":
-            fail(f"the piston still moved at the end of the {stress * 1e-3:g} kPa step's hold "
-                 f"({plan.preset.max_hold_time:g} s)")
+            fail(
+                f"the piston still moved at the end of the {stress * 1e-3:g} kPa step's hold "
+                f"({plan.preset.max_hold_time:g} s)"
+            )
             break
         t = float(mark[2])
         held = raw[(raw[:, 0] > t - window - 1e-12) & (raw[:, 0] <= t + 1e-12)] if len(raw) else raw
@@ -45,16 +47,25 @@ def parse(run_dir: Path, spec: dict, plan: CompressibilityPlan) -> dict:
             break
         z, f = float(held[:, 1].mean()), float(held[:, 2].mean())
         if abs(f - force) > FORCE_TOLERANCE * force:
-            fail(f"the piston held {f:.4g} N at the {stress * 1e-3:g} kPa step, not {force:.4g} N: the servo oscillated "
-                 "or stalled")
+            fail(
+                f"the piston held {f:.4g} N at the {stress * 1e-3:g} kPa step, not {force:.4g} N: the servo oscillated "
+                "or stalled"
+            )
             break
         if touch is None:
             touch = z
             result["touch_height_mm"] = z * 1e3
             continue
         cps = compressibility(touch, z)
-        rows.append({"normal_stress_kPa": stress * 1e-3, "piston_height_mm": z * 1e3, "force_N": f,
-                     "compressibility_pct": cps, "time_s": t})
+        rows.append(
+            {
+                "normal_stress_kPa": stress * 1e-3,
+                "piston_height_mm": z * 1e3,
+                "force_N": f,
+                "compressibility_pct": cps,
+                "time_s": t,
+            }
+        )
         result[stress_key(stress)] = cps
     if rows:
         pd.DataFrame(rows).to_csv(run_dir / CURVE, index=False, float_format="%.9g")

@@ -22,12 +22,36 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset("tiny", SPHERE_RADIUS["tiny"], 0.40, 0.002, 0.01, 1.0, 0.5,
-                   "tests and twins: the FT4 tiny bed (8 mm, ~580 bi-spheres), hertz runs of 20-60 s"),
-    "quick": Preset("quick", SPHERE_RADIUS["quick"], 0.60, 0.002, 0.01, 1.5, 0.5,
-                    "demo: the FT4 quick bed (12 mm, ~840 bi-spheres)"),
-    "paper": Preset("paper", SPHERE_RADIUS["paper"], 1.0, 0.001, 0.01, 2.0, 1.0,
-                    "the full 10 mL split at the paper's particle size: ~22000 bi-spheres, hours on one core"),
+    "tiny": Preset(
+        "tiny",
+        SPHERE_RADIUS["tiny"],
+        0.40,
+        0.002,
+        0.01,
+        1.0,
+        0.5,
+        "tests and twins: the FT4 tiny bed (8 mm, ~580 bi-spheres), hertz runs of 20-60 s",
+    ),
+    "quick": Preset(
+        "quick",
+        SPHERE_RADIUS["quick"],
+        0.60,
+        0.002,
+        0.01,
+        1.5,
+        0.5,
+        "demo: the FT4 quick bed (12 mm, ~840 bi-spheres)",
+    ),
+    "paper": Preset(
+        "paper",
+        SPHERE_RADIUS["paper"],
+        1.0,
+        0.001,
+        0.01,
+        2.0,
+        1.0,
+        "the full 10 mL split at the paper's particle size: ~22000 bi-spheres, hours on one core",
+    ),
 }
 
 
@@ -35,4 +59,6 @@ def get_preset(name: str) -> Preset:
     try:
         return PRESETS[name]
     except KeyError:
-        raise CalibError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset") from None
+        raise CalibError(
+            f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset"
+        ) from None

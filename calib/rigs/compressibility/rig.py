@@ -47,7 +47,14 @@ _KEYS = {
 
 
 def load_settings(path: Path, raw: Any) -> deck.CompressibilitySettings:
-    return load_settings_table(path, "compressibility", raw, _KEYS, deck.CompressibilitySettings, list_hint='normal stresses in kPa, e.g. [0.5, 1, 2, 4]')
+    return load_settings_table(
+        path,
+        "compressibility",
+        raw,
+        _KEYS,
+        deck.CompressibilitySettings,
+        list_hint="normal stresses in kPa, e.g. [0.5, 1, 2, 4]",
+    )
 
 
 def read_curve(path: Path, where: str) -> pd.DataFrame:
@@ -57,8 +64,11 @@ def read_curve(path: Path, where: str) -> pd.DataFrame:
 
 def _bounded(curve: pd.DataFrame, path: Path, where: str) -> pd.DataFrame:
     if (curve["compressibility_pct"].abs() > 100).any():
-        raise CalibError("compressibility_pct is a volume change in % of the split volume: |value| <= 100", path=path,
-                         field=where)
+        raise CalibError(
+            "compressibility_pct is a volume change in % of the split volume: |value| <= 100",
+            path=path,
+            field=where,
+        )
     return curve
 
 
@@ -80,7 +90,9 @@ class Compressibility(ScalarRig):
         self.settings = settings
         stresses = (settings or deck.CompressibilitySettings()).normal_stresses
         keys = tuple(deck.stress_key(s) for s in stresses)
-        self.curves = (CurveSet(keys, "%", "compressibility_nrmse", 0.10, "compressibility curve NRMSE"),)
+        self.curves = (
+            CurveSet(keys, "%", "compressibility_nrmse", 0.10, "compressibility curve NRMSE"),
+        )
         self.main_responses = keys
         self.plotted_responses = tuple(dict.fromkeys((keys[len(keys) // 2], keys[-1])))
         super().__init__()
@@ -116,14 +128,20 @@ class Compressibility(ScalarRig):
     def describe(self, r: dict) -> list[str]:
         d, lines = r.get("deck", {}), []
         if d:
-            lines += [f"particles       {r.get('particles', '?')} {d.get('particle_shape')} (sphere radius "
-                      f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
-                      f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
-                      f"bed             {d.get('split_height_mm'):.3g} mm split in the {d.get('vessel_bore_mm'):g} mm vessel, "
-                      f"piston {d.get('piston_diameter_mm'):.3g} mm"]
+            lines += [
+                f"particles       {r.get('particles', '?')} {d.get('particle_shape')} (sphere radius "
+                f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
+                f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
+                f"bed             {d.get('split_height_mm'):.3g} mm split in the {d.get('vessel_bore_mm'):g} mm vessel, "
+                f"piston {d.get('piston_diameter_mm'):.3g} mm",
+            ]
         if r.get("status") == "ok":
             stresses = d.get("normal_stresses_kPa", [])
-            pts = [f"{s:g} kPa {r[deck.stress_key(s * 1e3)]:.2f} %" for s in stresses if deck.stress_key(s * 1e3) in r]
+            pts = [
+                f"{s:g} kPa {r[deck.stress_key(s * 1e3)]:.2f} %"
+                for s in stresses
+                if deck.stress_key(s * 1e3) in r
+            ]
             lines.append("compressibility " + ", ".join(pts))
         return lines
 
@@ -140,41 +158,69 @@ class Compressibility(ScalarRig):
         stresses = (self.settings or deck.CompressibilitySettings()).normal_stresses
         values = curve_targets(curve, stresses)
         if not values:
-            raise ck.fail(path, "measured", "the measured curve covers none of compressibility.normal_stresses_kPa")
+            raise ck.fail(
+                path,
+                "measured",
+                "the measured curve covers none of compressibility.normal_stresses_kPa",
+            )
         return Measured(values, source)
 
     def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
-        return compressibility_spec(settings, material, preset=preset, seed=seed, numerics=numerics, build=build,
-                                    template_dir=template_dir)
+        return compressibility_spec(
+            settings,
+            material,
+            preset=preset,
+            seed=seed,
+            numerics=numerics,
+            build=build,
+            template_dir=template_dir,
+        )
 
     def fingerprint(self, settings) -> dict:
         return settings_dict(settings)
 
-    def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
+    def twin_measurement(
+        self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"
+    ) -> dict:
         keys = self.curves[0].keys
         if not all(finite(result.get(k)) for k in keys):
             raise CalibError("the twin run measured no compressibility curve", path=run_dir)
         curve = pd.read_csv(Path(run_dir) / CURVE)
         file = f"{name}_compressibility.csv"
         with open(Path(out_dir) / file, "w") as fh:
-            fh.write(f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
-                     "in truth.toml\n")
+            fh.write(
+                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
+                "in truth.toml\n"
+            )
             curve[list(COLUMNS)].to_csv(fh, index=False, float_format="%.9g")
         return {"curve": file}
 
-    def plot_calibration(self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict) -> None:
+    def plot_calibration(
+        self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict
+    ) -> None:
         """``calibration_compressibility.png``: the best run's curve over the measured points."""
         from matplotlib.figure import Figure
 
         curve = pd.read_csv(Path(best_dir) / CURVE)
         fig = Figure(figsize=(6, 3.5), dpi=120)
         ax = fig.subplots()
-        ax.plot(curve["normal_stress_kPa"], curve["compressibility_pct"], "o-",
-                label=f"simulated (best run {Path(best_dir).name[:8]})")
-        stresses = [s for s in (self.settings or deck.CompressibilitySettings()).normal_stresses
-                    if deck.stress_key(s) in targets]
-        ax.plot([s * 1e-3 for s in stresses], [targets[deck.stress_key(s)] for s in stresses], "ks--",
-                label=measured.curve_kind)
+        ax.plot(
+            curve["normal_stress_kPa"],
+            curve["compressibility_pct"],
+            "o-",
+            label=f"simulated (best run {Path(best_dir).name[:8]})",
+        )
+        stresses = [
+            s
+            for s in (self.settings or deck.CompressibilitySettings()).normal_stresses
+            if deck.stress_key(s) in targets
+        ]
+        ax.plot(
+            [s * 1e-3 for s in stresses],
+            [targets[deck.stress_key(s)] for s in stresses],
+            "ks--",
+            label=measured.curve_kind,
+        )
         ax.set_xlabel("normal stress (kPa)")
         ax.set_ylabel("compressibility (% of the split volume)")
         ax.legend(fontsize=7)

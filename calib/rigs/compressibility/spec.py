@@ -22,13 +22,32 @@ def settings_dict(settings: deck.CompressibilitySettings) -> dict:
     return out
 
 
-def compressibility_spec(settings, material: Material, *, preset: str, seed: int, numerics: Numerics, build: str,
-                         template_dir: Path | None = None) -> dict:
+def compressibility_spec(
+    settings,
+    material: Material,
+    *,
+    preset: str,
+    seed: int,
+    numerics: Numerics,
+    build: str,
+    template_dir: Path | None = None,
+) -> dict:
     """The canonical spec of one run of these settings and this material at ``preset`` (its hash
     names the run directory): what determines the result and nothing else."""
-    spec = run_spec(material, deck="compressibility", result_version=RESULT_VERSION, template=deck.TEMPLATE,
-                    settings_key="compressibility", settings=settings_dict(settings), build=build, preset=preset, seed=seed,
-                    numerics=numerics, sphere_radius=get_preset(preset).sphere_radius, template_dir=template_dir)
+    spec = run_spec(
+        material,
+        deck="compressibility",
+        result_version=RESULT_VERSION,
+        template=deck.TEMPLATE,
+        settings_key="compressibility",
+        settings=settings_dict(settings),
+        build=build,
+        preset=preset,
+        seed=seed,
+        numerics=numerics,
+        sphere_radius=get_preset(preset).sphere_radius,
+        template_dir=template_dir,
+    )
     plan = plan_from_spec(spec)
     spec["plan"] = plan.summary()
     spec["meshes"] = mesh_digest(deck.meshes(plan).values())
@@ -40,5 +59,10 @@ def plan_from_spec(spec: dict) -> deck.CompressibilityPlan:
     d["normal_stresses"] = tuple(d["normal_stresses"])
     settings = deck.CompressibilitySettings(**d)
     material = Material.build(spec["contact_model"], spec["material"])
-    return deck.plan_compressibility(settings, material, get_preset(spec["preset"]), int(spec["seed"]),
-                                     Numerics.of(spec.get("numerics")))
+    return deck.plan_compressibility(
+        settings,
+        material,
+        get_preset(spec["preset"]),
+        int(spec["seed"]),
+        Numerics.of(spec.get("numerics")),
+    )

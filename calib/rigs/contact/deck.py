@@ -53,14 +53,24 @@ class ContactSettings:
     def validate(self) -> None:
         t = tuple(self.turns)
         if not t or max(t) != 1.0 or min(t) <= 0.0 or any(a == b for a, b in pairwise(t)):
-            raise CalibError(f"turns must be distinct positive fractions of delta_max whose largest is 1, got {t}",
-                             field="turns")
+            raise CalibError(
+                f"turns must be distinct positive fractions of delta_max whose largest is 1, got {t}",
+                field="turns",
+            )
         if self.samples_approach < 10:
-            raise CalibError(f"samples_approach must be at least 10, got {self.samples_approach}", field="samples_approach")
+            raise CalibError(
+                f"samples_approach must be at least 10, got {self.samples_approach}",
+                field="samples_approach",
+            )
         if self.steps_per_sample < 1:
-            raise CalibError(f"steps_per_sample must be at least 1, got {self.steps_per_sample}", field="steps_per_sample")
+            raise CalibError(
+                f"steps_per_sample must be at least 1, got {self.steps_per_sample}",
+                field="steps_per_sample",
+            )
         if not 0.0 < self.gap_fraction <= 1.0:
-            raise CalibError(f"gap_fraction must be in (0, 1], got {self.gap_fraction:g}", field="gap_fraction")
+            raise CalibError(
+                f"gap_fraction must be in (0, 1], got {self.gap_fraction:g}", field="gap_fraction"
+            )
 
 
 @dataclass(frozen=True)
@@ -84,7 +94,10 @@ class ContactPlan:
     def segment_speeds(self) -> tuple[float, ...]:
         """d(delta)/dt of each segment (m/s, > 0 approaching)."""
         w = self.waypoints
-        return tuple((b - a) / (n * self.dt) for (a, b), n in zip(pairwise(w), self.segment_steps, strict=True))
+        return tuple(
+            (b - a) / (n * self.dt)
+            for (a, b), n in zip(pairwise(w), self.segment_steps, strict=True)
+        )
 
     @property
     def pair(self) -> str:
@@ -105,8 +118,12 @@ class ContactPlan:
         if c.model == "eepa":
             return c.eepa_gamma_n * self.speed
 
-        return abs(float(hertz_sjkr2_force(np.array([self.delta_max]), c, -self.speed).force[0]
-                         - hertz_sjkr2_force(np.array([self.delta_max]), c).force[0]))
+        return abs(
+            float(
+                hertz_sjkr2_force(np.array([self.delta_max]), c, -self.speed).force[0]
+                - hertz_sjkr2_force(np.array([self.delta_max]), c).force[0]
+            )
+        )
 
     def summary(self) -> dict:
         return {
@@ -125,8 +142,14 @@ class ContactPlan:
         }
 
 
-def plan_contact(material: Material, *, pair: str = "sphere-sphere", radius: float,
-                 peak_force: float | None = None, settings: ContactSettings | None = None) -> ContactPlan:
+def plan_contact(
+    material: Material,
+    *,
+    pair: str = "sphere-sphere",
+    radius: float,
+    peak_force: float | None = None,
+    settings: ContactSettings | None = None,
+) -> ContactPlan:
     """Every number of the deck: the turning overlap from the peak force (N), the speed from the
     number of steps of the approach, the step from calib's rule."""
     settings = settings or ContactSettings()
@@ -137,19 +160,36 @@ def plan_contact(material: Material, *, pair: str = "sphere-sphere", radius: flo
     if peak_force is None:
         peak_force = loading_force(DEFAULT_OVERLAP_FRACTION * radius, contact)
         if not peak_force > 0:
-            raise CalibError("the default peak force (first loading at 2 % of the radius) is not repulsive "
-                             "for this material; give one", field="peak_force_mN")
+            raise CalibError(
+                "the default peak force (first loading at 2 % of the radius) is not repulsive "
+                "for this material; give one",
+                field="peak_force_mN",
+            )
     elif not (math.isfinite(peak_force) and peak_force > 0):
-        raise CalibError(f"must be a positive force, got {peak_force * 1e3:g} mN", field="peak_force_mN")
+        raise CalibError(
+            f"must be a positive force, got {peak_force * 1e3:g} mN", field="peak_force_mN"
+        )
     delta_max = overlap_at_force(peak_force, contact)
     ts = stable_timestep(material, radius, shape="sphere")
     gap = settings.gap_fraction * delta_max
     sps = settings.steps_per_sample
     speed = (delta_max + gap) / (settings.samples_approach * sps * ts.dt)
     waypoints = (-gap, *(f * delta_max for f in settings.turns), -gap)
-    steps = tuple(sps * max(1, round(abs(b - a) / (speed * ts.dt * sps))) for a, b in pairwise(waypoints))
-    return ContactPlan(material, contact, settings, float(peak_force), delta_max, gap, speed, ts.as_dict(),
-                       waypoints, steps)
+    steps = tuple(
+        sps * max(1, round(abs(b - a) / (speed * ts.dt * sps))) for a, b in pairwise(waypoints)
+    )
+    return ContactPlan(
+        material,
+        contact,
+        settings,
+        float(peak_force),
+        delta_max,
+        gap,
+        speed,
+        ts.as_dict(),
+        waypoints,
+        steps,
+    )
 
 
 def start_separation(plan: ContactPlan) -> float:
@@ -163,7 +203,9 @@ def imposed_history(plan: ContactPlan, steps: np.ndarray) -> tuple[np.ndarray, n
     the deck prescribes them (the force of step n is computed with the velocity of step n)."""
     steps = np.asarray(steps, dtype=float)
     ends = np.cumsum(plan.segment_steps)
-    seg = np.minimum(np.searchsorted(ends, steps, side="left"), len(ends) - 1)  # step == end: that segment
+    seg = np.minimum(
+        np.searchsorted(ends, steps, side="left"), len(ends) - 1
+    )  # step == end: that segment
     starts = ends - np.asarray(plan.segment_steps)
     w = np.asarray(plan.waypoints)
     n = np.asarray(plan.segment_steps, dtype=float)
@@ -186,8 +228,14 @@ def context(plan: ContactPlan, user_templates: Path | None = None) -> dict:
         "pair_model": plan.material.pair_style(),
         "model_switches": "",  # prescribed motion: nothing to integrate, LIGGGHTS defaults
         "wall": wall,
-        "box": {"xlo": -2 * r, "xhi": 2 * r, "ylo": -2 * r, "yhi": 2 * r,
-                "zlo": -r if wall else -2 * r, "zhi": z0 + 2 * r},
+        "box": {
+            "xlo": -2 * r,
+            "xhi": 2 * r,
+            "ylo": -2 * r,
+            "yhi": 2 * r,
+            "zlo": -r if wall else -2 * r,
+            "zhi": z0 + 2 * r,
+        },
         "skin": 0.2 * r,
         "dt": plan.dt,
         "radius": r,
@@ -196,15 +244,21 @@ def context(plan: ContactPlan, user_templates: Path | None = None) -> dict:
         # against the closed form at the 1e-7 level
         "z_start": f"{z0:.17g}",
         # velocity of the driven sphere along z (it sits above): -d(delta)/dt
-        "segments": [{"vz": f"{-v:.17g}", "steps": n, "to_um": w * 1e6}
-                     for v, n, w in zip(plan.segment_speeds, plan.segment_steps, plan.waypoints[1:], strict=True)],
+        "segments": [
+            {"vz": f"{-v:.17g}", "steps": n, "to_um": w * 1e6}
+            for v, n, w in zip(
+                plan.segment_speeds, plan.segment_steps, plan.waypoints[1:], strict=True
+            )
+        ],
         "total_steps": plan.total_steps,
         "sample_every": plan.settings.steps_per_sample,
         "raw_file": RAW,
     }
 
 
-def write_contact_deck(run_dir: Path, plan: ContactPlan, user_templates: Path | None = None) -> Path:
+def write_contact_deck(
+    run_dir: Path, plan: ContactPlan, user_templates: Path | None = None
+) -> Path:
     """Render ``in.liggghts`` into ``run_dir``; returns its path."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

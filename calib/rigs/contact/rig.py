@@ -20,7 +20,9 @@ class ContactRig(Rig):
     def plan_from_spec(self, spec: dict) -> deck.ContactPlan:
         return run.plan_from_spec(spec)
 
-    def write(self, run_dir: Path, plan: deck.ContactPlan, template_dir: Path | None = None) -> Path:
+    def write(
+        self, run_dir: Path, plan: deck.ContactPlan, template_dir: Path | None = None
+    ) -> Path:
         return deck.write_contact_deck(run_dir, plan, template_dir)
 
     def silent_steps(self, plan: deck.ContactPlan) -> int:
@@ -36,10 +38,20 @@ class ContactRig(Rig):
 RIG = ContactRig()
 
 
-def run_contact(material: Material, *, pair: str = "sphere-sphere", peak_force_N: float | None = None,
-                out_dir: Path, binary: str, radius_m: float | None = None,
-                settings: deck.ContactSettings | None = None, timeout_s: float = 120.0) -> dict:
+def run_contact(
+    material: Material,
+    *,
+    pair: str = "sphere-sphere",
+    peak_force_N: float | None = None,
+    out_dir: Path,
+    binary: str,
+    radius_m: float | None = None,
+    settings: deck.ContactSettings | None = None,
+    timeout_s: float = 120.0,
+) -> dict:
     """Press, unload and pull off one contact in LIGGGHTS in ``out_dir``; returns the result
     (status, the deviation from the closed form as a fraction of the peak force, the files)."""
-    spec = run.contact_spec(material, pair=pair, peak_force_N=peak_force_N, radius_m=radius_m, settings=settings)
+    spec = run.contact_spec(
+        material, pair=pair, peak_force_N=peak_force_N, radius_m=radius_m, settings=settings
+    )
     return RIG.execute(Path(out_dir), spec, binary, timeout_s=timeout_s)

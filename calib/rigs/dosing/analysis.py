@@ -79,7 +79,9 @@ def bodies(data: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     return {"id": ids, "x": mean(x), "y": mean(y), "z": mean(z), "mass": body_mass}
 
 
-def discharge_angle(step: np.ndarray | int, start_step: int, dt: float, period: float) -> np.ndarray:
+def discharge_angle(
+    step: np.ndarray | int, start_step: int, dt: float, period: float
+) -> np.ndarray:
     """Angle (rad) the wheel has turned since the start of discharge."""
     return 2 * math.pi * (np.asarray(step, dtype=float) - start_step) * dt / period
 
@@ -99,7 +101,9 @@ def bin_mass(b: Mapping[str, np.ndarray], angle: float, g: DosingGeometry) -> np
     return out
 
 
-def bin_mass_series(frames: Iterable[tuple[float, float, Mapping[str, np.ndarray]]], g: DosingGeometry) -> pd.DataFrame:
+def bin_mass_series(
+    frames: Iterable[tuple[float, float, Mapping[str, np.ndarray]]], g: DosingGeometry
+) -> pd.DataFrame:
     """``(time_s, angle_rad, bodies)`` per frame -> time_s, angle_deg, bin_k_mass_g columns."""
     rows = []
     for t, angle, b in frames:
@@ -134,8 +138,12 @@ def reduction_rates(series: pd.DataFrame, g: DosingGeometry | None = None) -> pd
     for i, c in enumerate(cols):
         start = float(series[c].iloc[0]) if len(series) else math.nan
         end = float(series[c].iloc[-1]) if len(series) else math.nan
-        row = {"bin": int(c.split("_")[1]), "mass_start_g": start, "mass_end_g": end,
-               "net_change_pct": _change_pct(start, end)}
+        row = {
+            "bin": int(c.split("_")[1]),
+            "mass_start_g": start,
+            "mass_end_g": end,
+            "net_change_pct": _change_pct(start, end),
+        }
         if windows is not None:
             a0, a1 = windows[i]
             if len(ang) and ang[0] <= a0 and ang[-1] >= a1:
@@ -143,8 +151,15 @@ def reduction_rates(series: pd.DataFrame, g: DosingGeometry | None = None) -> pd
                 after = float(np.interp(a1, ang, series[c]))
             else:
                 before = after = math.nan
-            row.update({"pass_start_deg": a0, "pass_end_deg": a1, "mass_before_pass_g": before,
-                        "mass_after_pass_g": after, "reduction_rate_pct": _change_pct(before, after)})
+            row.update(
+                {
+                    "pass_start_deg": a0,
+                    "pass_end_deg": a1,
+                    "mass_before_pass_g": before,
+                    "mass_after_pass_g": after,
+                    "reduction_rate_pct": _change_pct(before, after),
+                }
+            )
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -163,7 +178,9 @@ def flow_rate(time_s: np.ndarray, outlet_mass_kg: np.ndarray) -> pd.DataFrame:
     if len(t) < 2:
         return pd.DataFrame({"time_s": t[:0], "outlet_mass_g": m[:0], "flow_rate_g_s": m[:0]})
     rate = np.diff(m) / np.diff(t)
-    return pd.DataFrame({"time_s": t[1:], "outlet_mass_g": m[1:] * 1e3, "flow_rate_g_s": rate * 1e3})
+    return pd.DataFrame(
+        {"time_s": t[1:], "outlet_mass_g": m[1:] * 1e3, "flow_rate_g_s": rate * 1e3}
+    )
 
 
 def peakiness(rate: np.ndarray) -> float:
@@ -177,14 +194,22 @@ def peakiness(rate: np.ndarray) -> float:
 # --- 3. floor coverage ---------------------------------------------------------------------
 
 
-def on_floor(b: Mapping[str, np.ndarray], g: DosingGeometry, bounding_radius: float, amplitude: float = 0.0) -> np.ndarray:
+def on_floor(
+    b: Mapping[str, np.ndarray], g: DosingGeometry, bounding_radius: float, amplitude: float = 0.0
+) -> np.ndarray:
     """Mask of the bodies lying on the floor (centre within a few radii above it, over it)."""
     z0 = g.floor_z
-    return ((b["z"] > z0 - amplitude - bounding_radius) & (b["z"] < z0 + amplitude + 6 * bounding_radius)
-            & (np.abs(b["x"]) <= 0.5 * g.floor_x) & (np.abs(b["y"]) <= 0.5 * g.floor_y))
+    return (
+        (b["z"] > z0 - amplitude - bounding_radius)
+        & (b["z"] < z0 + amplitude + 6 * bounding_radius)
+        & (np.abs(b["x"]) <= 0.5 * g.floor_x)
+        & (np.abs(b["y"]) <= 0.5 * g.floor_y)
+    )
 
 
-def covered_area(x: np.ndarray, y: np.ndarray, cell: float, half_x: float, half_y: float) -> tuple[float, np.ndarray]:
+def covered_area(
+    x: np.ndarray, y: np.ndarray, cell: float, half_x: float, half_y: float
+) -> tuple[float, np.ndarray]:
     """Area (m2) of the grid cells of size ``cell`` over [-half_x, half_x] x [-half_y, half_y]
     holding at least one point, and the grid of point counts (rows y, columns x)."""
     nx = max(1, int(math.ceil(2 * half_x / cell)))
@@ -215,8 +240,9 @@ def compressive_normal_force(xi: np.ndarray, xj: np.ndarray, f: np.ndarray) -> n
     return np.maximum(-fn, 0.0)
 
 
-def layer_force_mass(mid: np.ndarray, fc: np.ndarray, b: Mapping[str, np.ndarray], z_edges: np.ndarray,
-                     half_x: float) -> tuple[np.ndarray, np.ndarray]:
+def layer_force_mass(
+    mid: np.ndarray, fc: np.ndarray, b: Mapping[str, np.ndarray], z_edges: np.ndarray, half_x: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Per layer: summed compressive force (N) of contacts with midpoint ``mid`` in it, and the
     mass (kg) of the bodies with centre in it, all with |x| <= half_x."""
     nl = len(z_edges) - 1
@@ -235,7 +261,9 @@ def layer_force_mass(mid: np.ndarray, fc: np.ndarray, b: Mapping[str, np.ndarray
     return force, mass
 
 
-def layer_profile(per_frame: list[tuple[np.ndarray, np.ndarray]], z_edges: np.ndarray) -> pd.DataFrame:
+def layer_profile(
+    per_frame: list[tuple[np.ndarray, np.ndarray]], z_edges: np.ndarray
+) -> pd.DataFrame:
     """Time average over frames of force/mass per layer (frames where the layer holds mass)."""
     nl = len(z_edges) - 1
     ratios = [[] for _ in range(nl)]
@@ -248,14 +276,16 @@ def layer_profile(per_frame: list[tuple[np.ndarray, np.ndarray]], z_edges: np.nd
             if mass[k] > 0:
                 ratios[k].append(force[k] / mass[k])
     n = max(1, len(per_frame))
-    return pd.DataFrame({
-        "layer": [f"H{k + 1}" for k in range(nl)],
-        "z_low_mm": z_edges[:-1] * 1e3,
-        "z_high_mm": z_edges[1:] * 1e3,
-        "mean_force_N": forces / n,
-        "mean_mass_g": masses / n * 1e3,
-        "force_per_mass_N_kg": [float(np.mean(r)) if r else math.nan for r in ratios],
-    })
+    return pd.DataFrame(
+        {
+            "layer": [f"H{k + 1}" for k in range(nl)],
+            "z_low_mm": z_edges[:-1] * 1e3,
+            "z_high_mm": z_edges[1:] * 1e3,
+            "mean_force_N": forces / n,
+            "mean_mass_g": masses / n * 1e3,
+            "force_per_mass_N_kg": [float(np.mean(r)) if r else math.nan for r in ratios],
+        }
+    )
 
 
 # --- driver --------------------------------------------------------------------------------
@@ -273,7 +303,9 @@ def _plt():
     return plt
 
 
-def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_layers: int = 4) -> dict:
+def analyse_directory(
+    run_dir: Path, plan, start_step: int, out: Path, *, n_layers: int = 4
+) -> dict:
     """Read the dumps of ``run_dir`` and write the four analyses into ``out``; return a summary."""
     run_dir, out = Path(run_dir), Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -302,15 +334,21 @@ def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_laye
     red.to_csv(out / "bin_reduction.csv", index=False, float_format="%.9g")
     fig, ax = plt.subplots(figsize=(6, 4))
     for c in series.columns[2:]:
-        ax.plot(series["time_s"], series[c], label=c.replace("_mass_g", "").replace("_", " ").title())
+        ax.plot(
+            series["time_s"], series[c], label=c.replace("_mass_g", "").replace("_", " ").title()
+        )
     ax.set_xlabel("time since start of discharge (s)")
     ax.set_ylabel("mass in dose unit (g)")
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "bin_mass.png", dpi=110)
     plt.close(fig)
-    summary["bin_reduction_rate_pct"] = {f"bin_{int(r.bin)}": r.reduction_rate_pct for r in red.itertuples()}
-    summary["bin_net_change_pct"] = {f"bin_{int(r.bin)}": r.net_change_pct for r in red.itertuples()}
+    summary["bin_reduction_rate_pct"] = {
+        f"bin_{int(r.bin)}": r.reduction_rate_pct for r in red.itertuples()
+    }
+    summary["bin_net_change_pct"] = {
+        f"bin_{int(r.bin)}": r.net_change_pct for r in red.itertuples()
+    }
     summary["bin_mass_start_g"] = {f"bin_{int(r.bin)}": r.mass_start_g for r in red.itertuples()}
 
     # flow
@@ -337,11 +375,22 @@ def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_laye
     if last_bodies is None:
         last_bodies = bodies({})
     mask = on_floor(last_bodies, g, plan.bounding_radius, plan.settings.vibration_amplitude)
-    area, grid = covered_area(last_bodies["x"][mask], last_bodies["y"][mask], cell, 0.5 * g.floor_x, 0.5 * g.floor_y)
-    pd.DataFrame(grid).to_csv(out / "floor_grid_counts.csv", index=False, header=[f"x{k}" for k in range(grid.shape[1])])
-    pd.DataFrame([{"cell_mm": cell * 1e3, "covered_area_mm2": area * 1e6, "bodies_on_floor": int(mask.sum()),
-                   "mass_on_floor_g": float(last_bodies["mass"][mask].sum()) * 1e3}]).to_csv(
-        out / "floor_coverage.csv", index=False, float_format="%.9g")
+    area, grid = covered_area(
+        last_bodies["x"][mask], last_bodies["y"][mask], cell, 0.5 * g.floor_x, 0.5 * g.floor_y
+    )
+    pd.DataFrame(grid).to_csv(
+        out / "floor_grid_counts.csv", index=False, header=[f"x{k}" for k in range(grid.shape[1])]
+    )
+    pd.DataFrame(
+        [
+            {
+                "cell_mm": cell * 1e3,
+                "covered_area_mm2": area * 1e6,
+                "bodies_on_floor": int(mask.sum()),
+                "mass_on_floor_g": float(last_bodies["mass"][mask].sum()) * 1e3,
+            }
+        ]
+    ).to_csv(out / "floor_coverage.csv", index=False, float_format="%.9g")
     summary["floor_covered_area_mm2"] = area * 1e6
     summary["bodies_on_floor"] = int(mask.sum())
     wall = None
@@ -357,7 +406,8 @@ def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_laye
         sc = ax.scatter(p[:, 0] * 1e3, p[:, 1] * 1e3, c=fmag * 1e3, s=6, cmap="viridis")
         fig.colorbar(sc, ax=ax, label="contact force (mN)")
         pd.DataFrame({"x_mm": p[:, 0] * 1e3, "y_mm": p[:, 1] * 1e3, "force_mN": fmag * 1e3}).to_csv(
-            out / "floor_contacts.csv", index=False, float_format="%.9g")
+            out / "floor_contacts.csv", index=False, float_format="%.9g"
+        )
         summary["floor_contacts"] = int(sel.sum())
     ax.set_xlim(-0.5e3 * g.floor_x, 0.5e3 * g.floor_x)
     ax.set_ylim(-0.5e3 * g.floor_y, 0.5e3 * g.floor_y)
@@ -395,17 +445,26 @@ def analyse_directory(run_dir: Path, plan, start_step: int, out: Path, *, n_laye
     fig.tight_layout()
     fig.savefig(out / "layer_force.png", dpi=110)
     plt.close(fig)
-    summary["layer_force_per_mass_N_kg"] = dict(zip(prof["layer"], prof["force_per_mass_N_kg"], strict=True))
+    summary["layer_force_per_mass_N_kg"] = dict(
+        zip(prof["layer"], prof["force_per_mass_N_kg"], strict=True)
+    )
     summary["frames"] = len(frames)
     return summary
 
 
-def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path,
-            labels: tuple[str | None, str | None] = (None, None)) -> pd.DataFrame:
+def compare(
+    run_a: Path,
+    run_b: Path,
+    sa: dict,
+    sb: dict,
+    out: Path,
+    labels: tuple[str | None, str | None] = (None, None),
+) -> pd.DataFrame:
     """Side-by-side table of two summaries (flattened) and overlaid plots of their CSVs.
 
     ``labels`` name the two powders in the table's columns and the plots' legends (a missing one:
     the run directory's name)."""
+
     def flat(d: dict, prefix: str = "") -> dict:
         o = {}
         for k, v in d.items():
@@ -420,11 +479,15 @@ def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path,
         la, lb = f"{la} (a)", f"{lb} (b)"
     fa, fb = flat(sa), flat(sb)
     keys = list(dict.fromkeys([*fa, *fb]))
-    table = pd.DataFrame({"metric": keys, la: [fa.get(k) for k in keys], lb: [fb.get(k) for k in keys]})
+    table = pd.DataFrame(
+        {"metric": keys, la: [fa.get(k) for k in keys], lb: [fb.get(k) for k in keys]}
+    )
     table.to_csv(out / "compare.csv", index=False)
     plt = _plt()
-    for name, x, ys, xlabel, ylabel in (("flow_rate", "time_s", ["flow_rate_g_s"], "time (s)", "outlet mass flow rate (g/s)"),
-                                         ("bin_mass", "time_s", None, "time (s)", "mass in the dose-unit bin (g)")):
+    for name, x, ys, xlabel, ylabel in (
+        ("flow_rate", "time_s", ["flow_rate_g_s"], "time (s)", "outlet mass flow rate (g/s)"),
+        ("bin_mass", "time_s", None, "time (s)", "mass in the dose-unit bin (g)"),
+    ):
         fig, ax = plt.subplots(figsize=(6, 4))
         for run, label, style in ((run_a, la, "-"), (run_b, lb, "--")):
             df = pd.read_csv(Path(run) / "analysis" / f"{name}.csv")
@@ -439,7 +502,9 @@ def compare(run_a: Path, run_b: Path, sa: dict, sb: dict, out: Path,
     fig, ax = plt.subplots(figsize=(5, 4))
     for run, label, style in ((run_a, la, "o-"), (run_b, lb, "s--")):
         df = pd.read_csv(Path(run) / "analysis" / "layer_force.csv")
-        ax.plot(df["force_per_mass_N_kg"], 0.5 * (df["z_low_mm"] + df["z_high_mm"]), style, label=label)
+        ax.plot(
+            df["force_per_mass_N_kg"], 0.5 * (df["z_low_mm"] + df["z_high_mm"]), style, label=label
+        )
     ax.set_xlabel("compressive force / mass (N/kg)")
     ax.set_ylabel("layer height (mm)")
     ax.legend(fontsize=7)

@@ -25,8 +25,11 @@ from ...study.calibrated import material_source
 from ...study.dosing import run_dosing
 from .run import analyse_run, compare_runs
 
-dosing_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
-                         help="The dosing-wheel deck with a (calibrated) powder, and its analyses.")
+dosing_app = typer.Typer(
+    no_args_is_help=True,
+    rich_markup_mode=None,
+    help="The dosing-wheel deck with a (calibrated) powder, and its analyses.",
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -35,19 +38,53 @@ def register(app: typer.Typer) -> None:
 
 @dosing_app.command("run")
 def dosing_run(
-    experiment_dir: Annotated[Path | None, typer.Argument(metavar="EXPERIMENT", help="an experiment directory whose material to use")] = None,
-    material: Annotated[Path | None, typer.Option("--material", metavar="FILE", help="calibrated.toml (contact_model and [material])")] = None,
-    speed_rpm: Annotated[float | None, typer.Option(metavar="RPM", help="wheel speed (rpm; default: the preset's)")] = None,
-    time_s: Annotated[float | None, typer.Option(metavar="SECONDS", help="physical time of dosing (s; default: the preset's)")] = None,
-    preset: Annotated[Literal["tiny", "quick", "paper"], typer.Option(help="size of the dosing deck")] = "tiny",
-    workspace: Annotated[Path, typer.Option(metavar="DIR", help="workspace directory")] = Path("calib-runs/dosing"),
+    experiment_dir: Annotated[
+        Path | None,
+        typer.Argument(metavar="EXPERIMENT", help="an experiment directory whose material to use"),
+    ] = None,
+    material: Annotated[
+        Path | None,
+        typer.Option(
+            "--material", metavar="FILE", help="calibrated.toml (contact_model and [material])"
+        ),
+    ] = None,
+    speed_rpm: Annotated[
+        float | None, typer.Option(metavar="RPM", help="wheel speed (rpm; default: the preset's)")
+    ] = None,
+    time_s: Annotated[
+        float | None,
+        typer.Option(metavar="SECONDS", help="physical time of dosing (s; default: the preset's)"),
+    ] = None,
+    preset: Annotated[
+        Literal["tiny", "quick", "paper"], typer.Option(help="size of the dosing deck")
+    ] = "tiny",
+    workspace: Annotated[Path, typer.Option(metavar="DIR", help="workspace directory")] = Path(
+        "calib-runs/dosing"
+    ),
     liggghts: LiggghtsOpt = None,
-    timeout: Annotated[float | None, typer.Option(metavar="SECONDS", help="time-out of the run (s)")] = None,
-    seed: Annotated[int | None, typer.Option(metavar="N", help="insertion seed (default: the experiment's, else 1); "
-                                             "runs that differ only in it are replicates")] = None,
-    replicates: Annotated[int, typer.Option(metavar="N", help="runs with the insertion seeds SEED, SEED+1, ... "
-                                            "(replicates: their scatter is the deck's own)")] = 1,
-    jobs: Annotated[int | None, typer.Option(metavar="N", help="LIGGGHTS processes at once (default: the number of cores)")] = None,
+    timeout: Annotated[
+        float | None, typer.Option(metavar="SECONDS", help="time-out of the run (s)")
+    ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(
+            metavar="N",
+            help="insertion seed (default: the experiment's, else 1); "
+            "runs that differ only in it are replicates",
+        ),
+    ] = None,
+    replicates: Annotated[
+        int,
+        typer.Option(
+            metavar="N",
+            help="runs with the insertion seeds SEED, SEED+1, ... "
+            "(replicates: their scatter is the deck's own)",
+        ),
+    ] = 1,
+    jobs: Annotated[
+        int | None,
+        typer.Option(metavar="N", help="LIGGGHTS processes at once (default: the number of cores)"),
+    ] = None,
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
     backend_kind: BackendOpt = "local",
@@ -57,7 +94,10 @@ def dosing_run(
 ) -> None:
     """Run the dosing wheel (hopper, wheel with dose units, vibrating floor)."""
     if (experiment_dir is None) == (material is None):
-        raise CalibError("give an EXPERIMENT_DIR or --material calibrated.toml (one of them)", field="EXPERIMENT_DIR/--material")
+        raise CalibError(
+            "give an EXPERIMENT_DIR or --material calibrated.toml (one of them)",
+            field="EXPERIMENT_DIR/--material",
+        )
     if speed_rpm is not None and not speed_rpm > 0:
         raise CalibError("must be positive", field="--speed-rpm")
     if time_s is not None and not time_s > 0:
@@ -67,21 +107,46 @@ def dosing_run(
     if seed is not None:
         check_seed(seed, "--seed")
         if seed + replicates - 1 > MAX_SEED:
-            raise CalibError(f"the last seed, {seed + replicates - 1}, is above {MAX_SEED}", field="--replicates")
+            raise CalibError(
+                f"the last seed, {seed + replicates - 1}, is above {MAX_SEED}", field="--replicates"
+            )
     binary = find_liggghts(liggghts)
-    backend = make_backend(backend_kind, jobs=jobs, scheduler=scheduler, cluster=cluster,
-                           cluster_config=cluster_config, workspace=workspace)
+    backend = make_backend(
+        backend_kind,
+        jobs=jobs,
+        scheduler=scheduler,
+        cluster=cluster,
+        cluster_config=cluster_config,
+        workspace=workspace,
+    )
     try:
-        runs = run_dosing(material_source(experiment_dir or material), speed_rpm=speed_rpm, time_s=time_s,
-                          preset=preset, workspace=workspace, binary=binary, timeout_s=timeout, force=force,
-                          seed=seed, replicates=replicates, backend=backend, progress=not no_progress)
+        runs = run_dosing(
+            material_source(experiment_dir or material),
+            speed_rpm=speed_rpm,
+            time_s=time_s,
+            preset=preset,
+            workspace=workspace,
+            binary=binary,
+            timeout_s=timeout,
+            force=force,
+            seed=seed,
+            replicates=replicates,
+            backend=backend,
+            progress=not no_progress,
+        )
     finally:
         backend.close()
-    shown = (("status", "status", "{}", ""), ("reason", "reason", "{}", ""),
-             ("mass_inserted_g", "mass inserted", "{:.4g}", " g"), ("mass_out_g", "mass out", "{:.4g}", " g"),
-             ("mass_sink_g", "mass in the sink", "{:.4g}", " g"), ("mass_in_system_g", "mass in system", "{:.4g}", " g"),
-             ("mass_balance_error", "mass balance error", "{:.2g}", " (relative)"),
-             ("lost_particles", "lost particles", "{}", ""), ("wall_time_s", "wall time", "{:.1f}", " s"))
+    shown = (
+        ("status", "status", "{}", ""),
+        ("reason", "reason", "{}", ""),
+        ("mass_inserted_g", "mass inserted", "{:.4g}", " g"),
+        ("mass_out_g", "mass out", "{:.4g}", " g"),
+        ("mass_sink_g", "mass in the sink", "{:.4g}", " g"),
+        ("mass_in_system_g", "mass in system", "{:.4g}", " g"),
+        ("mass_balance_error", "mass balance error", "{:.2g}", " (relative)"),
+        ("lost_particles", "lost particles", "{}", ""),
+        ("wall_time_s", "wall time", "{:.1f}", " s"),
+    )
     for run_dir, result in runs:
         echo(f"run directory       {run_dir}")
         echo(f"{'insertion seed':<20}{json_seed(run_dir)}")
@@ -97,7 +162,9 @@ def json_seed(run_dir: Path) -> int:
 
 
 @dosing_app.command("analyse")
-def dosing_analyse(run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="a dosing run directory")]) -> None:
+def dosing_analyse(
+    run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="a dosing run directory")],
+) -> None:
     """Mass per dose unit, mass flow rate, floor coverage, force profile: CSV and PNG in RUN_DIR/analysis."""
     if not (run_dir / "result.json").is_file():
         raise CalibError("not a finished dosing run directory (no result.json)", path=run_dir)
@@ -110,17 +177,31 @@ def dosing_analyse(run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", he
     echo("  dose-unit bins (1 bottom .. 4 top at the start of discharge):")
     echo(f"  {'bin':>5} {'start g':>9} {'end g':>9} {'first pass %':>13} {'start to end %':>15}")
     for row in bins.itertuples():
-        echo(f"  {row.bin:>5} {row.mass_start_g:>9.3f} {row.mass_end_g:>9.3f} {row.reduction_rate_pct:>13.1f} "
-              f"{row.net_change_pct:>15.1f}")
+        echo(
+            f"  {row.bin:>5} {row.mass_start_g:>9.3f} {row.mass_end_g:>9.3f} {row.reduction_rate_pct:>13.1f} "
+            f"{row.net_change_pct:>15.1f}"
+        )
 
 
 @dosing_app.command("compare")
 def dosing_compare(
     run_a: Annotated[Path, typer.Argument(metavar="RUN_DIR_A", help="first dosing run directory")],
     run_b: Annotated[Path, typer.Argument(metavar="RUN_DIR_B", help="second dosing run directory")],
-    out: Annotated[Path, typer.Option("--out", metavar="DIR", help="output directory")] = Path("dosing-compare"),
-    label_a: Annotated[str | None, typer.Option("--label-a", metavar="TEXT", help="name of the first powder (default: its run id)")] = None,
-    label_b: Annotated[str | None, typer.Option("--label-b", metavar="TEXT", help="name of the second powder (default: its run id)")] = None,
+    out: Annotated[Path, typer.Option("--out", metavar="DIR", help="output directory")] = Path(
+        "dosing-compare"
+    ),
+    label_a: Annotated[
+        str | None,
+        typer.Option(
+            "--label-a", metavar="TEXT", help="name of the first powder (default: its run id)"
+        ),
+    ] = None,
+    label_b: Annotated[
+        str | None,
+        typer.Option(
+            "--label-b", metavar="TEXT", help="name of the second powder (default: its run id)"
+        ),
+    ] = None,
 ) -> None:
     """Two powders side by side: one table and overlaid plots."""
     for d in (run_a, run_b):

@@ -55,14 +55,41 @@ class DosingPreset:
 
 
 PRESETS: dict[str, DosingPreset] = {
-    "tiny": DosingPreset("tiny", 1.0e-3, 300, 1.0, 1.0, 60.0, 0.02, 0.6,
-                         "tests: 300 bi-spheres of 2 mm, 1 s at 60 rpm, well under a minute on one core"),
+    "tiny": DosingPreset(
+        "tiny",
+        1.0e-3,
+        300,
+        1.0,
+        1.0,
+        60.0,
+        0.02,
+        0.6,
+        "tests: 300 bi-spheres of 2 mm, 1 s at 60 rpm, well under a minute on one core",
+    ),
     # quick turns once: a pocket holds ~380 bodies, so two turns (4 s) emptied the hopper (99.8 % of the
     # powder dosed); one turn doses about half of it and the hopper still feeds the last pocket
-    "quick": DosingPreset("quick", 0.7e-3, 3000, 1.5, 2.0, 30.0, 0.05, 1.0,
-                          "demo: 3000 bi-spheres, a 52 mm wheel, one turn (2 s at 30 rpm), ~10 min on one core (Hertz)"),
-    "paper": DosingPreset("paper", 0.5e-3, 120000, 5.0, 22.0, 10.0, 0.1, 2.0,
-                          "the paper: 1.2e5 bi-spheres, a 175 mm wheel, 22 s (a GPU-scale run; days on one core)"),
+    "quick": DosingPreset(
+        "quick",
+        0.7e-3,
+        3000,
+        1.5,
+        2.0,
+        30.0,
+        0.05,
+        1.0,
+        "demo: 3000 bi-spheres, a 52 mm wheel, one turn (2 s at 30 rpm), ~10 min on one core (Hertz)",
+    ),
+    "paper": DosingPreset(
+        "paper",
+        0.5e-3,
+        120000,
+        5.0,
+        22.0,
+        10.0,
+        0.1,
+        2.0,
+        "the paper: 1.2e5 bi-spheres, a 175 mm wheel, 22 s (a GPU-scale run; days on one core)",
+    ),
 }
 
 
@@ -70,7 +97,9 @@ def get_preset(name: str) -> DosingPreset:
     try:
         return PRESETS[name]
     except KeyError:
-        raise CalibError(f"unknown dosing preset {name!r}; use one of {', '.join(PRESETS)}", field="preset") from None
+        raise CalibError(
+            f"unknown dosing preset {name!r}; use one of {', '.join(PRESETS)}", field="preset"
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -87,15 +116,21 @@ class DosingSettings:
 
     def validate(self) -> None:
         if not 0 < self.speed_rpm <= 600:
-            raise CalibError(f"speed_rpm must be in (0, 600], got {self.speed_rpm:g}", field="speed_rpm")
+            raise CalibError(
+                f"speed_rpm must be in (0, 600], got {self.speed_rpm:g}", field="speed_rpm"
+            )
         if not 0 < self.time_s <= 1000:
             raise CalibError(f"time_s must be in (0, 1000], got {self.time_s:g}", field="time_s")
         if self.particle_shape not in SHAPES:
             raise CalibError(f"particle_shape must be one of {SHAPES}", field="particle_shape")
         if not 1.0 < self.aspect_ratio < 2.0:
-            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field="aspect_ratio")
+            raise CalibError(
+                f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field="aspect_ratio"
+            )
         if self.vibration_amplitude < 0 or self.vibration_frequency <= 0:
-            raise CalibError("vibration amplitude must be >= 0 and frequency > 0", field="vibration")
+            raise CalibError(
+                "vibration amplitude must be >= 0 and frequency > 0", field="vibration"
+            )
 
 
 @dataclass(frozen=True)
@@ -143,8 +178,14 @@ class DosingPlan:
         }
 
 
-def plan_dosing(settings: DosingSettings, material: Material, preset: DosingPreset, seed: int,
-                geometry: DosingGeometry | None = None, numerics: Numerics | None = None) -> DosingPlan:
+def plan_dosing(
+    settings: DosingSettings,
+    material: Material,
+    preset: DosingPreset,
+    seed: int,
+    geometry: DosingGeometry | None = None,
+    numerics: Numerics | None = None,
+) -> DosingPlan:
     settings.validate()
     numerics = numerics or Numerics()
     g = geometry or DosingGeometry().scaled(preset.geometry_scale)
@@ -156,24 +197,46 @@ def plan_dosing(settings: DosingSettings, material: Material, preset: DosingPres
     if 2 * bounding > g.pocket_depth or 2 * bounding > 0.5 * g.opening_chord:
         raise CalibError(
             f"particles of {2e3 * bounding:.2f} mm are too large for pockets {g.pocket_depth * 1e3:.2f} mm deep "
-            f"and a {g.opening_chord * 1e3:.2f} mm outlet", field="preset")
+            f"and a {g.opening_chord * 1e3:.2f} mm outlet",
+            field="preset",
+        )
     n_pocket = int(POCKET_FILL_FRACTION * g.pocket_volume / v_p)
     n_hopper = preset.n_particles - n_pocket * g.n_pockets
     if n_hopper < 0:
-        raise CalibError(f"preset {preset.name}: {preset.n_particles} particles do not fill the pockets", field="preset")
+        raise CalibError(
+            f"preset {preset.name}: {preset.n_particles} particles do not fill the pockets",
+            field="preset",
+        )
     room = (g.hopper_top_x - 2 * bounding) * (g.hopper_top_y - 2 * bounding)
     chimney = max(g.chimney_height, n_hopper * v_p / (INSERT_VOLUME_FRACTION * room) + 2 * bounding)
     g = replace(g, chimney_height=chimney)
-    ts = stable_timestep(material, r, shape=shape, aspect_ratio=settings.aspect_ratio, numerics=numerics)
+    ts = stable_timestep(
+        material, r, shape=shape, aspect_ratio=settings.aspect_ratio, numerics=numerics
+    )
     vib_period = 1.0 / settings.vibration_frequency
     dt = ts.dt
     if dt > vib_period / 50:
-        raise CalibError(f"vibration at {settings.vibration_frequency:g} Hz is too fast for the timestep {dt:g} s",
-                         field="vibration_frequency_hz")
+        raise CalibError(
+            f"vibration at {settings.vibration_frequency:g} Hz is too fast for the timestep {dt:g} s",
+            field="vibration_frequency_hz",
+        )
     rotate_steps = int(math.ceil(settings.time_s / dt))
     out_every = max(1, int(round(preset.output_interval / dt)))
-    return DosingPlan(settings, preset, material, g, seed, ts.as_dict(), bounding, v_p, n_pocket, n_hopper,
-                      rotate_steps, out_every, numerics)
+    return DosingPlan(
+        settings,
+        preset,
+        material,
+        g,
+        seed,
+        ts.as_dict(),
+        bounding,
+        v_p,
+        n_pocket,
+        n_hopper,
+        rotate_steps,
+        out_every,
+        numerics,
+    )
 
 
 def _pocket_regions(g: DosingGeometry, seed: int) -> list[dict]:
@@ -182,12 +245,14 @@ def _pocket_regions(g: DosingGeometry, seed: int) -> list[dict]:
     for k, c in enumerate(g.pocket_centres_deg()):
         c = math.radians(c)
         a1, a2 = c - half, c + half
-        out.append({
-            "seed": prime_seed(seed, 4 + k),
-            # planes through the axis; the normal points into the wedge
-            "n1": (-math.sin(a1), 0.0, math.cos(a1)),
-            "n2": (math.sin(a2), 0.0, -math.cos(a2)),
-        })
+        out.append(
+            {
+                "seed": prime_seed(seed, 4 + k),
+                # planes through the axis; the normal points into the wedge
+                "n1": (-math.sin(a1), 0.0, math.cos(a1)),
+                "n2": (math.sin(a2), 0.0, -math.cos(a2)),
+            }
+        )
     return out
 
 
@@ -203,17 +268,39 @@ def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
         "calib_version": __version__,
         "template_version": template_version(TEMPLATE, user_templates),
         "summary": plan.summary(),
-        "box": {"xlo": -sx - margin, "xhi": sx + margin, "ylo": -sy - margin, "yhi": sy + margin,
-                "zlo": g.sink_z - margin, "zhi": g.top_z + margin},
+        "box": {
+            "xlo": -sx - margin,
+            "xhi": sx + margin,
+            "ylo": -sy - margin,
+            "yhi": sy + margin,
+            "zlo": g.sink_z - margin,
+            "zhi": g.top_z + margin,
+        },
         "skin": 0.4 * r,
         "dt": dt,
-        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
-                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
+        **partials_context(
+            m,
+            shape=s.particle_shape,
+            sphere_radius=r,
+            aspect_ratio=s.aspect_ratio,
+            seed=plan.seed,
+            n_particles=plan.n_particles,
+            numerics=plan.numerics,
+        ),
         "n_hopper": plan.n_hopper,
         "n_per_pocket": plan.n_per_pocket,
         "mesh_files": {name: f"meshes/{name}.stl" for name in MESHES},
-        "chimney": {"hx": 0.5 * g.hopper_top_x, "hy": 0.5 * g.hopper_top_y, "zlo": g.hopper_top_z, "zhi": g.top_z},
-        "pocket": {"r_in": g.wheel_radius - g.pocket_depth, "r_out": g.wheel_radius, "hw": 0.5 * g.wheel_width},
+        "chimney": {
+            "hx": 0.5 * g.hopper_top_x,
+            "hy": 0.5 * g.hopper_top_y,
+            "zlo": g.hopper_top_z,
+            "zhi": g.top_z,
+        },
+        "pocket": {
+            "r_in": g.wheel_radius - g.pocket_depth,
+            "r_out": g.wheel_radius,
+            "hw": 0.5 * g.wheel_width,
+        },
         "pockets": _pocket_regions(g, plan.seed),
         "check_steps": check_every,
         "max_checks": max(1, int(math.ceil(p.max_settle_time / (check_every * dt)))),

@@ -81,8 +81,18 @@ class DosingGeometry:
         def bad(name: str, why: str) -> CalibError:
             return CalibError(f"{name} = {getattr(self, name)!r}: {why}", field=f"dosing.{name}")
 
-        for name in ("wheel_radius", "wheel_width", "pocket_depth", "radial_clearance", "side_clearance",
-                     "hopper_height", "chimney_height", "chute_length", "floor_drop", "sink_drop"):
+        for name in (
+            "wheel_radius",
+            "wheel_width",
+            "pocket_depth",
+            "radial_clearance",
+            "side_clearance",
+            "hopper_height",
+            "chimney_height",
+            "chute_length",
+            "floor_drop",
+            "sink_drop",
+        ):
             if not getattr(self, name) > 0:
                 raise bad(name, "must be positive")
         if self.pocket_depth >= self.wheel_radius:
@@ -229,20 +239,30 @@ def wheel_mesh(g: DosingGeometry) -> trimesh.Trimesh:
 
 
 def _quad(a, b, c, d) -> trimesh.Trimesh:
-    return trimesh.Trimesh(vertices=np.array([a, b, c, d], dtype=float), faces=[[0, 1, 2], [0, 2, 3]], process=False)
+    return trimesh.Trimesh(
+        vertices=np.array([a, b, c, d], dtype=float), faces=[[0, 1, 2], [0, 2, 3]], process=False
+    )
 
 
 def _rect_z(z: float, hx: float, hy: float) -> trimesh.Trimesh:
     return _quad((-hx, -hy, z), (hx, -hy, z), (hx, hy, z), (-hx, hy, z))
 
 
-def _shell(radius: float, a0: float, a1: float, y0: float, y1: float, per_rad: float) -> trimesh.Trimesh:
+def _shell(
+    radius: float, a0: float, a1: float, y0: float, y1: float, per_rad: float
+) -> trimesh.Trimesh:
     arc = _arc(radius, a0, a1, per_rad)
     n = len(arc)
-    v = np.vstack([np.column_stack([arc[:, 0], np.full(n, y0), arc[:, 1]]),
-                   np.column_stack([arc[:, 0], np.full(n, y1), arc[:, 1]])])
+    v = np.vstack(
+        [
+            np.column_stack([arc[:, 0], np.full(n, y0), arc[:, 1]]),
+            np.column_stack([arc[:, 0], np.full(n, y1), arc[:, 1]]),
+        ]
+    )
     i = np.arange(n - 1)
-    faces = np.vstack([np.column_stack([i, i + 1, n + i + 1]), np.column_stack([i, n + i + 1, n + i])])
+    faces = np.vstack(
+        [np.column_stack([i, i + 1, n + i + 1]), np.column_stack([i, n + i + 1, n + i])]
+    )
     return trimesh.Trimesh(vertices=v, faces=faces, process=False)
 
 
@@ -260,7 +280,9 @@ def housing_mesh(g: DosingGeometry) -> trimesh.Trimesh:
     outline = np.vstack([left, right])
     n = len(outline)
     for y in (-hw, hw):
-        v = np.vstack([np.column_stack([outline[:, 0], np.full(n, y), outline[:, 1]]), [[0.0, y, 0.0]]])
+        v = np.vstack(
+            [np.column_stack([outline[:, 0], np.full(n, y), outline[:, 1]]), [[0.0, y, 0.0]]]
+        )
         i = np.arange(n)
         faces = np.column_stack([np.full(n, n), i, (i + 1) % n])
         pieces.append(trimesh.Trimesh(vertices=v, faces=faces, process=False))
@@ -329,11 +351,19 @@ def meshes(g: DosingGeometry) -> dict[str, trimesh.Trimesh]:
 
 def write_meshes(g: DosingGeometry, directory: Path) -> dict[str, Path]:
     """Every mesh as ASCII STL ``directory/<name>.stl``."""
-    return {name: write_stl(mesh, Path(directory) / f"{name}.stl") for name, mesh in meshes(g).items()}
+    return {
+        name: write_stl(mesh, Path(directory) / f"{name}.stl") for name, mesh in meshes(g).items()
+    }
 
 
-def pocket_index(x: np.ndarray, z: np.ndarray, angle_rad: float | np.ndarray, g: DosingGeometry,
-                 *, direction: int = 1) -> np.ndarray:
+def pocket_index(
+    x: np.ndarray,
+    z: np.ndarray,
+    angle_rad: float | np.ndarray,
+    g: DosingGeometry,
+    *,
+    direction: int = 1,
+) -> np.ndarray:
     """Which pocket (0 .. n-1) each point (x, z) lies in, -1 outside every pocket.
 
     The wheel has turned by ``angle_rad`` (>= 0) since the start of discharge, in the sense of
@@ -371,8 +401,14 @@ def sketch(path: Path, g: DosingGeometry | None = None) -> Path:
 
     g = g or DosingGeometry()
     ms = meshes(g)
-    colours = {"wheel": "tab:blue", "housing": "0.3", "hopper": "tab:brown", "floor": "tab:green",
-               "outlet": "tab:red", "sink": "0.7"}
+    colours = {
+        "wheel": "tab:blue",
+        "housing": "0.3",
+        "hopper": "tab:brown",
+        "floor": "tab:green",
+        "outlet": "tab:red",
+        "sink": "0.7",
+    }
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 6))
     for name, mesh in ms.items():
         edges = mesh.vertices[mesh.edges_unique] * 1e3
@@ -380,11 +416,19 @@ def sketch(path: Path, g: DosingGeometry | None = None) -> Path:
         edges = edges[np.all(np.hypot(edges[:, :, 0], edges[:, :, 2]) > 1e-6, axis=1)]
         for ax, (a, b) in ((ax1, (0, 2)), (ax2, (0, 1))):
             segs = edges[:, :, [a, b]]
-            ax.add_collection(LineCollection(segs, colors=colours[name], linewidths=0.6, label=name))
+            ax.add_collection(
+                LineCollection(segs, colors=colours[name], linewidths=0.6, label=name)
+            )
     bins = bin_order(g)
     for k, c in enumerate(np.radians(g.pocket_centres_deg())):
         rr = (g.wheel_radius - 0.5 * g.pocket_depth) * 1e3
-        ax1.annotate(f"Bin {bins[k]}", (rr * math.cos(c), rr * math.sin(c)), ha="center", va="center", fontsize=8)
+        ax1.annotate(
+            f"Bin {bins[k]}",
+            (rr * math.cos(c), rr * math.sin(c)),
+            ha="center",
+            va="center",
+            fontsize=8,
+        )
     ax1.set_title("front view (x-z), wheel axis y")
     ax2.set_title("top view (x-y)")
     for ax in (ax1, ax2):

@@ -18,20 +18,45 @@ class Dosing(Rig):
     label = "dosing"
     outputs = OUTPUTS
     presets = deck.PRESETS
-    observables = {"mass_out_g": "g", "mass_sink_g": "g", "mean_flow_rate_g_s": "g/s", "particles_out": "-"}
+    observables = {
+        "mass_out_g": "g",
+        "mass_sink_g": "g",
+        "mean_flow_rate_g_s": "g/s",
+        "particles_out": "-",
+    }
 
-    def settings(self, preset: str, *, speed_rpm: float | None = None, time_s: float | None = None
-                 ) -> deck.DosingSettings:
+    def settings(
+        self, preset: str, *, speed_rpm: float | None = None, time_s: float | None = None
+    ) -> deck.DosingSettings:
         """The run's settings: the preset's wheel speed and dosing time unless given."""
         p = deck.get_preset(preset)
-        return deck.DosingSettings(speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
-                                   time_s=p.time_s if time_s is None else time_s)
+        return deck.DosingSettings(
+            speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
+            time_s=p.time_s if time_s is None else time_s,
+        )
 
-    def spec(self, settings: deck.DosingSettings, material: Material, *, preset: str, seed: int,
-             numerics: Numerics, build: str, template_dir: Path | None = None) -> dict:
-        return dosing_spec(material, build=build, speed_rpm=settings.speed_rpm, time_s=settings.time_s,
-                           preset=preset, seed=seed, settings=settings, template_dir=template_dir,
-                           numerics=numerics)
+    def spec(
+        self,
+        settings: deck.DosingSettings,
+        material: Material,
+        *,
+        preset: str,
+        seed: int,
+        numerics: Numerics,
+        build: str,
+        template_dir: Path | None = None,
+    ) -> dict:
+        return dosing_spec(
+            material,
+            build=build,
+            speed_rpm=settings.speed_rpm,
+            time_s=settings.time_s,
+            preset=preset,
+            seed=seed,
+            settings=settings,
+            template_dir=template_dir,
+            numerics=numerics,
+        )
 
     def plan_from_spec(self, spec: dict) -> deck.DosingPlan:
         return plan_from_spec(spec)

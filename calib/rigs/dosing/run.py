@@ -32,12 +32,24 @@ from .geometry import DosingGeometry, meshes
 
 RESULT_VERSION = 1  # bump when the parsed results change meaning (it renames every run)
 OUTPUTS = (RAW, "particles.dump", "contacts_pp.dump", "contacts_pw.dump", "final.dump")
-_INSERTED = re.compile(r"^INFO: Particle insertion \S+: inserted (\d+) particle templates \(mass ([0-9.eE+-]+)\)", re.M)
+_INSERTED = re.compile(
+    r"^INFO: Particle insertion \S+: inserted (\d+) particle templates \(mass ([0-9.eE+-]+)\)", re.M
+)
 
 
-def dosing_spec(material: Material, *, build: str, speed_rpm: float, time_s: float, preset: str, seed: int = 1,
-                settings: DosingSettings | None = None, geometry: DosingGeometry | None = None,
-                template_dir: Path | None = None, numerics: Numerics | None = None) -> dict:
+def dosing_spec(
+    material: Material,
+    *,
+    build: str,
+    speed_rpm: float,
+    time_s: float,
+    preset: str,
+    seed: int = 1,
+    settings: DosingSettings | None = None,
+    geometry: DosingGeometry | None = None,
+    template_dir: Path | None = None,
+    numerics: Numerics | None = None,
+) -> dict:
     """The canonical spec of one dosing run (its hash names the run directory)."""
     material = material.at_size(get_preset(preset).sphere_radius)
     base = settings or DosingSettings()
@@ -67,8 +79,14 @@ def dosing_spec(material: Material, *, build: str, speed_rpm: float, time_s: flo
 def plan_from_spec(spec: dict):
     material = Material.build(spec["contact_model"], spec["material"])
     geometry = DosingGeometry(**spec["geometry"]) if spec.get("geometry") else None
-    return plan_dosing(DosingSettings(**spec["dosing"]), material, get_preset(spec["preset"]), int(spec["seed"]), geometry,
-                       Numerics.of(spec.get("numerics")))
+    return plan_dosing(
+        DosingSettings(**spec["dosing"]),
+        material,
+        get_preset(spec["preset"]),
+        int(spec["seed"]),
+        geometry,
+        Numerics.of(spec.get("numerics")),
+    )
 
 
 #: a discharge fails when a particle moved faster than this many times the fastest speed a body can
@@ -129,7 +147,9 @@ def parse(run_dir: Path, spec: dict) -> dict:
             if n_ins:
                 result["lost_particles"] = n_ins - result["particles_final"]
                 balance = result["mass_in_system_g"] + result["mass_sink_g"]
-                result["mass_balance_error"] = (balance - result["mass_inserted_g"]) / result["mass_inserted_g"]
+                result["mass_balance_error"] = (balance - result["mass_inserted_g"]) / result[
+                    "mass_inserted_g"
+                ]
                 if result["lost_particles"] != 0:
                     fail(f"{result['lost_particles']} particles left the domain")
     raw = run_dir / RAW
@@ -146,9 +166,11 @@ def parse(run_dir: Path, spec: dict) -> dict:
             fastest, limit = float(df["max_particle_speed_m_s"].max()), max_speed(plan)
             result["max_speed_m_s"] = fastest
             if fastest > limit:
-                fail(f"a particle reached {fastest:.2g} m/s, {fastest / limit * SPEED_MARGIN:.1f} times the "
-                     f"fastest a body can move here ({limit / SPEED_MARGIN:.2g} m/s: free fall from the top of "
-                     "the hopper to the sink, plus the wheel's rim): the contact model went unstable at this time step")
+                fail(
+                    f"a particle reached {fastest:.2g} m/s, {fastest / limit * SPEED_MARGIN:.1f} times the "
+                    f"fastest a body can move here ({limit / SPEED_MARGIN:.2g} m/s: free fall from the top of "
+                    "the hopper to the sink, plus the wheel's rim): the contact model went unstable at this time step"
+                )
     elif result["status"] == "ok":
         fail("no dosing_raw.txt output")
     result["particles_per_body"] = per_body
@@ -162,7 +184,9 @@ def load_spec(run_dir: Path) -> dict:
     except FileNotFoundError:
         raise CalibError("not a run directory (no spec.json)", path=run_dir) from None
     if spec.get("deck") != "dosing_wheel":
-        raise CalibError(f"not a dosing-wheel run (deck {spec.get('deck')!r})", path=path, field="deck")
+        raise CalibError(
+            f"not a dosing-wheel run (deck {spec.get('deck')!r})", path=path, field="deck"
+        )
     return spec
 
 
@@ -175,18 +199,23 @@ def analyse_run(run_dir: Path) -> dict:
     derived = normalise(plan.summary())  # spec.json holds the spec in its hashed form
     if stored is not None and stored != derived:
         changed = sorted(k for k in set(stored) | set(derived) if stored.get(k) != derived.get(k))
-        raise CalibError(f"this run was planned by another calib version ({', '.join(changed)} differ from what "
-                         "this one derives, e.g. the time step); analyse it with the version that ran it",
-                         path=run_dir / SPEC)
+        raise CalibError(
+            f"this run was planned by another calib version ({', '.join(changed)} differ from what "
+            "this one derives, e.g. the time step); analyse it with the version that ran it",
+            path=run_dir / SPEC,
+        )
     marks = calib_lines(run_dir)
     if "discharge_start_step" not in marks:
-        raise CalibError("the run never reached its discharge (no CALIB discharge_start_step)", path=run_dir)
+        raise CalibError(
+            "the run never reached its discharge (no CALIB discharge_start_step)", path=run_dir
+        )
     start_step = int(marks["discharge_start_step"][0])
     return analysis.analyse_directory(run_dir, plan, start_step, run_dir / "analysis")
 
 
-def compare_runs(run_a: Path, run_b: Path, out_dir: Path,
-                 labels: tuple[str | None, str | None] = (None, None)) -> pd.DataFrame:
+def compare_runs(
+    run_a: Path, run_b: Path, out_dir: Path, labels: tuple[str | None, str | None] = (None, None)
+) -> pd.DataFrame:
     """Side-by-side summary of two analysed runs and overlaid plots in ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

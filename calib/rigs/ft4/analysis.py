@@ -33,7 +33,9 @@ def torque_key(fraction: float) -> str:
     return f"{TORQUE_PREFIX}{round(fraction * 100):d}pct"
 
 
-def flow_energy_integrand(force: np.ndarray, torque: np.ndarray, radius: float, helix_angle: float) -> np.ndarray:
+def flow_energy_integrand(
+    force: np.ndarray, torque: np.ndarray, radius: float, helix_angle: float
+) -> np.ndarray:
     """F + T / (r tan a) (N), the energy per unit descent."""
     t = math.tan(abs(helix_angle))
     if t == 0:
@@ -41,7 +43,9 @@ def flow_energy_integrand(force: np.ndarray, torque: np.ndarray, radius: float, 
     return np.asarray(force, dtype=float) + np.asarray(torque, dtype=float) / (radius * t)
 
 
-def bfe(height: np.ndarray, force: np.ndarray, torque: np.ndarray, radius: float, helix_angle: float) -> float:
+def bfe(
+    height: np.ndarray, force: np.ndarray, torque: np.ndarray, radius: float, helix_angle: float
+) -> float:
     """Eq. 1: the flow energy (J) over the traverse [min(height), max(height)]."""
     h = np.asarray(height, dtype=float)
     if h.size < 2:
@@ -51,8 +55,9 @@ def bfe(height: np.ndarray, force: np.ndarray, torque: np.ndarray, radius: float
     return float(np.trapezoid(f[order], h[order]))
 
 
-def cumulative_energy(height: np.ndarray, force: np.ndarray, torque: np.ndarray, radius: float,
-                      helix_angle: float) -> np.ndarray:
+def cumulative_energy(
+    height: np.ndarray, force: np.ndarray, torque: np.ndarray, radius: float, helix_angle: float
+) -> np.ndarray:
     """Energy (J) spent from the first sample to each sample along the traverse (in sample order)."""
     h = np.asarray(height, dtype=float)
     f = flow_energy_integrand(force, torque, radius, helix_angle)
@@ -82,8 +87,9 @@ def read_raw(path: Path) -> pd.DataFrame:
     return pd.DataFrame(read_columns(path, len(cols) + 1)[:, 1:], columns=cols)
 
 
-def curve_from_raw(raw: pd.DataFrame, radius: float, helix_angle: float, direction: int = -1,
-                   sense: int = 1) -> pd.DataFrame:
+def curve_from_raw(
+    raw: pd.DataFrame, radius: float, helix_angle: float, direction: int = -1, sense: int = 1
+) -> pd.DataFrame:
     """The ``ft4.csv`` table: time_s, height_mm (blade mid-plane above the floor), torque_mNm,
     force_N (both resisting positive) and the cumulative energy_mJ.
 
@@ -95,23 +101,36 @@ def curve_from_raw(raw: pd.DataFrame, radius: float, helix_angle: float, directi
     force = -direction * raw["fz_N"].to_numpy()
     torque = -sense * raw["tz_Nm"].to_numpy()
     energy = cumulative_energy(height, force, torque, radius, helix_angle)
-    return pd.DataFrame({
-        "time_s": raw["time_s"].to_numpy(),
-        "height_mm": height * 1e3,
-        "torque_mNm": torque * 1e3,
-        "force_N": force,
-        "energy_mJ": energy * 1e3,
-    })
+    return pd.DataFrame(
+        {
+            "time_s": raw["time_s"].to_numpy(),
+            "height_mm": height * 1e3,
+            "torque_mNm": torque * 1e3,
+            "force_N": force,
+            "energy_mJ": energy * 1e3,
+        }
+    )
 
 
 def bfe_from_curve(curve: pd.DataFrame, blade_diameter: float, helix_angle: float) -> float:
     """BFE (J) of a curve with columns height_mm, torque_mNm, force_N (simulated or exported)."""
-    return bfe(curve["height_mm"].to_numpy() * 1e-3, curve["force_N"].to_numpy(),
-               curve["torque_mNm"].to_numpy() * 1e-3, 0.5 * blade_diameter, helix_angle)
+    return bfe(
+        curve["height_mm"].to_numpy() * 1e-3,
+        curve["force_N"].to_numpy(),
+        curve["torque_mNm"].to_numpy() * 1e-3,
+        0.5 * blade_diameter,
+        helix_angle,
+    )
 
 
-def torque_at_fractions(curve: pd.DataFrame, fractions=TORQUE_FRACTIONS, *, top: float | None = None,
-                        bottom: float | None = None, half_window: float = 0.05) -> dict[str, float]:
+def torque_at_fractions(
+    curve: pd.DataFrame,
+    fractions=TORQUE_FRACTIONS,
+    *,
+    top: float | None = None,
+    bottom: float | None = None,
+    half_window: float = 0.05,
+) -> dict[str, float]:
     """Torque (mN m) at fixed fractions of the traverse, 0 = top (start) and 1 = bottom (stop):
     the mean over the window f +- ``half_window`` of the traverse (the default tiles the traverse
     with the default fractions), so that one torque spike does not make the point.  A window with

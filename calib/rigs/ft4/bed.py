@@ -37,8 +37,15 @@ class Bed:
     bounding_radius: float  # m, half a particle's length
 
 
-def plan_bed(bore: float, fill_factor: float, split_fraction: float, shape: str, sphere_radius: float,
-             aspect_ratio: float, headroom: float) -> Bed:
+def plan_bed(
+    bore: float,
+    fill_factor: float,
+    split_fraction: float,
+    shape: str,
+    sphere_radius: float,
+    aspect_ratio: float,
+    headroom: float,
+) -> Bed:
     """The bed: ``fill_factor`` times the particles that fill the split at PACKING_GUESS, placed in a
     fifth of the air space; the tube tall enough for that and for ``headroom`` (m) over the split
     plus four half-lengths (the pressing wall's start)."""
@@ -47,7 +54,9 @@ def plan_bed(bore: float, fill_factor: float, split_fraction: float, shape: str,
     v_particle = particle_volume(shape, sphere_radius, aspect_ratio)
     n = int(math.ceil(fill_factor * PACKING_GUESS * math.pi * full.radius**2 * split / v_particle))
     bounding = bounding_radius(shape, sphere_radius, aspect_ratio)
-    fill_height = n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * (full.radius - bounding) ** 2)
+    fill_height = (
+        n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * (full.radius - bounding) ** 2)
+    )
     tube = max(fill_height + 2 * bounding, split + 4 * bounding + headroom)
     return Bed(VesselSpec(bore=bore, split_height=split, tube_height=tube), n, bounding)
 
@@ -64,14 +73,30 @@ def bed_context(plan, template: str, user_templates: Path | None) -> dict:
         "calib_version": __version__,
         "template_version": template_version(template, user_templates),
         "summary": plan.summary(),
-        "box": {"xlo": -v.radius - margin, "xhi": v.radius + margin, "ylo": -v.radius - margin,
-                "yhi": v.radius + margin, "zlo": -margin, "zhi": v.height + margin},
+        "box": {
+            "xlo": -v.radius - margin,
+            "xhi": v.radius + margin,
+            "ylo": -v.radius - margin,
+            "yhi": v.radius + margin,
+            "zlo": -margin,
+            "zhi": v.height + margin,
+        },
         "skin": 0.4 * r,
         "dt": plan.dt,
-        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
-                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
-        "fill": {"radius": v.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
-                 "zhi": v.height - 1.05 * plan.bounding_radius},
+        **partials_context(
+            m,
+            shape=s.particle_shape,
+            sphere_radius=r,
+            aspect_ratio=s.aspect_ratio,
+            seed=plan.seed,
+            n_particles=plan.n_particles,
+            numerics=plan.numerics,
+        ),
+        "fill": {
+            "radius": v.radius - 1.05 * plan.bounding_radius,
+            "zlo": 1.05 * plan.bounding_radius,
+            "zhi": v.height - 1.05 * plan.bounding_radius,
+        },
         "check_steps": plan.check_steps,
         "max_checks": plan.settle_checks,
         "ke_threshold": 0.5 * mass * s.settle_speed**2,
@@ -83,7 +108,9 @@ def bed_context(plan, template: str, user_templates: Path | None) -> dict:
     }
 
 
-def parse_bed(run_dir: Path, plan, raw_file: str, columns: int, wall: str) -> tuple[dict, dict, np.ndarray, object]:
+def parse_bed(
+    run_dir: Path, plan, raw_file: str, columns: int, wall: str
+) -> tuple[dict, dict, np.ndarray, object]:
     """The checks of a pressed-bed run's fill, split and stability: (result so far, the CALIB marks,
     the averaged raw rows without their step column, ``fail(reason)``).  The raw file's last column
     is the fastest particle's speed."""
@@ -109,11 +136,15 @@ def parse_bed(run_dir: Path, plan, raw_file: str, columns: int, wall: str) -> tu
         result["particles"] = n
     raw_path = Path(run_dir) / raw_file
     # the step column first (fix ave/time), dropped
-    raw = read_columns(raw_path, columns)[:, 1:] if raw_path.is_file() else np.zeros((0, columns - 1))
+    raw = (
+        read_columns(raw_path, columns)[:, 1:] if raw_path.is_file() else np.zeros((0, columns - 1))
+    )
     if len(raw):
         vmax = float(np.nanmax(raw[:, -1]))
         result["max_speed_m_s"] = vmax
         if vmax > FREE_FALL_FACTOR * math.sqrt(2 * GRAVITY * plan.vessel.height):
-            fail(f"a particle reached {vmax:.2g} m/s under the {wall}: the contact model went unstable at this "
-                 "time step")
+            fail(
+                f"a particle reached {vmax:.2g} m/s under the {wall}: the contact model went unstable at this "
+                "time step"
+            )
     return result, marks, raw, fail

@@ -19,8 +19,13 @@ def register(app: typer.Typer) -> None:
 
 
 def bfe(
-    csv: Annotated[Path, typer.Argument(metavar="CSV", help="curve with columns height_mm, torque_mNm, force_N")],
-    blade_diameter_mm: Annotated[float, typer.Option(metavar="MM", help="blade diameter (mm)")] = 23.5,
+    csv: Annotated[
+        Path,
+        typer.Argument(metavar="CSV", help="curve with columns height_mm, torque_mNm, force_N"),
+    ],
+    blade_diameter_mm: Annotated[
+        float, typer.Option(metavar="MM", help="blade diameter (mm)")
+    ] = 23.5,
     helix_angle_deg: Annotated[float, typer.Option(metavar="DEG", help="helix angle (deg)")] = -5.0,
 ) -> None:
     """Basic flowability energy (Eq. 1) of a torque and force curve, in mJ."""
@@ -33,5 +38,7 @@ def bfe(
         raise CalibError("must be between -90 and 90 deg and not zero", field="--helix-angle-deg")
     curve = _read_curve(csv, "curve")
     energy = bfe_from_curve(curve, blade_diameter_mm * 1e-3, math.radians(helix_angle_deg))
-    echo(f"BFE = {energy * 1e3:.4f} mJ  ({len(curve)} samples, {curve['height_mm'].min():.2f} to "
-          f"{curve['height_mm'].max():.2f} mm, blade {blade_diameter_mm:g} mm, helix {helix_angle_deg:g} deg)")
+    echo(
+        f"BFE = {energy * 1e3:.4f} mJ  ({len(curve)} samples, {curve['height_mm'].min():.2f} to "
+        f"{curve['height_mm'].max():.2f} mm, blade {blade_diameter_mm:g} mm, helix {helix_angle_deg:g} deg)"
+    )

@@ -60,50 +60,91 @@ class FT4Settings:
     upward_tip_speed: float | None = None  # m/s; None: the test's tip speed
     upward_helix_angle_deg: float = 5.0  # magnitude (deg)
     test_cycles: int = 1  # repeated test cycles at tip_speed (stability index when >= 2)
-    flow_rate_speeds: tuple[float, ...] = ()  # m/s, further test cycles (flow rate index: last / first)
+    flow_rate_speeds: tuple[
+        float, ...
+    ] = ()  # m/s, further test cycles (flow rate index: last / first)
 
     def validate(self, where: str = "ft4") -> None:
         if self.vessel_bore not in (0.025, 0.050):
-            raise CalibError(f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}", field=f"{where}.vessel_bore_mm")
+            raise CalibError(
+                f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}",
+                field=f"{where}.vessel_bore_mm",
+            )
         if not 0 < self.tip_speed <= 1.0:
-            raise CalibError(f"tip_speed_mm_s must be in (0, 1000], got {self.tip_speed * 1e3:g}", field=f"{where}.tip_speed_mm_s")
+            raise CalibError(
+                f"tip_speed_mm_s must be in (0, 1000], got {self.tip_speed * 1e3:g}",
+                field=f"{where}.tip_speed_mm_s",
+            )
         if not -45.0 <= self.helix_angle_deg < 0.0:
             raise CalibError(
                 f"helix_angle_deg must be negative (a descending blade) and above -45, got {self.helix_angle_deg:g}",
                 field=f"{where}.helix_angle_deg",
             )
         if self.particle_shape not in SHAPES:
-            raise CalibError(f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}", field=f"{where}.particle_shape")
+            raise CalibError(
+                f"particle_shape must be one of {SHAPES}, got {self.particle_shape!r}",
+                field=f"{where}.particle_shape",
+            )
         if not 1.0 < self.aspect_ratio < 2.0:
-            raise CalibError(f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}", field=f"{where}.aspect_ratio")
+            raise CalibError(
+                f"aspect_ratio must be in (1, 2), got {self.aspect_ratio:g}",
+                field=f"{where}.aspect_ratio",
+            )
         if not 1.0 <= self.fill_factor <= 3.0:
-            raise CalibError(f"fill_factor must be in [1, 3], got {self.fill_factor:g}", field=f"{where}.fill_factor")
+            raise CalibError(
+                f"fill_factor must be in [1, 3], got {self.fill_factor:g}",
+                field=f"{where}.fill_factor",
+            )
         if self.descent_face not in FACES:
-            raise CalibError(f"descent_face must be one of {FACES}, got {self.descent_face!r}", field=f"{where}.descent_face")
-        for name, speed in (("conditioning_tip_speed_mm_s", self.conditioning_tip_speed),
-                            ("upward_tip_speed_mm_s", self.upward_tip_speed),
-                            *((f"flow_rate_speeds_mm_s[{i}]", v) for i, v in enumerate(self.flow_rate_speeds, 1))):
+            raise CalibError(
+                f"descent_face must be one of {FACES}, got {self.descent_face!r}",
+                field=f"{where}.descent_face",
+            )
+        for name, speed in (
+            ("conditioning_tip_speed_mm_s", self.conditioning_tip_speed),
+            ("upward_tip_speed_mm_s", self.upward_tip_speed),
+            *((f"flow_rate_speeds_mm_s[{i}]", v) for i, v in enumerate(self.flow_rate_speeds, 1)),
+        ):
             # 1 mm/s is a tenth of the FT4's slowest standard speed: a slower traverse plans
             # millions of steps per millimetre
             if speed is not None and not 1e-3 <= speed <= 1.0:
-                raise CalibError(f"{name} must be in [1, 1000], got {speed * 1e3:g}", field=f"{where}.{name.split('[')[0]}")
+                raise CalibError(
+                    f"{name} must be in [1, 1000], got {speed * 1e3:g}",
+                    field=f"{where}.{name.split('[')[0]}",
+                )
         for name in ("conditioning_helix_angle_deg", "upward_helix_angle_deg"):
             if not 1.0 <= getattr(self, name) <= 45.0:
-                raise CalibError(f"{name} is a helix angle's magnitude, in [1, 45], got {getattr(self, name):g}",
-                                 field=f"{where}.{name}")
+                raise CalibError(
+                    f"{name} is a helix angle's magnitude, in [1, 45], got {getattr(self, name):g}",
+                    field=f"{where}.{name}",
+                )
         if not 1 <= self.test_cycles <= 20:
-            raise CalibError(f"test_cycles must be in [1, 20], got {self.test_cycles}", field=f"{where}.test_cycles")
+            raise CalibError(
+                f"test_cycles must be in [1, 20], got {self.test_cycles}",
+                field=f"{where}.test_cycles",
+            )
         if len(self.flow_rate_speeds) == 1:
-            raise CalibError("flow_rate_speeds_mm_s needs two speeds or more (the index is the last's energy over the "
-                             "first's)", field=f"{where}.flow_rate_speeds_mm_s")
+            raise CalibError(
+                "flow_rate_speeds_mm_s needs two speeds or more (the index is the last's energy over the "
+                "first's)",
+                field=f"{where}.flow_rate_speeds_mm_s",
+            )
         if (self.test_cycles > 1 or self.flow_rate_speeds) and not self.upward_traverse:
-            raise CalibError("repeated test cycles need the upward traverse that brings the blade back: set "
-                             "upward_traverse = true", field=f"{where}.upward_traverse")
+            raise CalibError(
+                "repeated test cycles need the upward traverse that brings the blade back: set "
+                "upward_traverse = true",
+                field=f"{where}.upward_traverse",
+            )
 
     @property
     def cycle(self) -> bool:
         """Whether the deck runs more than the paper's single descent."""
-        return self.conditioning or self.upward_traverse or self.test_cycles > 1 or bool(self.flow_rate_speeds)
+        return (
+            self.conditioning
+            or self.upward_traverse
+            or self.test_cycles > 1
+            or bool(self.flow_rate_speeds)
+        )
 
     @property
     def test_speeds(self) -> tuple[float, ...]:
@@ -186,8 +227,17 @@ def settings_from_dict(d: dict) -> FT4Settings:
 
 
 #: the settings of the whole test cycle (and the blade's face), left out of a spec at their defaults
-CYCLE_SETTINGS = ("descent_face", "conditioning", "conditioning_tip_speed", "conditioning_helix_angle_deg",
-                  "upward_traverse", "upward_tip_speed", "upward_helix_angle_deg", "test_cycles", "flow_rate_speeds")
+CYCLE_SETTINGS = (
+    "descent_face",
+    "conditioning",
+    "conditioning_tip_speed",
+    "conditioning_helix_angle_deg",
+    "upward_traverse",
+    "upward_tip_speed",
+    "upward_helix_angle_deg",
+    "test_cycles",
+    "flow_rate_speeds",
+)
 
 
 @dataclass(frozen=True)
@@ -231,7 +281,9 @@ class DeckPlan:
     def bfe_traverse(self) -> Traverse:
         """The traverse whose energy is the BFE: the last descent of the repeated test cycles at
         the test's tip speed (the FT4's test 7 of 7; the only descent of the paper's method)."""
-        return [t for t in self.traverses if t.stage == "test" and t.direction < 0][self.settings.test_cycles - 1]
+        return [t for t in self.traverses if t.stage == "test" and t.direction < 0][
+            self.settings.test_cycles - 1
+        ]
 
     def tests(self, direction: int) -> list[Traverse]:
         return [t for t in self.traverses if t.stage == "test" and t.direction == direction]
@@ -260,32 +312,69 @@ class DeckPlan:
             **self.material.switches(),
         }
 
-
     def _cycle_summary(self) -> dict:
         s = self.settings
         return {
             "descent_face": s.descent_face,
             "conditioning": s.conditioning,
             "bed_top_offset_mm": self.bed_top_offset * 1e3,
-            "traverses": [f"{t.label}: {t.tip_speed * 1e3:g} mm/s tip, helix {math.degrees(t.helix_angle):g} deg, "
-                          f"{t.face} face, {t.steps or 'to be counted'} steps" for t in self.traverses],
+            "traverses": [
+                f"{t.label}: {t.tip_speed * 1e3:g} mm/s tip, helix {math.degrees(t.helix_angle):g} deg, "
+                f"{t.face} face, {t.steps or 'to be counted'} steps"
+                for t in self.traverses
+            ],
         }
 
 
-def plan_traverses(settings: FT4Settings, radius: float, start: float, stop: float, dt: float) -> tuple[Traverse, ...]:
+def plan_traverses(
+    settings: FT4Settings, radius: float, start: float, stop: float, dt: float
+) -> tuple[Traverse, ...]:
     """The blade's passes: the paper's single descent, or the FT4 cycle (see the module's docstring)."""
     descent_sense = LIFTING_SENSE if settings.descent_face == "lifting" else -LIFTING_SENSE
     if not settings.cycle:
-        return (_traverse("test 1 down", "test", 1, -1, descent_sense, settings.tip_speed, settings.helix_angle,
-                          start, stop, dt, RAW, SPEED, radius),)
+        return (
+            _traverse(
+                "test 1 down",
+                "test",
+                1,
+                -1,
+                descent_sense,
+                settings.tip_speed,
+                settings.helix_angle,
+                start,
+                stop,
+                dt,
+                RAW,
+                SPEED,
+                radius,
+            ),
+        )
     out: list[Traverse] = []
 
     def add(label, stage, cycle, direction, sense, speed, angle, a, b):
         k = len(out) + 1
-        out.append(_traverse(label, stage, cycle, direction, sense, speed, angle, a, b, dt,
-                             f"ft4_raw_{k:02d}.txt", f"ft4_speed_{k:02d}.txt", radius))
+        out.append(
+            _traverse(
+                label,
+                stage,
+                cycle,
+                direction,
+                sense,
+                speed,
+                angle,
+                a,
+                b,
+                dt,
+                f"ft4_raw_{k:02d}.txt",
+                f"ft4_speed_{k:02d}.txt",
+                radius,
+            )
+        )
 
-    c_speed, c_angle = settings.conditioning_tip_speed, math.radians(settings.conditioning_helix_angle_deg)
+    c_speed, c_angle = (
+        settings.conditioning_tip_speed,
+        math.radians(settings.conditioning_helix_angle_deg),
+    )
     up_speed = settings.upward_tip_speed or settings.tip_speed
     up_angle = math.radians(settings.upward_helix_angle_deg)
     if settings.conditioning:
@@ -293,9 +382,31 @@ def plan_traverses(settings: FT4Settings, radius: float, start: float, stop: flo
         add("conditioning up", "conditioning", 0, 1, LIFTING_SENSE, c_speed, c_angle, stop, start)
     for k, speed in enumerate(settings.test_speeds, start=1):
         if settings.conditioning and k > 1:
-            add(f"conditioning {k} down", "conditioning", k, -1, LIFTING_SENSE, c_speed, c_angle, start, stop)
-            add(f"conditioning {k} up", "conditioning", k, 1, LIFTING_SENSE, c_speed, c_angle, stop, start)
-        add(f"test {k} down", "test", k, -1, descent_sense, speed, settings.helix_angle, start, stop)
+            add(
+                f"conditioning {k} down",
+                "conditioning",
+                k,
+                -1,
+                LIFTING_SENSE,
+                c_speed,
+                c_angle,
+                start,
+                stop,
+            )
+            add(
+                f"conditioning {k} up",
+                "conditioning",
+                k,
+                1,
+                LIFTING_SENSE,
+                c_speed,
+                c_angle,
+                stop,
+                start,
+            )
+        add(
+            f"test {k} down", "test", k, -1, descent_sense, speed, settings.helix_angle, start, stop
+        )
         if settings.upward_traverse:
             add(f"test {k} up", "test", k, 1, LIFTING_SENSE, up_speed, up_angle, stop, start)
     return tuple(out)
@@ -306,13 +417,34 @@ def _steps(distance: float, vertical_speed: float, dt: float) -> int:
     return int(math.ceil(distance / vertical_speed / dt))
 
 
-def _traverse(label, stage, cycle, direction, sense, speed, angle, a, b, dt, raw, speed_file, radius) -> Traverse:
+def _traverse(
+    label, stage, cycle, direction, sense, speed, angle, a, b, dt, raw, speed_file, radius
+) -> Traverse:
     steps = 0 if a is None else _steps(abs(b - a), speed * math.sin(abs(angle)), dt)
-    return Traverse(label, stage, cycle, direction, sense, speed, abs(angle), a, b, steps, raw, speed_file, radius)
+    return Traverse(
+        label,
+        stage,
+        cycle,
+        direction,
+        sense,
+        speed,
+        abs(angle),
+        a,
+        b,
+        steps,
+        raw,
+        speed_file,
+        radius,
+    )
 
 
-def plan_ft4(settings: FT4Settings, material: Material, preset: Preset, seed: int,
-             numerics: Numerics | None = None) -> DeckPlan:
+def plan_ft4(
+    settings: FT4Settings,
+    material: Material,
+    preset: Preset,
+    seed: int,
+    numerics: Numerics | None = None,
+) -> DeckPlan:
     numerics = numerics or Numerics()
     settings.validate()
     r = preset.sphere_radius
@@ -332,17 +464,41 @@ def plan_ft4(settings: FT4Settings, material: Material, preset: Preset, seed: in
     start = split + r + settings.start_clearance + blade_half
     tube = max(fill_height + 2 * bounding, start + blade_half + 2 * bounding)
     vessel = VesselSpec(bore=settings.vessel_bore, split_height=split, tube_height=tube)
-    stop_clear = settings.stop_clearance if settings.stop_clearance is not None else max(1e-3, 2 * bounding)
+    stop_clear = (
+        settings.stop_clearance if settings.stop_clearance is not None else max(1e-3, 2 * bounding)
+    )
     stop = stop_clear + blade_half
     if stop >= start:
-        raise CalibError("the stop height is above the start of the descent; lower stop_clearance_mm", field="ft4.stop_clearance_mm")
+        raise CalibError(
+            "the stop height is above the start of the descent; lower stop_clearance_mm",
+            field="ft4.stop_clearance_mm",
+        )
     kin = Kinematics.of(settings, blade)
-    ts = stable_timestep(material, r, shape=shape, aspect_ratio=settings.aspect_ratio, numerics=numerics)
+    ts = stable_timestep(
+        material, r, shape=shape, aspect_ratio=settings.aspect_ratio, numerics=numerics
+    )
     steps = _steps(start - stop, kin.descent_speed, ts.dt)
     out_every = max(1, int(round(preset.output_interval / ts.dt)))
     traverses = plan_traverses(settings, blade.radius, start, stop, ts.dt)
-    return DeckPlan(settings, preset, material, seed, vessel, blade, kin, ts.as_dict(), n, bounding, start, stop, out_every, steps,
-                    numerics, traverses, r + settings.start_clearance + blade_half)
+    return DeckPlan(
+        settings,
+        preset,
+        material,
+        seed,
+        vessel,
+        blade,
+        kin,
+        ts.as_dict(),
+        n,
+        bounding,
+        start,
+        stop,
+        out_every,
+        steps,
+        numerics,
+        traverses,
+        r + settings.start_clearance + blade_half,
+    )
 
 
 def deck_blade(settings: FT4Settings, preset: Preset) -> BladeSpec:
@@ -351,11 +507,16 @@ def deck_blade(settings: FT4Settings, preset: Preset) -> BladeSpec:
     blade = blade_for_vessel(settings.vessel_bore)
     if preset.min_blade_gap is None:
         return blade
-    length = 2.0 * bounding_radius(settings.particle_shape, preset.sphere_radius, settings.aspect_ratio)
+    length = 2.0 * bounding_radius(
+        settings.particle_shape, preset.sphere_radius, settings.aspect_ratio
+    )
     widest = settings.vessel_bore - 2.0 * preset.min_blade_gap * length
     if widest < 0.5 * settings.vessel_bore:
-        raise CalibError(f"the {preset.name} preset's particles ({length * 1e3:.2g} mm long) leave no room "
-                         f"for a blade in a {settings.vessel_bore * 1e3:g} mm vessel", field="preset")
+        raise CalibError(
+            f"the {preset.name} preset's particles ({length * 1e3:.2g} mm long) leave no room "
+            f"for a blade in a {settings.vessel_bore * 1e3:g} mm vessel",
+            field="preset",
+        )
     return replace(blade, diameter=widest) if widest < blade.diameter else blade
 
 
@@ -370,7 +531,9 @@ def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
     s, p, v, m = plan.settings, plan.preset, plan.vessel, plan.material
     dt = plan.timestep["timestep_s"]
     r = p.sphere_radius
-    total_mass_guess = plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
+    total_mass_guess = (
+        plan.n_particles * particle_volume(s.particle_shape, r, s.aspect_ratio) * m["density"]
+    )
     check_steps = settle_check_steps(plan)
     margin = 2 * plan.bounding_radius
     return {
@@ -378,14 +541,24 @@ def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
         "template_version": template_version(TEMPLATE, user_templates),
         "summary": plan.summary(),
         "box": {
-            "xlo": -v.radius - margin, "xhi": v.radius + margin,
-            "ylo": -v.radius - margin, "yhi": v.radius + margin,
-            "zlo": -margin, "zhi": v.height + margin,
+            "xlo": -v.radius - margin,
+            "xhi": v.radius + margin,
+            "ylo": -v.radius - margin,
+            "yhi": v.radius + margin,
+            "zlo": -margin,
+            "zhi": v.height + margin,
         },
         "skin": 0.4 * r,
         "dt": dt,
-        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
-                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
+        **partials_context(
+            m,
+            shape=s.particle_shape,
+            sphere_radius=r,
+            aspect_ratio=s.aspect_ratio,
+            seed=plan.seed,
+            n_particles=plan.n_particles,
+            numerics=plan.numerics,
+        ),
         "fill": {
             "radius": v.radius - plan.bounding_radius * 1.05,
             "zlo": plan.bounding_radius * 1.05,
@@ -412,9 +585,20 @@ def context(plan: DeckPlan, user_templates: Path | None = None) -> dict:
 
 
 def _traverse_context(t: Traverse) -> dict:
-    return {"label": t.label, "cycle": t.cycle, "tip_speed_mm_s": t.tip_speed * 1e3,
-            "helix_angle_deg": math.degrees(t.helix_angle), "face": t.face, "sense": t.sense, "period": t.period,
-            "vertical_speed": t.vertical_speed, "steps": t.steps, "end": t.end, "raw": t.raw, "speed": t.speed}
+    return {
+        "label": t.label,
+        "cycle": t.cycle,
+        "tip_speed_mm_s": t.tip_speed * 1e3,
+        "helix_angle_deg": math.degrees(t.helix_angle),
+        "face": t.face,
+        "sense": t.sense,
+        "period": t.period,
+        "vertical_speed": t.vertical_speed,
+        "steps": t.steps,
+        "end": t.end,
+        "raw": t.raw,
+        "speed": t.speed,
+    }
 
 
 def settle_check_steps(plan: DeckPlan) -> int:

@@ -48,7 +48,9 @@ class VesselSpec:
         if self.split_height is not None:
             return self.split_height
         if self.bore not in FT4_SIZES:
-            raise CalibError(f"no FT4 split volume for a {self.bore * 1e3:g} mm vessel; give split_height")
+            raise CalibError(
+                f"no FT4 split volume for a {self.bore * 1e3:g} mm vessel; give split_height"
+            )
         return FT4_SIZES[self.bore][1] / (math.pi * self.radius**2)
 
     @property

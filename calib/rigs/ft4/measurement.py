@@ -68,7 +68,13 @@ class Measured:
         """What the FT4 curve is, from ``source``: "twin target" (a simulation standing for the
         whole measurement), "stand-in" (a simulated curve beside measured numbers) or "measured"."""
         source = (self.source or "").lower()
-        return "twin target" if source.startswith("twin") else "stand-in" if "stand-in" in source else "measured"
+        return (
+            "twin target"
+            if source.startswith("twin")
+            else "stand-in"
+            if "stand-in" in source
+            else "measured"
+        )
 
 
 def _read_curve(path: Path, where: str) -> pd.DataFrame:
@@ -80,7 +86,8 @@ def _read_curve(path: Path, where: str) -> pd.DataFrame:
     if missing:
         raise CalibError(
             f"missing column(s) {', '.join(missing)}; an FT4 curve needs {', '.join(CURVE_COLUMNS)}",
-            path=path, field=where,
+            path=path,
+            field=where,
         )
     df = df[list(CURVE_COLUMNS)].apply(pd.to_numeric, errors="coerce")
     if df.isna().any().any() or len(df) < 3:
@@ -91,8 +98,14 @@ def _read_curve(path: Path, where: str) -> pd.DataFrame:
 
 
 def load_settings(path: Path, raw: Any) -> FT4Settings:
-    return load_settings_table(path, "ft4", raw, _FT4_KEYS, FT4Settings,
-                               list_hint="tip speeds in mm/s, e.g. [100, 70, 40, 10]")
+    return load_settings_table(
+        path,
+        "ft4",
+        raw,
+        _FT4_KEYS,
+        FT4Settings,
+        list_hint="tip speeds in mm/s, e.g. [100, 70, 40, 10]",
+    )
 
 
 def load_measured(path: Path, raw: Any, settings: FT4Settings | None = None) -> Measured:
@@ -105,23 +118,33 @@ def load_measured(path: Path, raw: Any, settings: FT4Settings | None = None) -> 
             continue
         value = ck.number(path, f"measured.{key}", table[key])
         if not lo < value < hi:
-            raise ck.fail(path, f"measured.{key}", f"{value:g} is not plausible (expected in ({lo:g}, {hi:g}))")
+            raise ck.fail(
+                path,
+                f"measured.{key}",
+                f"{value:g} is not plausible (expected in ({lo:g}, {hi:g}))",
+            )
         if settings is None or key not in cycle_observables(settings):
-            raise ck.fail(path, f"measured.{key}", f"the deck does not measure it: set ft4.{setting} "
-                          "(see the README, The FT4's whole test cycle)")
+            raise ck.fail(
+                path,
+                f"measured.{key}",
+                f"the deck does not measure it: set ft4.{setting} "
+                "(see the README, The FT4's whole test cycle)",
+            )
         cycle[key] = value
     bulk = table.get("bulk_density_g_ml")
     if bulk is not None:
         bulk = ck.number(path, "measured.bulk_density_g_ml", bulk)
         if not 0.01 < bulk < 25:
-            raise ck.fail(path, "measured.bulk_density_g_ml",
-                        f"{bulk:g} g/mL is not a plausible bulk density")
+            raise ck.fail(
+                path, "measured.bulk_density_g_ml", f"{bulk:g} g/mL is not a plausible bulk density"
+            )
     curve = curve_path = None
     if "curve" in table:
         curve_path = (path.parent / ck.string(path, "measured.curve", table["curve"])).resolve()
         if not curve_path.is_file():
-            raise ck.fail(path, "measured.curve",
-                        f"the measured FT4 curve file {curve_path} does not exist")
+            raise ck.fail(
+                path, "measured.curve", f"the measured FT4 curve file {curve_path} does not exist"
+            )
         curve = _read_curve(curve_path, "measured.curve")
     bfe = table.get("bfe_mJ")
     if bfe is not None:

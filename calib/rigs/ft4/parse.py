@@ -33,8 +33,10 @@ GRAVITY = 9.81
 
 def speed_limit(plan: ft4_deck.DeckPlan, traverse: ft4_deck.Traverse) -> float:
     """The fastest a particle may move during ``traverse`` (m/s) before the run counts as unstable."""
-    return max(MAX_SPEED_TIP_SPEEDS * traverse.tip_speed,
-               FREE_FALL_FACTOR * math.sqrt(2 * GRAVITY * plan.vessel.height))
+    return max(
+        MAX_SPEED_TIP_SPEEDS * traverse.tip_speed,
+        FREE_FALL_FACTOR * math.sqrt(2 * GRAVITY * plan.vessel.height),
+    )
 
 
 def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> dict:
@@ -64,31 +66,41 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
         top = float(marks["bed_top"][0])
         result["bed_top_mm"] = top * 1e3
         if top < plan.vessel.split:
-            fail(f"the poured bed ({top * 1e3:.2f} mm) did not reach the split height "
-                 f"({plan.vessel.split * 1e3:.2f} mm); raise ft4.fill_factor")
+            fail(
+                f"the poured bed ({top * 1e3:.2f} mm) did not reach the split height "
+                f"({plan.vessel.split * 1e3:.2f} mm); raise ft4.fill_factor"
+            )
     vmax = -math.inf
     for t in plan.traverses:
         speed_path = run_dir / t.speed
-        speeds = ft4_results.read_columns(speed_path, 2) if speed_path.is_file() else np.zeros((0, 2))
+        speeds = (
+            ft4_results.read_columns(speed_path, 2) if speed_path.is_file() else np.zeros((0, 2))
+        )
         if len(speeds):
             v = float(np.nanmax(speeds[:, 1]))
             vmax = max(vmax, v)
             if v > speed_limit(plan, t):
-                fail(f"a particle reached {v:.2g} m/s during the {t.label} traverse, {v / t.tip_speed:.0f} times the "
-                     f"blade's tip speed: the contact model went unstable at this time step")
+                fail(
+                    f"a particle reached {v:.2g} m/s during the {t.label} traverse, {v / t.tip_speed:.0f} times the "
+                    f"blade's tip speed: the contact model went unstable at this time step"
+                )
     if math.isfinite(vmax):
         result["max_speed_m_s"] = vmax
     if "escaped_atoms" in marks:
         escaped = int(float(marks["escaped_atoms"][0]))
         result["escaped_spheres"] = escaped
         if escaped:
-            fail(f"{escaped} sphere(s) ended the descent outside the vessel (pushed through its wall)")
+            fail(
+                f"{escaped} sphere(s) ended the descent outside the vessel (pushed through its wall)"
+            )
     split_atoms = int(marks["split_atoms"][0]) if "split_atoms" in marks else None
     final_atoms = int(marks["final_atoms"][0]) if "final_atoms" in marks else None
     if split_atoms is not None and final_atoms is not None:
         result["lost_particles"] = (split_atoms - final_atoms) // per_body
         if final_atoms != split_atoms:
-            fail(f"{(split_atoms - final_atoms) // per_body} particles were lost during the descent")
+            fail(
+                f"{(split_atoms - final_atoms) // per_body} particles were lost during the descent"
+            )
 
     split_path = run_dir / "split.dump"
     split_mass = None
@@ -104,14 +116,18 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
     if plan.settings.conditioning and poured_path.is_file():
         (frame,) = read_dump(poured_path, strict=True)
         bed = ft4_results.below(pd.DataFrame(frame.data), plan.vessel.split)
-        result["bulk_density_g_ml"] = ft4_results.bulk_density(bed, plan.vessel.split_volume)[0] * 1e-3
+        result["bulk_density_g_ml"] = (
+            ft4_results.bulk_density(bed, plan.vessel.split_volume)[0] * 1e-3
+        )
     energies = _traverses(run_dir, plan, result, fail)
     if energies is not None and plan.settings.cycle:
         _cycle_observables(plan, energies, split_mass, result)
     return result
 
 
-def _traverses(run_dir: Path, plan: ft4_deck.DeckPlan, result: dict, fail) -> dict[str, float] | None:
+def _traverses(
+    run_dir: Path, plan: ft4_deck.DeckPlan, result: dict, fail
+) -> dict[str, float] | None:
     """Each traverse's energy (mJ) by label, the BFE traverse's curve as ft4.csv and its responses;
     None (and the run failed) when a traverse wrote too little."""
     energies: dict[str, float] = {}
@@ -125,13 +141,19 @@ def _traverses(run_dir: Path, plan: ft4_deck.DeckPlan, result: dict, fail) -> di
             return None
         raw = ft4_results.read_raw(raw_path)
         if len(raw) < 2:
-            fail(f"fewer than two samples of the blade's force and torque in the {t.label} traverse")
+            fail(
+                f"fewer than two samples of the blade's force and torque in the {t.label} traverse"
+            )
             return None
-        curve = ft4_results.curve_from_raw(raw, plan.blade.radius, t.helix_angle, t.direction, t.sense)
+        curve = ft4_results.curve_from_raw(
+            raw, plan.blade.radius, t.helix_angle, t.direction, t.sense
+        )
         if not np.all(np.isfinite(curve[["torque_mNm", "force_N"]].to_numpy())):
             fail(f"NaN or infinite force/torque in the outputs of the {t.label} traverse")
             return None
-        energies[t.label] = ft4_results.bfe_from_curve(curve, plan.blade.diameter, t.helix_angle) * 1e3
+        energies[t.label] = (
+            ft4_results.bfe_from_curve(curve, plan.blade.diameter, t.helix_angle) * 1e3
+        )
         if t is bfe_traverse:
             curve.to_csv(run_dir / CURVE, index=False, float_format="%.9g")
             result["bfe_mJ"] = energies[t.label]
@@ -139,7 +161,8 @@ def _traverses(run_dir: Path, plan: ft4_deck.DeckPlan, result: dict, fail) -> di
             result["torque_max_mNm"] = float(curve["torque_mNm"].max())
             result["force_max_N"] = float(curve["force_N"].max())
             result["torque_curve"] = ft4_results.torque_at_fractions(
-                curve, top=plan.start_height * 1e3, bottom=plan.stop_height * 1e3)
+                curve, top=plan.start_height * 1e3, bottom=plan.stop_height * 1e3
+            )
         curves.append(curve.assign(traverse=t.label))
     if plan.settings.cycle:
         pd.concat(curves).to_csv(run_dir / TRAVERSES, index=False, float_format="%.9g")
@@ -147,8 +170,9 @@ def _traverses(run_dir: Path, plan: ft4_deck.DeckPlan, result: dict, fail) -> di
     return energies
 
 
-def _cycle_observables(plan: ft4_deck.DeckPlan, energies: dict[str, float], split_mass: float | None,
-                       result: dict) -> None:
+def _cycle_observables(
+    plan: ft4_deck.DeckPlan, energies: dict[str, float], split_mass: float | None, result: dict
+) -> None:
     """The FT4 cycle's indices from the traverse energies (see the deck's docstring)."""
     s = plan.settings
     downs = [energies[t.label] for t in plan.tests(-1)]

@@ -26,18 +26,42 @@ class Preset:
     settle_check_interval: float  # s between kinetic-energy checks
     max_settle_time: float  # s; a bed still moving then fails the run
     description: str
-    min_blade_gap: float | None = None  # blade-tip-to-wall gap in particle lengths (None: the FT4 blade)
+    min_blade_gap: float | None = (
+        None  # blade-tip-to-wall gap in particle lengths (None: the FT4 blade)
+    )
 
 
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset("tiny", SPHERE_RADIUS["tiny"], 0.40, 0.01, 0.02, 1.0,
-                   "tests and the quickstart: ~580 bi-spheres inserted, 8 mm bed, 19.5 mm blade, "
-                   "a hertz run in about 20 s on one core", min_blade_gap=1.1),
-    "quick": Preset("quick", SPHERE_RADIUS["quick"], 0.60, 0.005, 0.02, 1.5,
-                    "demo and laptops: ~840 bi-spheres, 12 mm bed, 19.5 mm blade, minutes on one core",
-                    min_blade_gap=1.1),
-    "paper": Preset("paper", SPHERE_RADIUS["paper"], 1.0, 0.002, 0.02, 2.0,
-                    "the full vessel at the meso scale: ~22000 bi-spheres, hours on one core"),
+    "tiny": Preset(
+        "tiny",
+        SPHERE_RADIUS["tiny"],
+        0.40,
+        0.01,
+        0.02,
+        1.0,
+        "tests and the quickstart: ~580 bi-spheres inserted, 8 mm bed, 19.5 mm blade, "
+        "a hertz run in about 20 s on one core",
+        min_blade_gap=1.1,
+    ),
+    "quick": Preset(
+        "quick",
+        SPHERE_RADIUS["quick"],
+        0.60,
+        0.005,
+        0.02,
+        1.5,
+        "demo and laptops: ~840 bi-spheres, 12 mm bed, 19.5 mm blade, minutes on one core",
+        min_blade_gap=1.1,
+    ),
+    "paper": Preset(
+        "paper",
+        SPHERE_RADIUS["paper"],
+        1.0,
+        0.002,
+        0.02,
+        2.0,
+        "the full vessel at the meso scale: ~22000 bi-spheres, hours on one core",
+    ),
 }
 
 
@@ -45,4 +69,6 @@ def get_preset(name: str) -> Preset:
     try:
         return PRESETS[name]
     except KeyError:
-        raise CalibError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset") from None
+        raise CalibError(
+            f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset"
+        ) from None

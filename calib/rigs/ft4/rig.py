@@ -32,8 +32,13 @@ TORQUE_PREFIX = analysis.TORQUE_PREFIX
 
 #: the cycle's observables: unit, tolerance key, default tolerance, error name, label
 CYCLE = {
-    "conditioned_bulk_density_g_ml": ("g/mL", "conditioned_bulk_density", 0.02, "conditioned_bulk_density_error",
-                                      "conditioned bulk density"),
+    "conditioned_bulk_density_g_ml": (
+        "g/mL",
+        "conditioned_bulk_density",
+        0.02,
+        "conditioned_bulk_density_error",
+        "conditioned bulk density",
+    ),
     "specific_energy_mJ_g": ("mJ/g", "specific_energy", 0.05, "specific_energy_error", "SE"),
     "stability_index": ("-", "stability_index", 0.05, "stability_index_error", "stability index"),
     "flow_rate_index": ("-", "flow_rate_index", 0.05, "flow_rate_index_error", "flow rate index"),
@@ -42,7 +47,10 @@ CYCLE = {
 
 def torque_keys(targets) -> list[str]:
     """The torque-at-fraction keys among ``targets``, top of the traverse first."""
-    return sorted((k for k in targets if k.startswith(TORQUE_PREFIX)), key=lambda k: int(k[len(TORQUE_PREFIX):-3]))
+    return sorted(
+        (k for k in targets if k.startswith(TORQUE_PREFIX)),
+        key=lambda k: int(k[len(TORQUE_PREFIX) : -3]),
+    )
 
 
 def _finite(v) -> bool:
@@ -58,27 +66,44 @@ class FT4(CalibratedRig):
     #: relative BFE error, relative bulk-density error, torque-curve NRMSE (fractions); the
     #: experiment's ``[targets]`` override them
     default_tolerances = {"bfe": 0.05, "bulk_density": 0.02, "torque_nrmse": 0.10}
-    observables = {"bfe_mJ": "mJ", "bulk_density_g_ml": "g/mL",
-                   **{analysis.torque_key(f): "mN m" for f in analysis.TORQUE_FRACTIONS}}
+    observables = {
+        "bfe_mJ": "mJ",
+        "bulk_density_g_ml": "g/mL",
+        **{analysis.torque_key(f): "mN m" for f in analysis.TORQUE_FRACTIONS},
+    }
     main_responses = ("bfe_mJ", "bulk_density_g_ml")
-    relative_tolerances = {"bfe_mJ": ("bfe", "BFE"), "bulk_density_g_ml": ("bulk_density", "bulk density")}
+    relative_tolerances = {
+        "bfe_mJ": ("bfe", "BFE"),
+        "bulk_density_g_ml": ("bulk_density", "bulk density"),
+    }
     plotted_responses = ("bfe_mJ", "bulk_density_g_ml", "torque_mNm_at_50pct")
-    error_tolerances = {"bfe_error": ("bfe", "BFE"), "bulk_density_error": ("bulk_density", "bulk density"),
-                        "torque_nrmse": ("torque_nrmse", "torque curve NRMSE")}
+    error_tolerances = {
+        "bfe_error": ("bfe", "BFE"),
+        "bulk_density_error": ("bulk_density", "bulk density"),
+        "torque_nrmse": ("torque_nrmse", "torque curve NRMSE"),
+    }
 
     def __init__(self, settings: deck.FT4Settings | None = None):
         #: the settings this rig is configured for (None: the paper's single descent, unconfigured)
         self.settings = settings
         #: the FT4 cycle's observables these settings measure
-        self.cycle_keys = tuple(measurement.cycle_observables(settings)) if settings is not None else ()
+        self.cycle_keys = (
+            tuple(measurement.cycle_observables(settings)) if settings is not None else ()
+        )
         if self.cycle_keys:
             c = {k: CYCLE[k] for k in self.cycle_keys}
             self.observables = {**FT4.observables, **{k: v[0] for k, v in c.items()}}
             self.default_tolerances = {**FT4.default_tolerances, **{v[1]: v[2] for v in c.values()}}
             self.main_responses = (*FT4.main_responses, *c)
             self.plotted_responses = (*FT4.plotted_responses, *c)
-            self.relative_tolerances = {**FT4.relative_tolerances, **{k: (v[1], v[4]) for k, v in c.items()}}
-            self.error_tolerances = {**FT4.error_tolerances, **{v[3]: (v[1], v[4]) for v in c.values()}}
+            self.relative_tolerances = {
+                **FT4.relative_tolerances,
+                **{k: (v[1], v[4]) for k, v in c.items()},
+            }
+            self.error_tolerances = {
+                **FT4.error_tolerances,
+                **{v[3]: (v[1], v[4]) for v in c.values()},
+            }
 
     def configured(self, settings) -> FT4:
         """The rig as these settings make it: the FT4 cycle's observables and errors when it is on."""
@@ -126,13 +151,19 @@ class FT4(CalibratedRig):
                 f"{deck.get('rayleigh_time_s'):.3g} s)",
                 f"blade           {deck.get('blade_diameter_mm'):g} mm, {deck.get('rotation_rpm'):.1f} rpm, descending "
                 f"{deck.get('descent_speed_mm_s'):.2f} mm/s from {deck.get('start_height_mm'):.2f} to "
-                f"{deck.get('stop_height_mm'):.2f} mm"]
+                f"{deck.get('stop_height_mm'):.2f} mm",
+            ]
         if r.get("status") == "ok":
             # the split's solid fraction is the conditioned bed's when the deck conditions
-            packing = ("poured" if "conditioned_bulk_density_g_ml" in r
-                       else f"solid fraction {r.get('solid_fraction', float('nan')):.3f}")
-            lines += [f"BFE             {r['bfe_mJ']:.4g} mJ",
-                      f"bulk density    {r['bulk_density_g_ml']:.4g} g/mL ({packing})"]
+            packing = (
+                "poured"
+                if "conditioned_bulk_density_g_ml" in r
+                else f"solid fraction {r.get('solid_fraction', float('nan')):.3f}"
+            )
+            lines += [
+                f"BFE             {r['bfe_mJ']:.4g} mJ",
+                f"bulk density    {r['bulk_density_g_ml']:.4g} g/mL ({packing})",
+            ]
             for key in CYCLE:
                 if key in r:
                     unit, _, _, _, label = CYCLE[key]
@@ -149,8 +180,15 @@ class FT4(CalibratedRig):
         return measurement.load_measured(path, table, self.settings)
 
     def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
-        return ft4_spec(settings, material, preset=preset, seed=seed, numerics=numerics, build=build,
-                        template_dir=template_dir)
+        return ft4_spec(
+            settings,
+            material,
+            preset=preset,
+            seed=seed,
+            numerics=numerics,
+            build=build,
+            template_dir=template_dir,
+        )
 
     def targets(self, measured, settings, preset: str) -> dict[str, float]:
         """The measured responses: BFE (given, else Eq. 1 on the measured curve), bulk density,
@@ -161,7 +199,9 @@ class FT4(CalibratedRig):
             # the blade the simulations use (the coarse presets narrow it), so that measured and
             # simulated BFE go through Eq. 1 with the same radius
             blade = deck.deck_blade(settings, get_preset(preset))
-            targets["bfe_mJ"] = analysis.bfe_from_curve(m.curve, blade.diameter, settings.helix_angle) * 1e3
+            targets["bfe_mJ"] = (
+                analysis.bfe_from_curve(m.curve, blade.diameter, settings.helix_angle) * 1e3
+            )
             targets.update(analysis.torque_at_fractions(m.curve))
         if m.bfe_mJ is not None:
             targets["bfe_mJ"] = m.bfe_mJ
@@ -171,10 +211,12 @@ class FT4(CalibratedRig):
         return targets
 
     def responses_of(self, result: dict) -> dict[str, float]:
-        return {"bfe_mJ": result.get("bfe_mJ", np.nan),
-                "bulk_density_g_ml": result.get("bulk_density_g_ml", np.nan),
-                **result.get("torque_curve", {}),
-                **{k: result.get(k, np.nan) for k in self.cycle_keys}}
+        return {
+            "bfe_mJ": result.get("bfe_mJ", np.nan),
+            "bulk_density_g_ml": result.get("bulk_density_g_ml", np.nan),
+            **result.get("torque_curve", {}),
+            **{k: result.get(k, np.nan) for k in self.cycle_keys},
+        }
 
     def errors(self, responses, targets) -> dict[str, float]:
         """``bfe_error`` = |BFE - BFE*| / BFE*, ``bulk_density_error`` = |rho - rho*| / rho*,
@@ -195,15 +237,20 @@ class FT4(CalibratedRig):
         if keys and all(_finite(responses.get(k)) for k in keys):
             sim = np.array([responses[k] for k in keys])
             ref = np.array([targets[k] for k in keys])
-            out["torque_nrmse"] = float(np.sqrt(np.mean((sim - ref) ** 2)) / max(np.sqrt(np.mean(ref**2)), 1e-30))
+            out["torque_nrmse"] = float(
+                np.sqrt(np.mean((sim - ref) ** 2)) / max(np.sqrt(np.mean(ref**2)), 1e-30)
+            )
         return out
 
     def residual_terms(self, targets, tolerances, known) -> list[tuple[str, float, float]]:
         """BFE and bulk density with their tolerance as the scale; each torque point with the
         curve's tolerance times its RMS times sqrt(n), so that the torque points together weigh
         as one error."""
-        terms = [(k, targets[k], tolerances[CYCLE[k][1]] * abs(targets[k]))
-                 for k in self.cycle_keys if k in targets and k in known]
+        terms = [
+            (k, targets[k], tolerances[CYCLE[k][1]] * abs(targets[k]))
+            for k in self.cycle_keys
+            if k in targets and k in known
+        ]
         if "bfe_mJ" in targets and "bfe_mJ" in known:
             terms.append(("bfe_mJ", targets["bfe_mJ"], tolerances["bfe"] * abs(targets["bfe_mJ"])))
         if "bulk_density_g_ml" in targets and "bulk_density_g_ml" in known:
@@ -212,22 +259,32 @@ class FT4(CalibratedRig):
         keys = [k for k in torque_keys(targets) if k in known]
         if keys:
             rms = max(float(np.sqrt(np.mean([targets[k] ** 2 for k in keys]))), 1e-30)
-            terms += [(k, targets[k], tolerances["torque_nrmse"] * rms * math.sqrt(len(keys))) for k in keys]
+            terms += [
+                (k, targets[k], tolerances["torque_nrmse"] * rms * math.sqrt(len(keys)))
+                for k in keys
+            ]
         return terms
 
-    def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
+    def twin_measurement(
+        self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"
+    ) -> dict:
         """A run as the ``[measured]`` table of a twin experiment: its bulk density, the cycle's
         numbers it measures, and its curve written to ``out_dir/<name>_ft4.csv``."""
         curve = pd.read_csv(Path(run_dir) / CURVE)
         with open(Path(out_dir) / f"{name}_ft4.csv", "w") as fh:
-            fh.write(f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
-                     "in truth.toml\n")
+            fh.write(
+                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
+                "in truth.toml\n"
+            )
             curve[list(measurement.CURVE_COLUMNS)].to_csv(fh, index=False, float_format="%.9g")
         missing = [k for k in self.cycle_keys if not _finite(result.get(k))]
         if missing:
             raise CalibError(f"the twin run measured no {', '.join(missing)}", path=run_dir)
-        return {"bulk_density_g_ml": float(result["bulk_density_g_ml"]), "curve": f"{name}_ft4.csv",
-                **{k: float(result[k]) for k in self.cycle_keys}}
+        return {
+            "bulk_density_g_ml": float(result["bulk_density_g_ml"]),
+            "curve": f"{name}_ft4.csv",
+            **{k: float(result[k]) for k in self.cycle_keys},
+        }
 
     def simulated_targets(self, measured) -> set[str]:
         """The targets that are themselves one simulation: all of a twin target's, the BFE of a
@@ -242,8 +299,9 @@ class FT4(CalibratedRig):
     def fingerprint(self, settings) -> dict:
         return deck.settings_dict(settings)
 
-    def plot_calibration(self, root: Path, history: pd.DataFrame, best_dir: Path, measured, targets: dict,
-                         tol: dict) -> None:
+    def plot_calibration(
+        self, root: Path, history: pd.DataFrame, best_dir: Path, measured, targets: dict, tol: dict
+    ) -> None:
         """``calibration_curves.png``: the best run's torque and force curves over the measured ones,
         against the fraction of the traverse; ``calibration_bfe.png``: every run's BFE and the target."""
         from matplotlib.figure import Figure
@@ -257,8 +315,15 @@ class FT4(CalibratedRig):
         def frac(h):
             return (h.max() - h) / (h.max() - h.min())
 
-        for ax, col, label in ((axes[0], "torque_mNm", "Torque (mN·m)"), (axes[1], "force_N", "Vertical force (N)")):
-            ax.plot(frac(curve["height_mm"]), curve[col], label=f"simulated (best run {best_dir.name[:8]})")
+        for ax, col, label in (
+            (axes[0], "torque_mNm", "Torque (mN·m)"),
+            (axes[1], "force_N", "Vertical force (N)"),
+        ):
+            ax.plot(
+                frac(curve["height_mm"]),
+                curve[col],
+                label=f"simulated (best run {best_dir.name[:8]})",
+            )
             if meas is not None:
                 ax.plot(frac(meas["height_mm"]), meas[col], "k--", label=measured.curve_kind)
             ax.set_xlabel("fraction of the traverse (0 = top)")
@@ -274,7 +339,12 @@ class FT4(CalibratedRig):
         if "bfe_mJ" in targets:
             t = targets["bfe_mJ"]
             ax.axhline(t, color="k", label="target")
-            ax.axhspan(t * (1 - tol["bfe"]), t * (1 + tol["bfe"]), color="0.85", label=f"±{tol['bfe'] * 100:g} %")
+            ax.axhspan(
+                t * (1 - tol["bfe"]),
+                t * (1 + tol["bfe"]),
+                color="0.85",
+                label=f"±{tol['bfe'] * 100:g} %",
+            )
         ax.set_xlabel("run")
         ax.set_ylabel("BFE (mJ)")
         ax.legend(fontsize=7)

@@ -24,8 +24,16 @@ RESULT_VERSION = 2  # bump when the parsed responses change meaning (it renames 
 CURVE = "ft4.csv"
 
 
-def ft4_spec(settings, material: Material, *, preset: str, seed: int, numerics: Numerics, build: str,
-             template_dir: Path | None = None) -> dict:
+def ft4_spec(
+    settings,
+    material: Material,
+    *,
+    preset: str,
+    seed: int,
+    numerics: Numerics,
+    build: str,
+    template_dir: Path | None = None,
+) -> dict:
     """The canonical spec of one FT4 run of these settings and this material at ``preset``, made
     with the LIGGGHTS ``build`` (:func:`calib.runs.liggghts.build_id`).
 
@@ -33,10 +41,20 @@ def ft4_spec(settings, material: Material, *, preset: str, seed: int, numerics: 
     parameters (the material holds every value), not where the templates are (their content is
     hashed; the directory goes under ``paths``, which the run id ignores).  Stress Bond numbers
     become SI values for this preset's particles (:mod:`calib.material.adhesion`)."""
-    spec = run_spec(material, deck="ft4_bfe", result_version=RESULT_VERSION, template=ft4_deck.TEMPLATE,
-                    settings_key="ft4", settings=ft4_deck.settings_dict(settings), build=build, preset=preset,
-                    seed=seed, numerics=numerics, sphere_radius=get_preset(preset).sphere_radius,
-                    template_dir=template_dir)
+    spec = run_spec(
+        material,
+        deck="ft4_bfe",
+        result_version=RESULT_VERSION,
+        template=ft4_deck.TEMPLATE,
+        settings_key="ft4",
+        settings=ft4_deck.settings_dict(settings),
+        build=build,
+        preset=preset,
+        seed=seed,
+        numerics=numerics,
+        sphere_radius=get_preset(preset).sphere_radius,
+        template_dir=template_dir,
+    )
     # every number the deck is built from (time step, particle count, blade, steps) is part of the
     # run's identity: a change in how calib derives them must not reuse results of the old decks
     plan = plan_from_spec(spec)
@@ -48,7 +66,10 @@ def ft4_spec(settings, material: Material, *, preset: str, seed: int, numerics: 
 def plan_from_spec(spec: dict) -> ft4_deck.DeckPlan:
     settings = ft4_deck.settings_from_dict(spec["ft4"])
     material = Material.build(spec["contact_model"], spec["material"])
-    return ft4_deck.plan_ft4(settings, material, get_preset(spec["preset"]), int(spec["seed"]),
-                             Numerics.of(spec.get("numerics")))
-
-
+    return ft4_deck.plan_ft4(
+        settings,
+        material,
+        get_preset(spec["preset"]),
+        int(spec["seed"]),
+        Numerics.of(spec.get("numerics")),
+    )

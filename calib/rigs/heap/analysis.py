@@ -45,8 +45,16 @@ def silhouette(coord: np.ndarray, top: np.ndarray, width: float) -> tuple[np.nda
     return (frame.index.to_numpy() + 0.5) * width, frame.to_numpy()
 
 
-def flank_angle(centres: np.ndarray, heights: np.ndarray, side: int, height: float, width: float,
-                floor: float = 0.0, low: float = FIT_LOW, high: float = FIT_HIGH) -> tuple[float, int]:
+def flank_angle(
+    centres: np.ndarray,
+    heights: np.ndarray,
+    side: int,
+    height: float,
+    width: float,
+    floor: float = 0.0,
+    low: float = FIT_LOW,
+    high: float = FIT_HIGH,
+) -> tuple[float, int]:
     """The angle (deg) of one flank of a silhouette (``side`` +1: the columns at positive
     coordinates) and the columns it was fitted on; NaN with fewer than three columns.
 
@@ -75,7 +83,10 @@ def heap_angles(heap: pd.DataFrame, width: float, floor: float = 0.0) -> dict:
     height = float(top.max())
     r = np.sqrt(heap["x"] ** 2 + heap["y"] ** 2).to_numpy()
     # the toe: where all but the few particles that rolled away lie
-    out: dict = {"height": height, "toe_radius": float(np.percentile(r, TOE_PERCENTILE) + heap["radius"].max())}
+    out: dict = {
+        "height": height,
+        "toe_radius": float(np.percentile(r, TOE_PERCENTILE) + heap["radius"].max()),
+    }
     angles = {}
     # a particle lying alone on the plate stands a particle diameter high: the flank starts above it
     lying = 2.5 * float(heap["radius"].max())
@@ -94,7 +105,11 @@ def equivalent_cone(heap: pd.DataFrame, floor: float = 0.0) -> dict:
     """The equivalent cone's angle (deg) of the whole heap and of each quadrant, from the bodies'
     centres (a bi-sphere's two spheres averaged: ``mol``), about the heap's centre seen from above;
     the heap's centroid height and half-mass radius (m)."""
-    bodies = heap.groupby("mol")[["x", "y", "z"]].mean() if "mol" in heap.columns else heap[["x", "y", "z"]]
+    bodies = (
+        heap.groupby("mol")[["x", "y", "z"]].mean()
+        if "mol" in heap.columns
+        else heap[["x", "y", "z"]]
+    )
     x, y, z = (bodies[c].to_numpy(dtype=float) for c in ("x", "y", "z"))
     # the bodies' centres fill a cone whose base is a sphere radius above the plate (a body lying on
     # it has its centre there): heights from that base, or the base layer alone adds 4 r / R to tan
@@ -111,6 +126,9 @@ def equivalent_cone(heap: pd.DataFrame, floor: float = 0.0) -> dict:
     for name, centre in zip(FLANKS, (0.0, math.pi, math.pi / 2, -math.pi / 2), strict=True):
         quadrants[name] = angle(np.abs(np.angle(np.exp(1j * (phi - centre)))) < math.pi / 4)
     everything = np.ones(len(r), dtype=bool)
-    return {"angle": angle(everything), "quadrants": quadrants,
-            "z_mean": float(z.mean()) + floor + float(heap["radius"].max()) if len(z) else math.nan,
-            "r50": float(np.median(r)) if len(r) else math.nan}
+    return {
+        "angle": angle(everything),
+        "quadrants": quadrants,
+        "z_mean": float(z.mean()) + floor + float(heap["radius"].max()) if len(z) else math.nan,
+        "r50": float(np.median(r)) if len(r) else math.nan,
+    }

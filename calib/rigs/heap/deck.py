@@ -43,20 +43,32 @@ class HeapSettings:
     lift_speed: float = 0.01  # m/s
     fill_ratio: float = 1.0  # settled fill height / bore (a guess: the count uses PACKING_GUESS)
     plate_ratio: float = 5.0  # plate radius / cylinder radius
-    settle_speed: float = 2e-3  # m/s, rms speed under which the bed (and the heap) counts as settled
+    settle_speed: float = (
+        2e-3  # m/s, rms speed under which the bed (and the heap) counts as settled
+    )
 
     def validate(self, where: str = "heap") -> None:
         check_particles(self.particle_shape, self.aspect_ratio, where)
         if not 1e-3 <= self.lift_speed <= 1.0:
-            raise CalibError(f"lift_speed_mm_s must be in [1, 1000], got {self.lift_speed * 1e3:g}",
-                             field=f"{where}.lift_speed_mm_s")
+            raise CalibError(
+                f"lift_speed_mm_s must be in [1, 1000], got {self.lift_speed * 1e3:g}",
+                field=f"{where}.lift_speed_mm_s",
+            )
         if not 0.3 <= self.fill_ratio <= 4.0:
-            raise CalibError(f"fill_ratio must be in [0.3, 4], got {self.fill_ratio:g}", field=f"{where}.fill_ratio")
+            raise CalibError(
+                f"fill_ratio must be in [0.3, 4], got {self.fill_ratio:g}",
+                field=f"{where}.fill_ratio",
+            )
         if not 1.5 <= self.plate_ratio <= 10.0:
-            raise CalibError(f"plate_ratio must be in [1.5, 10], got {self.plate_ratio:g}", field=f"{where}.plate_ratio")
+            raise CalibError(
+                f"plate_ratio must be in [1.5, 10], got {self.plate_ratio:g}",
+                field=f"{where}.plate_ratio",
+            )
         if not 0 < self.settle_speed <= 0.1:
-            raise CalibError(f"settle_speed_mm_s must be in (0, 100], got {self.settle_speed * 1e3:g}",
-                             field=f"{where}.settle_speed_mm_s")
+            raise CalibError(
+                f"settle_speed_mm_s must be in (0, 100], got {self.settle_speed * 1e3:g}",
+                field=f"{where}.settle_speed_mm_s",
+            )
 
 
 @dataclass(frozen=True)
@@ -112,8 +124,13 @@ class HeapPlan:
         }
 
 
-def plan_heap(settings: HeapSettings, material: Material, preset: Preset, seed: int,
-              numerics: Numerics | None = None) -> HeapPlan:
+def plan_heap(
+    settings: HeapSettings,
+    material: Material,
+    preset: Preset,
+    seed: int,
+    numerics: Numerics | None = None,
+) -> HeapPlan:
     numerics = numerics or Numerics()
     settings.validate()
     r = preset.sphere_radius
@@ -122,24 +139,50 @@ def plan_heap(settings: HeapSettings, material: Material, preset: Preset, seed: 
     bounding = bounding_radius(shape, r, ar)
     length = 2 * bounding
     if radius < 3 * length:
-        raise CalibError(f"the {preset.name} preset's cylinder ({preset.bore * 1e3:g} mm) is narrower than six "
-                         f"particle lengths ({length * 1e3:.2g} mm)", field="preset")
+        raise CalibError(
+            f"the {preset.name} preset's cylinder ({preset.bore * 1e3:g} mm) is narrower than six "
+            f"particle lengths ({length * 1e3:.2g} mm)",
+            field="preset",
+        )
     v_particle = particle_volume(shape, r, ar)
-    n = int(math.ceil(PACKING_GUESS * math.pi * radius**2 * settings.fill_ratio * preset.bore / v_particle))
+    n = int(
+        math.ceil(
+            PACKING_GUESS * math.pi * radius**2 * settings.fill_ratio * preset.bore / v_particle
+        )
+    )
     fill_radius = radius - 1.05 * bounding
-    fill_top = 1.05 * bounding + n * v_particle / (INSERT_VOLUME_FRACTION * math.pi * fill_radius**2)
+    fill_top = 1.05 * bounding + n * v_particle / (
+        INSERT_VOLUME_FRACTION * math.pi * fill_radius**2
+    )
     ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
     out_every = max(1, int(round(preset.output_interval / ts.dt)))
     check = max(1, int(round(preset.settle_check_interval / ts.dt)))
-    return HeapPlan(settings, preset, material, seed, numerics, ts.as_dict(), n, bounding, radius,
-                    fill_top + length, settings.plate_ratio * radius, RIM_LENGTHS * length, fill_top,
-                    LIFT_CLEARANCE_LENGTHS * length, out_every, check)
+    return HeapPlan(
+        settings,
+        preset,
+        material,
+        seed,
+        numerics,
+        ts.as_dict(),
+        n,
+        bounding,
+        radius,
+        fill_top + length,
+        settings.plate_ratio * radius,
+        RIM_LENGTHS * length,
+        fill_top,
+        LIFT_CLEARANCE_LENGTHS * length,
+        out_every,
+        check,
+    )
 
 
 def meshes(plan: HeapPlan) -> dict:
     """``{name: mesh}``: the plate with its rim (a shallow cup) and the open tube on it."""
-    return {"plate": cup_mesh(plan.plate_radius, plan.rim_height, 96),
-            "tube": cup_mesh(plan.radius, plan.tube_height, 48, floor=False)}
+    return {
+        "plate": cup_mesh(plan.plate_radius, plan.rim_height, 96),
+        "tube": cup_mesh(plan.radius, plan.tube_height, 48, floor=False),
+    }
 
 
 def silent_steps(plan: HeapPlan) -> int:
@@ -157,15 +200,30 @@ def context(plan: HeapPlan, user_templates: Path | None = None) -> dict:
         "calib_version": __version__,
         "template_version": template_version(TEMPLATE, user_templates),
         "summary": plan.summary(),
-        "box": {"xlo": -plan.plate_radius - margin, "xhi": plan.plate_radius + margin,
-                "ylo": -plan.plate_radius - margin, "yhi": plan.plate_radius + margin,
-                "zlo": -margin, "zhi": top + margin},
+        "box": {
+            "xlo": -plan.plate_radius - margin,
+            "xhi": plan.plate_radius + margin,
+            "ylo": -plan.plate_radius - margin,
+            "yhi": plan.plate_radius + margin,
+            "zlo": -margin,
+            "zhi": top + margin,
+        },
         "skin": 0.4 * r,
         "dt": plan.dt,
-        **partials_context(m, shape=s.particle_shape, sphere_radius=r, aspect_ratio=s.aspect_ratio,
-                           seed=plan.seed, n_particles=plan.n_particles, numerics=plan.numerics),
-        "fill": {"radius": plan.radius - 1.05 * plan.bounding_radius, "zlo": 1.05 * plan.bounding_radius,
-                 "zhi": plan.fill_top},
+        **partials_context(
+            m,
+            shape=s.particle_shape,
+            sphere_radius=r,
+            aspect_ratio=s.aspect_ratio,
+            seed=plan.seed,
+            n_particles=plan.n_particles,
+            numerics=plan.numerics,
+        ),
+        "fill": {
+            "radius": plan.radius - 1.05 * plan.bounding_radius,
+            "zlo": 1.05 * plan.bounding_radius,
+            "zhi": plan.fill_top,
+        },
         "check_steps": plan.check_steps,
         "max_checks": plan.settle_checks,
         "max_collapse_checks": plan.collapse_checks,

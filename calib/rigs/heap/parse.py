@@ -44,7 +44,9 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
     max_settle = plan.preset.max_settle_time
     fill_checks(marks, plan.n_particles, per_body, max_settle, fail)
     if "heap_settled" in marks:
-        result["collapse_time_s"] = float(marks["heap_settled"][2]) - float(marks.get("lifted", ["time", "nan"])[1])
+        result["collapse_time_s"] = float(marks["heap_settled"][2]) - float(
+            marks.get("lifted", ["time", "nan"])[1]
+        )
         if marks["heap_settled"][0] != "1":
             fail(f"the heap still moved {plan.preset.max_collapse_time:g} s after the lift")
     if "bed_top" in marks:
@@ -55,8 +57,10 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
         v = float(np.nanmax(speeds[:, 1]))
         result["max_speed_m_s"] = v
         if v > speed_limit(plan):
-            fail(f"a particle reached {v:.2g} m/s as the heap formed, {v / speed_limit(plan) * FREE_FALL_FACTOR:.0f} "
-                 "times the speed of a fall from the fill's top: the contact model went unstable at this time step")
+            fail(
+                f"a particle reached {v:.2g} m/s as the heap formed, {v / speed_limit(plan) * FREE_FALL_FACTOR:.0f} "
+                "times the speed of a fall from the fill's top: the contact model went unstable at this time step"
+            )
     path = run_dir / HEAP_DUMP
     if not path.is_file():
         return fail(result["reason"] or "no heap.dump")
@@ -77,8 +81,10 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
     result["surface_angle_deg"] = shape["angle"]
     result["surface_flank_angles_deg"] = shape["flanks"]
     if shape["toe_radius"] > plan.plate_radius - 2 * plan.bounding_radius:
-        fail(f"the heap spread to the plate's rim ({plan.plate_radius * 1e3:.3g} mm): its angle is the plate's, "
-             "not the powder's; raise heap.plate_ratio")
+        fail(
+            f"the heap spread to the plate's rim ({plan.plate_radius * 1e3:.3g} mm): its angle is the plate's, "
+            "not the powder's; raise heap.plate_ratio"
+        )
     if not math.isfinite(cone["angle"]):
         fail("the heap has no particles off its axis to give an angle")
     result["angle_of_repose_deg"] = cone["angle"]

@@ -24,10 +24,17 @@ def plot_heap(run_dir: Path, out: Path, target_deg: float | None = None) -> Path
     top = heap["z"] + heap["radius"]
     fig = Figure(figsize=(7, 3.2), dpi=120)
     ax = fig.subplots()
-    ax.scatter(heap["x"] * 1e3, heap["z"] * 1e3, s=4, c="0.6", label="particles (side view along y)")
+    ax.scatter(
+        heap["x"] * 1e3, heap["z"] * 1e3, s=4, c="0.6", label="particles (side view along y)"
+    )
     centres, heights = analysis.silhouette(heap["x"].to_numpy(), top.to_numpy(), width)
-    ax.plot(centres * 1e3, heights * 1e3, "k-", lw=1,
-            label=f"silhouette (its fit {result.get('surface_angle_deg', float('nan')):.1f}°)")
+    ax.plot(
+        centres * 1e3,
+        heights * 1e3,
+        "k-",
+        lw=1,
+        label=f"silhouette (its fit {result.get('surface_angle_deg', float('nan')):.1f}°)",
+    )
     # the equivalent cone of the centres (height 4 z_mean from their base a sphere radius up, base
     # radius 2 r_50) on the heap's centre
     cx = float(heap["x"].mean())
@@ -35,8 +42,13 @@ def plot_heap(run_dir: Path, out: Path, target_deg: float | None = None) -> Path
     h = 4 * (1e-3 * result.get("centroid_height_mm", float("nan")) - r)
     base = 2e-3 * result.get("half_mass_radius_mm", float("nan"))
     if math.isfinite(h) and math.isfinite(base):
-        ax.plot(np.array([cx - base, cx, cx + base]) * 1e3, (np.array([0, h, 0]) + r) * 1e3, "C0--", lw=1,
-                label="equivalent cone")
+        ax.plot(
+            np.array([cx - base, cx, cx + base]) * 1e3,
+            (np.array([0, h, 0]) + r) * 1e3,
+            "C0--",
+            lw=1,
+            label="equivalent cone",
+        )
     title = f"angle of repose {result.get('angle_of_repose_deg', float('nan')):.1f}° (run {run_dir.name[:8]})"
     if target_deg is not None:
         title += f", measured {target_deg:.1f}°"

@@ -22,12 +22,36 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset("tiny", SPHERE_RADIUS["tiny"], 0.016, 0.01, 0.02, 1.0, 1.5,
-                   "tests and twins: a 16 mm cylinder, ~310 bi-spheres, a hertz run in 30-40 s"),
-    "quick": Preset("quick", SPHERE_RADIUS["quick"], 0.024, 0.01, 0.02, 1.5, 2.0,
-                    "demo: a 24 mm cylinder, ~1150 bi-spheres, minutes on one core"),
-    "paper": Preset("paper", SPHERE_RADIUS["paper"], 0.032, 0.005, 0.02, 2.0, 3.0,
-                    "the paper's particle size: a 32 mm cylinder, ~42000 bi-spheres, hours on one core"),
+    "tiny": Preset(
+        "tiny",
+        SPHERE_RADIUS["tiny"],
+        0.016,
+        0.01,
+        0.02,
+        1.0,
+        1.5,
+        "tests and twins: a 16 mm cylinder, ~310 bi-spheres, a hertz run in 30-40 s",
+    ),
+    "quick": Preset(
+        "quick",
+        SPHERE_RADIUS["quick"],
+        0.024,
+        0.01,
+        0.02,
+        1.5,
+        2.0,
+        "demo: a 24 mm cylinder, ~1150 bi-spheres, minutes on one core",
+    ),
+    "paper": Preset(
+        "paper",
+        SPHERE_RADIUS["paper"],
+        0.032,
+        0.005,
+        0.02,
+        2.0,
+        3.0,
+        "the paper's particle size: a 32 mm cylinder, ~42000 bi-spheres, hours on one core",
+    ),
 }
 
 
@@ -35,4 +59,6 @@ def get_preset(name: str) -> Preset:
     try:
         return PRESETS[name]
     except KeyError:
-        raise CalibError(f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset") from None
+        raise CalibError(
+            f"unknown preset {name!r}; use one of {', '.join(PRESETS)}", field="preset"
+        ) from None

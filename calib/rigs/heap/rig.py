@@ -40,7 +40,11 @@ class Heap(ScalarRig):
     outputs = (HEAP_DUMP, SPEED)
     settings_table = "heap"
     presets = PRESETS
-    scalars = {"angle_of_repose_deg": Scalar("deg", "angle_of_repose", 0.05, "angle of repose", (1.0, 89.0))}
+    scalars = {
+        "angle_of_repose_deg": Scalar(
+            "deg", "angle_of_repose", 0.05, "angle of repose", (1.0, 89.0)
+        )
+    }
     main_responses = ("angle_of_repose_deg",)
     plotted_responses = ("angle_of_repose_deg",)
 
@@ -59,8 +63,11 @@ class Heap(ScalarRig):
     def watch(self, run_dir: Path) -> tuple[str, int]:
 
         marks = calib_lines(Path(run_dir))
-        for mark, stage in (("lifted", "the heap settling"), ("bed_top", "lifting the cylinder"),
-                            ("inserted_atoms", "settling the fill")):
+        for mark, stage in (
+            ("lifted", "the heap settling"),
+            ("bed_top", "lifting the cylinder"),
+            ("inserted_atoms", "settling the fill"),
+        ):
             if mark in marks:
                 return stage, 0
         return "filling", 0
@@ -68,16 +75,20 @@ class Heap(ScalarRig):
     def describe(self, r: dict) -> list[str]:
         d, lines = r.get("deck", {}), []
         if d:
-            lines += [f"particles       {d.get('particles_inserted')} {d.get('particle_shape')} (sphere radius "
-                      f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
-                      f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
-                      f"cylinder        {d.get('bore_mm'):g} mm bore, lifted at {d.get('lift_speed_mm_s'):g} mm/s "
-                      f"from a {r.get('fill_height_mm', float('nan')):.3g} mm fill"]
+            lines += [
+                f"particles       {d.get('particles_inserted')} {d.get('particle_shape')} (sphere radius "
+                f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
+                f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
+                f"cylinder        {d.get('bore_mm'):g} mm bore, lifted at {d.get('lift_speed_mm_s'):g} mm/s "
+                f"from a {r.get('fill_height_mm', float('nan')):.3g} mm fill",
+            ]
         if r.get("status") == "ok":
             flanks = ", ".join(f"{k} {v:.1f}" for k, v in r.get("flank_angles_deg", {}).items())
-            lines += [f"angle of repose {r['angle_of_repose_deg']:.2f} deg, the equivalent cone (quadrants {flanks} deg; "
-                      f"the silhouette's fit {r.get('surface_angle_deg', float('nan')):.1f} deg)",
-                      f"heap            {r['heap_height_mm']:.3g} mm high, toe at {r['toe_radius_mm']:.3g} mm"]
+            lines += [
+                f"angle of repose {r['angle_of_repose_deg']:.2f} deg, the equivalent cone (quadrants {flanks} deg; "
+                f"the silhouette's fit {r.get('surface_angle_deg', float('nan')):.1f} deg)",
+                f"heap            {r['heap_height_mm']:.3g} mm high, toe at {r['toe_radius_mm']:.3g} mm",
+            ]
         return lines
 
     def load_settings(self, path: Path, table: dict) -> deck.HeapSettings:
@@ -88,13 +99,24 @@ class Heap(ScalarRig):
         return Measured(values, source)
 
     def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
-        return heap_spec(settings, material, preset=preset, seed=seed, numerics=numerics, build=build,
-                         template_dir=template_dir)
+        return heap_spec(
+            settings,
+            material,
+            preset=preset,
+            seed=seed,
+            numerics=numerics,
+            build=build,
+            template_dir=template_dir,
+        )
 
-    def plot_calibration(self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict) -> None:
+    def plot_calibration(
+        self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict
+    ) -> None:
         """``calibration_heap.png``: the best run's heap seen from the side, with its fitted flanks."""
 
-        plot_heap(Path(best_dir), Path(root) / "calibration_heap.png", targets.get("angle_of_repose_deg"))
+        plot_heap(
+            Path(best_dir), Path(root) / "calibration_heap.png", targets.get("angle_of_repose_deg")
+        )
 
 
 RIG = Heap()

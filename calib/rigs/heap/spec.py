@@ -16,13 +16,32 @@ from .presets import get_preset
 RESULT_VERSION = 4  # 4: the cone's heights from the centres' base; 3: the equivalent cone; 2: flanks cut at a gap
 
 
-def heap_spec(settings, material: Material, *, preset: str, seed: int, numerics: Numerics, build: str,
-              template_dir: Path | None = None) -> dict:
+def heap_spec(
+    settings,
+    material: Material,
+    *,
+    preset: str,
+    seed: int,
+    numerics: Numerics,
+    build: str,
+    template_dir: Path | None = None,
+) -> dict:
     """The canonical spec of one run of these settings and this material at ``preset`` (its hash
     names the run directory): what determines the result and nothing else."""
-    spec = run_spec(material, deck="heap", result_version=RESULT_VERSION, template=deck.TEMPLATE,
-                    settings_key="heap", settings=asdict(settings), build=build, preset=preset, seed=seed,
-                    numerics=numerics, sphere_radius=get_preset(preset).sphere_radius, template_dir=template_dir)
+    spec = run_spec(
+        material,
+        deck="heap",
+        result_version=RESULT_VERSION,
+        template=deck.TEMPLATE,
+        settings_key="heap",
+        settings=asdict(settings),
+        build=build,
+        preset=preset,
+        seed=seed,
+        numerics=numerics,
+        sphere_radius=get_preset(preset).sphere_radius,
+        template_dir=template_dir,
+    )
     plan = plan_from_spec(spec)
     spec["plan"] = plan.summary()
     spec["meshes"] = mesh_digest(deck.meshes(plan).values())
@@ -32,5 +51,10 @@ def heap_spec(settings, material: Material, *, preset: str, seed: int, numerics:
 def plan_from_spec(spec: dict) -> deck.HeapPlan:
     settings = deck.HeapSettings(**spec["heap"])
     material = Material.build(spec["contact_model"], spec["material"])
-    return deck.plan_heap(settings, material, get_preset(spec["preset"]), int(spec["seed"]),
-                          Numerics.of(spec.get("numerics")))
+    return deck.plan_heap(
+        settings,
+        material,
+        get_preset(spec["preset"]),
+        int(spec["seed"]),
+        Numerics.of(spec.get("numerics")),
+    )

@@ -57,5 +57,10 @@ def evaluate(points: list[tuple[float, float]], preshear: tuple[float, float]) -
     c, phi = yield_locus(sigma, tau)
     uys = unconfined_yield_strength(c, phi)
     mps = major_principal_stress(c, phi, *preshear)
-    return {"cohesion": c, "phi_deg": phi, "uys": uys, "mps": mps,
-            "ffc": mps / uys if uys > 0 and math.isfinite(mps) else math.inf}
+    return {
+        "cohesion": c,
+        "phi_deg": phi,
+        "uys": uys,
+        "mps": mps,
+        "ffc": mps / uys if uys > 0 and math.isfinite(mps) else math.inf,
+    }

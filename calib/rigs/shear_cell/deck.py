@@ -61,7 +61,13 @@ RELIEF_CHUNK = 1
 class ShearCellSettings:
     vessel_bore: float = 0.025  # m
     preshear_stress: float = 3000.0  # Pa
-    shear_stresses: tuple[float, ...] = (2000.0, 1750.0, 1500.0, 1250.0, 1000.0)  # Pa, each below the pre-shear
+    shear_stresses: tuple[float, ...] = (
+        2000.0,
+        1750.0,
+        1500.0,
+        1250.0,
+        1000.0,
+    )  # Pa, each below the pre-shear
     particle_shape: str = "bisphere"
     aspect_ratio: float = 1.25
     contact_model: str = "eepa"
@@ -80,30 +86,49 @@ class ShearCellSettings:
 
     def validate(self, where: str = "shear_cell") -> None:
         if self.vessel_bore not in FT4_SIZES:
-            raise CalibError(f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}",
-                             field=f"{where}.vessel_bore_mm")
+            raise CalibError(
+                f"vessel_bore_mm must be 25 or 50, got {self.vessel_bore * 1e3:g}",
+                field=f"{where}.vessel_bore_mm",
+            )
         if not 0 < self.preshear_stress <= 1e6:
-            raise CalibError(f"preshear_stress_kPa must be in (0, 1000], got {self.preshear_stress * 1e-3:g}",
-                             field=f"{where}.preshear_stress_kPa")
+            raise CalibError(
+                f"preshear_stress_kPa must be in (0, 1000], got {self.preshear_stress * 1e-3:g}",
+                field=f"{where}.preshear_stress_kPa",
+            )
         s = self.shear_stresses
         if len(s) < 2 or any(not 0 < v < self.preshear_stress for v in s):
-            raise CalibError("shear_stresses_kPa needs two normal stresses or more, each above 0 and below the "
-                             f"pre-shear's {self.preshear_stress * 1e-3:g} kPa", field=f"{where}.shear_stresses_kPa")
+            raise CalibError(
+                "shear_stresses_kPa needs two normal stresses or more, each above 0 and below the "
+                f"pre-shear's {self.preshear_stress * 1e-3:g} kPa",
+                field=f"{where}.shear_stresses_kPa",
+            )
         if len({round(v) for v in s}) < len(s):
-            raise CalibError("shear_stresses_kPa: two stresses round to the same Pa", field=f"{where}.shear_stresses_kPa")
+            raise CalibError(
+                "shear_stresses_kPa: two stresses round to the same Pa",
+                field=f"{where}.shear_stresses_kPa",
+            )
         check_particles(self.particle_shape, self.aspect_ratio, where)
         if not 1e-4 <= self.rim_speed <= 0.2:
-            raise CalibError(f"rim_speed_mm_s must be in [0.1, 200], got {self.rim_speed * 1e3:g}",
-                             field=f"{where}.rim_speed_mm_s")
+            raise CalibError(
+                f"rim_speed_mm_s must be in [0.1, 200], got {self.rim_speed * 1e3:g}",
+                field=f"{where}.rim_speed_mm_s",
+            )
         for name in ("consolidation_angle_deg", "preshear_angle_deg", "shear_angle_deg"):
             if not 1.0 <= getattr(self, name) <= 360.0:
-                raise CalibError(f"{name} must be in [1, 360], got {getattr(self, name):g}", field=f"{where}.{name}")
+                raise CalibError(
+                    f"{name} must be in [1, 360], got {getattr(self, name):g}",
+                    field=f"{where}.{name}",
+                )
         if not 4 <= self.blades <= 36:
-            raise CalibError(f"blades must be in [4, 36], got {self.blades}", field=f"{where}.blades")
+            raise CalibError(
+                f"blades must be in [4, 36], got {self.blades}", field=f"{where}.blades"
+            )
         check_servo(self, where)
         if self.blade_height is not None and not 0 < self.blade_height <= 5e-3:
-            raise CalibError(f"blade_height_mm must be in (0, 5], got {self.blade_height * 1e3:g}",
-                             field=f"{where}.blade_height_mm")
+            raise CalibError(
+                f"blade_height_mm must be in (0, 5], got {self.blade_height * 1e3:g}",
+                field=f"{where}.blade_height_mm",
+            )
 
 
 def settings_dict(settings: ShearCellSettings) -> dict:
@@ -188,8 +213,11 @@ class ShearCellPlan:
             # every number the deck holds is in the run's identity: the relief's too
             "relief_max_deg": RELIEF_DEG,
             "relief_chunk_steps": RELIEF_CHUNK * self.output_every,
-            "stages": [f"{s.label}: {s.stress * 1e-3:g} kPa, {math.degrees(s.angle):g} deg, {s.steps} steps, "
-                       f"kp {s.kp:.6g}, I {s.inertial:.2g}" for s in self.stages],
+            "stages": [
+                f"{s.label}: {s.stress * 1e-3:g} kPa, {math.degrees(s.angle):g} deg, {s.steps} steps, "
+                f"kp {s.kp:.6g}, I {s.inertial:.2g}"
+                for s in self.stages
+            ],
             "particle_shape": self.settings.particle_shape,
             "sphere_radius_mm": self.preset.sphere_radius * 1e3,
             "particles_inserted": self.n_particles,
@@ -204,8 +232,13 @@ class ShearCellPlan:
         }
 
 
-def plan_shear_cell(settings: ShearCellSettings, material: Material, preset: Preset, seed: int,
-                    numerics: Numerics | None = None) -> ShearCellPlan:
+def plan_shear_cell(
+    settings: ShearCellSettings,
+    material: Material,
+    preset: Preset,
+    seed: int,
+    numerics: Numerics | None = None,
+) -> ShearCellPlan:
     numerics = numerics or Numerics()
     settings.validate()
     r = preset.sphere_radius
@@ -213,12 +246,22 @@ def plan_shear_cell(settings: ShearCellSettings, material: Material, preset: Pre
     bounding = bounding_radius(shape, r, ar)
     length = 2 * bounding
     blade_h = settings.blade_height if settings.blade_height is not None else length
-    bed = plan_bed(settings.vessel_bore, settings.fill_factor, preset.split_height_fraction, shape, r, ar, blade_h)
+    bed = plan_bed(
+        settings.vessel_bore,
+        settings.fill_factor,
+        preset.split_height_fraction,
+        shape,
+        r,
+        ar,
+        blade_h,
+    )
     vessel, n = bed.vessel, bed.n_particles
     ts = stable_timestep(material, r, shape=shape, aspect_ratio=ar, numerics=numerics)
     head_radius = vessel.radius - PISTON_GAP * r
     omega = settings.rim_speed / vessel.radius
-    g = servo_gain(material, ts.dt, pressing=True)  # every stage presses (1-9 kPa); EEPA: not yet run
+    g = servo_gain(
+        material, ts.dt, pressing=True
+    )  # every stage presses (1-9 kPa); EEPA: not yet run
     area = math.pi * head_radius**2
     gamma_dot = settings.rim_speed / (BAND_LENGTHS * length)
 
@@ -226,30 +269,70 @@ def plan_shear_cell(settings: ShearCellSettings, material: Material, preset: Pre
         angle = math.radians(angle_deg)
         inertial = gamma_dot * length / math.sqrt(stress / material["density"])
         if inertial > MAX_INERTIAL:
-            raise CalibError(f"the {label} stage would shear at an inertial number of {inertial:.2g} (above "
-                             f"{MAX_INERTIAL:g}: a rapid flow, not a quasi-static shear); lower rim_speed_mm_s",
-                             field="shear_cell.rim_speed_mm_s")
+            raise CalibError(
+                f"the {label} stage would shear at an inertial number of {inertial:.2g} (above "
+                f"{MAX_INERTIAL:g}: a rapid flow, not a quasi-static shear); lower rim_speed_mm_s",
+                field="shear_cell.rim_speed_mm_s",
+            )
         force = stress * area
-        return Stage(label, kind, stress, force, g * force / settings.approach_speed, angle,
-                     int(math.ceil(angle / omega / ts.dt)), inertial)
+        return Stage(
+            label,
+            kind,
+            stress,
+            force,
+            g * force / settings.approach_speed,
+            angle,
+            int(math.ceil(angle / omega / ts.dt)),
+            inertial,
+        )
 
-    stages = [stage("consolidation", "preshear", settings.preshear_stress, settings.consolidation_angle_deg)]
+    stages = [
+        stage(
+            "consolidation", "preshear", settings.preshear_stress, settings.consolidation_angle_deg
+        )
+    ]
     for k, s in enumerate(settings.shear_stresses, 1):
         if k > 1:
-            stages.append(stage(f"pre-shear {k}", "preshear", settings.preshear_stress, settings.preshear_angle_deg))
+            stages.append(
+                stage(
+                    f"pre-shear {k}",
+                    "preshear",
+                    settings.preshear_stress,
+                    settings.preshear_angle_deg,
+                )
+            )
         stages.append(stage(f"shear {k}", "shear", s, settings.shear_angle_deg))
     out_every = max(1, int(round(preset.output_interval / ts.dt)))
     check = max(1, int(round(preset.check_interval / ts.dt)))
-    return ShearCellPlan(settings, preset, material, seed, numerics, ts.as_dict(), vessel, n, bounding, head_radius,
-                         blade_h, tuple(stages), omega, out_every, check)
+    return ShearCellPlan(
+        settings,
+        preset,
+        material,
+        seed,
+        numerics,
+        ts.as_dict(),
+        vessel,
+        n,
+        bounding,
+        head_radius,
+        blade_h,
+        tuple(stages),
+        omega,
+        out_every,
+        check,
+    )
 
 
-def head_mesh(radius: float, blades: int, blade_height: float, segments: int = 48) -> trimesh.Trimesh:
+def head_mesh(
+    radius: float, blades: int, blade_height: float, segments: int = 48
+) -> trimesh.Trimesh:
     """The shear head: a flat disk at z = 0 and ``blades`` radial vertical blades below it, from a
     fifth of the radius to the rim (its reference point at the disk's centre)."""
     theta = np.linspace(0.0, 2 * math.pi, segments, endpoint=False)
-    vertices = [np.column_stack([radius * np.cos(theta), radius * np.sin(theta), np.zeros(segments)]),
-                np.array([[0.0, 0.0, 0.0]])]
+    vertices = [
+        np.column_stack([radius * np.cos(theta), radius * np.sin(theta), np.zeros(segments)]),
+        np.array([[0.0, 0.0, 0.0]]),
+    ]
     i = np.arange(segments)
     faces = [np.column_stack([np.full(segments, segments), (i + 1) % segments, i])]
     base = segments + 1
@@ -257,8 +340,14 @@ def head_mesh(radius: float, blades: int, blade_height: float, segments: int = 4
     for k in range(blades):
         a = 2 * math.pi * k / blades
         c, s = math.cos(a), math.sin(a)
-        quad = np.array([[inner * c, inner * s, 0.0], [radius * c, radius * s, 0.0],
-                         [radius * c, radius * s, -blade_height], [inner * c, inner * s, -blade_height]])
+        quad = np.array(
+            [
+                [inner * c, inner * s, 0.0],
+                [radius * c, radius * s, 0.0],
+                [radius * c, radius * s, -blade_height],
+                [inner * c, inner * s, -blade_height],
+            ]
+        )
         vertices.append(quad)
         faces.append(np.array([[base, base + 1, base + 2], [base, base + 2, base + 3]]))
         base += 4
@@ -266,8 +355,10 @@ def head_mesh(radius: float, blades: int, blade_height: float, segments: int = 4
 
 
 def meshes(plan: ShearCellPlan) -> dict:
-    return {"vessel": vessel_mesh(plan.vessel),
-            "head": head_mesh(plan.head_radius, plan.settings.blades, plan.blade_height)}
+    return {
+        "vessel": vessel_mesh(plan.vessel),
+        "head": head_mesh(plan.head_radius, plan.settings.blades, plan.blade_height),
+    }
 
 
 def relief_steps(plan: ShearCellPlan) -> int:
@@ -283,13 +374,25 @@ def context(plan: ShearCellPlan, user_templates: Path | None = None) -> dict:
         **bed_context(plan, TEMPLATE, user_templates),
         "start_offset": plan.preset.sphere_radius + 0.5e-3 + plan.blade_height,
         "period": 2 * math.pi / plan.omega,
-        "stages": [{"index": k, "label": st.label, "kind": st.kind, "stress_kPa": st.stress * 1e-3, "force": st.force,
-                    "kp": st.kp, "steps": st.steps, "angle_deg": math.degrees(st.angle),
-                    "max_checks": _hold_checks(plan, k, st)}
-                   for k, st in enumerate(plan.stages, 1)],
+        "stages": [
+            {
+                "index": k,
+                "label": st.label,
+                "kind": st.kind,
+                "stress_kPa": st.stress * 1e-3,
+                "force": st.force,
+                "kp": st.kp,
+                "steps": st.steps,
+                "angle_deg": math.degrees(st.angle),
+                "max_checks": _hold_checks(plan, k, st),
+            }
+            for k, st in enumerate(plan.stages, 1)
+        ],
         "relief_deg": RELIEF_DEG,
         "relief_steps": relief_steps(plan),
-        "relief_chunks": max(1, int(math.ceil(math.radians(RELIEF_DEG) / plan.omega / plan.dt / relief_steps(plan)))),
+        "relief_chunks": max(
+            1, int(math.ceil(math.radians(RELIEF_DEG) / plan.omega / plan.dt / relief_steps(plan)))
+        ),
         "raw": RAW,
     }
 
@@ -298,12 +401,18 @@ def _hold_checks(plan: ShearCellPlan, k: int, stage: Stage) -> int:
     """A stage's hold budget in checks; the first also waits for the head to come down."""
     budget = plan.preset.max_hold_time
     if k == 1:
-        budget += approach_time(0.5e-3 + plan.blade_height, 2 * plan.bounding_radius, stage.kp,
-                                plan.settings.approach_speed)
+        budget += approach_time(
+            0.5e-3 + plan.blade_height,
+            2 * plan.bounding_radius,
+            stage.kp,
+            plan.settings.approach_speed,
+        )
     return check_count(budget, plan.preset.check_interval)
 
 
-def write_shear_cell_deck(run_dir: Path, plan: ShearCellPlan, user_templates: Path | None = None) -> Path:
+def write_shear_cell_deck(
+    run_dir: Path, plan: ShearCellPlan, user_templates: Path | None = None
+) -> Path:
     run_dir = Path(run_dir)
     for name, mesh in meshes(plan).items():
         write_stl(mesh, run_dir / "meshes" / f"{name}.stl")

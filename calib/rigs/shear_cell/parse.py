@@ -35,7 +35,9 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
     for k, stage in enumerate(plan.stages, 1):
         hold, start = marks.get(f"hold_{k}"), marks.get(f"stage_{k}")
         if hold is not None and hold[0] != "1":
-            fail(f"the head still moved at the end of the {stage.label} stage's hold at {stage.stress * 1e-3:g} kPa")
+            fail(
+                f"the head still moved at the end of the {stage.label} stage's hold at {stage.stress * 1e-3:g} kPa"
+            )
             break
         if start is None or f"stage_end_{k}" not in marks:
             fail(f"the deck stopped in or before the {stage.label} stage")
@@ -44,7 +46,8 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
         if relief is not None and relief[0] != "1":
             # a cohesive bed can turn back with the vessel as one plug: recorded, not failed
             result.setdefault("warnings", []).append(
-                f"the {stage.label} stage's shear was not relieved within {RELIEF_DEG:g} deg of turning back")
+                f"the {stage.label} stage's shear was not relieved within {RELIEF_DEG:g} deg of turning back"
+            )
         t0, t1 = float(start[1]), float(marks[f"stage_end_{k}"][1])
         window = raw[(raw[:, 0] > t0) & (raw[:, 0] <= t1 + 1e-9)] if len(raw) else raw
         if len(window) < 4:
@@ -52,28 +55,41 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
             break
         force = float(window[:, 2].mean())
         if abs(force - stage.force) > FORCE_TOLERANCE * stage.force:
-            fail(f"the head held {force:.4g} N in the {stage.label} stage, not {stage.force:.4g} N: the servo "
-                 "oscillated or stalled")
+            fail(
+                f"the head held {force:.4g} N in the {stage.label} stage, not {stage.force:.4g} N: the servo "
+                "oscillated or stalled"
+            )
             break
         # signed: the vessel turns counter-clockwise and drags the head with it (positive torque)
         tau = np.array([plan.shear_stress(t) for t in window[:, 3]])
-        last = tau[int(len(tau) * (1 - STEADY_PART)):]
+        last = tau[int(len(tau) * (1 - STEADY_PART)) :]
         # the peak of the stress averaged over a quarter of the turn (a diagnostic)
         n_peak = max(1, int(round(PEAK_FRACTION * len(tau))))
-        peak = float(np.nanmax(pd.Series(tau).rolling(n_peak, min_periods=n_peak).mean().to_numpy()))
+        peak = float(
+            np.nanmax(pd.Series(tau).rolling(n_peak, min_periods=n_peak).mean().to_numpy())
+        )
         if stage.kind == "shear":
             # the shear point: the mean once the bed flows (after the first quarter of the turn).  The
             # tiny bed sticks and slips by 15-20 % and has no single peak; the largest slip is noise
-            value = float(tau[int(len(tau) * PEAK_FRACTION):].mean())
+            value = float(tau[int(len(tau) * PEAK_FRACTION) :].mean())
         else:
             value = float(last.mean())
-        rows.append({"stage": stage.label, "kind": stage.kind, "normal_stress_kPa": force / plan.area * 1e-3,
-                     "shear_stress_kPa": value * 1e-3, "peak_shear_stress_kPa": peak * 1e-3,
-                     "head_height_mm": float(window[-1, 1]) * 1e3,
-                     # how steady the stage ended: the change of the smoothed stress over its last third
-                     "last_third_change_pct": 100 * float(last[-1] - last[0]) / max(abs(value), 1e-30)
-                     if len(last) > 1 else math.nan,
-                     "start_s": t0, "end_s": t1})
+        rows.append(
+            {
+                "stage": stage.label,
+                "kind": stage.kind,
+                "normal_stress_kPa": force / plan.area * 1e-3,
+                "shear_stress_kPa": value * 1e-3,
+                "peak_shear_stress_kPa": peak * 1e-3,
+                "head_height_mm": float(window[-1, 1]) * 1e3,
+                # how steady the stage ended: the change of the smoothed stress over its last third
+                "last_third_change_pct": 100 * float(last[-1] - last[0]) / max(abs(value), 1e-30)
+                if len(last) > 1
+                else math.nan,
+                "start_s": t0,
+                "end_s": t1,
+            }
+        )
     if rows:
         pd.DataFrame(rows).to_csv(run_dir / STAGES, index=False, float_format="%.9g")
     if result["status"] != "ok" or len(rows) < len(plan.stages):
@@ -87,7 +103,9 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
     for i, r in enumerate(rows):
         if r["kind"] == "shear":
             own = rows[i - 1]["shear_stress_kPa"] * 1e3
-            points.append((r["normal_stress_kPa"] * 1e3, r["shear_stress_kPa"] * 1e3 * tau_pre / own))
+            points.append(
+                (r["normal_stress_kPa"] * 1e3, r["shear_stress_kPa"] * 1e3 * tau_pre / own)
+            )
     for stress, (_, tau) in zip(plan.settings.shear_stresses, points, strict=True):
         result[point_key(stress)] = tau * 1e-3
     result[PRESHEAR_KEY] = tau_pre * 1e-3
@@ -95,7 +113,8 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
     if locus["phi_deg"] <= 0:
         # a locus that falls with the normal stress has no Mohr circles: its derived numbers are none
         result.setdefault("warnings", []).append(
-            f"the shear points fall with the normal stress (phi {locus['phi_deg']:.1f} deg): no yield locus to evaluate")
+            f"the shear points fall with the normal stress (phi {locus['phi_deg']:.1f} deg): no yield locus to evaluate"
+        )
         locus = {**locus, "uys": math.nan, "mps": math.nan, "ffc": math.nan}
     result["cohesion_kPa"] = locus["cohesion"] * 1e-3
     result["internal_friction_angle_deg"] = locus["phi_deg"]
@@ -103,5 +122,7 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
     result["major_principal_stress_kPa"] = locus["mps"] * 1e-3
     result["flow_function_coefficient"] = locus["ffc"]
     # the pre-shears repeat one consolidation: their spread says how reproducible it was
-    result["preshear_spread_pct"] = 100 * float(np.ptp([r["shear_stress_kPa"] for r in pre])) / max(tau_pre * 1e-3, 1e-30)
+    result["preshear_spread_pct"] = (
+        100 * float(np.ptp([r["shear_stress_kPa"] for r in pre])) / max(tau_pre * 1e-3, 1e-30)
+    )
     return result

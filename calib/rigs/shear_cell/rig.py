@@ -53,14 +53,24 @@ _KEYS = {
     "hold_speed_mm_s": ("hold_speed", 1e-3),
 }
 #: the yield locus's numbers in a result: (unit, label)
-LOCUS = {"cohesion_kPa": ("kPa", "cohesion"), "internal_friction_angle_deg": ("deg", "angle of internal friction"),
-         "unconfined_yield_strength_kPa": ("kPa", "unconfined yield strength"),
-         "major_principal_stress_kPa": ("kPa", "major principal stress"),
-         "flow_function_coefficient": ("-", "flow function coefficient")}
+LOCUS = {
+    "cohesion_kPa": ("kPa", "cohesion"),
+    "internal_friction_angle_deg": ("deg", "angle of internal friction"),
+    "unconfined_yield_strength_kPa": ("kPa", "unconfined yield strength"),
+    "major_principal_stress_kPa": ("kPa", "major principal stress"),
+    "flow_function_coefficient": ("-", "flow function coefficient"),
+}
 
 
 def load_settings(path: Path, raw: Any) -> deck.ShearCellSettings:
-    return load_settings_table(path, "shear_cell", raw, _KEYS, deck.ShearCellSettings, list_hint='normal stresses in kPa, e.g. [2, 1.5, 1]')
+    return load_settings_table(
+        path,
+        "shear_cell",
+        raw,
+        _KEYS,
+        deck.ShearCellSettings,
+        list_hint="normal stresses in kPa, e.g. [2, 1.5, 1]",
+    )
 
 
 def _number(v) -> str:
@@ -116,18 +126,26 @@ class ShearCell(ScalarRig):
     def describe(self, r: dict) -> list[str]:
         d, lines = r.get("deck", {}), []
         if d:
-            lines += [f"particles       {r.get('particles', '?')} {d.get('particle_shape')} (sphere radius "
-                      f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
-                      f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
-                      f"head            {d.get('head_diameter_mm'):.3g} mm, {d.get('blades')} blades "
-                      f"{d.get('blade_height_mm'):.3g} mm high, the vessel's rim at {d.get('rim_speed_mm_s'):g} mm/s"]
+            lines += [
+                f"particles       {r.get('particles', '?')} {d.get('particle_shape')} (sphere radius "
+                f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
+                f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
+                f"head            {d.get('head_diameter_mm'):.3g} mm, {d.get('blades')} blades "
+                f"{d.get('blade_height_mm'):.3g} mm high, the vessel's rim at {d.get('rim_speed_mm_s'):g} mm/s",
+            ]
         if r.get("status") == "ok":
             s = self.settings or deck.ShearCellSettings()
-            pts = ", ".join(f"{v * 1e-3:g} kPa -> {r[deck.point_key(v)]:.3f}" for v in s.shear_stresses)
-            lines.append(f"shear points    {pts} kPa; pre-shear {s.preshear_stress * 1e-3:g} kPa -> "
-                         f"{r[deck.PRESHEAR_KEY]:.3f} kPa")
-            lines += [f"{label:<15} {_number(r.get(k))} {'' if unit == '-' else unit}".rstrip()
-                      for k, (unit, label) in LOCUS.items()]
+            pts = ", ".join(
+                f"{v * 1e-3:g} kPa -> {r[deck.point_key(v)]:.3f}" for v in s.shear_stresses
+            )
+            lines.append(
+                f"shear points    {pts} kPa; pre-shear {s.preshear_stress * 1e-3:g} kPa -> "
+                f"{r[deck.PRESHEAR_KEY]:.3f} kPa"
+            )
+            lines += [
+                f"{label:<15} {_number(r.get(k))} {'' if unit == '-' else unit}".rstrip()
+                for k, (unit, label) in LOCUS.items()
+            ]
         return lines
 
     def load_settings(self, path: Path, table: dict) -> deck.ShearCellSettings:
@@ -142,38 +160,63 @@ class ShearCell(ScalarRig):
         if curve is not None:
             values = at_abscissae(curve, s.shear_stresses, 1e3, deck.point_key)
             if not values:
-                raise ck.fail(path, "measured", "the measured shear points cover none of shear_cell.shear_stresses_kPa")
+                raise ck.fail(
+                    path,
+                    "measured",
+                    "the measured shear points cover none of shear_cell.shear_stresses_kPa",
+                )
         if deck.PRESHEAR_KEY in table:
             v = ck.number(path, f"measured.{deck.PRESHEAR_KEY}", table[deck.PRESHEAR_KEY])
             if not 0 < v <= 1e3:
-                raise ck.fail(path, f"measured.{deck.PRESHEAR_KEY}", f"{v:g} kPa is outside the plausible range (0, 1000]")
+                raise ck.fail(
+                    path,
+                    f"measured.{deck.PRESHEAR_KEY}",
+                    f"{v:g} kPa is outside the plausible range (0, 1000]",
+                )
             values[deck.PRESHEAR_KEY] = v
         return Measured(values, source)
 
     def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
-        return shear_cell_spec(settings, material, preset=preset, seed=seed, numerics=numerics, build=build,
-                               template_dir=template_dir)
+        return shear_cell_spec(
+            settings,
+            material,
+            preset=preset,
+            seed=seed,
+            numerics=numerics,
+            build=build,
+            template_dir=template_dir,
+        )
 
     def fingerprint(self, settings) -> dict:
         return deck.settings_dict(settings)
 
-    def twin_measurement(self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured") -> dict:
+    def twin_measurement(
+        self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"
+    ) -> dict:
         """The run's shear points as ``<name>_shear_cell.csv`` and its pre-shear's stress."""
         s = self.settings or deck.ShearCellSettings()
         keys = [deck.point_key(v) for v in s.shear_stresses]
         if not all(finite(result.get(k)) for k in (*keys, deck.PRESHEAR_KEY)):
             raise CalibError("the twin run measured no yield locus", path=run_dir)
         order = sorted(range(len(keys)), key=lambda i: s.shear_stresses[i])
-        curve = pd.DataFrame({COLUMNS[0]: [s.shear_stresses[i] * 1e-3 for i in order],
-                              COLUMNS[1]: [float(result[keys[i]]) for i in order]})
+        curve = pd.DataFrame(
+            {
+                COLUMNS[0]: [s.shear_stresses[i] * 1e-3 for i in order],
+                COLUMNS[1]: [float(result[keys[i]]) for i in order],
+            }
+        )
         file = f"{name}_shear_cell.csv"
         with open(Path(out_dir) / file, "w") as fh:
-            fh.write(f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
-                     "in truth.toml\n")
+            fh.write(
+                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
+                "in truth.toml\n"
+            )
             curve.to_csv(fh, index=False, float_format="%.9g")
         return {"curve": file, deck.PRESHEAR_KEY: float(result[deck.PRESHEAR_KEY])}
 
-    def plot_calibration(self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict) -> None:
+    def plot_calibration(
+        self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict
+    ) -> None:
         """``calibration_shear_cell.png``: the best run's shear points and yield locus over the measured ones."""
         from matplotlib.figure import Figure
 
@@ -182,10 +225,19 @@ class ShearCell(ScalarRig):
         ax = fig.subplots()
         shear = stages[stages["kind"] == "shear"]
         pre = stages[stages["kind"] == "preshear"]
-        ax.plot(shear["normal_stress_kPa"], shear["shear_stress_kPa"], "o", label=f"shear points (best run {Path(best_dir).name[:8]})")
+        ax.plot(
+            shear["normal_stress_kPa"],
+            shear["shear_stress_kPa"],
+            "o",
+            label=f"shear points (best run {Path(best_dir).name[:8]})",
+        )
         ax.plot(pre["normal_stress_kPa"], pre["shear_stress_kPa"], "^", label="pre-shears")
         s = self.settings or deck.ShearCellSettings()
-        meas = [(v * 1e-3, targets[deck.point_key(v)]) for v in s.shear_stresses if deck.point_key(v) in targets]
+        meas = [
+            (v * 1e-3, targets[deck.point_key(v)])
+            for v in s.shear_stresses
+            if deck.point_key(v) in targets
+        ]
         if meas:
             ax.plot(*zip(*meas, strict=True), "ks", mfc="none", label=measured.curve_kind)
         if deck.PRESHEAR_KEY in targets:
@@ -205,6 +257,3 @@ RIG = ShearCell()
 @functools.lru_cache(maxsize=64)
 def _configured(settings: deck.ShearCellSettings) -> ShearCell:
     return ShearCell(settings)
-
-
-

@@ -13,9 +13,15 @@ __all__ = ["KINDS", "Backend", "LocalBackend", "default_jobs", "make_backend"]
 KINDS = ("local", "dask")
 
 
-def make_backend(kind: str = "local", *, jobs: int | None = None, scheduler: str | None = None,
-                 cluster: str | None = None, cluster_config: Path | None = None,
-                 workspace: Path | None = None) -> Backend:
+def make_backend(
+    kind: str = "local",
+    *,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    cluster: str | None = None,
+    cluster_config: Path | None = None,
+    workspace: Path | None = None,
+) -> Backend:
     """The backend the command-line options ask for (``--backend``, ``--jobs``, ``--scheduler``,
     ``--cluster``, ``--cluster-config``); every option is checked here, once."""
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
@@ -27,8 +33,16 @@ def make_backend(kind: str = "local", *, jobs: int | None = None, scheduler: str
     try:  # the cluster extra is optional: imported only when asked for
         from .dask import make_backend as make_dask
     except ImportError as exc:
-        raise CalibError(f"the dask backend needs the cluster extra: pip install 'calib[cluster]' ({exc})") from None
+        raise CalibError(
+            f"the dask backend needs the cluster extra: pip install 'calib[cluster]' ({exc})"
+        ) from None
     workspace = Path(workspace or ".")
     workspace.mkdir(parents=True, exist_ok=True)
-    return make_dask(kind, jobs=jobs, scheduler=scheduler, cluster=cluster, cluster_config=cluster_config,
-                     workspace=workspace)
+    return make_dask(
+        kind,
+        jobs=jobs,
+        scheduler=scheduler,
+        cluster=cluster,
+        cluster_config=cluster_config,
+        workspace=workspace,
+    )

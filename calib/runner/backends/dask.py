@@ -102,7 +102,9 @@ def _sees_token(path: str, token: str) -> bool:
     return _visible(Path(path), token)
 
 
-def run_on_worker(run_dir: str, spec: dict, binary: str, timeout_s: float | None, mpi: int, token: str) -> dict:
+def run_on_worker(
+    run_dir: str, spec: dict, binary: str, timeout_s: float | None, mpi: int, token: str
+) -> dict:
     """The task: one run's :func:`calib.runner.execute.execute_spec`, on a worker."""
 
     path = Path(run_dir)
@@ -154,8 +156,13 @@ class LiggghtsReaper(_WorkerPlugin):
             return  # this worker process has its reaper
         token = f"{os.getpid()}-{uuid.uuid4().hex}"
         env = {k: v for k, v in os.environ.items() if k != REAPER_ENV}
-        self._proc = subprocess.Popen([sys.executable, "-c", _REAPER, REAPER_ENV, token], stdin=subprocess.PIPE,
-                                      stdout=subprocess.DEVNULL, start_new_session=True, env=env)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", _REAPER, REAPER_ENV, token],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            start_new_session=True,
+            env=env,
+        )
         os.environ[REAPER_ENV] = token
         _REAPERS.append(self._proc)  # the write end stays open for the worker's lifetime
 
@@ -167,6 +174,7 @@ _REAPERS: list[subprocess.Popen] = []
 
 
 # --- client side ---------------------------------------------------------------------------
+
 
 class DaskBackend:
     """Runs as tasks on a Dask cluster (see the module docstring for the contract)."""
@@ -195,7 +203,9 @@ class DaskBackend:
             client.wait_for_workers(1, timeout=timeout_s)
         except TimeoutError:
             client.close()
-            raise CalibError(f"the Dask scheduler at {address} has no workers (waited {timeout_s:g} s)") from None
+            raise CalibError(
+                f"the Dask scheduler at {address} has no workers (waited {timeout_s:g} s)"
+            ) from None
         workers = client.scheduler_info(n_workers=-1)["workers"].values()
         cores = [w.get("resources", {}).get(CORES) for w in workers]
         if all(c is not None for c in cores):
@@ -209,23 +219,41 @@ class DaskBackend:
         from distributed import Client, LocalCluster
 
         with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=threads_per_worker, processes=True,
-                                   host="127.0.0.1", dashboard_address=None,
-                                   resources={CORES: threads_per_worker})
+            cluster = LocalCluster(
+                n_workers=n_workers,
+                threads_per_worker=threads_per_worker,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                resources={CORES: threads_per_worker},
+            )
         client = Client(cluster)
-        return cls(client, cluster=cluster, jobs=n_workers * threads_per_worker, max_cores=threads_per_worker)
+        return cls(
+            client,
+            cluster=cluster,
+            jobs=n_workers * threads_per_worker,
+            max_cores=threads_per_worker,
+        )
 
     @classmethod
-    def jobqueue(cls, kind: str, config: dict | ClusterConfig, *, source: str | Path | None = None) -> DaskBackend:
+    def jobqueue(
+        cls, kind: str, config: dict | ClusterConfig, *, source: str | Path | None = None
+    ) -> DaskBackend:
         """A SLURM or PBS cluster from a ``[cluster.<kind>]`` section, scaled to ``n_jobs`` jobs."""
         import dask
         from distributed import Client
 
-        cfg = config if isinstance(config, ClusterConfig) else parse_cluster_section(kind, config, source=source)
+        cfg = (
+            config
+            if isinstance(config, ClusterConfig)
+            else parse_cluster_section(kind, config, source=source)
+        )
         with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
             cluster = cluster_class(cfg.kind)(**cfg.cluster_kwargs())
         cluster.scale(jobs=cfg.n_jobs)
-        return cls(Client(cluster), cluster=cluster, jobs=cfg.n_jobs * cfg.cores, max_cores=cfg.cores)
+        return cls(
+            Client(cluster), cluster=cluster, jobs=cfg.n_jobs * cfg.cores, max_cores=cfg.cores
+        )
 
     def worker_pids(self) -> dict[str, int]:
         """The process id of each worker, by address."""
@@ -247,24 +275,39 @@ class DaskBackend:
         if seen:
             self._checked.add(root)
 
-    def submit(self, run_dir: Path, spec: dict, *, binary: str, timeout_s: float | None, mpi: int) -> Future:
+    def submit(
+        self, run_dir: Path, spec: dict, *, binary: str, timeout_s: float | None, mpi: int
+    ) -> Future:
         run_dir = Path(run_dir).resolve()
         root = run_dir.parent.parent
         if root not in self._checked:
             self.check_shared(root)
         if self._max_cores is None:
             if mpi > 1:
-                raise CalibError(f"mpi = {mpi} needs workers started with --resources {CORES}=N (N >= {mpi})")
+                raise CalibError(
+                    f"mpi = {mpi} needs workers started with --resources {CORES}=N (N >= {mpi})"
+                )
             resources = None
         else:
             if mpi > self._max_cores:
-                raise CalibError(f"mpi = {mpi} is more than the {self._max_cores} cores of the largest worker")
+                raise CalibError(
+                    f"mpi = {mpi} is more than the {self._max_cores} cores of the largest worker"
+                )
             resources = {CORES: mpi}
         out: Future = Future()
         out.set_running_or_notify_cancel()
-        fut = self.client.submit(run_on_worker, str(run_dir), spec, binary, timeout_s, mpi, self._token,
-                                 key=f"liggghts-{run_dir.name}-{uuid.uuid4().hex[:8]}", pure=False,
-                                 resources=resources)
+        fut = self.client.submit(
+            run_on_worker,
+            str(run_dir),
+            spec,
+            binary,
+            timeout_s,
+            mpi,
+            self._token,
+            key=f"liggghts-{run_dir.name}-{uuid.uuid4().hex[:8]}",
+            pure=False,
+            resources=resources,
+        )
         with self._lock:
             self._inflight[fut.key] = fut
         fut.add_done_callback(partial(self._done, out, run_dir, spec, mpi))
@@ -313,14 +356,26 @@ def record_worker_death(run_dir: Path, spec: dict, mpi: int, exc: BaseException)
     if done is not None:  # the worker finished writing before it went down
         return done
     detail = str(exc).split(". ")[0].strip()
-    result = {"status": "failed", "reason": f"worker died twice: {detail}", "run_id": run_id(spec),
-              "calib_version": __version__, "mpi_ranks": mpi}
+    result = {
+        "status": "failed",
+        "reason": f"worker died twice: {detail}",
+        "run_id": run_id(spec),
+        "calib_version": __version__,
+        "mpi_ranks": mpi,
+    }
     atomic_write_json(Path(run_dir) / RESULT, result)
     return result
 
 
-def make_backend(kind: str, *, jobs: int | None, scheduler: str | None, cluster: str | None,
-                 cluster_config: Path | None, workspace: Path) -> Backend:
+def make_backend(
+    kind: str,
+    *,
+    jobs: int | None,
+    scheduler: str | None,
+    cluster: str | None,
+    cluster_config: Path | None,
+    workspace: Path,
+) -> Backend:
     """The backend the CLI options ask for (``--backend``, ``--scheduler``, ``--cluster``, ``--cluster-config``).
 
     ``local``: LocalBackend(jobs).  ``dask``: the scheduler at ``scheduler``, else a SLURM/PBS
@@ -328,7 +383,11 @@ def make_backend(kind: str, *, jobs: int | None, scheduler: str | None, cluster:
     are checked to see ``workspace``.
     """
     if kind == "local":
-        for option, value in (("--scheduler", scheduler), ("--cluster", cluster), ("--cluster-config", cluster_config)):
+        for option, value in (
+            ("--scheduler", scheduler),
+            ("--cluster", cluster),
+            ("--cluster-config", cluster_config),
+        ):
             if value is not None:
                 raise CalibError(f"{option} needs --backend dask")
         return LocalBackend(jobs)
@@ -338,7 +397,9 @@ def make_backend(kind: str, *, jobs: int | None, scheduler: str | None, cluster:
         raise CalibError("give either --scheduler or --cluster, not both")
     if cluster is not None:
         if cluster_config is None:
-            raise CalibError(f"--cluster {cluster} needs --cluster-config FILE with a [cluster.{cluster}] section")
+            raise CalibError(
+                f"--cluster {cluster} needs --cluster-config FILE with a [cluster.{cluster}] section"
+            )
         backend = DaskBackend.jobqueue(cluster, load_cluster_config(cluster_config, cluster))
     elif cluster_config is not None:
         raise CalibError("--cluster-config needs --cluster slurm|pbs")

@@ -23,7 +23,9 @@ Job = Callable[[], dict]
 class Backend(Protocol):
     jobs: int
 
-    def submit(self, run_dir: Path, spec: dict, *, binary: str, timeout_s: float | None, mpi: int) -> Future: ...
+    def submit(
+        self, run_dir: Path, spec: dict, *, binary: str, timeout_s: float | None, mpi: int
+    ) -> Future: ...
 
     def cancel(self) -> None: ...
 
@@ -31,7 +33,10 @@ class Backend(Protocol):
 
 
 def default_jobs() -> int:
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+    return max(
+        1,
+        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1),
+    )
 
 
 class LocalBackend:
@@ -42,8 +47,12 @@ class LocalBackend:
         self._pool = ThreadPoolExecutor(max_workers=self.jobs, thread_name_prefix="calib-run")
         self._cancel = threading.Event()
 
-    def submit(self, run_dir: Path, spec: dict, *, binary: str, timeout_s: float | None, mpi: int) -> Future:
-        return self._pool.submit(execute_spec, run_dir, spec, binary, timeout_s=timeout_s, mpi=mpi, cancel=self._cancel)
+    def submit(
+        self, run_dir: Path, spec: dict, *, binary: str, timeout_s: float | None, mpi: int
+    ) -> Future:
+        return self._pool.submit(
+            execute_spec, run_dir, spec, binary, timeout_s=timeout_s, mpi=mpi, cancel=self._cancel
+        )
 
     def cancel(self) -> None:
         self._cancel.set()
