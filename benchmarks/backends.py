@@ -80,7 +80,8 @@ def measure(
     failed = [r for r in report.results if r is None or r.get("status") != "ok"]
     if failed:
         raise SystemExit(
-            f"{name}: {len(failed)} run(s) failed: {failed[0].get('reason') if failed[0] else 'missing'}"
+            f"{name}: {len(failed)} run(s) failed: "
+            f"{failed[0].get('reason') if failed[0] else 'missing'}"
         )
     serial = sum(r["wall_time_s"] for r in report.results)
     overhead = [lat - r["wall_time_s"] for lat, r in timed.latencies]
@@ -127,16 +128,18 @@ def main() -> None:
     )
     print(f"tiny Plackett-Burman study: {len(specs)} runs, {args.workers} workers, {binary}")
     print(
-        f"{'backend':8} {'wall s':>8} {'serial s':>9} {'efficiency':>10} {'overhead/run s':>15} {'max s':>6}"
+        f"{'backend':8} {'wall s':>8} {'serial s':>9} {'efficiency':>10} "
+        f"{'overhead/run s':>15} {'max s':>6}"
     )
     for r in rows:
         print(
-            f"{r['name']:8} {r['wall']:8.2f} {r['serial']:9.2f} {r['efficiency']:10.2f} {r['overhead']:15.3f} "
-            f"{r['overhead_max']:6.3f}"
+            f"{r['name']:8} {r['wall']:8.2f} {r['serial']:9.2f} {r['efficiency']:10.2f} "
+            f"{r['overhead']:15.3f} {r['overhead_max']:6.3f}"
         )
     extra = rows[1]["overhead"] - rows[0]["overhead"]
     print(
-        f"Dask path overhead per run: {extra:+.3f} s (target < 0.5 s: {'met' if extra < 0.5 else 'NOT met'})"
+        f"Dask path overhead per run: {extra:+.3f} s "
+        f"(target < 0.5 s: {'met' if extra < 0.5 else 'NOT met'})"
     )
     print(f"LocalCluster start + workspace check (once per study): {startup:.2f} s")
     print(f"physics identical on both backends: {same}")

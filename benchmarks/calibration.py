@@ -1,20 +1,23 @@
-"""Simulations needed to calibrate, on twin targets: calib optimise against CMA-ES and random search.
+"""Simulations needed to calibrate, on twin targets: calib optimise against CMA-ES and random
+search.
 
-    python benchmarks/calibration.py [--targets 5] [--first-target 0] [--budget 24] [--jobs 2] [--seed 0]
-                                     [--keep DIR] [--noise-seeds N] [--reuse-runs DIR ...]
+    python benchmarks/calibration.py [--targets 5] [--first-target 0] [--budget 24] [--jobs 2]
+                                     [--seed 0] [--keep DIR] [--noise-seeds N]
+                                     [--reuse-runs DIR ...]
 
 Twin targets are drawn uniformly in the quickstart's parameter space (tiny preset, real LIGGGHTS
 runs).  Each method gets the same budget of simulations and is judged by the same rule: the first
 run whose BFE, bulk density and torque curve are all within the experiment's tolerances (its
 score, the largest error / tolerance, is <= 1).  calib optimise counts its first runs (the
-Plackett-Burman screening, or the space-filling strategy's Latin hypercube).  CMA-ES (the ``cma`` package) searches the coded box [-1, 1]^k from its centre with
-sigma0 = 0.5 and a population of ``--jobs`` x 2; random search draws uniformly.  Runs are shared
-through one workspace (a point that two methods both ask for is simulated once, but counted by
-both).  The output is one line per target and method, then the median and worst per method.
-The workspaces are temporary unless ``--keep DIR`` names a directory for them (each method's
-``proposals.json`` and ``history.csv`` can then be read).  ``--reuse-runs DIR`` links the finished
-run directories under DIR (an earlier ``--keep``) into this benchmark's runs: a point simulated
-there is not simulated again, and it counts for every method that asks for it as before.
+Plackett-Burman screening, or the space-filling strategy's Latin hypercube).  CMA-ES (the ``cma``
+package) searches the coded box [-1, 1]^k from its centre with sigma0 = 0.5 and a population of
+``--jobs`` x 2; random search draws uniformly.  Runs are shared through one workspace (a point that
+two methods both ask for is simulated once, but counted by both).  The output is one line per target
+and method, then the median and worst per method.  The workspaces are temporary unless
+``--keep DIR`` names a directory for them (each method's ``proposals.json`` and ``history.csv`` can
+then be read).  ``--reuse-runs DIR`` links the finished run directories under DIR (an earlier
+``--keep``) into this benchmark's runs: a point simulated there is not simulated again, and it
+counts for every method that asks for it as before.
 
 ``--noise-seeds N`` first runs ``calib noise`` once, N insertion seeds at the box's centre, and
 puts those replicates in every calib method's workspace: the loop's surrogates then take their
@@ -144,7 +147,8 @@ def main() -> None:
     ap.add_argument(
         "--smallest-design",
         action="store_true",
-        help="calib optimise screens with the smallest Plackett-Burman design (8 runs for 4 parameters)",
+        help="calib optimise screens with the smallest Plackett-Burman design "
+        "(8 runs for 4 parameters)",
     )
     ap.add_argument(
         "--methods",
@@ -180,8 +184,9 @@ def main() -> None:
     base = load_experiment(REPO / "experiments" / "quickstart")
     tol = dict(base.tolerances)
     print(
-        f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, budget {args.budget}, "
-        f"first runs: the {'smallest' if args.smallest_design else '12-run'} Plackett-Burman design (paper, "
+        f"quickstart space ({', '.join(base.space.names)}), preset {base.preset}, "
+        f"budget {args.budget}, first runs: the "
+        f"{'smallest' if args.smallest_design else '12-run'} Plackett-Burman design (paper, "
         f"feasibility) or {len(base.space) + 2} Latin-hypercube runs (space-filling), "
         f"tolerances BFE {tol['bfe'] * 100:g} %, bulk density {tol['bulk_density'] * 100:g} %, "
         f"torque NRMSE {tol['torque_nrmse'] * 100:g} %"
@@ -215,7 +220,8 @@ def main() -> None:
                 if r["observable"] in ("bfe_mJ", "bulk_density_g_ml")
             )
             print(
-                f"calib noise: {args.noise_seeds} replicates at the centre ({len(report.failed)} failed): {sd}; "
+                f"calib noise: {args.noise_seeds} replicates at the centre "
+                f"({len(report.failed)} failed): {sd}; "
                 "not counted per twin",
                 flush=True,
             )
@@ -239,7 +245,8 @@ def main() -> None:
             exp = load_experiment(twin_dir)
             targets = trials.targets(exp)
             ws = Workspace(shared)
-            # calib optimise keeps its proposals in its workspace: give each target its own, sharing runs
+            # calib optimise keeps its proposals in its workspace: give each target its own,
+            # sharing runs
             own = tmp / f"opt{t}"
             link_runs(shared / "runs", own / "runs")
             found = {}

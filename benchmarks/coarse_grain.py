@@ -33,8 +33,9 @@ def _write_dump(path: Path, n: int, frames: int) -> None:
         for k in range(frames):
             pos, mass, vel = _bed(n, k)
             fh.write(
-                f"ITEM: TIMESTEP\n{1000 * k}\nITEM: NUMBER OF ATOMS\n{n}\nITEM: BOX BOUNDS ff ff ff\n"
-                f"0 {BOX_SIDE}\n0 {BOX_SIDE}\n0 {BOX_SIDE}\nITEM: ATOMS id type x y z vx vy vz radius mass \n"
+                f"ITEM: TIMESTEP\n{1000 * k}\nITEM: NUMBER OF ATOMS\n{n}\n"
+                f"ITEM: BOX BOUNDS ff ff ff\n0 {BOX_SIDE}\n0 {BOX_SIDE}\n0 {BOX_SIDE}\n"
+                "ITEM: ATOMS id type x y z vx vy vz radius mass \n"
             )
             data = np.column_stack(
                 [np.arange(1, n + 1), np.ones(n), pos, vel, np.full(n, RADIUS), mass]
@@ -128,14 +129,17 @@ def main() -> None:
     ours = _best(lambda: deposit(grid, pos, mass[:, None], width, cutoff))
     print(f"reference per-grid-point loop (density only): {per_point * 1e3:.2f} ms/point timed on "
           f"{count} of {np.prod(grid.shape)} points, extrapolated to the 50^3 grid: "
-          f"{reference:.0f} s; ours (density only) {ours:.2f} s; speed-up {reference / ours:.0f}x")  # fmt: skip
+          f"{reference:.0f} s; ours (density only) {ours:.2f} s; "
+          f"speed-up {reference / ours:.0f}x")  # fmt: skip
     small = Grid.from_box([[0, 0.02]] * 3, cells=(8, 8, 8))
     p_small = pos[np.all(pos < 0.02, axis=1)]
     m_small = np.full(len(p_small), 5.4e-6)
     ref = _reference_density(small, p_small, m_small, width, cutoff)
     mine = deposit(small, p_small, m_small[:, None], width, cutoff)[0]
-    print(f"check on an 8^3 sub-grid: total mass reference {ref.sum() * small.cell_volume / m_small.sum():.3f}"
-          f" of the particles (the continuous truncated kernel loses mass at the cut-off and the grid edge), ours {mine.sum() * small.cell_volume / m_small.sum():.6f}")  # fmt: skip
+    print("check on an 8^3 sub-grid: total mass reference "
+          f"{ref.sum() * small.cell_volume / m_small.sum():.3f}"
+          " of the particles (the continuous truncated kernel loses mass at the cut-off and the "
+          f"grid edge), ours {mine.sum() * small.cell_volume / m_small.sum():.6f}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -1,16 +1,18 @@
 """Coverage of calib's posterior, measured: how often the truth lies inside the 90 % interval.
 
-    python benchmarks/coverage.py [--twins 10] [--seed 100] [--jobs 2] [--out calib-runs/coverage]
-                                  [--table FILE] [--again] [--strategy paper|feasibility|space-filling]
+    python benchmarks/coverage.py [--twins 10] [--seed 100] [--jobs 2]
+                                  [--out calib-runs/coverage] [--table FILE] [--again]
+                                  [--strategy paper|feasibility|space-filling]
                                   [--experiment experiments/quickstart]
 
 Each twin is drawn uniformly in the experiment's parameter space (``--experiment``, default the
-quickstart's; ``experiments/powder1_free_flowing`` for an EEPA powder's) with the seed ``--seed + k``
-(``calib twin``: one real tiny simulation at the drawn parameters, insertion seed 2, becomes the
-measured data), then calibrated as the README's worked example does: ``calib optimise`` (jobs at
-once), ``calib noise --seeds 4 --at best`` (the replicate scatter the likelihood uses) and
-``calib posterior`` (default steps), with the ``--strategy`` it is given (``[calibration] strategy``).  Per twin and parameter: the truth, the posterior's median and
-90 % interval, whether the truth is inside, and the interval's width in units of the range.
+quickstart's; ``experiments/powder1_free_flowing`` for an EEPA powder's) with the seed
+``--seed + k`` (``calib twin``: one real tiny simulation at the drawn parameters, insertion seed 2,
+becomes the measured data), then calibrated as the README's worked example does:
+``calib optimise`` (jobs at once), ``calib noise --seeds 4 --at best`` (the replicate scatter the
+likelihood uses) and ``calib posterior`` (default steps), with the ``--strategy`` it is given
+(``[calibration] strategy``).  Per twin and parameter: the truth, the posterior's median and 90 %
+interval, whether the truth is inside, and the interval's width in units of the range.
 
 Resumable: every twin's workspace is kept under ``--out``, and a twin whose rows are in the table
 (``--table``, default ``OUT/coverage.csv``) is not run again; run the same command again to go on
@@ -103,8 +105,8 @@ def main() -> None:
     ap.add_argument(
         "--again",
         action="store_true",
-        help="sample the measured twins' posteriors again from their kept workspaces (the same runs; "
-        "the calibration's columns are kept)",
+        help="sample the measured twins' posteriors again from their kept workspaces "
+        "(the same runs; the calibration's columns are kept)",
     )
     ap.add_argument(
         "--strategy",
@@ -148,12 +150,13 @@ def main() -> None:
     done = table[table["twin_seed"].between(args.seed, args.seed + args.twins - 1)]
     if len(done):
         print(
-            f"\n{done['twin_seed'].nunique()} twins, {len(done)} (twin, parameter) pairs: truth inside the 90 % "
-            f"interval in {done['inside'].mean():.0%} (target 75-98 %)"
+            f"\n{done['twin_seed'].nunique()} twins, {len(done)} (twin, parameter) pairs: "
+            f"truth inside the 90 % interval in {done['inside'].mean():.0%} (target 75-98 %)"
         )
         for name, g in done.groupby("parameter", sort=False):
             print(
-                f"  {name:<26} inside {int(g['inside'].sum())}/{len(g)}, median width {g['width_of_range'].median():.0%}"
+                f"  {name:<26} inside {int(g['inside'].sum())}/{len(g)}, "
+                f"median width {g['width_of_range'].median():.0%}"
             )
 
 

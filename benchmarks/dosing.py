@@ -45,15 +45,19 @@ def run_preset(name: str, binary: str, keep: Path | None = None) -> None:
     p = get_preset(name)
     print(
         f"preset {name}: {r['status']} ({r['reason']}); {r.get('particles_inserted')} bi-spheres, "
-        f"{p.time_s:g} s at {p.speed_rpm:g} rpm, {r['deck']['rotate_steps']} steps of {r['deck']['timestep_s']:g} s"
+        f"{p.time_s:g} s at {p.speed_rpm:g} rpm, {r['deck']['rotate_steps']} steps of "
+        f"{r['deck']['timestep_s']:g} s"
     )
     print(
-        f"  LIGGGHTS wall time {r['wall_time_s']:.1f} s (run_dosing {t1 - t0:.1f} s), analyses {t2 - t1:.2f} s"
+        f"  LIGGGHTS wall time {r['wall_time_s']:.1f} s (run_dosing {t1 - t0:.1f} s), "
+        f"analyses {t2 - t1:.2f} s"
     )
     print(
-        f"  mass inserted {r.get('mass_inserted_g', math.nan):.3f} g, out {r.get('mass_out_g', math.nan):.3f} g, "
+        f"  mass inserted {r.get('mass_inserted_g', math.nan):.3f} g, "
+        f"out {r.get('mass_out_g', math.nan):.3f} g, "
         f"mean flow {s['mean_flow_rate_g_s']:.3f} g/s, CV {s['flow_peakiness_cv']:.2f}, "
-        f"floor covered {s['floor_covered_area_mm2']:.0f} mm2, mass balance error {r.get('mass_balance_error')}"
+        f"floor covered {s['floor_covered_area_mm2']:.0f} mm2, "
+        f"mass balance error {r.get('mass_balance_error')}"
     )
 
 
@@ -107,7 +111,8 @@ def synthetic(n_bodies: int, n_frames: int, seed: int = 11) -> None:
     timers["series+flow"] = time.perf_counter() - t0
     total = sum(timers.values())
     print(
-        f"synthetic analyses: {n_bodies} bi-spheres ({2 * n_bodies} spheres), {n_contacts} contacts per frame, "
+        f"synthetic analyses: {n_bodies} bi-spheres ({2 * n_bodies} spheres), "
+        f"{n_contacts} contacts per frame, "
         f"{n_frames} frames: {total:.2f} s on one core (target < 60 s)"
     )
     print("  " + ", ".join(f"{k} {v:.2f} s" for k, v in timers.items()))

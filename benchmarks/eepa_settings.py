@@ -12,14 +12,14 @@ real tiny LIGGGHTS FT4 run):
 * ``e0.7``, ``e0.9``: restitution (particle-particle and particle-wall) 0.7 or 0.9, tangential
   damping off; EEPA's damping bound grows as the restitution rises, so the step does too;
 * ``half``: the base at half its step;
-* ``E2``, ``E1``, ``E0.5``: Young's modulus (particle and wall) 2, 1 or 0.5 MPa instead of the shipped
-  5 MPa; every step bound scales as 1/sqrt(E), and the stress Bond numbers keep their meaning
-  (the surface energy that gives the same adhesive force at the reference state);
+* ``E2``, ``E1``, ``E0.5``: Young's modulus (particle and wall) 2, 1 or 0.5 MPa instead of the
+  shipped 5 MPa; every step bound scales as 1/sqrt(E), and the stress Bond numbers keep their
+  meaning (the surface energy that gives the same adhesive force at the reference state);
 * ``E1-half``: ``E1`` at half its step (its t is against ``E1``, not ``base``).
 
 The ``overlap`` column is the overlap of two spheres loaded to the Bond numbers' reference force
-(1 kPa x d^2, about the stress at the tiny bed's floor) over the sphere diameter: what "overlaps stay
-small" means for a softer meso-particle.
+(1 kPa x d^2, about the stress at the tiny bed's floor) over the sphere diameter: what "overlaps
+stay small" means for a softer meso-particle.
 
 Printed per experiment and variant: the step, BFE and bulk density (mean and standard deviation
 over the seeds), the difference of the means from ``base`` in units of the standard error of that
@@ -132,8 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, g in df.groupby("experiment", sort=False):
         print(f"\n{name} at the centre of its box, {args.seeds} seeds")
         print(
-            f"  {'variant':<7} {'step':>8} {'overlap':>7} {'ok':>4} {'BFE mJ':>14} {'t':>6} {'bulk g/mL':>16} "
-            f"{'t':>6} {'fastest m/s':>11} {'wall s':>7}"
+            f"  {'variant':<7} {'step':>8} {'overlap':>7} {'ok':>4} {'BFE mJ':>14} {'t':>6} "
+            f"{'bulk g/mL':>16} {'t':>6} {'fastest m/s':>11} {'wall s':>7}"
         )
         for variant, v in g.groupby("variant", sort=False):
             good = v[v.status == "ok"]
@@ -151,8 +151,8 @@ def main(argv: list[str] | None = None) -> int:
                 t = (x.mean() - b.mean()) / se if variant != reference and se > 0 else np.nan
                 cells.append(f"{mean:8.4g} ±{sd:5.2g} {t:6.1f}")
             print(
-                f"  {variant:<7} {v.timestep_s.iloc[0]:8.2g} {v.overlap.iloc[0]:7.2%} {len(good):>2}/{len(v):<1} "
-                f"{cells[0]} {cells[1]:>23} "
+                f"  {variant:<7} {v.timestep_s.iloc[0]:8.2g} {v.overlap.iloc[0]:7.2%} "
+                f"{len(good):>2}/{len(v):<1} {cells[0]} {cells[1]:>23} "
                 f"{good.max_speed_m_s.max():11.2f} {good.wall_time_s.median():7.0f}"
             )
             for r in v[v.status != "ok"].itertuples():

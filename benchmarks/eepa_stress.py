@@ -1,4 +1,5 @@
-"""The stress set of the time-step rule: the runs that went unstable before, at the rule's step and at half of it.
+"""The stress set of the time-step rule: the runs that went unstable before, at the rule's step and
+at half of it.
 
     python benchmarks/eepa_stress.py [--scales 1 0.5] [--jobs 2] [--workspace DIR] [--only CASE ...]
                                      [--tangential-damping] [--csv FILE]
@@ -180,12 +181,13 @@ def _print_differences(title: str, a: pd.DataFrame, b: pd.DataFrame) -> None:
         x, y = a.loc[both, col].to_numpy(float), b.loc[both, col].to_numpy(float)
         d = np.abs(x - y) / np.abs(y)
         print(
-            f"  {col:<18} median {np.median(d) * 100:5.2f} %  p90 {np.quantile(d, 0.9) * 100:5.2f} %"
+            f"  {col:<18} median {np.median(d) * 100:5.2f} %  "
+            f"p90 {np.quantile(d, 0.9) * 100:5.2f} %"
         )
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 0.5])
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--workspace", type=Path, default=REPO / "calib-runs" / "eepa_stress")
@@ -235,10 +237,10 @@ def main(argv: list[str] | None = None) -> int:
     for scale, g in df.groupby("scale", sort=False):
         bad = g[g.status != "ok"]
         print(
-            f"\nscale {scale:g} (step {g.timestep_s.min():.2g}-{g.timestep_s.max():.2g} s): {len(g)} runs, "
-            f"{len(bad)} failed; fastest particle {g.max_speed_m_s.max():.2f} m/s "
-            f"({g.max_speed_tip.max():.1f} tip speeds); wall time per run median {g.wall_time_s.median():.0f} s, "
-            f"max {g.wall_time_s.max():.0f} s"
+            f"\nscale {scale:g} (step {g.timestep_s.min():.2g}-{g.timestep_s.max():.2g} s): "
+            f"{len(g)} runs, {len(bad)} failed; fastest particle {g.max_speed_m_s.max():.2f} m/s "
+            f"({g.max_speed_tip.max():.1f} tip speeds); wall time per run median "
+            f"{g.wall_time_s.median():.0f} s, max {g.wall_time_s.max():.0f} s"
         )
         for r in bad.itertuples():
             print(f"  failed {r.case}: {r.reason}")
@@ -247,7 +249,8 @@ def main(argv: list[str] | None = None) -> int:
         ref = ok[ok.scale == min(args.scales)].set_index("case")
         top = ok[ok.scale == max(args.scales)].set_index("case")
         _print_differences(
-            f"\nstep effect, scale {max(args.scales):g} against {min(args.scales):g} ({{n}} points):",
+            f"\nstep effect, scale {max(args.scales):g} against {min(args.scales):g} "
+            f"({{n}} points):",
             top,
             ref,
         )

@@ -14,8 +14,8 @@ session, so only calib's own handling can take it down), and waits for calib to 
   result that changed after it was written;
 * results lost: a finished result that disappeared or stopped parsing.
 
-After the last kill, one uninterrupted resume finishes the study; it must end with a result for every
-run of the design.  Goal: every kill survived, 0 orphans, 0 runs twice, 0 results lost.
+After the last kill, one uninterrupted resume finishes the study; it must end with a result for
+every run of the design.  Goal: every kill survived, 0 orphans, 0 runs twice, 0 results lost.
 """
 
 from __future__ import annotations
@@ -127,8 +127,9 @@ def main() -> int:
             }
         )
         print(
-            f"kill {k}: {rows[-1]['signal']} after {wait:.1f} s with {running} LIGGGHTS running; calib exit "
-            f"{proc.returncode}; {len(after)} results; orphans {len(alive)}, lost {len(gone)}, changed {len(changed)}",
+            f"kill {k}: {rows[-1]['signal']} after {wait:.1f} s with {running} LIGGGHTS running; "
+            f"calib exit {proc.returncode}; {len(after)} results; orphans {len(alive)}, "
+            f"lost {len(gone)}, changed {len(changed)}",
             flush=True,
         )
     before = finished(ws)
@@ -146,7 +147,8 @@ def main() -> int:
     print(pd.DataFrame(rows).to_string(index=False))
     print()
     print(
-        f"faults benchmark: {args.kills} kills (seed {args.seed}), {design['run_id'].nunique()} distinct runs, "
+        f"faults benchmark: {args.kills} kills (seed {args.seed}), "
+        f"{design['run_id'].nunique()} distinct runs, "
         f"{args.jobs} jobs, {time.monotonic() - start:.0f} s in all"
     )
     print(

@@ -52,7 +52,8 @@ def main() -> None:
     exp = load_experiment(args.experiment)
     binary = find_liggghts()
     print(
-        f"experiment {exp.name} ({exp.material_model}, {exp.measurements[0].settings.particle_shape}), one core per run"
+        f"experiment {exp.name} ({exp.material_model}, "
+        f"{exp.measurements[0].settings.particle_shape}), one core per run"
     )
     print(
         f"{'preset':<7} {'particles':>9} {'spheres':>8} {'dt (s)':>8} {'steps':>9} {'wall (s)':>9} "
@@ -81,7 +82,8 @@ def main() -> None:
                     f"~{total / (steps / wall) / 3600:.1f} h at this rate"
                 )
             print(
-                f"{preset:<7} {particles:>9} {particles * per_body:>8} {plan.timestep['timestep_s']:>8.2g} "
+                f"{preset:<7} {particles:>9} {particles * per_body:>8} "
+                f"{plan.timestep['timestep_s']:>8.2g} "
                 f"{steps:>9} {wall:>9.1f} {steps / wall:>8.0f} {sphere_steps / wall:>15.3g}  {note}"
             )
 

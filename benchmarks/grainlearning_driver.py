@@ -1,5 +1,6 @@
 """GrainLearning's iterative Bayesian filter on one calib experiment: the half of
-``benchmarks/grainlearning_side.py`` that runs in GrainLearning's own virtual environment (numpy < 2).
+``benchmarks/grainlearning_side.py`` that runs in GrainLearning's own virtual environment
+(numpy < 2).
 
     OUT/venv/bin/python benchmarks/grainlearning_driver.py JOB.json
 

@@ -1,11 +1,11 @@
 """calib side by side with GrainLearning: the same twins, the same LIGGGHTS decks, the same budget.
 
     python benchmarks/grainlearning_side.py [--twins 3] [--seed 100] [--jobs 2] [--iterations 3]
-                                            [--budget N] [--calib-from calib-runs/coverage]
-                                            [--calib-table benchmarks/results/coverage_quickstart.csv]
-                                            [--out calib-runs/grainlearning] [--table FILE]
-                                            [--strategy paper|feasibility|space-filling]
-                                            [--calib-posterior]
+        [--budget N] [--calib-from calib-runs/coverage]
+        [--calib-table benchmarks/results/coverage_quickstart.csv]
+        [--out calib-runs/grainlearning] [--table FILE]
+        [--strategy paper|feasibility|space-filling]
+        [--calib-posterior]
 
 The twins are the coverage benchmark's (``benchmarks/coverage.py``: drawn uniformly in the
 quickstart's space with the seed ``--seed + k``, one real tiny run each).  calib's side is that
@@ -36,8 +36,8 @@ Per twin, method and parameter: the simulations spent, the first that met every 
 loop's criterion, the same for both), the 90 % interval (calib: its emcee posterior; GrainLearning:
 the weighted quantiles of its last iteration's ensemble, which is what it reports as its posterior)
 in units of the parameter's range, whether the truth is inside, and the wall time.  Resumable:
-GrainLearning's samples are seeded, calib reuses every finished run, and a twin whose rows are in the
-table is not run again.
+GrainLearning's samples are seeded, calib reuses every finished run, and a twin whose rows are in
+the table is not run again.
 """
 
 from __future__ import annotations
@@ -88,7 +88,8 @@ def grainlearning_python(venv: Path) -> Path:
 def weighted_interval(
     x: np.ndarray, w: np.ndarray, lo: float = 0.05, hi: float = 0.95
 ) -> tuple[float, float]:
-    """The weighted ensemble's quantiles (each sample's weight spread over its rank's half-steps)."""
+    """The weighted ensemble's quantiles (each sample's weight spread over its rank's
+    half-steps)."""
     order = np.argsort(x)
     x, w = x[order], w[order] / w.sum()
     cdf = np.cumsum(w) - w / 2
@@ -261,7 +262,8 @@ def truth_of(twin, values: dict[str, float]) -> dict[str, float]:
 def intervals_text(rows: list[dict]) -> str:
     """A twin's rows of one method as the printed line's widths: 'friction 90 % 85%, ...'."""
     return ", ".join(
-        f"{r['parameter']} 90 % {r['width90_of_range']:.0%}{'' if r['inside90'] else ' (truth outside)'}"
+        f"{r['parameter']} 90 % {r['width90_of_range']:.0%}"
+        f"{'' if r['inside90'] else ' (truth outside)'}"
         for r in rows
     )
 
@@ -272,7 +274,8 @@ POSTERIOR_OF_GL = "grainlearning runs, calib posterior"
 def add_calib_posterior(
     table: pd.DataFrame, seeds: list[int], base, calib_from: Path, out: Path, table_path: Path
 ) -> pd.DataFrame:
-    """The table with (fresh) ``POSTERIOR_OF_GL`` rows for every twin of ``seeds`` with GrainLearning rows."""
+    """The table with (fresh) ``POSTERIOR_OF_GL`` rows for every twin of ``seeds`` with
+    GrainLearning rows."""
     for seed in seeds:
         gl = table[(table["twin_seed"] == seed) & (table["method"] == "grainlearning")]
         if not len(gl):
@@ -353,7 +356,8 @@ def main() -> None:
     ap.add_argument(
         "--calib-posterior",
         action="store_true",
-        help="add calib's posterior on GrainLearning's simulations (no run) for the twins in the table",
+        help="add calib's posterior on GrainLearning's simulations (no run) "
+        "for the twins in the table",
     )
     args = ap.parse_args()
     binary = find_liggghts()
@@ -427,9 +431,11 @@ def main() -> None:
             per_twin = d.groupby("twin_seed").first()
             matched = per_twin["first_match"].dropna()
             print(
-                f"{method:>13}: {len(per_twin)} twins, median {per_twin['sims'].median():.0f} simulations; first match "
-                f"median {matched.median() if len(matched) else float('nan'):.0f} ({len(matched)} of "
-                f"{len(per_twin)} twins matched); truth inside {d['inside90'].mean():.0%} of the 90 % intervals; "
+                f"{method:>13}: {len(per_twin)} twins, "
+                f"median {per_twin['sims'].median():.0f} simulations; first match "
+                f"median {matched.median() if len(matched) else float('nan'):.0f} "
+                f"({len(matched)} of {len(per_twin)} twins matched); "
+                f"truth inside {d['inside90'].mean():.0%} of the 90 % intervals; "
                 + ", ".join(
                     f"{p} width {g['width90_of_range'].median():.0%}"
                     for p, g in d.groupby("parameter", sort=False)

@@ -1,17 +1,18 @@
 """One test against five: twins calibrated on the FT4 BFE test alone and on BFE + SE +
 compressibility + shear cell + angle of repose, each with its posterior's 95 % bands.
 
-    python benchmarks/identifiability.py [--twins 3] [--seed 400] [--jobs 2] [--out calib-runs/identifiability]
-                                         [--table FILE] [--again]
+    python benchmarks/identifiability.py [--twins 3] [--seed 400] [--jobs 2]
+                                         [--out calib-runs/identifiability] [--table FILE] [--again]
 
 The joint experiment is built from the shipped ones (``joint_experiment``): the FT4 cycle deck of
 ``experiments/quickstart_cycle`` (its BFE with the torque curve and the poured bulk density, and its
 specific energy, from one run), the heap of ``experiments/quickstart_heap``, the compressibility of
-``experiments/quickstart_compressibility`` and the shear cell of ``experiments/quickstart_shear_cell``,
-each with its own tolerances (their replicate scatter, in their files).  Each twin is drawn uniformly
-in the quickstart's parameter space with the seed ``--seed + k`` and simulated once (``calib twin``,
-insertion seed 2); it is then calibrated twice, as the README's worked example does (``calib
-optimise``, ``calib noise --seeds 4 --at best``, ``calib posterior``):
+``experiments/quickstart_compressibility`` and the shear cell of
+``experiments/quickstart_shear_cell``, each with its own tolerances (their replicate scatter, in
+their files).  Each twin is drawn uniformly in the quickstart's parameter space with the seed
+``--seed + k`` and simulated once (``calib twin``, insertion seed 2); it is then calibrated twice,
+as the README's worked example does (``calib optimise``, ``calib noise --seeds 4 --at best``,
+``calib posterior``):
 
 - (a) ``bfe``: the FT4 BFE measurement alone (BFE, torque curve, poured bulk density);
 - (b) ``joint``: all five measurements.
@@ -250,9 +251,11 @@ def main() -> None:
             atomic_write_csv(table_path, table)
             t = pd.DataFrame(rows)
             print(
-                f"twin {seed} {which:>5}: {t['trials'].iloc[0]} trials, converged {t['converged'].iloc[0]}; "
+                f"twin {seed} {which:>5}: {t['trials'].iloc[0]} trials, "
+                f"converged {t['converged'].iloc[0]}; "
                 + ", ".join(
-                    f"{r.parameter} off by {r.distance_of_range:.0%}, 95 % band {r.width95_of_range:.0%}"
+                    f"{r.parameter} off by {r.distance_of_range:.0%}, "
+                    f"95 % band {r.width95_of_range:.0%}"
                     f"{'' if r.inside95 else ' (truth outside)'}"
                     for r in t.itertuples()
                 )
@@ -270,7 +273,8 @@ def main() -> None:
                 lambda w: int((w < 0.30).sum())
             )
             print(
-                f"{which:>5}: median {d.groupby('twin_seed')['trials'].first().median():.0f} trials; truth inside "
+                f"{which:>5}: median "
+                f"{d.groupby('twin_seed')['trials'].first().median():.0f} trials; truth inside "
                 f"{d['inside95'].mean():.0%} of the bands; bands under 30 % of the range per twin: "
                 f"{', '.join(str(n) for n in narrow)}; "
                 + ", ".join(

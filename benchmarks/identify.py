@@ -62,7 +62,8 @@ def copy_workspace(src: Path, dst: Path) -> None:
 
 
 def random_control(twin, ws: Path, n: int, binary: str, backend, seed: int) -> pd.DataFrame:
-    """N runs at samples drawn at random from the calibration's posterior, appended to its history."""
+    """N runs at samples drawn at random from the calibration's posterior, appended to its
+    history."""
     history = pd.read_csv(ws / "history.csv")
     samples = pd.read_csv(ws / "posterior.csv")
     rng = np.random.default_rng(seed)
@@ -121,7 +122,8 @@ def main() -> None:
             src = args.calib_from / f"ws_{seed}"
             if not (src / "posterior.csv").is_file():
                 print(
-                    f"twin {seed}: no finished calibration in {src} (run benchmarks/coverage.py first)"
+                    f"twin {seed}: no finished calibration in {src} "
+                    "(run benchmarks/coverage.py first)"
                 )
                 continue
             twin = load_experiment(twin_dir)

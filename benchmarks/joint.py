@@ -1,8 +1,8 @@
 """One FT4 test against the FT4's cycle: twins calibrated on BFE alone and on BFE + SE + conditioned
 bulk density, on the same deck.
 
-    python benchmarks/joint.py [--twins 2] [--seed 300] [--shipped] [--jobs 2] [--out calib-runs/joint]
-                               [--table FILE]
+    python benchmarks/joint.py [--twins 2] [--seed 300] [--shipped] [--jobs 2]
+                               [--out calib-runs/joint] [--table FILE]
 
 Each twin is drawn uniformly in ``experiments/quickstart_cycle``'s parameter space with the seed
 ``--seed + k`` and simulated once (``calib twin`` of that deck with a single ``[measured]``,
@@ -10,7 +10,8 @@ insertion seed 2): its BFE curve, poured bulk density, conditioned bulk density 
 energy become the measured data.  It is then calibrated twice, as the README's worked example does
 (``calib optimise``, ``calib noise --seeds 4 --at best``, ``calib posterior``):
 
-- (a) ``bfe``: scored on the BFE, the torque curve and the poured bulk density (the paper's targets);
+- (a) ``bfe``: scored on the BFE, the torque curve and the poured bulk density (the paper's
+  targets);
 - (b) ``joint``: the same plus the specific energy and the conditioned bulk density.
 
 ``--shipped`` adds the shipped twin (``experiments/quickstart_cycle``, its three measurements
@@ -203,7 +204,8 @@ def main() -> None:
             atomic_write_csv(table_path, table)
             t = pd.DataFrame(rows)
             print(
-                f"twin {seed} {which:>5}: {t['trials'].iloc[0]} trials, converged {t['converged'].iloc[0]}; "
+                f"twin {seed} {which:>5}: {t['trials'].iloc[0]} trials, "
+                f"converged {t['converged'].iloc[0]}; "
                 + ", ".join(
                     f"{r.parameter} off by {r.distance_of_range:.0%}, width {r.width_of_range:.0%}"
                     f"{'' if r.inside else ' (truth outside)'}"

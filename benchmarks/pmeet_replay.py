@@ -6,8 +6,8 @@ Each DIR is a ``benchmarks/calibration.py --keep`` directory; every space-fillin
 workspace in it (``sf*``, ``feas*``) is replayed.  For each proposed run, the surrogates are fitted
 again to the finished runs before it, as the loop fitted them, and P(meet) at the proposed point is
 compared with what the run did (met every tolerance or not), for these surrogates (fitted to the
-runs of the iterations before the proposal's: the ``measured`` one gives the P the loop recorded when
-it ran with those replicates):
+runs of the iterations before the proposal's: the ``measured`` one gives the P the loop recorded
+when it ran with those replicates):
 
 * ``fitted``: white noise fitted to the runs, no widening (the loop until session 14);
 * ``widened``: the same, latent variance widened by its leave-one-out factor (``loo_inflation``);
@@ -100,7 +100,8 @@ def main() -> None:
         df.to_csv(args.csv, index=False)
     share = df["met"].mean()
     print(
-        f"{len(df)} proposals in {len(df.groupby(['dir', 'workspace']))} calibrations; {share:.0%} met every tolerance "
+        f"{len(df)} proposals in {len(df.groupby(['dir', 'workspace']))} calibrations; "
+        f"{share:.0%} met every tolerance "
         f"(a constant guess of that share: Brier {share * (1 - share):.3f})"
     )
     for name in ("fitted", "widened", "measured", "absolute"):
@@ -109,8 +110,10 @@ def main() -> None:
         p = df[f"p_{name}"]
         z = {c: df[f"z_{c}_{name}"].abs().median() for c in ("bfe_mJ", "bulk_density_g_ml")}
         print(
-            f"{name:>9}: mean P(meet) {p.mean():.2f} against {share:.2f} met; Brier {((p - df['met']) ** 2).mean():.3f}; "
-            f"median |z| BFE {z['bfe_mJ']:.2f}, bulk density {z['bulk_density_g_ml']:.2f} (honest: 0.67)"
+            f"{name:>9}: mean P(meet) {p.mean():.2f} against {share:.2f} met; "
+            f"Brier {((p - df['met']) ** 2).mean():.3f}; "
+            f"median |z| BFE {z['bfe_mJ']:.2f}, bulk density {z['bulk_density_g_ml']:.2f} "
+            "(honest: 0.67)"
         )
 
 

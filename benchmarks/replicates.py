@@ -1,4 +1,5 @@
-"""Run-to-run scatter of the FT4 deck: replicates at one point, differing only in the insertion seed.
+"""Run-to-run scatter of the FT4 deck: replicates at one point, differing only in the insertion
+seed.
 
     python benchmarks/replicates.py [EXPERIMENT_DIR] [--preset tiny] [--seeds 8] [--jobs 2]
                                     [--ft4-blade]
@@ -69,8 +70,8 @@ def main() -> None:
     table, pair_errors, meets, failed = summarise(exp, results, seeds, tol)
     n_ok = len(seeds) - len(failed)
     print(
-        f"{exp.name} at {where}, preset {preset}, blade {plan_blade} mm, {args.seeds} insertion seeds: "
-        f"{n_ok} ok, {len(failed)} failed"
+        f"{exp.name} at {where}, preset {preset}, blade {plan_blade} mm, "
+        f"{args.seeds} insertion seeds: {n_ok} ok, {len(failed)} failed"
         + (f" ({'; '.join(r for _, r in failed)})" if failed else "")
     )
     if n_ok < 2:
@@ -88,11 +89,13 @@ def main() -> None:
     )
     print(f"wall time     mean {np.nanmean(wall):.1f} s per run")
     print(
-        f"replicate against replicate ({n_ok * (n_ok - 1)} ordered pairs):  median   p90   tolerance"
+        f"replicate against replicate ({n_ok * (n_ok - 1)} ordered pairs):  "
+        "median   p90   tolerance"
     )
     for row in pair_errors.itertuples():
         print(
-            f"  {row.label:<22} {row.median * 100:6.1f} % {row.p90 * 100:5.1f} %  {row.tolerance * 100:5.0f} %"
+            f"  {row.label:<22} {row.median * 100:6.1f} % {row.p90 * 100:5.1f} %  "
+            f"{row.tolerance * 100:5.0f} %"
         )
     print(f"pairs meeting all three tolerances: {meets * 100:.0f} %")
 

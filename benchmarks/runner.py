@@ -5,9 +5,9 @@
 12 tiny FT4 runs (the quickstart's Plackett-Burman design) one after another, then the same 12
 with --jobs 2 in a fresh workspace.  Parallel efficiency = (sum of the runs' own LIGGGHTS wall
 times in the serial pass) / (wall time of the parallel pass x jobs); it is split into the share of
-the slots the runner kept busy and the slowdown of LIGGGHTS itself when runs share the machine.  The driver's overhead per
-run is the time spent outside LIGGGHTS (rendering, meshes, launching, parsing, result files),
-measured in the serial pass, against the tiny run's own time.
+the slots the runner kept busy and the slowdown of LIGGGHTS itself when runs share the machine.  The
+driver's overhead per run is the time spent outside LIGGGHTS (rendering, meshes, launching, parsing,
+result files), measured in the serial pass, against the tiny run's own time.
 """
 
 from __future__ import annotations
@@ -50,22 +50,27 @@ def main() -> None:
             failed = sum(r["status"] != "ok" for r in once.values())
             times[jobs] = (wall, sim, len(once))
             print(
-                f"jobs={jobs}: {len(unique)} design rows, {len(once)} distinct runs in {wall:.1f} s "
+                f"jobs={jobs}: {len(unique)} design rows, "
+                f"{len(once)} distinct runs in {wall:.1f} s "
                 f"(their LIGGGHTS wall time {sim:.1f} s, {failed} failed)"
             )
     (serial_wall, serial_sim, n), (par_wall, par_sim, _) = times[1], times[args.jobs]
     overhead = (serial_wall - serial_sim) / n
     per_run = serial_sim / n
     print(
-        f"parallel efficiency with {args.jobs} jobs: {serial_sim / (par_wall * args.jobs) * 100:.1f} % of ideal "
+        f"parallel efficiency with {args.jobs} jobs: "
+        f"{serial_sim / (par_wall * args.jobs) * 100:.1f} % of ideal "
         f"(speed-up {serial_wall / par_wall:.2f}x on {args.jobs} cores)"
     )
     print(
-        f"  of which the runner's scheduling: {par_sim / (par_wall * args.jobs) * 100:.1f} % of the {args.jobs} slots busy; "
-        f"LIGGGHTS itself ran {(par_sim / serial_sim - 1) * 100:+.0f} % slower with {args.jobs} at once (shared caches and memory)"
+        f"  of which the runner's scheduling: {par_sim / (par_wall * args.jobs) * 100:.1f} % "
+        f"of the {args.jobs} slots busy; "
+        f"LIGGGHTS itself ran {(par_sim / serial_sim - 1) * 100:+.0f} % slower with {args.jobs} "
+        "at once (shared caches and memory)"
     )
     print(
-        f"driver overhead per run: {overhead * 1e3:.0f} ms = {overhead / per_run * 100:.2f} % of a tiny run ({per_run:.1f} s)"
+        f"driver overhead per run: {overhead * 1e3:.0f} ms = {overhead / per_run * 100:.2f} % "
+        f"of a tiny run ({per_run:.1f} s)"
     )
 
 

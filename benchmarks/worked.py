@@ -19,8 +19,8 @@ from calib.study.noise import noise_study, point_at
 
 
 def with_strategy(experiment_dir: Path, strategy: str) -> Path:
-    """The experiment with ``[calibration] strategy`` set: itself for the paper strategy, else a copy
-    beside it (``NAME-STRATEGY``) whose experiment.toml says so."""
+    """The experiment with ``[calibration] strategy`` set: itself for the paper strategy, else a
+    copy beside it (``NAME-STRATEGY``) whose experiment.toml says so."""
     experiment_dir = Path(experiment_dir)
     if strategy == "paper":
         return experiment_dir
@@ -81,7 +81,8 @@ def coded_interval(exp, ws: Path, mass: float) -> dict[str, tuple[float, float]]
 def central_interval(
     coded: np.ndarray, names: list[str], mass: float
 ) -> dict[str, tuple[float, float]]:
-    """Each column's central interval holding ``mass`` of the (samples, parameters) array ``coded``."""
+    """Each column's central interval holding ``mass`` of the (samples, parameters) array
+    ``coded``."""
     tail = 50.0 * (1.0 - mass)
     lo, hi = np.percentile(coded, [tail, 100.0 - tail], axis=0)
     return {n: (float(a), float(b)) for n, a, b in zip(names, lo, hi, strict=True)}
