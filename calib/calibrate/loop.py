@@ -1,4 +1,5 @@
-"""``calib optimise``: from the first runs to a calibrated material (paper, section 2.2, and beyond).
+"""``calib optimise``: from the first runs to a calibrated material (paper, section 2.2, and
+beyond).
 
 The strategy runs its first trials (:mod:`calib.calibrate.strategies`: the Plackett-Burman
 screening, or a space-filling design); then, until a trial meets every target or the budget is
@@ -167,7 +168,8 @@ class Loop:
         if self.scatter:
             self.notes.append(
                 f"the surrogates' white noise is fixed at the run-to-run scatter of calib noise's "
-                f"replicates (noise.json: their CV at the target) for {len(self.scatter)} response(s)"
+                "replicates (noise.json: their CV at the target) for "
+                f"{len(self.scatter)} response(s)"
             )
         self.design = pd.DataFrame()
         self.first: list[Trial] = []
@@ -241,7 +243,8 @@ class Loop:
         return out
 
     def trials(self) -> list[Trial]:
-        """Every trial of the calibration in order, each once: the first ones, then the proposals."""
+        """Every trial of the calibration in order, each once: the first ones, then the
+        proposals."""
         return _unique([*self.first, *self.proposed()])
 
     def results(self, batch: Sequence[Trial]) -> list[TrialResult]:
@@ -291,7 +294,7 @@ class Loop:
     def responses(self, done: Sequence[TrialResult]) -> pd.DataFrame:
         return artefacts.responses_table(self.experiment, [r.results for r in done])
 
-    # --- proposing ---------------------------------------------------------------------------------
+    # --- proposing --------------------------------------------------------------------------------
     def propose(self) -> bool:
         """The next trials, saved to the state; False when the calibration is over (a match and its
         identification runs, the budget spent, or nothing new to propose)."""

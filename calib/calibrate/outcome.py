@@ -135,9 +135,10 @@ def noise_floor_notes(experiment: Experiment, noise: dict, targets: dict, tol: d
             rel = noise[resp] / abs(targets[resp])
             if rel > tol[key]:
                 out.append(
-                    f"the scatter of the {name} that the screening model cannot explain (~{rel * 100:.0f} % "
-                    f"of the target, from the design's dummy columns: run-to-run noise plus curvature) is "
-                    f"above its tolerance ({tol[key] * 100:g} %): a match within it may be chance; "
+                    f"the scatter of the {name} that the screening model cannot explain "
+                    f"(~{rel * 100:.0f} % of the target, from the design's dummy columns: "
+                    "run-to-run noise plus curvature) is above its tolerance "
+                    f"({tol[key] * 100:g} %): a match within it may be chance; "
                     "use a larger preset, or loosen [targets] if that is all the preset resolves"
                 )
     return out

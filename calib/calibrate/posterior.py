@@ -54,11 +54,11 @@ def observables(experiment: Experiment) -> dict[str, tuple[str, str]]:
     }
 
 
-#: an emulator whose leave-one-out errors ask for more than this factor on its variance is said so in
-#: the notes (posterior.json holds every emulator's factor)
+#: an emulator whose leave-one-out errors ask for more than this factor on its variance is said so
+#: in the notes (posterior.json holds every emulator's factor)
 WIDE_INFLATION = 10.0
-#: a parameter whose 90 % interval spans more than this fraction of its range is not identified by the
-#: data (the prior's own 90 % interval spans 0.9 of it)
+#: a parameter whose 90 % interval spans more than this fraction of its range is not identified by
+#: the data (the prior's own 90 % interval spans 0.9 of it)
 NOT_IDENTIFIED_WIDTH = 0.6
 
 
@@ -130,7 +130,8 @@ def sample(
     burn: int = 2000,
     seed: int = 0,
 ):
-    """emcee draws: (coded samples, acceptance fraction, mean integrated autocorrelation time in steps)."""
+    """emcee draws: (coded samples, acceptance fraction, mean integrated autocorrelation time in
+    steps)."""
     import emcee
 
     walkers = walkers or max(32, 4 * k)
@@ -231,14 +232,15 @@ class Curve:
             out.append(
                 f"the measured {label} departs from the shapes the runs span by "
                 f"{self.target_outside:.3g} in log units (RMS over its points; the runs: "
-                f"{self.runs_outside:.3g}; its tolerance: {self.tolerance:.3g}): that part of it is "
-                "not in the likelihood, and no run in the box may reach it"
+                f"{self.runs_outside:.3g}; its tolerance: {self.tolerance:.3g}): that part of it "
+                "is not in the likelihood, and no run in the box may reach it"
             )
         return out
 
 
 def _outside(pca, k: int, Y: np.ndarray) -> np.ndarray:
-    """RMS over the points of each row's log deviation from its projection on the first k components."""
+    """RMS over the points of each row's log deviation from its projection on the first k
+    components."""
     scores = pca.transform(Y)
     scores[:, k:] = 0.0
     return np.sqrt(np.mean((Y - pca.inverse_transform(scores)) ** 2, axis=1))
@@ -256,8 +258,8 @@ CURVE_VARIANCE = 0.99
 def _term(
     emulator: Emulator, target: float, scatter: float | None, measured: str, simulated: bool
 ) -> Term:
-    """A term whose scatter is ``scatter`` where replicates measured it (``measured`` says how), else
-    its emulator's white noise."""
+    """A term whose scatter is ``scatter`` where replicates measured it (``measured`` says how),
+    else its emulator's white noise."""
     if scatter is not None:
         return Term(emulator, target, scatter, measured, simulated)
     return Term(
@@ -383,7 +385,8 @@ def posterior(
     targets = {k: v for k, v in trials.targets(experiment).items() if k in emulated and v > 0}
     if not targets:
         raise CalibError(
-            f"the experiment has no measured {' or '.join(label for label, _ in emulated.values())}",
+            "the experiment has no measured "
+            f"{' or '.join(label for label, _ in emulated.values())}",
             path=experiment.path,
             field="measured",
         )
@@ -393,8 +396,8 @@ def posterior(
     terms, curves = likelihood_terms(experiment, workspace, ok, X, targets, replicates, seed)
     if not replicates:
         notes.append(
-            "no replicates in the workspace: the run-to-run scatter is the emulator's white-noise term; "
-            "`calib noise EXPERIMENT --at best` measures it"
+            "no replicates in the workspace: the run-to-run scatter is the emulator's white-noise "
+            "term; `calib noise EXPERIMENT --at best` measures it"
         )
     for curve in curves:
         notes.extend(curve.notes())
@@ -404,8 +407,9 @@ def posterior(
         notes.append(
             "the emulator of "
             + ", ".join(f"{t} (x{a:.3g})" for t, a in wide.items())
-            + " predicts its left-out runs far worse than its own variance says, and its variance was "
-            "widened by that factor: more runs there, or fewer parameters, before its interval means much"
+            + " predicts its left-out runs far worse than its own variance says, and its "
+            "variance was widened by that factor: more runs there, or fewer parameters, "
+            "before its interval means much"
         )
     noise = {t: (term.noise, term.noise_from) for t, term in terms.items()}
     chain, acceptance, tau = sample(
@@ -571,7 +575,8 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
             "samples": int(len(result.coded)),
             "acceptance": result.acceptance,
             "autocorr_steps": result.autocorr_steps,
-            # per likelihood term (an observable, or a curve's component): its leave-one-out widening
+            # per likelihood term (an observable, or a curve's component): its leave-one-out
+            # widening
             "emulators": {
                 t: {"variance_factor": float(e.inflation)} for t, e in result.emulators.items()
             },

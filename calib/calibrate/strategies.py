@@ -39,8 +39,8 @@ class Strategy:
         return pb_design(experiment)
 
     def screen(self, loop, first: list[Trial]) -> list[Trial]:
-        """Run the first trials (resumed where done) on the loop (:class:`calib.calibrate.loop.Loop`);
-        returns those the calibration keeps."""
+        """Run the first trials (resumed where done) on the loop
+        (:class:`calib.calibrate.loop.Loop`); returns those the calibration keeps."""
         loop.run(first, "screening", retry_failed=loop.retry_failed)
         return first
 
@@ -123,8 +123,9 @@ class Feasibility(Strategy):
                 state.save()
             if state.screening_stopped:
                 loop.notes.append(
-                    f"the screening stopped after {rows} of its {total} trials: a run where the model "
-                    "expects a match was likelier to meet the targets than the design's trials left"
+                    f"the screening stopped after {rows} of its {total} trials: a run where the "
+                    "model expects a match was likelier to meet the targets than the "
+                    "design's trials left"
                 )
                 return first[:rows]
             if rows >= total:
@@ -154,9 +155,9 @@ class Feasibility(Strategy):
                         state.screening_stopped = True
                         state.save()
                         loop.notes.append(
-                            f"the screening stopped after {rows} of its {total} trials: the model's "
-                            f"likeliest point meets every target with P = {p[0]:.2f}, the likeliest of "
-                            f"the {total - rows} trials left with P = {design:.2f}"
+                            f"the screening stopped after {rows} of its {total} trials: "
+                            f"the model's likeliest point meets every target with P = {p[0]:.2f}, "
+                            f"the likeliest of the {total - rows} trials left with P = {design:.2f}"
                         )
                         return first[:rows]
             rows = min(total, rows + jobs)

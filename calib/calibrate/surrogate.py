@@ -82,7 +82,8 @@ class Emulator:
         return mean, self.scale * np.sqrt(latent)
 
     def predict_run(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Mean and standard deviation of one new run's response: the latent spread and the scatter."""
+        """Mean and standard deviation of one new run's response: the latent spread and the
+        scatter."""
         mean, latent = self.predict(X)
         return mean, np.sqrt(latent**2 + self.noise_std**2)
 

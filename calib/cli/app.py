@@ -18,7 +18,8 @@ from ..rigs import rig_cli_modules
 from ..runner.interrupt import interrupted, interruptible
 from . import calibrate, fields, screening, simulate, studies
 
-# plain help (no rich markup: it would eat "[cluster.slurm]" and other bracketed words in help texts)
+# plain help (no rich markup: it would eat "[cluster.slurm]" and other bracketed words in help
+# texts)
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,

@@ -57,7 +57,10 @@ def optimise_cmd(
         int,
         typer.Option(
             metavar="N",
-            help="once a run meets every target, N more runs (beyond --max-runs), each where it shrinks the posterior most",
+            help=(
+                "once a run meets every target, N more runs (beyond --max-runs), "
+                "each where it shrinks the posterior most"
+            ),
         ),
     ] = 0,
     backend_kind: BackendOpt = "local",
@@ -65,13 +68,15 @@ def optimise_cmd(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """Calibrate: the screening study, then iterations until BFE, bulk density and torque curve match."""
+    """Calibrate: the screening study, then iterations until BFE, bulk density and torque curve
+    match."""
 
     exp = load_experiment(experiment_dir)
     binary = find_liggghts(liggghts)
     ws = workspace_of(workspace, exp.name)
     echo(
-        f"calib optimise: {exp.name}, {len(exp.space)} parameters, preset {exp.preset}, workspace {ws}"
+        f"calib optimise: {exp.name}, {len(exp.space)} parameters, "
+        f"preset {exp.preset}, workspace {ws}"
     )
     backend = make_backend(
         backend_kind,
@@ -116,7 +121,8 @@ def optimise_cmd(
             v = b[col]
             mark = "ok" if v <= tol[key] else "MISSED"
             echo(
-                f"  {label:<{width}} error {v * 100:6.2f} %   tolerance {tol[key] * 100:g} %   {mark}"
+                f"  {label:<{width}} error {v * 100:6.2f} %   "
+                f"tolerance {tol[key] * 100:g} %   {mark}"
             )
         echo(f"calibrated      {cal.workspace / 'calibrated.toml'}")
         band = cal.band
@@ -149,7 +155,8 @@ def posterior_cmd(
     ] = 2000,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the sampler")] = 0,
 ) -> None:
-    """The parameters' posterior from a finished calibration's runs (GP emulators, replicate noise, emcee)."""
+    """The parameters' posterior from a finished calibration's runs (GP emulators, replicate noise,
+    emcee)."""
 
     exp = load_experiment(experiment_dir)
     if steps < 100 or not 0 <= burn < steps:
@@ -169,8 +176,8 @@ def posterior_cmd(
     for r in result.summary.itertuples():
         flag = "" if r.identified else "  not identified"
         echo(
-            f"  {r.parameter:<26} {r.median:>10.4g} [{r.low90:>10.4g}, {r.high90:>10.4g}] {r.unit:<6} "
-            f"{r.width_of_range:>6.0%}{flag}"
+            f"  {r.parameter:<26} {r.median:>10.4g} [{r.low90:>10.4g}, {r.high90:>10.4g}] "
+            f"{r.unit:<6} {r.width_of_range:>6.0%}{flag}"
         )
     pair = result.strongest_pair
     if pair is not None:
@@ -178,8 +185,8 @@ def posterior_cmd(
     for r in result.predictive.itertuples():
         echo(
             f"  {r.observable:<20} target {r.target:.4g}, predictive {r.predictive_median:.4g} "
-            f"[{r.predictive_low90:.4g}, {r.predictive_high90:.4g}], {r.within_tolerance:.0%} within tolerance; "
-            f"scatter {r.noise_cv:.1%} (CV) from {r.noise_from}"
+            f"[{r.predictive_low90:.4g}, {r.predictive_high90:.4g}], {r.within_tolerance:.0%} "
+            f"within tolerance; scatter {r.noise_cv:.1%} (CV) from {r.noise_from}"
         )
     for note in result.notes:
         echo(f"note: {note}")

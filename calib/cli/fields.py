@@ -95,7 +95,8 @@ def coarse_grain(
             else float("nan")
         )
         echo(
-            f"mass in the grid / particle mass (last frame): {kept:.6f}; particles outside the box (max): {summary['particles_outside_max']}"
+            f"mass in the grid / particle mass (last frame): {kept:.6f}; "
+            f"particles outside the box (max): {summary['particles_outside_max']}"
         )
     if contacts:
         echo(f"contacts used: {summary['contacts_used']}")

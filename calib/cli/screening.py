@@ -89,7 +89,8 @@ def plackett_burman(
         )
     )
     echo(
-        f"calib run plackett-burman: {exp.name}, {len(exp.space)} parameters, preset {preset or exp.preset}, "
+        f"calib run plackett-burman: {exp.name}, {len(exp.space)} parameters, "
+        f"preset {preset or exp.preset}, "
         f"workspace {ws}" + ("" if dry_run else f", {backend.jobs} job(s) at once")
     )
     try:
@@ -120,7 +121,8 @@ def _print_study(study, exp) -> None:
     if study.report is not None:
         r = study.report
         echo(
-            f"runs            {r.executed} run now, {r.reused} reused from earlier, {len(r.failed)} failed"
+            f"runs            {r.executed} run now, {r.reused} reused from earlier, "
+            f"{len(r.failed)} failed"
         )
         if r.failed:
             echo("failed runs:")
@@ -130,12 +132,14 @@ def _print_study(study, exp) -> None:
         echo(f"responses       {root / 'responses.csv'}")
     if study.effects is not None:
         echo(
-            f"effects         {root / 'effects.csv'}, {root / 'effects.png'}, {root / 'main_effects.png'}"
+            f"effects         {root / 'effects.csv'}, {root / 'effects.png'}, "
+            f"{root / 'main_effects.png'}"
         )
         top = study.effects[study.effects["rank"] == 1]
         for _, row in top.iterrows():
             echo(
-                f"  {row['response']:<24} most sensitive to {row['parameter']} (effect {row['effect']:+.4g}, R2 {row['r2']:.3f})"
+                f"  {row['response']:<24} most sensitive to {row['parameter']} "
+                f"(effect {row['effect']:+.4g}, R2 {row['r2']:.3f})"
             )
     if study.estimate is not None:
         est = study.estimate

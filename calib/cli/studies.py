@@ -53,14 +53,17 @@ def twin_cmd(
         int | None,
         typer.Option(
             metavar="N",
-            help="particle insertion seed of the twin run (default: the experiment's seed + 1, so the "
-            "target is another realisation than the calibration's runs)",
+            help=(
+                "particle insertion seed of the twin run (default: the experiment's seed + 1, "
+                "so the target is another realisation than the calibration's runs)"
+            ),
         ),
     ] = None,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
 ) -> None:
-    """A twin experiment: one simulation whose outputs become the measured data (truth in truth.toml)."""
+    """A twin experiment: one simulation whose outputs become the measured data (truth in
+    truth.toml)."""
 
     exp = load_experiment(experiment_dir)
     if insertion_seed is not None:
@@ -112,7 +115,8 @@ def evaluate_cmd(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """Run one trial per point of a table and write its responses, errors and verdict (for samplers calib does not drive)."""
+    """Run one trial per point of a table and write its responses, errors and verdict (for samplers
+    calib does not drive)."""
 
     exp = load_experiment(experiment_dir)
     values = read_points(exp, points)
@@ -164,7 +168,10 @@ def noise_cmd(
         typer.Option(
             "--at",
             metavar="POINT",
-            help="centre (default), truth (truth.toml), best (the workspace's calibrated.toml) or NAME=VALUE (repeatable; the experiment's units)",
+            help=(
+                "centre (default), truth (truth.toml), best (the workspace's calibrated.toml) or "
+                "NAME=VALUE (repeatable; the experiment's units)"
+            ),
         ),
     ] = None,
     preset: Annotated[
@@ -181,14 +188,16 @@ def noise_cmd(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """Run-to-run scatter of every observable: replicates at one point, differing only in the insertion seed."""
+    """Run-to-run scatter of every observable: replicates at one point, differing only in the
+    insertion seed."""
 
     exp = load_experiment(experiment_dir)
     ws = workspace_of(workspace, exp.name)
     values, where = point_at(exp, at or [], ws)
     binary = find_liggghts(liggghts)
     echo(
-        f"calib noise: {exp.name} at {where}, preset {preset or exp.preset}, {seeds} replicates, workspace {ws}"
+        f"calib noise: {exp.name} at {where}, preset {preset or exp.preset}, "
+        f"{seeds} replicates, workspace {ws}"
     )
     backend = make_backend(
         backend_kind,
@@ -223,11 +232,13 @@ def noise_cmd(
     for row in rep.table.itertuples():
         if row.observable in exp.plotted_responses and not row.repeat:
             echo(
-                f"  {row.observable:<22} mean {row.mean:.4g} {row.unit}, std {row.std:.3g}, CV {row.cv_pct:.2f} %"
+                f"  {row.observable:<22} mean {row.mean:.4g} {row.unit}, std {row.std:.3g}, "
+                f"CV {row.cv_pct:.2f} %"
             )
     if len(rep.pair_errors):
         echo(
-            "replicate against replicate (every ordered pair), as the loop measures a run against its target:"
+            "replicate against replicate (every ordered pair), as the loop measures a run "
+            "against its target:"
         )
         for row in rep.pair_errors.itertuples():
             if row.repeat:
@@ -238,8 +249,8 @@ def noise_cmd(
                 else ""
             )
             echo(
-                f"  {row.label:<20} median {row.median * 100:5.1f} %   p90 {row.p90 * 100:5.1f} %   "
-                f"tolerance {row.tolerance * 100:g} %{flag}"
+                f"  {row.label:<20} median {row.median * 100:5.1f} %   "
+                f"p90 {row.p90 * 100:5.1f} %   tolerance {row.tolerance * 100:g} %{flag}"
             )
         echo(f"pairs meeting every tolerance: {rep.pairs_meeting * 100:.0f} %")
     echo(f"written         {ws / 'noise.csv'}, {ws / 'noise.json'}")

@@ -57,10 +57,10 @@ _NUMERICS_KEYS = ("timestep_scale", "tangential_damping")
 _PARAM_KEYS = ("low", "high", "unit", "scale", "description")
 _MATERIAL_TABLE_KEYS = ("value", "unit")
 _CALIBRATION_KEYS = ("max_runs", "smallest_design", "strategy")
-#: calib optimise's strategies: "paper" (the whole screening design, then the iterations), "feasibility"
-#: (the screening stopped once a match is likelier from the model than from the design's rest),
-#: "space-filling" (a Latin hypercube of k + 2 runs instead of the screening design, then the
-#: feasibility strategy's iterations)
+#: calib optimise's strategies: "paper" (the whole screening design, then the iterations),
+#: "feasibility" (the screening stopped once a match is likelier from the model than from the
+#: design's rest), "space-filling" (a Latin hypercube of k + 2 runs instead of the screening design,
+#: then the feasibility strategy's iterations)
 STRATEGIES = ("paper", "feasibility", "space-filling")
 
 
@@ -293,7 +293,8 @@ def _space(path: Path, raw: Any, model: str, fixed: dict[str, float]) -> Paramet
 
 
 def numerics_table(path: Path, raw: Any) -> Numerics:
-    """A ``[numerics]`` table (of an experiment or a calibrated.toml) -> Numerics; errors name ``path``."""
+    """A ``[numerics]`` table (of an experiment or a calibrated.toml) -> Numerics; errors name
+    ``path``."""
     table = ck.table(path, "numerics", raw)
     ck.check_keys(path, "numerics", table, _NUMERICS_KEYS)
     kwargs: dict[str, Any] = {}
@@ -314,7 +315,8 @@ def numerics_table(path: Path, raw: Any) -> Numerics:
 
 
 def _tolerances(path: Path, raw: Any, defaults: dict[str, float]) -> dict[str, float]:
-    """``[targets]``: each tolerance a fraction in (0, 10), e.g. 0.05 for 5 %, over the rig's defaults."""
+    """``[targets]``: each tolerance a fraction in (0, 10), e.g. 0.05 for 5 %, over the rig's
+    defaults."""
     table = ck.table(path, "targets", raw)
     keys = {f"{k}_tolerance": k for k in defaults}
     ck.check_keys(path, "targets", table, keys)
@@ -339,7 +341,8 @@ def _calibrated(path: Path, where: str, deck: str) -> CalibratedRig:
 
 
 def _settings_tables(raw: dict, deck: str) -> list[str]:
-    """The settings tables the top level may hold: the experiment's rig's and every measurement's."""
+    """The settings tables the top level may hold: the experiment's rig's and every
+    measurement's."""
     names = {deck}
     for m in raw.get("measurements", []) if isinstance(raw.get("measurements"), list) else []:
         if isinstance(m, dict) and isinstance(m.get("rig"), str) and m["rig"] in rig_names():
@@ -429,7 +432,8 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
                 raise ck.fail(
                     path,
                     f"measurements[{out.index(m) + 1}]",
-                    f"its {attr} differs from the first measurement's: the measurements are of one material",
+                    f"its {attr} differs from the first measurement's: the measurements are "
+                    "of one material",
                 )
     return tuple(out)
 

@@ -236,7 +236,8 @@ def _toml_table(items: Mapping[str, object], comment: str = "") -> tomlkit.items
 def estimate_toml(estimate: Estimate, space: ParameterSpace) -> str:
     """Text of ``estimate.toml``: values in display units, a units table, the predictions.
 
-    Floats are written exactly (shortest repr); a non-finite value is written as TOML ``nan``/``inf``.
+    Floats are written exactly (shortest repr); a non-finite value is written as TOML
+    ``nan``/``inf``.
     """
     values = {p.name: estimate.values[p.name] / p.display_factor for p in space}
     units = {p.name: p.display_unit or p.unit for p in space}

@@ -45,7 +45,8 @@ def _as_2d(values: object, what: str) -> np.ndarray:
 
 
 class LinearResponseModel(RegressorMixin, BaseEstimator):
-    """First-order model of several responses in coded parameters, fitted by (weighted) least squares.
+    """First-order model of several responses in coded parameters, fitted by (weighted) least
+    squares.
 
     Learned attributes: ``coef_`` (m, k) per coded unit, ``intercept_`` (m), ``effects_`` (m, k)
     = 2 coef, ``r2_`` (m), ``noise_`` (m, standard error of an effect from the dummy columns, NaN

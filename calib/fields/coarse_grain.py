@@ -7,10 +7,11 @@ radius), cut at ``cutoff * w`` (3 w by default), and *separable*: the weight of 
 the distance from the cell centre, truncated at the cut-off and outside the grid, and normalised so
 that it sums to one over the cells of its axis.  Hence each particle's discrete weights sum to
 exactly one and ``sum(rho) * cell_volume`` equals the mass of the particles inside the box to
-rounding error: nothing is lost at the cut-off or at the grid boundary (the kernel of a particle near
-the boundary is renormalised over the cells inside the grid).  The truncated 1-D Gaussians make the
-product kernel cut on a cube of half-width ``cutoff * w`` rather than on a sphere.  Particles whose
-centre lies outside the box are ignored; :func:`count_outside` counts them (the command reports it).
+rounding error: nothing is lost at the cut-off or at the grid boundary (the kernel of a particle
+near the boundary is renormalised over the cells inside the grid).  The truncated 1-D Gaussians make
+the product kernel cut on a cube of half-width ``cutoff * w`` rather than on a sphere.  Particles
+whose centre lies outside the box are ignored; :func:`count_outside` counts them (the command
+reports it).
 A kernel narrower than the cells still conserves: the particle then falls on its own cell.
 
 Fields of one frame (tension-positive stress ``sigma``; ``pressure`` is compression-positive)::
@@ -25,12 +26,12 @@ Fields of one frame (tension-positive stress ``sigma``; ``pressure`` is compress
     stress             sigma = sigma_c + sigma_k                                 Pa
     pressure           P = -tr(sigma) / 3 (positive in compression)              Pa
 
-Contacts.  ``f_c`` is the force on body A from body B and ``b_c = r_A - r_B`` the branch vector, so a
-repulsive contact gives a negative (compressive) ``sigma_c``.  In ``'line'`` mode ``psi_c`` is the
+Contacts.  ``f_c`` is the force on body A from body B and ``b_c = r_A - r_B`` the branch vector, so
+a repulsive contact gives a negative (compressive) ``sigma_c``.  In ``'line'`` mode ``psi_c`` is the
 kernel integrated along the branch, by Gauss-Legendre points on the path
 ``r_A -> contact point -> r_B`` (one straight segment for spheres; for clumps the two segments from
-the centre of mass of A to the contact point and on to the centre of mass of B, each carrying its own
-part of the branch vector), which is what makes ``div sigma_c`` equal the contact force density.
+the centre of mass of A to the contact point and on to the centre of mass of B, each carrying its
+own part of the branch vector), which is what makes ``div sigma_c`` equal the contact force density.
 In ``'point'`` mode the whole ``-f (x) b`` is put at the contact point (faster, less smooth).
 Either way the sum over the grid of ``sigma_c * cell_volume`` is exactly ``-sum_c f_c (x) b_c``.
 
@@ -66,7 +67,8 @@ FIELD_UNITS = {
 
 @dataclass(frozen=True)
 class Grid:
-    """A rectilinear grid of ``shape`` cells covering ``[lower, upper]`` (metres); fields live at cell centres."""
+    """A rectilinear grid of ``shape`` cells covering ``[lower, upper]`` (metres); fields live at
+    cell centres."""
 
     lower: np.ndarray
     upper: np.ndarray
@@ -80,10 +82,11 @@ class Grid:
         spacing: float | None = None,
         cells: Sequence[int] | None = None,
     ) -> Grid:
-        """Cells over ``box`` ((3, 2): lo, hi per axis), given ``cells`` per axis or a target ``spacing``.
+        """Cells over ``box`` ((3, 2): lo, hi per axis), given ``cells`` per axis or a target
+        ``spacing``.
 
-        With ``spacing`` the number of cells per axis is ``round(length / spacing)`` (at least 1), so
-        the grid covers the box exactly and the actual spacing differs slightly from the request.
+        With ``spacing`` the number of cells per axis is ``round(length / spacing)`` (at least 1),
+        so the grid covers the box exactly and the actual spacing differs slightly from the request.
         """
         box = np.asarray(box, dtype=np.float64)
         if box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 1] <= box[:, 0]):
@@ -272,7 +275,8 @@ def deposit(
 def contact_stress(
     grid: Grid, contacts: Contacts, width: float, cutoff: float = 3.0, mode: str = "line"
 ) -> np.ndarray:
-    """Contact stress ``-sum_c f_c (x) b_c psi_c`` (Eq. 2, tension positive) as ``(nx, ny, nz, 3, 3)`` Pa."""
+    """Contact stress ``-sum_c f_c (x) b_c psi_c`` (Eq. 2, tension positive) as
+    ``(nx, ny, nz, 3, 3)`` Pa."""
     if mode not in ("line", "point"):
         raise CalibError(
             f"contact mode must be 'line' or 'point', got {mode!r}", field="contact_mode"
@@ -374,7 +378,8 @@ def coarse_grain_frame(
 
 
 def _kinetic(vv: np.ndarray, momentum: np.ndarray, density: np.ndarray) -> np.ndarray:
-    """``-(sum m v v phi - p p / rho)`` from the six components xx yy zz yz xz xy; zero where rho == 0."""
+    """``-(sum m v v phi - p p / rho)`` from the six components xx yy zz yz xz xy; zero where
+    rho == 0."""
     sym = np.empty((*density.shape, 3, 3))
     for k, (i, j) in enumerate([(0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)]):
         sym[..., i, j] = vv[..., k]

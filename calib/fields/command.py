@@ -15,10 +15,10 @@ are skipped and counted.  Clumps need the ``id`` keyword (to find the bodies); t
 from the centre of mass of body 1 through the contact point (the midpoint of the two sphere centres
 if ``contactPoint`` is absent) to the centre of mass of body 2.
 
-The output is written to a temporary file next to ``out`` and renamed at the end, so ``out`` is either
-complete or untouched.  Per-frame fields always go to ``fields/``; with ``average`` the time average of
-all frames read goes to ``fields_mean/`` (and to ``mean.vtr`` and the PNGs; without it the PNGs show
-the last frame).
+The output is written to a temporary file next to ``out`` and renamed at the end, so ``out`` is
+either complete or untouched.  Per-frame fields always go to ``fields/``; with ``average`` the time
+average of all frames read goes to ``fields_mean/`` (and to ``mean.vtr`` and the PNGs; without it
+the PNGs show the last frame).
 """
 
 from __future__ import annotations
@@ -50,7 +50,8 @@ _KEYWORD_NAMES = {
 
 
 def contact_columns(frame: Frame, keywords: Sequence[str] | None = None) -> dict[str, str]:
-    """Map canonical contact names (x1 ... fz, id1, id2, periodic, cpx ...) to the frame's columns."""
+    """Map canonical contact names (x1 ... fz, id1, id2, periodic, cpx ...) to the frame's
+    columns."""
     names = list(frame.columns)
     if {"x1", "y1", "z1", "x2", "y2", "z2", "fx", "fy", "fz"} <= set(names):
         return {n: n for n in names}
@@ -127,7 +128,8 @@ def _particles(frame: Frame) -> dict[str, np.ndarray]:
             body = frame[name]
             break
     return {
-        "id": frame["id"], "pos": frame.stack(["x", "y", "z"]), "vel": frame.stack(["vx", "vy", "vz"]),
+        "id": frame["id"],
+        "pos": frame.stack(["x", "y", "z"]), "vel": frame.stack(["vx", "vy", "vz"]),
         "radius": radius, "mass": mass, "volume": volume, "body": body,
     }  # fmt: skip
 
@@ -160,7 +162,8 @@ def _contacts(
         where = np.clip(np.searchsorted(sorted_ids, ids), 0, len(sorted_ids) - 1)
         if np.any(sorted_ids[where] != ids):
             raise CalibError(
-                f"contact dump names particle ids absent from the particle dump (timestep {frame.timestep})",
+                "contact dump names particle ids absent from the particle dump "
+                f"(timestep {frame.timestep})",
                 path=frame.path,
             )
         return clumps.body_of_sphere[order[where]]
@@ -215,11 +218,13 @@ def coarse_grain_files(
     contact_mode: str = "line",
     contact_keywords: Sequence[str] | None = None,
 ) -> dict:
-    """Coarse-grain the frames of ``dumps`` (and ``contacts``) onto a grid; write ``out`` atomically.
+    """Coarse-grain the frames of ``dumps`` (and ``contacts``) onto a grid; write ``out``
+    atomically.
 
     ``spacing`` in metres or ``cells`` (nx, ny, nz); ``box`` ((3, 2), m) defaults to the first
     frame's box.  Kernel width ``w = width_factor * mean radius`` of the first frame, cut at
-    ``cutoff * w``.  Returns a summary (frames, grid, width, mass in the grid, particles outside ...).
+    ``cutoff * w``.  Returns a summary (frames, grid, width, mass in the grid, particles outside
+    ...).
     """
     if not dumps:
         raise CalibError("no particle dump given", field="dumps")
@@ -263,7 +268,8 @@ def coarse_grain_files(
             task = bar.add_task("cg", total=None)
         attrs = {"kernel": "separable truncated Gaussian, per-particle normalised",
                  "width_m": width, "width_factor": width_factor, "cutoff_widths": cutoff,
-                 "contact_mode": contact_mode, "stress_sign": "tension positive; pressure = -tr(sigma)/3"}  # fmt: skip
+                 "contact_mode": contact_mode,
+                 "stress_sign": "tension positive; pressure = -tr(sigma)/3"}  # fmt: skip
         with FieldsH5(tmp, grid, attrs) as h5:
             pair: tuple[Frame, Frame | None] | None = first
             while pair is not None:
@@ -274,7 +280,8 @@ def coarse_grain_files(
                     clumps = cg.merge_clumps(p["body"], positions, masses, velocities, volumes)
                     p["clumps"] = clumps
                     positions, masses, velocities, volumes = (
-                        clumps.positions, clumps.masses, clumps.velocities, clumps.volumes)  # fmt: skip
+                        clumps.positions, clumps.masses, clumps.velocities, clumps.volumes
+                    )  # fmt: skip
                 contact_data = None
                 if contact_frame is not None:
                     contact_data, n_periodic = _contacts(contact_frame, contact_keywords, p)

@@ -15,11 +15,11 @@ the pandas C tokenizer, which is what makes the reader fast (about 200 MB/s on o
 
 Odd files:
 
-* a missing file, a header that is not a LIGGGHTS dump, a frame cut short in the middle of a file, or
-  a requested column absent from a frame raise :class:`~calib.errors.CalibError` naming the file
+* a missing file, a header that is not a LIGGGHTS dump, a frame cut short in the middle of a file,
+  or a requested column absent from a frame raise :class:`~calib.errors.CalibError` naming the file
   (and the column);
-* a truncated *last* frame (a run killed while dumping) is dropped with a ``warnings.warn`` naming the
-  file, and the complete frames are returned; ``strict=True`` raises ``CalibError`` instead;
+* a truncated *last* frame (a run killed while dumping) is dropped with a ``warnings.warn`` naming
+  the file, and the complete frames are returned; ``strict=True`` raises ``CalibError`` instead;
 * several files are read in the order given (a restarted run); a frame whose timestep equals the
   last one already read is skipped (the restart re-dumps it), a timestep going backwards between
   files raises ``CalibError``.
@@ -81,7 +81,8 @@ class _Truncated(Exception):
 
 
 class _Reader:
-    """Buffered reader over a binary stream that finds lines and frame bodies with ``bytes.find``."""
+    """Buffered reader over a binary stream that finds lines and frame bodies with
+    ``bytes.find``."""
 
     def __init__(self, stream: io.BufferedIOBase):
         self.stream = stream
@@ -345,5 +346,6 @@ def read_dump(
     columns: Sequence[str] | None = None,
     strict: bool = False,
 ) -> list[Frame]:
-    """All complete frames of one dump file or of several files in time order (see :func:`iter_dump`)."""
+    """All complete frames of one dump file or of several files in time order (see
+    :func:`iter_dump`)."""
     return list(iter_dump(paths, columns=columns, strict=strict))

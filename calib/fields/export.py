@@ -6,15 +6,16 @@ HDF5 layout (all SI)::
     timestep                        (n_frames,) int64, the LIGGGHTS timestep of each frame
     fields/<name>                   (n_frames, nx, ny, nz[, 3[, 3]]) float64, attr ``units``
     fields_mean/<name>              (nx, ny, nz[, 3[, 3]]) time average (only with averaging),
-                                    attrs ``units``, ``n_frames``, ``timestep_first``, ``timestep_last``
+                                    attrs ``units``, ``n_frames``, ``timestep_first``,
+                                    ``timestep_last``
     /                               attrs: kernel, width_m, cutoff_widths, width_factor, ...
 
 Vectors are ``(..., 3)`` (x, y, z), tensors ``(..., 3, 3)`` with ``[..., i, j] = sigma_ij``.  The
 velocity is NaN where there is no mass (HDF5 and VTK keep the NaN; the PNG shows it blank).
 
 The ``.vtr`` files are VTK XML rectilinear grids whose points are the cell centres (fields as point
-data, tensors as 9 components in row-major order), inline base64 binary little-endian float64, written
-with numpy only; ParaView opens them directly.
+data, tensors as 9 components in row-major order), inline base64 binary little-endian float64,
+written with numpy only; ParaView opens them directly.
 """
 
 from __future__ import annotations
@@ -108,7 +109,8 @@ def write_vtr(path: Path, grid: Grid, fields: Mapping[str, np.ndarray]) -> Path:
     extent = f"0 {nx - 1} 0 {ny - 1} 0 {nz - 1}"
     lines = [
         '<?xml version="1.0"?>',
-        '<VTKFile type="RectilinearGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">',
+        '<VTKFile type="RectilinearGrid" version="1.0" '
+        'byte_order="LittleEndian" header_type="UInt64">',
         f'  <RectilinearGrid WholeExtent="{extent}">',
         f'    <Piece Extent="{extent}">',
         "      <PointData>",

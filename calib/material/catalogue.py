@@ -15,8 +15,8 @@ Two contact models:
     Hertz-Mindlin with the simplified JKR cohesion ``sjkr2`` (``cohesion_energy_density``,
     J/m3) and ``epsd2`` rolling friction: the robust alternative.
 
-The integration step is :mod:`calib.material.timestep`'s; the :class:`~calib.material.properties.Material`
-of a set of values is :mod:`calib.material.properties`.
+The integration step is :mod:`calib.material.timestep`'s; the
+:class:`~calib.material.properties.Material` of a set of values is :mod:`calib.material.properties`.
 """
 
 from __future__ import annotations
@@ -190,7 +190,8 @@ CATALOGUE: dict[str, Property] = {
             "cohesion energy density, particle-wall (sjkr2)",
             ("hertz_sjkr2",),
         ),
-        # stress Bond numbers: adhesive force at a reference state over 1 kPa x d^2 (decks/adhesion.py)
+        # stress Bond numbers: adhesive force at a reference state over 1 kPa x d^2
+        # (decks/adhesion.py)
         Property(
             "pull_off_bond",
             "-",
@@ -207,7 +208,8 @@ CATALOGUE: dict[str, Property] = {
             0.0,
             1e3,
             0.0,
-            "surface energy as a stress Bond number: EEPA's adhesive force after loading to 1 kPa d^2, over 1 kPa d^2",
+            "surface energy as a stress Bond number: EEPA's adhesive force after loading to "
+            "1 kPa d^2, over 1 kPa d^2",
             ("eepa",),
             sets="surface_energy",
         ),
@@ -217,7 +219,8 @@ CATALOGUE: dict[str, Property] = {
             0.0,
             1e3,
             0.0,
-            "sjkr2 cohesion as a stress Bond number: its force at 1 kPa d^2 of load, over 1 kPa d^2",
+            "sjkr2 cohesion as a stress Bond number: its force at 1 kPa d^2 of "
+            "load, over 1 kPa d^2",
             ("hertz_sjkr2",),
             sets="cohesion_energy_density",
         ),
@@ -245,7 +248,8 @@ def check_value(name: str, value: float, *, where: str = "") -> float:
         raise CalibError(f"{name} must be a finite number, got {value!r}", field=where or name)
     if not (p.low <= value <= p.high):
         raise CalibError(
-            f"{name} = {value:g} {p.unit} is outside its physical range [{p.low:g}, {p.high:g}] {p.unit}",
+            f"{name} = {value:g} {p.unit} is outside its physical range "
+            f"[{p.low:g}, {p.high:g}] {p.unit}",
             field=where or name,
         )
     return float(value)

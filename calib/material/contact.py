@@ -53,7 +53,8 @@ SEPARATED, CONTACT = "separated", "contact"
 
 @dataclass(frozen=True)
 class Contact:
-    """One contact as LIGGGHTS sees it: geometry, effective properties and the pair's parameters (SI)."""
+    """One contact as LIGGGHTS sees it: geometry, effective properties and the pair's parameters
+    (SI)."""
 
     model: str  # eepa | hertz_sjkr2
     pair: str  # sphere-sphere | sphere-wall

@@ -31,7 +31,8 @@ def particle_volume(shape: str, radius: float, aspect_ratio: float) -> float:
 
 
 def bounding_radius(shape: str, radius: float, aspect_ratio: float) -> float:
-    """Half the particle's length: its sphere radius, or a bi-sphere's radius plus half its offset."""
+    """Half the particle's length: its sphere radius, or a bi-sphere's radius plus half its
+    offset."""
     return radius if shape == "sphere" else radius + 0.5 * bisphere_offsets(radius, aspect_ratio)
 
 

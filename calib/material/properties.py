@@ -47,7 +47,8 @@ class Material:
             check_value(name, v, where=f"{where}.{name}")
             if model not in CATALOGUE[name].models:
                 raise CalibError(
-                    f"{name} does not belong to contact model {model!r} (it is used by {', '.join(CATALOGUE[name].models)})",
+                    f"{name} does not belong to contact model {model!r} (it is used by "
+                    f"{', '.join(CATALOGUE[name].models)})",
                     field=f"{where}.{name}",
                 )
             full[name] = float(v)
@@ -114,7 +115,8 @@ class Material:
             if not prop.low <= si <= prop.high:
                 raise CalibError(
                     f"{name} = {bond:g} is {target} = {si:.4g} {prop.unit} for spheres of "
-                    f"{radius * 1e3:g} mm, outside its range [{prop.low:g}, {prop.high:g}] {prop.unit}",
+                    f"{radius * 1e3:g} mm, outside its range "
+                    f"[{prop.low:g}, {prop.high:g}] {prop.unit}",
                     field=f"{where}.{name}",
                 )
             values[target] = si
@@ -163,8 +165,10 @@ class Material:
         v = self.values
         lines = [f"{switch} yes" for switch in self.switches()]
         lines += [
-            f"fix m_E all property/global youngsModulus peratomtype {v['youngs_modulus']:.9g} {v['youngs_modulus_wall']:.9g}",
-            f"fix m_nu all property/global poissonsRatio peratomtype {v['poisson_ratio']:.9g} {v['poisson_ratio']:.9g}",
+            "fix m_E all property/global youngsModulus peratomtype "
+            f"{v['youngs_modulus']:.9g} {v['youngs_modulus_wall']:.9g}",
+            "fix m_nu all property/global poissonsRatio peratomtype "
+            f"{v['poisson_ratio']:.9g} {v['poisson_ratio']:.9g}",
         ]
 
         def pair_line(tag: str, prop: str, name: str) -> str:
@@ -178,19 +182,23 @@ class Material:
         if self.model == "eepa":
             k = v["plasticity_ratio"]
             lines.append(
-                f"fix m_k2 all property/global UnloadingStiffness peratomtypepair 2 {k:.9g} {k:.9g} {k:.9g} {k:.9g}"
+                "fix m_k2 all property/global UnloadingStiffness peratomtypepair 2 "
+                f"{k:.9g} {k:.9g} {k:.9g} {k:.9g}"
             )
             kc = v["adhesion_stiffness_ratio"]
             lines.append(
-                f"fix m_kc all property/global coefficientAdhesionStiffness peratomtypepair 2 {kc:.9g} {kc:.9g} {kc:.9g} {kc:.9g}"
+                "fix m_kc all property/global coefficientAdhesionStiffness peratomtypepair 2 "
+                f"{kc:.9g} {kc:.9g} {kc:.9g} {kc:.9g}"
             )
             f0 = v["pull_off_force"]
             lines.append(
-                f"fix m_f0 all property/global pullOffForce peratomtypepair 2 {f0:.9g} {f0:.9g} {f0:.9g} {f0:.9g}"
+                "fix m_f0 all property/global pullOffForce peratomtypepair 2 "
+                f"{f0:.9g} {f0:.9g} {f0:.9g} {f0:.9g}"
             )
             lines.append(pair_line("gs", "surfaceEnergy", "surface_energy"))
             lines.append(
-                f"fix m_cex all property/global adhesionExponent scalar {v['adhesion_exponent']:.9g}"
+                "fix m_cex all property/global adhesionExponent scalar "
+                f"{v['adhesion_exponent']:.9g}"
             )
             lines.append(
                 f"fix m_dex all property/global overlapExponent scalar {v['overlap_exponent']:.9g}"

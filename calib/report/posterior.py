@@ -24,7 +24,8 @@ def log_axes(samples: pd.DataFrame, experiment) -> pd.DataFrame:
 
 
 def plot_corner(samples: pd.DataFrame, path: Path) -> None:
-    """``posterior_corner.png``: the samples' pairs and marginals (corner), 5, 50 and 95 % marked."""
+    """``posterior_corner.png``: the samples' pairs and marginals (corner), 5, 50 and 95 %
+    marked."""
     import corner
     import matplotlib
 

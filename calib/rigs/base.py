@@ -186,13 +186,14 @@ class Rig:
     - ``name``: the rig's name, ``spec["deck"]`` of its runs (part of every run id);
     - ``outputs``: the files a run of it writes (removed before a run is started again);
     - ``observables``: ``{response name: unit}`` of what a run measures;
-    - ``presets``: ``{name: preset}``, its table of the fidelity presets (particle size, bed, outputs);
+    - ``presets``: ``{name: preset}``, its table of the fidelity presets (particle size, bed,
+      outputs);
     - ``plan_from_spec(spec)``: every derived number of a run (``plan.summary()`` is in the spec and
       so in the run id);
     - ``write(run_dir, plan, template_dir)``: the rendered deck and its meshes;
     - ``silent_steps(plan)``: the most steps the deck runs without printing (for the stall watch);
-    - ``parse(run_dir, spec, plan=None)``: the run directory -> its result (status, reason, observables); a
-      pure function of the files that never raises: a failure is a result;
+    - ``parse(run_dir, spec, plan=None)``: the run directory -> its result (status, reason,
+      observables); a pure function of the files that never raises: a failure is a result;
     - ``progress_total(plan)``, ``watch(run_dir)``: optional, a finer status line of one run;
     - ``describe(result)``: optional, the lines ``calib simulate`` prints of a result.
 
@@ -327,7 +328,8 @@ class CalibratedRig(Rig):
         return list(self.observables)
 
     def responses(self, result: dict | None) -> dict:
-        """status, reason, wall time and every response of one run (NaN where it failed or is missing)."""
+        """status, reason, wall time and every response of one run (NaN where it failed or is
+        missing)."""
         import numpy as np
 
         row: dict = {name: np.nan for name in self.response_names()}
@@ -356,7 +358,8 @@ class CalibratedRig(Rig):
     def twin_measurement(
         self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"
     ) -> dict:
-        """The run as a twin's measured table; files it names go to ``out_dir``, named after ``name``."""
+        """The run as a twin's measured table; files it names go to ``out_dir``, named after
+        ``name``."""
         raise NotImplementedError
 
     def simulated_targets(self, measured) -> set[str]:

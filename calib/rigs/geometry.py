@@ -1,6 +1,6 @@
 """Meshes as LIGGGHTS reads them: ASCII STL files, and the digest of a set of meshes that goes
-into a run's identity.  Each rig builds its own geometry (``calib.rigs.<rig>.geometry``); the cylinders several rigs use
-(a cup, an open tube, a disk) are here."""
+into a run's identity.  Each rig builds its own geometry (``calib.rigs.<rig>.geometry``); the
+cylinders several rigs use (a cup, an open tube, a disk) are here."""
 
 from __future__ import annotations
 

@@ -6,8 +6,9 @@ preset means for its deck (the FT4's bed height, blade and output interval in
 :mod:`calib.rigs.ft4.presets`).  The particle size is one per preset for every rig calibrated
 against measurements, so that one material calibrated on several rigs is the same particles on
 each, and so that stress Bond numbers convert to one SI value per preset
-(:mod:`calib.material.adhesion`); the experiment's ``preset`` names it.  The dosing wheel, which runs
-a calibrated material rather than calibrating one, has its own sizes (``calib/rigs/dosing/deck.py``).
+(:mod:`calib.material.adhesion`); the experiment's ``preset`` names it.  The dosing wheel, which
+runs a calibrated material rather than calibrating one, has its own sizes
+(``calib/rigs/dosing/deck.py``).
 """
 
 from __future__ import annotations

@@ -107,7 +107,8 @@ def partials_context(
     n_particles: int,
     numerics: Numerics,
 ) -> dict:
-    """The variables of the shared material and particle partials (every deck that includes them)."""
+    """The variables of the shared material and particle partials (every deck that includes
+    them)."""
     return {
         "seeds": {
             name: prime_seed(seed, i)

@@ -67,7 +67,8 @@ def finite(v) -> bool:
 
 @dataclass(frozen=True)
 class Measured:
-    """A scalar rig's measured data: the numbers given (keyed like the responses) and their source."""
+    """A scalar rig's measured data: the numbers given (keyed like the responses) and their
+    source."""
 
     values: dict = field(default_factory=dict)
     source: str = ""
@@ -147,8 +148,8 @@ class ScalarRig(CalibratedRig):
         }
 
     def errors(self, responses, targets) -> dict[str, float]:
-        """Each scalar's |sim - measured| / |measured|, each curve's RMS of (sim - measured) over the
-        RMS of the measured points (NaN where a response or its target is missing)."""
+        """Each scalar's |sim - measured| / |measured|, each curve's RMS of (sim - measured) over
+        the RMS of the measured points (NaN where a response or its target is missing)."""
         out = {}
         for k, s in self.scalars.items():
             out[s.error] = math.nan
@@ -167,7 +168,8 @@ class ScalarRig(CalibratedRig):
 
     def residual_terms(self, targets, tolerances, known) -> list[tuple[str, float, float]]:
         """Each scalar with its tolerance times its target as the scale; each curve point with the
-        curve's tolerance times the curve's RMS times sqrt(n), so that a curve weighs as one error."""
+        curve's tolerance times the curve's RMS times sqrt(n), so that a curve weighs as one
+        error."""
         terms = [
             (k, targets[k], tolerances[s.tolerance] * max(abs(targets[k]), 1e-30))
             for k, s in self.scalars.items()
@@ -228,8 +230,8 @@ def checked_xy(df: pd.DataFrame, path: Path, where: str, what: str) -> pd.DataFr
 def xy_from_table(
     path: Path, table: dict, columns: tuple[str, str], what: str
 ) -> pd.DataFrame | None:
-    """The curve of ``[measured]``: a CSV file named by ``curve``, or the two columns as lists in the
-    table; None when the table gives neither."""
+    """The curve of ``[measured]``: a CSV file named by ``curve``, or the two columns as lists in
+    the table; None when the table gives neither."""
     if "curve" in table:
         if any(c in table for c in columns):
             raise ck.fail(

@@ -8,7 +8,8 @@ raises for a run (a bug, a broken worker) is written as that run's failed ``resu
 :class:`~calib.errors.SetupError` (no run can start here) stops the study.  On Ctrl-C, SIGTERM or
 SIGHUP the running LIGGGHTS processes are killed and no result is written for them, so the next
 invocation runs exactly those again; a process an earlier, killed calib left behind in a run
-directory is killed before the directory is used (:func:`calib.runs.liggghts.run` does it, and says so).
+directory is killed before the directory is used (:func:`calib.runs.liggghts.run` does it, and says
+so).
 """
 
 from __future__ import annotations

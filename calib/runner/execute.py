@@ -2,12 +2,13 @@
 
 ``execute_spec`` is what every backend runs.  It looks the rig up by ``spec["deck"]``
 (:func:`calib.rigs.get_rig`) and calls its ``execute(run_dir, spec, binary, timeout_s=..., mpi=...,
-cancel=...)``, which renders, runs LIGGGHTS and parses.  Whatever goes wrong inside (an exception in rendering, running or
-parsing: a bug, a cut-off output file, a full disk) ends as a failed ``result.json`` with the reason,
-and the traceback in ``calib_error.txt``: a run never stops a study and never stays without a result
-to be submitted again.  Two things are not a run's failure and are re-raised: :class:`Cancelled`
-(the study was interrupted: no result, the run is resumed) and :class:`~calib.errors.SetupError`
-(LIGGGHTS cannot start on this machine at all: the same for every run).
+cancel=...)``, which renders, runs LIGGGHTS and parses.  Whatever goes wrong inside (an exception
+in rendering, running or parsing: a bug, a cut-off output file, a full disk) ends as a failed
+``result.json`` with the reason, and the traceback in ``calib_error.txt``: a run never stops a
+study and never stays without a result to be submitted again.  Two things are not a run's failure
+and are re-raised: :class:`Cancelled` (the study was interrupted: no result, the run is resumed)
+and :class:`~calib.errors.SetupError` (LIGGGHTS cannot start on this machine at all: the same for
+every run).
 """
 
 from __future__ import annotations
@@ -55,7 +56,8 @@ def execute_spec(
 def record_failure(
     run_dir: Path, spec: dict, exc: BaseException, started: float | None = None
 ) -> dict:
-    """Write a failed ``result.json`` for a run that ended in an exception (keeps a finished one)."""
+    """Write a failed ``result.json`` for a run that ended in an exception (keeps a finished
+    one)."""
     run_dir = Path(run_dir)
     done = read_result(run_dir)
     if done is not None:

@@ -63,7 +63,8 @@ def find_liggghts(explicit: str | os.PathLike | None = None) -> str:
     found = shutil.which("liggghts")
     if found is None:
         raise CalibError(
-            f"LIGGGHTS not found (no --liggghts, no CALIB_LIGGGHTS, no liggghts on PATH); {INSTALL_HINT}"
+            "LIGGGHTS not found (no --liggghts, no CALIB_LIGGGHTS, "
+            f"no liggghts on PATH); {INSTALL_HINT}"
         )
     return found
 
@@ -241,7 +242,9 @@ def run(
                         raise LaunchError(
                             f"cannot start LIGGGHTS ({argv[0]}): {exc.strerror}; {INSTALL_HINT}"
                         ) from None
-                    raise  # a failure of this launch (no memory, too many files): the run's failure, not the machine's
+                    # a failure of this launch (no memory, too many files): the run's failure, not
+                    # the machine's
+                    raise
                 _record(run_dir, proc.pid)
             while True:
                 try:
@@ -307,7 +310,8 @@ class _Launching:
 
 @contextlib.contextmanager
 def launching():
-    """A section of the main thread in which a stop signal's exception must wait: the fork of a child.
+    """A section of the main thread in which a stop signal's exception must wait: the fork of a
+    child.
 
     CPython runs a signal's Python handler in the main thread at its next bytecode, whichever
     thread the kernel gave the signal to (blocking it in this thread does not help: numpy's BLAS
@@ -379,7 +383,8 @@ def _stat_fields(pid: int | str) -> list[str] | None:
 
 
 def _start_ticks(pid: int) -> int | None:
-    """The process's start time in clock ticks since boot (/proc/PID/stat field 22), None if gone."""
+    """The process's start time in clock ticks since boot (/proc/PID/stat field 22), None if
+    gone."""
     fields = _stat_fields(pid)
     return None if fields is None else int(fields[19])
 
@@ -401,8 +406,8 @@ def _record(run_dir: Path, pid: int) -> None:
 
 
 class RunDirBusy(SetupError):
-    """A run directory is in use by a LIGGGHTS this calib must not kill (another live calib's, or one
-    on another host): running it again would put two writers in one directory."""
+    """A run directory is in use by a LIGGGHTS this calib must not kill (another live calib's, or
+    one on another host): running it again would put two writers in one directory."""
 
 
 def _alive(pid: int) -> bool:
@@ -450,7 +455,8 @@ def reap_stale(run_dir: Path) -> str | None:
 
     Returns None when the directory holds no live process of an earlier launch.  Raises
     :class:`RunDirBusy` when the recorded run belongs to a calib that is still alive, or to another
-    host (it cannot be checked from here): it must not be killed, nor run a second time beside it."""
+    host (it cannot be checked from here): it must not be killed, nor run a second time beside
+    it."""
     path = Path(run_dir) / PIDFILE
     try:
         rec = json.loads(path.read_text())
@@ -479,8 +485,8 @@ def reap_stale(run_dir: Path) -> str | None:
         int(owner) == os.getpid() or _same_process(int(owner), rec.get("calib_start_ticks"))
     ):
         raise RunDirBusy(
-            f"LIGGGHTS (pid {pid}) of a calib that is still running (pid {owner}) is using this run "
-            "directory",
+            f"LIGGGHTS (pid {pid}) of a calib that is still running (pid {owner}) is using "
+            "this run directory",
             path=run_dir,
         )
     for sig in (signal.SIGTERM, signal.SIGKILL):
@@ -495,8 +501,8 @@ def reap_stale(run_dir: Path) -> str | None:
             break
     path.unlink(missing_ok=True)
     return (
-        f"{run_dir}: killed a LIGGGHTS (pid {pid}) that an earlier calib (pid {owner}) left running there, "
-        "before using the directory again"
+        f"{run_dir}: killed a LIGGGHTS (pid {pid}) that an earlier calib (pid {owner}) left "
+        "running there, before using the directory again"
     )
 
 
@@ -526,7 +532,8 @@ def running_in(root: Path, name: str | None = None) -> list[tuple[int, Path]]:
 
 
 def _kill(proc: subprocess.Popen) -> None:
-    """Stop the run's whole process group (its leader may be gone while ranks or helpers live on)."""
+    """Stop the run's whole process group (its leader may be gone while ranks or helpers live
+    on)."""
     try:
         os.killpg(proc.pid, signal.SIGTERM)
     except ProcessLookupError:

@@ -143,7 +143,8 @@ class Workspace:
             lock.acquire(timeout=0)
         except Timeout:
             raise CalibError(
-                "another calib command is using this workspace; wait for it to finish or use another --workspace",
+                "another calib command is using this workspace; wait for it to finish or use "
+                "another --workspace",
                 path=self.root,
             ) from None
         self._lock = lock

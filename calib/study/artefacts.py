@@ -138,7 +138,8 @@ def replicate_responses(experiment: Experiment, root: Path) -> pd.DataFrame | No
 def responses_table(
     experiment: Experiment, results: list[list[dict | None] | None]
 ) -> pd.DataFrame:
-    """The modelled responses of these trials, one row each (NaN where a run failed or is missing)."""
+    """The modelled responses of these trials, one row each (NaN where a run failed or is
+    missing)."""
     rows = [
         trials.responses(experiment, r or [None] * len(experiment.measurements)) for r in results
     ]

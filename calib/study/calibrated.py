@@ -1,5 +1,5 @@
-"""``calibrated.toml``: written by ``calib optimise`` (the best trial's parameters and full material,
-the numerics, the fit, one uncertainty band per parameter), its band replaced by ``calib
+"""``calibrated.toml``: written by ``calib optimise`` (the best trial's parameters and full
+material, the numerics, the fit, one uncertainty band per parameter), its band replaced by ``calib
 posterior``'s, and read back (its material, numerics and parameters) by every command that runs a
 calibrated powder; and the material of any source such a command takes (an experiment directory
 or a calibrated.toml).
@@ -149,10 +149,13 @@ class Band:
     @property
     def comment(self) -> str:
         if self.source == "posterior":
-            return f"calib posterior: the {self.level * 100:g} % interval and the median of each parameter, experiment's units"
+            return (
+                f"calib posterior: the {self.level * 100:g} % interval and the median of each "
+                "parameter, experiment's units"
+            )
         return (
-            f"screening estimate: the {self.level * 100:g} % band of each parameter from a linear response model "
-            "around the best run, experiment's units (calib posterior replaces it)"
+            f"screening estimate: the {self.level * 100:g} % band of each parameter from a linear "
+            "response model around the best run, experiment's units (calib posterior replaces it)"
         )
 
 
@@ -182,7 +185,8 @@ def write_calibrated(
     tolerances: Mapping[str, float],
     band: Band | None,
 ) -> None:
-    """``calibrated.toml`` (tomlkit): floats exactly; an error without a target is a comment, not nan."""
+    """``calibrated.toml`` (tomlkit): floats exactly; an error without a target is a comment, not
+    nan."""
     spec = json.loads(
         (Path(run_dirs[0]) / "spec.json").read_text()
     )  # every run of the trial has its material

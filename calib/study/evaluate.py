@@ -22,8 +22,8 @@ from ..runs.liggghts import build_id
 from ..runs.workspace import Workspace, atomic_write_csv
 from . import trial as trials
 
-#: how far outside its bounds a point's value may lie (relative to the range) and still be taken at the bound:
-#: a sampler's float round-off, nothing more
+#: how far outside its bounds a point's value may lie (relative to the range) and still be taken at
+#: the bound: a sampler's float round-off, nothing more
 EDGE = 1e-9
 
 
@@ -39,7 +39,8 @@ def read_points(experiment: Experiment, path: Path) -> list[dict[str, float]]:
     missing = [n for n in experiment.space.names if n not in table.columns]
     if missing:
         raise CalibError(
-            f"no column for {', '.join(missing)} (one column per parameter, in the experiment's units)",
+            f"no column for {', '.join(missing)} (one column per parameter, "
+            "in the experiment's units)",
             path=path,
             field=missing[0],
         )

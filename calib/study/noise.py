@@ -8,7 +8,8 @@ likelihood's noise of a posterior.  Written to the workspace:
 ``noise.csv``   per observable: replicates, mean, standard deviation, coefficient of variation
 ``noise.json``  the point (SI), where it came from, the seeds, the table, and the replicate-against-
                 replicate errors measured as the loop measures a run against its target (median and
-                90th percentile of every ordered pair), with the share of pairs meeting the tolerances
+                90th percentile of every ordered pair), with the share of pairs meeting the
+                tolerances
 """
 
 from __future__ import annotations
@@ -185,7 +186,8 @@ def noise_study(
     timeout_s: float | None = None,
     progress: bool = True,
 ) -> NoiseReport:
-    """Run ``seeds`` replicates at ``values`` (SI) in ``workspace`` (resumed) and write the scatter."""
+    """Run ``seeds`` replicates at ``values`` (SI) in ``workspace`` (resumed) and write the
+    scatter."""
     if seeds < 2:
         raise CalibError(f"needs at least 2 replicates, got {seeds}", field="--seeds")
     seed_list = [experiment.seed + i for i in range(seeds)]

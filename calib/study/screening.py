@@ -2,7 +2,8 @@
 
 Files in the workspace (all CSV columns carry their units):
 
-``design.csv``       one row per trial: coded and physical values, its id (its run id with one measurement)
+``design.csv``       one row per trial: coded and physical values, its id (its run id with one
+                     measurement)
 ``runs/<id>/``       one run each (spec.json first, result.json last)
 ``responses.csv``    per run: status, reason and the rig's responses (FT4: BFE, bulk density, torque
                      at fractions of the traverse)

@@ -1,5 +1,5 @@
-"""``calib simulate``: one run of an experiment's rig in a workspace (or its finished result), with a
-status line that follows the deck's stages."""
+"""``calib simulate``: one run of an experiment's rig in a workspace (or its finished result), with
+a status line that follows the deck's stages."""
 
 from __future__ import annotations
 
@@ -80,7 +80,8 @@ def simulate(
                     bar.update(task, completed=done_samples, stage=stage)
                     time.sleep(0.5)
             except BaseException:
-                cancel.set()  # Ctrl-C: stop LIGGGHTS; the run keeps no result and runs again next time
+                # Ctrl-C: stop LIGGGHTS; the run keeps no result and runs again next time
+                cancel.set()
                 raise
             bar.update(task, completed=samples, stage="done")
             return run_dir, future.result()

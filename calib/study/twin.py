@@ -78,7 +78,8 @@ def twin_experiment_toml(
             and isinstance(trailing[-1], Comment)
             and isinstance(new_body[-1][1], Whitespace)
         ):
-            new_body.pop()  # tomlkit's blank line after a replaced table would part the comment from its table
+            # tomlkit's blank line after a replaced table would part the comment from its table
+            new_body.pop()
     else:
         if old is not None:
             del doc["measured"]
@@ -170,7 +171,9 @@ def _measurement_tables(
                 (tmp / v).unlink()
         tables.append(
             {
-                "source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)",
+                "source": (
+                    f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)"
+                ),
                 **kept,
             }
         )

@@ -103,8 +103,8 @@ class CompressibilitySettings:
             or any(b <= a for a, b in zip(s, s[1:], strict=False))
         ):
             raise CalibError(
-                "normal_stresses_kPa must be rising stresses in (0, 1000] kPa, e.g. [0.5, 1, 2, 4, 6, 8, "
-                "10, 12, 15]",
+                "normal_stresses_kPa must be rising stresses in (0, 1000] kPa, e.g. [0.5, 1, 2, 4, "
+                "6, 8, 10, 12, 15]",
                 field=f"{where}.normal_stresses_kPa",
             )
         if len({stress_key(v) for v in s}) < len(s):
@@ -121,15 +121,16 @@ class CompressibilitySettings:
             )
         if not 0 < self.touch_stress < s[0]:
             raise CalibError(
-                f"touch_stress_kPa must be above 0 and below the first normal stress ({s[0] * 1e-3:g} kPa), "
-                f"got {self.touch_stress * 1e-3:g}",
+                "touch_stress_kPa must be above 0 and below the first normal stress "
+                f"({s[0] * 1e-3:g} kPa), got {self.touch_stress * 1e-3:g}",
                 field=f"{where}.touch_stress_kPa",
             )
 
 
 def check_servo(settings, where: str) -> None:
     """The settings of a servo wall that presses the bed (``approach_speed``, ``hold_speed``) and of
-    the bed under it (``fill_factor``, ``settle_speed``): the compressibility's and the shear cell's."""
+    the bed under it (``fill_factor``, ``settle_speed``): the compressibility's and the shear
+    cell's."""
     if not 1.0 <= settings.fill_factor <= 3.0:
         raise CalibError(
             f"fill_factor must be in [1, 3], got {settings.fill_factor:g}",
@@ -153,7 +154,8 @@ def check_servo(settings, where: str) -> None:
 
 
 def stress_key(stress: float) -> str:
-    """The response of the compressibility at a normal stress (Pa): ``compressibility_pct_at_500Pa``."""
+    """The response of the compressibility at a normal stress (Pa):
+    ``compressibility_pct_at_500Pa``."""
     return f"compressibility_pct_at_{int(round(stress))}Pa"
 
 
@@ -201,7 +203,8 @@ class CompressibilityPlan:
             "sphere_radius_mm": self.preset.sphere_radius * 1e3,
             "particles_inserted": self.n_particles,
             "contact_model": self.material.model,
-            # every number the deck holds is in the run's identity (a changed preset renames the runs)
+            # every number the deck holds is in the run's identity (a changed preset renames the
+            # runs)
             "output_every": self.output_every,
             "check_steps": self.check_steps,
             "hold_checks": [hold_checks(self, first=k == 0) for k in range(len(self.forces))],

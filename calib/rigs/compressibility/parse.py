@@ -17,7 +17,8 @@ CURVE = "compressibility.csv"
 
 
 def compressibility(touch_height: float, piston_height: float) -> float:
-    """The change of the bed's volume in % of its volume at the touch: 100 (h_touch - h) / h_touch."""
+    """The change of the bed's volume in % of its volume at the touch:
+    100 (h_touch - h) / h_touch."""
     return 100.0 * (touch_height - piston_height) / touch_height
 
 
@@ -48,8 +49,8 @@ def parse(run_dir: Path, spec: dict, plan: CompressibilityPlan) -> dict:
         z, f = float(held[:, 1].mean()), float(held[:, 2].mean())
         if abs(f - force) > FORCE_TOLERANCE * force:
             fail(
-                f"the piston held {f:.4g} N at the {stress * 1e-3:g} kPa step, not {force:.4g} N: the servo oscillated "
-                "or stalled"
+                f"the piston held {f:.4g} N at the {stress * 1e-3:g} kPa step, not {force:.4g} N: "
+                "the servo oscillated or stalled"
             )
             break
         if touch is None:

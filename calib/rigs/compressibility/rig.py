@@ -73,7 +73,8 @@ def _bounded(curve: pd.DataFrame, path: Path, where: str) -> pd.DataFrame:
 
 
 def curve_targets(curve: pd.DataFrame, stresses) -> dict[str, float]:
-    """The measured compressibility at each stress (Pa) inside the measured range, by response key."""
+    """The measured compressibility at each stress (Pa) inside the measured range, by response
+    key."""
     return at_abscissae(curve, stresses, 1e3, deck.stress_key)
 
 
@@ -129,10 +130,12 @@ class Compressibility(ScalarRig):
         d, lines = r.get("deck", {}), []
         if d:
             lines += [
-                f"particles       {r.get('particles', '?')} {d.get('particle_shape')} (sphere radius "
-                f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
+                f"particles       {r.get('particles', '?')} {d.get('particle_shape')} "
+                f"(sphere radius {d.get('sphere_radius_mm'):g} mm), "
+                f"contact model {d.get('contact_model')}",
                 f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
-                f"bed             {d.get('split_height_mm'):.3g} mm split in the {d.get('vessel_bore_mm'):g} mm vessel, "
+                f"bed             {d.get('split_height_mm'):.3g} mm split in the "
+                f"{d.get('vessel_bore_mm'):g} mm vessel, "
                 f"piston {d.get('piston_diameter_mm'):.3g} mm",
             ]
         if r.get("status") == "ok":
@@ -189,8 +192,8 @@ class Compressibility(ScalarRig):
         file = f"{name}_compressibility.csv"
         with open(Path(out_dir) / file, "w") as fh:
             fh.write(
-                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
-                "in truth.toml\n"
+                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at "
+                "the parameters in truth.toml\n"
             )
             curve[list(COLUMNS)].to_csv(fh, index=False, float_format="%.9g")
         return {"curve": file}

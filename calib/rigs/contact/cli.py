@@ -1,4 +1,5 @@
-"""``calib contact``: one contact pressed, unloaded and pulled off in LIGGGHTS, over the closed form."""
+"""``calib contact``: one contact pressed, unloaded and pulled off in LIGGGHTS, over the closed
+form."""
 
 from __future__ import annotations
 
@@ -25,14 +26,20 @@ def contact_command(
         Path,
         typer.Argument(
             metavar="EXPERIMENT_OR_TOML",
-            help="an experiment directory (its material at the centre of its box) or a calibrated.toml",
+            help=(
+                "an experiment directory (its material at the centre of its box) or "
+                "a calibrated.toml"
+            ),
         ),
     ],
     pair: Annotated[
         Literal["sphere-sphere", "sphere-wall"],
         typer.Option(
             "--pair",
-            help="sphere-sphere (two spheres of the particle radius) or sphere-wall (a sphere on a plane wall)",
+            help=(
+                "sphere-sphere (two spheres of the particle radius) or sphere-wall "
+                "(a sphere on a plane wall)"
+            ),
         ),
     ] = "sphere-sphere",
     peak_force_mn: Annotated[
@@ -40,7 +47,10 @@ def contact_command(
         typer.Option(
             "--peak-force-mn",
             metavar="MN",
-            help="first-loading force at the turning point (mN; default: the force at an overlap of 2 % of the radius)",
+            help=(
+                "first-loading force at the turning point (mN; default: the force at an overlap of "
+                "2 % of the radius)"
+            ),
         ),
     ] = None,
     out: Annotated[
@@ -64,7 +74,10 @@ def contact_command(
         typer.Option(
             "--set",
             metavar="NAME=VALUE",
-            help="NAME=VALUE: a parameter in the experiment's unit, any other material property in SI (repeatable)",
+            help=(
+                "NAME=VALUE: a parameter in the experiment's unit, any other material property in "
+                "SI (repeatable)"
+            ),
         ),
     ] = None,
     radius_mm: Annotated[
@@ -76,7 +89,8 @@ def contact_command(
         ),
     ] = None,
 ) -> None:
-    """Press one sphere onto another (or onto a wall), unload and pull off; compare with calib's closed form."""
+    """Press one sphere onto another (or onto a wall), unload and pull off; compare with calib's
+    closed form."""
     if pair not in PAIRS:
         raise CalibError(f"must be one of {', '.join(PAIRS)}, got {pair!r}", field="--pair")
     if peak_force_mn is not None and not peak_force_mn > 0:
@@ -98,13 +112,14 @@ def contact_command(
         radius_m=radius if radius_mm is None else radius_mm * 1e-3,
     )
     typer.echo(
-        f"{material.model}, {pair}, R = {result['sphere_radius_mm']:g} mm: peak {result['peak_force_mN']:.4g} mN "
-        f"at an overlap of {result['delta_max_um']:.4g} um"
+        f"{material.model}, {pair}, R = {result['sphere_radius_mm']:g} mm: "
+        f"peak {result['peak_force_mN']:.4g} mN at an overlap of {result['delta_max_um']:.4g} um"
     )
     typer.echo(
-        f"time step {result['timestep_s']:g} s (calib's rule, limited by {result['limited_by']}; the motion is "
-        f"prescribed, so it only sets the resolution), speed {result['speed_mm_s']:.3g} mm/s, "
-        f"damping at the peak {result['damping_at_peak_mN']:.3g} mN (in the closed form)"
+        f"time step {result['timestep_s']:g} s (calib's rule, limited by {result['limited_by']}; "
+        "the motion is prescribed, so it only sets the resolution), "
+        f"speed {result['speed_mm_s']:.3g} mm/s, damping at the peak "
+        f"{result['damping_at_peak_mN']:.3g} mN (in the closed form)"
     )
     if result["status"] != "ok":
         typer.echo(f"LIGGGHTS run failed: {result['reason']} (files in {out})")

@@ -54,7 +54,8 @@ class ContactSettings:
         t = tuple(self.turns)
         if not t or max(t) != 1.0 or min(t) <= 0.0 or any(a == b for a, b in pairwise(t)):
             raise CalibError(
-                f"turns must be distinct positive fractions of delta_max whose largest is 1, got {t}",
+                "turns must be distinct positive fractions of delta_max whose "
+                f"largest is 1, got {t}",
                 field="turns",
             )
         if self.samples_approach < 10:

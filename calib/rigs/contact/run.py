@@ -206,7 +206,8 @@ def plot(
     ax.set_ylabel("normal force (mN)")
     m = plan.material
     ax.set_title(
-        f"{m.model}, {plan.pair}, R = {plan.radius * 1e3:g} mm, peak {plan.peak_force * 1e3:.3g} mN",
+        f"{m.model}, {plan.pair}, R = {plan.radius * 1e3:g} mm, "
+        f"peak {plan.peak_force * 1e3:.3g} mN",
         fontsize=10,
     )
     ax.legend(fontsize=8, loc="upper left")

@@ -1,1 +1,2 @@
-"""The dosing wheel of the paper as a rig (``rig``): geometry, deck, runs, the paper's analyses, commands."""
+"""The dosing wheel of the paper as a rig (``rig``): geometry, deck, runs, the paper's analyses,
+commands."""

@@ -165,7 +165,8 @@ def json_seed(run_dir: Path) -> int:
 def dosing_analyse(
     run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="a dosing run directory")],
 ) -> None:
-    """Mass per dose unit, mass flow rate, floor coverage, force profile: CSV and PNG in RUN_DIR/analysis."""
+    """Mass per dose unit, mass flow rate, floor coverage, force profile: CSV and PNG in
+    RUN_DIR/analysis."""
     if not (run_dir / "result.json").is_file():
         raise CalibError("not a finished dosing run directory (no result.json)", path=run_dir)
     summary = analyse_run(run_dir)
@@ -178,8 +179,8 @@ def dosing_analyse(
     echo(f"  {'bin':>5} {'start g':>9} {'end g':>9} {'first pass %':>13} {'start to end %':>15}")
     for row in bins.itertuples():
         echo(
-            f"  {row.bin:>5} {row.mass_start_g:>9.3f} {row.mass_end_g:>9.3f} {row.reduction_rate_pct:>13.1f} "
-            f"{row.net_change_pct:>15.1f}"
+            f"  {row.bin:>5} {row.mass_start_g:>9.3f} {row.mass_end_g:>9.3f} "
+            f"{row.reduction_rate_pct:>13.1f} {row.net_change_pct:>15.1f}"
         )
 
 

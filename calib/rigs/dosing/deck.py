@@ -66,8 +66,8 @@ PRESETS: dict[str, DosingPreset] = {
         0.6,
         "tests: 300 bi-spheres of 2 mm, 1 s at 60 rpm, well under a minute on one core",
     ),
-    # quick turns once: a pocket holds ~380 bodies, so two turns (4 s) emptied the hopper (99.8 % of the
-    # powder dosed); one turn doses about half of it and the hopper still feeds the last pocket
+    # quick turns once: a pocket holds ~380 bodies, so two turns (4 s) emptied the hopper (99.8 % of
+    # the powder dosed); one turn doses about half of it and the hopper still feeds the last pocket
     "quick": DosingPreset(
         "quick",
         0.7e-3,
@@ -77,7 +77,8 @@ PRESETS: dict[str, DosingPreset] = {
         30.0,
         0.05,
         1.0,
-        "demo: 3000 bi-spheres, a 52 mm wheel, one turn (2 s at 30 rpm), ~10 min on one core (Hertz)",
+        "demo: 3000 bi-spheres, a 52 mm wheel, one turn (2 s at 30 rpm), "
+        "~10 min on one core (Hertz)",
     ),
     "paper": DosingPreset(
         "paper",
@@ -173,7 +174,8 @@ class DosingPlan:
             "contact_model": self.material.model,
             "rotate_steps": self.rotate_steps,
             **self.timestep,
-            # a deck that needs LIGGGHTS' soft_particles or hard_particles switch differs from one that does not
+            # a deck that needs LIGGGHTS' soft_particles or hard_particles switch differs from one
+            # that does not
             **self.material.switches(),
         }
 
@@ -196,8 +198,8 @@ def plan_dosing(
     bounding = r if shape == "sphere" else r + 0.5 * bisphere_offsets(r, settings.aspect_ratio)
     if 2 * bounding > g.pocket_depth or 2 * bounding > 0.5 * g.opening_chord:
         raise CalibError(
-            f"particles of {2e3 * bounding:.2f} mm are too large for pockets {g.pocket_depth * 1e3:.2f} mm deep "
-            f"and a {g.opening_chord * 1e3:.2f} mm outlet",
+            f"particles of {2e3 * bounding:.2f} mm are too large for pockets "
+            f"{g.pocket_depth * 1e3:.2f} mm deep and a {g.opening_chord * 1e3:.2f} mm outlet",
             field="preset",
         )
     n_pocket = int(POCKET_FILL_FRACTION * g.pocket_volume / v_p)
@@ -217,7 +219,8 @@ def plan_dosing(
     dt = ts.dt
     if dt > vib_period / 50:
         raise CalibError(
-            f"vibration at {settings.vibration_frequency:g} Hz is too fast for the timestep {dt:g} s",
+            f"vibration at {settings.vibration_frequency:g} Hz is too fast for the "
+            f"timestep {dt:g} s",
             field="vibration_frequency_hz",
         )
     rotate_steps = int(math.ceil(settings.time_s / dt))
@@ -326,7 +329,8 @@ def settle_check_steps(plan: DosingPlan) -> int:
 
 
 def silent_steps(plan: DosingPlan) -> int:
-    """The most steps the deck runs without writing anything (its thermo interval, a settle check)."""
+    """The most steps the deck runs without writing anything (its thermo interval, a settle
+    check)."""
     return max(plan.output_every, settle_check_steps(plan))
 
 

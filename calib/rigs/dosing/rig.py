@@ -1,6 +1,7 @@
 """The dosing wheel of the paper (hopper, wheel with dose units, vibrating floor), as a rig:
 parametric geometry (``geometry``), deck (``deck``), spec, parse and runs (``run``) and the
-paper's analyses (``analysis``).  Its runs go through the runner and every backend like any other."""
+paper's analyses (``analysis``).  Its runs go through the runner and every backend like any
+other."""
 
 from __future__ import annotations
 

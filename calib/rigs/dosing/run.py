@@ -90,7 +90,8 @@ def plan_from_spec(spec: dict):
 
 
 #: a discharge fails when a particle moved faster than this many times the fastest speed a body can
-#: reach in the deck (free fall from the top of the hopper's chimney to the sink, plus the rim speed)
+#: reach in the deck (free fall from the top of the hopper's chimney to the sink, plus the rim
+#: speed)
 SPEED_MARGIN = 1.5
 
 
@@ -167,9 +168,10 @@ def parse(run_dir: Path, spec: dict) -> dict:
             result["max_speed_m_s"] = fastest
             if fastest > limit:
                 fail(
-                    f"a particle reached {fastest:.2g} m/s, {fastest / limit * SPEED_MARGIN:.1f} times the "
-                    f"fastest a body can move here ({limit / SPEED_MARGIN:.2g} m/s: free fall from the top of "
-                    "the hopper to the sink, plus the wheel's rim): the contact model went unstable at this time step"
+                    f"a particle reached {fastest:.2g} m/s, {fastest / limit * SPEED_MARGIN:.1f} "
+                    f"times the fastest a body can move here ({limit / SPEED_MARGIN:.2g} m/s: "
+                    "free fall from the top of the hopper to the sink, plus the wheel's rim): "
+                    "the contact model went unstable at this time step"
                 )
     elif result["status"] == "ok":
         fail("no dosing_raw.txt output")

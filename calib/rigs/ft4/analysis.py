@@ -58,7 +58,8 @@ def bfe(
 def cumulative_energy(
     height: np.ndarray, force: np.ndarray, torque: np.ndarray, radius: float, helix_angle: float
 ) -> np.ndarray:
-    """Energy (J) spent from the first sample to each sample along the traverse (in sample order)."""
+    """Energy (J) spent from the first sample to each sample along the traverse (in sample
+    order)."""
     h = np.asarray(height, dtype=float)
     f = flow_energy_integrand(force, torque, radius, helix_angle)
     dh = np.abs(np.diff(h))

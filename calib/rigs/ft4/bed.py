@@ -46,8 +46,8 @@ def plan_bed(
     aspect_ratio: float,
     headroom: float,
 ) -> Bed:
-    """The bed: ``fill_factor`` times the particles that fill the split at PACKING_GUESS, placed in a
-    fifth of the air space; the tube tall enough for that and for ``headroom`` (m) over the split
+    """The bed: ``fill_factor`` times the particles that fill the split at PACKING_GUESS, placed in
+    a fifth of the air space; the tube tall enough for that and for ``headroom`` (m) over the split
     plus four half-lengths (the pressing wall's start)."""
     full = VesselSpec(bore=bore)
     split = full.split * split_fraction
@@ -144,7 +144,7 @@ def parse_bed(
         result["max_speed_m_s"] = vmax
         if vmax > FREE_FALL_FACTOR * math.sqrt(2 * GRAVITY * plan.vessel.height):
             fail(
-                f"a particle reached {vmax:.2g} m/s under the {wall}: the contact model went unstable at this "
-                "time step"
+                f"a particle reached {vmax:.2g} m/s under the {wall}: the contact model went "
+                "unstable at this time step"
             )
     return result, marks, raw, fail

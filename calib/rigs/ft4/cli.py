@@ -40,5 +40,6 @@ def bfe(
     energy = bfe_from_curve(curve, blade_diameter_mm * 1e-3, math.radians(helix_angle_deg))
     echo(
         f"BFE = {energy * 1e3:.4f} mJ  ({len(curve)} samples, {curve['height_mm'].min():.2f} to "
-        f"{curve['height_mm'].max():.2f} mm, blade {blade_diameter_mm:g} mm, helix {helix_angle_deg:g} deg)"
+        f"{curve['height_mm'].max():.2f} mm, blade {blade_diameter_mm:g} mm, "
+        f"helix {helix_angle_deg:g} deg)"
     )

@@ -52,7 +52,7 @@ class FT4Settings:
     stop_clearance: float | None = None  # m between the floor and the blade's lowest point
     # which face of the twisted blade leads on the test descent (see the module's docstring)
     descent_face: str = "lifting"
-    # --- the FT4's whole test cycle (all off by default: the paper's single descent) ---------------
+    # --- the FT4's whole test cycle (all off by default: the paper's single descent) --------------
     conditioning: bool = False  # a conditioning cycle before the split and between test cycles
     conditioning_tip_speed: float = 0.04  # m/s
     conditioning_helix_angle_deg: float = 5.0  # magnitude (deg)
@@ -77,7 +77,8 @@ class FT4Settings:
             )
         if not -45.0 <= self.helix_angle_deg < 0.0:
             raise CalibError(
-                f"helix_angle_deg must be negative (a descending blade) and above -45, got {self.helix_angle_deg:g}",
+                "helix_angle_deg must be negative (a descending blade) and above -45, "
+                f"got {self.helix_angle_deg:g}",
                 field=f"{where}.helix_angle_deg",
             )
         if self.particle_shape not in SHAPES:
@@ -125,8 +126,8 @@ class FT4Settings:
             )
         if len(self.flow_rate_speeds) == 1:
             raise CalibError(
-                "flow_rate_speeds_mm_s needs two speeds or more (the index is the last's energy over the "
-                "first's)",
+                "flow_rate_speeds_mm_s needs two speeds or more (the index is the last's energy "
+                "over the first's)",
                 field=f"{where}.flow_rate_speeds_mm_s",
             )
         if (self.test_cycles > 1 or self.flow_rate_speeds) and not self.upward_traverse:
@@ -274,7 +275,8 @@ class DeckPlan:
     traverse_steps: int
     numerics: Numerics = Numerics()
     traverses: tuple[Traverse, ...] = ()
-    #: the conditioning before the split starts this far (m) above the poured bed's highest sphere centre
+    #: the conditioning before the split starts this far (m) above the poured bed's highest sphere
+    #: centre
     bed_top_offset: float = 0.0
 
     @property
@@ -308,7 +310,8 @@ class DeckPlan:
             "traverse_steps": self.traverse_steps,
             **(self._cycle_summary() if self.settings.cycle else {}),
             **self.timestep,
-            # a deck that needs LIGGGHTS' soft_particles or hard_particles switch differs from one that does not
+            # a deck that needs LIGGGHTS' soft_particles or hard_particles switch differs from one
+            # that does not
             **self.material.switches(),
         }
 
@@ -319,8 +322,9 @@ class DeckPlan:
             "conditioning": s.conditioning,
             "bed_top_offset_mm": self.bed_top_offset * 1e3,
             "traverses": [
-                f"{t.label}: {t.tip_speed * 1e3:g} mm/s tip, helix {math.degrees(t.helix_angle):g} deg, "
-                f"{t.face} face, {t.steps or 'to be counted'} steps"
+                f"{t.label}: {t.tip_speed * 1e3:g} mm/s tip, "
+                f"helix {math.degrees(t.helix_angle):g} deg, {t.face} face, "
+                f"{t.steps or 'to be counted'} steps"
                 for t in self.traverses
             ],
         }
@@ -329,7 +333,8 @@ class DeckPlan:
 def plan_traverses(
     settings: FT4Settings, radius: float, start: float, stop: float, dt: float
 ) -> tuple[Traverse, ...]:
-    """The blade's passes: the paper's single descent, or the FT4 cycle (see the module's docstring)."""
+    """The blade's passes: the paper's single descent, or the FT4 cycle (see the module's
+    docstring)."""
     descent_sense = LIFTING_SENSE if settings.descent_face == "lifting" else -LIFTING_SENSE
     if not settings.cycle:
         return (

@@ -85,7 +85,8 @@ def _read_curve(path: Path, where: str) -> pd.DataFrame:
     missing = [c for c in CURVE_COLUMNS if c not in df.columns]
     if missing:
         raise CalibError(
-            f"missing column(s) {', '.join(missing)}; an FT4 curve needs {', '.join(CURVE_COLUMNS)}",
+            f"missing column(s) {', '.join(missing)}; an FT4 curve needs "
+            f"{', '.join(CURVE_COLUMNS)}",
             path=path,
             field=where,
         )
@@ -109,7 +110,8 @@ def load_settings(path: Path, raw: Any) -> FT4Settings:
 
 
 def load_measured(path: Path, raw: Any, settings: FT4Settings | None = None) -> Measured:
-    """``[measured]``; the FT4 cycle's numbers only where ``settings`` make the deck measure them."""
+    """``[measured]``; the FT4 cycle's numbers only where ``settings`` make the deck measure
+    them."""
     table = ck.table(path, "measured", raw)
     ck.check_keys(path, "measured", table, (*_MEASURED_KEYS, *CYCLE_MEASURED))
     cycle = {}

@@ -32,7 +32,8 @@ GRAVITY = 9.81
 
 
 def speed_limit(plan: ft4_deck.DeckPlan, traverse: ft4_deck.Traverse) -> float:
-    """The fastest a particle may move during ``traverse`` (m/s) before the run counts as unstable."""
+    """The fastest a particle may move during ``traverse`` (m/s) before the run counts as
+    unstable."""
     return max(
         MAX_SPEED_TIP_SPEEDS * traverse.tip_speed,
         FREE_FALL_FACTOR * math.sqrt(2 * GRAVITY * plan.vessel.height),
@@ -81,8 +82,9 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
             vmax = max(vmax, v)
             if v > speed_limit(plan, t):
                 fail(
-                    f"a particle reached {v:.2g} m/s during the {t.label} traverse, {v / t.tip_speed:.0f} times the "
-                    f"blade's tip speed: the contact model went unstable at this time step"
+                    f"a particle reached {v:.2g} m/s during the {t.label} traverse, "
+                    f"{v / t.tip_speed:.0f} times the blade's tip speed: the contact model went "
+                    "unstable at this time step"
                 )
     if math.isfinite(vmax):
         result["max_speed_m_s"] = vmax
@@ -91,7 +93,8 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
         result["escaped_spheres"] = escaped
         if escaped:
             fail(
-                f"{escaped} sphere(s) ended the descent outside the vessel (pushed through its wall)"
+                f"{escaped} sphere(s) ended the descent outside the vessel "
+                "(pushed through its wall)"
             )
     split_atoms = int(marks["split_atoms"][0]) if "split_atoms" in marks else None
     final_atoms = int(marks["final_atoms"][0]) if "final_atoms" in marks else None
@@ -178,7 +181,8 @@ def _cycle_observables(
     downs = [energies[t.label] for t in plan.tests(-1)]
     ups = [energies[t.label] for t in plan.tests(1)]
     if ups and split_mass:
-        # the upward energies of the last two repeated cycles at the test's tip speed (the FT4's 6 and 7)
+        # the upward energies of the last two repeated cycles at the test's tip speed (the FT4's 6
+        # and 7)
         repeated = ups[: s.test_cycles][-2:]
         result["specific_energy_mJ_g"] = float(np.mean(repeated)) / (split_mass * 1e3)
     if s.test_cycles >= 2:

@@ -106,7 +106,8 @@ class FT4(CalibratedRig):
             }
 
     def configured(self, settings) -> FT4:
-        """The rig as these settings make it: the FT4 cycle's observables and errors when it is on."""
+        """The rig as these settings make it: the FT4 cycle's observables and errors when it is
+        on."""
         return _configured(settings) if settings is not None and settings.cycle else RIG
 
     # --- running ---------------------------------------------------------------------------------
@@ -145,13 +146,15 @@ class FT4(CalibratedRig):
         deck, lines = r.get("deck", {}), []
         if deck:
             lines += [
-                f"particles       {r.get('particles', '?')} {deck.get('particle_shape')} (sphere radius "
-                f"{deck.get('sphere_radius_mm'):g} mm), contact model {deck.get('contact_model')}",
-                f"timestep        {deck.get('timestep_s'):.3g} s (limited by {deck.get('limited_by')}; Rayleigh time "
-                f"{deck.get('rayleigh_time_s'):.3g} s)",
-                f"blade           {deck.get('blade_diameter_mm'):g} mm, {deck.get('rotation_rpm'):.1f} rpm, descending "
-                f"{deck.get('descent_speed_mm_s'):.2f} mm/s from {deck.get('start_height_mm'):.2f} to "
-                f"{deck.get('stop_height_mm'):.2f} mm",
+                f"particles       {r.get('particles', '?')} {deck.get('particle_shape')} "
+                f"(sphere radius {deck.get('sphere_radius_mm'):g} mm), "
+                f"contact model {deck.get('contact_model')}",
+                f"timestep        {deck.get('timestep_s'):.3g} s (limited by "
+                f"{deck.get('limited_by')}; Rayleigh time {deck.get('rayleigh_time_s'):.3g} s)",
+                f"blade           {deck.get('blade_diameter_mm'):g} mm, "
+                f"{deck.get('rotation_rpm'):.1f} rpm, "
+                f"descending {deck.get('descent_speed_mm_s'):.2f} mm/s from "
+                f"{deck.get('start_height_mm'):.2f} to {deck.get('stop_height_mm'):.2f} mm",
             ]
         if r.get("status") == "ok":
             # the split's solid fraction is the conditioned bed's when the deck conditions
@@ -273,8 +276,8 @@ class FT4(CalibratedRig):
         curve = pd.read_csv(Path(run_dir) / CURVE)
         with open(Path(out_dir) / f"{name}_ft4.csv", "w") as fh:
             fh.write(
-                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
-                "in truth.toml\n"
+                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at "
+                "the parameters in truth.toml\n"
             )
             curve[list(measurement.CURVE_COLUMNS)].to_csv(fh, index=False, float_format="%.9g")
         missing = [k for k in self.cycle_keys if not _finite(result.get(k))]
@@ -302,8 +305,9 @@ class FT4(CalibratedRig):
     def plot_calibration(
         self, root: Path, history: pd.DataFrame, best_dir: Path, measured, targets: dict, tol: dict
     ) -> None:
-        """``calibration_curves.png``: the best run's torque and force curves over the measured ones,
-        against the fraction of the traverse; ``calibration_bfe.png``: every run's BFE and the target."""
+        """``calibration_curves.png``: the best run's torque and force curves over the measured
+        ones, against the fraction of the traverse; ``calibration_bfe.png``: every run's BFE and the
+        target."""
         from matplotlib.figure import Figure
 
         best_dir = Path(best_dir)

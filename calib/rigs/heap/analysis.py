@@ -5,9 +5,10 @@ centroid at H / 4 and holds half its mass inside the radius R / 2 (seen from abo
 tan(theta) = H / R = 2 z_mean / r_50: the mean height of the heap's bodies' centres over the radius
 (from the heap's centre, seen from above) that holds half of them.  The centres fill a cone whose
 base is a sphere radius above the plate, so z_mean is measured from there (measured from the plate,
-the base layer alone would add 4 r / R to tan(theta): a third of the angle of a tiny heap).  Every particle counts, so at the tiny
-scale (heaps three or four particles high) it scatters less than half as much as a fit of the surface,
-and a few particles that rolled away barely move it; for a cone of spheres it is exact (tests).
+the base layer alone would add 4 r / R to tan(theta): a third of the angle of a tiny heap).  Every
+particle counts, so at the tiny scale (heaps three or four particles high) it scatters less than
+half as much as a fit of the surface, and a few particles that rolled away barely move it; for a
+cone of spheres it is exact (tests).
 Each quadrant seen from the heap's centre (+x, +y, -x, -y) gives its own, "both sides".
 
 **The silhouette** (a diagnostic, ``surface_angle_deg``: what a camera's fit of the free surface

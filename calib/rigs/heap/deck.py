@@ -112,7 +112,8 @@ class HeapPlan:
             "sphere_radius_mm": self.preset.sphere_radius * 1e3,
             "particles_inserted": self.n_particles,
             "contact_model": self.material.model,
-            # every number the deck holds is in the run's identity (a changed preset renames the runs)
+            # every number the deck holds is in the run's identity (a changed preset renames the
+            # runs)
             "output_every": self.output_every,
             "check_steps": self.check_steps,
             "max_settle_checks": self.settle_checks,

@@ -58,8 +58,9 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
         result["max_speed_m_s"] = v
         if v > speed_limit(plan):
             fail(
-                f"a particle reached {v:.2g} m/s as the heap formed, {v / speed_limit(plan) * FREE_FALL_FACTOR:.0f} "
-                "times the speed of a fall from the fill's top: the contact model went unstable at this time step"
+                f"a particle reached {v:.2g} m/s as the heap formed, "
+                f"{v / speed_limit(plan) * FREE_FALL_FACTOR:.0f} times the speed of a fall from "
+                "the fill's top: the contact model went unstable at this time step"
             )
     path = run_dir / HEAP_DUMP
     if not path.is_file():
@@ -77,13 +78,14 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
     result["flank_angles_deg"] = cone["quadrants"]
     finite = [a for a in cone["quadrants"].values() if math.isfinite(a)]
     result["flank_spread_deg"] = max(finite) - min(finite) if finite else math.nan
-    # the silhouette's fit, what a camera gives: a diagnostic (it scatters more than twice as much here)
+    # the silhouette's fit, what a camera gives: a diagnostic (it scatters more than twice as much
+    # here)
     result["surface_angle_deg"] = shape["angle"]
     result["surface_flank_angles_deg"] = shape["flanks"]
     if shape["toe_radius"] > plan.plate_radius - 2 * plan.bounding_radius:
         fail(
-            f"the heap spread to the plate's rim ({plan.plate_radius * 1e3:.3g} mm): its angle is the plate's, "
-            "not the powder's; raise heap.plate_ratio"
+            f"the heap spread to the plate's rim ({plan.plate_radius * 1e3:.3g} mm): "
+            "its angle is the plate's, not the powder's; raise heap.plate_ratio"
         )
     if not math.isfinite(cone["angle"]):
         fail("the heap has no particles off its axis to give an angle")

@@ -49,7 +49,10 @@ def plot_heap(run_dir: Path, out: Path, target_deg: float | None = None) -> Path
             lw=1,
             label="equivalent cone",
         )
-    title = f"angle of repose {result.get('angle_of_repose_deg', float('nan')):.1f}° (run {run_dir.name[:8]})"
+    title = (
+        f"angle of repose {result.get('angle_of_repose_deg', float('nan')):.1f}° "
+        f"(run {run_dir.name[:8]})"
+    )
     if target_deg is not None:
         title += f", measured {target_deg:.1f}°"
     ax.set_title(title, fontsize=9)

@@ -76,18 +76,22 @@ class Heap(ScalarRig):
         d, lines = r.get("deck", {}), []
         if d:
             lines += [
-                f"particles       {d.get('particles_inserted')} {d.get('particle_shape')} (sphere radius "
-                f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
+                f"particles       {d.get('particles_inserted')} {d.get('particle_shape')} "
+                f"(sphere radius {d.get('sphere_radius_mm'):g} mm), "
+                f"contact model {d.get('contact_model')}",
                 f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
-                f"cylinder        {d.get('bore_mm'):g} mm bore, lifted at {d.get('lift_speed_mm_s'):g} mm/s "
-                f"from a {r.get('fill_height_mm', float('nan')):.3g} mm fill",
+                f"cylinder        {d.get('bore_mm'):g} mm bore, "
+                f"lifted at {d.get('lift_speed_mm_s'):g} mm/s from a "
+                f"{r.get('fill_height_mm', float('nan')):.3g} mm fill",
             ]
         if r.get("status") == "ok":
             flanks = ", ".join(f"{k} {v:.1f}" for k, v in r.get("flank_angles_deg", {}).items())
             lines += [
-                f"angle of repose {r['angle_of_repose_deg']:.2f} deg, the equivalent cone (quadrants {flanks} deg; "
-                f"the silhouette's fit {r.get('surface_angle_deg', float('nan')):.1f} deg)",
-                f"heap            {r['heap_height_mm']:.3g} mm high, toe at {r['toe_radius_mm']:.3g} mm",
+                f"angle of repose {r['angle_of_repose_deg']:.2f} deg, the equivalent cone "
+                f"(quadrants {flanks} deg; the silhouette's fit "
+                f"{r.get('surface_angle_deg', float('nan')):.1f} deg)",
+                f"heap            {r['heap_height_mm']:.3g} mm high, "
+                f"toe at {r['toe_radius_mm']:.3g} mm",
             ]
         return lines
 
@@ -112,7 +116,8 @@ class Heap(ScalarRig):
     def plot_calibration(
         self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict
     ) -> None:
-        """``calibration_heap.png``: the best run's heap seen from the side, with its fitted flanks."""
+        """``calibration_heap.png``: the best run's heap seen from the side, with its fitted
+        flanks."""
 
         plot_heap(
             Path(best_dir), Path(root) / "calibration_heap.png", targets.get("angle_of_repose_deg")

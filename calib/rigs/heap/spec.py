@@ -13,7 +13,8 @@ from ..geometry import mesh_digest
 from . import deck
 from .presets import get_preset
 
-RESULT_VERSION = 4  # 4: the cone's heights from the centres' base; 3: the equivalent cone; 2: flanks cut at a gap
+# 4: the cone's heights from the centres' base; 3: the equivalent cone; 2: flanks cut at a gap
+RESULT_VERSION = 4
 
 
 def heap_spec(

@@ -31,10 +31,12 @@ def major_principal_stress(c: float, phi_deg: float, sigma_pre: float, tau_pre: 
     """sigma_1 of the Mohr circle through (sigma_pre, tau_pre) tangent to tau = c + sigma tan(phi).
 
     A circle with centre p on the sigma axis is tangent to the locus when its radius is
-    r = c cos(phi) + p sin(phi); through the pre-shear point when (sigma_pre - p)^2 + tau_pre^2 = r^2.
+    r = c cos(phi) + p sin(phi); through the pre-shear point when
+    (sigma_pre - p)^2 + tau_pre^2 = r^2.
     Of the two roots the smaller p is the consolidation's circle, the pre-shear point near its top
-    (the other circle, several times larger, has the point low on its left flank).  A pre-shear point above the locus has no such circle: then the locus is
-    taken to end at it (shifted up through it) and the circle is tangent there."""
+    (the other circle, several times larger, has the point low on its left flank).  A pre-shear
+    point above the locus has no such circle: then the locus is taken to end at it (shifted up
+    through it) and the circle is tangent there."""
     phi = math.radians(phi_deg)
     s, k = math.sin(phi), c * math.cos(phi)
     # (sigma_pre - p)^2 + tau^2 = (k + p s)^2  ->  a p^2 + b p + q = 0

@@ -74,8 +74,9 @@ class ShearCellSettings:
     fill_factor: float = 1.5
     settle_speed: float = 2e-3  # m/s
     rim_speed: float = 0.02  # m/s, the vessel's rim under the head
-    # measured on the tiny bed at 3 kPa: the consolidation's shear stress rose over its first 45 deg,
-    # a later pre-shear's over 6 deg; a relieved shear point rose over 3-5 deg, then stuck and slipped
+    # measured on the tiny bed at 3 kPa: the consolidation's shear stress rose over its first
+    # 45 deg, a later pre-shear's over 6 deg; a relieved shear point rose over 3-5 deg, then stuck
+    # and slipped
     consolidation_angle_deg: float = 60.0  # the first pre-shear's turn
     preshear_angle_deg: float = 20.0  # each later pre-shear's turn
     shear_angle_deg: float = 15.0  # each shear point's turn
@@ -144,7 +145,8 @@ def settings_from_dict(d: dict) -> ShearCellSettings:
 
 
 def point_key(stress: float) -> str:
-    """The response of a shear point's shear stress (kPa; the mean once the bed flows) at a normal stress (Pa)."""
+    """The response of a shear point's shear stress (kPa; the mean once the bed flows) at a normal
+    stress (Pa)."""
     return f"shear_stress_kPa_at_{int(round(stress))}Pa"
 
 
@@ -214,15 +216,16 @@ class ShearCellPlan:
             "relief_max_deg": RELIEF_DEG,
             "relief_chunk_steps": RELIEF_CHUNK * self.output_every,
             "stages": [
-                f"{s.label}: {s.stress * 1e-3:g} kPa, {math.degrees(s.angle):g} deg, {s.steps} steps, "
-                f"kp {s.kp:.6g}, I {s.inertial:.2g}"
+                f"{s.label}: {s.stress * 1e-3:g} kPa, {math.degrees(s.angle):g} deg, "
+                f"{s.steps} steps, kp {s.kp:.6g}, I {s.inertial:.2g}"
                 for s in self.stages
             ],
             "particle_shape": self.settings.particle_shape,
             "sphere_radius_mm": self.preset.sphere_radius * 1e3,
             "particles_inserted": self.n_particles,
             "contact_model": self.material.model,
-            # every number the deck holds is in the run's identity (a changed preset renames the runs)
+            # every number the deck holds is in the run's identity (a changed preset renames the
+            # runs)
             "output_every": self.output_every,
             "check_steps": self.check_steps,
             "hold_checks": [_hold_checks(self, k, st) for k, st in enumerate(self.stages, 1)],

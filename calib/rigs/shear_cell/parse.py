@@ -1,6 +1,6 @@
 """A shear cell run directory -> its result: status, reason, each stage's normal and shear stress,
-the shear points' stresses (the mean once the bed flows) and the yield locus (cohesion, angle of internal friction,
-unconfined yield strength, major principal stress, flow function coefficient).
+the shear points' stresses (the mean once the bed flows) and the yield locus (cohesion, angle of
+internal friction, unconfined yield strength, major principal stress, flow function coefficient).
 
 A pure function of the files; it never raises for a run that failed (the failure is the result).
 """
@@ -36,7 +36,8 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
         hold, start = marks.get(f"hold_{k}"), marks.get(f"stage_{k}")
         if hold is not None and hold[0] != "1":
             fail(
-                f"the head still moved at the end of the {stage.label} stage's hold at {stage.stress * 1e-3:g} kPa"
+                f"the head still moved at the end of the {stage.label} stage's hold at "
+                f"{stage.stress * 1e-3:g} kPa"
             )
             break
         if start is None or f"stage_end_{k}" not in marks:
@@ -46,7 +47,8 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
         if relief is not None and relief[0] != "1":
             # a cohesive bed can turn back with the vessel as one plug: recorded, not failed
             result.setdefault("warnings", []).append(
-                f"the {stage.label} stage's shear was not relieved within {RELIEF_DEG:g} deg of turning back"
+                f"the {stage.label} stage's shear was not relieved within {RELIEF_DEG:g} deg "
+                "of turning back"
             )
         t0, t1 = float(start[1]), float(marks[f"stage_end_{k}"][1])
         window = raw[(raw[:, 0] > t0) & (raw[:, 0] <= t1 + 1e-9)] if len(raw) else raw
@@ -56,8 +58,8 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
         force = float(window[:, 2].mean())
         if abs(force - stage.force) > FORCE_TOLERANCE * stage.force:
             fail(
-                f"the head held {force:.4g} N in the {stage.label} stage, not {stage.force:.4g} N: the servo "
-                "oscillated or stalled"
+                f"the head held {force:.4g} N in the {stage.label} stage, not {stage.force:.4g} N: "
+                "the servo oscillated or stalled"
             )
             break
         # signed: the vessel turns counter-clockwise and drags the head with it (positive torque)
@@ -69,8 +71,9 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
             np.nanmax(pd.Series(tau).rolling(n_peak, min_periods=n_peak).mean().to_numpy())
         )
         if stage.kind == "shear":
-            # the shear point: the mean once the bed flows (after the first quarter of the turn).  The
-            # tiny bed sticks and slips by 15-20 % and has no single peak; the largest slip is noise
+            # the shear point: the mean once the bed flows (after the first quarter of the turn).
+            # The tiny bed sticks and slips by 15-20 % and has no single peak; the largest slip
+            # is noise
             value = float(tau[int(len(tau) * PEAK_FRACTION) :].mean())
         else:
             value = float(last.mean())
@@ -98,7 +101,8 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
     tau_pre = float(np.mean([r["shear_stress_kPa"] for r in pre])) * 1e3
     sigma_pre = float(np.mean([r["normal_stress_kPa"] for r in pre])) * 1e3
     # each shear point scaled by its own pre-shear's share of the mean pre-shear (as ASTM D6773 and
-    # Schulze do): a consolidation that came out weaker or stronger than the others does not bend the locus
+    # Schulze do): a consolidation that came out weaker or stronger than the others does not bend
+    # the locus
     points = []
     for i, r in enumerate(rows):
         if r["kind"] == "shear":
@@ -111,9 +115,11 @@ def parse(run_dir: Path, spec: dict, plan: ShearCellPlan) -> dict:
     result[PRESHEAR_KEY] = tau_pre * 1e-3
     locus = analysis.evaluate(points, (sigma_pre, tau_pre))
     if locus["phi_deg"] <= 0:
-        # a locus that falls with the normal stress has no Mohr circles: its derived numbers are none
+        # a locus that falls with the normal stress has no Mohr circles: its derived numbers are
+        # none
         result.setdefault("warnings", []).append(
-            f"the shear points fall with the normal stress (phi {locus['phi_deg']:.1f} deg): no yield locus to evaluate"
+            f"the shear points fall with the normal stress (phi {locus['phi_deg']:.1f} deg): "
+            "no yield locus to evaluate"
         )
         locus = {**locus, "uys": math.nan, "mps": math.nan, "ffc": math.nan}
     result["cohesion_kPa"] = locus["cohesion"] * 1e-3

@@ -127,11 +127,13 @@ class ShearCell(ScalarRig):
         d, lines = r.get("deck", {}), []
         if d:
             lines += [
-                f"particles       {r.get('particles', '?')} {d.get('particle_shape')} (sphere radius "
-                f"{d.get('sphere_radius_mm'):g} mm), contact model {d.get('contact_model')}",
+                f"particles       {r.get('particles', '?')} {d.get('particle_shape')} "
+                f"(sphere radius {d.get('sphere_radius_mm'):g} mm), "
+                f"contact model {d.get('contact_model')}",
                 f"timestep        {d.get('timestep_s'):.3g} s (limited by {d.get('limited_by')})",
                 f"head            {d.get('head_diameter_mm'):.3g} mm, {d.get('blades')} blades "
-                f"{d.get('blade_height_mm'):.3g} mm high, the vessel's rim at {d.get('rim_speed_mm_s'):g} mm/s",
+                f"{d.get('blade_height_mm'):.3g} mm high, the vessel's rim at "
+                f"{d.get('rim_speed_mm_s'):g} mm/s",
             ]
         if r.get("status") == "ok":
             s = self.settings or deck.ShearCellSettings()
@@ -208,8 +210,8 @@ class ShearCell(ScalarRig):
         file = f"{name}_shear_cell.csv"
         with open(Path(out_dir) / file, "w") as fh:
             fh.write(
-                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at the parameters "
-                "in truth.toml\n"
+                f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at "
+                "the parameters in truth.toml\n"
             )
             curve.to_csv(fh, index=False, float_format="%.9g")
         return {"curve": file, deck.PRESHEAR_KEY: float(result[deck.PRESHEAR_KEY])}
@@ -217,7 +219,8 @@ class ShearCell(ScalarRig):
     def plot_calibration(
         self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict
     ) -> None:
-        """``calibration_shear_cell.png``: the best run's shear points and yield locus over the measured ones."""
+        """``calibration_shear_cell.png``: the best run's shear points and yield locus over the
+        measured ones."""
         from matplotlib.figure import Figure
 
         stages = pd.read_csv(Path(best_dir) / STAGES)

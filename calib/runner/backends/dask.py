@@ -64,7 +64,10 @@ except ImportError:  # the local backend does not need dask
 
 
 def not_shared(root: Path | str) -> str:
-    return f"workers cannot see the workspace {root}: it must be on a filesystem shared with the workers"
+    return (
+        f"workers cannot see the workspace {root}: it must be on a filesystem shared "
+        "with the workers"
+    )
 
 
 # --- worker side ---------------------------------------------------------------------------
@@ -376,7 +379,8 @@ def make_backend(
     cluster_config: Path | None,
     workspace: Path,
 ) -> Backend:
-    """The backend the CLI options ask for (``--backend``, ``--scheduler``, ``--cluster``, ``--cluster-config``).
+    """The backend the CLI options ask for (``--backend``, ``--scheduler``, ``--cluster``,
+    ``--cluster-config``).
 
     ``local``: LocalBackend(jobs).  ``dask``: the scheduler at ``scheduler``, else a SLURM/PBS
     cluster from ``cluster_config``, else a LocalCluster of ``jobs`` one-core workers; its workers
@@ -398,7 +402,8 @@ def make_backend(
     if cluster is not None:
         if cluster_config is None:
             raise CalibError(
-                f"--cluster {cluster} needs --cluster-config FILE with a [cluster.{cluster}] section"
+                f"--cluster {cluster} needs --cluster-config FILE with a "
+                f"[cluster.{cluster}] section"
             )
         backend = DaskBackend.jobqueue(cluster, load_cluster_config(cluster_config, cluster))
     elif cluster_config is not None:
