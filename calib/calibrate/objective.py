@@ -4,7 +4,6 @@ predicted responses, from which P(a run meets every target) follows."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -30,20 +29,11 @@ def residuals(
 def verdict(experiment: Experiment, names: list[str], targets: Mapping, tol: Mapping) -> Callable:
     """Rows of predicted responses (columns ``names``) -> the trial's score of each (inf where an
     error cannot be computed: a response no model predicts never counts as met)."""
-    others = dict.fromkeys(experiment.response_names, math.nan)
 
     def score(Y: np.ndarray) -> np.ndarray:
-        out = np.empty(len(Y))
-        for i, y in enumerate(Y):
-            errs = trials.errors(
-                experiment, {**others, **dict(zip(names, y, strict=True))}, targets
-            )
-            out[i] = (
-                math.inf
-                if any(math.isnan(v) for v in errs.values())
-                else trials.score(experiment, errs, tol)
-            )
-        return out
+        Y = np.atleast_2d(Y)
+        columns = {n: Y[:, j] for j, n in enumerate(names)}
+        return trials.verdicts(experiment, columns, targets, tol, len(Y))
 
     return score
 

@@ -12,6 +12,8 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .. import __version__
 from .. import checks as ck
 from ..errors import CalibError
@@ -115,6 +117,45 @@ def run_spec(
         "numerics": numerics.as_dict(),
         "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
     }
+
+
+def finite(v) -> bool:
+    """A finite number (not a bool, not None)."""
+    return (
+        v is not None
+        and isinstance(v, (int, float))
+        and not isinstance(v, bool)
+        and math.isfinite(v)
+    )
+
+
+def column(responses, key: str, rows: int) -> np.ndarray:
+    """A response's values over the rows (NaN where not finite, all NaN where absent)."""
+    v = responses.get(key)
+    if v is None:
+        return np.full(rows, np.nan)
+    v = np.asarray(v, dtype=float)
+    return np.where(np.isfinite(v), v, np.nan)
+
+
+def relative_error(responses, key: str, targets, rows: int) -> np.ndarray:
+    """|sim - target| / |target| per row (NaN without a non-zero target or a finite response)."""
+    target = targets.get(key)
+    if target is None or target == 0:
+        return np.full(rows, np.nan)
+    return np.abs(column(responses, key, rows) - target) / abs(target)
+
+
+def curve_nrmse(responses, keys, targets, rows: int) -> np.ndarray:
+    """The RMS over a curve's points of (sim - target) over the RMS of the targets, per row, on the
+    points that have a target (NaN where a point's response is not finite, or none has one)."""
+    keys = [k for k in keys if k in targets]
+    if not keys:
+        return np.full(rows, np.nan)
+    sim = np.column_stack([column(responses, k, rows) for k in keys])
+    ref = np.array([targets[k] for k in keys], dtype=float)
+    scale = max(np.sqrt(np.mean(ref**2)), 1e-30)
+    return np.sqrt(np.mean((sim - ref) ** 2, axis=1)) / scale
 
 
 def check_count(seconds: float, interval: float) -> int:
@@ -347,6 +388,14 @@ class CalibratedRig(Rig):
         raise NotImplementedError
 
     def errors(self, responses, targets) -> dict[str, float]:
+        """Each error of one run's responses against the targets (a fraction; NaN where a
+        response or its target is missing): :meth:`errors_table` on one row."""
+        rows = {k: np.array([float(v) if finite(v) else np.nan]) for k, v in responses.items()}
+        return {k: float(v[0]) for k, v in self.errors_table(rows, targets, 1).items()}
+
+    def errors_table(self, responses, targets, rows: int) -> dict[str, np.ndarray]:
+        """Each error of ``rows`` rows of responses at once (``{response: array}``; a response
+        absent or not finite in a row gives that row's errors that need it NaN)."""
         raise NotImplementedError
 
     def residual_terms(self, targets, tolerances, known) -> list[tuple[str, float, float]]:

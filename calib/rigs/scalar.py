@@ -19,7 +19,7 @@ import pandas as pd
 
 from .. import checks as ck
 from ..errors import CalibError
-from .base import CalibratedRig
+from .base import CalibratedRig, curve_nrmse, finite, relative_error
 
 
 @dataclass(frozen=True)
@@ -54,15 +54,6 @@ def _point_label(curve: CurveSet, key: str) -> str:
     if "_at_" in key:
         return f"{curve.label.split(' NRMSE')[0]} at {key.rsplit('_at_', 1)[-1]}"
     return key.replace("_", " ")
-
-
-def finite(v) -> bool:
-    return (
-        v is not None
-        and isinstance(v, (int, float))
-        and not isinstance(v, bool)
-        and math.isfinite(v)
-    )
 
 
 @dataclass(frozen=True)
@@ -147,23 +138,15 @@ class ScalarRig(CalibratedRig):
             k: result.get(k, np.nan) if finite(result.get(k)) else np.nan for k in self.observables
         }
 
-    def errors(self, responses, targets) -> dict[str, float]:
+    def errors_table(self, responses, targets, rows: int) -> dict[str, np.ndarray]:
         """Each scalar's |sim - measured| / |measured|, each curve's RMS of (sim - measured) over
         the RMS of the measured points (NaN where a response or its target is missing)."""
-        out = {}
-        for k, s in self.scalars.items():
-            out[s.error] = math.nan
-            if k in targets and finite(responses.get(k)) and targets[k] != 0:
-                out[s.error] = abs(responses[k] - targets[k]) / abs(targets[k])
-        for c in self.curves:
-            keys = [k for k in c.keys if k in targets]
-            out[c.tolerance] = math.nan
-            if keys and all(finite(responses.get(k)) for k in keys):
-                sim = np.array([responses[k] for k in keys])
-                ref = np.array([targets[k] for k in keys])
-                out[c.tolerance] = float(
-                    np.sqrt(np.mean((sim - ref) ** 2)) / max(np.sqrt(np.mean(ref**2)), 1e-30)
-                )
+        out = {
+            s.error: relative_error(responses, k, targets, rows) for k, s in self.scalars.items()
+        }
+        out.update(
+            {c.tolerance: curve_nrmse(responses, c.keys, targets, rows) for c in self.curves}
+        )
         return out
 
     def residual_terms(self, targets, tolerances, known) -> list[tuple[str, float, float]]:

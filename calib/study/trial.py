@@ -185,6 +185,32 @@ def score(
     return max(present) if present else math.inf
 
 
+def verdicts(
+    experiment: Experiment,
+    responses: Mapping[str, np.ndarray],
+    trial_targets: Mapping,
+    tolerances: Mapping[str, float],
+    rows: int,
+) -> np.ndarray:
+    """The score of each of ``rows`` rows of responses (``{response: array}``), inf where an error
+    cannot be computed (a response no model predicts never counts as met)."""
+    errs = {
+        k: v
+        for m in experiment.measurements
+        for k, v in m.named(
+            m.rig.errors_table(m.own(responses), m.own(trial_targets), rows)
+        ).items()
+    }
+    ratios = [
+        errs[e] / tolerances[key]
+        for e, (key, _) in experiment.error_tolerances.items()
+        if e in errs
+    ]
+    worst = np.max(ratios, axis=0) if ratios else np.full(rows, math.inf)
+    unknown = np.isnan(np.array(list(errs.values()))).any(axis=0) if errs else np.ones(rows, bool)
+    return np.where(unknown, math.inf, worst)
+
+
 def judge(
     experiment: Experiment, row: Mapping, trial_targets: Mapping, tolerances: Mapping[str, float]
 ) -> tuple[dict[str, float], float]:

@@ -22,8 +22,8 @@ import pandas as pd
 
 from ... import checks as ck
 from ...errors import CalibError
-from ..base import calib_lines, load_settings_table
-from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, finite, read_xy_csv, xy_from_table
+from ..base import calib_lines, finite, load_settings_table
+from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, read_xy_csv, xy_from_table
 from . import deck
 from .parse import CURVE, parse
 from .presets import PRESETS

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from ...errors import CalibError
-from ..base import CalibratedRig, calib_lines
+from ..base import CalibratedRig, calib_lines, curve_nrmse, finite, relative_error
 from . import analysis, deck, measurement
 from .parse import parse
 from .presets import PRESETS, get_preset
@@ -51,10 +51,6 @@ def torque_keys(targets) -> list[str]:
         (k for k in targets if k.startswith(TORQUE_PREFIX)),
         key=lambda k: int(k[len(TORQUE_PREFIX) : -3]),
     )
-
-
-def _finite(v) -> bool:
-    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
 
 
 class FT4(CalibratedRig):
@@ -221,29 +217,17 @@ class FT4(CalibratedRig):
             **{k: result.get(k, np.nan) for k in self.cycle_keys},
         }
 
-    def errors(self, responses, targets) -> dict[str, float]:
+    def errors_table(self, responses, targets, rows: int) -> dict[str, np.ndarray]:
         """``bfe_error`` = |BFE - BFE*| / BFE*, ``bulk_density_error`` = |rho - rho*| / rho*,
         ``torque_nrmse`` = RMS over the traverse fractions of (T - T*) / RMS of T*, and each cycle
         observable's relative error (NaN where a response or its target is missing)."""
-        out = {"bfe_error": math.nan, "bulk_density_error": math.nan, "torque_nrmse": math.nan}
-        for k in self.cycle_keys:
-            err = CYCLE[k][3]
-            out[err] = math.nan
-            if k in targets and _finite(responses.get(k)):
-                out[err] = abs(responses[k] - targets[k]) / abs(targets[k])
-        if "bfe_mJ" in targets and _finite(responses.get("bfe_mJ")):
-            out["bfe_error"] = abs(responses["bfe_mJ"] - targets["bfe_mJ"]) / abs(targets["bfe_mJ"])
-        if "bulk_density_g_ml" in targets and _finite(responses.get("bulk_density_g_ml")):
-            rho = targets["bulk_density_g_ml"]
-            out["bulk_density_error"] = abs(responses["bulk_density_g_ml"] - rho) / rho
-        keys = torque_keys(targets)
-        if keys and all(_finite(responses.get(k)) for k in keys):
-            sim = np.array([responses[k] for k in keys])
-            ref = np.array([targets[k] for k in keys])
-            out["torque_nrmse"] = float(
-                np.sqrt(np.mean((sim - ref) ** 2)) / max(np.sqrt(np.mean(ref**2)), 1e-30)
-            )
-        return out
+        out = {CYCLE[k][3]: relative_error(responses, k, targets, rows) for k in self.cycle_keys}
+        return {
+            "bfe_error": relative_error(responses, "bfe_mJ", targets, rows),
+            "bulk_density_error": relative_error(responses, "bulk_density_g_ml", targets, rows),
+            "torque_nrmse": curve_nrmse(responses, torque_keys(targets), targets, rows),
+            **out,
+        }
 
     def residual_terms(self, targets, tolerances, known) -> list[tuple[str, float, float]]:
         """BFE and bulk density with their tolerance as the scale; each torque point with the
@@ -280,7 +264,7 @@ class FT4(CalibratedRig):
                 "the parameters in truth.toml\n"
             )
             curve[list(measurement.CURVE_COLUMNS)].to_csv(fh, index=False, float_format="%.9g")
-        missing = [k for k in self.cycle_keys if not _finite(result.get(k))]
+        missing = [k for k in self.cycle_keys if not finite(result.get(k))]
         if missing:
             raise CalibError(f"the twin run measured no {', '.join(missing)}", path=run_dir)
         return {

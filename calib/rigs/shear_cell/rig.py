@@ -25,8 +25,8 @@ import pandas as pd
 
 from ... import checks as ck
 from ...errors import CalibError
-from ..base import calib_lines, load_settings_table
-from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, finite, xy_from_table
+from ..base import calib_lines, finite, load_settings_table
+from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, xy_from_table
 from . import deck
 from .parse import STAGES, parse
 from .presets import PRESETS
