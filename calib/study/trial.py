@@ -193,22 +193,24 @@ def verdicts(
     rows: int,
 ) -> np.ndarray:
     """The score of each of ``rows`` rows of responses (``{response: array}``), inf where an error
-    cannot be computed (a response no model predicts never counts as met)."""
-    errs = {
-        k: v
-        for m in experiment.measurements
-        for k, v in m.named(
-            m.rig.errors_table(m.own(responses), m.own(trial_targets), rows)
-        ).items()
-    }
+    that has a target cannot be computed (a response no model predicts never counts as met); an
+    error without a target (a measurement of the specific energy alone has no BFE) does not count,
+    as in :func:`score`."""
+    errs, targeted = {}, []
+    for m in experiment.measurements:
+        own = m.own(trial_targets)
+        errs.update(m.named(m.rig.errors_table(m.own(responses), own, rows)))
+        at_targets = m.rig.errors_table({k: np.array([v]) for k, v in own.items()}, own, 1)
+        targeted += [m.key(e) for e, v in at_targets.items() if np.isfinite(v[0])]
     ratios = [
         errs[e] / tolerances[key]
         for e, (key, _) in experiment.error_tolerances.items()
-        if e in errs
+        if e in targeted
     ]
-    worst = np.max(ratios, axis=0) if ratios else np.full(rows, math.inf)
-    unknown = np.isnan(np.array(list(errs.values()))).any(axis=0) if errs else np.ones(rows, bool)
-    return np.where(unknown, math.inf, worst)
+    if not ratios:
+        return np.full(rows, math.inf)
+    ratios = np.array(ratios)
+    return np.where(np.isnan(ratios).any(axis=0), math.inf, ratios.max(axis=0))
 
 
 def judge(

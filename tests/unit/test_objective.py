@@ -13,8 +13,14 @@ from calib.config.experiment import load_experiment
 from calib.study import trial as trials
 
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
-SHIPPED = ["quickstart", "quickstart_two_beds", "quickstart_cycle", "quickstart_heap",
-           "quickstart_compressibility", "quickstart_shear_cell"]
+SHIPPED = [
+    "quickstart",
+    "quickstart_two_beds",
+    "quickstart_cycle",
+    "quickstart_heap",
+    "quickstart_compressibility",
+    "quickstart_shear_cell",
+]
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -28,10 +34,16 @@ def test_the_verdict_of_a_table_is_each_rows_score(name):
     Y = np.array([targets[n] for n in names]) * np.exp(spread * rng.normal(0, 1, (200, len(names))))
     Y[::7, 0] = np.nan
     got = verdict(exp, names, targets, tol)(Y)
+    # an error whose target exists must be computable; the others (no target) do not count
+    at_targets = trials.errors(
+        exp, {n: targets.get(n, math.nan) for n in exp.response_names}, targets
+    )
+    targeted = [e for e, v in at_targets.items() if not math.isnan(v)]
     want = []
     for y in Y:
         row = {**dict.fromkeys(exp.response_names, math.nan), **dict(zip(names, y, strict=True))}
         errs = trials.errors(exp, row, targets)
-        want.append(math.inf if any(math.isnan(v) for v in errs.values()) else trials.score(exp, errs, tol))
+        unknown = any(math.isnan(errs[e]) for e in targeted)
+        want.append(math.inf if unknown else trials.score(exp, errs, tol))
     np.testing.assert_array_equal(got, np.array(want))
-    assert np.isinf(got[::7]).all() and np.isfinite(got).any() or not np.isfinite(want).any()
+    assert np.isinf(got[::7]).all() and (got <= 1).any() and (got[np.isfinite(got)] > 1).any()
