@@ -32,12 +32,15 @@ def template_dir_of(spec: dict) -> Path | None:
 
 
 def calib_lines(run_dir: Path) -> dict[str, list[str]]:
-    """``CALIB key ...`` marker lines the deck prints, from the screen file."""
+    """``CALIB key ...`` marker lines the deck prints, from the screen file.  A last line without
+    its newline is one LIGGGHTS did not finish (a killed run): it is left out, so that a marker
+    cut to its key, or to part of its values, is no marker."""
     out: dict[str, list[str]] = {}
     path = run_dir / liggghts.SCREEN
     if not path.is_file():
         return out
-    for line in path.read_text(errors="replace").splitlines():
+    text = path.read_text(errors="replace")
+    for line in text[:text.rfind("\n") + 1].splitlines():
         parts = line.split()
         if len(parts) >= 2 and parts[0] == "CALIB":
             out[parts[1]] = parts[2:]
