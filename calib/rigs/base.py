@@ -15,6 +15,7 @@ from pathlib import Path
 from .. import __version__
 from .. import checks as ck
 from ..errors import CalibError
+from ..fields.dumps import read_dump
 from ..material.catalogue import CONTACT_MODELS
 from ..material.particles import spheres
 from ..material.properties import Material
@@ -45,6 +46,21 @@ def calib_lines(run_dir: Path) -> dict[str, list[str]]:
         if len(parts) >= 2 and parts[0] == "CALIB":
             out[parts[1]] = parts[2:]
     return out
+
+
+def single_frame(path: Path, fail) -> dict | None:
+    """The columns of the one frame of a dump a deck writes once (``split.dump``, ``heap.dump``),
+    or None, the run failed (``fail(reason)``), when LIGGGHTS did not finish it: an empty file, a
+    frame cut short by a killed run."""
+    try:
+        frames = read_dump(path, strict=True)
+    except CalibError as exc:
+        fail(f"{path.name} is unreadable: {exc.detail}")
+        return None
+    if len(frames) != 1:
+        fail(f"{path.name} holds {len(frames)} frames, not the one the deck writes")
+        return None
+    return frames[0].data
 
 
 def record(run_dir: Path, spec: dict, outcome: liggghts.Outcome, result: dict, started: float, **extra) -> dict:

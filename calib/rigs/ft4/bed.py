@@ -16,9 +16,8 @@ import numpy as np
 import pandas as pd
 
 from ... import __version__
-from ...fields.dumps import read_dump
 from ...material.particles import bounding_radius, particle_volume, spheres_per_body
-from ..base import calib_lines, fill_checks
+from ..base import calib_lines, fill_checks, single_frame
 from ..render import partials_context, template_version
 from .analysis import bulk_density, read_columns
 from .geometry import VesselSpec
@@ -102,9 +101,9 @@ def parse_bed(run_dir: Path, plan, raw_file: str, columns: int, wall: str) -> tu
     if split_atoms is not None and final_atoms is not None and final_atoms != split_atoms:
         fail(f"{(split_atoms - final_atoms) // per_body} particles were lost under the {wall}")
     split_path = Path(run_dir) / "split.dump"
-    if split_path.is_file():
-        (frame,) = read_dump(split_path, strict=True)
-        rho, n = bulk_density(pd.DataFrame(frame.data), plan.vessel.split_volume)
+    split = single_frame(split_path, fail) if split_path.is_file() else None
+    if split is not None:
+        rho, n = bulk_density(pd.DataFrame(split), plan.vessel.split_volume)
         result["bulk_density_g_ml"] = rho * 1e-3
         result["particles"] = n
     raw_path = Path(run_dir) / raw_file

@@ -11,9 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...fields.dumps import read_dump
 from ...material.particles import spheres_per_body
-from ..base import calib_lines
+from ..base import calib_lines, single_frame
 from . import analysis as ft4_results
 from . import deck as ft4_deck
 from .spec import CURVE, TRAVERSES, plan_from_spec
@@ -92,18 +91,19 @@ def parse(run_dir: Path, spec: dict, plan: ft4_deck.DeckPlan | None = None) -> d
 
     split_path = run_dir / "split.dump"
     split_mass = None
-    if split_path.is_file():
-        (frame,) = read_dump(split_path, strict=True)
-        rho, n = ft4_results.bulk_density(pd.DataFrame(frame.data), plan.vessel.split_volume)
+    split = single_frame(split_path, fail) if split_path.is_file() else None
+    if split is not None:
+        rho, n = ft4_results.bulk_density(pd.DataFrame(split), plan.vessel.split_volume)
         key = "conditioned_bulk_density_g_ml" if plan.settings.conditioning else "bulk_density_g_ml"
         result[key] = rho * 1e-3
         result["particles"] = n
         result["solid_fraction"] = rho / plan.material["density"]
         split_mass = rho * plan.vessel.split_volume
     poured_path = run_dir / "poured.dump"
-    if plan.settings.conditioning and poured_path.is_file():
-        (frame,) = read_dump(poured_path, strict=True)
-        bed = ft4_results.below(pd.DataFrame(frame.data), plan.vessel.split)
+    conditioned = plan.settings.conditioning and poured_path.is_file()
+    poured = single_frame(poured_path, fail) if conditioned else None
+    if poured is not None:
+        bed = ft4_results.below(pd.DataFrame(poured), plan.vessel.split)
         result["bulk_density_g_ml"] = ft4_results.bulk_density(bed, plan.vessel.split_volume)[0] * 1e-3
     energies = _traverses(run_dir, plan, result, fail)
     if energies is not None and plan.settings.cycle:

@@ -11,9 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ...fields.dumps import read_dump
 from ...material.particles import spheres_per_body
-from ..base import calib_lines, fill_checks
+from ..base import calib_lines, fill_checks, single_frame
 from ..ft4.analysis import read_columns
 from . import analysis
 from .deck import HeapPlan
@@ -60,8 +59,10 @@ def parse(run_dir: Path, spec: dict, plan: HeapPlan) -> dict:
     path = run_dir / HEAP_DUMP
     if not path.is_file():
         return fail(result["reason"] or "no heap.dump")
-    (frame,) = read_dump(path, strict=True)
-    heap = pd.DataFrame(frame.data)
+    frame = single_frame(path, fail)
+    if frame is None:
+        return result
+    heap = pd.DataFrame(frame)
     if len(heap) < per_body * plan.n_particles:
         fail(f"{plan.n_particles - len(heap) // per_body} particles were lost")
     shape = analysis.heap_angles(heap, plan.preset.sphere_radius)
