@@ -29,6 +29,7 @@ mass, so a body's mass is counted once and its centre is the mean of its spheres
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -48,11 +49,15 @@ RAW = "dosing_raw.txt"
 
 
 def read_raw(path: Path) -> pd.DataFrame:
-    """The deck's time series (``dosing_raw.txt``: a header line of column names, then rows)."""
-    path = Path(path)
-    with path.open() as fh:
-        header = fh.readline().lstrip("#").split()
-    return pd.read_csv(path, sep=r"\s+", comment="#", names=header, header=None)
+    """The deck's time series (``dosing_raw.txt``: a header line of column names, then rows).  A
+    last line without its newline, one a killed run did not finish, is left out; a file without
+    a finished header line has no columns."""
+    text = Path(path).read_text()
+    text = text[:text.rfind("\n") + 1]
+    header = text.partition("\n")[0].lstrip("#").split()
+    if not header:
+        return pd.DataFrame()
+    return pd.read_csv(io.StringIO(text), sep=r"\s+", comment="#", names=header, header=None)
 
 
 def bodies(data: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
