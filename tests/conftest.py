@@ -2,19 +2,34 @@
 
 Tests marked ``liggghts`` run the real binary.  On a user's machine without LIGGGHTS they skip;
 under CI (``CI`` set) a missing binary is a failure, never a skip.
+
+The driver's tests run on a fake backend (``fake_backend``): synthetic FT4 results, no LIGGGHTS,
+with a stand-in binary (``binary``) whose version line is ``fake_build``.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
+import stat
+from concurrent.futures import Future
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import calib  # noqa: F401  (first: it keeps numpy's BLAS to one thread; see calib/__init__.py)
+from calib.rigs.ft4 import analysis as ft4_results
+from calib.runs.spec import run_id
+from calib.runs.workspace import RESULT, atomic_write_json
 
 REPO = Path(__file__).resolve().parents[1]
+QUICKSTART = REPO / "experiments" / "quickstart"
+#: the LIGGGHTS build the specs of tests name (a run id names a build; any fixed string)
+BUILD = "LIGGGHTS (Version test build)"
+#: the version line of the stand-in binary, so the build of every run the fake backend answers
+FAKE_BUILD = "LIGGGHTS (Version fake build for the loop tests)"
 
 
 def _find_liggghts() -> str | None:
@@ -38,6 +53,103 @@ def liggghts_bin() -> str:
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO
+
+
+@pytest.fixture(scope="session")
+def quickstart() -> Path:
+    """The shipped quickstart experiment's directory (copy it before editing it)."""
+    return QUICKSTART
+
+
+@pytest.fixture(scope="session")
+def build() -> str:
+    """A fixed LIGGGHTS build for specs made without a binary."""
+    return BUILD
+
+
+@pytest.fixture(scope="session")
+def fake_build() -> str:
+    """The build the stand-in binary (``binary``) reports: the build of the fake backend's runs."""
+    return FAKE_BUILD
+
+
+@pytest.fixture
+def binary(tmp_path) -> str:
+    """A stand-in binary: only its version line is ever asked for (the fake backend runs
+    nothing)."""
+    path = tmp_path / "liggghts"
+    path.write_text(f"#!/bin/sh\necho '{FAKE_BUILD}'\n")
+    path.chmod(path.stat().st_mode | stat.S_IEXEC)
+    return str(path)
+
+
+class FakeBackend:
+    """Synchronous backend: each submit writes a synthetic result (or raises) and returns a done
+    future.
+
+    The result is a smooth function of the material: the measured curve of the experiment's first
+    measurement scaled by how far the run's parameters are from a hidden truth (coded units),
+    written as ``result.json`` like a real run's.  It counts its submissions per run directory;
+    it can raise for chosen submissions, or interrupt the study after N of them.
+    """
+
+    def __init__(self, experiment, truth_coded, *, raise_for: set[int] = frozenset(),
+                 interrupt_after: int | None = None, jobs: int = 1):
+        self.experiment = experiment
+        self.truth = np.asarray(truth_coded, dtype=float)
+        self.jobs = jobs
+        self.raise_for = set(raise_for)  # submission numbers (1-based) that raise
+        self.interrupt_after = interrupt_after
+        self.submits: dict[str, int] = {}
+        self.n = 0
+        curve = experiment.measurements[0].measured.curve
+        self.curve = curve
+
+    def submit(self, run_dir, spec, *, binary, timeout_s, mpi):
+        if self.interrupt_after is not None and self.n >= self.interrupt_after:
+            raise KeyboardInterrupt
+        self.n += 1
+        self.submits[Path(run_dir).name] = self.submits.get(Path(run_dir).name, 0) + 1
+        fut: Future = Future()
+        if self.n in self.raise_for:
+            fut.set_exception(RuntimeError(f"boom in submission {self.n}"))
+            return fut
+        fut.set_result(self._result(Path(run_dir), spec))
+        return fut
+
+    def _result(self, run_dir: Path, spec: dict) -> dict:
+        space = self.experiment.space
+        x = space.to_coded(space.from_dict(spec["material"])[None, :])[0]
+        d = x - self.truth
+        curve = self.curve.copy()
+        scale = math.exp(1.2 * d[0] + 0.8 * d[1] + 0.3 * d[2] + 0.6 * d[3])
+        curve["torque_mNm"] = curve["torque_mNm"] * scale
+        curve["force_N"] = curve["force_N"] * scale
+        curve.to_csv(run_dir / "ft4.csv", index=False)
+        blade = 19.5e-3
+        first = self.experiment.measurements[0]
+        result = {
+            "status": "ok", "reason": None, "run_id": run_id(spec),
+            "bfe_mJ": ft4_results.bfe_from_curve(curve, blade, first.settings.helix_angle) * 1e3,
+            "bulk_density_g_ml": first.measured.bulk_density_g_ml
+            * (1 + 0.02 * d[0] + 0.03 * d[2] - 0.04 * d[3]),
+            "torque_curve": ft4_results.torque_at_fractions(curve),
+        }
+        atomic_write_json(run_dir / RESULT, result)
+        return result
+
+    def cancel(self):
+        pass
+
+    def close(self):
+        pass
+
+
+@pytest.fixture
+def fake_backend() -> type[FakeBackend]:
+    """The fake backend's class: ``fake_backend(experiment, truth_coded, ...)`` makes one (see
+    :class:`FakeBackend`); a test may subclass it to change its results."""
+    return FakeBackend
 
 
 @pytest.fixture(scope="session")

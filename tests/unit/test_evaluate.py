@@ -4,7 +4,6 @@ its input errors."""
 from __future__ import annotations
 
 import re
-import stat
 from concurrent.futures import Future
 from pathlib import Path
 
@@ -50,14 +49,6 @@ class MaterialBackend:
 
     def close(self):
         pass
-
-
-@pytest.fixture
-def binary(tmp_path) -> str:
-    path = tmp_path / "liggghts"
-    path.write_text("#!/bin/sh\necho 'LIGGGHTS (Version fake)'\n")
-    path.chmod(path.stat().st_mode | stat.S_IEXEC)
-    return str(path)
 
 
 def _points(tmp_path, rows, name="points.csv") -> Path:

@@ -1,18 +1,16 @@
 """The calibration loop and the runner driven by a fake backend: the driver's logic, not the physics.
 
-The fake backend answers every run at once with a synthetic FT4 result, a smooth function of the
-material (the measured curve of the quickstart scaled by how far the run's parameters are from a
-hidden truth), writes it as ``result.json`` like a real run, and counts its submissions per run
-directory.  It can raise for chosen runs, or interrupt the study after N submissions.
+The fake backend (``fake_backend``, tests/conftest.py) answers every run at once with a synthetic
+FT4 result, a smooth function of the material (the measured curve of the quickstart scaled by how
+far the run's parameters are from a hidden truth), writes it as ``result.json`` like a real run,
+and counts its submissions per run directory.  It can raise for chosen runs, or interrupt the
+study after N submissions.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import shutil
-import stat
-from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
@@ -22,90 +20,25 @@ import pytest
 from calib.calibrate.loop import PROPOSALS, optimise
 from calib.config.experiment import load_experiment
 from calib.errors import CalibError
-from calib.rigs.ft4 import analysis as ft4_results
 from calib.runner.batch import run_specs
 from calib.runner.execute import ERROR_FILE
 from calib.runs.spec import run_id
 from calib.runs.workspace import RESULT, Workspace, atomic_write_json, read_result
 from calib.study.trial import first_spec
 
-QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
-BUILD = "LIGGGHTS (Version fake build for the loop tests)"
-
 
 @pytest.fixture
-def binary(tmp_path) -> str:
-    """A stand-in binary: only its version line is ever asked for (the fake backend runs nothing)."""
-    path = tmp_path / "liggghts"
-    path.write_text(f"#!/bin/sh\necho '{BUILD}'\n")
-    path.chmod(path.stat().st_mode | stat.S_IEXEC)
-    return str(path)
-
-
-@pytest.fixture
-def experiment_dir(tmp_path) -> Path:
+def experiment_dir(tmp_path, quickstart) -> Path:
     exp = tmp_path / "exp"
-    shutil.copytree(QUICKSTART, exp)
+    shutil.copytree(quickstart, exp)
     return exp
 
 
-class FakeBackend:
-    """Synchronous backend: each submit writes a synthetic result (or raises) and returns a done future."""
-
-    def __init__(self, experiment, truth_coded, *, raise_for: set[int] = frozenset(), interrupt_after: int | None = None,
-                 jobs: int = 1):
-        self.experiment = experiment
-        self.truth = np.asarray(truth_coded, dtype=float)
-        self.jobs = jobs
-        self.raise_for = set(raise_for)  # submission numbers (1-based) that raise
-        self.interrupt_after = interrupt_after
-        self.submits: dict[str, int] = {}
-        self.n = 0
-        curve = experiment.measurements[0].measured.curve
-        self.curve = curve
-
-    def submit(self, run_dir, spec, *, binary, timeout_s, mpi):
-        if self.interrupt_after is not None and self.n >= self.interrupt_after:
-            raise KeyboardInterrupt
-        self.n += 1
-        self.submits[Path(run_dir).name] = self.submits.get(Path(run_dir).name, 0) + 1
-        fut: Future = Future()
-        if self.n in self.raise_for:
-            fut.set_exception(RuntimeError(f"boom in submission {self.n}"))
-            return fut
-        fut.set_result(self._result(Path(run_dir), spec))
-        return fut
-
-    def _result(self, run_dir: Path, spec: dict) -> dict:
-        space = self.experiment.space
-        x = space.to_coded(space.from_dict(spec["material"])[None, :])[0]
-        d = x - self.truth
-        curve = self.curve.copy()
-        scale = math.exp(1.2 * d[0] + 0.8 * d[1] + 0.3 * d[2] + 0.6 * d[3])
-        curve["torque_mNm"] = curve["torque_mNm"] * scale
-        curve["force_N"] = curve["force_N"] * scale
-        curve.to_csv(run_dir / "ft4.csv", index=False)
-        blade = 19.5e-3
-        result = {
-            "status": "ok", "reason": None, "run_id": run_id(spec),
-            "bfe_mJ": ft4_results.bfe_from_curve(curve, blade, self.experiment.measurements[0].settings.helix_angle) * 1e3,
-            "bulk_density_g_ml": self.experiment.measurements[0].measured.bulk_density_g_ml * (1 + 0.02 * d[0] + 0.03 * d[2] - 0.04 * d[3]),
-            "torque_curve": ft4_results.torque_at_fractions(curve),
-        }
-        atomic_write_json(run_dir / RESULT, result)
-        return result
-
-    def cancel(self):
-        pass
-
-    def close(self):
-        pass
-
-
-def test_a_run_that_raises_is_a_failed_file_and_is_never_submitted_again(experiment_dir, binary, tmp_path):
+def test_a_run_that_raises_is_a_failed_file_and_is_never_submitted_again(experiment_dir, binary,
+                                                                         tmp_path, fake_backend):
     exp = load_experiment(experiment_dir)
     ws = tmp_path / "ws"
-    backend = FakeBackend(exp, [0.2, -0.1, 0.0, 0.3], raise_for={3})
+    backend = fake_backend(exp, [0.2, -0.1, 0.0, 0.3], raise_for={3})
     cal = optimise(exp, ws, binary=binary, backend=backend, progress=False, max_runs=18)
     failed = [d for d in (ws / "runs").iterdir() if (read_result(d) or {}).get("status") == "failed"]
     assert len(failed) == 1
@@ -115,12 +48,12 @@ def test_a_run_that_raises_is_a_failed_file_and_is_never_submitted_again(experim
     assert max(backend.submits.values()) == 1  # no run, failed or not, was submitted twice
     assert cal.history.loc[cal.history["run_id"] == failed[0].name, "status"].tolist() == ["failed"]
     # a second invocation submits nothing: every run has its result, the failed one included
-    again = FakeBackend(exp, [0.2, -0.1, 0.0, 0.3])
+    again = fake_backend(exp, [0.2, -0.1, 0.0, 0.3])
     cal2 = optimise(exp, ws, binary=binary, backend=again, progress=False, max_runs=18)
     assert again.submits == {}
     assert cal2.history["run_id"].tolist() == cal.history["run_id"].tolist()
     # --retry-failed runs exactly the failed one once more; the first attempt is kept beside it
-    retry = FakeBackend(exp, [0.2, -0.1, 0.0, 0.3])
+    retry = fake_backend(exp, [0.2, -0.1, 0.0, 0.3])
     cal3 = optimise(exp, ws, binary=binary, backend=retry, progress=False, max_runs=18, retry_failed=True)
     assert retry.submits.get(failed[0].name) == 1
     assert read_result(failed[0])["status"] == "ok"
@@ -128,19 +61,20 @@ def test_a_run_that_raises_is_a_failed_file_and_is_never_submitted_again(experim
     assert any("1 failed run(s) were run again" in n for n in cal3.notes)
 
 
-def test_an_interrupted_calibration_resumes_to_the_same_history(experiment_dir, binary, tmp_path):
+def test_an_interrupted_calibration_resumes_to_the_same_history(experiment_dir, binary, tmp_path,
+                                                                fake_backend, fake_build):
     """Interrupted after 12 submissions (one proposal in), resumed: the same proposals in the same
     order as an uninterrupted calibration, because the proposal generator's state is kept."""
     exp = load_experiment(experiment_dir)
     truth = [0.5, 0.4, -0.3, -0.6]  # far enough from the first estimates that the loop iterates
-    whole = optimise(exp, tmp_path / "whole", binary=binary, backend=FakeBackend(exp, truth), progress=False,
-                     max_runs=15)
+    whole = optimise(exp, tmp_path / "whole", binary=binary, backend=fake_backend(exp, truth),
+                     progress=False, max_runs=15)
     assert len(whole.history) > 12, "the loop should have needed proposals for this test to mean anything"
     ws = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
-        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, interrupt_after=12), progress=False,
-                 max_runs=15)
-    resumed_backend = FakeBackend(exp, truth)
+        optimise(exp, ws, binary=binary, backend=fake_backend(exp, truth, interrupt_after=12),
+                 progress=False, max_runs=15)
+    resumed_backend = fake_backend(exp, truth)
     resumed = optimise(exp, ws, binary=binary, backend=resumed_backend, progress=False, max_runs=15)
     assert resumed.history["run_id"].tolist() == whole.history["run_id"].tolist()
     assert sum(resumed_backend.submits.values()) == len(whole.history) - 12
@@ -148,13 +82,14 @@ def test_an_interrupted_calibration_resumes_to_the_same_history(experiment_dir, 
     assert state["format"] == 2 and state["rng_state"]["bit_generator"] == "PCG64"
     assert "screening" not in state  # the paper strategy runs the whole design, and keeps no screening state
     for p in state["proposals"]:  # each proposal names its run and its physical values
-        spec = first_spec(exp, p["values"], build=BUILD)
+        spec = first_spec(exp, p["values"], build=fake_build)
         assert run_id(spec) == p["run_id"] and (ws / "runs" / p["run_id"] / RESULT).is_file()
 
 
-def test_the_budget_is_kept_when_the_target_is_out_of_reach(experiment_dir, binary, tmp_path):
+def test_the_budget_is_kept_when_the_target_is_out_of_reach(experiment_dir, binary, tmp_path,
+                                                            fake_backend):
     exp = load_experiment(experiment_dir)
-    backend = FakeBackend(exp, [3.0, 3.0, 3.0, 3.0])  # the truth lies outside the box
+    backend = fake_backend(exp, [3.0, 3.0, 3.0, 3.0])  # the truth lies outside the box
     cal = optimise(exp, tmp_path / "ws", binary=binary, backend=backend, progress=False, max_runs=14)
     assert not cal.converged and cal.exit_code == 3
     assert cal.history["run_id"].nunique() == 14 == sum(backend.submits.values())
@@ -166,17 +101,19 @@ def test_the_budget_is_kept_when_the_target_is_out_of_reach(experiment_dir, bina
     (("bfe_tolerance = 0.25", "bfe_tolerance = 0.3"), "tolerances.bfe"),
     (("poisson_ratio = 0.3", "poisson_ratio = 0.25"), "material.poisson_ratio"),
 ])
-def test_a_changed_experiment_stops_a_resumed_calibration(experiment_dir, binary, tmp_path, edit, changed):
+def test_a_changed_experiment_stops_a_resumed_calibration(experiment_dir, binary, tmp_path, edit,
+                                                          changed, fake_backend):
     exp = load_experiment(experiment_dir)
     ws = tmp_path / "ws"
-    optimise(exp, ws, binary=binary, backend=FakeBackend(exp, [0.5, 0.4, -0.3, -0.6]), progress=False, max_runs=12)
+    optimise(exp, ws, binary=binary, backend=fake_backend(exp, [0.5, 0.4, -0.3, -0.6]),
+             progress=False, max_runs=12)
     before = (ws / PROPOSALS).read_text()
     assert json.loads(before)["proposals"], "the check guards an interpreted history: one proposal at least"
     path = experiment_dir / "experiment.toml"
     text = path.read_text()
     assert edit[0] in text
     path.write_text(text.replace(edit[0], edit[1]))
-    backend = FakeBackend(load_experiment(experiment_dir), [0.5, 0.4, -0.3, -0.6])
+    backend = fake_backend(load_experiment(experiment_dir), [0.5, 0.4, -0.3, -0.6])
     with pytest.raises(CalibError) as err:
         optimise(load_experiment(experiment_dir), ws, binary=binary, backend=backend, progress=False, max_runs=12)
     assert changed in str(err.value) and "new --workspace" in str(err.value)
@@ -184,11 +121,12 @@ def test_a_changed_experiment_stops_a_resumed_calibration(experiment_dir, binary
     assert backend.submits == {} and (ws / PROPOSALS).read_text() == before
 
 
-def test_the_runner_writes_a_failed_result_for_any_exception_and_retries_only_on_request(experiment_dir, tmp_path):
+def test_the_runner_writes_a_failed_result_for_any_exception_and_retries_only_on_request(
+        experiment_dir, tmp_path, fake_backend, fake_build):
     exp = load_experiment(experiment_dir)
-    specs = [first_spec(exp, exp.values_at({"friction": f}), build=BUILD) for f in (0.3, 0.4)]
+    specs = [first_spec(exp, exp.values_at({"friction": f}), build=fake_build) for f in (0.3, 0.4)]
     ws = Workspace(tmp_path / "ws")
-    backend = FakeBackend(exp, [0, 0, 0, 0], raise_for={1})
+    backend = fake_backend(exp, [0, 0, 0, 0], raise_for={1})
     with ws:
         report = run_specs(ws, specs, binary="unused", backend=backend, progress=False)
         assert [r["status"] for r in report.results] == ["failed", "ok"]
@@ -200,25 +138,26 @@ def test_the_runner_writes_a_failed_result_for_any_exception_and_retries_only_on
     assert backend.submits == {report.run_dirs[0].name: 2, report.run_dirs[1].name: 1}
 
 
-def test_run_identity_is_the_physics(experiment_dir, tmp_path):
+def test_run_identity_is_the_physics(experiment_dir, tmp_path, fake_build):
     """The run id hashes what determines the result and nothing else."""
     exp = load_experiment(experiment_dir)
-    spec = first_spec(exp, exp.values_at(), build=BUILD)
+    spec = first_spec(exp, exp.values_at(), build=fake_build)
     # pinned: if this changes, the identity of every run changed (a template, the plan, the spec's
     # keys); make sure that is meant, then update the value
     assert run_id(spec) == "c13c08dfac2f12f8"
     assert "parameters" not in spec and "template_dir" not in spec
     # another LIGGGHTS build is another run
-    assert run_id(first_spec(exp, exp.values_at(), build=BUILD + " 2")) != run_id(spec)
+    assert run_id(first_spec(exp, exp.values_at(), build=fake_build + " 2")) != run_id(spec)
     # the same templates from another directory: the same run (their content is hashed, not their path)
     from calib.resources import data_dir
 
     copy = tmp_path / "my templates"
     shutil.copytree(data_dir("templates"), copy)
-    moved = first_spec(exp, exp.values_at(), build=BUILD, template_dir=copy)
+    moved = first_spec(exp, exp.values_at(), build=fake_build, template_dir=copy)
     assert moved["paths"]["templates"] == str(copy.resolve()) and run_id(moved) == run_id(spec)
     (copy / "ft4_bfe.liggghts.j2").write_text((copy / "ft4_bfe.liggghts.j2").read_text() + "\n# edited\n")
-    assert run_id(first_spec(exp, exp.values_at(), build=BUILD, template_dir=copy)) != run_id(spec)
+    edited = first_spec(exp, exp.values_at(), build=fake_build, template_dir=copy)
+    assert run_id(edited) != run_id(spec)
     # the same material asked by an experiment that fixes friction instead of calibrating it: one run
     text = (experiment_dir / "experiment.toml").read_text()
     friction = exp.values_at()["friction"]
@@ -229,7 +168,7 @@ def test_run_identity_is_the_physics(experiment_dir, tmp_path):
             "poisson_ratio = 0.3\n", f"poisson_ratio = 0.3\nfriction = {friction!r}\n"))
     exp2 = load_experiment(other)
     assert "friction" not in exp2.space.names
-    assert run_id(first_spec(exp2, exp2.values_at(), build=BUILD)) == run_id(spec)
+    assert run_id(first_spec(exp2, exp2.values_at(), build=fake_build)) == run_id(spec)
 
 
 def _feasibility(experiment_dir: Path) -> Path:
@@ -238,15 +177,16 @@ def _feasibility(experiment_dir: Path) -> Path:
     return experiment_dir
 
 
-def test_the_feasibility_strategy_stops_the_screening_and_resumes_to_the_same_history(experiment_dir, binary, tmp_path):
+def test_the_feasibility_strategy_stops_the_screening_and_resumes_to_the_same_history(
+        experiment_dir, binary, tmp_path, fake_backend):
     """The fake's smooth response lets the surrogates see a match before the design ends: the
     screening stops early (said in the notes and kept in the state), and a calibration interrupted
     in its screening resumes to the same runs."""
     exp = load_experiment(_feasibility(experiment_dir))
     assert exp.strategy == "feasibility"
     truth = [0.2, -0.1, 0.0, 0.3]
-    whole = optimise(exp, tmp_path / "whole", binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False,
-                     max_runs=24)
+    whole = optimise(exp, tmp_path / "whole", binary=binary,
+                     backend=fake_backend(exp, truth, jobs=2), progress=False, max_runs=24)
     screened = int((whole.history["source"] == "screening").sum())
     assert whole.converged and screened < 11, whole.notes
     assert any(f"the screening stopped after {screened} of its 11 trials" in n for n in whole.notes)
@@ -257,14 +197,16 @@ def test_the_feasibility_strategy_stops_the_screening_and_resumes_to_the_same_hi
     assert state["proposals"][0]["p_meet"] > 0
     ws = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):
-        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2, interrupt_after=7), progress=False,
+        optimise(exp, ws, binary=binary,
+                 backend=fake_backend(exp, truth, jobs=2, interrupt_after=7), progress=False,
                  max_runs=24)
-    resumed = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
+    resumed = optimise(exp, ws, binary=binary, backend=fake_backend(exp, truth, jobs=2),
+                       progress=False, max_runs=24)
     assert resumed.history["run_id"].tolist() == whole.history["run_id"].tolist()
 
 
-def test_the_space_filling_strategy_starts_inside_the_box_and_resumes_to_the_same_history(experiment_dir, binary,
-                                                                                         tmp_path):
+def test_the_space_filling_strategy_starts_inside_the_box_and_resumes_to_the_same_history(
+        experiment_dir, binary, tmp_path, fake_backend):
     """k + 2 Latin-hypercube runs (none on a corner, one per stratum of each parameter, the same for
     the same experiment seed whatever the --jobs), then proposals where P(meet) is highest; an
     interrupted calibration resumes to the same runs."""
@@ -273,8 +215,8 @@ def test_the_space_filling_strategy_starts_inside_the_box_and_resumes_to_the_sam
     exp = load_experiment(experiment_dir)
     k = len(exp.space)
     truth = [0.2, -0.1, 0.0, 0.3]
-    whole = optimise(exp, tmp_path / "whole", binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False,
-                     max_runs=24)
+    whole = optimise(exp, tmp_path / "whole", binary=binary,
+                     backend=fake_backend(exp, truth, jobs=2), progress=False, max_runs=24)
     h = whole.history
     first = h[h["source"] == "screening"]
     assert len(first) == k + 2 and h["source"].iloc[:k + 2].eq("screening").all()
@@ -287,29 +229,36 @@ def test_the_space_filling_strategy_starts_inside_the_box_and_resumes_to_the_sam
     state = json.loads((tmp_path / "whole" / PROPOSALS).read_text())
     assert state["proposals"] and all(p["kind"] == "feasibility" for p in state["proposals"])
     assert whole.converged, whole.notes
-    one_job = optimise(exp, tmp_path / "one", binary=binary, backend=FakeBackend(exp, truth, jobs=1), progress=False,
-                       max_runs=k + 2)
+    one_job = optimise(exp, tmp_path / "one", binary=binary,
+                       backend=fake_backend(exp, truth, jobs=1), progress=False, max_runs=k + 2)
     assert one_job.history["run_id"].tolist() == first["run_id"].tolist()
     assert len(h) > k + 2, "the loop should have needed proposals for the resume to mean anything"
     ws = tmp_path / "cut"
     with pytest.raises(KeyboardInterrupt):  # cut inside the last batch of proposals
-        optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2, interrupt_after=len(h) - 1),
+        optimise(exp, ws, binary=binary,
+                 backend=fake_backend(exp, truth, jobs=2, interrupt_after=len(h) - 1),
                  progress=False, max_runs=24)
-    resumed = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
+    resumed = optimise(exp, ws, binary=binary, backend=fake_backend(exp, truth, jobs=2),
+                       progress=False, max_runs=24)
     assert resumed.history["run_id"].tolist() == h["run_id"].tolist()
 
 
-class ScatterBackend(FakeBackend):
-    """The fake responses, with a BFE that differs by insertion seed (a replicate's scatter)."""
+@pytest.fixture
+def scatter_backend(fake_backend):
+    class ScatterBackend(fake_backend):
+        """The fake responses, with a BFE that differs by insertion seed (a replicate's scatter)."""
 
-    def _result(self, run_dir: Path, spec: dict) -> dict:
-        result = super()._result(run_dir, spec)
-        result["bfe_mJ"] *= 1.0 + 0.04 * (spec["seed"] - 2)
-        atomic_write_json(run_dir / RESULT, result)
-        return result
+        def _result(self, run_dir: Path, spec: dict) -> dict:
+            result = super()._result(run_dir, spec)
+            result["bfe_mJ"] *= 1.0 + 0.04 * (spec["seed"] - 2)
+            atomic_write_json(run_dir / RESULT, result)
+            return result
+
+    return ScatterBackend
 
 
-def test_the_loop_takes_its_surrogates_noise_from_calib_noise_replicates(experiment_dir, binary, tmp_path):
+def test_the_loop_takes_its_surrogates_noise_from_calib_noise_replicates(
+        experiment_dir, binary, tmp_path, fake_backend, scatter_backend):
     """calib noise's replicates in the workspace set the loop's white noise: each response's CV over
     the seeds times its target (times their mean without one), said in the notes; without them the
     notes say nothing of it."""
@@ -324,28 +273,30 @@ def test_the_loop_takes_its_surrogates_noise_from_calib_noise_replicates(experim
     assert replicate_scatter(exp, ws) == {}
     rep = noise_study(exp, ws, exp.values_at(), "centre", seeds=3, binary=binary,
                       tolerances={"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.6},
-                      backend=ScatterBackend(exp, truth), progress=False)
+                      backend=scatter_backend(exp, truth), progress=False)
     bfe = rep.table.set_index("observable").loc["bfe_mJ"]
     assert bfe["std"] == pytest.approx(0.04 * bfe["mean"])
     assert replicate_scatter(exp, ws)["bfe_mJ"] == pytest.approx(bfe["std"])  # no target: at the replicates' mean
     scatter = replicate_scatter(exp, ws, {"bfe_mJ": 2.5})
     assert scatter["bfe_mJ"] == pytest.approx(0.04 * 2.5)  # their CV at the target
     assert "bulk_density_g_ml" not in scatter  # the same for every seed: nothing to fix it at
-    cal = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24)
+    cal = optimise(exp, ws, binary=binary, backend=fake_backend(exp, truth, jobs=2), progress=False,
+                   max_runs=24)
     assert any("white noise is fixed at the run-to-run scatter" in n for n in cal.notes)
-    plain = optimise(exp, tmp_path / "plain", binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False,
-                     max_runs=24)
+    plain = optimise(exp, tmp_path / "plain", binary=binary,
+                     backend=fake_backend(exp, truth, jobs=2), progress=False, max_runs=24)
     assert not any("white noise" in n for n in plain.notes)
 
 
-def test_identify_adds_runs_after_the_match_where_the_posterior_is_and_resumes(experiment_dir, binary, tmp_path):
+def test_identify_adds_runs_after_the_match_where_the_posterior_is_and_resumes(
+        experiment_dir, binary, tmp_path, fake_backend):
     """--identify N: once a run meets every target, N more runs, among the posterior's samples; a
     second call with the same N submits nothing."""
     exp = load_experiment(experiment_dir)
     truth = [0.2, -0.1, 0.0, 0.3]
     ws = tmp_path / "ws"
-    cal = optimise(exp, ws, binary=binary, backend=FakeBackend(exp, truth, jobs=2), progress=False, max_runs=24,
-                   identify=2)
+    cal = optimise(exp, ws, binary=binary, backend=fake_backend(exp, truth, jobs=2), progress=False,
+                   max_runs=24, identify=2)
     assert cal.converged
     proposals = json.loads((ws / PROPOSALS).read_text())["proposals"]
     assert [p["kind"] for p in proposals][-2:] == ["identify", "identify"]
@@ -356,7 +307,7 @@ def test_identify_adds_runs_after_the_match_where_the_posterior_is_and_resumes(e
     assert any("2 run(s) after the match" in note for note in cal.notes)
     coded = extra[[c for c in extra.columns if c.startswith("coded_")]].to_numpy()
     assert np.all(np.abs(coded) <= 1.0) and np.linalg.norm(coded[0] - coded[1]) > 0.25
-    again = FakeBackend(exp, truth, jobs=2)
+    again = fake_backend(exp, truth, jobs=2)
     optimise(exp, ws, binary=binary, backend=again, progress=False, max_runs=24, identify=2)
     assert again.submits == {}
     with pytest.raises(CalibError, match="non-negative"):

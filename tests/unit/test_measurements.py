@@ -1,8 +1,8 @@
 """Experiments with several measurements (``[[measurements]]``): the file, the trials, the loop.
 
 A trial is one parameter point with one run per measurement; its columns carry the measurement's
-name.  The loop runs on the fake backend of test_loop_fake (synthetic FT4 results, counted
-submissions): the driver's logic, not the physics.
+name.  The loop runs on the fake backend (``fake_backend`` of tests/conftest.py: synthetic FT4
+results, counted submissions): the driver's logic, not the physics.
 """
 
 from __future__ import annotations
@@ -20,15 +20,11 @@ from calib.errors import CalibError
 from calib.runs.spec import run_id
 from calib.study import trial as trials
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_loop_fake import QUICKSTART, FakeBackend, binary  # noqa: E402,F401  (binary: a fixture)
-
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-BUILD = "LIGGGHTS (Version test build)"
 
 TWO = '''
 [[measurements]]
@@ -48,29 +44,34 @@ bfe_tolerance = 0.3
 '''
 
 
-def two_measurements(tmp_path: Path, extra: str = TWO, drop_measured: bool = True) -> Path:
-    """The quickstart with its [measured] table replaced by ``extra``."""
-    exp = tmp_path / "two"
-    shutil.copytree(QUICKSTART, exp)
-    text = (exp / "experiment.toml").read_text()
-    if drop_measured:
-        head, _, rest = text.partition("[measured]")
-        # drop the [measured] table (it is the last one in the quickstart)
-        text = head
-    (exp / "experiment.toml").write_text(text + extra)
-    return exp
+@pytest.fixture
+def two_measurements(tmp_path, quickstart):
+    def make(extra: str = TWO, drop_measured: bool = True) -> Path:
+        """The quickstart with its [measured] table replaced by ``extra``."""
+        exp = tmp_path / "two"
+        shutil.copytree(quickstart, exp)
+        text = (exp / "experiment.toml").read_text()
+        if drop_measured:
+            head, _, rest = text.partition("[measured]")
+            # drop the [measured] table (it is the last one in the quickstart)
+            text = head
+        (exp / "experiment.toml").write_text(text + extra)
+        return exp
+
+    return make
 
 
-def test_a_single_measured_table_is_one_unnamed_measurement():
-    exp = load_experiment(QUICKSTART)
+def test_a_single_measured_table_is_one_unnamed_measurement(quickstart, build):
+    exp = load_experiment(quickstart)
     assert [m.name for m in exp.measurements] == [""]
     assert exp.response_names == exp.measurements[0].rig.response_names()
-    assert trials.trial_id(trials.specs(exp, exp.values_at(), build=BUILD)) == run_id(
-        trials.first_spec(exp, exp.values_at(), build=BUILD))
+    assert trials.trial_id(trials.specs(exp, exp.values_at(), build=build)) == run_id(
+        trials.first_spec(exp, exp.values_at(), build=build))
 
 
-def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(tmp_path):
-    exp = load_experiment(two_measurements(tmp_path))
+def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(two_measurements,
+                                                                           quickstart, build):
+    exp = load_experiment(two_measurements())
     names = [m.name for m in exp.measurements]
     assert names == ["fast", "slow"]
     fast, slow = exp.measurements
@@ -84,24 +85,24 @@ def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(tmp_
     assert "fast.bulk_density_g_ml" in targets and "slow.bulk_density_g_ml" not in targets
     assert targets["fast.bfe_mJ"] == pytest.approx(targets["slow.bfe_mJ"])  # the same curve
     # one run per measurement; other tip speed, other physics, other run
-    specs = trials.specs(exp, exp.values_at(), build=BUILD)
+    specs = trials.specs(exp, exp.values_at(), build=build)
     assert [s["ft4"]["tip_speed"] for s in specs] == pytest.approx([0.1, 0.05])
     assert len({run_id(s) for s in specs}) == 2
     assert trials.trial_id(specs) not in {run_id(s) for s in specs}
     # the fast measurement is the single-measurement experiment's run: shared physics, one run
-    single = load_experiment(QUICKSTART)
-    assert run_id(specs[0]) == run_id(trials.first_spec(single, single.values_at(), build=BUILD))
+    single = load_experiment(quickstart)
+    assert run_id(specs[0]) == run_id(trials.first_spec(single, single.values_at(), build=build))
 
 
-def test_a_trial_scores_its_worst_measurement():
-    exp = load_experiment(QUICKSTART)
+def test_a_trial_scores_its_worst_measurement(quickstart):
+    exp = load_experiment(quickstart)
     row = {"bfe_mJ": 1.1, "bulk_density_g_ml": 1.0}
     assert trials.score(exp, trials.errors(exp, row, {"bfe_mJ": 1.0, "bulk_density_g_ml": 1.0}),
                         {"bfe": 0.2, "bulk_density": 0.02, "torque_nrmse": 0.5}) == pytest.approx(0.5)
 
 
-def test_trial_errors_and_score_cover_every_measurement(tmp_path):
-    exp = load_experiment(two_measurements(tmp_path))
+def test_trial_errors_and_score_cover_every_measurement(two_measurements):
+    exp = load_experiment(two_measurements())
     row = {"fast.bfe_mJ": 1.1, "fast.bulk_density_g_ml": 1.0, "slow.bfe_mJ": 1.6}
     targets = {"fast.bfe_mJ": 1.0, "fast.bulk_density_g_ml": 1.0, "slow.bfe_mJ": 1.0}
     errs = trials.errors(exp, row, targets)
@@ -129,9 +130,10 @@ def test_trial_errors_and_score_cover_every_measurement(tmp_path):
      "measurements[2].measured.curve", "does not exist"),
     ("\nmeasurements = 3\n", "measurements", "array of tables"),
 ])
-def test_bad_measurements_name_the_field(tmp_path, extra, field, message):
-    path = two_measurements(tmp_path, extra if not extra.startswith("\nmeasurements") else "", drop_measured=True)
-    if extra.startswith("\nmeasurements"):  # a top-level key: before the tables
+def test_bad_measurements_name_the_field(two_measurements, extra, field, message):
+    top_level = extra.startswith("\nmeasurements")
+    path = two_measurements(extra if not top_level else "", drop_measured=True)
+    if top_level:  # a top-level key: before the tables
         toml = path / "experiment.toml"
         toml.write_text("measurements = 3\n" + toml.read_text())
     with pytest.raises(CalibError) as exc:
@@ -139,17 +141,18 @@ def test_bad_measurements_name_the_field(tmp_path, extra, field, message):
     assert exc.value.field == field and message in exc.value.detail, str(exc.value)
 
 
-def test_measured_and_measurements_together_are_refused(tmp_path):
+def test_measured_and_measurements_together_are_refused(two_measurements):
     with pytest.raises(CalibError, match="not both") as exc:
-        load_experiment(two_measurements(tmp_path, drop_measured=False))
+        load_experiment(two_measurements(drop_measured=False))
     assert exc.value.field == "measured"
 
 
-def test_the_loop_calibrates_against_every_measurement(tmp_path, binary):  # noqa: F811
+def test_the_loop_calibrates_against_every_measurement(tmp_path, binary, fake_backend,
+                                                       two_measurements):
     """history.csv has a row per trial and a column per measurement's error; the score is the worst
     one; each run is submitted once; calibrated.toml names the best trial's runs."""
-    exp = load_experiment(two_measurements(tmp_path))
-    backend = FakeBackend(exp, [0.2, -0.1, 0.0, 0.3])
+    exp = load_experiment(two_measurements())
+    backend = fake_backend(exp, [0.2, -0.1, 0.0, 0.3])
     cal = optimise(exp, tmp_path / "ws", binary=binary, backend=backend, progress=False, max_runs=16)
     h = pd.read_csv(tmp_path / "ws" / "history.csv")
     for col in ("fast.bfe_mJ", "fast.bulk_density_g_ml", "slow.bfe_mJ", "fast.bfe_error", "slow.bfe_error",

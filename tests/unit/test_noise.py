@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import stat
 from concurrent.futures import Future
 from pathlib import Path
 
@@ -48,14 +47,6 @@ class SeedBackend:
 
     def close(self):
         pass
-
-
-@pytest.fixture
-def binary(tmp_path) -> str:
-    path = tmp_path / "liggghts"
-    path.write_text("#!/bin/sh\necho 'LIGGGHTS (Version fake)'\n")
-    path.chmod(path.stat().st_mode | stat.S_IEXEC)
-    return str(path)
 
 
 def test_scatter_and_pair_errors_of_three_replicates(tmp_path, binary):
