@@ -197,3 +197,36 @@ def eepa_compressibility(tmp_path) -> Path:
     head = text[:text.index("[material]")].replace('contact_model = "hertz_sjkr2"', 'contact_model = "eepa"')
     (exp / "experiment.toml").write_text(head + EEPA_MATERIAL)
     return exp
+
+
+class Png:
+    """A plot a test checks: the file decodes as a PNG, its size in pixels is its figure's
+    (``figsize`` inches times ``dpi``; ``figsize=None``: a square of any size), and it is not one
+    flat colour.  ``share(colour)`` is the fraction of its pixels of that colour (a matplotlib
+    colour, within ``tol`` per channel), of the whole image or of a part (``columns``, a slice of
+    its width): whether a curve of that colour was drawn there."""
+
+    def __init__(self, path: Path, figsize: tuple[float, float] | None, dpi: float):
+        from matplotlib import image
+
+        assert Path(path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+        self.rgb = image.imread(path)[..., :3]
+        height, width = self.rgb.shape[:2]
+        if figsize is None:
+            assert width == height, f"{path}: {width} x {height} px, not square"
+        else:
+            expected = (round(figsize[0] * dpi), round(figsize[1] * dpi))
+            assert (width, height) == expected, f"{path}: {width} x {height} px, not {expected}"
+        assert np.ptp(self.rgb.reshape(-1, 3), axis=0).max() > 0.5, f"{path} is one flat colour"
+
+    def share(self, colour, columns: slice = slice(None), tol: float = 0.08) -> float:
+        from matplotlib.colors import to_rgb
+
+        part = self.rgb[:, columns]
+        return float(np.mean(np.all(np.abs(part - np.array(to_rgb(colour))) <= tol, axis=-1)))
+
+
+@pytest.fixture(scope="session")
+def png() -> type[Png]:
+    """``png(path, figsize, dpi)``: a checked plot (see :class:`Png`)."""
+    return Png

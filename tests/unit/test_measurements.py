@@ -11,6 +11,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -147,10 +148,32 @@ def test_measured_and_measurements_together_are_refused(two_measurements):
     assert exc.value.field == "measured"
 
 
+@pytest.fixture
+def plotted(monkeypatch) -> dict[str, list[list[tuple[str, np.ndarray, np.ndarray]]]]:
+    """What every figure saved meanwhile holds, by file name: per axes, each line's label and
+    data."""
+    from matplotlib.figure import Figure
+
+    saved: dict = {}
+    save = Figure.savefig
+
+    def spy(fig, path, *args, **kwargs):
+        saved[Path(path).name if Path(path).parent.name == "ws" else
+              f"{Path(path).parent.name}/{Path(path).name}"] = [
+            [(line.get_label(), np.asarray(line.get_xdata(), dtype=float),
+              np.asarray(line.get_ydata(), dtype=float)) for line in ax.get_lines()]
+            for ax in fig.get_axes()]
+        return save(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    return saved
+
+
 def test_the_loop_calibrates_against_every_measurement(tmp_path, binary, fake_backend,
-                                                       two_measurements):
+                                                       two_measurements, plotted, png):
     """history.csv has a row per trial and a column per measurement's error; the score is the worst
-    one; each run is submitted once; calibrated.toml names the best trial's runs."""
+    one; each run is submitted once; calibrated.toml names the best trial's runs; each measurement's
+    plot shows its best run's curves over the measured ones, the convergence plot every error."""
     exp = load_experiment(two_measurements())
     backend = fake_backend(exp, [0.2, -0.1, 0.0, 0.3])
     cal = optimise(exp, tmp_path / "ws", binary=binary, backend=backend, progress=False, max_runs=16)
@@ -168,7 +191,30 @@ def test_the_loop_calibrates_against_every_measurement(tmp_path, binary, fake_ba
     assert len(data["run_ids"]) == 2 and all((tmp_path / "ws" / "runs" / r / "result.json").is_file()
                                              for r in data["run_ids"])
     assert {"fast.bfe_error", "slow.bfe_error"} <= set(data["fit"])
-    for name in ("fast", "slow"):
-        assert (tmp_path / "ws" / name / "calibration_curves.png").is_file()
-    assert (tmp_path / "ws" / "calibration_convergence.png").is_file()
+    for m, best in zip(exp.measurements, data["run_ids"], strict=True):
+        # two panels, torque and force against the fraction of the traverse: the best run's curve
+        # (its ft4.csv) over the measurement's measured curve
+        image = png(tmp_path / "ws" / m.name / "calibration_curves.png", (9, 3.5), 120)
+        assert image.share("C0", slice(0, 540)) > 1e-3  # the torque panel
+        assert image.share("C0", slice(540, None)) > 1e-3  # the force panel
+        simulated = pd.read_csv(tmp_path / "ws" / "runs" / best / "ft4.csv")
+        panels = plotted[f"{m.name}/calibration_curves.png"]
+        for axes, column in zip(panels, ("torque_mNm", "force_N"), strict=True):
+            labels = [label for label, _, _ in axes]
+            assert labels == [f"simulated (best run {best[:8]})", "measured"]
+            (_, x_sim, y_sim), (_, x_meas, y_meas) = axes
+            assert y_sim == pytest.approx(simulated[column].to_numpy())
+            assert y_meas == pytest.approx(m.measured.curve[column].to_numpy())
+            assert x_sim[0] == x_meas[0] == 0 and x_sim[-1] == x_meas[-1] == 1  # top to bottom
+    # every error of both measurements, run by run, each with its tolerance: six colours
+    image = png(tmp_path / "ws" / "calibration_convergence.png", (6, 3.5), 120)
+    assert all(image.share(f"C{k}") > 1e-4 for k in range(6))
+    lines = plotted["calibration_convergence.png"][0]
+    errors = list(exp.error_tolerances.items())
+    assert [label for label, _, _ in lines[::2]] == [label for _, (_, label) in errors]
+    for (_, x, y), (_, _, y_tol), (column, (key, _)) in zip(lines[::2], lines[1::2], errors,
+                                                            strict=True):
+        assert x.tolist() == h["run"].tolist()
+        assert y == pytest.approx(h[column].clip(lower=1e-4).to_numpy(), nan_ok=True)
+        assert y_tol.tolist() == [exp.tolerances[key]] * 2
     assert cal.best is not None
