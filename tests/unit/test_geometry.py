@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from calib.errors import CalibError
 from calib.rigs.ft4 import geometry as g
 from calib.rigs.geometry import write_stl
 
@@ -60,5 +61,7 @@ def test_vessel(bore, volume_ml):
 
 
 def test_unknown_vessel_refused():
-    with pytest.raises(Exception, match="25 or 50"):
+    with pytest.raises(CalibError) as exc:
         g.blade_for_vessel(0.030)
+    assert exc.value.field == "vessel_bore_mm"
+    assert exc.value.detail == "no FT4 blade for a 30 mm vessel; use 25 or 50 mm"
