@@ -34,23 +34,54 @@ def fake(tmp_path: Path, body: str) -> str:
     return str(path)
 
 
-def test_an_exception_while_parsing_is_a_failed_result_not_an_error(tmp_path, monkeypatch):
-    """A CalibError raised inside a run (here: the parser on a cut-off dump) is the run's failure."""
+def test_an_exception_while_rendering_is_a_failed_result_not_an_error(tmp_path, monkeypatch):
+    """A CalibError raised inside a run before LIGGGHTS starts (here: by the rig's deck writer) is
+    the run's failure."""
     from calib.rigs.ft4.rig import RIG
 
     exp = load_experiment(QUICKSTART)
     spec = first_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
     run_dir = Workspace(tmp_path / "ws").prepare(spec)
+    template = tmp_path / "templates" / "ft4_bfe.liggghts.j2"
 
-    def cut_off(*args, **kwargs):
-        raise CalibError("the last frame is cut off", path=run_dir / "split.dump")
+    def unrenderable(*args, **kwargs):
+        raise CalibError("'fill' is undefined", path=template)
 
-    monkeypatch.setattr(RIG, "write", cut_off)
+    monkeypatch.setattr(RIG, "write", unrenderable)
     result = execute_spec(run_dir, spec, "unused")
     assert result["status"] == "failed"
-    assert result["reason"] == f"calib failed inside the run: CalibError: {run_dir / 'split.dump'}: the last frame is cut off"
+    assert result["reason"] == (f"calib failed inside the run: CalibError: {template}: 'fill' is "
+                                "undefined")
     assert read_result(run_dir) == json.loads((run_dir / RESULT).read_text()) == result
     assert "Traceback" in (run_dir / ERROR_FILE).read_text()
+
+
+def test_an_exception_while_parsing_is_a_failed_result_not_an_error(tmp_path, monkeypatch):
+    """An exception raised by the rig's parse, once LIGGGHTS has run to its end, is the run's
+    failure: result.json says why, calib_error.txt holds the traceback."""
+    from calib.rigs.ft4.rig import RIG
+
+    exe = fake(tmp_path, """
+        print("CALIB done", flush=True)
+    """)
+    exp = load_experiment(QUICKSTART)
+    spec = first_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
+    run_dir = Workspace(tmp_path / "ws").prepare(spec)
+    parsed = []
+
+    def broken(where, spec, plan=None):
+        parsed.append((Path(where), (Path(where) / liggghts.SCREEN).read_text()))
+        raise ValueError("could not convert string to float: '1.2e'")
+
+    monkeypatch.setattr(RIG, "parse", broken)
+    result = execute_spec(run_dir, spec, exe)
+    assert parsed == [(run_dir, "CALIB done\n")]  # parse ran once, on what LIGGGHTS wrote
+    assert result["status"] == "failed"
+    assert result["reason"] == ("calib failed inside the run: ValueError: could not convert "
+                                "string to float: '1.2e'")
+    assert read_result(run_dir) == json.loads((run_dir / RESULT).read_text()) == result
+    error = (run_dir / ERROR_FILE).read_text()
+    assert "Traceback" in error and "in broken" in error
 
 
 def test_liggghts_that_cannot_start_stops_the_study(tmp_path):
