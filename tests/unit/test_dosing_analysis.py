@@ -120,7 +120,7 @@ def _analysis_dir(root, name, rate, bins):
     return run
 
 
-def test_compare_puts_both_powders_side_by_side_under_their_labels(tmp_path):
+def test_compare_puts_both_powders_side_by_side_under_their_labels(tmp_path, png):
     a = _analysis_dir(tmp_path, "1111", np.full(5, 2.0), [np.full(5, 1.0)])
     b = _analysis_dir(tmp_path, "2222", np.array([0.0, 5.0, 0.0, 5.0, 0.0]), [np.full(5, 0.5)])
     sa = {"dosed_mass_g": 2.0, "flow": {"cv": 0.1}}
@@ -133,8 +133,10 @@ def test_compare_puts_both_powders_side_by_side_under_their_labels(tmp_path):
     assert rows.loc["flow.cv", "free-flowing"] == 0.1 and rows.loc["flow.cv", "cohesive"] == 1.2
     assert pd.isna(rows.loc["only_b", "free-flowing"]) and rows.loc["only_b", "cohesive"] == 7
     assert pd.read_csv(out / "compare.csv").columns.tolist() == ["metric", "free-flowing", "cohesive"]
-    for name in ("flow_rate", "bin_mass", "layer_force"):
-        assert (out / f"compare_{name}.png").stat().st_size > 0
+    # each plot draws both powders, the first one's curves in C0, the second's in C1
+    for name, figsize in (("flow_rate", (6, 4)), ("bin_mass", (6, 4)), ("layer_force", (5, 4))):
+        image = png(out / f"compare_{name}.png", figsize, 110)
+        assert image.share("C0") > 3e-4 and image.share("C1") > 3e-4, name
     # without labels the run directories name the columns; equal names are told apart
     assert list(analysis.compare(a, b, sa, sb, out).columns) == ["metric", "1111", "2222"]
     assert list(analysis.compare(a, b, sa, sb, out, ("x", "x")).columns) == ["metric", "x (a)", "x (b)"]

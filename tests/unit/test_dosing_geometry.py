@@ -64,14 +64,17 @@ def test_pocket_index_and_bins_rotate_with_the_wheel():
     assert pocket_index(np.array([0.0, 0.0]), np.array([r, 0.03]), 0.0, g).tolist() == [-1, -1]
 
 
-def test_meshes_and_sketch(tmp_path):
+def test_meshes_and_sketch(tmp_path, png):
     ms = meshes(DosingGeometry())
     assert set(ms) == {"wheel", "housing", "hopper", "floor", "outlet", "sink"}
     g = DosingGeometry()
     assert ms["floor"].bounds[0][2] == pytest.approx(g.floor_z)
     assert g.floor_z == pytest.approx(-(0.018 + 0.005 + 0.008))
-    png = sketch(tmp_path / "rig.png")
-    assert png.stat().st_size > 10_000
+    image = png(sketch(tmp_path / "rig.png"), (10, 6), 120)
+    # the wheel (blue) in both views, front (left) and top (right); the hopper, floor and outlet
+    assert image.share("tab:blue", slice(0, 600)) > 3e-4
+    assert image.share("tab:blue", slice(600, None)) > 3e-4
+    assert all(image.share(c) > 1e-4 for c in ("tab:brown", "tab:green", "tab:red"))
 
 
 def test_bad_geometry_is_refused():

@@ -120,7 +120,7 @@ def test_the_posterior_holds_the_truth_and_pins_down_only_what_moves(tmp_path):
     assert pred.loc["bfe_mJ", "predictive_low90"] < pred.loc["bfe_mJ", "target"] < pred.loc["bfe_mJ", "predictive_high90"]
 
 
-def test_replicates_set_the_noise_and_the_files_are_written(tmp_path):
+def test_replicates_set_the_noise_and_the_files_are_written(tmp_path, png):
     exp_dir = tmp_path / "exp"
     shutil.copytree(QUICKSTART, exp_dir)
     exp = load_experiment(exp_dir)
@@ -139,8 +139,14 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path):
     samples = pd.read_csv(ws / "posterior.csv")
     assert list(samples.columns) == [p.label for p in exp.space] and len(samples) > 500
     assert data["strongest_pair"]["a"] in exp.space.names and abs(data["strongest_pair"]["correlation"]) <= 1
-    for name in ("posterior_corner.png", "posterior_predictive.png", "posterior_profile.png"):
-        assert (ws / name).stat().st_size > 10_000
+    # the corner (square, its size corner's), the predictive band of each of the two observables
+    # against its target and tolerance (grey), the strongest pair's compensation (its median line)
+    png(ws / "posterior_corner.png", None, 90)
+    predictive = png(ws / "posterior_predictive.png", (4.2 * 2, 3.4), 110)
+    assert predictive.share("C0", slice(0, 462)) > 1e-4  # the BFE's panel
+    assert predictive.share("C0", slice(462, None)) > 1e-4  # the bulk density's
+    assert predictive.share("0.85") > 0.01
+    assert png(ws / "posterior_profile.png", (5.5, 3.8), 110).share("C0") > 1e-3
     import tomllib
 
     cal = tomllib.loads((ws / "calibrated.toml").read_text())

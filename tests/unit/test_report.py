@@ -64,13 +64,17 @@ def test_split_unit_prefers_the_longest_suffix():
     assert split_unit("runs") == ("runs", None)
 
 
-def test_effects_pareto_png(tmp_path):
+def test_effects_pareto_png(tmp_path, png):
     design, x, y = _study()
     table = ranking(LinearResponseModel().fit(x, y, dummies=design.dummies))
     path = plot_effects_pareto(table, tmp_path / "effects.png")
     # Three responses in one row of three panels.
     assert _png_size(path) == (round(3 * PANEL_SIZE[0] * DPI), round(PANEL_SIZE[1] * DPI))
-    assert path.stat().st_size > 5000
+    image = png(path, (3 * PANEL_SIZE[0], PANEL_SIZE[1]), DPI)
+    # every panel has its bars: the significant effects red, the others grey
+    for k in range(3):
+        panel = slice(round(k * PANEL_SIZE[0] * DPI), round((k + 1) * PANEL_SIZE[0] * DPI))
+        assert image.share("tab:red", panel) + image.share("tab:gray", panel) > 0.01, k
 
     one = plot_effects_pareto(table, tmp_path / "bfe.png", responses=["bfe_mJ"])
     assert _png_size(one) == (round(PANEL_SIZE[0] * DPI), round(PANEL_SIZE[1] * DPI))
@@ -78,13 +82,15 @@ def test_effects_pareto_png(tmp_path):
         plot_effects_pareto(table, tmp_path / "x.png", responses=["dosing_g"])
 
 
-def test_main_effects_png(tmp_path):
+def test_main_effects_png(tmp_path, png):
     design, x, y = _study()
     y4 = y.assign(time_s=np.arange(12.0))
     path = plot_main_effects(x, y4, list(x.columns), tmp_path / "main_effects.png")
     # Four responses: a 2 x 3 grid.
     assert _png_size(path) == (round(3 * PANEL_SIZE[0] * DPI), round(2 * PANEL_SIZE[1] * DPI))
-    assert path.stat().st_size > 5000
+    image = png(path, (3 * PANEL_SIZE[0], 2 * PANEL_SIZE[1]), DPI)
+    # a line per parameter (four colours)
+    assert all(image.share(f"C{j}") > 1e-4 for j in range(4))
     with pytest.raises(CalibError, match="matching shapes"):
         plot_main_effects(x.to_numpy(), y, ["restitution"], tmp_path / "bad.png")
 
