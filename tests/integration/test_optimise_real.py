@@ -54,7 +54,8 @@ def test_twin_experiment_is_well_formed(base):
     root, exp, twin = base
     truth = tomllib.loads((twin / "truth.toml").read_text())
     loaded = load_experiment(twin)
-    assert loaded.measured.bulk_density_g_ml == pytest.approx(truth["responses"]["bulk_density_g_ml"])
+    assert loaded.measurements[0].measured.bulk_density_g_ml == pytest.approx(
+        truth["responses"]["bulk_density_g_ml"])
     assert set(truth["parameters"]) == set(loaded.space.names)
     for name, value in truth["parameters"].items():
         p = loaded.space[name]
@@ -81,7 +82,7 @@ def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys):
     assert best["meets_targets"] and best["score"] == history["score"].min()
     # the verdict is recomputed from the run's own result, against the measured targets
     result = json.loads((ws / "runs" / best["run_id"] / "result.json").read_text())
-    measured = load_experiment(twin).measured
+    measured = load_experiment(twin).measurements[0].measured
     assert abs(result["bulk_density_g_ml"] / measured.bulk_density_g_ml - 1) <= 0.02
     spec = json.loads((ws / "runs" / best["run_id"] / "spec.json").read_text())
     assert cal["material"] == pytest.approx(spec["material"])  # the full material of the best run
