@@ -15,18 +15,23 @@ import tomllib
 
 from calib.cli import main
 from calib.config.experiment import load_experiment
+from calib.study import trial as trials
 
 # one xdist worker for the module: its module-scoped fixtures are computed once
 pytestmark = [pytest.mark.liggghts, pytest.mark.xdist_group("optimise")]
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 
-# Loose tolerances (the tiny deck resolves the BFE to ~25 % and the torque curve to ~60 % NRMSE,
-# benchmarks/replicates.py): the test checks the loop's logic on real runs in few simulations.
+# Tolerances at what the tiny deck resolves, so that a run at the truth can meet every target:
+# replicates differing only in the insertion seed scatter by up to 41 % in BFE, 2.1 % in bulk
+# density and 59 % in torque NRMSE (90th percentiles of benchmarks/replicates.py, the comments of
+# the quickstart's [targets]).  Bulk density and torque: the quickstart's own tolerances (2 %,
+# 60 %); BFE: 50 %, a little above the 45 % the quickstart's rule gives for that scatter, so that
+# the few simulations of the test find a run within it.
 TARGETS = """
 [targets]
 bfe_tolerance = 0.5
 bulk_density_tolerance = 0.02
-torque_nrmse_tolerance = 5.0
+torque_nrmse_tolerance = 0.60
 
 [calibration]
 smallest_design = true
@@ -65,7 +70,7 @@ def test_twin_experiment_is_well_formed(base):
     assert truth["responses"]["insertion_seed"] != loaded.seed
 
 
-def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys):
+def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys, png):
     root, exp, twin = base
     ws = root / "ws"  # the twin's own run is in this workspace too: reused, never re-run
     code = main(["optimise", str(twin), "--workspace", str(ws), "--jobs", "2", "--max-runs", "20",
@@ -75,19 +80,33 @@ def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys):
     assert "converged after" in out
     history = pd.read_csv(ws / "history.csv")
     assert history["run_id"].nunique() <= 20
+    # every target is one a run can miss: the screening's corners miss the torque curve's too
+    assert (history["torque_nrmse"] > 0.60).any() and (history["bfe_error"] > 0.5).any()
     cal = tomllib.loads((ws / "calibrated.toml").read_text())
     assert cal["converged"] is True and cal["contact_model"] == "hertz_sjkr2"
     # the best run is the lowest score (when a batch's two runs both meet the targets, not the first)
     best = history[history["run_id"] == cal["run_id"]].iloc[0]
     assert best["meets_targets"] and best["score"] == history["score"].min()
-    # the verdict is recomputed from the run's own result, against the measured targets
+    # the verdict is recomputed from the run's own result, against every measured target
     result = json.loads((ws / "runs" / best["run_id"] / "result.json").read_text())
-    measured = load_experiment(twin).measurements[0].measured
+    twin_exp = load_experiment(twin)
+    measured = twin_exp.measurements[0].measured
     assert abs(result["bulk_density_g_ml"] / measured.bulk_density_g_ml - 1) <= 0.02
+    rig = twin_exp.measurements[0].rig
+    errors = rig.errors(rig.responses(result), trials.targets(twin_exp))
+    assert errors == pytest.approx({k: best[k] for k in errors}, rel=1e-6)
+    assert errors["bfe_error"] <= 0.5 and errors["bulk_density_error"] <= 0.02
+    assert errors["torque_nrmse"] <= 0.60
     spec = json.loads((ws / "runs" / best["run_id"] / "spec.json").read_text())
     assert cal["material"] == pytest.approx(spec["material"])  # the full material of the best run
-    for png in ("calibration_curves.png", "calibration_bfe.png", "calibration_convergence.png"):
-        assert (ws / png).stat().st_size > 5000
+    # the best run's torque and force over the twin's curves, every run's BFE over its target
+    # band, each error falling run by run
+    curves = png(ws / "calibration_curves.png", (9, 3.5), 120)
+    assert curves.share("C0", slice(0, 540)) > 1e-3 and curves.share("C0", slice(540, None)) > 1e-3
+    bfe = png(ws / "calibration_bfe.png", (6, 3.5), 120)
+    assert bfe.share("C0") > 1e-4 and bfe.share("0.85") > 0.05
+    convergence = png(ws / "calibration_convergence.png", (6, 3.5), 120)
+    assert all(convergence.share(f"C{k}") > 1e-4 for k in range(3))
 
 
 def test_unreachable_target_stops_honestly(base, liggghts_bin, tmp_path, capsys):
