@@ -16,7 +16,8 @@ import tomllib
 
 from calib.cli import main
 from calib.config.experiment import load_experiment
-from calib.doe.designs import plackett_burman
+from calib.doe.designs import coded_column, plackett_burman
+from calib.study import trial as trials
 
 pytestmark = pytest.mark.liggghts
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
@@ -35,19 +36,45 @@ def small_experiment(tmp_path: Path, source: Path, extra: str = "") -> Path:
     return exp
 
 
-def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, capsys):
+def _refit(design: pd.DataFrame, responses: pd.DataFrame, names: list[str], response: str):
+    """The screening model of one response, refitted by hand: least squares on the coded
+    parameters over the finished runs (NaN: a failed one); (coefficients, intercept, R2)."""
+    x = design[[coded_column(n) for n in names]].to_numpy()
+    y = responses[response].to_numpy(dtype=float)
+    use = np.isfinite(y)
+    a = np.column_stack([x[use], np.ones(use.sum())])
+    sol = np.linalg.lstsq(a, y[use], rcond=None)[0]
+    resid = y[use] - a @ sol
+    return sol[:-1], sol[-1], 1 - np.sum(resid**2) / np.sum((y[use] - y[use].mean()) ** 2)
+
+
+def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, capsys, png):
     """The paper's 12-run study over the quickstart's four parameters, on the cheaper sphere deck."""
+    exp = load_experiment(sphere_quickstart)
+    names = exp.space.names
     ws = tmp_path / "ws"
     code = main(["run", "plackett-burman", str(sphere_quickstart), "--workspace", str(ws), "--jobs", "2",
                  "--liggghts", liggghts_bin, "--no-progress"])
     out = capsys.readouterr().out
-    assert code in (0, 1), out  # 1: some runs failed, which the study reports and survives
     design = pd.read_csv(ws / "design.csv")
-    assert len(design) == 12 and "friction" in design.columns and "cohesion_energy_density_kJ_m3" in design.columns
+    # the design: PB-12's columns (4 parameters, 7 dummies) in the experiment's seeded row order,
+    # and each coded level at its parameter's bound (the columns in display units)
+    pb = plackett_burman(4, seed=exp.seed)
+    dummies = [c for c in design.columns if c.startswith("coded_dummy")]
+    coded = [coded_column(n) for n in names] + dummies
+    assert design[coded].to_numpy().tolist() == pb.coded.tolist()
+    factors = np.array([p.display_factor for p in exp.space])
+    assert design[[p.label for p in exp.space]].to_numpy() == pytest.approx(
+        exp.space.to_physical(pb.factors) / factors)
     responses = pd.read_csv(ws / "responses.csv")
-    assert len(responses) == 12
-    ok = responses[responses["status"] == "ok"]
-    assert len(ok) >= 9, responses[["status", "reason"]]
+    assert responses["run_id"].tolist() == design["run_id"].tolist()
+    ok = responses["status"] == "ok"
+    failed = int((~ok).sum())
+    # exit 1 exactly when a run failed, which the study reports and survives
+    assert code == (1 if failed else 0), out
+    if failed:
+        assert (f"note: {failed} of 12 runs failed; the model is fitted to the {12 - failed} "
+                "finished ones") in out
     # responses.csv is exactly what the run directories hold
     for _, row in responses.iterrows():
         result = json.loads((ws / "runs" / row["run_id"] / "result.json").read_text())
@@ -57,19 +84,55 @@ def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, 
             assert row["bulk_density_g_ml"] == pytest.approx(result["bulk_density_g_ml"], rel=1e-8)
         else:
             assert row["reason"] and row["run_id"] in out  # failures are listed with their reason
+            assert np.isnan(row["bfe_mJ"]) and np.isnan(row["bulk_density_g_ml"])
+    # effects.csv is the least-squares model of responses.csv on design.csv's finished runs
     effects = pd.read_csv(ws / "effects.csv")
-    bd = effects[effects["response"] == "bulk_density_g_ml"].sort_values("rank")
-    assert list(bd["rank"]) == [1, 2, 3, 4]
-    # cohesion loosens a poured bed: its effect on the bulk density is negative
-    ced = bd[bd["parameter"] == "cohesion_energy_density"].iloc[0]
-    assert ced["effect"] < 0
+    model = {}
+    for response in exp.response_names:
+        coef, intercept, r2 = _refit(design, responses, names, response)
+        model[response] = coef, intercept
+        rows = effects[effects["response"] == response].set_index("parameter").loc[names]
+        assert rows["coefficient"].to_numpy() == pytest.approx(coef, rel=1e-6, abs=1e-12)
+        assert rows["effect"].to_numpy() == pytest.approx(2 * coef, rel=1e-6, abs=1e-12)
+        assert rows["r2"].to_numpy() == pytest.approx(np.full(4, r2), rel=1e-6)
+        ranked = rows.sort_values("rank")
+        assert list(ranked["rank"]) == [1, 2, 3, 4] and ranked["abs_effect"].is_monotonic_decreasing
+    # friction, rolling friction and cohesion each hinder the particles' rearrangement as the bed
+    # is poured: each loosens it (the tiny deck shows each at |t| > 3)
+    bd = effects[effects["response"] == "bulk_density_g_ml"].set_index("parameter")
+    for name in ("friction", "rolling_friction", "cohesion_energy_density"):
+        assert bd.loc[name, "effect"] < 0 and bd.loc[name, "significant"], bd
+    # estimate.toml: the bounded least-squares point of that model against the measured targets
     est = tomllib.loads((ws / "estimate.toml").read_text())
-    assert set(est["parameters"]) == {"friction", "friction_wall", "rolling_friction", "cohesion_energy_density"}
-    for name, (lo, hi) in {"friction": (0.2, 0.8), "friction_wall": (0.1, 0.6), "rolling_friction": (0.02, 0.3),
-                           "cohesion_energy_density": (1, 50)}.items():
-        assert lo - 1e-9 <= est["parameters"][name] <= hi + 1e-9
-    for png in ("effects.png", "main_effects.png"):
-        assert (ws / png).stat().st_size > 10_000
+    assert set(est["parameters"]) == set(names)
+    targets = trials.targets(exp)
+    assert est["targets"] == pytest.approx(targets) and est["targets"]["bulk_density_g_ml"] == 1.271
+    x = np.array([est["coded"][n] for n in names])
+    assert [est["parameters"][p.name] for p in exp.space] == pytest.approx(
+        [v / p.display_factor for v, p in zip(exp.space.to_physical(x[None, :])[0], exp.space,
+                                               strict=True)])
+    gradient, size = np.zeros(4), np.zeros(4)
+    for response, target in targets.items():
+        coef, intercept = model[response]
+        predicted = intercept + coef @ x
+        assert est["predicted"][response] == pytest.approx(predicted, rel=1e-6)
+        residual = (predicted - target) / abs(target)
+        assert est["residuals"][response] == pytest.approx(residual, rel=1e-5, abs=1e-9)
+        gradient += residual * coef / abs(target)
+        size += np.abs(residual * coef / abs(target))
+    # the optimum: the cost's gradient is zero along a parameter inside its range, and points
+    # out of the range at a bound
+    at_bound = np.abs(x) >= 1 - 1e-6
+    assert est["estimate"]["at_bounds"] == [n for n, b in zip(names, at_bound, strict=True) if b]
+    assert np.all(np.abs(gradient[~at_bound]) <= 1e-6 * size[~at_bound]), gradient
+    assert np.all(gradient[at_bound] * x[at_bound] <= 0), gradient
+    # the plots: three responses' Pareto bars (significant ones red), every response's main effects
+    # (a line per parameter), three panels a row
+    effects_png = png(ws / "effects.png", (12, 3), 120)
+    assert effects_png.share("tab:red") > 1e-3 and effects_png.share("tab:gray") > 1e-3
+    rows = -(-len(exp.response_names) // 3)
+    main_png = png(ws / "main_effects.png", (12, 3 * rows), 120)
+    assert all(main_png.share(f"C{j}") > 1e-4 for j in range(len(names)))
 
 
 def test_dry_run_is_reproducible(tmp_path):
