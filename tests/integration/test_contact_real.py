@@ -45,7 +45,7 @@ CASES = {
 
 
 @pytest.mark.parametrize("name", list(CASES))
-def test_contact_matches_closed_form(name, liggghts_bin, tmp_path):
+def test_contact_matches_closed_form(name, liggghts_bin, tmp_path, png):
     model, values, pair, turns = CASES[name]
     material = Material.build(model, values)
     result = run_contact(material, pair=pair, peak_force_N=PEAK, out_dir=tmp_path, binary=liggghts_bin,
@@ -55,7 +55,8 @@ def test_contact_matches_closed_form(name, liggghts_bin, tmp_path):
     table = pd.read_csv(tmp_path / "contact.csv")
     assert list(table.columns[:7]) == ["step", "time_s", "overlap_um", "normal_velocity_mm_s", "force_mN",
                                        "closed_form_mN", "branch"]
-    assert (tmp_path / "contact.png").stat().st_size > 10_000
+    # the closed form's first branch (loading, or contact) drawn in blue under the samples
+    assert png(tmp_path / "contact.png", (7, 4.5), 120).share("tab:blue") > 1e-3
     assert json.loads((tmp_path / "result.json").read_text())["status"] == "ok"
     # the peak is reached: largest repulsion = peak + damping at the turning point
     assert table.force_mN.max() == pytest.approx(PEAK * 1e3 + result["damping_at_peak_mN"], rel=1e-3)
