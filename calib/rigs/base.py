@@ -17,6 +17,7 @@ import numpy as np
 from .. import __version__
 from .. import checks as ck
 from ..errors import CalibError
+from ..fields.dumps import read_dump
 from ..material.catalogue import CONTACT_MODELS
 from ..material.particles import spheres
 from ..material.properties import Material
@@ -34,16 +35,34 @@ def template_dir_of(spec: dict) -> Path | None:
 
 
 def calib_lines(run_dir: Path) -> dict[str, list[str]]:
-    """``CALIB key ...`` marker lines the deck prints, from the screen file."""
+    """``CALIB key ...`` marker lines the deck prints, from the screen file.  A last line without
+    its newline is one LIGGGHTS did not finish (a killed run): it is left out, so that a marker
+    cut to its key, or to part of its values, is no marker."""
     out: dict[str, list[str]] = {}
     path = run_dir / liggghts.SCREEN
     if not path.is_file():
         return out
-    for line in path.read_text(errors="replace").splitlines():
+    text = path.read_text(errors="replace")
+    for line in text[: text.rfind("\n") + 1].splitlines():
         parts = line.split()
         if len(parts) >= 2 and parts[0] == "CALIB":
             out[parts[1]] = parts[2:]
     return out
+
+
+def single_frame(path: Path, fail) -> dict | None:
+    """The columns of the one frame of a dump a deck writes once (``split.dump``, ``heap.dump``),
+    or None, the run failed (``fail(reason)``), when LIGGGHTS did not finish it: an empty file, a
+    frame cut short by a killed run."""
+    try:
+        frames = read_dump(path, strict=True)
+    except CalibError as exc:
+        fail(f"{path.name} is unreadable: {exc.detail}")
+        return None
+    if len(frames) != 1:
+        fail(f"{path.name} holds {len(frames)} frames, not the one the deck writes")
+        return None
+    return frames[0].data
 
 
 def record(

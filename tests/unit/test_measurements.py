@@ -1,8 +1,8 @@
 """Experiments with several measurements (``[[measurements]]``): the file, the trials, the loop.
 
 A trial is one parameter point with one run per measurement; its columns carry the measurement's
-name.  The loop runs on the fake backend of test_loop_fake (synthetic FT4 results, counted
-submissions): the driver's logic, not the physics.
+name.  The loop runs on the fake backend (``fake_backend`` of tests/conftest.py: synthetic FT4
+results, counted submissions): the driver's logic, not the physics.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -20,15 +21,11 @@ from calib.errors import CalibError
 from calib.runs.spec import run_id
 from calib.study import trial as trials
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_loop_fake import QUICKSTART, FakeBackend, binary  # noqa: E402,F401  (binary: a fixture)
-
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-BUILD = "LIGGGHTS (Version test build)"
 
 TWO = '''
 [[measurements]]
@@ -48,29 +45,34 @@ bfe_tolerance = 0.3
 '''
 
 
-def two_measurements(tmp_path: Path, extra: str = TWO, drop_measured: bool = True) -> Path:
-    """The quickstart with its [measured] table replaced by ``extra``."""
-    exp = tmp_path / "two"
-    shutil.copytree(QUICKSTART, exp)
-    text = (exp / "experiment.toml").read_text()
-    if drop_measured:
-        head, _, rest = text.partition("[measured]")
-        # drop the [measured] table (it is the last one in the quickstart)
-        text = head
-    (exp / "experiment.toml").write_text(text + extra)
-    return exp
+@pytest.fixture
+def two_measurements(tmp_path, quickstart):
+    def make(extra: str = TWO, drop_measured: bool = True) -> Path:
+        """The quickstart with its [measured] table replaced by ``extra``."""
+        exp = tmp_path / "two"
+        shutil.copytree(quickstart, exp)
+        text = (exp / "experiment.toml").read_text()
+        if drop_measured:
+            head, _, rest = text.partition("[measured]")
+            # drop the [measured] table (it is the last one in the quickstart)
+            text = head
+        (exp / "experiment.toml").write_text(text + extra)
+        return exp
+
+    return make
 
 
-def test_a_single_measured_table_is_one_unnamed_measurement():
-    exp = load_experiment(QUICKSTART)
+def test_a_single_measured_table_is_one_unnamed_measurement(quickstart, build):
+    exp = load_experiment(quickstart)
     assert [m.name for m in exp.measurements] == [""]
     assert exp.response_names == exp.measurements[0].rig.response_names()
-    assert trials.trial_id(trials.specs(exp, exp.values_at(), build=BUILD)) == run_id(
-        trials.first_spec(exp, exp.values_at(), build=BUILD))
+    assert trials.trial_id(trials.specs(exp, exp.values_at(), build=build)) == run_id(
+        trials.first_spec(exp, exp.values_at(), build=build))
 
 
-def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(tmp_path):
-    exp = load_experiment(two_measurements(tmp_path))
+def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(two_measurements,
+                                                                           quickstart, build):
+    exp = load_experiment(two_measurements())
     names = [m.name for m in exp.measurements]
     assert names == ["fast", "slow"]
     fast, slow = exp.measurements
@@ -84,24 +86,24 @@ def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(tmp_
     assert "fast.bulk_density_g_ml" in targets and "slow.bulk_density_g_ml" not in targets
     assert targets["fast.bfe_mJ"] == pytest.approx(targets["slow.bfe_mJ"])  # the same curve
     # one run per measurement; other tip speed, other physics, other run
-    specs = trials.specs(exp, exp.values_at(), build=BUILD)
+    specs = trials.specs(exp, exp.values_at(), build=build)
     assert [s["ft4"]["tip_speed"] for s in specs] == pytest.approx([0.1, 0.05])
     assert len({run_id(s) for s in specs}) == 2
     assert trials.trial_id(specs) not in {run_id(s) for s in specs}
     # the fast measurement is the single-measurement experiment's run: shared physics, one run
-    single = load_experiment(QUICKSTART)
-    assert run_id(specs[0]) == run_id(trials.first_spec(single, single.values_at(), build=BUILD))
+    single = load_experiment(quickstart)
+    assert run_id(specs[0]) == run_id(trials.first_spec(single, single.values_at(), build=build))
 
 
-def test_a_trial_scores_its_worst_measurement():
-    exp = load_experiment(QUICKSTART)
+def test_a_trial_scores_its_worst_measurement(quickstart):
+    exp = load_experiment(quickstart)
     row = {"bfe_mJ": 1.1, "bulk_density_g_ml": 1.0}
     assert trials.score(exp, trials.errors(exp, row, {"bfe_mJ": 1.0, "bulk_density_g_ml": 1.0}),
                         {"bfe": 0.2, "bulk_density": 0.02, "torque_nrmse": 0.5}) == pytest.approx(0.5)
 
 
-def test_trial_errors_and_score_cover_every_measurement(tmp_path):
-    exp = load_experiment(two_measurements(tmp_path))
+def test_trial_errors_and_score_cover_every_measurement(two_measurements):
+    exp = load_experiment(two_measurements())
     row = {"fast.bfe_mJ": 1.1, "fast.bulk_density_g_ml": 1.0, "slow.bfe_mJ": 1.6}
     targets = {"fast.bfe_mJ": 1.0, "fast.bulk_density_g_ml": 1.0, "slow.bfe_mJ": 1.0}
     errs = trials.errors(exp, row, targets)
@@ -129,9 +131,10 @@ def test_trial_errors_and_score_cover_every_measurement(tmp_path):
      "measurements[2].measured.curve", "does not exist"),
     ("\nmeasurements = 3\n", "measurements", "array of tables"),
 ])
-def test_bad_measurements_name_the_field(tmp_path, extra, field, message):
-    path = two_measurements(tmp_path, extra if not extra.startswith("\nmeasurements") else "", drop_measured=True)
-    if extra.startswith("\nmeasurements"):  # a top-level key: before the tables
+def test_bad_measurements_name_the_field(two_measurements, extra, field, message):
+    top_level = extra.startswith("\nmeasurements")
+    path = two_measurements(extra if not top_level else "", drop_measured=True)
+    if top_level:  # a top-level key: before the tables
         toml = path / "experiment.toml"
         toml.write_text("measurements = 3\n" + toml.read_text())
     with pytest.raises(CalibError) as exc:
@@ -139,17 +142,40 @@ def test_bad_measurements_name_the_field(tmp_path, extra, field, message):
     assert exc.value.field == field and message in exc.value.detail, str(exc.value)
 
 
-def test_measured_and_measurements_together_are_refused(tmp_path):
+def test_measured_and_measurements_together_are_refused(two_measurements):
     with pytest.raises(CalibError, match="not both") as exc:
-        load_experiment(two_measurements(tmp_path, drop_measured=False))
+        load_experiment(two_measurements(drop_measured=False))
     assert exc.value.field == "measured"
 
 
-def test_the_loop_calibrates_against_every_measurement(tmp_path, binary):  # noqa: F811
+@pytest.fixture
+def plotted(monkeypatch) -> dict[str, list[list[tuple[str, np.ndarray, np.ndarray]]]]:
+    """What every figure saved meanwhile holds, by file name: per axes, each line's label and
+    data."""
+    from matplotlib.figure import Figure
+
+    saved: dict = {}
+    save = Figure.savefig
+
+    def spy(fig, path, *args, **kwargs):
+        saved[Path(path).name if Path(path).parent.name == "ws" else
+              f"{Path(path).parent.name}/{Path(path).name}"] = [
+            [(line.get_label(), np.asarray(line.get_xdata(), dtype=float),
+              np.asarray(line.get_ydata(), dtype=float)) for line in ax.get_lines()]
+            for ax in fig.get_axes()]
+        return save(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    return saved
+
+
+def test_the_loop_calibrates_against_every_measurement(tmp_path, binary, fake_backend,
+                                                       two_measurements, plotted, png):
     """history.csv has a row per trial and a column per measurement's error; the score is the worst
-    one; each run is submitted once; calibrated.toml names the best trial's runs."""
-    exp = load_experiment(two_measurements(tmp_path))
-    backend = FakeBackend(exp, [0.2, -0.1, 0.0, 0.3])
+    one; each run is submitted once; calibrated.toml names the best trial's runs; each measurement's
+    plot shows its best run's curves over the measured ones, the convergence plot every error."""
+    exp = load_experiment(two_measurements())
+    backend = fake_backend(exp, [0.2, -0.1, 0.0, 0.3])
     cal = optimise(exp, tmp_path / "ws", binary=binary, backend=backend, progress=False, max_runs=16)
     h = pd.read_csv(tmp_path / "ws" / "history.csv")
     for col in ("fast.bfe_mJ", "fast.bulk_density_g_ml", "slow.bfe_mJ", "fast.bfe_error", "slow.bfe_error",
@@ -165,7 +191,30 @@ def test_the_loop_calibrates_against_every_measurement(tmp_path, binary):  # noq
     assert len(data["run_ids"]) == 2 and all((tmp_path / "ws" / "runs" / r / "result.json").is_file()
                                              for r in data["run_ids"])
     assert {"fast.bfe_error", "slow.bfe_error"} <= set(data["fit"])
-    for name in ("fast", "slow"):
-        assert (tmp_path / "ws" / name / "calibration_curves.png").is_file()
-    assert (tmp_path / "ws" / "calibration_convergence.png").is_file()
+    for m, best in zip(exp.measurements, data["run_ids"], strict=True):
+        # two panels, torque and force against the fraction of the traverse: the best run's curve
+        # (its ft4.csv) over the measurement's measured curve
+        image = png(tmp_path / "ws" / m.name / "calibration_curves.png", (9, 3.5), 120)
+        assert image.share("C0", slice(0, 540)) > 1e-3  # the torque panel
+        assert image.share("C0", slice(540, None)) > 1e-3  # the force panel
+        simulated = pd.read_csv(tmp_path / "ws" / "runs" / best / "ft4.csv")
+        panels = plotted[f"{m.name}/calibration_curves.png"]
+        for axes, column in zip(panels, ("torque_mNm", "force_N"), strict=True):
+            labels = [label for label, _, _ in axes]
+            assert labels == [f"simulated (best run {best[:8]})", "measured"]
+            (_, x_sim, y_sim), (_, x_meas, y_meas) = axes
+            assert y_sim == pytest.approx(simulated[column].to_numpy())
+            assert y_meas == pytest.approx(m.measured.curve[column].to_numpy())
+            assert x_sim[0] == x_meas[0] == 0 and x_sim[-1] == x_meas[-1] == 1  # top to bottom
+    # every error of both measurements, run by run, each with its tolerance: six colours
+    image = png(tmp_path / "ws" / "calibration_convergence.png", (6, 3.5), 120)
+    assert all(image.share(f"C{k}") > 1e-4 for k in range(6))
+    lines = plotted["calibration_convergence.png"][0]
+    errors = list(exp.error_tolerances.items())
+    assert [label for label, _, _ in lines[::2]] == [label for _, (_, label) in errors]
+    for (_, x, y), (_, _, y_tol), (column, (key, _)) in zip(lines[::2], lines[1::2], errors,
+                                                            strict=True):
+        assert x.tolist() == h["run"].tolist()
+        assert y == pytest.approx(h[column].clip(lower=1e-4).to_numpy(), nan_ok=True)
+        assert y_tol.tolist() == [exp.tolerances[key]] * 2
     assert cal.best is not None
