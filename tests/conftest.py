@@ -93,8 +93,15 @@ class FakeBackend:
     it can raise for chosen submissions, or interrupt the study after N of them.
     """
 
-    def __init__(self, experiment, truth_coded, *, raise_for: set[int] = frozenset(),
-                 interrupt_after: int | None = None, jobs: int = 1):
+    def __init__(
+        self,
+        experiment,
+        truth_coded,
+        *,
+        raise_for: set[int] = frozenset(),
+        interrupt_after: int | None = None,
+        jobs: int = 1,
+    ):
         self.experiment = experiment
         self.truth = np.asarray(truth_coded, dtype=float)
         self.jobs = jobs
@@ -129,7 +136,9 @@ class FakeBackend:
         blade = 19.5e-3
         first = self.experiment.measurements[0]
         result = {
-            "status": "ok", "reason": None, "run_id": run_id(spec),
+            "status": "ok",
+            "reason": None,
+            "run_id": run_id(spec),
             "bfe_mJ": ft4_results.bfe_from_curve(curve, blade, first.settings.helix_angle) * 1e3,
             "bulk_density_g_ml": first.measured.bulk_density_g_ml
             * (1 + 0.02 * d[0] + 0.03 * d[2] - 0.04 * d[3]),
@@ -160,9 +169,16 @@ def sphere_quickstart(tmp_path_factory) -> Path:
     exp = tmp_path_factory.mktemp("sphere_quickstart") / "quickstart"
     shutil.copytree(REPO / "experiments" / "quickstart", exp)
     text = (exp / "experiment.toml").read_text()
-    text = (text.replace('particle_shape = "bisphere"', 'particle_shape = "sphere"')
-            .replace("aspect_ratio = 1.25\n", "").replace("tip_speed_mm_s = 100", "tip_speed_mm_s = 200"))
-    assert 'particle_shape = "sphere"' in text and "tip_speed_mm_s = 200" in text and "aspect_ratio" not in text
+    text = (
+        text.replace('particle_shape = "bisphere"', 'particle_shape = "sphere"')
+        .replace("aspect_ratio = 1.25\n", "")
+        .replace("tip_speed_mm_s = 100", "tip_speed_mm_s = 200")
+    )
+    assert (
+        'particle_shape = "sphere"' in text
+        and "tip_speed_mm_s = 200" in text
+        and "aspect_ratio" not in text
+    )
     (exp / "experiment.toml").write_text(text)
     return exp
 
@@ -194,7 +210,9 @@ def eepa_compressibility(tmp_path) -> Path:
     exp = tmp_path / "eepa_compressibility"
     shutil.copytree(REPO / "experiments" / "quickstart_compressibility", exp)
     text = (exp / "experiment.toml").read_text()
-    head = text[:text.index("[material]")].replace('contact_model = "hertz_sjkr2"', 'contact_model = "eepa"')
+    head = text[: text.index("[material]")].replace(
+        'contact_model = "hertz_sjkr2"', 'contact_model = "eepa"'
+    )
     (exp / "experiment.toml").write_text(head + EEPA_MATERIAL)
     return exp
 

@@ -38,9 +38,17 @@ def test_settled_column_static_balance(liggghts_bin, tmp_path):
 
     out = tmp_path / "fields.h5"
     summary = coarse_grain_files(
-        [tmp_path / "particles.dump"], [tmp_path / "contacts.dump"], spacing=1e-3, cells=None,
-        width_factor=1.0, average=True, out=out, vtk_dir=None, plots_dir=None, progress=False,
-    )  # fmt: skip
+        [tmp_path / "particles.dump"],
+        [tmp_path / "contacts.dump"],
+        spacing=1e-3,
+        cells=None,
+        width_factor=1.0,
+        average=True,
+        out=out,
+        vtk_dir=None,
+        plots_dir=None,
+        progress=False,
+    )
     assert summary["frames"] == 5
     np.testing.assert_allclose(summary["mass_in_grid_kg"], summary["mass_total_kg"], rtol=1e-10)
     with h5py.File(out) as f:

@@ -3,7 +3,8 @@
 Two runs of a Plackett-Burman study (3 parameters) run on the local backend and on Dask, one
 Dask worker killed during a run: the run is retried, and as LIGGGHTS on one core is
 deterministic every run's physics must be identical.  (Two runs, not the design's four: two are
-what two workers need, and each tiny run costs some 20 s of a core.)  Killing the worker twice records the run
+what two workers need, and each tiny run costs some 20 s of a core.)  Killing the worker twice
+records the run
 as failed (with a stand-in binary that only sleeps, as does the cancel test).
 """
 
@@ -44,7 +45,9 @@ def small_experiment(root: Path, source: Path) -> Path:
     shutil.copytree(source, target)
     toml = (target / "experiment.toml").read_text()
     toml = re.sub(r"\[parameters\.cohesion_energy_density\][^\[]*", "", toml)
-    toml = toml.replace("[material]\n", '[material]\ncohesion_energy_density = { value = 10, unit = "kJ/m3" }\n', 1)
+    toml = toml.replace(
+        "[material]\n", '[material]\ncohesion_energy_density = { value = 10, unit = "kJ/m3" }\n', 1
+    )
     (target / "experiment.toml").write_text(toml + "\n[calibration]\nsmallest_design = true\n")
     return target
 
@@ -54,7 +57,10 @@ def physics(result: dict) -> dict:
 
 
 def results_by_run(workspace: Path) -> dict[str, dict]:
-    return {d.name: json.loads((d / "result.json").read_text()) for d in sorted((workspace / "runs").iterdir())}
+    return {
+        d.name: json.loads((d / "result.json").read_text())
+        for d in sorted((workspace / "runs").iterdir())
+    }
 
 
 def process_in(run_dir: Path, parents: set[int], timeout_s: float = 60.0) -> psutil.Process:
@@ -102,7 +108,9 @@ def experiment(tmp_path_factory, sphere_quickstart):
 @pytest.fixture(scope="module")
 def two_specs(experiment, liggghts_bin):
     """The design's first two runs (distinct points)."""
-    specs = [row[0] for row in specs_for(experiment, pb_design(experiment), build_id(liggghts_bin))[:2]]
+    specs = [
+        row[0] for row in specs_for(experiment, pb_design(experiment), build_id(liggghts_bin))[:2]
+    ]
     assert specs[0]["material"] != specs[1]["material"]
     return specs
 
@@ -127,13 +135,16 @@ def backend():
     b.close()
 
 
-def test_dask_runs_equal_local_runs_with_a_killed_worker(two_specs, local_results, backend, liggghts_bin,
-                                                         tmp_path):
+def test_dask_runs_equal_local_runs_with_a_killed_worker(
+    two_specs, local_results, backend, liggghts_bin, tmp_path
+):
     """Every run bit-identical to the local backend's, although one worker is killed mid-run."""
     ws = Workspace(tmp_path / "ws_dask")
     victim_dir = ws.run_dir(two_specs[0])
     with ws:
-        thread, box = in_thread(run_specs, ws, two_specs, binary=liggghts_bin, backend=backend, progress=False)
+        thread, box = in_thread(
+            run_specs, ws, two_specs, binary=liggghts_bin, backend=backend, progress=False
+        )
         sim = process_in(victim_dir, set(backend.worker_pids().values()))
         time.sleep(1.0)  # well into the run
         killed_at = time.time()
@@ -153,7 +164,9 @@ def test_dask_runs_equal_local_runs_with_a_killed_worker(two_specs, local_result
         assert physics(result) == physics(local_results[rid]), rid
     assert len({r["bfe_mJ"] for r in dask_results.values()}) == 2  # two points, two results
     # the killed run was run again from the start, after the kill
-    retried = time.mktime(time.strptime(dask_results[victim_dir.name]["started_at"], "%Y-%m-%dT%H:%M:%S"))
+    retried = time.mktime(
+        time.strptime(dask_results[victim_dir.name]["started_at"], "%Y-%m-%dT%H:%M:%S")
+    )
     assert retried >= int(killed_at)
 
 
@@ -169,8 +182,14 @@ def test_a_run_whose_worker_dies_twice_is_recorded_failed(experiment, backend, t
     specs = specs_for(experiment, pb_design(experiment), "LIGGGHTS (Version test build)")[0][:1]
     run_dir = ws.run_dir(specs[0])
     with ws:
-        thread, box = in_thread(run_specs, ws, specs, binary=fake_liggghts(tmp_path, 60), backend=backend,
-                                progress=False)
+        thread, box = in_thread(
+            run_specs,
+            ws,
+            specs,
+            binary=fake_liggghts(tmp_path, 60),
+            backend=backend,
+            progress=False,
+        )
         for _ in range(2):
             sim = process_in(run_dir, set(backend.worker_pids().values()))
             os.kill(sim.ppid(), signal.SIGKILL)
@@ -179,11 +198,15 @@ def test_a_run_whose_worker_dies_twice_is_recorded_failed(experiment, backend, t
     assert not thread.is_alive() and "error" not in box, box.get("error")
     (result,) = box["value"].results
     assert result["status"] == "failed" and result["reason"].startswith("worker died twice: ")
-    assert read_result(run_dir) == result  # written, so a resumed study does not run it a third time
+    assert (
+        read_result(run_dir) == result
+    )  # written, so a resumed study does not run it a third time
 
 
 def test_cancel_kills_the_running_simulations(experiment, backend, tmp_path):
-    own = DaskBackend(backend.client, jobs=2, max_cores=1)  # its own cancel token on the shared cluster
+    own = DaskBackend(
+        backend.client, jobs=2, max_cores=1
+    )  # its own cancel token on the shared cluster
     ws = Workspace(tmp_path / "ws_cancel")
     (spec,) = specs_for(experiment, pb_design(experiment), "LIGGGHTS (Version test build)")[0]
     run_dir = ws.prepare(spec)
@@ -193,7 +216,9 @@ def test_cancel_kills_the_running_simulations(experiment, backend, tmp_path):
     own.cancel()
     assert isinstance(fut.exception(timeout=10), Cancelled)
     assert gone(sim, 1.0) and time.monotonic() - started < 3
-    assert read_result(run_dir) is None  # an interrupted run leaves no result: it runs again next time
+    assert (
+        read_result(run_dir) is None
+    )  # an interrupted run leaves no result: it runs again next time
 
 
 class FakeClient:
@@ -211,8 +236,11 @@ class FakeClient:
 
 def test_workers_that_cannot_see_the_workspace_are_an_error(tmp_path):
     backend = DaskBackend(FakeClient({"tcp://a:1": True, "tcp://b:1": False}), jobs=2, max_cores=1)
-    with pytest.raises(CalibError, match="workers cannot see the workspace .*ws: it must be on a filesystem "
-                                         "shared with the workers"):
+    with pytest.raises(
+        CalibError,
+        match="workers cannot see the workspace .*ws: it must be on a filesystem "
+        "shared with the workers",
+    ):
         backend.check_shared(tmp_path / "ws")
     assert list((tmp_path / "ws").iterdir()) == []  # the token is removed again
     DaskBackend(FakeClient({"tcp://a:1": True}), jobs=1, max_cores=1).check_shared(tmp_path / "ws")
@@ -227,31 +255,50 @@ def test_a_worker_without_the_run_directory_refuses_the_run(tmp_path, monkeypatc
 def test_connect_to_a_running_scheduler_reads_the_worker_cores(backend, tmp_path):
     connected = DaskBackend.connect(backend.client.scheduler.address)
     try:
-        assert connected.jobs == 2 and connected._max_cores == 1  # two workers with resource cores=1
+        assert (
+            connected.jobs == 2 and connected._max_cores == 1
+        )  # two workers with resource cores=1
         connected.check_shared(tmp_path)
-        with pytest.raises(CalibError, match="mpi = 2 is more than the 1 cores of the largest worker"):
+        with pytest.raises(
+            CalibError, match="mpi = 2 is more than the 1 cores of the largest worker"
+        ):
             connected.submit(tmp_path / "runs" / "x", {}, binary="liggghts", timeout_s=None, mpi=2)
     finally:
         connected.close()
     assert backend.client.submit(sum, [1, 2]).result() == 3  # the shared cluster is untouched
 
 
-@pytest.mark.parametrize(("kind", "options", "message"), [
-    ("local", {"scheduler": "tcp://h:8786"}, "--scheduler needs --backend dask"),
-    ("local", {"cluster": "slurm"}, "--cluster needs --backend dask"),
-    ("slurmish", {}, "unknown backend 'slurmish'"),
-    ("dask", {"scheduler": "tcp://h:8786", "cluster": "slurm"}, "either --scheduler or --cluster"),
-    ("dask", {"cluster": "slurm"}, "--cluster slurm needs --cluster-config FILE"),
-    ("dask", {"cluster_config": Path("c.toml")}, "--cluster-config needs --cluster slurm|pbs"),
-])
+@pytest.mark.parametrize(
+    ("kind", "options", "message"),
+    [
+        ("local", {"scheduler": "tcp://h:8786"}, "--scheduler needs --backend dask"),
+        ("local", {"cluster": "slurm"}, "--cluster needs --backend dask"),
+        ("slurmish", {}, "unknown backend 'slurmish'"),
+        (
+            "dask",
+            {"scheduler": "tcp://h:8786", "cluster": "slurm"},
+            "either --scheduler or --cluster",
+        ),
+        ("dask", {"cluster": "slurm"}, "--cluster slurm needs --cluster-config FILE"),
+        ("dask", {"cluster_config": Path("c.toml")}, "--cluster-config needs --cluster slurm|pbs"),
+    ],
+)
 def test_make_backend_refuses_option_mixes(tmp_path, kind, options, message):
-    kwargs = {"jobs": 2, "scheduler": None, "cluster": None, "cluster_config": None, "workspace": tmp_path, **options}
+    kwargs = {
+        "jobs": 2,
+        "scheduler": None,
+        "cluster": None,
+        "cluster_config": None,
+        "workspace": tmp_path,
+        **options,
+    }
     with pytest.raises(CalibError, match=re.escape(message)):
         dask_backend.make_backend(kind, **kwargs)
 
 
 def test_make_backend_local_is_the_local_backend(tmp_path):
-    local = dask_backend.make_backend("local", jobs=3, scheduler=None, cluster=None, cluster_config=None,
-                                      workspace=tmp_path)
+    local = dask_backend.make_backend(
+        "local", jobs=3, scheduler=None, cluster=None, cluster_config=None, workspace=tmp_path
+    )
     assert isinstance(local, LocalBackend) and local.jobs == 3
     local.close()

@@ -23,8 +23,14 @@ def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin, capsys
     from calib.runner.backends.local import LocalBackend
 
     material = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "restitution": 0.5})
-    kwargs = dict(speed_rpm=60.0, time_s=1.0, preset="tiny", workspace=tmp_path,
-                  binary=liggghts_bin, timeout_s=85)
+    kwargs = dict(
+        speed_rpm=60.0,
+        time_s=1.0,
+        preset="tiny",
+        workspace=tmp_path,
+        binary=liggghts_bin,
+        timeout_s=85,
+    )
     dask = DaskBackend.local(n_workers=1, threads_per_worker=1)
     try:
         [(run_dir, result)] = run_dosing(material, backend=dask, **kwargs)
@@ -38,9 +44,14 @@ def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin, capsys
     finally:
         local.close()
     assert result["particles_inserted"] >= 0.9 * result["particles_planned"]
-    # no particle is lost except through the outlet (and the sink below the floor, which counts them)
+    # no particle is lost except through the outlet (and the sink below the floor, which counts
+    # them)
     assert result["lost_particles"] == 0
-    assert 0 < result["max_speed_m_s"] < max_speed(plan_from_spec(json.loads((run_dir / "spec.json").read_text())))
+    assert (
+        0
+        < result["max_speed_m_s"]
+        < max_speed(plan_from_spec(json.loads((run_dir / "spec.json").read_text())))
+    )
     # in the system + deleted by the sink = inserted
     assert abs(result["mass_balance_error"]) < 1e-4
     raw = read_raw(run_dir / "dosing_raw.txt")
@@ -53,7 +64,9 @@ def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin, capsys
     summary = analyse_run(run_dir)
     flow = pd.read_csv(run_dir / "analysis" / "flow_rate.csv")
     dt = np.diff(np.r_[0.0, flow["time_s"]])
-    assert float((flow["flow_rate_g_s"] * dt).sum()) == pytest.approx(summary["mass_out_g"], rel=1e-6)
+    assert float((flow["flow_rate_g_s"] * dt).sum()) == pytest.approx(
+        summary["mass_out_g"], rel=1e-6
+    )
     bins = pd.read_csv(run_dir / "analysis" / "bin_mass.csv")
     assert bins.iloc[0, 2:].min() > 0  # every dose unit holds powder at the start of discharge
     assert summary["floor_covered_area_mm2"] > 0
@@ -102,20 +115,54 @@ def test_dosing_seed_is_the_insertion_seed_and_is_checked(tmp_path, monkeypatch,
 
     monkeypatch.setattr(backends, "execute_spec", fake)
     for seed in (None, 7):
-        run_dosing(material_source(toml), speed_rpm=None, time_s=None, preset="tiny",
-                   workspace=tmp_path / "ws", binary=str(exe), timeout_s=10, seed=seed)
+        run_dosing(
+            material_source(toml),
+            speed_rpm=None,
+            time_s=None,
+            preset="tiny",
+            workspace=tmp_path / "ws",
+            binary=str(exe),
+            timeout_s=10,
+            seed=seed,
+        )
     (dir_1, spec_1), (dir_7, spec_7) = seen
     assert (spec_1["seed"], spec_7["seed"]) == (1, 7) and dir_1 != dir_7
     capsys.readouterr()
     # seeds 6, 7, 8: 7 is done (a recorded failure is a result), so 6 and 8 run
-    assert main(["dosing", "run", "--material", str(toml), "--seed", "6", "--replicates", "3", "--liggghts", str(exe),
-                 "--workspace", str(tmp_path / "ws"), "--no-progress"]) == 1  # the runs "failed"
+    assert (
+        main(
+            [
+                "dosing",
+                "run",
+                "--material",
+                str(toml),
+                "--seed",
+                "6",
+                "--replicates",
+                "3",
+                "--liggghts",
+                str(exe),
+                "--workspace",
+                str(tmp_path / "ws"),
+                "--no-progress",
+            ]
+        )
+        == 1
+    )  # the runs "failed"
     assert sorted(s["seed"] for _, s in seen[2:]) == [6, 8]
     out = capsys.readouterr().out
     assert out.count("run directory") == 3 and out.count("not run (test)") == 3
-    assert main(["dosing", "run", "--material", str(toml), "--seed", "-1", "--liggghts", str(exe)]) == 2
+    assert (
+        main(["dosing", "run", "--material", str(toml), "--seed", "-1", "--liggghts", str(exe)])
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--seed" in err[0] and "Traceback" not in err[0]
-    assert main(["dosing", "run", "--material", str(toml), "--replicates", "0", "--liggghts", str(exe)]) == 2
+    assert (
+        main(
+            ["dosing", "run", "--material", str(toml), "--replicates", "0", "--liggghts", str(exe)]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--replicates" in err[0]

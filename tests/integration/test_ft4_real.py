@@ -23,7 +23,9 @@ def check_run(run_dir: Path, solid_density: float):
     # the descent's sanity checks ran: every sphere is in the vessel, nothing moved wildly faster
     # than the blade (the parser fails a run above MAX_SPEED_TIP_SPEEDS)
     assert result["escaped_spheres"] == 0
-    assert 0 < result["max_speed_m_s"] < MAX_SPEED_TIP_SPEEDS * result["deck"]["tip_speed_mm_s"] * 1e-3
+    assert (
+        0 < result["max_speed_m_s"] < MAX_SPEED_TIP_SPEEDS * result["deck"]["tip_speed_mm_s"] * 1e-3
+    )
     # a poured bed of bi-spheres packs at a solid fraction between loose and dense random packing
     assert 0.35 < result["bulk_density_g_ml"] * 1e3 / solid_density < 0.70
     assert math.isfinite(result["bfe_mJ"]) and result["bfe_mJ"] > 0
@@ -40,17 +42,29 @@ def check_run(run_dir: Path, solid_density: float):
 
 def test_tiny_hertz_run_via_cli(liggghts_bin, tmp_path, capsys):
     ws = tmp_path / "ws"
-    assert main(["simulate", str(QUICKSTART), "--workspace", str(ws), "--liggghts", liggghts_bin]) == 0
+    assert (
+        main(["simulate", str(QUICKSTART), "--workspace", str(ws), "--liggghts", liggghts_bin]) == 0
+    )
     out = capsys.readouterr().out
     assert "BFE" in out and "mJ" in out and "g/mL" in out and "timestep" in out
     (run_dir,) = (ws / "runs").iterdir()
-    for name in ("spec.json", "in.liggghts", "meshes/vessel.stl", "meshes/blade.stl", "log.liggghts", "ft4.csv", "result.json"):
+    for name in (
+        "spec.json",
+        "in.liggghts",
+        "meshes/vessel.stl",
+        "meshes/blade.stl",
+        "log.liggghts",
+        "ft4.csv",
+        "result.json",
+    ):
         assert (run_dir / name).is_file(), name
     result = check_run(run_dir, 2500.0)
     assert f"{result['bfe_mJ']:.4g} mJ" in out
     # asking again re-uses the finished run: nothing is simulated twice
     before = (run_dir / "result.json").stat().st_mtime_ns
-    assert main(["simulate", str(QUICKSTART), "--workspace", str(ws), "--liggghts", liggghts_bin]) == 0
+    assert (
+        main(["simulate", str(QUICKSTART), "--workspace", str(ws), "--liggghts", liggghts_bin]) == 0
+    )
     assert (run_dir / "result.json").stat().st_mtime_ns == before
 
 
@@ -73,7 +87,12 @@ low = 0.001
 high = 0.02
 unit = "J/m2"
 """)
-    assert main(["simulate", str(exp), "--workspace", str(tmp_path / "ws"), "--liggghts", liggghts_bin]) == 0
+    assert (
+        main(
+            ["simulate", str(exp), "--workspace", str(tmp_path / "ws"), "--liggghts", liggghts_bin]
+        )
+        == 0
+    )
     (run_dir,) = (tmp_path / "ws" / "runs").iterdir()
     result = check_run(run_dir, 2500.0)
     assert result["deck"]["limited_by"] == "elastic"
@@ -86,8 +105,18 @@ def test_a_run_that_dies_shows_its_error(liggghts_bin, tmp_path, capsys):
     shutil.copy(src, templates / "partials" / "settle.j2")
     with open(templates / "partials" / "settle.j2", "a") as fh:
         fh.write("fix broken all no/such/style\n")
-    code = main(["simulate", str(QUICKSTART), "--workspace", str(tmp_path / "ws"), "--liggghts", liggghts_bin,
-                 "--templates", str(templates)])
+    code = main(
+        [
+            "simulate",
+            str(QUICKSTART),
+            "--workspace",
+            str(tmp_path / "ws"),
+            "--liggghts",
+            liggghts_bin,
+            "--templates",
+            str(templates),
+        ]
+    )
     assert code == 1
     out = capsys.readouterr().out
     assert "FAILED" in out and "ERROR" in out and "Invalid fix style" in out
@@ -102,9 +131,17 @@ def test_tiny_cycle_conditions_splits_and_tests_down_and_up(liggghts_bin, tmp_pa
     so that the test stays short."""
     exp = tmp_path / "cycle"
     exp.mkdir()
-    text = (QUICKSTART / "experiment.toml").read_text().replace(
-        'contact_model = "hertz_sjkr2"\n', 'contact_model = "hertz_sjkr2"\ndescent_face = "compacting"\n'
-        'conditioning = true\nconditioning_tip_speed_mm_s = 200\nupward_traverse = true\nstop_clearance_mm = 3\n', 1)
+    text = (
+        (QUICKSTART / "experiment.toml")
+        .read_text()
+        .replace(
+            'contact_model = "hertz_sjkr2"\n',
+            'contact_model = "hertz_sjkr2"\ndescent_face = "compacting"\n'
+            "conditioning = true\nconditioning_tip_speed_mm_s = 200\nupward_traverse = true\n"
+            "stop_clearance_mm = 3\n",
+            1,
+        )
+    )
     text = text.replace("tip_speed_mm_s = 100", "tip_speed_mm_s = 200")
     (exp / "experiment.toml").write_text(text)
     shutil.copy(QUICKSTART / "measured_ft4.csv", exp / "measured_ft4.csv")
@@ -123,8 +160,12 @@ def test_tiny_cycle_conditions_splits_and_tests_down_and_up(liggghts_bin, tmp_pa
     assert energies["test 1 down"] > energies["test 1 up"]
     assert result["bfe_mJ"] == energies["test 1 down"]
     # SE: the upward energy over the split mass (g)
-    split_mass_g = result["conditioned_bulk_density_g_ml"] * 1e3 * result["deck"]["split_volume_ml"] * 1e-3
-    assert result["specific_energy_mJ_g"] == pytest.approx(energies["test 1 up"] / split_mass_g, rel=1e-9)
+    split_mass_g = (
+        result["conditioned_bulk_density_g_ml"] * 1e3 * result["deck"]["split_volume_ml"] * 1e-3
+    )
+    assert result["specific_energy_mJ_g"] == pytest.approx(
+        energies["test 1 up"] / split_mass_g, rel=1e-9
+    )
     # conditioning rearranges the bed: its density below the split moves, but stays a packing
     assert 0.9 < result["conditioned_bulk_density_g_ml"] / result["bulk_density_g_ml"] < 1.2
     curves = pd.read_csv(run_dir / "ft4_traverses.csv")

@@ -40,17 +40,32 @@ smallest_design = true
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory, liggghts_bin, sphere_quickstart):
-    """A 3-parameter quickstart of spheres (4 screening runs) and a twin target made by `calib twin`."""
+    """A 3-parameter quickstart of spheres (4 screening runs) and a twin target made by `calib
+    twin`."""
     root = tmp_path_factory.mktemp("opt")
     exp = root / "exp"
     shutil.copytree(sphere_quickstart, exp)
     text = (exp / "experiment.toml").read_text()
-    text = text.replace("[parameters.rolling_friction]\nlow = 0.02\nhigh = 0.3\nscale = \"log\"\n", "")
+    text = text.replace(
+        '[parameters.rolling_friction]\nlow = 0.02\nhigh = 0.3\nscale = "log"\n', ""
+    )
     text = text.split("[targets]")[0].split("[calibration]")[0] + TARGETS
     (exp / "experiment.toml").write_text(text)
     twin = root / "twin"
-    code = main(["twin", str(exp), "--out", str(twin), "--seed", "3", "--workspace", str(root / "ws"),
-                 "--liggghts", liggghts_bin])
+    code = main(
+        [
+            "twin",
+            str(exp),
+            "--out",
+            str(twin),
+            "--seed",
+            "3",
+            "--workspace",
+            str(root / "ws"),
+            "--liggghts",
+            liggghts_bin,
+        ]
+    )
     assert code == 0
     return root, exp, twin
 
@@ -60,7 +75,8 @@ def test_twin_experiment_is_well_formed(base):
     truth = tomllib.loads((twin / "truth.toml").read_text())
     loaded = load_experiment(twin)
     assert loaded.measurements[0].measured.bulk_density_g_ml == pytest.approx(
-        truth["responses"]["bulk_density_g_ml"])
+        truth["responses"]["bulk_density_g_ml"]
+    )
     assert set(truth["parameters"]) == set(loaded.space.names)
     for name, value in truth["parameters"].items():
         p = loaded.space[name]
@@ -73,8 +89,21 @@ def test_twin_experiment_is_well_formed(base):
 def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys, png):
     root, exp, twin = base
     ws = root / "ws"  # the twin's own run is in this workspace too: reused, never re-run
-    code = main(["optimise", str(twin), "--workspace", str(ws), "--jobs", "2", "--max-runs", "20",
-                 "--liggghts", liggghts_bin, "--no-progress"])
+    code = main(
+        [
+            "optimise",
+            str(twin),
+            "--workspace",
+            str(ws),
+            "--jobs",
+            "2",
+            "--max-runs",
+            "20",
+            "--liggghts",
+            liggghts_bin,
+            "--no-progress",
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 0, out
     assert "converged after" in out
@@ -84,7 +113,8 @@ def test_converges_on_the_twin_inside_the_budget(base, liggghts_bin, capsys, png
     assert (history["torque_nrmse"] > 0.60).any() and (history["bfe_error"] > 0.5).any()
     cal = tomllib.loads((ws / "calibrated.toml").read_text())
     assert cal["converged"] is True and cal["contact_model"] == "hertz_sjkr2"
-    # the best run is the lowest score (when a batch's two runs both meet the targets, not the first)
+    # the best run is the lowest score (when a batch's two runs both meet the targets, not the
+    # first)
     best = history[history["run_id"] == cal["run_id"]].iloc[0]
     assert best["meets_targets"] and best["score"] == history["score"].min()
     # the verdict is recomputed from the run's own result, against every measured target
@@ -115,11 +145,26 @@ def test_unreachable_target_stops_honestly(base, liggghts_bin, tmp_path, capsys)
     shutil.copytree(twin, impossible)
     path = impossible / "experiment.toml"
     lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("bulk_density_g_ml")]
-    path.write_text("\n".join(lines).replace("[measured]", "[measured]\nbulk_density_g_ml = 2.4") + "\n")
+    path.write_text(
+        "\n".join(lines).replace("[measured]", "[measured]\nbulk_density_g_ml = 2.4") + "\n"
+    )
     ws = tmp_path / "ws"
     shutil.copytree(root / "ws" / "runs", ws / "runs")  # the screening runs are the same specs
-    code = main(["optimise", str(impossible), "--workspace", str(ws), "--jobs", "2", "--max-runs", "6",
-                 "--liggghts", liggghts_bin, "--no-progress"])
+    code = main(
+        [
+            "optimise",
+            str(impossible),
+            "--workspace",
+            str(ws),
+            "--jobs",
+            "2",
+            "--max-runs",
+            "6",
+            "--liggghts",
+            liggghts_bin,
+            "--no-progress",
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 3
     assert "not converged: the budget ran out after 6 runs" in out
@@ -134,29 +179,66 @@ def test_resume_continues_the_same_history(base, liggghts_bin, tmp_path):
     root, exp, twin = base
     strict = tmp_path / "strict"
     shutil.copytree(twin, strict)
-    (strict / "experiment.toml").write_text((strict / "experiment.toml").read_text()
-                                            .replace("bulk_density_tolerance = 0.02", "bulk_density_tolerance = 0.0001"))
+    (strict / "experiment.toml").write_text(
+        (strict / "experiment.toml")
+        .read_text()
+        .replace("bulk_density_tolerance = 0.02", "bulk_density_tolerance = 0.0001")
+    )
     ws = tmp_path / "ws"
     shutil.copytree(root / "ws" / "runs", ws / "runs")
-    argv = [sys.executable, "-m", "calib.cli", "optimise", str(strict), "--workspace", str(ws), "--jobs", "1",
-            "--max-runs", "7", "--liggghts", liggghts_bin, "--no-progress"]
-    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    argv = [
+        sys.executable,
+        "-m",
+        "calib.cli",
+        "optimise",
+        str(strict),
+        "--workspace",
+        str(ws),
+        "--jobs",
+        "1",
+        "--max-runs",
+        "7",
+        "--liggghts",
+        liggghts_bin,
+        "--no-progress",
+    ]
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
     deadline = time.monotonic() + 180
+
     def iteration_results():
         if not (ws / "proposals.json").exists():
             return 0
         ids = [p["run_id"] for p in json.loads((ws / "proposals.json").read_text())["proposals"]]
         return sum((ws / "runs" / i / "result.json").exists() for i in ids)
+
     while time.monotonic() < deadline and iteration_results() < 1:
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     before = json.loads((ws / "proposals.json").read_text())["proposals"]
-    done_before = {p["run_id"]: (ws / "runs" / p["run_id"] / "result.json").stat().st_mtime_ns
-                   for p in before if (ws / "runs" / p["run_id"] / "result.json").exists()}
+    done_before = {
+        p["run_id"]: (ws / "runs" / p["run_id"] / "result.json").stat().st_mtime_ns
+        for p in before
+        if (ws / "runs" / p["run_id"] / "result.json").exists()
+    }
     assert done_before
-    code = main(["optimise", str(strict), "--workspace", str(ws), "--jobs", "1", "--max-runs", "7",
-                 "--liggghts", liggghts_bin, "--no-progress"])
+    code = main(
+        [
+            "optimise",
+            str(strict),
+            "--workspace",
+            str(ws),
+            "--jobs",
+            "1",
+            "--max-runs",
+            "7",
+            "--liggghts",
+            liggghts_bin,
+            "--no-progress",
+        ]
+    )
     assert code == 3
     after = json.loads((ws / "proposals.json").read_text())["proposals"]
     assert after[: len(before)] == before  # the same history, continued

@@ -29,7 +29,9 @@ def small_experiment(tmp_path: Path, source: Path, extra: str = "") -> Path:
     exp = tmp_path / "small"
     shutil.copytree(source, exp)
     text = (exp / "experiment.toml").read_text()
-    text = text.replace("[parameters.rolling_friction]\nlow = 0.02\nhigh = 0.3\nscale = \"log\"\n", "")
+    text = text.replace(
+        '[parameters.rolling_friction]\nlow = 0.02\nhigh = 0.3\nscale = "log"\n', ""
+    )
     text += "\n[calibration]\nsmallest_design = true\n" + extra
     (exp / "experiment.toml").write_text(text)
     assert len(load_experiment(exp).space) == 3
@@ -49,12 +51,25 @@ def _refit(design: pd.DataFrame, responses: pd.DataFrame, names: list[str], resp
 
 
 def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, capsys, png):
-    """The paper's 12-run study over the quickstart's four parameters, on the cheaper sphere deck."""
+    """The paper's 12-run study over the quickstart's four parameters, on the cheaper sphere
+    deck."""
     exp = load_experiment(sphere_quickstart)
     names = exp.space.names
     ws = tmp_path / "ws"
-    code = main(["run", "plackett-burman", str(sphere_quickstart), "--workspace", str(ws), "--jobs", "2",
-                 "--liggghts", liggghts_bin, "--no-progress"])
+    code = main(
+        [
+            "run",
+            "plackett-burman",
+            str(sphere_quickstart),
+            "--workspace",
+            str(ws),
+            "--jobs",
+            "2",
+            "--liggghts",
+            liggghts_bin,
+            "--no-progress",
+        ]
+    )
     out = capsys.readouterr().out
     design = pd.read_csv(ws / "design.csv")
     # the design: PB-12's columns (4 parameters, 7 dummies) in the experiment's seeded row order,
@@ -65,7 +80,8 @@ def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, 
     assert design[coded].to_numpy().tolist() == pb.coded.tolist()
     factors = np.array([p.display_factor for p in exp.space])
     assert design[[p.label for p in exp.space]].to_numpy() == pytest.approx(
-        exp.space.to_physical(pb.factors) / factors)
+        exp.space.to_physical(pb.factors) / factors
+    )
     responses = pd.read_csv(ws / "responses.csv")
     assert responses["run_id"].tolist() == design["run_id"].tolist()
     ok = responses["status"] == "ok"
@@ -73,8 +89,10 @@ def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, 
     # exit 1 exactly when a run failed, which the study reports and survives
     assert code == (1 if failed else 0), out
     if failed:
-        assert (f"note: {failed} of 12 runs failed; the model is fitted to the {12 - failed} "
-                "finished ones") in out
+        assert (
+            f"note: {failed} of 12 runs failed; the model is fitted to the {12 - failed} "
+            "finished ones"
+        ) in out
     # responses.csv is exactly what the run directories hold
     for _, row in responses.iterrows():
         result = json.loads((ws / "runs" / row["run_id"] / "result.json").read_text())
@@ -109,8 +127,11 @@ def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, 
     assert est["targets"] == pytest.approx(targets) and est["targets"]["bulk_density_g_ml"] == 1.271
     x = np.array([est["coded"][n] for n in names])
     assert [est["parameters"][p.name] for p in exp.space] == pytest.approx(
-        [v / p.display_factor for v, p in zip(exp.space.to_physical(x[None, :])[0], exp.space,
-                                               strict=True)])
+        [
+            v / p.display_factor
+            for v, p in zip(exp.space.to_physical(x[None, :])[0], exp.space, strict=True)
+        ]
+    )
     gradient, size = np.zeros(4), np.zeros(4)
     for response, target in targets.items():
         coef, intercept = model[response]
@@ -137,18 +158,31 @@ def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, 
 
 def test_dry_run_is_reproducible(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
-    assert main(["run", "plackett-burman", str(QUICKSTART), "--workspace", str(a), "--dry-run"]) == 0
-    assert main(["run", "plackett-burman", str(QUICKSTART), "--workspace", str(b), "--dry-run"]) == 0
+    assert (
+        main(["run", "plackett-burman", str(QUICKSTART), "--workspace", str(a), "--dry-run"]) == 0
+    )
+    assert (
+        main(["run", "plackett-burman", str(QUICKSTART), "--workspace", str(b), "--dry-run"]) == 0
+    )
     assert (a / "design.csv").read_bytes() == (b / "design.csv").read_bytes()
     decks_a = sorted((a / "runs").glob("*/in.liggghts"))
-    # a repeated design point is the same spec: one run directory (PB-12 on 4 factors repeats one row)
+    # a repeated design point is the same spec: one run directory (PB-12 on 4 factors repeats one
+    # row)
     design = pd.read_csv(a / "design.csv")
-    assert len(decks_a) == design["run_id"].nunique() == len({tuple(r) for r in plackett_burman(4).factors})
+    assert (
+        len(decks_a)
+        == design["run_id"].nunique()
+        == len({tuple(r) for r in plackett_burman(4).factors})
+    )
     for deck in decks_a:
         assert deck.read_bytes() == (b / "runs" / deck.parent.name / "in.liggghts").read_bytes()
         assert not (deck.parent / "result.json").exists()
-    coded = pd.read_csv(a / "design.csv")[[c for c in pd.read_csv(a / "design.csv").columns if c.startswith("coded_")]]
-    assert np.array_equal(np.sort(coded.to_numpy(), axis=0), np.sort(plackett_burman(4).coded, axis=0))
+    coded = pd.read_csv(a / "design.csv")[
+        [c for c in pd.read_csv(a / "design.csv").columns if c.startswith("coded_")]
+    ]
+    assert np.array_equal(
+        np.sort(coded.to_numpy(), axis=0), np.sort(plackett_burman(4).coded, axis=0)
+    )
 
 
 def test_kill_9_leaves_no_liggghts_and_resumes_cleanly(liggghts_bin, sphere_quickstart, tmp_path):
@@ -158,15 +192,32 @@ def test_kill_9_leaves_no_liggghts_and_resumes_cleanly(liggghts_bin, sphere_quic
 
     exp = small_experiment(tmp_path, sphere_quickstart)
     ws = tmp_path / "ws"
-    argv = [sys.executable, "-m", "calib.cli", "run", "plackett-burman", str(exp), "--workspace", str(ws),
-            "--jobs", "2", "--liggghts", liggghts_bin, "--no-progress"]
+    argv = [
+        sys.executable,
+        "-m",
+        "calib.cli",
+        "run",
+        "plackett-burman",
+        str(exp),
+        "--workspace",
+        str(ws),
+        "--jobs",
+        "2",
+        "--liggghts",
+        liggghts_bin,
+        "--no-progress",
+    ]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 180
-    while time.monotonic() < deadline and not (list(ws.glob("runs/*/result.json"))
-                                                and len(running_in(ws, "liggghts")) == 2
-                                                and len(list(ws.glob(f"runs/*/{PIDFILE}"))) == 2):
+    while time.monotonic() < deadline and not (
+        list(ws.glob("runs/*/result.json"))
+        and len(running_in(ws, "liggghts")) == 2
+        and len(list(ws.glob(f"runs/*/{PIDFILE}"))) == 2
+    ):
         time.sleep(0.1)
-    assert len(running_in(ws, "liggghts")) == 2, "expected two LIGGGHTS runs going at the moment of the kill"
+    assert len(running_in(ws, "liggghts")) == 2, (
+        "expected two LIGGGHTS runs going at the moment of the kill"
+    )
     os.kill(proc.pid, signal.SIGKILL)  # calib only: LIGGGHTS runs in its own session
     proc.wait()
     deadline = time.monotonic() + 5
@@ -184,28 +235,59 @@ def test_kill_9_leaves_no_liggghts_and_resumes_cleanly(liggghts_bin, sphere_quic
     second = subprocess.run(argv, capture_output=True, text=True, timeout=120)
     assert second.returncode == 2, second.stderr
     assert second.stderr.strip().splitlines() == [
-        f"calib: error: {ws}: another calib command is using this workspace; wait for it to finish or use another "
-        "--workspace"]
+        f"calib: error: {ws}: another calib command is using this workspace; wait for it to "
+        "finish or use another "
+        "--workspace"
+    ]
     out, _ = resume.communicate(timeout=600)
     results = [json.loads(p.read_text()) for p in ws.glob("runs/*/result.json")]
     assert len(results) == 4
     assert resume.returncode == (0 if all(r["status"] == "ok" for r in results) else 1), out
     assert "killed a LIGGGHTS" not in out  # nothing was left running to be reaped
-    assert not list(ws.glob(f"runs/*/{PIDFILE}"))  # every record was cleared: each dir had one live writer
+    assert not list(
+        ws.glob(f"runs/*/{PIDFILE}")
+    )  # every record was cleared: each dir had one live writer
     after = {p.parent.name: p.stat().st_mtime_ns for p in ws.glob("runs/*/result.json")}
     for name, mtime in finished.items():
         assert after[name] == mtime, "a finished run was run again"
     # and a third time nothing runs at all
-    code = main(["run", "plackett-burman", str(exp), "--workspace", str(ws), "--liggghts", liggghts_bin, "--no-progress"])
+    code = main(
+        [
+            "run",
+            "plackett-burman",
+            str(exp),
+            "--workspace",
+            str(ws),
+            "--liggghts",
+            liggghts_bin,
+            "--no-progress",
+        ]
+    )
     assert code == resume.returncode
     assert {p.parent.name: p.stat().st_mtime_ns for p in ws.glob("runs/*/result.json")} == after
 
 
-def test_time_outs_are_recorded_and_the_study_goes_on(liggghts_bin, sphere_quickstart, tmp_path, capsys):
+def test_time_outs_are_recorded_and_the_study_goes_on(
+    liggghts_bin, sphere_quickstart, tmp_path, capsys
+):
     exp = small_experiment(tmp_path, sphere_quickstart)
     ws = tmp_path / "ws"
-    code = main(["run", "plackett-burman", str(exp), "--workspace", str(ws), "--jobs", "2", "--timeout", "2",
-                 "--liggghts", liggghts_bin, "--no-progress"])
+    code = main(
+        [
+            "run",
+            "plackett-burman",
+            str(exp),
+            "--workspace",
+            str(ws),
+            "--jobs",
+            "2",
+            "--timeout",
+            "2",
+            "--liggghts",
+            liggghts_bin,
+            "--no-progress",
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 1
     responses = pd.read_csv(ws / "responses.csv")
@@ -221,6 +303,8 @@ def test_lock_refuses_a_second_command(tmp_path, capsys):
 
     ws = tmp_path / "ws"
     with Workspace(ws):
-        code = main(["run", "plackett-burman", str(QUICKSTART), "--workspace", str(ws), "--dry-run"])
+        code = main(
+            ["run", "plackett-burman", str(QUICKSTART), "--workspace", str(ws), "--dry-run"]
+        )
     assert code == 2
     assert "another calib command is using this workspace" in capsys.readouterr().err

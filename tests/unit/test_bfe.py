@@ -18,7 +18,9 @@ def test_constant_force_and_torque():
     h = np.linspace(0.005, 0.025, 11)
     F, T = 2.0, 3e-3
     expected = (F + T / (R * math.tan(math.radians(5.0)))) * 0.020
-    assert ft4.bfe(h, np.full_like(h, F), np.full_like(h, T), R, A) == pytest.approx(expected, rel=1e-12)
+    assert ft4.bfe(h, np.full_like(h, F), np.full_like(h, T), R, A) == pytest.approx(
+        expected, rel=1e-12
+    )
 
 
 def test_linear_force_and_torque_exact():
@@ -26,10 +28,14 @@ def test_linear_force_and_torque_exact():
     a, b, c, d = 0.5, 40.0, 1e-4, 0.2  # F = a + b h, T = c + d h
     k = 1.0 / (R * math.tan(math.radians(5.0)))
     lo, hi = 0.004, 0.020
-    expected = a * (hi - lo) + b * (hi**2 - lo**2) / 2 + k * (c * (hi - lo) + d * (hi**2 - lo**2) / 2)
+    expected = (
+        a * (hi - lo) + b * (hi**2 - lo**2) / 2 + k * (c * (hi - lo) + d * (hi**2 - lo**2) / 2)
+    )
     assert ft4.bfe(h, a + b * h, c + d * h, R, A) == pytest.approx(expected, rel=1e-12)
     # the cumulative energy along the traverse ends at the same value
-    assert ft4.cumulative_energy(h, a + b * h, c + d * h, R, A)[-1] == pytest.approx(expected, rel=1e-12)
+    assert ft4.cumulative_energy(h, a + b * h, c + d * h, R, A)[-1] == pytest.approx(
+        expected, rel=1e-12
+    )
 
 
 def test_helix_sign_does_not_matter_and_zero_is_refused():
@@ -53,7 +59,9 @@ def test_helix_sign_does_not_matter_and_zero_is_refused():
 
 def test_units_of_the_curve_table():
     # 1 N over 10 mm is 10 mJ; 1 mN m of torque adds 1e-3 / (r tan a) N over the same 10 mm
-    curve = pd.DataFrame({"height_mm": [20.0, 15.0, 10.0], "force_N": [1.0, 1.0, 1.0], "torque_mNm": [1.0, 1.0, 1.0]})
+    curve = pd.DataFrame(
+        {"height_mm": [20.0, 15.0, 10.0], "force_N": [1.0, 1.0, 1.0], "torque_mNm": [1.0, 1.0, 1.0]}
+    )
     energy = ft4.bfe_from_curve(curve, 0.0235, A)
     expected = 0.010 * (1.0 + 1e-3 / (R * math.tan(math.radians(5))))
     assert energy == pytest.approx(expected, rel=1e-12)
@@ -61,8 +69,18 @@ def test_units_of_the_curve_table():
 
 def test_resisting_torque_and_force_are_positive():
     # the powder pushes the blade up (+fz) and brakes its counter-clockwise turn (tz < 0)
-    raw = pd.DataFrame({"time_s": [0, 1, 2], "blade_z_m": [0.02, 0.015, 0.01], "fx_N": 0.0, "fy_N": 0.0,
-                        "fz_N": [0.1, 0.2, 0.3], "tx_Nm": 0.0, "ty_Nm": 0.0, "tz_Nm": [-1e-3, -2e-3, -3e-3]})
+    raw = pd.DataFrame(
+        {
+            "time_s": [0, 1, 2],
+            "blade_z_m": [0.02, 0.015, 0.01],
+            "fx_N": 0.0,
+            "fy_N": 0.0,
+            "fz_N": [0.1, 0.2, 0.3],
+            "tx_Nm": 0.0,
+            "ty_Nm": 0.0,
+            "tz_Nm": [-1e-3, -2e-3, -3e-3],
+        }
+    )
     curve = ft4.curve_from_raw(raw, R, A)
     assert list(curve.columns) == ["time_s", "height_mm", "torque_mNm", "force_N", "energy_mJ"]
     assert curve["torque_mNm"].tolist() == pytest.approx([1.0, 2.0, 3.0])
@@ -73,7 +91,9 @@ def test_resisting_torque_and_force_are_positive():
 def test_torque_at_fractions_interpolates_on_the_traverse():
     curve = pd.DataFrame({"height_mm": [20.0, 10.0], "torque_mNm": [0.0, 10.0], "force_N": [0, 0]})
     out = ft4.torque_at_fractions(curve, (0.1, 0.5, 0.9))
-    assert out == pytest.approx({"torque_mNm_at_10pct": 1.0, "torque_mNm_at_50pct": 5.0, "torque_mNm_at_90pct": 9.0})
+    assert out == pytest.approx(
+        {"torque_mNm_at_10pct": 1.0, "torque_mNm_at_50pct": 5.0, "torque_mNm_at_90pct": 9.0}
+    )
 
 
 def test_torque_at_fractions_averages_its_window():
@@ -87,7 +107,9 @@ def test_torque_at_fractions_averages_its_window():
 
 def test_cli_bfe(tmp_path, capsys):
     path = tmp_path / "curve.csv"
-    pd.DataFrame({"height_mm": [40.0, 20.0, 0.0], "torque_mNm": [0.0, 0.0, 0.0], "force_N": [2.0, 2.0, 2.0]}).to_csv(path, index=False)
+    pd.DataFrame(
+        {"height_mm": [40.0, 20.0, 0.0], "torque_mNm": [0.0, 0.0, 0.0], "force_N": [2.0, 2.0, 2.0]}
+    ).to_csv(path, index=False)
     assert main(["bfe", str(path), "--blade-diameter-mm", "48"]) == 0
     assert "BFE = 80.0000 mJ" in capsys.readouterr().out
 

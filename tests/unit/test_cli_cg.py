@@ -22,8 +22,21 @@ def test_cg_cli_conserves_mass_and_velocity(tmp_path, capsys):
     vel = np.tile([0.1, -0.2, 0.05], (200, 1))
     write_dump(tmp_path / "d.dump", [(0, (pos, vel)), (100, (pos + 0.001, vel))])
     out = tmp_path / "f.h5"
-    code = main(["cg", str(tmp_path / "d.dump"), "-o", str(out), "--cells", "10", "10", "10", "--average",
-                 "--width-factor", "2"])
+    code = main(
+        [
+            "cg",
+            str(tmp_path / "d.dump"),
+            "-o",
+            str(out),
+            "--cells",
+            "10",
+            "10",
+            "10",
+            "--average",
+            "--width-factor",
+            "2",
+        ]
+    )
     assert code == 0, capsys.readouterr()
     with h5py.File(out) as h5:
         x, y, z = (h5[f"grid/{a}"][:] for a in "xyz")
@@ -34,13 +47,29 @@ def test_cg_cli_conserves_mass_and_velocity(tmp_path, capsys):
         np.testing.assert_allclose(rho.sum(axis=(1, 2, 3)) * cell, 200e-6, rtol=1e-9)
         v = h5["fields/velocity"][0]
         mask = rho[0] > 1e-3 * rho[0].max()
-        np.testing.assert_allclose(v[mask], np.broadcast_to([0.1, -0.2, 0.05], v[mask].shape), rtol=1e-9)
+        np.testing.assert_allclose(
+            v[mask], np.broadcast_to([0.1, -0.2, 0.05], v[mask].shape), rtol=1e-9
+        )
         assert "fields_mean" in h5
     assert "2 frame(s) on a 10x10x10 grid" in capsys.readouterr().out
 
 
 def test_cg_cli_bad_input(tmp_path, capsys):
-    assert main(["cg", str(tmp_path / "missing.dump"), "-o", str(tmp_path / "f.h5"), "--cells", "4", "4", "4"]) == 2
+    assert (
+        main(
+            [
+                "cg",
+                str(tmp_path / "missing.dump"),
+                "-o",
+                str(tmp_path / "f.h5"),
+                "--cells",
+                "4",
+                "4",
+                "4",
+            ]
+        )
+        == 2
+    )
     assert "no such dump file" in capsys.readouterr().err
     (tmp_path / "d.dump").write_text("ITEM: TIMESTEP\n0\n")
     assert main(["cg", str(tmp_path / "d.dump"), "-o", str(tmp_path / "f.h5")]) == 2

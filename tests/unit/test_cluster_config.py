@@ -38,10 +38,16 @@ def test_slurm_job_script_has_the_queue_cores_memory_walltime_and_mpirun(tmp_pat
     script = job_script(config)
     lines = script.splitlines()
     assert lines[0] == "#!/usr/bin/env bash"
-    for directive in ("#SBATCH -p short", "#SBATCH -A dem-lab", "#SBATCH --cpus-per-task=12",
-                      "#SBATCH -t 1-02:30:00", "#SBATCH --exclusive", "#SBATCH --constraint=skylake",
-                      # 16 GB = 14.9 GiB, which SLURM is asked for rounded up
-                      "#SBATCH --mem=15G"):
+    for directive in (
+        "#SBATCH -p short",
+        "#SBATCH -A dem-lab",
+        "#SBATCH --cpus-per-task=12",
+        "#SBATCH -t 1-02:30:00",
+        "#SBATCH --exclusive",
+        "#SBATCH --constraint=skylake",
+        # 16 GB = 14.9 GiB, which SLURM is asked for rounded up
+        "#SBATCH --mem=15G",
+    ):
         assert directive in lines, directive
     assert "export CALIB_MPIRUN=/opt/openmpi/bin/mpirun" in lines
     assert "module load liggghts/3.8" in lines
@@ -70,19 +76,36 @@ def test_the_example_config_is_valid_for_both_kinds():
     assert any(line.startswith("#PBS -l select=1:ncpus=8:mem=") for line in script)
 
 
-@pytest.mark.parametrize(("old", "new", "field", "message"), [
-    ("cores = 12", "cores = 0", "cluster.slurm.cores", "must be a positive integer, not 0"),
-    ("cores = 12", 'cores = "12"', "cluster.slurm.cores", "must be a positive integer"),
-    ("cores = 12\n", "", "cluster.slurm.cores", "is required"),
-    ('memory = "16GB"', 'memory = "lots"', "cluster.slurm.memory", "is not a memory size"),
-    ('walltime = "1-02:30:00"', 'walltime = "2h"', "cluster.slurm.walltime", "is not a walltime"),
-    ("n_jobs = 3", "n_jobs = -1", "cluster.slurm.n_jobs", "must be a positive integer"),
-    ('queue = "short"', "queue = 5", "cluster.slurm.queue", "must be a non-empty string"),
-    ('mpirun = "/opt/openmpi/bin/mpirun"', 'mpirun = "mpirun \\"-np"', "cluster.slurm.mpirun", "is not a command"),
-    ('job_extra = ["--exclusive", "--constraint=skylake"]', "job_extra = [1]", "cluster.slurm.job_extra",
-     "must be a list of strings"),
-    ("n_jobs = 3", "n_job = 3", "cluster.slurm.n_job", "unknown field"),
-])
+@pytest.mark.parametrize(
+    ("old", "new", "field", "message"),
+    [
+        ("cores = 12", "cores = 0", "cluster.slurm.cores", "must be a positive integer, not 0"),
+        ("cores = 12", 'cores = "12"', "cluster.slurm.cores", "must be a positive integer"),
+        ("cores = 12\n", "", "cluster.slurm.cores", "is required"),
+        ('memory = "16GB"', 'memory = "lots"', "cluster.slurm.memory", "is not a memory size"),
+        (
+            'walltime = "1-02:30:00"',
+            'walltime = "2h"',
+            "cluster.slurm.walltime",
+            "is not a walltime",
+        ),
+        ("n_jobs = 3", "n_jobs = -1", "cluster.slurm.n_jobs", "must be a positive integer"),
+        ('queue = "short"', "queue = 5", "cluster.slurm.queue", "must be a non-empty string"),
+        (
+            'mpirun = "/opt/openmpi/bin/mpirun"',
+            'mpirun = "mpirun \\"-np"',
+            "cluster.slurm.mpirun",
+            "is not a command",
+        ),
+        (
+            'job_extra = ["--exclusive", "--constraint=skylake"]',
+            "job_extra = [1]",
+            "cluster.slurm.job_extra",
+            "must be a list of strings",
+        ),
+        ("n_jobs = 3", "n_job = 3", "cluster.slurm.n_job", "unknown field"),
+    ],
+)
 def test_a_bad_field_names_the_file_and_the_field(tmp_path, old, new, field, message):
     assert old in SLURM
     path = write(tmp_path, SLURM.replace(old, new))

@@ -52,9 +52,14 @@ def test_uniform_lattice_gives_uniform_interior_density():
     m = 2.0e-7
     grid = Grid.from_box(box, spacing=1e-3)
     width = 1.0e-3
-    fields = coarse_grain_frame(grid, pos, np.full(len(pos), m), np.zeros_like(pos), np.full(len(pos), 2e-4), width)
+    fields = coarse_grain_frame(
+        grid, pos, np.full(len(pos), m), np.zeros_like(pos), np.full(len(pos), 2e-4), width
+    )
     margin = 3 * width + 1e-3
-    inner = [(grid.centres(k) > box[k, 0] + margin) & (grid.centres(k) < box[k, 1] - margin) for k in range(3)]
+    inner = [
+        (grid.centres(k) > box[k, 0] + margin) & (grid.centres(k) < box[k, 1] - margin)
+        for k in range(3)
+    ]
     rho = fields["density"][np.ix_(*inner)]
     np.testing.assert_allclose(rho, m / a**3, rtol=1e-3)
 
@@ -68,9 +73,13 @@ def test_bed_at_constant_velocity():
     fields = coarse_grain_frame(grid, pos, mass, np.tile(u, (3000, 1)), np.full(3000, 4e-4), 1.2e-3)
     massive = fields["density"] > 0
     assert massive.sum() > 0 and (~massive).sum() > 0
-    np.testing.assert_allclose(fields["velocity"][massive], np.broadcast_to(u, (massive.sum(), 3)), rtol=1e-9)
+    np.testing.assert_allclose(
+        fields["velocity"][massive], np.broadcast_to(u, (massive.sum(), 3)), rtol=1e-9
+    )
     assert np.all(np.isnan(fields["velocity"][~massive]))
-    np.testing.assert_allclose(fields["momentum_density"], fields["density"][..., None] * u, atol=1e-12)
+    np.testing.assert_allclose(
+        fields["momentum_density"], fields["density"][..., None] * u, atol=1e-12
+    )
     np.testing.assert_allclose(fields["kinetic_stress"], 0.0, atol=1e-9)
 
 

@@ -43,7 +43,9 @@ def test_hertz_wall_combines_particle_and_wall_moduli():
     # 1/Y* = (1 - nu^2)/E + (1 - nu^2)/E_wall with the particles' nu at the wall, R* = R
     c = contact_of(Material.build("hertz_sjkr2", {"youngs_modulus_wall": 5e7}), "sphere-wall", R)
     assert c.y_eff == pytest.approx(4995004.995004995, rel=1e-12)
-    assert hertz_sjkr2_force(np.array([1e-5]), c).force[0] == pytest.approx(6.660006660006659e-3, rel=1e-12)
+    assert hertz_sjkr2_force(np.array([1e-5]), c).force[0] == pytest.approx(
+        6.660006660006659e-3, rel=1e-12
+    )
 
 
 @pytest.mark.parametrize("pair", ["sphere-sphere", "sphere-wall"])
@@ -63,7 +65,9 @@ def test_hertz_damping():
     delta, vn = 1e-5, -1e-3
     beta = math.log(0.5) / math.sqrt(math.log(0.5) ** 2 + math.pi**2)
     m_eff = 0.5 * 2500 * 4 / 3 * math.pi * R**3
-    gamma = -2 * math.sqrt(5 / 6) * beta * math.sqrt(2 * Y_PAIR * math.sqrt(0.5 * R * delta) * m_eff)
+    gamma = (
+        -2 * math.sqrt(5 / 6) * beta * math.sqrt(2 * Y_PAIR * math.sqrt(0.5 * R * delta) * m_eff)
+    )
     d = np.array([delta])
     damped = hertz_sjkr2_force(d, c, vn).force[0] - hertz_sjkr2_force(d, c).force[0]
     assert damped == pytest.approx(-gamma * vn, rel=1e-12)
@@ -141,7 +145,9 @@ def test_eepa_pull_off_force_shifts_every_contact_sample_by_f0():
     history = np.concatenate([[-1e-6], loop(2e-5), [-1e-6]])
     for gamma in (0.0, 5.0):
         base = eepa_force(history, contact_of(eepa(surface_energy=gamma), "sphere-sphere", R)).force
-        shifted = eepa_force(history, contact_of(eepa(surface_energy=gamma, pull_off_force=f0), "sphere-sphere", R)).force
+        shifted = eepa_force(
+            history, contact_of(eepa(surface_energy=gamma, pull_off_force=f0), "sphere-sphere", R)
+        ).force
         on = history > 0
         np.testing.assert_allclose(shifted[on] - base[on], f0, rtol=0, atol=1e-15)
         assert np.all(shifted[~on] == 0.0) and np.all(base[~on] == 0.0)
@@ -152,7 +158,9 @@ def test_eepa_surface_energy_gives_no_adhesion_at_a_wall():
     assert lens_radius(R, R, 0.0) == 0.0
     sticky = contact_of(eepa(surface_energy=50.0), "sphere-wall", R)
     plain = contact_of(eepa(), "sphere-wall", R)
-    np.testing.assert_array_equal(eepa_force(loop(2e-5), sticky).force, eepa_force(loop(2e-5), plain).force)
+    np.testing.assert_array_equal(
+        eepa_force(loop(2e-5), sticky).force, eepa_force(loop(2e-5), plain).force
+    )
     assert eepa_force(loop(2e-5), sticky).force.min() == 0.0
 
 
@@ -170,7 +178,9 @@ def test_eepa_damping_has_no_overlap_factor_and_limit_force_clamps():
 
 
 def test_overlap_at_force_inverts_first_loading():
-    c = contact_of(Material.build("hertz_sjkr2", {"cohesion_energy_density": 2e4}), "sphere-sphere", R)
+    c = contact_of(
+        Material.build("hertz_sjkr2", {"cohesion_energy_density": 2e4}), "sphere-sphere", R
+    )
     d = overlap_at_force(3e-3, c)
     assert hertz_sjkr2_force(np.array([d]), c).force[0] == pytest.approx(3e-3, rel=1e-10)
     with pytest.raises(CalibError, match="peak_force_mN"):
@@ -178,20 +188,28 @@ def test_overlap_at_force_inverts_first_loading():
 
 
 def test_imposed_history_hits_every_turn_on_a_sampled_step():
-    plan = plan_contact(eepa(surface_energy=5.0), radius=R, peak_force=5e-3,
-                        settings=ContactSettings(samples_approach=20, steps_per_sample=50, turns=(0.7, 0.3, 1.0)))
+    plan = plan_contact(
+        eepa(surface_energy=5.0),
+        radius=R,
+        peak_force=5e-3,
+        settings=ContactSettings(samples_approach=20, steps_per_sample=50, turns=(0.7, 0.3, 1.0)),
+    )
     ends = np.cumsum(plan.segment_steps)
     assert all(n % 50 == 0 for n in plan.segment_steps)
     delta, vn = imposed_history(plan, ends)
     np.testing.assert_allclose(delta, plan.waypoints[1:], rtol=0, atol=1e-18)
     assert list(np.sign(vn)) == [-1, 1, -1, 1]  # negative while approaching
-    assert contact_of(plan.material, "sphere-sphere", R).k1 * plan.delta_max**1.5 == pytest.approx(5e-3, rel=1e-10)
+    assert contact_of(plan.material, "sphere-sphere", R).k1 * plan.delta_max**1.5 == pytest.approx(
+        5e-3, rel=1e-10
+    )
 
 
 def test_a_failed_run_is_data_and_bad_input_names_its_field(tmp_path):
     from calib.rigs.contact.rig import run_contact
 
-    result = run_contact(eepa(), out_dir=tmp_path, binary="/bin/false", radius_m=R, peak_force_N=5e-3)
+    result = run_contact(
+        eepa(), out_dir=tmp_path, binary="/bin/false", radius_m=R, peak_force_N=5e-3
+    )
     assert result["status"] == "failed"
     assert "exited with code 1" in result["reason"]
     assert (tmp_path / "in.liggghts").is_file() and (tmp_path / "result.json").is_file()

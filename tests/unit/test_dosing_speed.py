@@ -7,14 +7,21 @@ from calib.material.properties import Material
 from calib.rigs.dosing.run import RAW, dosing_spec, max_speed, parse, plan_from_spec
 from calib.runs import liggghts
 
-HEADER = ("# time_s atoms outlet_mass_kg outlet_count sink_mass_kg sink_count wheel_fx_N wheel_fy_N wheel_fz_N "
-          "wheel_ty_Nm floor_fx_N floor_fy_N floor_fz_N max_particle_speed_m_s\n")
+HEADER = (
+    "# time_s atoms outlet_mass_kg outlet_count sink_mass_kg sink_count wheel_fx_N wheel_fy_N "
+    "wheel_fz_N "
+    "wheel_ty_Nm floor_fx_N floor_fy_N floor_fz_N max_particle_speed_m_s\n"
+)
 
 
 def fake_run(tmp_path, speeds):
-    spec = dosing_spec(Material.build("hertz_sjkr2", {}), build="fake", speed_rpm=60, time_s=1, preset="tiny")
+    spec = dosing_spec(
+        Material.build("hertz_sjkr2", {}), build="fake", speed_rpm=60, time_s=1, preset="tiny"
+    )
     (tmp_path / liggghts.SCREEN).write_text("CALIB done\n")
-    rows = "".join(f"{0.02 * (k + 1)} 600 0 0 0 0 0 0 0 0 0 0 0 {v}\n" for k, v in enumerate(speeds))
+    rows = "".join(
+        f"{0.02 * (k + 1)} 600 0 0 0 0 0 0 0 0 0 0 0 {v}\n" for k, v in enumerate(speeds)
+    )
     (tmp_path / RAW).write_text(HEADER + rows)
     (tmp_path / "spec.json").write_text(json.dumps(spec))
     return spec
@@ -43,7 +50,9 @@ def test_a_run_planned_by_another_version_is_not_analysed_with_todays_plan(tmp_p
     spec = normalise(fake_run(tmp_path, [0.3]))
     (tmp_path / "spec.json").write_text(json.dumps(spec))
     (tmp_path / liggghts.SCREEN).write_text("CALIB done\n")
-    with pytest.raises(CalibError, match="discharge"):  # today's plan: gets as far as the missing marker
+    with pytest.raises(
+        CalibError, match="discharge"
+    ):  # today's plan: gets as far as the missing marker
         analyse_run(tmp_path)
     spec["plan"]["timestep_s"] = 1.3e-5  # what the old rule planned
     (tmp_path / "spec.json").write_text(json.dumps(spec))

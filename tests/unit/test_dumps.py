@@ -25,14 +25,20 @@ def _frame_text(step: int, names: list[str], rows: np.ndarray, kind: str = "ATOM
 def _data(n: int, seed: int) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     return {
-        "id": np.arange(1, n + 1), "type": np.ones(n), "x": rng.random(n), "y": rng.random(n),
-        "z": rng.random(n), "vx": rng.normal(size=n), "mass": np.full(n, 2.5e-6),
-    }  # fmt: skip
+        "id": np.arange(1, n + 1),
+        "type": np.ones(n),
+        "x": rng.random(n),
+        "y": rng.random(n),
+        "z": rng.random(n),
+        "vx": rng.normal(size=n),
+        "mass": np.full(n, 2.5e-6),
+    }
 
 
 def _write(path, frames, order, opener=open, truncate=0):
     text = "".join(
-        _frame_text(1000 * k, order, np.column_stack([d[c] for c in order])) for k, d in enumerate(frames)
+        _frame_text(1000 * k, order, np.column_stack([d[c] for c in order]))
+        for k, d in enumerate(frames)
     )
     if truncate:
         text = text[:-truncate]
@@ -94,7 +100,13 @@ def test_truncated_last_frame_warns_and_keeps_complete_frames(tmp_path):
     assert [f.timestep for f in read] == [0, 1000]
     with pytest.raises(CalibError, match="truncated"):
         read_dump(tmp_path / "t.dump", strict=True)
-    _write(tmp_path / "t.dump.gz", [_data(30, s) for s in range(3)], order, opener=gzip.open, truncate=200)
+    _write(
+        tmp_path / "t.dump.gz",
+        [_data(30, s) for s in range(3)],
+        order,
+        opener=gzip.open,
+        truncate=200,
+    )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         assert len(read_dump(tmp_path / "t.dump.gz")) == 2

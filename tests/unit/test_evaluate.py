@@ -24,6 +24,7 @@ QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 class MaterialBackend:
     """BFE and bulk density from the friction: the measured values at friction 0.5, else off by the
     friction's distance; a run at friction 0.8 fails."""
+
     jobs = 1
 
     def __init__(self, targets):
@@ -34,11 +35,20 @@ class MaterialBackend:
         self.submitted += 1
         mu = spec["material"]["friction"]
         t = self.targets
-        result = {"status": "ok", "reason": None, "run_id": run_id(spec),
-                  "bfe_mJ": t["bfe_mJ"] * (1 + 2 * (mu - 0.5)), "bulk_density_g_ml": t["bulk_density_g_ml"],
-                  "torque_curve": {k: v for k, v in t.items() if k.startswith("torque_")}}
+        result = {
+            "status": "ok",
+            "reason": None,
+            "run_id": run_id(spec),
+            "bfe_mJ": t["bfe_mJ"] * (1 + 2 * (mu - 0.5)),
+            "bulk_density_g_ml": t["bulk_density_g_ml"],
+            "torque_curve": {k: v for k, v in t.items() if k.startswith("torque_")},
+        }
         if mu > 0.75:  # the third point
-            result = {"status": "failed", "reason": "1 particles were lost during the descent", "run_id": run_id(spec)}
+            result = {
+                "status": "failed",
+                "reason": "1 particles were lost during the descent",
+                "run_id": run_id(spec),
+            }
         atomic_write_json(Path(run_dir) / RESULT, result)
         fut: Future = Future()
         fut.set_result(result)
@@ -58,8 +68,15 @@ def _points(tmp_path, rows, name="points.csv") -> Path:
 
 
 def _rows(frictions):
-    return [{"friction": f, "friction_wall": 0.3, "rolling_friction": 0.1, "cohesion_energy_density": 10}
-            for f in frictions]
+    return [
+        {
+            "friction": f,
+            "friction_wall": 0.3,
+            "rolling_friction": 0.1,
+            "cohesion_energy_density": 10,
+        }
+        for f in frictions
+    ]
 
 
 def test_each_point_is_a_trial_with_its_errors_and_verdict(tmp_path, binary):
@@ -73,7 +90,9 @@ def test_each_point_is_a_trial_with_its_errors_and_verdict(tmp_path, binary):
     assert table["bfe_error"].iloc[0] == pytest.approx(0.0, abs=1e-9)
     assert table["bfe_error"].iloc[1] == pytest.approx(0.4)
     # the quickstart's BFE tolerance is below 40 %
-    assert exp.tolerances["bfe"] < 0.4  # so the second point misses its BFE and the first meets everything
+    assert (
+        exp.tolerances["bfe"] < 0.4
+    )  # so the second point misses its BFE and the first meets everything
     assert list(table["meets_targets"]) == [True, False, False]
     assert table["score"].iloc[1] == pytest.approx(0.4 / exp.tolerances["bfe"])
     assert table["reason"].iloc[2] == "1 particles were lost during the descent"
@@ -84,11 +103,17 @@ def test_each_point_is_a_trial_with_its_errors_and_verdict(tmp_path, binary):
     assert again.submitted == 0
 
 
-@pytest.mark.parametrize(("rows", "message"), [
-    ([{"friction": 0.5}], "no column for friction_wall, rolling_friction, cohesion_energy_density"),
-    (_rows([0.9]), "0.9 lies outside the parameter's range [0.2, 0.8]"),
-    (_rows(["a lot"]), "'a lot' is not a number"),
-])
+@pytest.mark.parametrize(
+    ("rows", "message"),
+    [
+        (
+            [{"friction": 0.5}],
+            "no column for friction_wall, rolling_friction, cohesion_energy_density",
+        ),
+        (_rows([0.9]), "0.9 lies outside the parameter's range [0.2, 0.8]"),
+        (_rows(["a lot"]), "'a lot' is not a number"),
+    ],
+)
 def test_bad_points_name_the_file_and_the_field(tmp_path, rows, message):
     exp = load_experiment(QUICKSTART)
     path = _points(tmp_path, rows)

@@ -56,27 +56,64 @@ def test_loads_and_converts_units(tmp_path):
     assert mat["friction"] == 0.3 and mat["friction_wall"] == 0.3  # the wall twin follows
 
 
-@pytest.mark.parametrize("text, field, words", [
-    (BASE + "\n[parameters.friction_wall]\nlow = 0.5\n", "parameters.friction_wall.high", "missing"),
-    (BASE.replace('low = 0.2', 'low = 0.9'), "parameters.friction", "must be greater"),
-    (BASE + "\nbogus = 1\n", "bogus", "unknown field"),
-    (BASE.replace('unit = "kJ/m3"', 'unit = "psi"'), "parameters.cohesion_energy_density.unit", "'psi'"),
-    (BASE.replace('[material]', '[material]\npoisson_ratio = 0.7'), "material.poisson_ratio", "outside its physical range"),
-    (BASE.replace('[material]', '[material]\nsurface_energy = 0.1'), "material.surface_energy", "not a property of contact model"),
-    (BASE.replace('preset = "tiny"', 'preset = "huge"'), "preset", "tiny, quick, paper"),
-    (BASE + '\n[measured]\ncurve = "nope.csv"\n', "measured.curve", "does not exist"),
-    (BASE.replace('[ft4]', '[ft4]\nhelix_angle_deg = 5'), "ft4.helix_angle_deg", "must be negative"),
-    (BASE + "\n[numerics]\ntimestep_scale = 2\n", "numerics.timestep_scale", "[0.05, 1]"),
-    (BASE + '\n[numerics]\ntangential_damping = "off"\n', "numerics.tangential_damping", "true or false"),
-    (BASE + "\n[numerics]\nstep = 1\n", "numerics.step", "unknown field"),
-    (BASE + "\n[parameters.cohesion_bond]\nlow = 0\nhigh = 1\n", "parameters.cohesion_energy_density",
-     "cohesion_bond in [parameters] sets the same property"),
-    ('preset = "tiny"\n[ft4]\ncontact_model = "eepa"\n[parameters.pull_off_bond]\nlow = 0\nhigh = 500\n',
-     "parameters.pull_off_bond", "is pull_off_force = -2 N for spheres of 1 mm, outside its range [-1, 0] N"),
-    ('preset = "tiny"\n[ft4]\ncontact_model = "eepa"\n[material]\npull_off_force = -1e-4\n'
-     '[parameters.pull_off_bond]\nlow = 0\nhigh = 1\n', "parameters.pull_off_bond",
-     "pull_off_force in [material] sets the same property"),
-])
+@pytest.mark.parametrize(
+    "text, field, words",
+    [
+        (
+            BASE + "\n[parameters.friction_wall]\nlow = 0.5\n",
+            "parameters.friction_wall.high",
+            "missing",
+        ),
+        (BASE.replace("low = 0.2", "low = 0.9"), "parameters.friction", "must be greater"),
+        (BASE + "\nbogus = 1\n", "bogus", "unknown field"),
+        (
+            BASE.replace('unit = "kJ/m3"', 'unit = "psi"'),
+            "parameters.cohesion_energy_density.unit",
+            "'psi'",
+        ),
+        (
+            BASE.replace("[material]", "[material]\npoisson_ratio = 0.7"),
+            "material.poisson_ratio",
+            "outside its physical range",
+        ),
+        (
+            BASE.replace("[material]", "[material]\nsurface_energy = 0.1"),
+            "material.surface_energy",
+            "not a property of contact model",
+        ),
+        (BASE.replace('preset = "tiny"', 'preset = "huge"'), "preset", "tiny, quick, paper"),
+        (BASE + '\n[measured]\ncurve = "nope.csv"\n', "measured.curve", "does not exist"),
+        (
+            BASE.replace("[ft4]", "[ft4]\nhelix_angle_deg = 5"),
+            "ft4.helix_angle_deg",
+            "must be negative",
+        ),
+        (BASE + "\n[numerics]\ntimestep_scale = 2\n", "numerics.timestep_scale", "[0.05, 1]"),
+        (
+            BASE + '\n[numerics]\ntangential_damping = "off"\n',
+            "numerics.tangential_damping",
+            "true or false",
+        ),
+        (BASE + "\n[numerics]\nstep = 1\n", "numerics.step", "unknown field"),
+        (
+            BASE + "\n[parameters.cohesion_bond]\nlow = 0\nhigh = 1\n",
+            "parameters.cohesion_energy_density",
+            "cohesion_bond in [parameters] sets the same property",
+        ),
+        (
+            'preset = "tiny"\n[ft4]\ncontact_model = "eepa"\n[parameters.pull_off_bond]\nlow = 0\n'
+            "high = 500\n",
+            "parameters.pull_off_bond",
+            "is pull_off_force = -2 N for spheres of 1 mm, outside its range [-1, 0] N",
+        ),
+        (
+            'preset = "tiny"\n[ft4]\ncontact_model = "eepa"\n[material]\npull_off_force = -1e-4\n'
+            "[parameters.pull_off_bond]\nlow = 0\nhigh = 1\n",
+            "parameters.pull_off_bond",
+            "pull_off_force in [material] sets the same property",
+        ),
+    ],
+)
 def test_bad_fields_are_named(tmp_path, text, field, words):
     path = write(tmp_path, text)
     with pytest.raises(CalibError) as info:
@@ -119,7 +156,9 @@ def test_missing_liggghts(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))
     assert main(["simulate", str(tmp_path), "--workspace", str(tmp_path / "ws")]) == 2
     err = capsys.readouterr().err
-    assert "LIGGGHTS not found" in err and "apt-get install -y --no-install-recommends liggghts" in err
+    assert (
+        "LIGGGHTS not found" in err and "apt-get install -y --no-install-recommends liggghts" in err
+    )
     assert not (tmp_path / "ws").exists()  # nothing half-written
 
 
@@ -141,21 +180,27 @@ def table(name: str, line: str) -> str:
     return f"{BASE}\n[{name}]\n{line}\n"
 
 
-@pytest.mark.parametrize("text, field, suggestion", [
-    (top("seeed = 2"), "seeed", "seed"),
-    (top('descripton = "x"'), "descripton", "description"),
-    (BASE.replace("[ft4]", "[ft4]\ntip_speed_mm = 100"), "ft4.tip_speed_mm", "tip_speed_mm_s"),
-    (BASE.replace("[material]", "[material]\nfrction = 0.3"), "material.frction", "friction"),
-    (BASE.replace("value = 5,", "valeu = 5,"), "material.youngs_modulus.valeu", "value"),
-    (BASE.replace("[parameters.friction]", "[parameters.frction_wall]"), "parameters.frction_wall",
-     "friction_wall"),
-    (BASE.replace("high = 0.8", "hihg = 0.8"), "parameters.friction.hihg", "high"),
-    (BASE.replace('scale = "log"', 'scal = "log"'), f"{CED}.scal", "scale"),
-    (table("measured", 'sorce = "x"'), "measured.sorce", "source"),
-    (table("targets", "bfe_tolerence = 0.1"), "targets.bfe_tolerence", "bfe_tolerance"),
-    (table("calibration", "max_run = 12"), "calibration.max_run", "max_runs"),
-    (table("calibration", "smallest = true"), "calibration.smallest", "smallest_design"),
-])
+@pytest.mark.parametrize(
+    "text, field, suggestion",
+    [
+        (top("seeed = 2"), "seeed", "seed"),
+        (top('descripton = "x"'), "descripton", "description"),
+        (BASE.replace("[ft4]", "[ft4]\ntip_speed_mm = 100"), "ft4.tip_speed_mm", "tip_speed_mm_s"),
+        (BASE.replace("[material]", "[material]\nfrction = 0.3"), "material.frction", "friction"),
+        (BASE.replace("value = 5,", "valeu = 5,"), "material.youngs_modulus.valeu", "value"),
+        (
+            BASE.replace("[parameters.friction]", "[parameters.frction_wall]"),
+            "parameters.frction_wall",
+            "friction_wall",
+        ),
+        (BASE.replace("high = 0.8", "hihg = 0.8"), "parameters.friction.hihg", "high"),
+        (BASE.replace('scale = "log"', 'scal = "log"'), f"{CED}.scal", "scale"),
+        (table("measured", 'sorce = "x"'), "measured.sorce", "source"),
+        (table("targets", "bfe_tolerence = 0.1"), "targets.bfe_tolerence", "bfe_tolerance"),
+        (table("calibration", "max_run = 12"), "calibration.max_run", "max_runs"),
+        (table("calibration", "smallest = true"), "calibration.smallest", "smallest_design"),
+    ],
+)
 def test_unknown_keys_name_the_field_and_the_nearest_name(tmp_path, text, field, suggestion):
     path = write(tmp_path, text)
     with pytest.raises(CalibError) as info:
@@ -173,40 +218,77 @@ def test_unknown_key_lists_the_known_ones(tmp_path):
     assert info.value.detail == "unknown field 'zzz'; known: max_runs, smallest_design, strategy"
 
 
-@pytest.mark.parametrize("text, field, words", [
-    (table("calibration", 'smallest_design = "false"'), "calibration.smallest_design", "TOML boolean"),
-    (table("calibration", "smallest_design = 0"), "calibration.smallest_design", "TOML boolean"),
-    (table("calibration", "max_runs = 12.0"), "calibration.max_runs", "positive integer, got 12.0"),
-    (table("calibration", "max_runs = 0"), "calibration.max_runs", "positive integer, got 0"),
-    (table("calibration", "max_runs = true"), "calibration.max_runs", "positive integer, got True"),
-    (table("calibration", 'strategy = "fast"'), "calibration.strategy", "must be one of paper, feasibility, space-filling"),
-    (top("calibration = 3"), "calibration", "must be a table"),
-    (top("seed = true"), "seed", "got True"),
-    (top("seed = 2.0"), "seed", "got 2.0"),
-    (top("seed = -1"), "seed", "got -1"),
-    (BASE.replace('name = "t"', "name = 3"), "name", "must be a string"),
-    (top("description = ['a']"), "description", "must be a string"),
-    (top("timeout_s = nan"), "timeout_s", "finite number"),
-    (top("timeout_s = 0"), "timeout_s", "must be positive"),
-    (BASE.replace('= "hertz_sjkr2"', "= 1"), "ft4.contact_model", "must be a string"),
-    (BASE.replace("[ft4]", "[ft4]\nparticle_shape = true"), "ft4.particle_shape", "must be a string"),
-    (BASE.replace("[ft4]", '[ft4]\nfill_factor = "2"'), "ft4.fill_factor", "finite number"),
-    (BASE.replace('unit = "MPa"', "unit = 6"), "material.youngs_modulus.unit", "must be a string"),
-    (BASE.replace('unit = "kJ/m3"', "unit = 1000"), f"{CED}.unit", "must be a string"),
-    (BASE.replace('scale = "log"', "scale = 1"), f"{CED}.scale", "must be a string"),
-    (BASE.replace('scale = "log"', 'scale = "ln"'), f"{CED}.scale", "linear, log"),
-    (BASE.replace("high = 0.8", "high = inf"), "parameters.friction.high", "finite number"),
-    (BASE.replace("high = 0.8", "high = 0.8\ndescription = 2"), "parameters.friction.description",
-     "string"),
-    (table("measured", "source = 1"), "measured.source", "must be a string"),
-    (table("measured", "curve = 1"), "measured.curve", "must be a string"),
-    (table("measured", "bfe_mJ = -2"), "measured.bfe_mJ", "must be positive"),
-    (table("targets", "bfe_tolerance = 10"), "targets.bfe_tolerance", "(0, 10)"),
-    (table("targets", "bfe_tolerance = 0"), "targets.bfe_tolerance", "(0, 10)"),
-    (table("targets", 'bfe_tolerance = "0.1"'), "targets.bfe_tolerance", "finite number"),
-    (table("targets", "torque_nrmse_tolerance = true"), "targets.torque_nrmse_tolerance",
-     "finite number"),
-])
+@pytest.mark.parametrize(
+    "text, field, words",
+    [
+        (
+            table("calibration", 'smallest_design = "false"'),
+            "calibration.smallest_design",
+            "TOML boolean",
+        ),
+        (
+            table("calibration", "smallest_design = 0"),
+            "calibration.smallest_design",
+            "TOML boolean",
+        ),
+        (
+            table("calibration", "max_runs = 12.0"),
+            "calibration.max_runs",
+            "positive integer, got 12.0",
+        ),
+        (table("calibration", "max_runs = 0"), "calibration.max_runs", "positive integer, got 0"),
+        (
+            table("calibration", "max_runs = true"),
+            "calibration.max_runs",
+            "positive integer, got True",
+        ),
+        (
+            table("calibration", 'strategy = "fast"'),
+            "calibration.strategy",
+            "must be one of paper, feasibility, space-filling",
+        ),
+        (top("calibration = 3"), "calibration", "must be a table"),
+        (top("seed = true"), "seed", "got True"),
+        (top("seed = 2.0"), "seed", "got 2.0"),
+        (top("seed = -1"), "seed", "got -1"),
+        (BASE.replace('name = "t"', "name = 3"), "name", "must be a string"),
+        (top("description = ['a']"), "description", "must be a string"),
+        (top("timeout_s = nan"), "timeout_s", "finite number"),
+        (top("timeout_s = 0"), "timeout_s", "must be positive"),
+        (BASE.replace('= "hertz_sjkr2"', "= 1"), "ft4.contact_model", "must be a string"),
+        (
+            BASE.replace("[ft4]", "[ft4]\nparticle_shape = true"),
+            "ft4.particle_shape",
+            "must be a string",
+        ),
+        (BASE.replace("[ft4]", '[ft4]\nfill_factor = "2"'), "ft4.fill_factor", "finite number"),
+        (
+            BASE.replace('unit = "MPa"', "unit = 6"),
+            "material.youngs_modulus.unit",
+            "must be a string",
+        ),
+        (BASE.replace('unit = "kJ/m3"', "unit = 1000"), f"{CED}.unit", "must be a string"),
+        (BASE.replace('scale = "log"', "scale = 1"), f"{CED}.scale", "must be a string"),
+        (BASE.replace('scale = "log"', 'scale = "ln"'), f"{CED}.scale", "linear, log"),
+        (BASE.replace("high = 0.8", "high = inf"), "parameters.friction.high", "finite number"),
+        (
+            BASE.replace("high = 0.8", "high = 0.8\ndescription = 2"),
+            "parameters.friction.description",
+            "string",
+        ),
+        (table("measured", "source = 1"), "measured.source", "must be a string"),
+        (table("measured", "curve = 1"), "measured.curve", "must be a string"),
+        (table("measured", "bfe_mJ = -2"), "measured.bfe_mJ", "must be positive"),
+        (table("targets", "bfe_tolerance = 10"), "targets.bfe_tolerance", "(0, 10)"),
+        (table("targets", "bfe_tolerance = 0"), "targets.bfe_tolerance", "(0, 10)"),
+        (table("targets", 'bfe_tolerance = "0.1"'), "targets.bfe_tolerance", "finite number"),
+        (
+            table("targets", "torque_nrmse_tolerance = true"),
+            "targets.torque_nrmse_tolerance",
+            "finite number",
+        ),
+    ],
+)
 def test_wrong_types_are_refused(tmp_path, text, field, words):
     path = write(tmp_path, text)
     with pytest.raises(CalibError) as info:
@@ -216,8 +298,10 @@ def test_wrong_types_are_refused(tmp_path, text, field, words):
 
 
 def test_targets_and_calibration_are_parsed(tmp_path):
-    text = BASE + ("\n[targets]\nbfe_tolerance = 0.25\ntorque_nrmse_tolerance = 1\n"
-                   "\n[calibration]\nmax_runs = 12\nsmallest_design = true\n")
+    text = BASE + (
+        "\n[targets]\nbfe_tolerance = 0.25\ntorque_nrmse_tolerance = 1\n"
+        "\n[calibration]\nmax_runs = 12\nsmallest_design = true\n"
+    )
     exp = load_experiment(write(tmp_path, text))
     assert exp.tolerances == {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 1.0}
     assert (exp.max_runs, exp.smallest_design) == (12, True)
@@ -311,7 +395,9 @@ def test_experiment_without_parameters_is_simulable(tmp_path):
     assert len(exp.space) == 0 and exp.space.names == [] and exp.values_at() == {}
     mat = exp.material(exp.values_at())
     # every property of the contact model: the fixed ones, the wall twins following them, defaults
-    assert set(mat.values) == {n for n, p in CATALOGUE.items() if "hertz_sjkr2" in p.models and p.sets is None}
+    assert set(mat.values) == {
+        n for n, p in CATALOGUE.items() if "hertz_sjkr2" in p.models and p.sets is None
+    }
     assert (mat["density"], mat["youngs_modulus"], mat["youngs_modulus_wall"]) == (1500.0, 5e6, 5e6)
     assert (mat["friction"], mat["friction_wall"]) == (0.3, 0.3)
     assert mat["cohesion_energy_density_wall"] == mat["cohesion_energy_density"] == 1e4
@@ -327,24 +413,53 @@ def test_experiment_without_parameters_is_simulable(tmp_path):
 
 def test_shipped_experiments_load():
     names = [p.parent.name for p in EXPERIMENTS]
-    assert names == ["powder1_free_flowing", "powder2_cohesive", "quickstart", "quickstart_compressibility",
-                     "quickstart_cycle", "quickstart_heap", "quickstart_shear_cell", "quickstart_two_beds"]
+    assert names == [
+        "powder1_free_flowing",
+        "powder2_cohesive",
+        "quickstart",
+        "quickstart_compressibility",
+        "quickstart_cycle",
+        "quickstart_heap",
+        "quickstart_shear_cell",
+        "quickstart_two_beds",
+    ]
     # the heap's and the compressibility's tolerances are their decks' replicate scatter
     assert load_experiment(EXPERIMENTS[5].parent).tolerances == {"angle_of_repose": 0.15}
     assert load_experiment(EXPERIMENTS[3].parent).tolerances == {"compressibility_nrmse": 0.25}
     assert load_experiment(EXPERIMENTS[6].parent).tolerances == {"shear_nrmse": 0.25}
     # the cycle's tolerances are its own deck's replicate scatter (see its [targets])
-    cycle = {"bfe": 0.45, "bulk_density": 0.025, "torque_nrmse": 0.50, "specific_energy": 0.60,
-             "conditioned_bulk_density": 0.02}
+    cycle = {
+        "bfe": 0.45,
+        "bulk_density": 0.025,
+        "torque_nrmse": 0.50,
+        "specific_energy": 0.60,
+        "conditioned_bulk_density": 0.02,
+    }
     for path in EXPERIMENTS:
         exp = load_experiment(path)
-        for name in [m.name for m in exp.measurements] if exp.measurements[0].rig_name == "ft4_bfe" else ():
+        for name in (
+            [m.name for m in exp.measurements] if exp.measurements[0].rig_name == "ft4_bfe" else ()
+        ):
             prefix = f"{name}." if name else ""
-            expected = cycle if exp.name == "quickstart_cycle" else {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.60}
+            expected = (
+                cycle
+                if exp.name == "quickstart_cycle"
+                else {"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.60}
+            )
             assert {k: exp.tolerances[prefix + k] for k in expected} == expected, path
         assert (exp.seed, exp.max_runs, exp.smallest_design) == (1, 24, False), path
         # powder 1's surface-energy Bond number is fixed: it moved nothing in its screening study
-        assert len(exp.space) == {"quickstart": 4, "quickstart_two_beds": 4, "quickstart_cycle": 4,
-                                  "quickstart_heap": 4, "quickstart_compressibility": 4, "quickstart_shear_cell": 4,
-                                  "powder1_free_flowing": 6, "powder2_cohesive": 7}[exp.name], path
+        assert (
+            len(exp.space)
+            == {
+                "quickstart": 4,
+                "quickstart_two_beds": 4,
+                "quickstart_cycle": 4,
+                "quickstart_heap": 4,
+                "quickstart_compressibility": 4,
+                "quickstart_shear_cell": 4,
+                "powder1_free_flowing": 6,
+                "powder2_cohesive": 7,
+            }[exp.name]
+        ), path
         exp.material(exp.values_at())

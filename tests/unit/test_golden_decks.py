@@ -28,7 +28,9 @@ REPO = Path(__file__).resolve().parents[2]
 GOLDEN = REPO / "tests" / "data" / "golden"
 PINNED = REPO / "tests" / "data" / "pinned_run_ids.json"
 UPDATE = bool(os.environ.get("CALIB_UPDATE_GOLDEN"))
-EXPERIMENTS = sorted(d.name for d in (REPO / "experiments").iterdir() if (d / "experiment.toml").is_file())
+EXPERIMENTS = sorted(
+    d.name for d in (REPO / "experiments").iterdir() if (d / "experiment.toml").is_file()
+)
 DOSING_TOML = REPO / "experiments" / "dosing_quickstart" / "calibrated.toml"
 
 
@@ -43,7 +45,9 @@ def _deck_of(spec: dict, run_dir: Path) -> str:
     return rig.write(run_dir, rig.plan_from_spec(spec)).read_text()
 
 
-@pytest.mark.parametrize("experiment", ["quickstart_compressibility", "quickstart_shear_cell", "quickstart_heap"])
+@pytest.mark.parametrize(
+    "experiment", ["quickstart_compressibility", "quickstart_shear_cell", "quickstart_heap"]
+)
 def test_every_rig_template_renders_its_golden_deck(tmp_path, experiment):
     exp = load_experiment(REPO / "experiments" / experiment)
     [spec] = trials.specs(exp, exp.values_at(), build=BUILD, preset="tiny")
@@ -51,8 +55,14 @@ def test_every_rig_template_renders_its_golden_deck(tmp_path, experiment):
 
 
 def test_the_dosing_template_renders_its_golden_deck(tmp_path):
-    spec = dosing_spec(load_material_toml(DOSING_TOML), build=BUILD, speed_rpm=60, time_s=1, preset="tiny",
-                       numerics=load_numerics_toml(DOSING_TOML))
+    spec = dosing_spec(
+        load_material_toml(DOSING_TOML),
+        build=BUILD,
+        speed_rpm=60,
+        time_s=1,
+        preset="tiny",
+        numerics=load_numerics_toml(DOSING_TOML),
+    )
     _check(_deck_of(spec, tmp_path), GOLDEN / "dosing_wheel_tiny.liggghts")
 
 
@@ -69,10 +79,18 @@ def _pinned_ids() -> dict:
     for name in EXPERIMENTS:
         exp = load_experiment(REPO / "experiments" / name)
         specs = specs_for(exp, pb_design(exp), BUILD)
-        out[name] = {"design": [trials.trial_id(s) for s in specs],
-                     "centre": [run_id(s) for s in trials.specs(exp, exp.values_at(), build=BUILD)]}
-    spec = dosing_spec(load_material_toml(DOSING_TOML), build=BUILD, speed_rpm=60, time_s=1, preset="tiny",
-                       numerics=load_numerics_toml(DOSING_TOML))
+        out[name] = {
+            "design": [trials.trial_id(s) for s in specs],
+            "centre": [run_id(s) for s in trials.specs(exp, exp.values_at(), build=BUILD)],
+        }
+    spec = dosing_spec(
+        load_material_toml(DOSING_TOML),
+        build=BUILD,
+        speed_rpm=60,
+        time_s=1,
+        preset="tiny",
+        numerics=load_numerics_toml(DOSING_TOML),
+    )
     out["dosing_quickstart"] = {"tiny": run_id(spec)}
     return out
 

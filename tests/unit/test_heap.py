@@ -19,7 +19,9 @@ BUILD = "LIGGGHTS (Version test build)"
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 
 
-def _cone(angle_deg: float, radius: float = 0.02, sphere: float = 1e-3, seed: int = 0) -> pd.DataFrame:
+def _cone(
+    angle_deg: float, radius: float = 0.02, sphere: float = 1e-3, seed: int = 0
+) -> pd.DataFrame:
     """Spheres packed at random in a cone of the given angle standing on z = 0 (their tops on the
     cone's surface at most, their bottoms on the plate at least)."""
     rng = np.random.default_rng(seed)
@@ -39,7 +41,9 @@ def test_the_equivalent_cone_of_a_cone_is_the_cone(angle):
     assert all(a == pytest.approx(angle, abs=1.0) for a in cone["quadrants"].values())
     # bi-spheres: the bodies' centres count, once each
     spheres = _cone(angle)
-    pairs = pd.concat([spheres.assign(mol=range(len(spheres))), spheres.assign(mol=range(len(spheres)))])
+    pairs = pd.concat(
+        [spheres.assign(mol=range(len(spheres))), spheres.assign(mol=range(len(spheres)))]
+    )
     assert analysis.equivalent_cone(pairs)["angle"] == pytest.approx(cone["angle"])
 
 
@@ -54,13 +58,17 @@ def test_the_fitted_angle_is_the_cones(angle):
 def test_a_heap_flat_on_one_side_shows_in_its_flanks():
     heap = _cone(35.0)
     # cut the +x flank down to a lower slope: the silhouette's +x side gets shallower
-    heap = heap[~((heap["x"] > 0.004) & (heap["z"] > (0.02 - heap["x"]) * math.tan(math.radians(20))))]
+    heap = heap[
+        ~((heap["x"] > 0.004) & (heap["z"] > (0.02 - heap["x"]) * math.tan(math.radians(20))))
+    ]
     shape = analysis.heap_angles(heap, 1e-3)
     assert shape["flanks"]["+x"] < shape["flanks"]["-x"] - 5
 
 
 def test_too_few_columns_give_no_angle():
-    heap = pd.DataFrame({"x": [0.0, 1e-3], "y": [0.0, 0.0], "z": [1e-3, 1e-3], "radius": [1e-3, 1e-3]})
+    heap = pd.DataFrame(
+        {"x": [0.0, 1e-3], "y": [0.0, 0.0], "z": [1e-3, 1e-3], "radius": [1e-3, 1e-3]}
+    )
     assert math.isnan(analysis.heap_angles(heap, 1e-3)["angle"])
 
 
@@ -68,7 +76,11 @@ def test_the_shipped_heap_twin_loads_and_plans():
     exp = load_experiment(EXPERIMENTS / "quickstart_heap")
     rig = exp.measurements[0].rig
     assert rig.name == "heap" and rig.observables == {"angle_of_repose_deg": "deg"}
-    assert rig.targets(exp.measurements[0].measured, exp.measurements[0].settings, exp.preset) == {"angle_of_repose_deg": pytest.approx(exp.measurements[0].measured.values["angle_of_repose_deg"])}
+    assert rig.targets(exp.measurements[0].measured, exp.measurements[0].settings, exp.preset) == {
+        "angle_of_repose_deg": pytest.approx(
+            exp.measurements[0].measured.values["angle_of_repose_deg"]
+        )
+    }
     spec = first_spec(exp, exp.values_at(), build=BUILD)
     plan = plan_from_spec(spec)
     assert plan.settings.lift_speed == pytest.approx(0.01)
@@ -79,11 +91,14 @@ def test_the_shipped_heap_twin_loads_and_plans():
     assert errors == {"angle_of_repose_error": pytest.approx(0.1)}
 
 
-@pytest.mark.parametrize("edit, field", [
-    ("lift_speed_mm_s = 0", "heap.lift_speed_mm_s"),
-    ("plate_ratio = 1", "heap.plate_ratio"),
-    ("lift_sped_mm_s = 10", "heap.lift_sped_mm_s"),
-])
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        ("lift_speed_mm_s = 0", "heap.lift_speed_mm_s"),
+        ("plate_ratio = 1", "heap.plate_ratio"),
+        ("lift_sped_mm_s = 10", "heap.lift_sped_mm_s"),
+    ],
+)
 def test_bad_heap_settings_name_their_field(tmp_path, edit, field):
     text = (EXPERIMENTS / "quickstart_heap" / "experiment.toml").read_text()
     (tmp_path / "experiment.toml").write_text(text.replace("lift_speed_mm_s = 10", edit))
@@ -94,7 +109,10 @@ def test_bad_heap_settings_name_their_field(tmp_path, edit, field):
 
 def test_an_implausible_measured_angle_is_refused(tmp_path):
     text = (EXPERIMENTS / "quickstart_heap" / "experiment.toml").read_text()
-    lines = [ln if not ln.startswith("angle_of_repose_deg") else "angle_of_repose_deg = 95" for ln in text.splitlines()]
+    lines = [
+        ln if not ln.startswith("angle_of_repose_deg") else "angle_of_repose_deg = 95"
+        for ln in text.splitlines()
+    ]
     (tmp_path / "experiment.toml").write_text("\n".join(lines) + "\n")
     with pytest.raises(CalibError, match="plausible range") as info:
         load_experiment(tmp_path)
@@ -103,8 +121,11 @@ def test_an_implausible_measured_angle_is_refused(tmp_path):
 
 def test_a_heap_measurement_takes_the_ft4_measurements_particles(tmp_path):
     text = (EXPERIMENTS / "quickstart_cycle" / "experiment.toml").read_text()
-    text += '\n[[measurements]]\nname = "heap"\nrig = "heap"\n[measurements.heap]\nlift_speed_mm_s = 10\n' \
-            '[measurements.measured]\nangle_of_repose_deg = 21.8\n'
+    text += (
+        '\n[[measurements]]\nname = "heap"\nrig = "heap"\n[measurements.heap]\nlift_speed_mm_s = '
+        "10\n"
+        "[measurements.measured]\nangle_of_repose_deg = 21.8\n"
+    )
     for f in (EXPERIMENTS / "quickstart_cycle").iterdir():
         (tmp_path / f.name).write_bytes(f.read_bytes())
     (tmp_path / "experiment.toml").write_text(text)

@@ -1,4 +1,5 @@
-"""Failures inside a run become files; signals stop calib and its simulations (with test doubles)."""
+"""Failures inside a run become files; signals stop calib and its simulations (with test
+doubles)."""
 
 from __future__ import annotations
 
@@ -50,8 +51,9 @@ def test_an_exception_while_rendering_is_a_failed_result_not_an_error(tmp_path, 
     monkeypatch.setattr(RIG, "write", unrenderable)
     result = execute_spec(run_dir, spec, "unused")
     assert result["status"] == "failed"
-    assert result["reason"] == (f"calib failed inside the run: CalibError: {template}: 'fill' is "
-                                "undefined")
+    assert result["reason"] == (
+        f"calib failed inside the run: CalibError: {template}: 'fill' is undefined"
+    )
     assert read_result(run_dir) == json.loads((run_dir / RESULT).read_text()) == result
     assert "Traceback" in (run_dir / ERROR_FILE).read_text()
 
@@ -61,9 +63,12 @@ def test_an_exception_while_parsing_is_a_failed_result_not_an_error(tmp_path, mo
     failure: result.json says why, calib_error.txt holds the traceback."""
     from calib.rigs.ft4.rig import RIG
 
-    exe = fake(tmp_path, """
+    exe = fake(
+        tmp_path,
+        """
         print("CALIB done", flush=True)
-    """)
+    """,
+    )
     exp = load_experiment(QUICKSTART)
     spec = first_spec(exp, exp.values_at(), build="LIGGGHTS (Version test)")
     run_dir = Workspace(tmp_path / "ws").prepare(spec)
@@ -77,8 +82,9 @@ def test_an_exception_while_parsing_is_a_failed_result_not_an_error(tmp_path, mo
     result = execute_spec(run_dir, spec, exe)
     assert parsed == [(run_dir, "CALIB done\n")]  # parse ran once, on what LIGGGHTS wrote
     assert result["status"] == "failed"
-    assert result["reason"] == ("calib failed inside the run: ValueError: could not convert "
-                                "string to float: '1.2e'")
+    assert result["reason"] == (
+        "calib failed inside the run: ValueError: could not convert string to float: '1.2e'"
+    )
     assert read_result(run_dir) == json.loads((run_dir / RESULT).read_text()) == result
     error = (run_dir / ERROR_FILE).read_text()
     assert "Traceback" in error and "in broken" in error
@@ -138,10 +144,13 @@ def test_a_live_calibs_run_or_another_hosts_is_never_killed_nor_run_beside(tmp_p
 
 
 def test_the_build_id_is_the_version_line(tmp_path):
-    exe = fake(tmp_path, """
+    exe = fake(
+        tmp_path,
+        """
         print("LIGGGHTS (Version LIGGGHTS-PUBLIC 9.9.9, compiled by a test)")
         print("Command line options:")
-    """)
+    """,
+    )
     assert liggghts.build_id(exe) == "LIGGGHTS (Version LIGGGHTS-PUBLIC 9.9.9, compiled by a test)"
     silent = tmp_path / "silent"
     silent.mkdir()
@@ -151,21 +160,40 @@ def test_the_build_id_is_the_version_line(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
 def test_a_signal_stops_calib_and_its_simulation_and_says_how_to_resume(tmp_path, sig):
-    exe = fake(tmp_path, """
+    exe = fake(
+        tmp_path,
+        """
         import sys, time
         if "-h" in sys.argv:
             print("LIGGGHTS (Version fake sleeper)")
             sys.exit(0)
         print("started", flush=True)
         time.sleep(120)
-    """)
+    """,
+    )
     ws = tmp_path / "ws"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     # calib keeps a signal ignored that it inherits ignored (nohup); this test is about its handler,
     # so the child starts with the default disposition whatever the test runner was started under
-    proc = subprocess.Popen([sys.executable, "-m", "calib.cli", "simulate", str(QUICKSTART), "--workspace", str(ws),
-                             "--liggghts", exe, "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env, preexec_fn=lambda: signal.signal(sig, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "calib.cli",
+            "simulate",
+            str(QUICKSTART),
+            "--workspace",
+            str(ws),
+            "--liggghts",
+            exe,
+            "--no-progress",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        preexec_fn=lambda: signal.signal(sig, signal.SIG_DFL),
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not running_in(ws):
         time.sleep(0.05)
@@ -174,11 +202,15 @@ def test_a_signal_stops_calib_and_its_simulation_and_says_how_to_resume(tmp_path
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + sig, err
     assert err.strip().splitlines()[-1] == (
-        f"calib: interrupted ({signal.Signals(sig).name}); the running LIGGGHTS processes were stopped; "
-        "finished runs are kept; run the same command again to resume")
+        f"calib: interrupted ({signal.Signals(sig).name}); the running LIGGGHTS processes were "
+        "stopped; "
+        "finished runs are kept; run the same command again to resume"
+    )
     assert "Traceback" not in err
     assert running_in(ws) == []
-    assert not list(ws.glob("runs/*/result.json"))  # an interrupted run has no result: it runs again
+    assert not list(
+        ws.glob("runs/*/result.json")
+    )  # an interrupted run has no result: it runs again
     shutil.rmtree(ws)
 
 
@@ -186,17 +218,21 @@ def test_a_signal_during_the_launch_is_deferred_until_the_run_can_be_stopped(tmp
     """calib's handler for a stop signal that comes while LIGGGHTS is being forked (where CPython
     would run it inside an at-fork hook that swallows its exception, or inside Popen, leaving the
     child with no handle) defers its exception to the end of the launch: the run is then stopped.
-    Another thread is alive, as numpy's BLAS threads are in calib: the kernel may hand it the signal,
+    Another thread is alive, as numpy's BLAS threads are in calib: the kernel may hand it the
+    signal,
     and CPython still runs the handler in the main thread."""
     import threading
 
     from calib.runner import interrupt
 
-    exe = fake(tmp_path, """
+    exe = fake(
+        tmp_path,
+        """
         import time
         print("started", flush=True)
         time.sleep(60)
-    """)
+    """,
+    )
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     (run_dir / "in.liggghts").write_text("# fake\n")
@@ -243,11 +279,14 @@ def test_a_hung_liggghts_is_stopped_when_its_outputs_stop_changing(tmp_path, mon
     from calib.runs import liggghts
 
     monkeypatch.setattr(liggghts, "STALL_CHECK_S", 0.1)
-    hung = fake(tmp_path, """
+    hung = fake(
+        tmp_path,
+        """
         import time
         print("Step Atoms", flush=True)
         time.sleep(60)
-    """)
+    """,
+    )
     run_dir = tmp_path / "hung"
     run_dir.mkdir()
     (run_dir / "in.liggghts").write_text("# fake\n")
@@ -255,10 +294,15 @@ def test_a_hung_liggghts_is_stopped_when_its_outputs_stop_changing(tmp_path, mon
     assert not outcome.ok and not outcome.timed_out and outcome.wall_time_s < 20
     assert outcome.error.startswith("LIGGGHTS hung: no output for 2 s")
     busy = tmp_path / "busy-liggghts"
-    busy.write_text("#!/usr/bin/env python3\nimport time\nfor k in range(8):\n"
-                    "    print(k, flush=True)\n    time.sleep(0.5)\n")
+    busy.write_text(
+        "#!/usr/bin/env python3\nimport time\nfor k in range(8):\n"
+        "    print(k, flush=True)\n    time.sleep(0.5)\n"
+    )
     busy.chmod(busy.stat().st_mode | stat.S_IEXEC)
     outcome = liggghts.run(str(busy), run_dir, timeout_s=50, stall_s=1.5)
     assert outcome.ok, outcome.error
     assert liggghts.stall_limit(1000, 1000) == liggghts.STALL_MIN_S
-    assert liggghts.stall_limit(10_000, 240_000) == 10_000 * 240_000 / liggghts.SLOWEST_SPHERE_STEPS_PER_S
+    assert (
+        liggghts.stall_limit(10_000, 240_000)
+        == 10_000 * 240_000 / liggghts.SLOWEST_SPHERE_STEPS_PER_S
+    )

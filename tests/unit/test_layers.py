@@ -1,4 +1,5 @@
-"""The house: every import goes down a layer, never up or in a circle, and never hides in a function.
+"""The house: every import goes down a layer, never up or in a circle, and never hides in a
+function.
 
 Layers, bottom to top (a package imports only from its own layer's package or lower ones):
 
@@ -14,12 +15,29 @@ No module outside ``calib/rigs/`` imports a rig's package: the core asks the reg
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 CALIB = Path(__file__).resolve().parents[2] / "calib"
-RANK = {"": 0, "errors": 0, "resources": 0, "checks": 1, "parameters": 1, "material": 2, "runs": 2,
-        "fields": 3, "doe": 3, "report": 3, "rigs": 4, "config": 5, "runner": 6, "study": 7,
-        "calibrate": 8, "cli": 9}
+RANK = {
+    "": 0,
+    "errors": 0,
+    "resources": 0,
+    "checks": 1,
+    "parameters": 1,
+    "material": 2,
+    "runs": 2,
+    "fields": 3,
+    "doe": 3,
+    "report": 3,
+    "rigs": 4,
+    "config": 5,
+    "runner": 6,
+    "study": 7,
+    "calibrate": 8,
+    "cli": 9,
+}
 #: imports made where they are chosen, each for a reason a cycle is not: the Dask backend needs the
 #: optional cluster extra, so it is imported only when asked for
 LAZY = {("calib.runner.backends", "calib.runner.backends.dask")}
@@ -85,19 +103,28 @@ def test_imports_go_down_and_stay_at_the_top_of_the_module():
                 wrong.append(f"{module} imports {target} inside a function")
             own, other = module.split(".")[1:2], target.split(".")[1:2]
             if own != other and _rank(target) > _rank(module):
-                wrong.append(f"{module} (layer {_rank(module)}) imports {target} (layer {_rank(target)})")
+                wrong.append(
+                    f"{module} (layer {_rank(module)}) imports {target} (layer {_rank(target)})"
+                )
     assert wrong == []
 
 
 def test_no_module_outside_the_rigs_imports_a_rig():
-    wrong = [f"{module} imports {target}" for module, imports in _graph().items() for target, _ in imports
-             if not module.startswith("calib.rigs") and target.split(".")[:3] in (["calib", "rigs", r] for r in RIGS)]
+    wrong = [
+        f"{module} imports {target}"
+        for module, imports in _graph().items()
+        for target, _ in imports
+        if not module.startswith("calib.rigs")
+        and target.split(".")[:3] in (["calib", "rigs", r] for r in RIGS)
+    ]
     assert wrong == []
 
 
 def test_there_is_no_circle():
-    graph = {m: {t if t in _graph_cache() else t.rsplit(".", 1)[0] for t, _ in imports}
-             for m, imports in _graph_cache().items()}
+    graph = {
+        m: {t if t in _graph_cache() else t.rsplit(".", 1)[0] for t, _ in imports}
+        for m, imports in _graph_cache().items()
+    }
     state: dict[str, int] = {}
     cycles = []
 
@@ -107,7 +134,7 @@ def test_there_is_no_circle():
             if nxt == node or nxt not in graph:
                 continue
             if state.get(nxt) == 1:
-                cycles.append(" -> ".join([*path[path.index(nxt):], nxt]))
+                cycles.append(" -> ".join([*path[path.index(nxt) :], nxt]))
             elif nxt not in state:
                 visit(nxt, [*path, nxt])
         state[node] = 2
@@ -125,3 +152,15 @@ def _graph_cache() -> dict:
     if not _CACHE:
         _CACHE.update(_graph())
     return _CACHE
+
+
+def test_the_code_is_lint_clean_and_formatted():
+    """ruff's checks (the rule set and the 100-column lines of pyproject.toml) and its formatter."""
+    ruff = [sys.executable, "-m", "ruff"]
+    dirs = [str(CALIB), str(CALIB.parent / "tests"), str(CALIB.parent / "benchmarks")]
+    check = subprocess.run([*ruff, "check", "--no-cache", *dirs], capture_output=True, text=True)
+    assert check.returncode == 0, check.stdout
+    fmt = subprocess.run(
+        [*ruff, "format", "--check", "--no-cache", *dirs], capture_output=True, text=True
+    )
+    assert fmt.returncode == 0, fmt.stdout

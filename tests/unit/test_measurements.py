@@ -27,7 +27,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
-TWO = '''
+TWO = """
 [[measurements]]
 name = "fast"
 [measurements.measured]
@@ -42,7 +42,7 @@ tip_speed_mm_s = 50
 curve = "measured_ft4.csv"
 [measurements.targets]
 bfe_tolerance = 0.3
-'''
+"""
 
 
 @pytest.fixture
@@ -67,16 +67,20 @@ def test_a_single_measured_table_is_one_unnamed_measurement(quickstart, build):
     assert [m.name for m in exp.measurements] == [""]
     assert exp.response_names == exp.measurements[0].rig.response_names()
     assert trials.trial_id(trials.specs(exp, exp.values_at(), build=build)) == run_id(
-        trials.first_spec(exp, exp.values_at(), build=build))
+        trials.first_spec(exp, exp.values_at(), build=build)
+    )
 
 
-def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(two_measurements,
-                                                                           quickstart, build):
+def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(
+    two_measurements, quickstart, build
+):
     exp = load_experiment(two_measurements())
     names = [m.name for m in exp.measurements]
     assert names == ["fast", "slow"]
     fast, slow = exp.measurements
-    assert fast.settings.tip_speed == pytest.approx(0.1) and slow.settings.tip_speed == pytest.approx(0.05)
+    assert fast.settings.tip_speed == pytest.approx(
+        0.1
+    ) and slow.settings.tip_speed == pytest.approx(0.05)
     # the top-level [ft4] is shared; a measurement's own table overrides it
     assert slow.settings.helix_angle_deg == fast.settings.helix_angle_deg == -5.0
     # [targets] of the file (bfe 0.25) under each measurement's own (slow: 0.3)
@@ -98,8 +102,11 @@ def test_measurements_are_parts_with_their_own_settings_data_and_tolerances(two_
 def test_a_trial_scores_its_worst_measurement(quickstart):
     exp = load_experiment(quickstart)
     row = {"bfe_mJ": 1.1, "bulk_density_g_ml": 1.0}
-    assert trials.score(exp, trials.errors(exp, row, {"bfe_mJ": 1.0, "bulk_density_g_ml": 1.0}),
-                        {"bfe": 0.2, "bulk_density": 0.02, "torque_nrmse": 0.5}) == pytest.approx(0.5)
+    assert trials.score(
+        exp,
+        trials.errors(exp, row, {"bfe_mJ": 1.0, "bulk_density_g_ml": 1.0}),
+        {"bfe": 0.2, "bulk_density": 0.02, "torque_nrmse": 0.5},
+    ) == pytest.approx(0.5)
 
 
 def test_trial_errors_and_score_cover_every_measurement(two_measurements):
@@ -107,30 +114,64 @@ def test_trial_errors_and_score_cover_every_measurement(two_measurements):
     row = {"fast.bfe_mJ": 1.1, "fast.bulk_density_g_ml": 1.0, "slow.bfe_mJ": 1.6}
     targets = {"fast.bfe_mJ": 1.0, "fast.bulk_density_g_ml": 1.0, "slow.bfe_mJ": 1.0}
     errs = trials.errors(exp, row, targets)
-    assert errs["fast.bfe_error"] == pytest.approx(0.1) and errs["slow.bfe_error"] == pytest.approx(0.6)
+    assert errs["fast.bfe_error"] == pytest.approx(0.1) and errs["slow.bfe_error"] == pytest.approx(
+        0.6
+    )
     assert trials.score(exp, errs, exp.tolerances) == pytest.approx(0.6 / 0.3)
     terms = trials.residual_terms(exp, targets, exp.tolerances, ["fast.bfe_mJ", "slow.bfe_mJ"])
-    assert [(n, s) for n, _, s in terms] == [("fast.bfe_mJ", pytest.approx(0.25)), ("slow.bfe_mJ", pytest.approx(0.3))]
+    assert [(n, s) for n, _, s in terms] == [
+        ("fast.bfe_mJ", pytest.approx(0.25)),
+        ("slow.bfe_mJ", pytest.approx(0.3)),
+    ]
     # a trial is ok only when every run is; the reason names the measurement
     ok = {"status": "ok", "bfe_mJ": 2.0, "bulk_density_g_ml": 1.2, "torque_curve": {}}
     bad = {"status": "failed", "reason": "a particle left"}
     r = trials.responses(exp, [ok, bad])
-    assert r["status"] == "failed" and r["reason"] == "slow: a particle left" and r["fast.bfe_mJ"] == 2.0
+    assert (
+        r["status"] == "failed"
+        and r["reason"] == "slow: a particle left"
+        and r["fast.bfe_mJ"] == 2.0
+    )
     # two measurements of the same physics share one run: its wall time counts once
     timed = {**ok, "run_id": "abc", "wall_time_s": 20.0}
     assert trials.responses(exp, [timed, dict(timed)])["wall_time_s"] == 20.0
 
 
-@pytest.mark.parametrize("extra, field, message", [
-    (TWO.replace('name = "slow"', 'name = "fast"'), "measurements[2].name", "names two measurements"),
-    (TWO.replace('name = "slow"', 'name = "2slow"'), "measurements[2].name", "a letter"),
-    (TWO.replace("tip_speed_mm_s = 50", "tip_speed_mm_s = 5000"), "measurements[2].ft4.tip_speed_mm_s", "(0, 1000]"),
-    (TWO.replace("tip_speed_mm_s = 50", 'contact_model = "eepa"'), "measurements[2]", "one material"),
-    (TWO.replace("[measurements.targets]", "[measurements.targetz]"), "measurements[2].targetz", "unknown field"),
-    (TWO.replace('curve = "measured_ft4.csv"\n[measurements.targets]', 'curve = "nope.csv"\n[measurements.targets]'),
-     "measurements[2].measured.curve", "does not exist"),
-    ("\nmeasurements = 3\n", "measurements", "array of tables"),
-])
+@pytest.mark.parametrize(
+    "extra, field, message",
+    [
+        (
+            TWO.replace('name = "slow"', 'name = "fast"'),
+            "measurements[2].name",
+            "names two measurements",
+        ),
+        (TWO.replace('name = "slow"', 'name = "2slow"'), "measurements[2].name", "a letter"),
+        (
+            TWO.replace("tip_speed_mm_s = 50", "tip_speed_mm_s = 5000"),
+            "measurements[2].ft4.tip_speed_mm_s",
+            "(0, 1000]",
+        ),
+        (
+            TWO.replace("tip_speed_mm_s = 50", 'contact_model = "eepa"'),
+            "measurements[2]",
+            "one material",
+        ),
+        (
+            TWO.replace("[measurements.targets]", "[measurements.targetz]"),
+            "measurements[2].targetz",
+            "unknown field",
+        ),
+        (
+            TWO.replace(
+                'curve = "measured_ft4.csv"\n[measurements.targets]',
+                'curve = "nope.csv"\n[measurements.targets]',
+            ),
+            "measurements[2].measured.curve",
+            "does not exist",
+        ),
+        ("\nmeasurements = 3\n", "measurements", "array of tables"),
+    ],
+)
 def test_bad_measurements_name_the_field(two_measurements, extra, field, message):
     top_level = extra.startswith("\nmeasurements")
     path = two_measurements(extra if not top_level else "", drop_measured=True)
@@ -158,38 +199,62 @@ def plotted(monkeypatch) -> dict[str, list[list[tuple[str, np.ndarray, np.ndarra
     save = Figure.savefig
 
     def spy(fig, path, *args, **kwargs):
-        saved[Path(path).name if Path(path).parent.name == "ws" else
-              f"{Path(path).parent.name}/{Path(path).name}"] = [
-            [(line.get_label(), np.asarray(line.get_xdata(), dtype=float),
-              np.asarray(line.get_ydata(), dtype=float)) for line in ax.get_lines()]
-            for ax in fig.get_axes()]
+        saved[
+            Path(path).name
+            if Path(path).parent.name == "ws"
+            else f"{Path(path).parent.name}/{Path(path).name}"
+        ] = [
+            [
+                (
+                    line.get_label(),
+                    np.asarray(line.get_xdata(), dtype=float),
+                    np.asarray(line.get_ydata(), dtype=float),
+                )
+                for line in ax.get_lines()
+            ]
+            for ax in fig.get_axes()
+        ]
         return save(fig, path, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", spy)
     return saved
 
 
-def test_the_loop_calibrates_against_every_measurement(tmp_path, binary, fake_backend,
-                                                       two_measurements, plotted, png):
+def test_the_loop_calibrates_against_every_measurement(
+    tmp_path, binary, fake_backend, two_measurements, plotted, png
+):
     """history.csv has a row per trial and a column per measurement's error; the score is the worst
     one; each run is submitted once; calibrated.toml names the best trial's runs; each measurement's
     plot shows its best run's curves over the measured ones, the convergence plot every error."""
     exp = load_experiment(two_measurements())
     backend = fake_backend(exp, [0.2, -0.1, 0.0, 0.3])
-    cal = optimise(exp, tmp_path / "ws", binary=binary, backend=backend, progress=False, max_runs=16)
+    cal = optimise(
+        exp, tmp_path / "ws", binary=binary, backend=backend, progress=False, max_runs=16
+    )
     h = pd.read_csv(tmp_path / "ws" / "history.csv")
-    for col in ("fast.bfe_mJ", "fast.bulk_density_g_ml", "slow.bfe_mJ", "fast.bfe_error", "slow.bfe_error",
-                "fast.torque_nrmse", "slow.torque_nrmse", "score"):
+    for col in (
+        "fast.bfe_mJ",
+        "fast.bulk_density_g_ml",
+        "slow.bfe_mJ",
+        "fast.bfe_error",
+        "slow.bfe_error",
+        "fast.torque_nrmse",
+        "slow.torque_nrmse",
+        "score",
+    ):
         assert col in h.columns, col
-    assert "slow.bulk_density_error" in h.columns and h["slow.bulk_density_error"].isna().all()  # no target
+    assert (
+        "slow.bulk_density_error" in h.columns and h["slow.bulk_density_error"].isna().all()
+    )  # no target
     ok = h[h["status"] == "ok"]
     worst = ok[["fast.bfe_error", "slow.bfe_error"]].div([0.25, 0.3]).max(axis=1)
     assert (ok["score"] >= worst * (1 - 1e-8)).all()  # history.csv keeps 9 significant digits
     # two runs per trial (the tip speeds differ), each submitted once
     assert len(backend.submits) == 2 * h["run_id"].nunique() and max(backend.submits.values()) == 1
     data = tomllib.loads((tmp_path / "ws" / "calibrated.toml").read_text())
-    assert len(data["run_ids"]) == 2 and all((tmp_path / "ws" / "runs" / r / "result.json").is_file()
-                                             for r in data["run_ids"])
+    assert len(data["run_ids"]) == 2 and all(
+        (tmp_path / "ws" / "runs" / r / "result.json").is_file() for r in data["run_ids"]
+    )
     assert {"fast.bfe_error", "slow.bfe_error"} <= set(data["fit"])
     for m, best in zip(exp.measurements, data["run_ids"], strict=True):
         # two panels, torque and force against the fraction of the traverse: the best run's curve
@@ -212,8 +277,9 @@ def test_the_loop_calibrates_against_every_measurement(tmp_path, binary, fake_ba
     lines = plotted["calibration_convergence.png"][0]
     errors = list(exp.error_tolerances.items())
     assert [label for label, _, _ in lines[::2]] == [label for _, (_, label) in errors]
-    for (_, x, y), (_, _, y_tol), (column, (key, _)) in zip(lines[::2], lines[1::2], errors,
-                                                            strict=True):
+    for (_, x, y), (_, _, y_tol), (column, (key, _)) in zip(
+        lines[::2], lines[1::2], errors, strict=True
+    ):
         assert x.tolist() == h["run"].tolist()
         assert y == pytest.approx(h[column].clip(lower=1e-4).to_numpy(), nan_ok=True)
         assert y_tol.tolist() == [exp.tolerances[key]] * 2

@@ -33,10 +33,20 @@ class SeedBackend:
         seed = spec["seed"]
         self.values.append(spec["material"])
         torque = {f"torque_mNm_at_{p}pct": 1.0 + 0.1 * seed for p in range(10, 100, 10)}
-        result = {"status": "ok", "reason": None, "run_id": run_id(spec), "bfe_mJ": BFE[seed],
-                  "bulk_density_g_ml": RHO[seed], "torque_curve": torque}
+        result = {
+            "status": "ok",
+            "reason": None,
+            "run_id": run_id(spec),
+            "bfe_mJ": BFE[seed],
+            "bulk_density_g_ml": RHO[seed],
+            "torque_curve": torque,
+        }
         if seed == self.fail_seed:
-            result = {"status": "failed", "reason": "1 particles were lost during the descent", "run_id": run_id(spec)}
+            result = {
+                "status": "failed",
+                "reason": "1 particles were lost during the descent",
+                "run_id": run_id(spec),
+            }
         atomic_write_json(Path(run_dir) / RESULT, result)
         fut: Future = Future()
         fut.set_result(result)
@@ -52,15 +62,27 @@ class SeedBackend:
 def test_scatter_and_pair_errors_of_three_replicates(tmp_path, binary):
     exp = load_experiment(QUICKSTART)
     tol = {"bfe": 0.15, "bulk_density": 0.02, "torque_nrmse": 0.6}
-    rep = noise_study(exp, tmp_path / "ws", exp.values_at(), "centre", seeds=3, binary=binary, tolerances=tol,
-                      backend=SeedBackend(), progress=False)
+    rep = noise_study(
+        exp,
+        tmp_path / "ws",
+        exp.values_at(),
+        "centre",
+        seeds=3,
+        binary=binary,
+        tolerances=tol,
+        backend=SeedBackend(),
+        progress=False,
+    )
     assert rep.seeds == [1, 2, 3] and not rep.failed
     t = rep.table.set_index("observable")
     assert t.loc["bfe_mJ", "mean"] == pytest.approx(11.0)
     assert t.loc["bfe_mJ", "std"] == pytest.approx(1.0)
     assert t.loc["bfe_mJ", "cv_pct"] == pytest.approx(100 / 11)
     assert t.loc["bulk_density_g_ml", "std"] == pytest.approx(0.02)
-    assert t.loc["bulk_density_g_ml", "unit"] == "g/mL" and t.loc["torque_mNm_at_50pct", "unit"] == "mN m"
+    assert (
+        t.loc["bulk_density_g_ml", "unit"] == "g/mL"
+        and t.loc["torque_mNm_at_50pct", "unit"] == "mN m"
+    )
     # the six ordered pairs of BFE: |a - b| / b
     bfe_pairs = sorted(abs(a - b) / b for a in BFE.values() for b in BFE.values() if a != b)
     e = rep.pair_errors.set_index("error")
@@ -68,21 +90,42 @@ def test_scatter_and_pair_errors_of_three_replicates(tmp_path, binary):
     assert e.loc["bfe_error", "p90"] == pytest.approx(np.percentile(bfe_pairs, 90))
     rho_pairs = [abs(a - b) / b for a in RHO.values() for b in RHO.values() if a != b]
     torque = {s: 1.0 + 0.1 * s for s in (1, 2, 3)}
-    torque_pairs = [abs(torque[a] - torque[b]) / torque[b] for a in torque for b in torque if a != b]
-    meets = [b <= 0.15 and r <= 0.02 and q <= 0.6 for b, r, q in zip(
-        [abs(BFE[a] - BFE[b]) / BFE[b] for a in BFE for b in BFE if a != b], rho_pairs, torque_pairs, strict=True)]
+    torque_pairs = [
+        abs(torque[a] - torque[b]) / torque[b] for a in torque for b in torque if a != b
+    ]
+    meets = [
+        b <= 0.15 and r <= 0.02 and q <= 0.6
+        for b, r, q in zip(
+            [abs(BFE[a] - BFE[b]) / BFE[b] for a in BFE for b in BFE if a != b],
+            rho_pairs,
+            torque_pairs,
+            strict=True,
+        )
+    ]
     assert rep.pairs_meeting == pytest.approx(np.mean(meets))
     written = pd.read_csv(tmp_path / "ws" / "noise.csv")
     assert list(written["observable"])[:2] == ["bfe_mJ", "bulk_density_g_ml"]
     saved = json.loads((tmp_path / "ws" / "noise.json").read_text())
-    assert saved["seeds"] == [1, 2, 3] and saved["run_ids"] == rep.run_ids and len(set(rep.run_ids)) == 3
+    assert (
+        saved["seeds"] == [1, 2, 3]
+        and saved["run_ids"] == rep.run_ids
+        and len(set(rep.run_ids)) == 3
+    )
 
 
 def test_a_failed_replicate_is_listed_and_not_counted(tmp_path, binary):
     exp = load_experiment(QUICKSTART)
-    rep = noise_study(exp, tmp_path / "ws", exp.values_at(), "centre", seeds=3, binary=binary,
-                      tolerances={"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.6},
-                      backend=SeedBackend(fail_seed=2), progress=False)
+    rep = noise_study(
+        exp,
+        tmp_path / "ws",
+        exp.values_at(),
+        "centre",
+        seeds=3,
+        binary=binary,
+        tolerances={"bfe": 0.25, "bulk_density": 0.02, "torque_nrmse": 0.6},
+        backend=SeedBackend(fail_seed=2),
+        progress=False,
+    )
     assert rep.failed == [(2, "1 particles were lost during the descent")]
     t = rep.table.set_index("observable")
     assert t.loc["bfe_mJ", "replicates"] == 2 and t.loc["bfe_mJ", "mean"] == pytest.approx(11.0)
@@ -111,19 +154,32 @@ def test_measurements_sharing_a_run_are_summarised_once():
     from calib.config.experiment import load_experiment
     from calib.study.noise import summarise
 
-    exp = load_experiment(Path(__file__).resolve().parents[2] / "experiments" / "quickstart_two_beds")
+    exp = load_experiment(
+        Path(__file__).resolve().parents[2] / "experiments" / "quickstart_two_beds"
+    )
     torque = {f"torque_mNm_at_{p}pct": 0.3 for p in range(10, 100, 10)}
     results = []
     for k, bfe in enumerate([2.0, 2.5, 3.1]):
-        r = {"status": "ok", "run_id": f"r{k}", "bfe_mJ": bfe, "bulk_density_g_ml": 1.27 + 0.01 * k,
-             "torque_curve": torque}
+        r = {
+            "status": "ok",
+            "run_id": f"r{k}",
+            "bfe_mJ": bfe,
+            "bulk_density_g_ml": 1.27 + 0.01 * k,
+            "torque_curve": torque,
+        }
         results.append([r, r])
     table, errors, meets, failed = summarise(exp, results, [1, 2, 3], exp.tolerances)
     shown = table[~table["repeat"]]
-    assert "bed_a.bfe_mJ" in set(shown["observable"]) and "bed_b.bfe_mJ" not in set(shown["observable"])
+    assert "bed_a.bfe_mJ" in set(shown["observable"]) and "bed_b.bfe_mJ" not in set(
+        shown["observable"]
+    )
     assert len(shown) == 11 and (~errors["repeat"]).sum() == 3
     # every measurement keeps its own rows: the posterior reads each one's noise by its name
     assert len(table) == 22 and len(errors) == 6
     rows = table.set_index("observable")
-    assert rows.loc["bed_a.bfe_mJ", "mean"] == pytest.approx(2.5333333) == rows.loc["bed_b.bfe_mJ", "mean"]
+    assert (
+        rows.loc["bed_a.bfe_mJ", "mean"]
+        == pytest.approx(2.5333333)
+        == rows.loc["bed_b.bfe_mJ", "mean"]
+    )
     assert not failed

@@ -32,12 +32,23 @@ def score(errs, tol):
 def residuals(targets, tol, model):
     return Residuals.build(RIG.residual_terms(targets, tol, model.response_names_), model)
 
+
 TOL = {"bfe": 0.05, "bulk_density": 0.02, "torque_nrmse": 0.10}
 
 
 def test_errors_and_score_closed_form():
-    targets = {"bfe_mJ": 10.0, "bulk_density_g_ml": 1.0, "torque_mNm_at_10pct": 1.0, "torque_mNm_at_20pct": 3.0}
-    run = {"bfe_mJ": 11.0, "bulk_density_g_ml": 0.99, "torque_mNm_at_10pct": 2.0, "torque_mNm_at_20pct": 3.0}
+    targets = {
+        "bfe_mJ": 10.0,
+        "bulk_density_g_ml": 1.0,
+        "torque_mNm_at_10pct": 1.0,
+        "torque_mNm_at_20pct": 3.0,
+    }
+    run = {
+        "bfe_mJ": 11.0,
+        "bulk_density_g_ml": 0.99,
+        "torque_mNm_at_10pct": 2.0,
+        "torque_mNm_at_20pct": 3.0,
+    }
     e = errors(run, targets)
     assert e["bfe_error"] == pytest.approx(0.1)
     assert e["bulk_density_error"] == pytest.approx(0.01)
@@ -86,8 +97,12 @@ def test_the_surrogate_predicts_what_scikit_learn_predicts():
     response that has a missing run (its own training set) and one on another scale."""
     rng = np.random.default_rng(4)
     X = rng.uniform(-1, 1, size=(15, 3))
-    Y = np.column_stack([100 + 30 * np.sin(2 * X[:, 0]) + 5 * X[:, 1] + rng.normal(0, 1, 15),
-                         1.2 - 0.1 * X[:, 2] ** 2])
+    Y = np.column_stack(
+        [
+            100 + 30 * np.sin(2 * X[:, 0]) + 5 * X[:, 1] + rng.normal(0, 1, 15),
+            1.2 - 0.1 * X[:, 2] ** 2,
+        ]
+    )
     Y[4, 1] = np.nan
     s = Surrogate(0, widen=False).fit(X, Y, ["bfe_mJ", "bulk_density_g_ml"])
     new = rng.uniform(-1, 1, size=(40, 3))
@@ -127,7 +142,10 @@ def test_the_surrogate_takes_the_measured_scatter_and_widens_its_own_uncertainty
     assert measured.models_["bfe_mJ"].noise_std ** 2 == pytest.approx(0.09)
     _, std = measured.predict_std(new, ["bfe_mJ"])
     assert std.min() >= 0.3 * (1 - 1e-9)
-    assert measured.predict_std(X, ["bfe_mJ"])[1].min() > 5 * fitted.predict_std(X, ["bfe_mJ"])[1].max()
+    assert (
+        measured.predict_std(X, ["bfe_mJ"])[1].min()
+        > 5 * fitted.predict_std(X, ["bfe_mJ"])[1].max()
+    )
 
     # a threshold, like cohesion on the bulk density, whose left-out runs miss by more than the
     # variance says (20 runs of this draw: the factor is 1.26)
@@ -138,7 +156,10 @@ def test_the_surrogate_takes_the_measured_scatter_and_widens_its_own_uncertainty
     a = wide.inflation_["bfe_mJ"]
     assert plain.inflation_["bfe_mJ"] == 1.0 and a > 1.0
     noise = wide.models_["bfe_mJ"].noise_std ** 2
-    (m0, s0), (m1, s1) = plain.predict_std(new[:, :3], ["bfe_mJ"]), wide.predict_std(new[:, :3], ["bfe_mJ"])
+    (m0, s0), (m1, s1) = (
+        plain.predict_std(new[:, :3], ["bfe_mJ"]),
+        wide.predict_std(new[:, :3], ["bfe_mJ"]),
+    )
     np.testing.assert_allclose(m1, m0, rtol=1e-12)
     np.testing.assert_allclose(s1**2 - noise, a * (s0**2 - noise), rtol=1e-6, atol=1e-12)
 
@@ -154,8 +175,12 @@ def test_the_proposals_random_points_follow_from_the_saved_random_state_alone():
     saved = running.bit_generator.state
     resumed = np.random.default_rng(5)
     resumed.bit_generator.state = saved
-    np.testing.assert_array_equal(candidates(existing, best, running), candidates(existing, best, resumed))
-    np.testing.assert_array_equal(fill_points(3, existing, running), fill_points(3, existing, resumed))
+    np.testing.assert_array_equal(
+        candidates(existing, best, running), candidates(existing, best, resumed)
+    )
+    np.testing.assert_array_equal(
+        fill_points(3, existing, running), fill_points(3, existing, resumed)
+    )
 
 
 def test_identifiability_flags_a_parameter_without_influence():
@@ -175,9 +200,11 @@ def test_fill_points_replace_failed_runs_far_from_the_finished_ones():
     existing = np.array([[1.0, 1.0, 1.0], [-1.0, -1.0, 1.0], [1.0, -1.0, -1.0]])
     pts = fill_points(2, existing, rng)
     assert pts.shape == (2, 3) and np.all(np.abs(pts) <= 1.0)
+
     # each new point is farther from the existing ones than a random candidate typically is
     def nearest(x, ref):
         return np.min(np.linalg.norm(ref - x, axis=1))
+
     random = 2 * rng.random((500, 3)) - 1
     typical = np.median([nearest(x, existing) for x in random])
     assert nearest(pts[0], existing) > typical

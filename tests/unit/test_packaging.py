@@ -42,28 +42,48 @@ print(json.dumps({
     "dirs": {name: str(data_dir(name)) for name in ("templates", "experiments", "liggghts_inputs")},
     "decks": [FT4, DOSING],
     "data": sorted(f for f in files if f.startswith("calib/_data/")),
-    "missing": [f for f in files if f.startswith("calib/_data/") and not Path(dist.locate_file(f)).is_file()],
+    "missing": [f for f in files
+                if f.startswith("calib/_data/") and not Path(dist.locate_file(f)).is_file()],
 }))
 """
 SHIPPED = [
-    "templates/partials/material.j2", "templates/partials/particles.j2", "templates/partials/settle.j2",
-    "experiments/quickstart/experiment.toml", "experiments/quickstart/measured_ft4.csv",
-    "experiments/quickstart/truth.toml", "experiments/powder1_free_flowing/experiment.toml",
-    "experiments/powder1_free_flowing/stand_in_ft4.csv", "experiments/powder2_cohesive/experiment.toml",
-    "experiments/powder2_cohesive/stand_in_ft4.csv", "experiments/dosing_quickstart/calibrated.toml",
-    "experiments/quickstart_two_beds/experiment.toml", "experiments/quickstart_two_beds/bed_a_ft4.csv",
-    "experiments/quickstart_two_beds/bed_b_ft4.csv", "experiments/quickstart_cycle/experiment.toml",
-    "experiments/quickstart_cycle/bfe_ft4.csv", "experiments/quickstart_cycle/truth.toml",
-    "experiments/cluster.example.toml", "liggghts_inputs/README.md",
-]  # fmt: skip
+    "templates/partials/material.j2",
+    "templates/partials/particles.j2",
+    "templates/partials/settle.j2",
+    "experiments/quickstart/experiment.toml",
+    "experiments/quickstart/measured_ft4.csv",
+    "experiments/quickstart/truth.toml",
+    "experiments/powder1_free_flowing/experiment.toml",
+    "experiments/powder1_free_flowing/stand_in_ft4.csv",
+    "experiments/powder2_cohesive/experiment.toml",
+    "experiments/powder2_cohesive/stand_in_ft4.csv",
+    "experiments/dosing_quickstart/calibrated.toml",
+    "experiments/quickstart_two_beds/experiment.toml",
+    "experiments/quickstart_two_beds/bed_a_ft4.csv",
+    "experiments/quickstart_two_beds/bed_b_ft4.csv",
+    "experiments/quickstart_cycle/experiment.toml",
+    "experiments/quickstart_cycle/bfe_ft4.csv",
+    "experiments/quickstart_cycle/truth.toml",
+    "experiments/cluster.example.toml",
+    "liggghts_inputs/README.md",
+]
 
 
 def _installed(tmp_path) -> dict:
-    proc = subprocess.run([sys.executable, "-I", "-c", _PROBE], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=120, check=True)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-I", "-c", _PROBE],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
     info = json.loads(proc.stdout)
     if not info["installed"]:
-        message = f"calib is not installed from a wheel in {sys.executable} ({info['why']}); run pip install ."
+        message = (
+            f"calib is not installed from a wheel in {sys.executable} ({info['why']}); "
+            "run pip install ."
+        )
         if os.environ.get("CI"):
             pytest.fail(message + " (CI is set: the packaging test must run)")
         pytest.skip(message)
@@ -76,7 +96,9 @@ def test_installed_wheel_carries_its_data(tmp_path):
     assert Path(info["init"]) == pkg / "__init__.py"  # the imported calib is the installed one
     for name, found in info["dirs"].items():
         assert Path(found) == pkg / "_data" / name  # inside the package, not a checkout next to it
-    expected = {f"calib/_data/templates/{t}" for t in info["decks"]} | {f"calib/_data/{f}" for f in SHIPPED}
+    expected = {f"calib/_data/templates/{t}" for t in info["decks"]} | {
+        f"calib/_data/{f}" for f in SHIPPED
+    }
     assert expected <= set(info["data"]), sorted(expected - set(info["data"]))
     assert info["missing"] == []  # every file the wheel lists is on disk
 
@@ -87,7 +109,10 @@ def test_shipped_experiments_load_and_say_what_is_measured():
     for name, bulk in (("powder1_free_flowing", 2.85), ("powder2_cohesive", 4.30)):
         exp = load_experiment(data_dir("experiments") / name)
         assert exp.measurements[0].measured.bulk_density_g_ml == bulk  # the paper's Table 1
-        assert exp.material_model == "eepa" and exp.measurements[0].settings.particle_shape == "bisphere"
+        assert (
+            exp.material_model == "eepa"
+            and exp.measurements[0].settings.particle_shape == "bisphere"
+        )
         assert "STAND-IN" in exp.measurements[0].measured.curve_path.read_text().splitlines()[0]
     quick = load_experiment(data_dir("experiments") / "quickstart")
     assert "twin" in quick.measurements[0].measured.source

@@ -20,12 +20,13 @@ def test_empty_space_maps_n_rows_to_n_rows_of_nothing():
 
 
 def test_center_and_round_trip():
-    space = ParameterSpace((Parameter("friction", 0.2, 0.8),
-                            Parameter("surface_energy", 1e-4, 1e-2, scale="log")))
+    space = ParameterSpace(
+        (Parameter("friction", 0.2, 0.8), Parameter("surface_energy", 1e-4, 1e-2, scale="log"))
+    )
     center = space.center()
     assert center["friction"] == pytest.approx(0.5)
     assert center["surface_energy"] == pytest.approx(1e-3)  # the geometric mean
     coded = np.array([[-1.0, 1.0], [0.5, -0.5]])
     physical = space.to_physical(coded)
-    np.testing.assert_allclose(physical, [[0.2, 1e-2], [0.65, 10 ** -3.5]], rtol=1e-12)
+    np.testing.assert_allclose(physical, [[0.2, 1e-2], [0.65, 10**-3.5]], rtol=1e-12)
     np.testing.assert_allclose(space.to_coded(physical), coded, atol=1e-12)

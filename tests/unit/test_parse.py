@@ -24,9 +24,15 @@ def run(tmp_path):
     atoms = 2 * plan.n_particles
 
     def write(max_speed: float, escaped: int = 0) -> dict:
-        lines = [f"CALIB inserted_atoms {atoms}", "CALIB settled 1 time 0.3 ke 1e-9",
-                 f"CALIB bed_top {plan.vessel.split * 1.2}", "CALIB split_atoms 700", "CALIB final_atoms 700",
-                 f"CALIB escaped_atoms {escaped}", "CALIB done"]
+        lines = [
+            f"CALIB inserted_atoms {atoms}",
+            "CALIB settled 1 time 0.3 ke 1e-9",
+            f"CALIB bed_top {plan.vessel.split * 1.2}",
+            "CALIB split_atoms 700",
+            "CALIB final_atoms 700",
+            f"CALIB escaped_atoms {escaped}",
+            "CALIB done",
+        ]
         (tmp_path / liggghts.SCREEN).write_text("\n".join(lines) + "\n")
         z = np.linspace(plan.start_height, plan.stop_height, 20)
         raw = ["# TimeStep v_t v_zb v_fx v_fy v_fz v_tx v_ty v_tz"]
@@ -35,8 +41,10 @@ def run(tmp_path):
         speeds = np.full(20, 0.05)
         speeds[12] = max_speed
         (tmp_path / "ft4_speed.txt").write_text(
-            "# time_s max_particle_speed_m_s\n" + "".join(f"{0.01 * k} {v}\n" for k, v in enumerate(speeds, 1))
-            + "0.21\n")  # a line cut short by a killed run is skipped
+            "# time_s max_particle_speed_m_s\n"
+            + "".join(f"{0.01 * k} {v}\n" for k, v in enumerate(speeds, 1))
+            + "0.21\n"
+        )  # a line cut short by a killed run is skipped
         return parse(tmp_path, spec, plan)
 
     return write, plan.settings.tip_speed

@@ -32,10 +32,16 @@ def synthetic_history(path: Path, experiment, n: int = 40, seed: int = 3) -> Non
     X = rng.uniform(-1, 1, size=(n, len(experiment.space)))
     bfe = t["bfe_mJ"] + 1.5 * (X[:, 0] - TRUTH[0]) + rng.normal(0, BFE_NOISE, n)
     bulk = t["bulk_density_g_ml"] + 0.08 * (X[:, 1] - TRUTH[1]) + rng.normal(0, BULK_NOISE, n)
-    table = pd.DataFrame({f"coded_{name}": X[:, j] for j, name in enumerate(experiment.space.names)})
+    table = pd.DataFrame(
+        {f"coded_{name}": X[:, j] for j, name in enumerate(experiment.space.names)}
+    )
     table["status"] = "ok"
     table["bfe_mJ"], table["bulk_density_g_ml"] = bfe, bulk
-    table.loc[5, ["status", "bfe_mJ", "bulk_density_g_ml"]] = ["failed", np.nan, np.nan]  # a failure is left out
+    table.loc[5, ["status", "bfe_mJ", "bulk_density_g_ml"]] = [
+        "failed",
+        np.nan,
+        np.nan,
+    ]  # a failure is left out
     path.mkdir(parents=True, exist_ok=True)
     table.to_csv(path / "history.csv", index=False)
 
@@ -48,13 +54,18 @@ def test_the_emulator_separates_its_own_uncertainty_from_the_scatter():
     assert em.noise_std == pytest.approx(0.1, rel=0.5)
     mean, latent = em.predict(np.array([[0.2, 0.0], [0.2, 0.0]]))
     assert mean[0] == pytest.approx(5.4, abs=0.1)
-    assert latent[0] < em.noise_std  # among the runs the emulator knows the mean better than one run
-    # the hand-evaluated kernel is scikit-learn's prediction (mean, and total variance minus the white noise)
+    assert (
+        latent[0] < em.noise_std
+    )  # among the runs the emulator knows the mean better than one run
+    # the hand-evaluated kernel is scikit-learn's prediction (mean, and total variance minus the
+    # white noise)
     Z = rng.uniform(-1.5, 1.5, size=(25, 2))
     mean, latent = em.predict(Z)
     ref_mean, ref_std = em.gp.predict(Z, return_std=True)
     assert mean == pytest.approx(em.centre + em.scale * ref_mean, rel=1e-9, abs=1e-9)
-    ref_latent = em.scale * np.sqrt(np.clip(ref_std**2 - em.gp.kernel_.k2.noise_level, 0, None) * em.inflation)
+    ref_latent = em.scale * np.sqrt(
+        np.clip(ref_std**2 - em.gp.kernel_.k2.noise_level, 0, None) * em.inflation
+    )
     assert latent == pytest.approx(ref_latent, rel=1e-6, abs=1e-9)
     far = em.predict(np.array([[30.0, 30.0]]))[1][0]
     assert far > 5 * latent.max()  # far from every run it knows little
@@ -70,8 +81,10 @@ def test_the_latent_variance_is_widened_until_the_left_out_runs_fit_it():
         z2 = []
         for i in range(len(X)):
             keep = np.arange(len(X)) != i
-            gp = GaussianProcessRegressor(em.gp.kernel_, optimizer=None).fit(X[keep], (y[keep] - em.centre) / em.scale)
-            mean, std = gp.predict(X[i:i + 1], return_std=True)
+            gp = GaussianProcessRegressor(em.gp.kernel_, optimizer=None).fit(
+                X[keep], (y[keep] - em.centre) / em.scale
+            )
+            mean, std = gp.predict(X[i : i + 1], return_std=True)
             noise = em.gp.kernel_.k2.noise_level
             var = (std[0] ** 2 - noise) * em.inflation + noise
             z2.append(((y[i] - em.centre) / em.scale - mean[0]) ** 2 / var)
@@ -93,7 +106,10 @@ def test_the_latent_variance_is_widened_until_the_left_out_runs_fit_it():
             assert loo_z2(em, X, y) == pytest.approx(1.0, abs=0.01)
         Z, yz = runs(400)
         mean, latent = em.predict(Z)
-        z2 = [np.mean((yz - mean) ** 2 / (lat**2 + 0.15**2)) for lat in (latent, latent / np.sqrt(em.inflation))]
+        z2 = [
+            np.mean((yz - mean) ** 2 / (lat**2 + 0.15**2))
+            for lat in (latent, latent / np.sqrt(em.inflation))
+        ]
         gains.append(abs(np.log(z2[1])) - abs(np.log(z2[0])))
     assert widened >= 2
     assert np.sum(gains) > 0.1  # new runs' z-scores nearer 1 with the factor than without
@@ -108,7 +124,11 @@ def test_the_posterior_holds_the_truth_and_pins_down_only_what_moves(tmp_path):
     space = exp.space
     for j, p in enumerate(space):
         truth = float(space.to_physical(TRUTH[None, :])[0, j]) / p.display_factor
-        assert s.loc[p.name, "low90"] <= truth <= s.loc[p.name, "high90"], (p.name, truth, s.loc[p.name].to_dict())
+        assert s.loc[p.name, "low90"] <= truth <= s.loc[p.name, "high90"], (
+            p.name,
+            truth,
+            s.loc[p.name].to_dict(),
+        )
     first, second, *others = space.names
     assert s.loc[first, "width_of_range"] < 0.25 and s.loc[second, "width_of_range"] < 0.3
     assert all(s.loc[o, "width_of_range"] > 0.7 for o in others)
@@ -117,7 +137,11 @@ def test_the_posterior_holds_the_truth_and_pins_down_only_what_moves(tmp_path):
     assert 0.1 < result.acceptance < 0.9
     # the posterior predictive reproduces the target within its tolerance most of the time
     pred = result.predictive.set_index("observable")
-    assert pred.loc["bfe_mJ", "predictive_low90"] < pred.loc["bfe_mJ", "target"] < pred.loc["bfe_mJ", "predictive_high90"]
+    assert (
+        pred.loc["bfe_mJ", "predictive_low90"]
+        < pred.loc["bfe_mJ", "target"]
+        < pred.loc["bfe_mJ", "predictive_high90"]
+    )
 
 
 def test_replicates_set_the_noise_and_the_files_are_written(tmp_path, png):
@@ -126,11 +150,26 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path, png):
     exp = load_experiment(exp_dir)
     ws = tmp_path / "ws"
     synthetic_history(ws, exp)
-    (ws / "noise.json").write_text(json.dumps({"observables": [
-        {"observable": "bfe_mJ", "mean": 3.0, "std": 0.3}, {"observable": "bulk_density_g_ml", "mean": 1.25, "std": 0.01},
-        {"observable": "torque_mNm_at_50", "mean": 0.3, "std": 0.2}]}))
-    (ws / "calibrated.toml").write_text('contact_model = "hertz_sjkr2"\n[parameters]\nfriction = 0.5\n')
-    assert main(["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]) == 0
+    (ws / "noise.json").write_text(
+        json.dumps(
+            {
+                "observables": [
+                    {"observable": "bfe_mJ", "mean": 3.0, "std": 0.3},
+                    {"observable": "bulk_density_g_ml", "mean": 1.25, "std": 0.01},
+                    {"observable": "torque_mNm_at_50", "mean": 0.3, "std": 0.2},
+                ]
+            }
+        )
+    )
+    (ws / "calibrated.toml").write_text(
+        'contact_model = "hertz_sjkr2"\n[parameters]\nfriction = 0.5\n'
+    )
+    assert (
+        main(
+            ["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]
+        )
+        == 0
+    )
     data = json.loads((ws / "posterior.json").read_text())
     assert {r["noise_from"] for r in data["predictive"]} == {"replicates (noise.json)"}
     assert [r["noise_cv"] for r in data["predictive"]] == pytest.approx([0.1, 0.008])
@@ -138,7 +177,10 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path, png):
     assert all(e["variance_factor"] >= 1.0 for e in data["emulators"].values())
     samples = pd.read_csv(ws / "posterior.csv")
     assert list(samples.columns) == [p.label for p in exp.space] and len(samples) > 500
-    assert data["strongest_pair"]["a"] in exp.space.names and abs(data["strongest_pair"]["correlation"]) <= 1
+    assert (
+        data["strongest_pair"]["a"] in exp.space.names
+        and abs(data["strongest_pair"]["correlation"]) <= 1
+    )
     # the corner (square, its size corner's), the predictive band of each of the two observables
     # against its target and tolerance (grey), the strongest pair's compensation (its median line)
     png(ws / "posterior_corner.png", None, 90)
@@ -158,7 +200,12 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path, png):
     assert lo < band["median"][first] < hi
     assert set(band["not_identified"]) == set(exp.space.names[2:])
     # twice: the table is replaced, not repeated
-    assert main(["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]) == 0
+    assert (
+        main(
+            ["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]
+        )
+        == 0
+    )
     assert (ws / "calibrated.toml").read_text().count("[uncertainty]") == 1
 
 
@@ -172,7 +219,9 @@ def test_a_curve_whose_points_move_together_counts_once(tmp_path):
     """Nine compressibility points that scatter together (one common factor per run) carry one
     point's information: the posterior's interval is the closed form's for one observable, not a
     third of it (nine independent observables would give that)."""
-    exp = load_experiment(Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility")
+    exp = load_experiment(
+        Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility"
+    )
     t = trials.targets(exp)
     points = [k for k in t if k.startswith("compressibility_pct_at_")]
     assert len(points) == 9
@@ -183,28 +232,46 @@ def test_a_curve_whose_points_move_together_counts_once(tmp_path):
     table = pd.DataFrame({f"coded_{name}": X[:, j] for j, name in enumerate(exp.space.names)})
     table["status"] = "ok"
     for j, name in enumerate(points):
-        shape = 1 + 0.02 * j * X[:, 1]  # a little of the curve's shape moves with the second parameter
-        table[name] = t[name] * np.exp(slope * (X[:, 0] - TRUTH[0]) + common + rng.normal(0, 0.002, n)) * shape
+        shape = (
+            1 + 0.02 * j * X[:, 1]
+        )  # a little of the curve's shape moves with the second parameter
+        table[name] = (
+            t[name]
+            * np.exp(slope * (X[:, 0] - TRUTH[0]) + common + rng.normal(0, 0.002, n))
+            * shape
+        )
     ws = tmp_path / "ws"
     ws.mkdir()
     table.to_csv(ws / "history.csv", index=False)
     result = posterior(exp, ws, steps=2000, burn=500, seed=2)
-    assert result.curves and result.curves[0]["points"] == points and result.curves[0]["components"] <= 3
+    assert (
+        result.curves
+        and result.curves[0]["points"] == points
+        and result.curves[0]["components"] <= 3
+    )
     s = result.summary.set_index("parameter")
     first = exp.space.names[0]
-    # one observable of log-scatter sqrt(2) x 0.05 (the target is itself a twin run) and slope 0.5 per
+    # one observable of log-scatter sqrt(2) x 0.05 (the target is itself a twin run) and slope 0.5
+    # per
     # coded unit: a 90 % interval of 2 x 1.645 x 0.141 coded units, 0.23 of the range
-    assert 0.19 < s.loc[first, "width_of_range"] < 0.30, s.loc[first].to_dict()  # nine independent points: 0.15
+    assert 0.19 < s.loc[first, "width_of_range"] < 0.30, s.loc[
+        first
+    ].to_dict()  # nine independent points: 0.15
     truth = float(exp.space.to_physical(TRUTH[None, :])[0, 0])
     assert s.loc[first, "low90"] <= truth <= s.loc[first, "high90"]
     pred = result.predictive.set_index("observable")
     assert list(pred.index) == points  # the predictive is per point, rebuilt from the components
-    assert (pred["predictive_low90"] < pred["target"]).all() and (pred["target"] < pred["predictive_high90"]).all()
-    # each point's scatter, from its components' (no replicates here: their fitted white noise): the 5 %
+    assert (pred["predictive_low90"] < pred["target"]).all() and (
+        pred["target"] < pred["predictive_high90"]
+    ).all()
+    # each point's scatter, from its components' (no replicates here: their fitted white noise): the
+    # 5 %
     assert pred["noise_cv"].between(0.03, 0.08).all(), pred["noise_cv"].tolist()
 
 
-def _curve_history(ws: Path, exp, t: dict, points: list[str], target_shape: np.ndarray, zero_run: bool) -> None:
+def _curve_history(
+    ws: Path, exp, t: dict, points: list[str], target_shape: np.ndarray, zero_run: bool
+) -> None:
     """Forty runs whose nine points move with the first parameter; their shape is the target's
     divided by ``target_shape`` (ones: the target is a shape the runs span)."""
     rng = np.random.default_rng(6)
@@ -213,8 +280,11 @@ def _curve_history(ws: Path, exp, t: dict, points: list[str], target_shape: np.n
     table["status"] = "ok"
     common = rng.normal(0, 0.05, len(X))
     for j, name in enumerate(points):
-        table[name] = t[name] / target_shape[j] * np.exp(0.5 * (X[:, 0] - TRUTH[0]) + common
-                                                          + rng.normal(0, 0.002, len(X)))
+        table[name] = (
+            t[name]
+            / target_shape[j]
+            * np.exp(0.5 * (X[:, 0] - TRUTH[0]) + common + rng.normal(0, 0.002, len(X)))
+        )
     if zero_run:
         table.loc[3, points[0]] = 0.0  # a bed that did not move at the first step
     ws.mkdir()
@@ -222,18 +292,25 @@ def _curve_history(ws: Path, exp, t: dict, points: list[str], target_shape: np.n
 
 
 def test_a_measured_curve_outside_the_runs_shapes_and_a_dropped_run_are_said(tmp_path):
-    exp = load_experiment(Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility")
+    exp = load_experiment(
+        Path(__file__).resolve().parents[2] / "experiments" / "quickstart_compressibility"
+    )
     t = trials.targets(exp)
     points = [k for k in t if k.startswith("compressibility_pct_at_")]
     plain = tmp_path / "plain"
     _curve_history(plain, exp, t, points, np.ones(len(points)), zero_run=False)
     notes = " ".join(posterior(exp, plain, steps=600, burn=200, seed=2).notes)
     assert "departs from the shapes" not in notes and "left out of" not in notes
-    # the measured curve zig-zags by +-40 % about every shape the runs take (beyond its 25 % tolerance)
+    # the measured curve zig-zags by +-40 % about every shape the runs take (beyond its 25 %
+    # tolerance)
     zigzag = tmp_path / "zigzag"
-    _curve_history(zigzag, exp, t, points, np.exp(0.34 * (-1.0) ** np.arange(len(points))), zero_run=True)
+    _curve_history(
+        zigzag, exp, t, points, np.exp(0.34 * (-1.0) ** np.arange(len(points))), zero_run=True
+    )
     result = posterior(exp, zigzag, steps=600, burn=200, seed=2)
     notes = " ".join(result.notes)
-    assert "the measured compressibility curve departs from the shapes the runs span" in notes, notes
+    assert "the measured compressibility curve departs from the shapes the runs span" in notes, (
+        notes
+    )
     assert "1 finished run(s) left out of the compressibility curve" in notes, notes
     assert result.curves[0]["runs_dropped"] == 1 and result.curves[0]["target_outside_rms"] > 0.3

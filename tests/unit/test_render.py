@@ -29,14 +29,19 @@ def rendered(tmp_path, spec):
     return path.read_text()
 
 
-@pytest.mark.parametrize("name, model", [("ft4_tiny_hertz_sjkr2.liggghts", "hertz_sjkr2"), ("ft4_tiny_eepa.liggghts", "eepa")])
+@pytest.mark.parametrize(
+    "name, model",
+    [("ft4_tiny_hertz_sjkr2.liggghts", "hertz_sjkr2"), ("ft4_tiny_eepa.liggghts", "eepa")],
+)
 def test_golden(tmp_path, name, model):
     exp = load_experiment(QUICKSTART)
     spec = first_spec(exp, exp.values_at(), build=BUILD)
     if model == "eepa":
         spec["contact_model"] = "eepa"
         spec["ft4"]["contact_model"] = "eepa"
-        spec["material"] = Material.build("eepa", {"surface_energy": 0.01, "plasticity_ratio": 5.0}).values
+        spec["material"] = Material.build(
+            "eepa", {"surface_energy": 0.01, "plasticity_ratio": 5.0}
+        ).values
     text = rendered(tmp_path, spec)
     golden = GOLDEN / name
     if os.environ.get("CALIB_UPDATE_GOLDEN"):
@@ -55,13 +60,19 @@ def test_deck_holds_the_ft4_kinematics(tmp_path):
     text = deck.write_ft4_deck(tmp_path, plan).read_text()
     assert f"period {plan.kin.period:.9g}" in text
     assert f"linear 0 0 {-plan.kin.descent_speed:.9g}" in text
-    assert "pair_style gran model hertz tangential history cohesion sjkr2 rolling_friction epsd2" in text
+    assert (
+        "pair_style gran model hertz tangential history cohesion sjkr2 rolling_friction epsd2"
+        in text
+    )
     assert "particletemplate/multisphere" in text and "nspheres 2" in text
 
 
 def test_presets_scale_the_bed_not_the_kinematics():
     exp = load_experiment(QUICKSTART)
-    plans = {p: plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD, preset=p)) for p in ("tiny", "quick", "paper")}
+    plans = {
+        p: plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD, preset=p))
+        for p in ("tiny", "quick", "paper")
+    }
     for plan in plans.values():  # the tip keeps the FT4 speed and helix angle on every blade
         v_rot = plan.kin.omega * plan.blade.radius
         assert math.hypot(v_rot, plan.kin.descent_speed) == pytest.approx(0.1)
@@ -91,7 +102,10 @@ def test_user_template_overrides_a_partial(tmp_path):
     spec = first_spec(exp, exp.values_at(), build=BUILD, template_dir=tmp_path)
     text = deck.write_ft4_deck(tmp_path / "run", plan_from_spec(spec), tmp_path).read_text()
     assert "# my own settling" in text and "label settle_loop" not in text
-    assert spec["template_version"] != first_spec(exp, exp.values_at(), build=BUILD)["template_version"]
+    assert (
+        spec["template_version"]
+        != first_spec(exp, exp.values_at(), build=BUILD)["template_version"]
+    )
 
 
 def test_undefined_template_variable_is_an_error(tmp_path):
@@ -99,7 +113,11 @@ def test_undefined_template_variable_is_an_error(tmp_path):
     (tmp_path / "partials" / "settle.j2").write_text("{{ no_such_variable }}\n")
     exp = load_experiment(QUICKSTART)
     with pytest.raises(CalibError, match="no_such_variable"):
-        deck.write_ft4_deck(tmp_path / "run", plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD)), tmp_path)
+        deck.write_ft4_deck(
+            tmp_path / "run",
+            plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD)),
+            tmp_path,
+        )
 
 
 def test_parameter_out_of_physical_range_is_refused():
@@ -112,8 +130,12 @@ def test_preset_unknown():
         get_preset("huge")
 
 
-@pytest.mark.parametrize("moduli, switch", [((1e6, None), "soft_particles"), ((5e6, 2e11), "hard_particles")])
-def test_a_modulus_outside_liggghts_si_limits_switches_it_on_and_only_then_changes_the_run(tmp_path, moduli, switch):
+@pytest.mark.parametrize(
+    "moduli, switch", [((1e6, None), "soft_particles"), ((5e6, 2e11), "hard_particles")]
+)
+def test_a_modulus_outside_liggghts_si_limits_switches_it_on_and_only_then_changes_the_run(
+    tmp_path, moduli, switch
+):
     """LIGGGHTS refuses a Young's modulus below 5 MPa or above 1 GPa in SI units unless told
     (soft_particles / hard_particles yes); the deck says so before its properties, and such a
     deck's plan (hashed into the run id) says so too.  Between the limits the deck is unchanged."""
@@ -124,7 +146,11 @@ def test_a_modulus_outside_liggghts_si_limits_switches_it_on_and_only_then_chang
     assert not any(k in base["plan"] for k in ("soft_particles", "hard_particles"))
     assert "_particles yes" not in rendered(tmp_path / "base", base)
     particle, wall = moduli
-    values = {**exp.values_at(), "youngs_modulus": particle, **({"youngs_modulus_wall": wall} if wall else {})}
+    values = {
+        **exp.values_at(),
+        "youngs_modulus": particle,
+        **({"youngs_modulus_wall": wall} if wall else {}),
+    }
     spec = first_spec(exp, values, build=BUILD)
     assert spec["plan"][switch] is True
     text = rendered(tmp_path / "switched", spec)

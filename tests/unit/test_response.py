@@ -261,15 +261,29 @@ def test_estimate_toml_round_trips(tmp_path):
     assert data["targets"] == {"bfe_mJ": 1000.0, "bulk_density_g_ml": 2.45}
 
 
-# floats whose shortest repr is long, subnormal, huge, negative zero: each must come back bit for bit
-AWKWARD = [0.1 + 0.2, 1 / 3, 5e-324, 2.2250738585072014e-308, 1e22, 1.7976931348623157e308, -0.0, 123456789.12345679]
+# floats whose shortest repr is long, subnormal, huge, negative zero: each must come back bit for
+# bit
+AWKWARD = [
+    0.1 + 0.2,
+    1 / 3,
+    5e-324,
+    2.2250738585072014e-308,
+    1e22,
+    1.7976931348623157e308,
+    -0.0,
+    123456789.12345679,
+]
 
 
 def test_estimate_toml_floats_round_trip_exactly_and_non_finite_as_toml_nan_inf():
     space = _space()
     coded = np.array([AWKWARD[0], -AWKWARD[1], 1.0, -1.0, AWKWARD[6]])
     values = space.as_dict(space.to_physical(coded[None, :])[0])
-    predicted = {f"r{i}": v for i, v in enumerate(AWKWARD)} | {"nan": float("nan"), "up": np.inf, "down": -np.inf}
+    predicted = {f"r{i}": v for i, v in enumerate(AWKWARD)} | {
+        "nan": float("nan"),
+        "up": np.inf,
+        "down": -np.inf,
+    }
     est = Estimate(
         coded=coded,
         values=values,
@@ -282,7 +296,11 @@ def test_estimate_toml_floats_round_trip_exactly_and_non_finite_as_toml_nan_inf(
     )
     text = estimate_toml(est, space)
     data = tomllib.loads(text)
-    assert data["estimate"] == {"success": False, "cost": 0.30000000000000004, "at_bounds": ["friction"]}
+    assert data["estimate"] == {
+        "success": False,
+        "cost": 0.30000000000000004,
+        "at_bounds": ["friction"],
+    }
     for i, v in enumerate(AWKWARD):
         got = data["predicted"][f"r{i}"]
         assert got.hex() == v.hex(), (got, v)

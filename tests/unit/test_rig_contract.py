@@ -45,8 +45,14 @@ def _experiment_spec(name: str) -> Callable[[], dict]:
 
 def _dosing_spec() -> dict:
     rig, source = get_rig("dosing_wheel"), material_source(DOSING_TOML)
-    return rig.spec(rig.settings("tiny"), source.material, preset="tiny", seed=1,
-                    numerics=source.numerics, build=BUILD)
+    return rig.spec(
+        rig.settings("tiny"),
+        source.material,
+        preset="tiny",
+        seed=1,
+        numerics=source.numerics,
+        build=BUILD,
+    )
 
 
 def _contact_spec(model: str, pair: str) -> Callable[[], dict]:
@@ -57,21 +63,27 @@ def _contact_spec(model: str, pair: str) -> Callable[[], dict]:
 #: rig name -> {case: a function making one spec of it}; the FT4 both as the paper's single
 #: descent and as the whole test cycle (more traverses, more files)
 RECIPES: dict[str, dict[str, Callable[[], dict]]] = {
-    "ft4_bfe": {"quickstart": _experiment_spec("quickstart"),
-                "cycle": _experiment_spec("quickstart_cycle")},
+    "ft4_bfe": {
+        "quickstart": _experiment_spec("quickstart"),
+        "cycle": _experiment_spec("quickstart_cycle"),
+    },
     "compressibility": {"quickstart": _experiment_spec("quickstart_compressibility")},
     "shear_cell": {"quickstart": _experiment_spec("quickstart_shear_cell")},
     "heap": {"quickstart": _experiment_spec("quickstart_heap")},
     "dosing_wheel": {"tiny": _dosing_spec},
-    "contact": {"eepa": _contact_spec("eepa", "sphere-sphere"),
-                "hertz_wall": _contact_spec("hertz_sjkr2", "sphere-wall")},
+    "contact": {
+        "eepa": _contact_spec("eepa", "sphere-sphere"),
+        "hertz_wall": _contact_spec("hertz_sjkr2", "sphere-wall"),
+    },
 }
 
 
 def _recipes(name: str) -> dict[str, Callable[[], dict]]:
     if name not in RECIPES:
-        pytest.fail(f"rig {name!r} is registered but has no spec recipe in RECIPES: add one "
-                    "so that the rig contract covers it")
+        pytest.fail(
+            f"rig {name!r} is registered but has no spec recipe in RECIPES: add one "
+            "so that the rig contract covers it"
+        )
     return RECIPES[name]
 
 
@@ -147,13 +159,22 @@ def _substitute(text: str, row: int = 0) -> str:
 
 
 def _dump(kind: str, columns: list[str]) -> str:
-    count, header = (("NUMBER OF ATOMS", "ATOMS") if kind == "custom"
-                     else ("NUMBER OF ENTRIES", "ENTRIES"))
+    count, header = (
+        ("NUMBER OF ATOMS", "ATOMS") if kind == "custom" else ("NUMBER OF ENTRIES", "ENTRIES")
+    )
     lines = []
     for step in (1000, 2000):
-        lines += ["ITEM: TIMESTEP", str(step), f"ITEM: {count}", str(ROWS),
-                  "ITEM: BOX BOUNDS ff ff ff", "-0.02 0.02", "-0.02 0.02", "0 0.05",
-                  f"ITEM: {header} {' '.join(columns)}"]
+        lines += [
+            "ITEM: TIMESTEP",
+            str(step),
+            f"ITEM: {count}",
+            str(ROWS),
+            "ITEM: BOX BOUNDS ff ff ff",
+            "-0.02 0.02",
+            "-0.02 0.02",
+            "0 0.05",
+            f"ITEM: {header} {' '.join(columns)}",
+        ]
         lines += [" ".join(_number(c, row) for c in columns) for row in range(ROWS)]
     return "\n".join(lines) + "\n"
 
@@ -161,15 +182,22 @@ def _dump(kind: str, columns: list[str]) -> str:
 def deck_outputs(deck: str) -> dict[str, str]:
     """What a finished run of ``deck`` would leave: each file it writes, with synthetic rows of the
     deck's own columns, and the screen and log with its CALIB lines."""
-    screen = ["LIGGGHTS (Version test build)",
-              "INFO: Particle insertion ins: inserted 100 particle templates (mass 1.234567e-05)"]
+    screen = [
+        "LIGGGHTS (Version test build)",
+        "INFO: Particle insertion ins: inserted 100 particle templates (mass 1.234567e-05)",
+    ]
     screen += [_substitute(line) for line in _PRINT.findall(deck)]
-    files = {liggghts.SCREEN: "\n".join(screen) + "\n", liggghts.LOG: "\n".join(screen) + "\n",
-             liggghts.STDERR: "ERROR: Lost atoms: original 1000 current 998 (../thermo.cpp:404)\n"}
+    files = {
+        liggghts.SCREEN: "\n".join(screen) + "\n",
+        liggghts.LOG: "\n".join(screen) + "\n",
+        liggghts.STDERR: "ERROR: Lost atoms: original 1000 current 998 (../thermo.cpp:404)\n",
+    }
     for values, name in _AVE_TIME.findall(deck):
         columns = values.split()
-        rows = [f"{1000 * (row + 1)} " + " ".join(_number(c, row) for c in columns)
-                for row in range(ROWS)]
+        rows = [
+            f"{1000 * (row + 1)} " + " ".join(_number(c, row) for c in columns)
+            for row in range(ROWS)
+        ]
         files[name] = f"# Time-averaged data for fix\n# TimeStep {' '.join(columns)}\n"
         files[name] += "\n".join(rows) + "\n"
     for line, name, rest in _FIX_PRINT.findall(deck):
@@ -187,7 +215,7 @@ def cut_line(text: str, at: int, keep: int | None = None) -> str:
     lines = text.splitlines(keepends=True)
     line = lines[at].rstrip("\n")
     keep = len(line) // 2 if keep is None else keep
-    return "".join(lines[:at]) + line[:max(1, min(keep, len(line) - 1))]
+    return "".join(lines[:at]) + line[: max(1, min(keep, len(line) - 1))]
 
 
 def cut_mid_line(text: str, fraction: float) -> str:
@@ -206,9 +234,9 @@ def _screen_cuts(screen: str) -> list[str]:
         if words[0] != "CALIB":
             continue
         head, last = "".join(lines[:at]), line.rstrip("\n")
-        cuts.append(head + last[:len("CALIB ") + len(words[1])])
+        cuts.append(head + last[: len("CALIB ") + len(words[1])])
         if len(words) > 2:
-            cuts.append(head + last[:len(last) - len(words[-1]) // 2])
+            cuts.append(head + last[: len(last) - len(words[-1]) // 2])
     return cuts
 
 
@@ -240,17 +268,26 @@ def _killed_runs(rig, deck: str) -> list[tuple[str, dict[str, str]]]:
     screens = _screen_cuts(full[liggghts.SCREEN]) or [cut_mid_line(full[liggghts.SCREEN], 0.5)]
     runs = [("every file empty", dict.fromkeys(full, ""))]
     for fraction in (0.2, 0.5, 0.8):
-        runs.append((f"every file cut at {fraction:g}",
-                     {f: cut_mid_line(text, fraction) for f, text in full.items()}))
+        runs.append(
+            (
+                f"every file cut at {fraction:g}",
+                {f: cut_mid_line(text, fraction) for f, text in full.items()},
+            )
+        )
     for pattern in _NUMBER_CUTS:
-        runs.append((f"every file cut in its middle line after {pattern!r}",
-                     {f: _cut_at_last(text, pattern) for f, text in full.items() if text}))
+        runs.append(
+            (
+                f"every file cut in its middle line after {pattern!r}",
+                {f: _cut_at_last(text, pattern) for f, text in full.items() if text},
+            )
+        )
     for others in (0.0, 0.5):
         for k, screen in enumerate(screens):
             files = {f: cut_mid_line(text, others) if others else "" for f, text in full.items()}
             files[liggghts.SCREEN] = files[liggghts.LOG] = screen
-            runs.append((f"screen cut {k} ({screen.splitlines()[-1]!r}), outputs cut at {others:g}",
-                         files))
+            runs.append(
+                (f"screen cut {k} ({screen.splitlines()[-1]!r}), outputs cut at {others:g}", files)
+            )
     return runs
 
 

@@ -18,12 +18,15 @@ def fake(tmp_path, body):
 
 
 def test_error_line_is_the_reason(tmp_path):
-    exe = fake(tmp_path, """
+    exe = fake(
+        tmp_path,
+        """
         import sys
         print("LIGGGHTS (fake)")
         print("ERROR: Illegal fix mesh/surface command (fix_mesh.cpp:42)")
         sys.exit(1)
-    """)
+    """,
+    )
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     out = liggghts.run(exe, run_dir)
@@ -47,10 +50,13 @@ def test_timeout_kills_the_run(tmp_path):
 
 
 def test_argv_and_files(tmp_path):
-    exe = fake(tmp_path, """
+    exe = fake(
+        tmp_path,
+        """
         import sys, pathlib
         pathlib.Path("argv.txt").write_text(" ".join(sys.argv[1:]))
-    """)
+    """,
+    )
     (tmp_path / "run").mkdir()
     out = liggghts.run(exe, tmp_path / "run")
     assert out.ok

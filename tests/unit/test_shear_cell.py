@@ -25,7 +25,9 @@ def test_a_cohesionless_locus_has_no_strength_and_its_end_point_circle():
     assert out["cohesion"] == pytest.approx(0.0, abs=1e-9) and out["phi_deg"] == pytest.approx(phi)
     assert out["uys"] == pytest.approx(0.0, abs=1e-6) and out["ffc"] == math.inf
     s = math.sin(math.radians(phi))
-    assert out["mps"] == pytest.approx(3000.0 * (1 + s) / math.cos(math.radians(phi)) ** 2, rel=1e-6)
+    assert out["mps"] == pytest.approx(
+        3000.0 * (1 + s) / math.cos(math.radians(phi)) ** 2, rel=1e-6
+    )
 
 
 def test_a_cohesive_locus_gives_the_textbook_strength_and_the_consolidation_circle():
@@ -46,7 +48,9 @@ def test_a_cohesive_locus_gives_the_textbook_strength_and_the_consolidation_circ
 
 def test_a_preshear_point_above_the_locus_ends_the_locus_there():
     t = math.tan(math.radians(30.0))
-    out = analysis.evaluate([(1000.0, 1000.0 * t), (2000.0, 2000.0 * t)], (3000.0, 1.2 * 3000.0 * t))
+    out = analysis.evaluate(
+        [(1000.0, 1000.0 * t), (2000.0, 2000.0 * t)], (3000.0, 1.2 * 3000.0 * t)
+    )
     assert math.isfinite(out["mps"]) and out["mps"] > 3000.0
 
 
@@ -54,17 +58,29 @@ def test_the_plan_shears_each_point_after_its_own_preshear():
     exp = load_experiment(SHIPPED)
     plan = plan_from_spec(first_spec(exp, exp.values_at(), build=BUILD))
     kinds = [(s.kind, round(s.stress)) for s in plan.stages]
-    assert kinds == [("preshear", 3000), ("shear", 2000), ("preshear", 3000), ("shear", 1500), ("preshear", 3000),
-                     ("shear", 1000)]
+    assert kinds == [
+        ("preshear", 3000),
+        ("shear", 2000),
+        ("preshear", 3000),
+        ("shear", 1500),
+        ("preshear", 3000),
+        ("shear", 1000),
+    ]
     assert all(s.inertial < deck.MAX_INERTIAL for s in plan.stages)
     assert plan.stages[0].angle == pytest.approx(math.radians(60.0))
     # tau = 3 T / (2 pi R^3): a torque of 1 mN m on the head
     assert plan.shear_stress(1e-3) == pytest.approx(3e-3 / (2 * math.pi * plan.head_radius**3))
     head = deck.head_mesh(plan.head_radius, 18, plan.blade_height)
-    assert head.bounds[0, 2] == pytest.approx(-plan.blade_height) and head.bounds[1, 2] == pytest.approx(0.0)
+    assert head.bounds[0, 2] == pytest.approx(-plan.blade_height) and head.bounds[
+        1, 2
+    ] == pytest.approx(0.0)
     rig = exp.measurements[0].rig
-    assert set(rig.observables) == {deck.point_key(v) for v in (2000, 1500, 1000)} | {deck.PRESHEAR_KEY}
-    assert set(rig.targets(exp.measurements[0].measured, exp.measurements[0].settings, exp.preset)) == set(rig.observables)
+    assert set(rig.observables) == {deck.point_key(v) for v in (2000, 1500, 1000)} | {
+        deck.PRESHEAR_KEY
+    }
+    assert set(
+        rig.targets(exp.measurements[0].measured, exp.measurements[0].settings, exp.preset)
+    ) == set(rig.observables)
 
 
 def _with(tmp_path: Path, old: str, new: str) -> Path:
@@ -74,12 +90,31 @@ def _with(tmp_path: Path, old: str, new: str) -> Path:
     return tmp_path
 
 
-@pytest.mark.parametrize("old, new, field", [
-    ("shear_stresses_kPa = [2, 1.5, 1]", "shear_stresses_kPa = [4, 1.5, 1]", "shear_cell.shear_stresses_kPa"),
-    ("shear_stresses_kPa = [2, 1.5, 1]", "shear_stresses_kPa = [2]", "shear_cell.shear_stresses_kPa"),
-    ('contact_model = "hertz_sjkr2"', 'contact_model = "hertz_sjkr2"\nrim_speed_mm_s = 250', "shear_cell.rim_speed_mm_s"),
-    ('contact_model = "hertz_sjkr2"', 'contact_model = "hertz_sjkr2"\nblades = 2', "shear_cell.blades"),
-])
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        (
+            "shear_stresses_kPa = [2, 1.5, 1]",
+            "shear_stresses_kPa = [4, 1.5, 1]",
+            "shear_cell.shear_stresses_kPa",
+        ),
+        (
+            "shear_stresses_kPa = [2, 1.5, 1]",
+            "shear_stresses_kPa = [2]",
+            "shear_cell.shear_stresses_kPa",
+        ),
+        (
+            'contact_model = "hertz_sjkr2"',
+            'contact_model = "hertz_sjkr2"\nrim_speed_mm_s = 250',
+            "shear_cell.rim_speed_mm_s",
+        ),
+        (
+            'contact_model = "hertz_sjkr2"',
+            'contact_model = "hertz_sjkr2"\nblades = 2',
+            "shear_cell.blades",
+        ),
+    ],
+)
 def test_bad_settings_name_their_field(tmp_path, old, new, field):
     with pytest.raises(CalibError) as info:
         load_experiment(_with(tmp_path, old, new))
@@ -89,7 +124,9 @@ def test_bad_settings_name_their_field(tmp_path, old, new, field):
 def test_a_measured_export_covering_no_shear_point_is_refused(tmp_path):
     text = (SHIPPED / "experiment.toml").read_text()
     head = text.split("[measured]")[0]
-    (tmp_path / "experiment.toml").write_text(head + "[measured]\nnormal_stress_kPa = [5, 6]\nshear_stress_kPa = [3, 4]\n")
+    (tmp_path / "experiment.toml").write_text(
+        head + "[measured]\nnormal_stress_kPa = [5, 6]\nshear_stress_kPa = [3, 4]\n"
+    )
     with pytest.raises(CalibError, match="cover none"):
         load_experiment(tmp_path)
 

@@ -18,8 +18,13 @@ from calib.material.timestep import (
     stable_timestep,
 )
 
-BASE = {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0, "plasticity_ratio": 1.5,
-        "restitution": 0.5}
+BASE = {
+    "youngs_modulus": 5e6,
+    "poisson_ratio": 0.3,
+    "density": 2500.0,
+    "plasticity_ratio": 1.5,
+    "restitution": 0.5,
+}
 R = 0.8e-3
 ON, OFF = Numerics(tangential_damping=True), Numerics(tangential_damping=False)
 
@@ -45,9 +50,13 @@ def test_tangential_damping_acts_on_two_sevenths_of_a_sphere():
     m = Material.build("eepa", BASE)
     on = stable_timestep(m, R, shape="sphere", numerics=ON)
     assert on.bounds["damping sphere-sphere tangential"] == pytest.approx(
-        2 / 7 * on.bounds["damping sphere-sphere normal"])
+        2 / 7 * on.bounds["damping sphere-sphere normal"]
+    )
     assert on.limited_by == "damping sphere-sphere tangential"
-    assert "damping sphere-sphere tangential" not in stable_timestep(m, R, shape="sphere", numerics=OFF).bounds
+    assert (
+        "damping sphere-sphere tangential"
+        not in stable_timestep(m, R, shape="sphere", numerics=OFF).bounds
+    )
 
 
 def test_bisphere_body_is_the_union_with_a_lighter_tip():
@@ -58,7 +67,11 @@ def test_bisphere_body_is_the_union_with_a_lighter_tip():
     assert b.tangential_lever == pytest.approx(R + s / 2) and b.normal_lever == pytest.approx(s / 2)
     sphere = body(m, R, shape="sphere", aspect_ratio=1.25)
     # relative to its own mass the bi-sphere's tip is lighter than a sphere's surface (2/7)
-    assert b.mass_along("tangential") / b.mass < sphere.mass_along("tangential") / sphere.mass == pytest.approx(2 / 7)
+    assert (
+        b.mass_along("tangential") / b.mass
+        < sphere.mass_along("tangential") / sphere.mass
+        == pytest.approx(2 / 7)
+    )
     assert sphere.mass_along("normal") == pytest.approx(sphere.mass)
 
 
@@ -73,23 +86,38 @@ def test_rule_lies_below_the_steps_that_went_unstable_on_this_build():
 
 
 def test_hertz_elastic_bound_and_its_tangential_damping():
-    mat = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0})
+    mat = Material.build(
+        "hertz_sjkr2", {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2500.0}
+    )
     off = stable_timestep(mat, 1e-3, shape="bisphere", numerics=OFF)
     assert off.limited_by == "elastic"
     assert off.dt == pytest.approx(float(f"{RAYLEIGH_FRACTION * rayleigh_time(mat, 1e-3):.2g}"))
     # the quickstart's bi-spheres ran unstable at 1.3e-5 s with the damping on; the rule bounds it
-    quick = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "poisson_ratio": 0.3, "density": 2300.0,
-                                           "friction": 0.2, "restitution": 0.5})
+    quick = Material.build(
+        "hertz_sjkr2",
+        {
+            "youngs_modulus": 5e6,
+            "poisson_ratio": 0.3,
+            "density": 2300.0,
+            "friction": 0.2,
+            "restitution": 0.5,
+        },
+    )
     assert stable_timestep(quick, 1e-3, shape="bisphere", numerics=ON).dt < 1.3e-5
 
 
 def test_eepa_elastic_bound_follows_the_stiffest_branch():
     plain = Material.build("eepa", {**BASE, "plasticity_ratio": 10.0, "restitution": 0.95})
-    sticky = Material.build("eepa", {**BASE, "plasticity_ratio": 10.0, "restitution": 0.95, "surface_energy": 0.1})
+    sticky = Material.build(
+        "eepa", {**BASE, "plasticity_ratio": 10.0, "restitution": 0.95, "surface_energy": 0.1}
+    )
     t_r = rayleigh_time(plain, R)
-    assert stable_timestep(plain, R).elastic_bound == pytest.approx(RAYLEIGH_FRACTION * t_r / math.sqrt(10))
+    assert stable_timestep(plain, R).elastic_bound == pytest.approx(
+        RAYLEIGH_FRACTION * t_r / math.sqrt(10)
+    )
     assert stable_timestep(sticky, R).elastic_bound == pytest.approx(
-        RAYLEIGH_FRACTION * t_r / math.sqrt(10 * math.sqrt(2)))
+        RAYLEIGH_FRACTION * t_r / math.sqrt(10 * math.sqrt(2))
+    )
 
 
 def test_timestep_scale_and_bad_numerics():
@@ -107,9 +135,11 @@ def test_timestep_scale_and_bad_numerics():
 
 def test_a_rigid_wall_shortens_the_elastic_bound_by_its_faster_contact():
     soft = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "restitution": 0.9})
-    rigid = Material.build("hertz_sjkr2", {"youngs_modulus": 5e6, "youngs_modulus_wall": 1e12, "restitution": 0.9})
+    rigid = Material.build(
+        "hertz_sjkr2", {"youngs_modulus": 5e6, "youngs_modulus_wall": 1e12, "restitution": 0.9}
+    )
     ratio = stable_timestep(rigid, 1e-3).elastic_bound / stable_timestep(soft, 1e-3).elastic_bound
-    assert ratio == pytest.approx(2 ** -0.25, rel=1e-4)
+    assert ratio == pytest.approx(2**-0.25, rel=1e-4)
 
 
 def test_unresolved_bond_numbers_are_refused_plainly():

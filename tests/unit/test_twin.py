@@ -15,7 +15,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-COMMENTED = '''\
+COMMENTED = """\
 # Powder batch 7, our lab.  name below is the experiment's name
 name = "batch7"  # keep it short
 description = "a cohesive powder"
@@ -55,9 +55,12 @@ curve = "lab.csv"
 # tolerances agreed with the client
 [targets]
 bfe_tolerance = 0.25  # the tiny deck's own scatter
-'''
-TWIN_MEASURED = {"source": "twin: calib twin of batch7, run 0123456789abcdef (truth.toml)",
-                 "bulk_density_g_ml": 1.2676739999999995, "curve": "measured_ft4.csv"}  # fmt: skip
+"""
+TWIN_MEASURED = {
+    "source": "twin: calib twin of batch7, run 0123456789abcdef (truth.toml)",
+    "bulk_density_g_ml": 1.2676739999999995,
+    "curve": "measured_ft4.csv",
+}
 NOTE = ("TWIN TARGET written by calib twin",)
 
 
@@ -73,10 +76,15 @@ def test_twin_edit_keeps_the_comments_and_replaces_measured_and_name(tmp_path):
     out = twin_experiment_toml(COMMENTED, "twin7", TWIN_MEASURED, NOTE)
     # every line outside [measured] is kept as written, comments included (only name changed)
     before, _, after = COMMENTED.partition("[measured]\n")
-    expected_before = before.replace('name = "batch7"  # keep it short', 'name = "twin7"  # keep it short')
+    expected_before = before.replace(
+        'name = "batch7"  # keep it short', 'name = "twin7"  # keep it short'
+    )
     assert out.startswith(expected_before + "[measured]\n")
-    assert out.endswith("\n# tolerances agreed with the client\n[targets]\nbfe_tolerance = 0.25  # the tiny deck's own scatter\n")
-    measured_text = out[len(expected_before):].split("# tolerances agreed")[0]
+    assert out.endswith(
+        "\n# tolerances agreed with the client\n[targets]\nbfe_tolerance = 0.25  # the tiny "
+        "deck's own scatter\n"
+    )
+    measured_text = out[len(expected_before) :].split("# tolerances agreed")[0]
     assert measured_text == (
         "[measured]\n# TWIN TARGET written by calib twin\n"
         'source = "twin: calib twin of batch7, run 0123456789abcdef (truth.toml)"\n'
@@ -91,14 +99,19 @@ def test_twin_edit_keeps_the_comments_and_replaces_measured_and_name(tmp_path):
     assert data["targets"] == {"bfe_tolerance": 0.25}
     exp = load_experiment(_experiment_dir(tmp_path, out))
     assert exp.name == "twin7"
-    assert exp.measurements[0].measured.bulk_density_g_ml == 1.2676739999999995  # exact, not rounded
+    assert (
+        exp.measurements[0].measured.bulk_density_g_ml == 1.2676739999999995
+    )  # exact, not rounded
     assert exp.measurements[0].measured.bfe_mJ is None
     assert exp.measurements[0].measured.curve_path.name == "measured_ft4.csv"
     assert exp.space.names == ["friction", "cohesion_energy_density"]
 
 
 def test_twin_edit_adds_name_and_measured_where_there_were_none(tmp_path):
-    text = COMMENTED.replace('name = "batch7"  # keep it short\n', "").split("[measured]")[0].rstrip() + "\n"
+    text = (
+        COMMENTED.replace('name = "batch7"  # keep it short\n', "").split("[measured]")[0].rstrip()
+        + "\n"
+    )
     out = twin_experiment_toml(text, "twin7", TWIN_MEASURED, NOTE)
     data = tomllib.loads(out)
     assert data["name"] == "twin7"
@@ -116,20 +129,47 @@ def test_twin_edit_of_the_shipped_quickstart():
 
 
 def test_truth_toml_in_display_units_with_unit_comments():
-    space = ParameterSpace((
-        Parameter("friction", 0.2, 0.8),
-        Parameter("cohesion_energy_density", 1e3, 5e4, unit="J/m3", scale="log", display_unit="kJ/m3",
-                  display_factor=1e3),
-    ))  # fmt: skip
+    space = ParameterSpace(
+        (
+            Parameter("friction", 0.2, 0.8),
+            Parameter(
+                "cohesion_energy_density",
+                1e3,
+                5e4,
+                unit="J/m3",
+                scale="log",
+                display_unit="kJ/m3",
+                display_factor=1e3,
+            ),
+        )
+    )
     values = {"friction": 0.1 + 0.2, "cohesion_energy_density": 12345.678901234567}
-    result = {"bfe_mJ": 3.1943597287416146, "bulk_density_g_ml": 1.2676739999999995, "run_id": "0123456789abcdef"}
-    text = truth_toml(space, values, result, insertion_seed=2, seed=1, main_responses=("bfe_mJ", "bulk_density_g_ml"))
+    result = {
+        "bfe_mJ": 3.1943597287416146,
+        "bulk_density_g_ml": 1.2676739999999995,
+        "run_id": "0123456789abcdef",
+    }
+    text = truth_toml(
+        space,
+        values,
+        result,
+        insertion_seed=2,
+        seed=1,
+        main_responses=("bfe_mJ", "bulk_density_g_ml"),
+    )
     data = tomllib.loads(text)
     assert data == {
-        "parameters": {"friction": 0.30000000000000004, "cohesion_energy_density": 12.345678901234567},
-        "responses": {"bfe_mJ": 3.1943597287416146, "bulk_density_g_ml": 1.2676739999999995,
-                      "run_id": "0123456789abcdef", "insertion_seed": 2},
-    }  # fmt: skip
+        "parameters": {
+            "friction": 0.30000000000000004,
+            "cohesion_energy_density": 12.345678901234567,
+        },
+        "responses": {
+            "bfe_mJ": 3.1943597287416146,
+            "bulk_density_g_ml": 1.2676739999999995,
+            "run_id": "0123456789abcdef",
+            "insertion_seed": 2,
+        },
+    }
     assert "friction = 0.30000000000000004 # -\n" in text
     assert "cohesion_energy_density = 12.345678901234567 # kJ/m3\n" in text
     assert "insertion_seed = 2 # the calibration's runs use seed = 1\n" in text
@@ -141,15 +181,27 @@ def test_make_twin_writes_the_edited_experiment_and_truth(tmp_path, monkeypatch)
 
     from calib.study import twin
 
-    source = _experiment_dir(tmp_path, COMMENTED.replace('curve = "lab.csv"', 'curve = "measured_ft4.csv"'))
+    source = _experiment_dir(
+        tmp_path, COMMENTED.replace('curve = "lab.csv"', 'curve = "measured_ft4.csv"')
+    )
     exp = load_experiment(source)
     run_dir = tmp_path / "ws" / "runs" / "0123456789abcdef"
     run_dir.mkdir(parents=True)
-    curve = pd.DataFrame({"height_mm": [30.0, 20.0, 10.0], "torque_mNm": [0.1, 0.2, 0.3],
-                          "force_N": [0.01, 0.02, 0.03], "extra": [1, 2, 3]})  # fmt: skip
+    curve = pd.DataFrame(
+        {
+            "height_mm": [30.0, 20.0, 10.0],
+            "torque_mNm": [0.1, 0.2, 0.3],
+            "force_N": [0.01, 0.02, 0.03],
+            "extra": [1, 2, 3],
+        }
+    )
     curve.to_csv(run_dir / "ft4.csv", index=False)
-    result = {"status": "ok", "run_id": "0123456789abcdef", "bfe_mJ": 3.1943597287416146,
-              "bulk_density_g_ml": 1.2676739999999995}  # fmt: skip
+    result = {
+        "status": "ok",
+        "run_id": "0123456789abcdef",
+        "bfe_mJ": 3.1943597287416146,
+        "bulk_density_g_ml": 1.2676739999999995,
+    }
     seen = {}
 
     def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
@@ -167,9 +219,19 @@ def test_make_twin_writes_the_edited_experiment_and_truth(tmp_path, monkeypatch)
     text = (out / "experiment.toml").read_text()
     assert "# tolerances agreed with the client\n[targets]" in text and "# the 25 mm vessel" in text
     truth = tomllib.loads((out / "truth.toml").read_text())
-    assert truth["parameters"] == {"friction": 0.30000000000000004, "cohesion_energy_density": 12.345678901234567}
-    assert truth["responses"]["insertion_seed"] == 2 and truth["responses"]["run_id"] == "0123456789abcdef"
-    assert sorted(p.name for p in out.iterdir()) == ["experiment.toml", "measured_ft4.csv", "truth.toml"]
+    assert truth["parameters"] == {
+        "friction": 0.30000000000000004,
+        "cohesion_energy_density": 12.345678901234567,
+    }
+    assert (
+        truth["responses"]["insertion_seed"] == 2
+        and truth["responses"]["run_id"] == "0123456789abcdef"
+    )
+    assert sorted(p.name for p in out.iterdir()) == [
+        "experiment.toml",
+        "measured_ft4.csv",
+        "truth.toml",
+    ]
 
 
 def test_a_twin_of_several_measurements_keeps_each_ones_keys(tmp_path, monkeypatch):
@@ -183,10 +245,22 @@ def test_a_twin_of_several_measurements_keeps_each_ones_keys(tmp_path, monkeypat
     exp = load_experiment(cycle)
     run_dir = tmp_path / "ws" / "runs" / "0123456789abcdef"
     run_dir.mkdir(parents=True)
-    pd.DataFrame({"height_mm": [11.0, 8.0, 5.0], "torque_mNm": [0.1, 0.2, 0.3], "force_N": [0.01, 0.02, 0.03],
-                  "time_s": [0, 1, 2]}).to_csv(run_dir / "ft4.csv", index=False)
-    result = {"status": "ok", "run_id": "0123456789abcdef", "bfe_mJ": 4.2, "bulk_density_g_ml": 1.25,
-              "conditioned_bulk_density_g_ml": 1.31, "specific_energy_mJ_g": 0.3}
+    pd.DataFrame(
+        {
+            "height_mm": [11.0, 8.0, 5.0],
+            "torque_mNm": [0.1, 0.2, 0.3],
+            "force_N": [0.01, 0.02, 0.03],
+            "time_s": [0, 1, 2],
+        }
+    ).to_csv(run_dir / "ft4.csv", index=False)
+    result = {
+        "status": "ok",
+        "run_id": "0123456789abcdef",
+        "bfe_mJ": 4.2,
+        "bulk_density_g_ml": 1.25,
+        "conditioned_bulk_density_g_ml": 1.31,
+        "specific_energy_mJ_g": 0.3,
+    }
     calls = []
 
     def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
@@ -194,18 +268,32 @@ def test_a_twin_of_several_measurements_keeps_each_ones_keys(tmp_path, monkeypat
         return run_dir, result
 
     monkeypatch.setattr(twin, "simulate", fake_simulate)
-    out, combined = twin.make_twin(exp, tmp_path / "cycle-twin", exp.values_at(), tmp_path / "ws", "liggghts")
+    out, combined = twin.make_twin(
+        exp, tmp_path / "cycle-twin", exp.values_at(), tmp_path / "ws", "liggghts"
+    )
     made = load_experiment(out)
     by_name = {m.name: m.measured for m in made.measurements}
-    assert by_name["bfe"].bulk_density_g_ml == 1.25 and by_name["bfe"].curve["torque_mNm"].tolist() == [0.1, 0.2, 0.3]
+    assert by_name["bfe"].bulk_density_g_ml == 1.25 and by_name["bfe"].curve[
+        "torque_mNm"
+    ].tolist() == [0.1, 0.2, 0.3]
     assert by_name["bfe"].cycle == {}
     assert by_name["se"].cycle == {"specific_energy_mJ_g": 0.3} and by_name["se"].curve is None
-    assert by_name["cbd"].cycle == {"conditioned_bulk_density_g_ml": 1.31} and by_name["cbd"].bulk_density_g_ml is None
+    assert (
+        by_name["cbd"].cycle == {"conditioned_bulk_density_g_ml": 1.31}
+        and by_name["cbd"].bulk_density_g_ml is None
+    )
     assert sorted(p.name for p in out.iterdir()) == ["bfe_ft4.csv", "experiment.toml", "truth.toml"]
     assert set(calls) == {2}  # the insertion seed: the experiment's + 1
     truth = tomllib.loads((out / "truth.toml").read_text())["responses"]
-    assert truth["bfe.bfe_mJ"] == 4.2 and truth["bfe.specific_energy_mJ_g"] == 0.3 and "se.bfe_mJ" not in truth
-    assert truth["run_id"] == "0123456789abcdef" and combined["bfe.conditioned_bulk_density_g_ml"] == 1.31
+    assert (
+        truth["bfe.bfe_mJ"] == 4.2
+        and truth["bfe.specific_energy_mJ_g"] == 0.3
+        and "se.bfe_mJ" not in truth
+    )
+    assert (
+        truth["run_id"] == "0123456789abcdef"
+        and combined["bfe.conditioned_bulk_density_g_ml"] == 1.31
+    )
 
 
 def test_a_twin_of_a_curve_given_as_lists_writes_the_twins_curve(tmp_path, monkeypatch):
@@ -221,10 +309,15 @@ def test_a_twin_of_a_curve_given_as_lists_writes_the_twins_curve(tmp_path, monke
     shutil.copytree(src, exp_dir)
     text = (exp_dir / "experiment.toml").read_text()
     head, measured = text.split("[measured]")
-    text = (head + '[[measurements]]\nname = "bfe"\n[measurements.measured]' + measured
-            + '\n[[measurements]]\nname = "cps"\nrig = "compressibility"\n[measurements.compressibility]\n'
-              'normal_stresses_kPa = [1, 2]\n[measurements.measured]\nnormal_stress_kPa = [1, 2]\n'
-              'compressibility_pct = [3, 5]\n')
+    text = (
+        head
+        + '[[measurements]]\nname = "bfe"\n[measurements.measured]'
+        + measured
+        + '\n[[measurements]]\nname = "cps"\nrig = "compressibility"\n'
+        "[measurements.compressibility]\n"
+        "normal_stresses_kPa = [1, 2]\n[measurements.measured]\nnormal_stress_kPa = [1, 2]\n"
+        "compressibility_pct = [3, 5]\n"
+    )
     (exp_dir / "experiment.toml").write_text(text)
     exp = load_experiment(exp_dir)
     runs = {}
@@ -232,15 +325,32 @@ def test_a_twin_of_a_curve_given_as_lists_writes_the_twins_curve(tmp_path, monke
         run_dir = tmp_path / "ws" / "runs" / name
         run_dir.mkdir(parents=True)
         runs[name] = run_dir
-    pd.DataFrame({"height_mm": [11.0, 8.0, 5.0], "torque_mNm": [0.1, 0.2, 0.3], "force_N": [0.01, 0.02, 0.03],
-                  "time_s": [0, 1, 2]}).to_csv(runs["ft4"] / "ft4.csv", index=False)
+    pd.DataFrame(
+        {
+            "height_mm": [11.0, 8.0, 5.0],
+            "torque_mNm": [0.1, 0.2, 0.3],
+            "force_N": [0.01, 0.02, 0.03],
+            "time_s": [0, 1, 2],
+        }
+    ).to_csv(runs["ft4"] / "ft4.csv", index=False)
     pd.DataFrame({"normal_stress_kPa": [1.0, 2.0], "compressibility_pct": [4.0, 6.5]}).to_csv(
-        runs["cps"] / "compressibility.csv", index=False)
+        runs["cps"] / "compressibility.csv", index=False
+    )
 
     def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
         if measurement.rig_name == "compressibility":
-            return runs["cps"], {"status": "ok", "run_id": "cps", stress_key(1000.0): 4.0, stress_key(2000.0): 6.5}
-        return runs["ft4"], {"status": "ok", "run_id": "ft4", "bfe_mJ": 4.2, "bulk_density_g_ml": 1.25}
+            return runs["cps"], {
+                "status": "ok",
+                "run_id": "cps",
+                stress_key(1000.0): 4.0,
+                stress_key(2000.0): 6.5,
+            }
+        return runs["ft4"], {
+            "status": "ok",
+            "run_id": "ft4",
+            "bfe_mJ": 4.2,
+            "bulk_density_g_ml": 1.25,
+        }
 
     monkeypatch.setattr(twin, "simulate", fake_simulate)
     out, _ = twin.make_twin(exp, tmp_path / "twin", exp.values_at(), tmp_path / "ws", "liggghts")

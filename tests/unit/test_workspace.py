@@ -38,13 +38,24 @@ def test_written_files_get_the_umask_mode(tmp_path, umask, mask, expected):
     atomic_write_json(tmp_path / "result.json", {"bfe_mJ": 1.5})
     atomic_write_csv(tmp_path / "history.csv", pd.DataFrame({"a": [1.0]}))
     run = Workspace(tmp_path / "ws").prepare({"a": 1.0})
-    for path in (tmp_path / "a.txt", tmp_path / "result.json", tmp_path / "history.csv", run / "spec.json"):
+    for path in (
+        tmp_path / "a.txt",
+        tmp_path / "result.json",
+        tmp_path / "history.csv",
+        run / "spec.json",
+    ):
         assert _mode(path) == expected, path
     # the same mode as a file opened for writing the ordinary way
     (tmp_path / "plain.txt").write_text("x\n")
     assert _mode(tmp_path / "plain.txt") == expected
     # no temporary file is left behind
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "history.csv", "plain.txt", "result.json", "ws"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "a.txt",
+        "history.csv",
+        "plain.txt",
+        "result.json",
+        "ws",
+    ]
 
 
 def test_replacing_a_file_resets_its_mode(tmp_path, umask):
