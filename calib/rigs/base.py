@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from ..material.timestep import Numerics
 from ..runs import liggghts
 from ..runs.spec import run_id
 from ..runs.workspace import RESULT, atomic_write_json
+from .geometry import mesh_digest
 from .render import template_version
 
 
@@ -116,14 +118,18 @@ def run_spec(
     numerics: Numerics,
     sphere_radius: float,
     template_dir: Path | None,
+    plan_of: Callable[[dict], object],
+    meshes_of: Callable[[object], Iterable],
+    extra: dict | None = None,
     where: str = "material",
 ) -> dict:
-    """What every rig's run spec holds before its plan: the rig, its versions, the LIGGGHTS build,
-    the preset and seed, the rig's settings (under its deck's name), the material at the preset's
-    particle size (stress Bond numbers become SI values there), the numerics and, ignored by the run
-    id, where the templates are.  The rig adds its plan's summary and its meshes' digest."""
+    """A rig's run spec: the rig, its versions, the LIGGGHTS build, the preset and seed, the rig's
+    settings (under ``settings_key``), the material at the preset's particle size (stress Bond
+    numbers become SI values there), the numerics, ``extra`` and, ignored by the run id, where the
+    templates are; then every number the deck is built from (``plan_of(spec).summary()``) and its
+    meshes' digest, so that a change in how calib derives them never reuses results of old decks."""
     material = material.at_size(sphere_radius, where=where)
-    return {
+    spec = {
         "deck": deck,
         "result_version": result_version,
         "template_version": template_version(template, template_dir),
@@ -131,11 +137,16 @@ def run_spec(
         "preset": preset,
         "seed": seed,
         settings_key: settings,
+        **(extra or {}),
         "contact_model": material.model,
         "material": dict(sorted(material.values.items())),
         "numerics": numerics.as_dict(),
         "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
     }
+    plan = plan_of(spec)
+    spec["plan"] = plan.summary()
+    spec["meshes"] = mesh_digest(meshes_of(plan))
+    return spec
 
 
 def finite(v) -> bool:

@@ -9,7 +9,6 @@ from pathlib import Path
 from ...material.properties import Material
 from ...material.timestep import Numerics
 from ..base import run_spec
-from ..geometry import mesh_digest
 from . import deck
 from .presets import get_preset
 
@@ -34,7 +33,7 @@ def compressibility_spec(
 ) -> dict:
     """The canonical spec of one run of these settings and this material at ``preset`` (its hash
     names the run directory): what determines the result and nothing else."""
-    spec = run_spec(
+    return run_spec(
         material,
         deck="compressibility",
         result_version=RESULT_VERSION,
@@ -47,11 +46,9 @@ def compressibility_spec(
         numerics=numerics,
         sphere_radius=get_preset(preset).sphere_radius,
         template_dir=template_dir,
+        plan_of=plan_from_spec,
+        meshes_of=lambda plan: deck.meshes(plan).values(),
     )
-    plan = plan_from_spec(spec)
-    spec["plan"] = plan.summary()
-    spec["meshes"] = mesh_digest(deck.meshes(plan).values())
-    return spec
 
 
 def plan_from_spec(spec: dict) -> deck.CompressibilityPlan:

@@ -22,9 +22,7 @@ from ...material.timestep import Numerics
 from ...runs import liggghts
 from ...runs.spec import normalise
 from ...runs.workspace import SPEC
-from ..base import calib_lines
-from ..geometry import mesh_digest
-from ..render import template_version
+from ..base import calib_lines, run_spec
 from . import analysis
 from .analysis import RAW, read_raw
 from .deck import TEMPLATE, DosingSettings, get_preset, plan_dosing, sink_level
@@ -51,29 +49,26 @@ def dosing_spec(
     numerics: Numerics | None = None,
 ) -> dict:
     """The canonical spec of one dosing run (its hash names the run directory)."""
-    material = material.at_size(get_preset(preset).sphere_radius)
     base = settings or DosingSettings()
     s = DosingSettings(**{**asdict(base), "speed_rpm": float(speed_rpm), "time_s": float(time_s)})
     s.validate()
-    spec = {
-        "deck": "dosing_wheel",
-        "result_version": RESULT_VERSION,
-        "template_version": template_version(TEMPLATE, template_dir),
-        "liggghts": build,
-        "paths": {"templates": str(Path(template_dir).resolve()) if template_dir else None},
-        "preset": preset,
-        "seed": int(seed),
-        "dosing": asdict(s),
-        "geometry": geometry.as_dict() if geometry else None,
-        "contact_model": material.model,
-        "material": dict(sorted(material.values.items())),
-        "numerics": (numerics or Numerics()).as_dict(),
-    }
-    # the derived deck numbers (time step, particle counts, steps) are part of the run's identity
-    plan = plan_from_spec(spec)
-    spec["plan"] = plan.summary()
-    spec["meshes"] = mesh_digest(meshes(plan.geometry).values())
-    return spec
+    return run_spec(
+        material,
+        deck="dosing_wheel",
+        result_version=RESULT_VERSION,
+        template=TEMPLATE,
+        settings_key="dosing",
+        settings=asdict(s),
+        build=build,
+        preset=preset,
+        seed=int(seed),
+        numerics=numerics or Numerics(),
+        sphere_radius=get_preset(preset).sphere_radius,
+        template_dir=template_dir,
+        plan_of=plan_from_spec,
+        meshes_of=lambda plan: meshes(plan.geometry).values(),
+        extra={"geometry": geometry.as_dict() if geometry else None},
+    )
 
 
 def plan_from_spec(spec: dict):

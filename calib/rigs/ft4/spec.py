@@ -12,7 +12,6 @@ from pathlib import Path
 from ...material.properties import Material
 from ...material.timestep import Numerics
 from ..base import run_spec
-from ..geometry import mesh_digest
 from . import deck as ft4_deck
 from .geometry import blade_mesh, vessel_mesh
 from .presets import get_preset
@@ -41,7 +40,7 @@ def ft4_spec(
     parameters (the material holds every value), not where the templates are (their content is
     hashed; the directory goes under ``paths``, which the run id ignores).  Stress Bond numbers
     become SI values for this preset's particles (:mod:`calib.material.adhesion`)."""
-    spec = run_spec(
+    return run_spec(
         material,
         deck="ft4_bfe",
         result_version=RESULT_VERSION,
@@ -54,13 +53,9 @@ def ft4_spec(
         numerics=numerics,
         sphere_radius=get_preset(preset).sphere_radius,
         template_dir=template_dir,
+        plan_of=plan_from_spec,
+        meshes_of=lambda plan: [vessel_mesh(plan.vessel), blade_mesh(plan.blade)],
     )
-    # every number the deck is built from (time step, particle count, blade, steps) is part of the
-    # run's identity: a change in how calib derives them must not reuse results of the old decks
-    plan = plan_from_spec(spec)
-    spec["plan"] = plan.summary()
-    spec["meshes"] = mesh_digest([vessel_mesh(plan.vessel), blade_mesh(plan.blade)])
-    return spec
 
 
 def plan_from_spec(spec: dict) -> ft4_deck.DeckPlan:

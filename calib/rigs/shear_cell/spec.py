@@ -8,7 +8,6 @@ from pathlib import Path
 from ...material.properties import Material
 from ...material.timestep import Numerics
 from ..base import run_spec
-from ..geometry import mesh_digest
 from . import deck
 from .presets import get_preset
 
@@ -29,7 +28,7 @@ def shear_cell_spec(
 ) -> dict:
     """The canonical spec of one run of these settings and this material at ``preset`` (its hash
     names the run directory): what determines the result and nothing else."""
-    spec = run_spec(
+    return run_spec(
         material,
         deck="shear_cell",
         result_version=RESULT_VERSION,
@@ -42,11 +41,9 @@ def shear_cell_spec(
         numerics=numerics,
         sphere_radius=get_preset(preset).sphere_radius,
         template_dir=template_dir,
+        plan_of=plan_from_spec,
+        meshes_of=lambda plan: deck.meshes(plan).values(),
     )
-    plan = plan_from_spec(spec)
-    spec["plan"] = plan.summary()
-    spec["meshes"] = mesh_digest(deck.meshes(plan).values())
-    return spec
 
 
 def plan_from_spec(spec: dict) -> deck.ShearCellPlan:
