@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -376,7 +377,11 @@ class CalibratedRig(Rig):
       a calibration (the best run over the measured data).
     """
 
-    settings_table: str = ""
+    settings_table: str = ""  # also the key of the settings in a run's spec
+    #: what a run's parsed result means (bump it when that changes: it renames every run) and the
+    #: deck's template
+    result_version: int = 1
+    template: str = ""
     default_tolerances: dict[str, float] = {}
     error_tolerances: dict[str, tuple[str, str]] = {}
     #: the responses history.csv and the plots show (the others are modelled only)
@@ -431,8 +436,57 @@ class CalibratedRig(Rig):
     def residual_terms(self, targets, tolerances, known) -> list[tuple[str, float, float]]:
         raise NotImplementedError
 
-    def fingerprint(self, settings) -> dict:
+    def spec(
+        self,
+        settings,
+        material: Material,
+        *,
+        preset: str,
+        seed: int,
+        numerics: Numerics,
+        build: str,
+        template_dir: Path | None = None,
+    ) -> dict:
+        """One run's spec (its hash names the run directory): what determines the result and
+        nothing else: not the names of the calibrated parameters (the material holds every
+        value), not where the templates are (their content is hashed)."""
+        return run_spec(
+            material,
+            deck=self.name,
+            result_version=self.result_version,
+            template=self.template,
+            settings_key=self.settings_table,
+            settings=self.settings_dict(settings),
+            build=build,
+            preset=preset,
+            seed=seed,
+            numerics=numerics,
+            sphere_radius=self.preset(preset).sphere_radius,
+            template_dir=template_dir,
+            plan_of=self.plan_from_spec,
+            meshes_of=self.meshes,
+        )
+
+    def preset(self, name: str):
+        """The rig's preset ``name``."""
+        if name not in self.presets:
+            raise CalibError(
+                f"the {self.name} rig has no {name!r} preset; it has {', '.join(self.presets)}",
+                field="preset",
+            )
+        return self.presets[name]
+
+    def settings_dict(self, settings) -> dict:
+        """The settings as the spec holds them (JSON)."""
+        return asdict(settings)
+
+    def meshes(self, plan) -> Iterable:
+        """The meshes a run's deck reads (their digest is part of the run's identity)."""
         raise NotImplementedError
+
+    def fingerprint(self, settings) -> dict:
+        """The rig's settings, for the calibration's fingerprint."""
+        return self.settings_dict(settings)
 
     def twin_measurement(
         self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"

@@ -11,7 +11,7 @@ keeps its own: its curve is a file with its own Eq. 1.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -178,9 +178,6 @@ class ScalarRig(CalibratedRig):
 
     def simulated_targets(self, measured) -> set[str]:
         return set(self.response_names()) if measured.curve_kind == "twin target" else set()
-
-    def fingerprint(self, settings) -> dict:
-        return asdict(settings)
 
 
 def read_xy_csv(path: Path, where: str, columns: tuple[str, str], what: str) -> pd.DataFrame:

@@ -27,7 +27,7 @@ from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, read_xy_csv, x
 from . import deck
 from .parse import CURVE, parse
 from .presets import PRESETS
-from .spec import compressibility_spec, plan_from_spec, settings_dict
+from .spec import RESULT_VERSION, plan_from_spec, settings_dict
 
 COLUMNS = ("normal_stress_kPa", "compressibility_pct")
 WHAT = "compressibility curve"
@@ -83,6 +83,8 @@ class Compressibility(ScalarRig):
     label = "compressibility"
     outputs = ("split.dump", deck.RAW, CURVE)
     settings_table = "compressibility"
+    result_version = RESULT_VERSION
+    template = deck.TEMPLATE
     presets = PRESETS
     #: a measured curve's two forms: the file a twin writes, or its columns as lists (calib twin)
     measured_forms = {"curve": COLUMNS}
@@ -103,6 +105,12 @@ class Compressibility(ScalarRig):
 
     def plan_from_spec(self, spec: dict) -> deck.CompressibilityPlan:
         return plan_from_spec(spec)
+
+    def meshes(self, plan):
+        return deck.meshes(plan).values()
+
+    def settings_dict(self, settings) -> dict:
+        return settings_dict(settings)
 
     def write(self, run_dir: Path, plan, template_dir: Path | None = None) -> Path:
         return deck.write_compressibility_deck(run_dir, plan, template_dir)
@@ -167,20 +175,6 @@ class Compressibility(ScalarRig):
                 "the measured curve covers none of compressibility.normal_stresses_kPa",
             )
         return Measured(values, source)
-
-    def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
-        return compressibility_spec(
-            settings,
-            material,
-            preset=preset,
-            seed=seed,
-            numerics=numerics,
-            build=build,
-            template_dir=template_dir,
-        )
-
-    def fingerprint(self, settings) -> dict:
-        return settings_dict(settings)
 
     def twin_measurement(
         self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"

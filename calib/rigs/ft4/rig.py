@@ -24,9 +24,10 @@ import pandas as pd
 from ...errors import CalibError
 from ..base import CalibratedRig, calib_lines, curve_nrmse, finite, relative_error
 from . import analysis, deck, measurement
+from .geometry import blade_mesh, vessel_mesh
 from .parse import parse
 from .presets import PRESETS, get_preset
-from .spec import CURVE, TRAVERSES, ft4_spec, plan_from_spec
+from .spec import CURVE, RESULT_VERSION, TRAVERSES, plan_from_spec
 
 TORQUE_PREFIX = analysis.TORQUE_PREFIX
 
@@ -58,6 +59,8 @@ class FT4(CalibratedRig):
     label = "FT4"
     outputs = ("ft4_raw*.txt", "ft4_speed*.txt", CURVE, TRAVERSES, "split.dump", "poured.dump")
     settings_table = "ft4"
+    result_version = RESULT_VERSION
+    template = deck.TEMPLATE
     presets = PRESETS
     #: relative BFE error, relative bulk-density error, torque-curve NRMSE (fractions); the
     #: experiment's ``[targets]`` override them
@@ -109,6 +112,12 @@ class FT4(CalibratedRig):
     # --- running ---------------------------------------------------------------------------------
     def plan_from_spec(self, spec: dict) -> deck.DeckPlan:
         return plan_from_spec(spec)
+
+    def meshes(self, plan):
+        return [vessel_mesh(plan.vessel), blade_mesh(plan.blade)]
+
+    def settings_dict(self, settings) -> dict:
+        return deck.settings_dict(settings)
 
     def write(self, run_dir: Path, plan: deck.DeckPlan, template_dir: Path | None = None) -> Path:
         return deck.write_ft4_deck(run_dir, plan, template_dir)
@@ -177,17 +186,6 @@ class FT4(CalibratedRig):
 
     def load_measurement(self, path: Path, table: dict) -> measurement.Measured:
         return measurement.load_measured(path, table, self.settings)
-
-    def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
-        return ft4_spec(
-            settings,
-            material,
-            preset=preset,
-            seed=seed,
-            numerics=numerics,
-            build=build,
-            template_dir=template_dir,
-        )
 
     def targets(self, measured, settings, preset: str) -> dict[str, float]:
         """The measured responses: BFE (given, else Eq. 1 on the measured curve), bulk density,
@@ -282,9 +280,6 @@ class FT4(CalibratedRig):
         if kind == "stand-in":
             return {"bfe_mJ", *(k for k in self.response_names() if k.startswith(TORQUE_PREFIX))}
         return set()
-
-    def fingerprint(self, settings) -> dict:
-        return deck.settings_dict(settings)
 
     def plot_calibration(
         self, root: Path, history: pd.DataFrame, best_dir: Path, measured, targets: dict, tol: dict

@@ -16,7 +16,7 @@ from . import deck
 from .parse import HEAP_DUMP, SPEED, parse
 from .plot import plot_heap
 from .presets import PRESETS
-from .spec import heap_spec, plan_from_spec
+from .spec import RESULT_VERSION, plan_from_spec
 
 #: ``[heap]`` key -> (attribute, factor to SI; None: a string)
 _KEYS = {
@@ -39,6 +39,8 @@ class Heap(ScalarRig):
     label = "heap"
     outputs = (HEAP_DUMP, SPEED)
     settings_table = "heap"
+    result_version = RESULT_VERSION
+    template = deck.TEMPLATE
     presets = PRESETS
     scalars = {
         "angle_of_repose_deg": Scalar(
@@ -50,6 +52,9 @@ class Heap(ScalarRig):
 
     def plan_from_spec(self, spec: dict) -> deck.HeapPlan:
         return plan_from_spec(spec)
+
+    def meshes(self, plan):
+        return deck.meshes(plan).values()
 
     def write(self, run_dir: Path, plan: deck.HeapPlan, template_dir: Path | None = None) -> Path:
         return deck.write_heap_deck(run_dir, plan, template_dir)
@@ -101,17 +106,6 @@ class Heap(ScalarRig):
     def load_measurement(self, path: Path, table: dict) -> Measured:
         values, source = load_scalars(path, table, self.scalars)
         return Measured(values, source)
-
-    def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
-        return heap_spec(
-            settings,
-            material,
-            preset=preset,
-            seed=seed,
-            numerics=numerics,
-            build=build,
-            template_dir=template_dir,
-        )
 
     def plot_calibration(
         self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict

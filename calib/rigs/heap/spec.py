@@ -1,49 +1,15 @@
-"""One heap run's spec (everything that defines the run: its hash names the run directory) and
-its plan."""
+"""One heap run's plan (every number of the deck, derived from its spec: the rig's ``spec``,
+in :class:`~calib.rigs.base.CalibratedRig`)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict
-from pathlib import Path
-
 from ...material.properties import Material
 from ...material.timestep import Numerics
-from ..base import run_spec
 from . import deck
 from .presets import get_preset
 
 # 4: the cone's heights from the centres' base; 3: the equivalent cone; 2: flanks cut at a gap
 RESULT_VERSION = 4
-
-
-def heap_spec(
-    settings,
-    material: Material,
-    *,
-    preset: str,
-    seed: int,
-    numerics: Numerics,
-    build: str,
-    template_dir: Path | None = None,
-) -> dict:
-    """The canonical spec of one run of these settings and this material at ``preset`` (its hash
-    names the run directory): what determines the result and nothing else."""
-    return run_spec(
-        material,
-        deck="heap",
-        result_version=RESULT_VERSION,
-        template=deck.TEMPLATE,
-        settings_key="heap",
-        settings=asdict(settings),
-        build=build,
-        preset=preset,
-        seed=seed,
-        numerics=numerics,
-        sphere_radius=get_preset(preset).sphere_radius,
-        template_dir=template_dir,
-        plan_of=plan_from_spec,
-        meshes_of=lambda plan: deck.meshes(plan).values(),
-    )
 
 
 def plan_from_spec(spec: dict) -> deck.HeapPlan:

@@ -30,7 +30,7 @@ from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, xy_from_table
 from . import deck
 from .parse import STAGES, parse
 from .presets import PRESETS
-from .spec import plan_from_spec, shear_cell_spec
+from .spec import RESULT_VERSION, plan_from_spec
 
 COLUMNS = ("normal_stress_kPa", "shear_stress_kPa")
 WHAT = "shear cell's yield locus"
@@ -84,6 +84,8 @@ class ShearCell(ScalarRig):
     label = "shear cell"
     outputs = ("split.dump", deck.RAW, STAGES)
     settings_table = "shear_cell"
+    result_version = RESULT_VERSION
+    template = deck.TEMPLATE
     presets = PRESETS
     #: a measured locus's two forms: the file a twin writes, or its columns as lists (calib twin)
     measured_forms = {"curve": COLUMNS}
@@ -101,6 +103,12 @@ class ShearCell(ScalarRig):
 
     def plan_from_spec(self, spec: dict) -> deck.ShearCellPlan:
         return plan_from_spec(spec)
+
+    def meshes(self, plan):
+        return deck.meshes(plan).values()
+
+    def settings_dict(self, settings) -> dict:
+        return deck.settings_dict(settings)
 
     def write(self, run_dir: Path, plan, template_dir: Path | None = None) -> Path:
         return deck.write_shear_cell_deck(run_dir, plan, template_dir)
@@ -177,20 +185,6 @@ class ShearCell(ScalarRig):
                 )
             values[deck.PRESHEAR_KEY] = v
         return Measured(values, source)
-
-    def spec(self, settings, material, *, preset, seed, numerics, build, template_dir=None) -> dict:
-        return shear_cell_spec(
-            settings,
-            material,
-            preset=preset,
-            seed=seed,
-            numerics=numerics,
-            build=build,
-            template_dir=template_dir,
-        )
-
-    def fingerprint(self, settings) -> dict:
-        return deck.settings_dict(settings)
 
     def twin_measurement(
         self, run_dir: Path, result: dict, out_dir: Path, name: str = "measured"
