@@ -253,6 +253,9 @@ def test_a_worker_without_the_run_directory_refuses_the_run(tmp_path, monkeypatc
 
 
 def test_connect_to_a_running_scheduler_reads_the_worker_cores(backend, tmp_path):
+    # an earlier test of the module killed a worker: its nanny restarts it, not at once on a busy
+    # machine
+    backend.client.wait_for_workers(2, timeout=120)
     connected = DaskBackend.connect(backend.client.scheduler.address)
     try:
         assert (
