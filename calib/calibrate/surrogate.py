@@ -18,8 +18,10 @@ its input and walks the kernel tree on every call; the tests compare the two.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import warnings
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -99,7 +101,37 @@ def fit_emulator(
 ) -> Emulator:
     """The emulator of ``y`` (its finite values) over coded points ``X``.  ``noise_std`` (the
     response's units) fixes the white noise at the measured scatter; ``min_runs`` (default: the
-    parameters + 2) is the fewest finished runs it is fitted to."""
+    parameters + 2) is the fewest finished runs it is fitted to.  The fit is deterministic, so the
+    same inputs (a resumed calibration refitting what it fitted before) return the same emulator
+    from a cache of the last :data:`CACHED` fits."""
+    X, y = np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(y, dtype=float)
+    key = hashlib.sha256(
+        X.tobytes() + y.tobytes() + repr((X.shape, seed, noise_std, widen, min_runs)).encode()
+    ).digest()
+    if key in _FITTED:
+        _FITTED.move_to_end(key)
+        return _FITTED[key]
+    emulator = _fit(X, y, seed, noise_std, widen, min_runs)
+    _FITTED[key] = emulator
+    if len(_FITTED) > CACHED:
+        _FITTED.popitem(last=False)
+    return emulator
+
+
+#: how many fits :func:`fit_emulator` keeps (a loop's surrogates and a posterior's emulators are a
+#: few dozen)
+CACHED = 256
+_FITTED: OrderedDict[bytes, Emulator] = OrderedDict()
+
+
+def _fit(
+    X: np.ndarray,
+    y: np.ndarray,
+    seed: int,
+    noise_std: float | None,
+    widen: bool,
+    min_runs: int | None,
+) -> Emulator:
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, DotProduct
 
