@@ -184,11 +184,7 @@ def analyse(experiment: Experiment, study: StudyResult, preset: str | None = Non
     shown = experiment.plotted_responses
     plot_effects_pareto(effects, root / "effects.png", responses=list(shown))
     plot_main_effects(
-        X[ok.to_numpy()],
-        Y[ok.to_numpy()],
-        names,
-        root / "main_effects.png",
-        response_names=list(shown),
+        X[ok.to_numpy()], Y[ok.to_numpy()][list(shown)], names, root / "main_effects.png"
     )
     targets = trials.targets(experiment, preset)
     if not targets:

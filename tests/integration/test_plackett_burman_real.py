@@ -147,12 +147,12 @@ def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, 
     assert est["estimate"]["at_bounds"] == [n for n, b in zip(names, at_bound, strict=True) if b]
     assert np.all(np.abs(gradient[~at_bound]) <= 1e-6 * size[~at_bound]), gradient
     assert np.all(gradient[at_bound] * x[at_bound] <= 0), gradient
-    # the plots: three responses' Pareto bars (significant ones red), every response's main effects
-    # (a line per parameter), three panels a row
+    # the plots: the three plotted responses' Pareto bars (significant ones red) and their main
+    # effects (a line per parameter), three panels a row
     effects_png = png(ws / "effects.png", (12, 3), 120)
     assert effects_png.share("tab:red") > 1e-3 and effects_png.share("tab:gray") > 1e-3
-    rows = -(-len(exp.response_names) // 3)
-    main_png = png(ws / "main_effects.png", (12, 3 * rows), 120)
+    assert len(exp.plotted_responses) == 3
+    main_png = png(ws / "main_effects.png", (12, 3), 120)
     assert all(main_png.share(f"C{j}") > 1e-4 for j in range(len(names)))
 
 
