@@ -7,9 +7,22 @@ import difflib
 import math
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from .errors import CalibError
+
+
+class KeyDoc(NamedTuple):
+    """What the reference (``docs/reference/experiment-file.md``) says of one key of a TOML table:
+    its meaning, its unit, the values allowed and, where neither the loader's kind of the key nor
+    its default tells, its type; ``default`` says in words a default that is no value (``None``:
+    another setting's, or one the deck derives)."""
+
+    meaning: str
+    unit: str = "-"
+    allowed: str = ""
+    type: str = ""
+    default: str = ""
 
 
 def fail(path: Path, field_: str, message: str) -> CalibError:

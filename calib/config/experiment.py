@@ -18,7 +18,7 @@ from typing import Any
 from .. import checks as ck
 from ..errors import CalibError
 from ..material.catalogue import CATALOGUE, check_value
-from ..material.particles import check_seed
+from ..material.particles import MAX_SEED, check_seed
 from ..material.properties import Material
 from ..material.timestep import Numerics
 from ..parameters import SCALES, Parameter, ParameterSpace
@@ -62,6 +62,118 @@ _CALIBRATION_KEYS = ("max_runs", "smallest_design", "strategy")
 #: design's rest), "space-filling" (a Latin hypercube of k + 2 runs instead of the screening design,
 #: then the feasibility strategy's iterations)
 STRATEGIES = ("paper", "feasibility", "space-filling")
+
+#: every table of the file (by its name in the reference) and the keys the loader accepts in it;
+#: ``[material]`` takes the catalogue's properties; ``[targets]`` and the rigs' tables are theirs
+TABLE_KEYS = {
+    "": _TOP_KEYS,
+    "parameters.NAME": _PARAM_KEYS,
+    "material.NAME": _MATERIAL_TABLE_KEYS,
+    "calibration": _CALIBRATION_KEYS,
+    "numerics": _NUMERICS_KEYS,
+    "measurements": _MEASUREMENT_KEYS,
+}
+_RIG = "a calibrated rig's name"
+#: the reference's entry of each key of TABLE_KEYS (docs/reference/experiment-file.md; the types
+#: and defaults not given here are the loader's, from an empty file)
+KEY_DOCS: dict[str, dict[str, ck.KeyDoc]] = {
+    "": {
+        "name": ck.KeyDoc(
+            "the experiment's name (the workspace is calib-runs/<name> by default)",
+            type="string",
+            default="the directory's name",
+        ),
+        "description": ck.KeyDoc("what the experiment is, in words"),
+        "deck": ck.KeyDoc("the rig of the experiment's measurement", allowed=_RIG),
+        "preset": ck.KeyDoc(
+            "the fidelity preset of every run: particle size and bed (a rig may have fewer)",
+            allowed=", ".join(PRESETS),
+        ),
+        "seed": ck.KeyDoc("the insertion seed of every run", allowed=f"[0, {MAX_SEED}]"),
+        "timeout_s": ck.KeyDoc("the time-out of one run", "s", "> 0"),
+        "material": ck.KeyDoc(
+            "the fixed material properties (the contact model's defaults fill in the others)",
+            type="table",
+        ),
+        "parameters": ck.KeyDoc(
+            "the calibrated material properties, a table each (at most 11)", type="table"
+        ),
+        "measured": ck.KeyDoc(
+            "the measured data of the one measurement (the rig's [measured] table); "
+            "not with [[measurements]]",
+            type="table",
+        ),
+        "measurements": ck.KeyDoc(
+            "measurements calibrated together, each with its rig, settings, data and targets",
+            type="array of tables",
+        ),
+        "targets": ck.KeyDoc(
+            "the tolerance of each error, a fraction (the rig's [targets] keys)", type="table"
+        ),
+        "calibration": ck.KeyDoc("calib optimise's budget and strategy", type="table"),
+        "numerics": ck.KeyDoc("the solver settings that are not material physics", type="table"),
+    },
+    "parameters.NAME": {
+        "low": ck.KeyDoc("the lower bound, in unit", type="number", default="required"),
+        "high": ck.KeyDoc("the upper bound, in unit", type="number", default="required"),
+        "unit": ck.KeyDoc(
+            "the unit of low and high (and of calib simulate --set values)",
+            allowed="a spelling of the property's unit (see [material])",
+            type="string",
+            default="the property's SI unit",
+        ),
+        "scale": ck.KeyDoc(
+            "the design's scale between the bounds (log: the geometric mean is the centre)",
+            allowed=", ".join(SCALES),
+        ),
+        "description": ck.KeyDoc(
+            "the parameter's label in reports", type="string", default="the property's meaning"
+        ),
+    },
+    "material.NAME": {
+        "value": ck.KeyDoc("the property's value, in unit", type="number", default="required"),
+        "unit": ck.KeyDoc(
+            "the unit of value",
+            allowed="a spelling of the property's unit",
+            type="string",
+            default="the property's SI unit",
+        ),
+    },
+    "calibration": {
+        "max_runs": ck.KeyDoc(
+            "calib optimise's budget of runs, the screening's included", allowed=">= 1"
+        ),
+        "smallest_design": ck.KeyDoc(
+            "the smallest Plackett-Burman design for the parameters, not the 12-run one"
+        ),
+        "strategy": ck.KeyDoc(
+            "paper: the whole screening design, then the iterations; feasibility: the screening "
+            "stopped once a match is likelier from the model than from the design's rest; "
+            "space-filling: a Latin hypercube of k + 2 runs, then the feasibility iterations",
+            allowed=", ".join(STRATEGIES),
+        ),
+    },
+    "numerics": {
+        "timestep_scale": ck.KeyDoc(
+            "the time-step rule's step times this (0.5: the half-step reference)",
+            allowed="[0.05, 1]",
+        ),
+        "tangential_damping": ck.KeyDoc("LIGGGHTS' tangential_damping switch of the contact model"),
+    },
+    "measurements": {
+        "name": ck.KeyDoc(
+            "the measurement's name, the prefix of its columns in a trial (slow.bfe_mJ)",
+            allowed="a letter, then letters, digits, _ or - (up to 32)",
+            type="string",
+            default="m1, m2, ... (its position)",
+        ),
+        "rig": ck.KeyDoc(
+            "the measurement's rig", allowed=_RIG, type="string", default="the top-level deck"
+        ),
+        "measured": ck.KeyDoc("its measured data (the rig's [measured] table)", type="table"),
+        "targets": ck.KeyDoc("its tolerances, over the top-level [targets]", type="table"),
+    },
+}
 
 
 @dataclass(frozen=True)
@@ -312,6 +424,10 @@ def numerics_table(path: Path, raw: Any) -> Numerics:
     except CalibError as exc:
         raise ck.reraise(exc, path) from None
     return numerics
+
+
+#: the reference's entry of every ``[targets]`` key (``<error's tolerance>_tolerance``)
+TARGET_DOC = ck.KeyDoc("the tolerance of the {label} error, a fraction (0.05: 5 %)", "-", "(0, 10)")
 
 
 def _tolerances(path: Path, raw: Any, defaults: dict[str, float]) -> dict[str, float]:

@@ -21,7 +21,7 @@ from .. import checks as ck
 from ..errors import CalibError
 from ..fields.dumps import read_dump
 from ..material.catalogue import CONTACT_MODELS
-from ..material.particles import spheres
+from ..material.particles import SHAPES, spheres
 from ..material.properties import Material
 from ..material.timestep import Numerics
 from ..runs import liggghts
@@ -208,6 +208,14 @@ def fill_checks(
         fail(f"the fill did not settle within {max_settle_time:g} s")
 
 
+#: the reference's entry of the particle keys of every calibration rig's settings table
+PARTICLE_DOCS = {
+    "particle_shape": ck.KeyDoc("the particles' shape", allowed=", ".join(SHAPES)),
+    "aspect_ratio": ck.KeyDoc("a bi-sphere's length over its width", allowed="(1, 2)"),
+    "contact_model": ck.KeyDoc("the contact model", allowed=", ".join(CONTACT_MODELS)),
+}
+
+
 def load_settings_table(path: Path, name: str, raw, keys: dict, cls, *, list_hint: str = ""):
     """A rig's settings table of an experiment file (``[heap]``), checked: ``keys`` maps each TOML
     key to (the settings' attribute, its kind): ``None`` a string, ``bool``, ``int`` (positive),
@@ -361,6 +369,8 @@ class CalibratedRig(Rig):
     - ``settings_table``: the experiment file's table of the rig's settings (``[ft4]``);
     - ``load_settings(path, table)`` and ``load_measurement(path, table)``: that table and the
       ``[measured]`` one, checked (every mistake one :class:`~calib.errors.CalibError`);
+    - ``settings_keys``, ``measured_keys``: the keys those tables accept; ``settings_docs``,
+      ``measured_docs``: what the reference says of each (meaning, unit, values allowed);
     - ``targets(measured, settings, preset)``: the measured numbers, keyed like the responses;
     - ``response_names()``, ``responses(result)``: the numbers a response model is fitted to;
     - ``errors(responses, targets)``: each error (a fraction), keyed like ``error_tolerances``,
@@ -389,6 +399,14 @@ class CalibratedRig(Rig):
     #: the responses the screening's effect plots show
     plotted_responses: tuple[str, ...] = ()
     relative_tolerances: dict[str, tuple[str, str]] = {}
+    #: the settings table's keys as :func:`load_settings_table` reads them (TOML key -> the
+    #: settings' attribute and its kind), and the reference's entry of each
+    #: (``docs/reference/experiment-file.md``; ``tests/unit/test_docs.py`` checks every key has one)
+    settings_keys: dict[str, tuple] = {}
+    settings_docs: dict[str, ck.KeyDoc] = {}
+    #: the keys the ``[measured]`` table accepts, and the reference's entry of each
+    measured_keys: tuple[str, ...] = ()
+    measured_docs: dict[str, ck.KeyDoc] = {}
 
     def load_settings(self, path: Path, table: dict):
         raise NotImplementedError

@@ -71,6 +71,30 @@ class Measured:
         return "twin target" if (self.source or "").lower().startswith("twin") else "measured"
 
 
+#: the reference's entry of the ``source`` key of every scalar rig's ``[measured]`` table
+SOURCE_DOC = ck.KeyDoc(
+    'where the data come from; a text starting with "twin" marks a twin target (a simulation '
+    "standing for the measurement)",
+    type="string",
+)
+
+
+def scalar_keys(scalars: dict[str, Scalar]) -> tuple[str, ...]:
+    """The keys a ``[measured]`` table of ``scalars`` takes (:func:`load_scalars`)."""
+    return (*scalars, "source")
+
+
+def scalar_docs(scalars: dict[str, Scalar]) -> dict[str, ck.KeyDoc]:
+    """The reference's entry of each key of a ``[measured]`` table of ``scalars``."""
+    docs = {
+        k: ck.KeyDoc(
+            f"the measured {s.label}", s.unit, f"[{s.plausible[0]:g}, {s.plausible[1]:g}]", "number"
+        )
+        for k, s in scalars.items()
+    }
+    return {**docs, "source": SOURCE_DOC}
+
+
 def load_scalars(
     path: Path,
     table: dict,
@@ -80,7 +104,7 @@ def load_scalars(
 ) -> tuple[dict, str]:
     """The ``[measured]`` numbers of ``scalars`` (each checked against its plausible range) and the
     source; ``extra`` keys are left to the caller."""
-    ck.check_keys(path, where, table, (*scalars, "source", *extra))
+    ck.check_keys(path, where, table, (*scalar_keys(scalars), *extra))
     values = {}
     for key, s in scalars.items():
         if key in table:

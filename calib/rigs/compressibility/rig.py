@@ -22,8 +22,16 @@ import pandas as pd
 
 from ... import checks as ck
 from ...errors import CalibError
-from ..base import calib_lines, finite, load_settings_table
-from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, read_xy_csv, xy_from_table
+from ..base import PARTICLE_DOCS, calib_lines, finite, load_settings_table
+from ..scalar import (
+    SOURCE_DOC,
+    CurveSet,
+    Measured,
+    ScalarRig,
+    at_abscissae,
+    read_xy_csv,
+    xy_from_table,
+)
 from . import deck
 from .parse import CURVE, parse
 from .presets import PRESETS
@@ -43,6 +51,51 @@ _KEYS = {
     "piston_clearance_mm": ("piston_clearance", 1e-3),
     "hold_speed_mm_s": ("hold_speed", 1e-3),
     "touch_stress_kPa": ("touch_stress", 1e3),
+}
+#: the reference's entry of each ``[compressibility]`` key (docs/reference/experiment-file.md)
+DOCS = {
+    **PARTICLE_DOCS,
+    "vessel_bore_mm": ck.KeyDoc("the FT4 vessel's bore", "mm", "25, 50"),
+    "normal_stresses_kPa": ck.KeyDoc(
+        "the normal stresses the piston holds, in the order applied (a response at each)",
+        "kPa",
+        "rising, each in (0, 1000]",
+    ),
+    "fill_factor": ck.KeyDoc("the fill's height over the split height", allowed="[1, 3]"),
+    "settle_speed_mm_s": ck.KeyDoc(
+        "the rms particle speed under which the bed counts as settled", "mm/s", "(0, 100]"
+    ),
+    "approach_speed_mm_s": ck.KeyDoc("the servo piston's speed limit", "mm/s", "[0.1, 100]"),
+    "piston_clearance_mm": ck.KeyDoc(
+        "the piston's start above the highest sphere's top", "mm", "[0, 5]"
+    ),
+    "hold_speed_mm_s": ck.KeyDoc("a stress holds once the piston moves slower", "mm/s", "(0, 10]"),
+    "touch_stress_kPa": ck.KeyDoc(
+        "the piston's first hold, where the bed's height is read",
+        "kPa",
+        "above 0, below the first normal stress",
+    ),
+}
+#: the keys of ``[measured]``: the curve as a file or as its two columns, and the source
+MEASURED_KEYS = ("curve", "source", *COLUMNS)
+MEASURED_DOCS = {
+    "curve": ck.KeyDoc(
+        f"the FT4's export: a CSV file (beside experiment.toml) with columns {', '.join(COLUMNS)}",
+        type="string",
+    ),
+    "source": SOURCE_DOC,
+    "normal_stress_kPa": ck.KeyDoc(
+        "the measured curve's normal stresses (instead of curve)",
+        "kPa",
+        "positive, rising",
+        "list of numbers",
+    ),
+    "compressibility_pct": ck.KeyDoc(
+        "the volume change at each, in % of the split volume",
+        "%",
+        "each in [-100, 100]",
+        "list of numbers",
+    ),
 }
 
 
@@ -88,6 +141,10 @@ class Compressibility(ScalarRig):
     presets = PRESETS
     #: a measured curve's two forms: the file a twin writes, or its columns as lists (calib twin)
     measured_forms = {"curve": COLUMNS}
+    settings_keys = _KEYS
+    settings_docs = DOCS
+    measured_keys = MEASURED_KEYS
+    measured_docs = MEASURED_DOCS
 
     def __init__(self, settings: deck.CompressibilitySettings | None = None):
         self.settings = settings
@@ -160,7 +217,7 @@ class Compressibility(ScalarRig):
         return load_settings(path, table)
 
     def load_measurement(self, path: Path, table: dict) -> Measured:
-        ck.check_keys(path, "measured", table, ("curve", "source", *COLUMNS))
+        ck.check_keys(path, "measured", table, MEASURED_KEYS)
         source = ck.string(path, "measured.source", table.get("source", ""))
         curve = xy_from_table(path, table, COLUMNS, WHAT)
         if curve is None:

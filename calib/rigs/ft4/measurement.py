@@ -12,13 +12,13 @@ import pandas as pd
 
 from ... import checks as ck
 from ...errors import CalibError
-from ..base import load_settings_table
-from .deck import FT4Settings
+from ..base import PARTICLE_DOCS, load_settings_table
+from .deck import FACES, PACKING_GUESS, FT4Settings
 
 CURVE_COLUMNS = ("height_mm", "torque_mNm", "force_N")
 
 
-_FT4_KEYS = {
+SETTINGS_KEYS = {
     "vessel_bore_mm": ("vessel_bore", 1e-3),
     "tip_speed_mm_s": ("tip_speed", 1e-3),
     "helix_angle_deg": ("helix_angle_deg", 1.0),
@@ -39,6 +39,60 @@ _FT4_KEYS = {
     "test_cycles": ("test_cycles", int),
     "flow_rate_speeds_mm_s": ("flow_rate_speeds", ("list", 1e-3)),
 }
+_SPEED = "[1, 1000]"
+#: the reference's entry of each ``[ft4]`` key (docs/reference/experiment-file.md)
+DOCS = {
+    **PARTICLE_DOCS,
+    "vessel_bore_mm": ck.KeyDoc("the FT4 vessel's bore", "mm", "25, 50"),
+    "tip_speed_mm_s": ck.KeyDoc("the blade tip's speed on the test descent", "mm/s", "(0, 1000]"),
+    "helix_angle_deg": ck.KeyDoc(
+        "the blade's helix angle on the test descent (negative: descending)", "deg", "[-45, 0)"
+    ),
+    "fill_factor": ck.KeyDoc(
+        f"the fill's height over the split height at a solid fraction of {PACKING_GUESS:g}",
+        allowed="[1, 3]",
+    ),
+    "settle_speed_mm_s": ck.KeyDoc(
+        "the rms particle speed under which the bed counts as settled", "mm/s"
+    ),
+    "start_clearance_mm": ck.KeyDoc(
+        "the blade's lowest point above the bed's surface where the descent starts", "mm"
+    ),
+    "stop_clearance_mm": ck.KeyDoc(
+        "the blade's lowest point above the floor where the descent stops",
+        "mm",
+        default="one particle length, at least 1 mm",
+    ),
+    "descent_face": ck.KeyDoc(
+        "the face of the twisted blade that leads on the test descent", allowed=", ".join(FACES)
+    ),
+    "conditioning": ck.KeyDoc(
+        "a conditioning cycle before the split and between test cycles (conditioned bulk density)"
+    ),
+    "conditioning_tip_speed_mm_s": ck.KeyDoc("the conditioning's tip speed", "mm/s", _SPEED),
+    "conditioning_helix_angle_deg": ck.KeyDoc(
+        "the conditioning's helix angle (its magnitude)", "deg", "[1, 45]"
+    ),
+    "upward_traverse": ck.KeyDoc(
+        "the test cycle's upward traverse (specific energy); repeated cycles need it"
+    ),
+    "upward_tip_speed_mm_s": ck.KeyDoc(
+        "the upward traverse's tip speed", "mm/s", _SPEED, default="tip_speed_mm_s"
+    ),
+    "upward_helix_angle_deg": ck.KeyDoc(
+        "the upward traverse's helix angle (its magnitude)", "deg", "[1, 45]"
+    ),
+    "test_cycles": ck.KeyDoc(
+        "test cycles at tip_speed_mm_s (the stability index from 2 on; needs upward_traverse)",
+        allowed="[1, 20]",
+    ),
+    "flow_rate_speeds_mm_s": ck.KeyDoc(
+        "further test cycles at these tip speeds (the flow rate index: the last one's energy over "
+        "the first one's; needs upward_traverse)",
+        "mm/s",
+        f"two or more, each in {_SPEED}",
+    ),
+}
 
 
 _MEASURED_KEYS = ("bulk_density_g_ml", "curve", "bfe_mJ", "source")
@@ -48,6 +102,46 @@ CYCLE_MEASURED = {
     "specific_energy_mJ_g": ("upward_traverse", (0.0, 1e4)),
     "stability_index": ("test_cycles", (0.0, 100.0)),
     "flow_rate_index": ("flow_rate_speeds_mm_s", (0.0, 100.0)),
+}
+#: every key ``[measured]`` accepts
+MEASURED_KEYS = (*_MEASURED_KEYS, *CYCLE_MEASURED)
+_CYCLE_DOCS = {
+    "conditioned_bulk_density_g_ml": ("the conditioned bed's bulk density", "g/mL"),
+    "specific_energy_mJ_g": (
+        "the specific energy: the upward energy of the last two test cycles per gram",
+        "mJ/g",
+    ),
+    "stability_index": ("the stability index: the last test cycle's energy over the first's", "-"),
+    "flow_rate_index": (
+        "the flow rate index: the last flow-rate speed's energy over the first's",
+        "-",
+    ),
+}
+#: the reference's entry of each ``[measured]`` key
+MEASURED_DOCS = {
+    "bulk_density_g_ml": ck.KeyDoc("the poured bulk density", "g/mL", "(0.01, 25)", "number"),
+    "curve": ck.KeyDoc(
+        "the FT4 curve: a CSV file (beside experiment.toml) with columns "
+        f"{', '.join(CURVE_COLUMNS)}",
+        type="string",
+    ),
+    "bfe_mJ": ck.KeyDoc(
+        "the BFE the instrument reports (else Eq. 1 on the curve)", "mJ", "> 0", "number"
+    ),
+    "source": ck.KeyDoc(
+        'where the data come from; a text starting with "twin" marks a twin target, one holding '
+        '"stand-in" a simulated curve beside measured numbers',
+        type="string",
+    ),
+    **{
+        key: ck.KeyDoc(
+            f"{_CYCLE_DOCS[key][0]} (needs ft4.{setting})",
+            _CYCLE_DOCS[key][1],
+            f"({lo:g}, {hi:g})",
+            "number",
+        )
+        for key, (setting, (lo, hi)) in CYCLE_MEASURED.items()
+    },
 }
 
 
@@ -103,7 +197,7 @@ def load_settings(path: Path, raw: Any) -> FT4Settings:
         path,
         "ft4",
         raw,
-        _FT4_KEYS,
+        SETTINGS_KEYS,
         FT4Settings,
         list_hint="tip speeds in mm/s, e.g. [100, 70, 40, 10]",
     )
@@ -113,7 +207,7 @@ def load_measured(path: Path, raw: Any, settings: FT4Settings | None = None) -> 
     """``[measured]``; the FT4 cycle's numbers only where ``settings`` make the deck measure
     them."""
     table = ck.table(path, "measured", raw)
-    ck.check_keys(path, "measured", table, (*_MEASURED_KEYS, *CYCLE_MEASURED))
+    ck.check_keys(path, "measured", table, MEASURED_KEYS)
     cycle = {}
     for key, (setting, (lo, hi)) in CYCLE_MEASURED.items():
         if key not in table:

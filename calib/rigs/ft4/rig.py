@@ -76,6 +76,10 @@ class FT4(CalibratedRig):
         "bulk_density_g_ml": ("bulk_density", "bulk density"),
     }
     plotted_responses = ("bfe_mJ", "bulk_density_g_ml", "torque_mNm_at_50pct")
+    settings_keys = measurement.SETTINGS_KEYS
+    settings_docs = measurement.DOCS
+    measured_keys = measurement.MEASURED_KEYS
+    measured_docs = measurement.MEASURED_DOCS
     error_tolerances = {
         "bfe_error": ("bfe", "BFE"),
         "bulk_density_error": ("bulk_density", "bulk density"),

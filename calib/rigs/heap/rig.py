@@ -10,8 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..base import calib_lines, load_settings_table
-from ..scalar import Measured, Scalar, ScalarRig, load_scalars
+from ...checks import KeyDoc
+from ..base import PARTICLE_DOCS, calib_lines, load_settings_table
+from ..scalar import Measured, Scalar, ScalarRig, load_scalars, scalar_docs, scalar_keys
 from . import deck
 from .parse import HEAP_DUMP, SPEED, parse
 from .plot import plot_heap
@@ -27,6 +28,22 @@ _KEYS = {
     "fill_ratio": ("fill_ratio", 1.0),
     "plate_ratio": ("plate_ratio", 1.0),
     "settle_speed_mm_s": ("settle_speed", 1e-3),
+}
+#: the reference's entry of each ``[heap]`` key (docs/reference/experiment-file.md)
+DOCS = {
+    **PARTICLE_DOCS,
+    "lift_speed_mm_s": KeyDoc("the speed the cylinder is lifted at", "mm/s", "[1, 1000]"),
+    "fill_ratio": KeyDoc(
+        "the settled fill's height over the bore (the particle count assumes a solid fraction of "
+        f"{deck.PACKING_GUESS:g})",
+        allowed="[0.3, 4]",
+    ),
+    "plate_ratio": KeyDoc("the plate's radius over the cylinder's", allowed="[1.5, 10]"),
+    "settle_speed_mm_s": KeyDoc(
+        "the rms particle speed under which the fill and the heap count as settled",
+        "mm/s",
+        "(0, 100]",
+    ),
 }
 
 
@@ -49,6 +66,10 @@ class Heap(ScalarRig):
     }
     main_responses = ("angle_of_repose_deg",)
     plotted_responses = ("angle_of_repose_deg",)
+    settings_keys = _KEYS
+    settings_docs = DOCS
+    measured_keys = scalar_keys(scalars)
+    measured_docs = scalar_docs(scalars)
 
     def plan_from_spec(self, spec: dict) -> deck.HeapPlan:
         return plan_from_spec(spec)

@@ -25,8 +25,8 @@ import pandas as pd
 
 from ... import checks as ck
 from ...errors import CalibError
-from ..base import calib_lines, finite, load_settings_table
-from ..scalar import CurveSet, Measured, ScalarRig, at_abscissae, xy_from_table
+from ..base import PARTICLE_DOCS, calib_lines, finite, load_settings_table
+from ..scalar import SOURCE_DOC, CurveSet, Measured, ScalarRig, at_abscissae, xy_from_table
 from . import deck
 from .parse import STAGES, parse
 from .presets import PRESETS
@@ -51,6 +51,51 @@ _KEYS = {
     "blade_height_mm": ("blade_height", 1e-3),
     "approach_speed_mm_s": ("approach_speed", 1e-3),
     "hold_speed_mm_s": ("hold_speed", 1e-3),
+}
+#: the reference's entry of each ``[shear_cell]`` key (docs/reference/experiment-file.md)
+DOCS = {
+    **PARTICLE_DOCS,
+    "vessel_bore_mm": ck.KeyDoc("the FT4 vessel's bore", "mm", "25, 50"),
+    "preshear_stress_kPa": ck.KeyDoc("the pre-shear's normal stress", "kPa", "(0, 1000]"),
+    "shear_stresses_kPa": ck.KeyDoc(
+        "the shear points' normal stresses, each after its own pre-shear (a response at each)",
+        "kPa",
+        "two or more, each above 0 and below the pre-shear's",
+    ),
+    "fill_factor": ck.KeyDoc("the fill's height over the split height", allowed="[1, 3]"),
+    "settle_speed_mm_s": ck.KeyDoc(
+        "the rms particle speed under which the bed counts as settled", "mm/s", "(0, 100]"
+    ),
+    "rim_speed_mm_s": ck.KeyDoc("the vessel's rim speed under the head", "mm/s", "[0.1, 200]"),
+    "consolidation_angle_deg": ck.KeyDoc("the first pre-shear's turn", "deg", "[1, 360]"),
+    "preshear_angle_deg": ck.KeyDoc("each later pre-shear's turn", "deg", "[1, 360]"),
+    "shear_angle_deg": ck.KeyDoc("each shear point's turn", "deg", "[1, 360]"),
+    "blades": ck.KeyDoc("the shear head's blades", allowed="[4, 36]"),
+    "blade_height_mm": ck.KeyDoc(
+        "the blades' height", "mm", "(0, 5]", default="one particle length"
+    ),
+    "approach_speed_mm_s": ck.KeyDoc("the servo head's speed limit", "mm/s", "[0.1, 100]"),
+    "hold_speed_mm_s": ck.KeyDoc("a stress holds once the head moves slower", "mm/s", "(0, 10]"),
+}
+#: the keys of ``[measured]``: the shear points as a file or as two columns, the pre-shear's
+#: stress and the source
+MEASURED_KEYS = ("curve", "source", deck.PRESHEAR_KEY, *COLUMNS)
+MEASURED_DOCS = {
+    "curve": ck.KeyDoc(
+        f"the shear points: a CSV file (beside experiment.toml) with columns {', '.join(COLUMNS)}",
+        type="string",
+    ),
+    "source": SOURCE_DOC,
+    deck.PRESHEAR_KEY: ck.KeyDoc(
+        "the pre-shear's steady shear stress", "kPa", "(0, 1000]", "number"
+    ),
+    "normal_stress_kPa": ck.KeyDoc(
+        "the shear points' normal stresses (instead of curve)",
+        "kPa",
+        "positive, rising",
+        "list of numbers",
+    ),
+    "shear_stress_kPa": ck.KeyDoc("the shear stress at each", "kPa", "", "list of numbers"),
 }
 #: the yield locus's numbers in a result: (unit, label)
 LOCUS = {
@@ -89,6 +134,10 @@ class ShearCell(ScalarRig):
     presets = PRESETS
     #: a measured locus's two forms: the file a twin writes, or its columns as lists (calib twin)
     measured_forms = {"curve": COLUMNS}
+    settings_keys = _KEYS
+    settings_docs = DOCS
+    measured_keys = MEASURED_KEYS
+    measured_docs = MEASURED_DOCS
 
     def __init__(self, settings: deck.ShearCellSettings | None = None):
         self.settings = settings
@@ -162,7 +211,7 @@ class ShearCell(ScalarRig):
         return load_settings(path, table)
 
     def load_measurement(self, path: Path, table: dict) -> Measured:
-        ck.check_keys(path, "measured", table, ("curve", "source", deck.PRESHEAR_KEY, *COLUMNS))
+        ck.check_keys(path, "measured", table, MEASURED_KEYS)
         source = ck.string(path, "measured.source", table.get("source", ""))
         values = {}
         curve = xy_from_table(path, table, COLUMNS, WHAT)
