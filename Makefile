@@ -1,7 +1,10 @@
 # calib: `make demo` and `make test` each do the whole set-up on a fresh Debian machine.
 #   1. LIGGGHTS: kept if `liggghts` is on PATH (or CALIB_LIGGGHTS is set), else apt-get installs it
-#   2. a virtual environment in .venv with the package and its test extras (pip install ".[test]")
+#   2. a virtual environment in .venv with the package, its test and docs extras
+#      (pip install ".[test,docs]")
 #   3. demo: the main job on the embedded default experiment; test: pytest
+# `make docs` builds the documentation site into site/ (mkdocs build --strict); `make docs-serve`
+# serves it at http://127.0.0.1:8000 and rebuilds it on every change.
 
 PYTHON ?= python3
 VENV   ?= .venv
@@ -9,7 +12,7 @@ BIN     = $(VENV)/bin
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEMO_WORKSPACE ?= calib-runs/quickstart
 
-.PHONY: demo test setup liggghts venv clean
+.PHONY: demo test docs docs-serve setup liggghts venv clean
 
 demo: setup
 	$(BIN)/calib optimise experiments/quickstart --workspace $(DEMO_WORKSPACE) --jobs 2 || [ $$? -eq 3 ]
@@ -17,6 +20,12 @@ demo: setup
 
 test: setup
 	$(BIN)/pytest -p no:cacheprovider --import-mode=importlib -q --durations=15 -n 2 --dist loadgroup tests
+
+docs: setup
+	$(BIN)/mkdocs build --strict --site-dir site
+
+docs-serve: setup
+	$(BIN)/mkdocs serve --strict
 
 setup: liggghts venv
 
@@ -40,7 +49,7 @@ $(BIN)/python:
 	$(BIN)/python -m pip install -q --upgrade pip
 
 venv: $(BIN)/python
-	$(BIN)/python -m pip install -q ".[test]"
+	$(BIN)/python -m pip install -q ".[test,docs]"
 
 clean:
-	rm -rf $(VENV) build dist calib-runs
+	rm -rf $(VENV) build dist calib-runs site
