@@ -11,6 +11,9 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEMO_WORKSPACE ?= calib-runs/quickstart
+# MkDocs 1.6's plugins print a banner about a future MkDocs 2 on every build: not about this site
+export NO_MKDOCS_2_WARNING = 1
+export DISABLE_MKDOCS_2_WARNING = true
 
 .PHONY: demo test docs docs-serve setup liggghts venv clean
 
