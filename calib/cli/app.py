@@ -31,6 +31,9 @@ for group in (simulate, screening, calibrate, studies, fields):
     group.register(app)
 for module in rig_cli_modules():
     importlib.import_module(module).register(app)
+#: the app as one Click command: what ``docs/reference/cli.md`` renders (mkdocs-click) and what
+#: ``tests/unit/test_docs.py`` parses the documentation's command lines with
+click_command = typer.main.get_command(app)
 
 
 def _stop(signum: int) -> int:

@@ -407,6 +407,9 @@ class CalibratedRig(Rig):
     #: the keys the ``[measured]`` table accepts, and the reference's entry of each
     measured_keys: tuple[str, ...] = ()
     measured_docs: dict[str, ck.KeyDoc] = {}
+    #: a settings table that switches on every optional measurement of the rig: the references of
+    #: the observables and of ``[targets]`` list what :meth:`configured` adds with it
+    full_settings: dict = {}
 
     def load_settings(self, path: Path, table: dict):
         raise NotImplementedError

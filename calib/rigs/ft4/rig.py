@@ -80,6 +80,12 @@ class FT4(CalibratedRig):
     settings_docs = measurement.DOCS
     measured_keys = measurement.MEASURED_KEYS
     measured_docs = measurement.MEASURED_DOCS
+    full_settings = {
+        "conditioning": True,
+        "upward_traverse": True,
+        "test_cycles": 3,
+        "flow_rate_speeds_mm_s": [100, 10],
+    }
     error_tolerances = {
         "bfe_error": ("bfe", "BFE"),
         "bulk_density_error": ("bulk_density", "bulk density"),
