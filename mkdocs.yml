@@ -5,6 +5,9 @@ site_description: Calibration and design of experiments for LIGGGHTS DEM powder 
 docs_dir: docs
 site_dir: site
 strict: true
+# the generators of docs/reference/ are scripts of the build, not files of the site
+exclude_docs: |
+  /gen/
 
 theme:
   name: material
