@@ -39,6 +39,7 @@ def _modules() -> dict[str, str]:
 
 
 def rig_names() -> list[str]:
+    """The names of every rig: the built-in ones and those of the ``calib.rigs`` entry points."""
     return sorted(_modules())
 
 

@@ -115,9 +115,9 @@ for rig in rigs:
             value, kind = tuple(v / kind[1] for v in value), tuple
         kind = KINDS.get(kind, TYPES.get(kind, "number"))
         out.append(row(key, rig.settings_docs[key], value, kind))
-    out.append(f"\n#### The {rig.label}'s `[measured]`\n\n" + HEAD)
+    out.append(f"\n#### The {rig.label}'s `[measured]` {{#{anchor(t)}-measured}}\n\n" + HEAD)
     out += [row(k, rig.measured_docs[k]) for k in rig.measured_keys]
-    out.append(f"\n#### The {rig.label}'s `[targets]`\n\n" + HEAD)
+    out.append(f"\n#### The {rig.label}'s `[targets]` {{#{anchor(t)}-targets}}\n\n" + HEAD)
     configured = full[rig.name]
     labels = dict(configured.error_tolerances.values())
     for tol, default in configured.default_tolerances.items():
