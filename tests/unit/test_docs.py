@@ -22,6 +22,7 @@ from calib.cli.app import app, click_command
 from calib.config import experiment as ex
 from calib.errors import CalibError
 from calib.rigs import CalibratedRig, get_rig, rig_names
+from calib.study.calibrated import material_source
 
 ROOT = Path(__file__).resolve().parents[2]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
@@ -181,8 +182,22 @@ def test_every_command_line_of_the_pages_is_accepted(page, lines):
             for path in _paths(value):
                 if not _exists(path, written):
                     wrong.append(f"{where}\n    {path}: no such file in the repository")
+        wrong += _set_values(ctx, where)
         written += _written(ctx)
     assert wrong == [], "\n".join(wrong)
+
+
+def _set_values(ctx, where: str) -> list[str]:
+    """A command's ``--set NAME=VALUE`` checked as the command checks it before it runs anything
+    (the name one of the source's parameters or material properties, the value in its range)."""
+    source = ctx.params.get("experiment_dir") or ctx.params.get("experiment_or_material")
+    if not ctx.params.get("set_") or source is None:
+        return []
+    try:
+        material_source(ROOT / source, ctx.params["set_"])
+    except CalibError as exc:
+        return [f"{where}\n    {exc}"]
+    return []
 
 
 # --- (c) every relative link and image resolves -------------------------------------------------
