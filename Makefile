@@ -17,6 +17,10 @@ export DISABLE_MKDOCS_2_WARNING = true
 
 .PHONY: demo test docs docs-serve setup liggghts venv clean
 
+# the end-of-life banners of mkdocs 1.x and its theme say nothing about this site
+export NO_MKDOCS_2_WARNING := 1
+export DISABLE_MKDOCS_2_WARNING := true
+
 demo: setup
 	$(BIN)/calib optimise experiments/quickstart --workspace $(DEMO_WORKSPACE) --jobs 2 || [ $$? -eq 3 ]
 	$(BIN)/calib posterior experiments/quickstart --workspace $(DEMO_WORKSPACE)
