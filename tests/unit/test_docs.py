@@ -149,10 +149,26 @@ def _written(ctx) -> list[Path]:
     return out
 
 
+#: calib's default workspace root: what the runs write, never in the repository
+WORKSPACES = Path("calib-runs")
+
+
+def _shell_writes(words: list[str]) -> list[Path]:
+    """What a page's non-calib command line creates: ``cp``'s and ``mkdir``'s targets, a
+    redirection's file."""
+    out = [Path(w) for a, w in zip(words, words[1:]) if a in (">", ">>")]
+    args = [w for w in words[1:] if not w.startswith("-")]
+    if words[0] == "cp" and args:
+        out.append(Path(args[-1]))
+    if words[0] == "mkdir":
+        out += [Path(a) for a in args]
+    return out
+
+
 def _exists(path: Path, written: list[Path]) -> bool:
-    """The path is in the repository (a glob matches there) or under what an earlier command of
-    the page writes."""
-    if any(path == w or w in path.parents for w in written):
+    """The path is in the repository (a glob matches there), under calib's workspace root or
+    under what an earlier command of the page writes."""
+    if any(path == w or w in path.parents for w in [*written, WORKSPACES]):
         return True
     if any(c in str(path) for c in "*?["):
         return bool(list(ROOT.glob(str(path))))
@@ -161,8 +177,8 @@ def _exists(path: Path, written: list[Path]) -> bool:
 
 def _command_lines():
     for page in PAGES:
-        lines = [(n, c) for n, c in _shell_lines(page) if c.startswith("calib ")]
-        if lines:
+        lines = _shell_lines(page)
+        if any(c.startswith("calib ") for _, c in lines):
             yield pytest.param(page, lines, id=str(page.relative_to(ROOT)))
 
 
@@ -170,6 +186,9 @@ def _command_lines():
 def test_every_command_line_of_the_pages_is_accepted(page, lines):
     wrong, written = [], []
     for number, line in lines:
+        if not line.startswith("calib "):
+            written += _shell_writes(shlex.split(line, comments=True) or [""])
+            continue
         where = f"{page.relative_to(ROOT)}:{number}: {line}"
         try:
             ctx = _parse(shlex.split(line, comments=True)[1:])
