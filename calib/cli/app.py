@@ -8,8 +8,10 @@ module (``calib dosing ...``, ``calib bfe``).
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import signal
 import sys
+from typing import Annotated
 
 import typer
 
@@ -25,8 +27,33 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
-    help="Calibrate LIGGGHTS powder models against the FT4 rheometer, and run them.",
+    help=(
+        "Calibrate the DEM contact parameters of a powder in LIGGGHTS against the FT4 BFE test and "
+        "its test cycle, compressibility, shear cell and heap: screening (run plackett-burman), "
+        "calibration (optimise), posterior (posterior).  Then predict a dosing wheel with the "
+        "calibrated powder (dosing run) and coarse-grain its dumps into continuum fields (cg)."
+    ),
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"calib {importlib.metadata.version('calib')}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", is_eager=True, callback=_version, help="print calib's version and exit"
+        ),
+    ] = False,
+) -> None:
+    pass
+
+
 for group in (simulate, screening, calibrate, studies, fields):
     group.register(app)
 for module in rig_cli_modules():
