@@ -25,6 +25,13 @@ class CalibError(Exception):
         super().__init__(f"{prefix}: {message}" if prefix else message)
 
 
+class RunFailed(CalibError):
+    """A simulation a command needs failed (it is recorded in its run directory): one line and exit
+    code 1, as for a command whose runs failed."""
+
+    exit_code = 1
+
+
 class SetupError(CalibError):
     """This machine or cluster cannot run any simulation (LIGGGHTS does not start, workers cannot
     see the workspace): it stops a study, and no run is marked failed for it."""

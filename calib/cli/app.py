@@ -67,8 +67,9 @@ def _stop(signum: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: CalibError -> one line on stderr, exit code 2; Ctrl-C, SIGTERM and
-    SIGHUP stop the running simulations and say how to resume (exit code 128 + the signal)."""
+    """Console entry point: CalibError -> one line on stderr, exit code 2 (1 for RunFailed, a
+    simulation the command needs failed); Ctrl-C, SIGTERM and SIGHUP stop the running simulations
+    and say how to resume (exit code 128 + the signal)."""
     with interruptible() as received:
         try:
             code = app(
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
             if received:
                 return _stop(received[0])
             typer.echo(f"calib: error: {exc}", err=True)
-            return 2
+            return getattr(exc, "exit_code", 2)
         except typer.Exit as exc:
             code = exc.exit_code
         except (typer.Abort, KeyboardInterrupt):

@@ -24,13 +24,20 @@ from .options import (
     TimeoutOpt,
     WorkspaceOpt,
     echo,
+    exit_codes,
     workspace_of,
 )
 
 
 def register(app: typer.Typer) -> None:
-    app.command("optimise")(optimise_cmd)
-    app.command("posterior")(posterior_cmd)
+    app.command(
+        "optimise",
+        epilog=exit_codes(
+            budget="the run budget (--max-runs) was spent without meeting the targets (also when "
+            "no run finished)"
+        ),
+    )(optimise_cmd)
+    app.command("posterior", epilog=exit_codes())(posterior_cmd)
 
 
 def optimise_cmd(
@@ -68,8 +75,14 @@ def optimise_cmd(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """Calibrate: the screening study, then iterations until BFE, bulk density and torque curve
-    match."""
+    """Calibrate: the screening study, then iterations until every target is met.
+
+    Writes to WORKSPACE: design.csv, a run directory per simulation under runs/, proposals.json
+    (the state a second invocation resumes from), history.csv (every run, its errors and score),
+    calibrated.toml (the best run's material, its [uncertainty] band), identifiability.csv,
+    calibration_convergence.png and the rigs' calibration_*.png.  A failed run is recorded in
+    history.csv and does not change the exit code.
+    """
 
     exp = load_experiment(experiment_dir)
     binary = find_liggghts(liggghts)
@@ -155,8 +168,13 @@ def posterior_cmd(
     ] = 2000,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the sampler")] = 0,
 ) -> None:
-    """The parameters' posterior from a finished calibration's runs (GP emulators, replicate noise,
-    emcee)."""
+    """The parameters' posterior from a finished calibration's runs.
+
+    GP emulators of the runs, the replicate noise, and emcee.  Writes to WORKSPACE: posterior.csv
+    (the samples), posterior.json, posterior_corner.png, posterior_predictive.png,
+    posterior_profile.png (when a pair of parameters correlates), and rewrites the [uncertainty]
+    table of calibrated.toml (when there is one) with the posterior's 90 % intervals.
+    """
 
     exp = load_experiment(experiment_dir)
     if steps < 100 or not 0 <= burn < steps:

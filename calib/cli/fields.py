@@ -6,21 +6,33 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import typer
+from typer.core import TyperCommand
 
 from ..errors import CalibError
 from ..fields.command import coarse_grain_files
-from .options import echo
+from .options import echo, exit_codes
+
+
+class _Command(TyperCommand):
+    """A command whose DUMP argument shows as DUMP... in the help, not as DUMP <list[Path]>."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        for param in self.params:
+            if param.name == "dumps":
+                param.display_type = lambda ctx: "..."
 
 
 def register(app: typer.Typer) -> None:
-    app.command("cg")(coarse_grain)
+    app.command("cg", cls=_Command, epilog=exit_codes())(coarse_grain)
 
 
 def coarse_grain(
     dumps: Annotated[
         list[Path],
         typer.Argument(
-            metavar="DUMP...", help="LIGGGHTS particle dumps (dump custom; .gz too), in time order"
+            metavar="DUMP",
+            help="LIGGGHTS particle dumps (dump custom; .gz too), one or more, in time order",
         ),
     ],
     out: Annotated[Path, typer.Option("-o", "--out", metavar="FILE", help="HDF5 file to write")],
@@ -57,7 +69,13 @@ def coarse_grain(
         typer.Option(help="line (Eq. 2, weighted along the branch) or point (faster)"),
     ] = "line",
 ) -> None:
-    """Coarse-grained continuum fields (Eqs. 2-6) from LIGGGHTS dumps."""
+    """Coarse-grain LIGGGHTS dumps into continuum fields on a grid.
+
+    Density, velocity and, with --contacts, stress (the paper's Eqs. 2-6).  Writes the HDF5 file
+    --out and, when asked, VTK grids to --vtk and PNG slices to --plots.  A dosing run
+    (calib dosing run) writes what it reads: calib cg RUN_DIR/particles.dump --contacts
+    RUN_DIR/contacts_pp.dump --contacts RUN_DIR/contacts_pw.dump -o fields.h5.
+    """
 
     if (spacing_mm is None) == (cells is None):
         raise CalibError(

@@ -73,3 +73,19 @@ def workspace_of(ws: Path | None, name: str) -> Path:
 
 def echo(text: str = "") -> None:
     typer.echo(text)
+
+
+RUNS_FAILED = "some runs failed (the rest are recorded)"
+
+
+def exit_codes(*, failed: str | None = None, budget: str | None = None) -> str:
+    """The exit-code paragraph of a command's help (its epilog): 0, 2 and 128+N for every command,
+    1 (``failed``: when) and 3 (``budget``: when) for the commands that return them."""
+    codes = ["0 done"]
+    if failed:
+        codes.append(f"1 {failed}")
+    codes.append("2 bad input (one line names the file or option and what is wrong)")
+    if budget:
+        codes.append(f"3 {budget}")
+    codes.append("128+N interrupted by signal N (130: Ctrl-C, 143: SIGTERM)")
+    return "Exit codes: " + "; ".join(codes) + "."

@@ -21,6 +21,7 @@ from .options import (
     SchedulerOpt,
     WorkspaceOpt,
     echo,
+    exit_codes,
     workspace_of,
 )
 
@@ -30,7 +31,13 @@ run_app = typer.Typer(
 
 
 def register(app: typer.Typer) -> None:
-    run_app.command("plackett-burman")(plackett_burman)
+    run_app.command(
+        "plackett-burman",
+        epilog=exit_codes(
+            failed="some runs failed: the rest are recorded, and the model and first estimate are "
+            "fitted to the finished runs and written all the same"
+        ),
+    )(plackett_burman)
     app.add_typer(run_app, name="run")
 
 
@@ -69,7 +76,15 @@ def plackett_burman(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """The 12-run Plackett-Burman screening study, its linear response model and first estimates."""
+    """The 12-row Plackett-Burman screening study, its linear response model and first estimates.
+
+    Writes to WORKSPACE: design.csv (the design, one row per corner), a run directory per
+    simulation under runs/, responses.csv, effects.csv, effects.png, main_effects.png and, with
+    measured data in the experiment, estimate.toml.  With few parameters two rows of the design can
+    be the same simulation: it runs once and is counted once.  A corner whose run failed is left
+    out of the fit (it is a run failure, so the exit code is 1): the effects of the others remain
+    usable, but look at the failed run before trusting the corners near it.
+    """
 
     exp = load_experiment(experiment_dir)
     if mpi < 1:

@@ -14,12 +14,15 @@ from .options import (
     LiggghtsOpt,
     WorkspaceOpt,
     echo,
+    exit_codes,
     workspace_of,
 )
 
 
 def register(app: typer.Typer) -> None:
-    app.command("simulate")(simulate)
+    app.command("simulate", epilog=exit_codes(failed="the run failed (result.json says why)"))(
+        simulate
+    )
 
 
 def simulate(
@@ -54,7 +57,12 @@ def simulate(
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
 ) -> None:
-    """Render, run and parse one simulation of the experiment's rig (FT4: BFE and bulk density)."""
+    """Render, run and parse one simulation of the experiment's rig.
+
+    Writes the run directory WORKSPACE/runs/<run id>/: spec.json, the deck in.liggghts, LIGGGHTS's
+    log.liggghts, the rig's outputs (FT4: ft4.csv, the torque and force curve) and result.json
+    (FT4: BFE and bulk density).  A finished run is not run again (--force re-runs it).
+    """
 
     exp = load_experiment(experiment_dir)
     overrides = exp.parse_set(set_ or [])

@@ -26,14 +26,20 @@ from .options import (
     TimeoutOpt,
     WorkspaceOpt,
     echo,
+    exit_codes,
     workspace_of,
 )
 
 
 def register(app: typer.Typer) -> None:
-    app.command("twin")(twin_cmd)
-    app.command("evaluate")(evaluate_cmd)
-    app.command("noise")(noise_cmd)
+    app.command(
+        "twin", epilog=exit_codes(failed="the twin simulation failed (try another --seed)")
+    )(twin_cmd)
+    app.command(
+        "evaluate",
+        epilog=exit_codes(failed="every point failed (a failed point is a row of the table)"),
+    )(evaluate_cmd)
+    app.command("noise", epilog=exit_codes(failed="fewer than two replicates finished"))(noise_cmd)
 
 
 def twin_cmd(
@@ -62,8 +68,12 @@ def twin_cmd(
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
 ) -> None:
-    """A twin experiment: one simulation whose outputs become the measured data (truth in
-    truth.toml)."""
+    """A twin experiment: one simulation whose outputs become the measured data.
+
+    Writes the new experiment directory OUT: experiment.toml (the experiment with the simulated
+    data as [measured]), the measured table(s) it names (FT4: measured_ft4.csv) and truth.toml (the
+    parameters of the simulation); the simulation's run directory goes to WORKSPACE/runs/.
+    """
 
     exp = load_experiment(experiment_dir)
     if insertion_seed is not None:
@@ -115,8 +125,11 @@ def evaluate_cmd(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """Run one trial per point of a table and write its responses, errors and verdict (for samplers
-    calib does not drive)."""
+    """Run one trial per point of a table and write its responses, errors and verdict.
+
+    For samplers calib does not drive.  Writes WORKSPACE/evaluations.csv (or --out) and a run
+    directory per simulation under WORKSPACE/runs/.
+    """
 
     exp = load_experiment(experiment_dir)
     values = read_points(exp, points)
@@ -188,8 +201,11 @@ def noise_cmd(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """Run-to-run scatter of every observable: replicates at one point, differing only in the
-    insertion seed."""
+    """Run-to-run scatter of every observable: replicates at one point.
+
+    The replicates differ only in the insertion seed.  Writes to WORKSPACE: noise.csv, noise.json
+    (which calib optimise and calib posterior read) and a run directory per replicate under runs/.
+    """
 
     exp = load_experiment(experiment_dir)
     ws = workspace_of(workspace, exp.name)

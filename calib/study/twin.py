@@ -29,7 +29,7 @@ import tomlkit
 from tomlkit.items import Comment, Table, Whitespace
 
 from ..config.experiment import Experiment, load_experiment
-from ..errors import CalibError
+from ..errors import CalibError, RunFailed
 from ..material.particles import check_seed
 from ..parameters import ParameterSpace
 from ..runs.workspace import atomic_write_text
@@ -221,7 +221,7 @@ def make_twin(
         run_dir, result = simulate(sample, values, workspace, binary, timeout_s=timeout_s)
         if result.get("status") != "ok":
             shutil.rmtree(tmp)
-            raise CalibError(
+            raise RunFailed(
                 f"the twin simulation failed ({result.get('reason')}); try another --seed",
                 path=run_dir,
             )

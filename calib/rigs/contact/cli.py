@@ -8,6 +8,7 @@ from typing import Annotated, Literal
 
 import typer
 
+from ...cli.options import exit_codes
 from ...errors import CalibError
 from ...material.contact import PAIRS
 from ...runs.liggghts import find_liggghts
@@ -18,7 +19,7 @@ from .run import DEFAULT_RADIUS
 
 
 def register(app: typer.Typer) -> None:
-    app.command("contact")(contact_command)
+    app.command("contact", epilog=exit_codes(failed="the LIGGGHTS run failed"))(contact_command)
 
 
 def contact_command(
@@ -89,8 +90,11 @@ def contact_command(
         ),
     ] = None,
 ) -> None:
-    """Press one sphere onto another (or onto a wall), unload and pull off; compare with calib's
-    closed form."""
+    """Press one sphere onto another (or onto a wall), unload and pull off.
+
+    Compares LIGGGHTS's force with calib's closed form.  Writes to --out: the deck, LIGGGHTS's
+    files, contact.csv and contact.png.
+    """
     if pair not in PAIRS:
         raise CalibError(f"must be one of {', '.join(PAIRS)}, got {pair!r}", field="--pair")
     if peak_force_mn is not None and not peak_force_mn > 0:

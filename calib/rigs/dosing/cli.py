@@ -10,12 +10,14 @@ import pandas as pd
 import typer
 
 from ...cli.options import (
+    RUNS_FAILED,
     BackendOpt,
     ClusterConfigOpt,
     ClusterOpt,
     LiggghtsOpt,
     SchedulerOpt,
     echo,
+    exit_codes,
 )
 from ...errors import CalibError
 from ...material.particles import MAX_SEED, check_seed
@@ -36,7 +38,7 @@ def register(app: typer.Typer) -> None:
     app.add_typer(dosing_app, name="dosing")
 
 
-@dosing_app.command("run")
+@dosing_app.command("run", epilog=exit_codes(failed=RUNS_FAILED))
 def dosing_run(
     experiment_dir: Annotated[
         Path | None,
@@ -92,7 +94,16 @@ def dosing_run(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """Run the dosing wheel (hopper, wheel with dose units, vibrating floor)."""
+    """Run the dosing wheel (hopper, wheel with dose units, vibrating floor).
+
+    Writes a run directory per seed, WORKSPACE/runs/<run id>/: spec.json, in.liggghts,
+    log.liggghts, result.json, dosing_raw.txt (masses and forces over time), particles.dump (every
+    particle, dump custom: id type mol mass radius x y z vx vy vz fx fy fz, one frame per output
+    interval), contacts_pp.dump and contacts_pw.dump (particle-particle and particle-wall contacts,
+    dump local of compute pair/gran/local, the same frames) and final.dump.  Coarse-grain them with
+    calib cg RUN_DIR/particles.dump --contacts RUN_DIR/contacts_pp.dump --contacts
+    RUN_DIR/contacts_pw.dump -o fields.h5.
+    """
     if (experiment_dir is None) == (material is None):
         raise CalibError(
             "give an EXPERIMENT_DIR or --material calibrated.toml (one of them)",
@@ -161,12 +172,14 @@ def json_seed(run_dir: Path) -> int:
     return int(json.loads((Path(run_dir) / "spec.json").read_text())["seed"])
 
 
-@dosing_app.command("analyse")
+@dosing_app.command("analyse", epilog=exit_codes())
 def dosing_analyse(
     run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="a dosing run directory")],
 ) -> None:
-    """Mass per dose unit, mass flow rate, floor coverage, force profile: CSV and PNG in
-    RUN_DIR/analysis."""
+    """Mass per dose unit, mass flow rate, floor coverage and force profile of a dosing run.
+
+    Writes CSV tables and PNG plots to RUN_DIR/analysis.
+    """
     if not (run_dir / "result.json").is_file():
         raise CalibError("not a finished dosing run directory (no result.json)", path=run_dir)
     summary = analyse_run(run_dir)
@@ -184,7 +197,7 @@ def dosing_analyse(
         )
 
 
-@dosing_app.command("compare")
+@dosing_app.command("compare", epilog=exit_codes())
 def dosing_compare(
     run_a: Annotated[Path, typer.Argument(metavar="RUN_DIR_A", help="first dosing run directory")],
     run_b: Annotated[Path, typer.Argument(metavar="RUN_DIR_B", help="second dosing run directory")],
@@ -204,7 +217,10 @@ def dosing_compare(
         ),
     ] = None,
 ) -> None:
-    """Two powders side by side: one table and overlaid plots."""
+    """Two powders side by side: one table and overlaid plots.
+
+    Writes the table (CSV) and the plots (PNG) to --out.
+    """
     for d in (run_a, run_b):
         if not (d / "result.json").is_file():
             raise CalibError("not a finished dosing run directory (no result.json)", path=d)

@@ -8,14 +8,14 @@ from typing import Annotated
 
 import typer
 
-from ...cli.options import echo
+from ...cli.options import echo, exit_codes
 from ...errors import CalibError
 from .analysis import bfe_from_curve
 from .measurement import _read_curve
 
 
 def register(app: typer.Typer) -> None:
-    app.command()(bfe)
+    app.command(epilog=exit_codes())(bfe)
 
 
 def bfe(
@@ -28,7 +28,11 @@ def bfe(
     ] = 23.5,
     helix_angle_deg: Annotated[float, typer.Option(metavar="DEG", help="helix angle (deg)")] = -5.0,
 ) -> None:
-    """Basic flowability energy (Eq. 1) of a torque and force curve, in mJ."""
+    """Basic flowability energy of a torque and force curve, in mJ.
+
+    Eq. 1 of the paper on a curve of height_mm, torque_mNm and force_N.  Prints the BFE; writes no
+    file.
+    """
 
     if not csv.is_file():
         raise CalibError("no such file", path=csv)
