@@ -126,18 +126,18 @@ def plackett_burman(
         if backend is not None:
             backend.close()
     _print_study(study, exp)
-    if study.responses is not None and (study.responses["status"] != "ok").any():
+    if study.report is not None and study.report.tally.failed:
         raise typer.Exit(1)
 
 
 def _print_study(study, exp) -> None:
     root = study.workspace
-    echo(f"design          {root / 'design.csv'} ({len(study.design)} runs)")
+    echo(f"design          {root / 'design.csv'} ({len(study.design)} rows)")
     if study.report is not None:
         r = study.report
         echo(
-            f"runs            {r.executed} run now, {r.reused} reused from earlier, "
-            f"{len(r.failed)} failed"
+            f"runs            {r.tally} ({r.executed} run now, {r.reused} reused from earlier; "
+            "rows that are the same simulation count once)"
         )
         if r.failed:
             echo("failed runs:")

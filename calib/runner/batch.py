@@ -10,6 +10,11 @@ SIGHUP the running LIGGGHTS processes are killed and no result is written for th
 invocation runs exactly those again; a process an earlier, killed calib left behind in a run
 directory is killed before the directory is used (:func:`calib.runs.liggghts.run` does it, and says
 so).
+
+Every count a command shows (its progress bar, its summary) is :func:`tally`'s: distinct
+simulations, one per run directory.  Two specs with the same run id (two rows of a design that
+coincide on the experiment's parameters) are one simulation, run once and counted once, as the run
+budget counts them.
 """
 
 from __future__ import annotations
@@ -37,14 +42,46 @@ from .backends.local import Backend, LocalBackend
 from .execute import record_failure
 
 
+@dataclass(frozen=True)
+class Tally:
+    """Distinct simulations: how many, finished ok, failed."""
+
+    total: int
+    ok: int
+    failed: int
+
+    @property
+    def done(self) -> int:
+        return self.ok + self.failed
+
+    def __str__(self) -> str:
+        return f"{self.done}/{self.total} {self.ok} ok {self.failed} failed"
+
+
+def tally(run_dirs: Sequence[Path], results: Sequence[dict | None]) -> Tally:
+    """Count the runs of ``run_dirs`` (their ``results``, None where there is none yet) once per
+    run directory, by its first result."""
+    by_dir: dict[Path, dict | None] = {}
+    for run_dir, result in zip(run_dirs, results, strict=True):
+        if by_dir.get(run_dir) is None:
+            by_dir[run_dir] = result
+    done = [r for r in by_dir.values() if r is not None]
+    ok = sum(1 for r in done if r.get("status") == "ok")
+    return Tally(len(by_dir), ok, len(done) - ok)
+
+
 @dataclass
 class RunReport:
     run_dirs: list[Path]
     results: list[dict | None]
-    reused: int = 0
+    reused: int = 0  # distinct simulations, as every count here
     executed: int = 0
     failed: list[tuple[Path, str]] = field(default_factory=list)
     retried: int = 0
+
+    @property
+    def tally(self) -> Tally:
+        return tally(self.run_dirs, self.results)
 
 
 def run_specs(
@@ -80,7 +117,7 @@ def run_specs(
     unique: dict[Path, list[int]] = {}
     for i in todo:
         unique.setdefault(run_dirs[i], []).append(i)
-    report.reused = len(specs) - len(todo)
+    report.reused = len(set(run_dirs)) - len(unique)
     own_backend = backend is None
     backend = backend or LocalBackend()
     columns = [
@@ -92,12 +129,9 @@ def run_specs(
         TextColumn("left"),
         TimeRemainingColumn(),
     ]
-    done_ok = sum(1 for r in results if r is not None and r.get("status") == "ok")
-    done_failed = sum(1 for r in results if r is not None and r.get("status") != "ok")
     with Progress(*columns, console=console, disable=not progress, transient=False) as bar:
-        task = bar.add_task(
-            label, total=len(specs), completed=report.reused, state=_state(done_ok, done_failed, 0)
-        )
+        count = report.tally
+        task = bar.add_task(label, total=count.total, completed=count.done, state=_state(count, 0))
         pending = {}
         queue = list(unique.items())
         try:
@@ -108,7 +142,7 @@ def run_specs(
                         run_dir, specs[idx[0]], binary=binary, timeout_s=timeout_s, mpi=mpi
                     )
                     pending[fut] = (run_dir, idx)
-                    bar.update(task, state=_state(done_ok, done_failed, len(pending)))
+                    bar.update(task, state=_state(report.tally, len(pending)))
                 finished, _ = wait(list(pending), timeout=1.0, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     run_dir, idx = pending.pop(fut)
@@ -127,14 +161,9 @@ def run_specs(
                     for i in idx:
                         results[i] = result
                     report.executed += 1
-                    if result.get("status") == "ok":
-                        done_ok += len(idx)
-                    else:
-                        done_failed += len(idx)
+                    if result.get("status") != "ok":
                         report.failed.append((run_dir, str(result.get("reason"))))
-                    bar.update(
-                        task, advance=len(idx), state=_state(done_ok, done_failed, len(pending))
-                    )
+                    bar.update(task, advance=1, state=_state(report.tally, len(pending)))
         except BaseException:
             backend.cancel()
             deadline = time.monotonic() + 30
@@ -156,5 +185,5 @@ def run_specs(
     return report
 
 
-def _state(ok: int, failed: int, running: int) -> str:
-    return f"[green]{ok} ok[/] [red]{failed} failed[/] [yellow]{running} running[/]"
+def _state(count: Tally, running: int) -> str:
+    return f"[green]{count.ok} ok[/] [red]{count.failed} failed[/] [yellow]{running} running[/]"

@@ -165,7 +165,8 @@ def analyse(experiment: Experiment, study: StudyResult, preset: str | None = Non
     n_ok, n = int(ok.sum()), len(responses)
     if n_ok < n:
         study.notes.append(
-            f"{n - n_ok} of {n} runs failed; the model is fitted to the {n_ok} finished ones"
+            f"{n - n_ok} of the {n} design rows have a failed run; the model is fitted to the "
+            f"{n_ok} others"
         )
     X = table[artefacts.coded_columns(experiment)]
     D = dummies_from_table(table)

@@ -90,8 +90,8 @@ def test_full_study_on_the_tiny_deck(liggghts_bin, sphere_quickstart, tmp_path, 
     assert code == (1 if failed else 0), out
     if failed:
         assert (
-            f"note: {failed} of 12 runs failed; the model is fitted to the {12 - failed} "
-            "finished ones"
+            f"note: {failed} of the 12 design rows have a failed run; the model is fitted to "
+            f"the {12 - failed} others"
         ) in out
     # responses.csv is exactly what the run directories hold
     for _, row in responses.iterrows():
