@@ -29,7 +29,7 @@ def check_run(run_dir: Path, solid_density: float):
     # a poured bed of bi-spheres packs at a solid fraction between loose and dense random packing
     assert 0.35 < result["bulk_density_g_ml"] * 1e3 / solid_density < 0.70
     assert math.isfinite(result["bfe_mJ"]) and result["bfe_mJ"] > 0
-    curve = pd.read_csv(run_dir / "ft4.csv")
+    curve = pd.read_csv(run_dir / "ft4.csv", comment="#")
     assert list(curve.columns) == ["time_s", "height_mm", "torque_mNm", "force_N", "energy_mJ"]
     assert np.all(np.diff(curve["height_mm"]) < 0)  # the blade only descends
     # the torque grows with depth: the deeper half of the traverse resists more than the upper half
@@ -66,6 +66,14 @@ def test_tiny_hertz_run_via_cli(liggghts_bin, tmp_path, capsys):
         main(["simulate", str(QUICKSTART), "--workspace", str(ws), "--liggghts", liggghts_bin]) == 0
     )
     assert (run_dir / "result.json").stat().st_mtime_ns == before
+    capsys.readouterr()
+    # calib bfe on the run's ft4.csv, and on its directory, is the run's own BFE: the file names
+    # the blade it was simulated with
+    for where in (run_dir / "ft4.csv", run_dir):
+        assert main(["bfe", str(where)]) == 0
+        out = capsys.readouterr().out
+        assert out.startswith(f"BFE = {result['bfe_mJ']:.4f} mJ"), out
+        assert f"blade {result['deck']['blade_diameter_mm']:g} mm" in out
 
 
 def test_tiny_eepa_spheres_run(liggghts_bin, tmp_path):

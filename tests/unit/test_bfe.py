@@ -114,6 +114,33 @@ def test_cli_bfe(tmp_path, capsys):
     assert "BFE = 80.0000 mJ" in capsys.readouterr().out
 
 
+def test_cli_bfe_takes_the_blade_its_file_names(tmp_path, capsys):
+    curve = pd.DataFrame(
+        {"height_mm": [40.0, 20.0, 0.0], "torque_mNm": [0.0, 0.0, 0.0], "force_N": [2.0, 2.0, 2.0]}
+    )
+    run = tmp_path / "run"
+    run.mkdir()
+    ft4.write_curve(run / "ft4.csv", curve, 48e-3, math.radians(-5))
+    assert ft4.curve_header(run / "ft4.csv") == {"blade_diameter_mm": 48.0, "helix_angle_deg": -5.0}
+    for where in (run / "ft4.csv", run):
+        assert main(["bfe", str(where)]) == 0
+        out = capsys.readouterr().out
+        assert out.startswith("BFE = 80.0000 mJ") and "blade 48 mm" in out and "note" not in out
+    # an export that names no blade: the assumed one is said, and how to change it
+    curve.to_csv(tmp_path / "export.csv", index=False)
+    assert main(["bfe", str(tmp_path / "export.csv")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == (
+        "note: export.csv names no blade: assumed blade diameter 23.5 mm and helix angle -5 deg "
+        "(change with --blade-diameter-mm, --helix-angle-deg)"
+    )
+    assert "blade 23.5 mm" in lines[1]
+    # a directory without a curve
+    assert main(["bfe", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"calib: error: {tmp_path}: not an FT4 run directory (no ft4.csv)\n"
+
+
 def test_cli_bfe_bad_inputs(tmp_path, capsys):
     assert main(["bfe", str(tmp_path / "nope.csv")]) == 2
     bad = tmp_path / "bad.csv"

@@ -262,7 +262,7 @@ def test_the_loop_calibrates_against_every_measurement(
         image = png(tmp_path / "ws" / m.name / "calibration_curves.png", (9, 3.5), 120)
         assert image.share("C0", slice(0, 540)) > 1e-3  # the torque panel
         assert image.share("C0", slice(540, None)) > 1e-3  # the force panel
-        simulated = pd.read_csv(tmp_path / "ws" / "runs" / best / "ft4.csv")
+        simulated = pd.read_csv(tmp_path / "ws" / "runs" / best / "ft4.csv", comment="#")
         panels = plotted[f"{m.name}/calibration_curves.png"]
         for axes, column in zip(panels, ("torque_mNm", "force_N"), strict=True):
             labels = [label for label, _, _ in axes]

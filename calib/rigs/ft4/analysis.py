@@ -16,12 +16,18 @@ All functions take and return SI values; column names carry the units at the edg
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ...errors import CalibError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 CSV_COLUMNS = ("time_s", "height_mm", "torque_mNm", "force_N", "energy_mJ")
 TORQUE_FRACTIONS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
@@ -111,6 +117,30 @@ def curve_from_raw(
             "energy_mJ": energy * 1e3,
         }
     )
+
+
+def write_curve(path: Path, curve: pd.DataFrame, blade_diameter: float, helix_angle: float) -> None:
+    """``ft4.csv``: the curve, after comment lines naming the blade it was measured with
+    (``# blade_diameter_mm = 19.5``, ``# helix_angle_deg = -5``), so that its BFE can be computed
+    from the file alone.  Readers skip the comment lines (``pd.read_csv(path, comment="#")``)."""
+    with open(path, "w") as fh:
+        fh.write(f"# blade_diameter_mm = {blade_diameter * 1e3:.9g}\n")
+        fh.write(f"# helix_angle_deg = {math.degrees(helix_angle):.9g}\n")
+        curve.to_csv(fh, index=False, float_format="%.9g")
+
+
+def curve_header(path: Path) -> dict[str, float]:
+    """The ``# key = number`` lines at the top of a curve file (its blade, when calib wrote it)."""
+    header: dict[str, float] = {}
+    with open(path, errors="replace") as fh:
+        for line in fh:
+            if not line.startswith("#"):
+                break
+            try:
+                header.update(tomllib.loads(line[1:].strip()))
+            except tomllib.TOMLDecodeError:  # a comment in words
+                continue
+    return {k: float(v) for k, v in header.items() if isinstance(v, (int, float))}
 
 
 def bfe_from_curve(curve: pd.DataFrame, blade_diameter: float, helix_angle: float) -> float:

@@ -158,7 +158,7 @@ def _traverses(
             ft4_results.bfe_from_curve(curve, plan.blade.diameter, t.helix_angle) * 1e3
         )
         if t is bfe_traverse:
-            curve.to_csv(run_dir / CURVE, index=False, float_format="%.9g")
+            ft4_results.write_curve(run_dir / CURVE, curve, plan.blade.diameter, t.helix_angle)
             result["bfe_mJ"] = energies[t.label]
             result["samples"] = len(curve)
             result["torque_max_mNm"] = float(curve["torque_mNm"].max())

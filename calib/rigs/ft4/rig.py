@@ -255,7 +255,7 @@ class FT4(CalibratedRig):
     ) -> dict:
         """A run as the ``[measured]`` table of a twin experiment: its bulk density, the cycle's
         numbers it measures, and its curve written to ``out_dir/<name>_ft4.csv``."""
-        curve = pd.read_csv(Path(run_dir) / CURVE)
+        curve = pd.read_csv(Path(run_dir) / CURVE, comment="#")
         with open(Path(out_dir) / f"{name}_ft4.csv", "w") as fh:
             fh.write(
                 f"# TWIN TARGET, not an instrument measurement: calib run {result['run_id']} at "
@@ -290,7 +290,7 @@ class FT4(CalibratedRig):
         from matplotlib.figure import Figure
 
         best_dir = Path(best_dir)
-        curve = pd.read_csv(best_dir / CURVE)
+        curve = pd.read_csv(best_dir / CURVE, comment="#")
         fig = Figure(figsize=(9, 3.5), dpi=120)
         axes = fig.subplots(1, 2)
         meas = measured.curve
