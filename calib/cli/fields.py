@@ -9,7 +9,7 @@ import typer
 from typer.core import TyperCommand
 
 from ..errors import CalibError
-from ..fields.command import coarse_grain_files
+from ..fields.command import DEFAULT_MAX_BYTES, coarse_grain_files, format_size, parse_size
 from .options import echo, exit_codes
 
 
@@ -41,16 +41,35 @@ def coarse_grain(
         typer.Option(
             "--contacts",
             metavar="FILE",
-            help="contact dumps (dump local of compute pair/gran/local); repeatable",
+            help=(
+                "contact dump (dump local of compute pair/gran/local); repeat for a dump "
+                "continued in further files, in time order"
+            ),
         ),
     ] = None,
     spacing_mm: Annotated[
-        float | None, typer.Option("--spacing-mm", metavar="MM", help="grid spacing (mm)")
+        float | None,
+        typer.Option(
+            "--spacing-mm", metavar="MM", help="grid spacing (mm; default: the kernel width w)"
+        ),
     ] = None,
     cells: Annotated[
         tuple[int, int, int] | None,
-        typer.Option("--cells", metavar="NX NY NZ", help="cell counts along x, y and z"),
+        typer.Option(
+            "--cells",
+            metavar="NX NY NZ",
+            help="cell counts along x, y and z (instead of --spacing-mm)",
+        ),
     ] = None,
+    every: Annotated[int, typer.Option("--every", metavar="N", help="keep one frame in N")] = 1,
+    max_size: Annotated[
+        str,
+        typer.Option(
+            "--max-size",
+            metavar="SIZE",
+            help="refuse to write more than SIZE (e.g. 500MB, 20GB; before compression)",
+        ),
+    ] = format_size(DEFAULT_MAX_BYTES).replace(" ", ""),
     width_factor: Annotated[
         float, typer.Option(metavar="K", help="kernel width w = K x mean particle radius")
     ] = 3.0,
@@ -71,18 +90,28 @@ def coarse_grain(
 ) -> None:
     """Coarse-grain LIGGGHTS dumps into continuum fields on a grid.
 
-    Density, velocity and, with --contacts, stress (the paper's Eqs. 2-6).  Writes the HDF5 file
-    --out and, when asked, VTK grids to --vtk and PNG slices to --plots.  A dosing run
+    Density, velocity and, with --contacts, stress (the paper's Eqs. 2-6), on a grid over the
+    particles' extent with a spacing of the kernel width w unless --spacing-mm or --cells say
+    otherwise.  Writes the HDF5 file --out (float32, gzip-compressed; its directory is created)
+    and, when asked, VTK grids to --vtk and PNG slices to --plots; the expected size is printed
+    first, and above --max-size nothing is written.  A dosing run
     (calib dosing run) writes what it reads: calib cg RUN_DIR/particles.dump --contacts
-    RUN_DIR/contacts_pp.dump --contacts RUN_DIR/contacts_pw.dump -o fields.h5.
+    RUN_DIR/contacts_pp.dump -o fields.h5 (the particle-particle contacts give the contact stress;
+    a second --contacts continues the first in time, it does not add the wall contacts of
+    contacts_pw.dump).
     """
 
-    if (spacing_mm is None) == (cells is None):
+    if spacing_mm is not None and cells is not None:
         raise CalibError(
-            "give exactly one of --spacing-mm or --cells", field="--spacing-mm/--cells"
+            "give at most one of --spacing-mm or --cells", field="--spacing-mm/--cells"
         )
     if spacing_mm is not None and not spacing_mm > 0:
         raise CalibError("must be positive", field="--spacing-mm")
+    if cells is not None and min(cells) < 1:
+        raise CalibError("must be positive integers", field="--cells")
+    if every < 1:
+        raise CalibError(f"must be at least 1, got {every}", field="--every")
+    max_bytes = parse_size(max_size)
     if contact_mode not in ("line", "point"):
         raise CalibError("must be line or point", field="--contact-mode")
     for path in [*dumps, *(contacts or [])]:
@@ -99,6 +128,9 @@ def coarse_grain(
         vtk_dir=vtk,
         plots_dir=plots,
         contact_mode=contact_mode,
+        every=every,
+        max_bytes=max_bytes,
+        announce=echo,
     )
     shape = "x".join(str(n) for n in summary["grid_shape"])
     echo(

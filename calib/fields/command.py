@@ -15,18 +15,27 @@ are skipped and counted.  Clumps need the ``id`` keyword (to find the bodies); t
 from the centre of mass of body 1 through the contact point (the midpoint of the two sphere centres
 if ``contactPoint`` is absent) to the centre of mass of body 2.
 
-The output is written to a temporary file next to ``out`` and renamed at the end, so ``out`` is
-either complete or untouched.  Per-frame fields always go to ``fields/``; with ``average`` the time
-average of all frames read goes to ``fields_mean/`` (and to ``mean.vtr`` and the PNGs; without it
-the PNGs show the last frame).
+Without ``spacing`` or ``cells`` the grid spacing is the kernel width ``w`` (a Gaussian of
+standard deviation ``w`` passes a wave of wavelength ``2 w``, the shortest such a grid resolves, at
+0.7 % of its amplitude: a finer grid adds cells, not information), and without ``box`` the grid
+covers the particles' extent over the frames read, widened by the kernel's cut-off ``cutoff * w``
+and clipped to the dump's box.  ``every`` keeps one frame in ``every``.  Before anything is written
+the expected size of the output (the HDF5 fields before compression, plus the VTK files) is
+announced, and a size above ``max_bytes`` is refused.
+
+The output is written to a temporary file next to ``out`` (whose directory is created) and renamed
+at the end, so ``out`` is either complete or untouched.  Per-frame fields always go to
+``fields/``; with ``average`` the time average of all frames read goes to ``fields_mean/`` (and to
+``mean.vtr`` and the PNGs; without it the PNGs show the last frame).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import tempfile
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +44,37 @@ from ..errors import CalibError
 from ..runs.workspace import default_file_mode
 from . import coarse_grain as cg
 from .dumps import Frame, iter_dump
-from .export import FieldsH5, plot_slices, write_vtr
+from .export import DTYPE, FieldsH5, plot_slices, write_vtr
+
+#: the largest output ``calib cg`` writes unless told otherwise (bytes)
+DEFAULT_MAX_BYTES = 2e9
+_UNITS = {"": 1, "b": 1, "kb": 1e3, "mb": 1e6, "gb": 1e9, "tb": 1e12}
+
+
+def parse_size(text: str, field: str = "--max-size") -> float:
+    """``"500MB"``, ``"2 GB"``, ``"1e9"`` -> bytes (powers of 1000)."""
+    number = text.strip().lower().rstrip("b").rstrip()
+    unit = text.strip().lower()[len(number) :].strip()
+    for suffix in ("k", "m", "g", "t"):
+        if number.endswith(suffix):
+            number, unit = number[:-1].strip(), suffix + "b"
+    try:
+        value = float(number) * _UNITS[unit]
+    except (ValueError, KeyError):
+        raise CalibError(
+            f"not a size: {text!r} (a number of bytes, or with kB, MB, GB, TB)", field=field
+        ) from None
+    if not value > 0:
+        raise CalibError(f"must be positive, got {text!r}", field=field)
+    return value
+
+
+def format_size(n: float) -> str:
+    for unit, factor in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= factor:
+            return f"{n / factor:.3g} {unit}"
+    return f"{n:.0f} B"
+
 
 _KEYWORD_WIDTH = {
     "pos": 6, "vel": 6, "id": 3, "force": 3, "force_normal": 3, "force_tangential": 3,
@@ -201,6 +240,50 @@ def _paired(
             )
 
 
+def _frame_fields(
+    grid: cg.Grid,
+    frame: Frame,
+    contact_frame: Frame | None,
+    contact_keywords: Sequence[str] | None,
+    width: float,
+    cutoff: float,
+    contact_mode: str,
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, int, int]:
+    """One frame's fields on ``grid``, the bodies' positions and masses, the contacts used and
+    the periodic ones skipped."""
+    p = _particles(frame)
+    positions, masses, velocities, volumes = p["pos"], p["mass"], p["vel"], p["volume"]
+    if p["body"] is not None:
+        clumps = cg.merge_clumps(p["body"], positions, masses, velocities, volumes)
+        p["clumps"] = clumps
+        positions, masses, velocities, volumes = (
+            clumps.positions, clumps.masses, clumps.velocities, clumps.volumes
+        )  # fmt: skip
+    contact_data, n_periodic = None, 0
+    if contact_frame is not None:
+        contact_data, n_periodic = _contacts(contact_frame, contact_keywords, p)
+    fields = cg.coarse_grain_frame(
+        grid, positions, masses, velocities, p["radius"], width, cutoff,
+        contacts=contact_data, contact_mode=contact_mode, volumes=volumes,
+    )  # fmt: skip
+    n_contacts = 0 if contact_data is None else len(contact_data)
+    return fields, positions, masses, n_contacts, n_periodic
+
+
+def _scan(dumps: list[Path], every: int) -> tuple[int, np.ndarray]:
+    """The number of frames kept (one in ``every``) and the particles' extent over them
+    ((3, 2), m): a first pass over the dumps, reading the positions only."""
+    n, lo, hi = 0, np.full(3, np.inf), np.full(3, -np.inf)
+    for frame in itertools.islice(iter_dump(dumps, columns=["x", "y", "z"]), 0, None, every):
+        n += 1
+        if len(frame):
+            pos = frame.stack(["x", "y", "z"])
+            lo, hi = np.minimum(lo, pos.min(axis=0)), np.maximum(hi, pos.max(axis=0))
+    if not np.all(np.isfinite(lo)):
+        raise CalibError("no particle in the dumps", path=dumps[0])
+    return n, np.column_stack([lo, hi])
+
+
 def coarse_grain_files(
     dumps: list[Path],
     contacts: list[Path] | None = None,
@@ -217,37 +300,83 @@ def coarse_grain_files(
     cutoff: float = 3.0,
     contact_mode: str = "line",
     contact_keywords: Sequence[str] | None = None,
+    every: int = 1,
+    max_bytes: float | None = DEFAULT_MAX_BYTES,
+    announce: Callable[[str], None] | None = None,
 ) -> dict:
     """Coarse-grain the frames of ``dumps`` (and ``contacts``) onto a grid; write ``out``
     atomically.
 
-    ``spacing`` in metres or ``cells`` (nx, ny, nz); ``box`` ((3, 2), m) defaults to the first
-    frame's box.  Kernel width ``w = width_factor * mean radius`` of the first frame, cut at
-    ``cutoff * w``.  Returns a summary (frames, grid, width, mass in the grid, particles outside
-    ...).
+    ``spacing`` in metres or ``cells`` (nx, ny, nz), neither for a spacing of the kernel width;
+    ``box`` ((3, 2), m) defaults to the particles' extent (see the module docstring).  Kernel width
+    ``w = width_factor * mean radius`` of the first frame, cut at ``cutoff * w``.  ``every``: one
+    frame in ``every``.  ``announce`` is given the line with the expected output size before
+    anything is written; above ``max_bytes`` (None: no limit) nothing is.  Returns a summary
+    (frames, grid, width, mass in the grid, particles outside, expected bytes ...).
     """
     if not dumps:
         raise CalibError("no particle dump given", field="dumps")
-    if (spacing is None) == (cells is None):
-        raise CalibError("give exactly one of spacing or cells", field="spacing")
+    if spacing is not None and cells is not None:
+        raise CalibError("give at most one of spacing or cells", field="spacing")
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise CalibError(f"must be a positive integer, got {every!r}", field="every")
     out = Path(out)
-    if not out.parent.exists():
-        raise CalibError("output directory does not exist", path=out.parent)
     particle_frames = iter_dump(dumps)
     contact_frames = iter_dump(contacts) if contacts else None
-    pairs = _paired(particle_frames, contact_frames)
+    pairs = itertools.islice(_paired(particle_frames, contact_frames), 0, None, every)
     first = next(pairs, None)
     if first is None:
         raise CalibError("no complete frame in the particle dumps", path=dumps[0])
-    grid = cg.Grid.from_box(first[0].box if box is None else box, spacing=spacing, cells=cells)
     width = cg.kernel_width(_particles(first[0])["radius"], width_factor)
+    n_frames, extent = _scan(dumps, every)
+    if box is None:
+        pad = cutoff * width
+        box = np.column_stack(
+            [
+                np.maximum(extent[:, 0] - pad, first[0].box[:, 0]),
+                np.minimum(extent[:, 1] + pad, first[0].box[:, 1]),
+            ]
+        )
+    grid = cg.Grid.from_box(
+        box, spacing=width if spacing is None and cells is None else spacing, cells=cells
+    )
+    probe = cg.Grid(grid.lower, grid.upper, (1, 1, 1))
+    values = sum(
+        int(np.prod(v.shape[3:], dtype=np.int64))
+        for v in _frame_fields(probe, *first, contact_keywords, width, cutoff, contact_mode)[
+            0
+        ].values()
+    )
+    cells_n = int(np.prod(grid.shape, dtype=np.int64))
+    h5_bytes = (n_frames + (1 if average else 0)) * cells_n * values * np.dtype(DTYPE).itemsize
+    vtk_bytes = (n_frames + (1 if average else 0)) * cells_n * values * 8 * 4 / 3 if vtk_dir else 0
+    expected = h5_bytes + vtk_bytes
+    shape = "x".join(str(n) for n in grid.shape)
+    line = (
+        f"expected output: {format_size(expected)} ({n_frames} frame(s) of a {shape} grid, "
+        f"spacing {' x '.join(f'{s * 1e3:.3g}' for s in grid.spacing)} mm, {values} values a "
+        f"cell, {np.dtype(DTYPE).itemsize} bytes each"
+        + (", VTK files included" if vtk_dir else "")
+        + "; the HDF5 file is smaller, compressed)"
+    )
+    if announce is not None:
+        announce(line)
+    if max_bytes is not None and expected > max_bytes:
+        raise CalibError(
+            f"the output would be {format_size(expected)}, above {format_size(max_bytes)}: give a "
+            "coarser --spacing-mm or --cells, --every N, or a larger --max-size",
+            field="--max-size",
+        )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if plots_dir is not None:
+        Path(plots_dir).mkdir(parents=True, exist_ok=True)
     summary: dict = {
         "out": str(out), "grid_shape": list(grid.shape), "spacing_m": grid.spacing.tolist(),
         "box_m": np.column_stack([grid.lower, grid.upper]).tolist(), "width_m": width,
         "width_factor": width_factor, "cutoff_widths": cutoff, "contact_mode": contact_mode,
         "frames": 0, "timesteps": [], "mass_total_kg": [], "mass_in_grid_kg": [],
         "particles_outside_max": 0, "contacts_used": 0, "contacts_periodic_skipped": 0,
-        "vtk_files": [], "plots": [],
+        "vtk_files": [], "plots": [], "every": every, "expected_bytes": expected,
     }  # fmt: skip
     if vtk_dir is not None:
         Path(vtk_dir).mkdir(parents=True, exist_ok=True)
@@ -274,23 +403,11 @@ def coarse_grain_files(
             pair: tuple[Frame, Frame | None] | None = first
             while pair is not None:
                 frame, contact_frame = pair
-                p = _particles(frame)
-                positions, masses, velocities, volumes = p["pos"], p["mass"], p["vel"], p["volume"]
-                if p["body"] is not None:
-                    clumps = cg.merge_clumps(p["body"], positions, masses, velocities, volumes)
-                    p["clumps"] = clumps
-                    positions, masses, velocities, volumes = (
-                        clumps.positions, clumps.masses, clumps.velocities, clumps.volumes
-                    )  # fmt: skip
-                contact_data = None
-                if contact_frame is not None:
-                    contact_data, n_periodic = _contacts(contact_frame, contact_keywords, p)
-                    summary["contacts_used"] += len(contact_data)
-                    summary["contacts_periodic_skipped"] += n_periodic
-                fields = cg.coarse_grain_frame(
-                    grid, positions, masses, velocities, p["radius"], width, cutoff,
-                    contacts=contact_data, contact_mode=contact_mode, volumes=volumes,
-                )  # fmt: skip
+                fields, positions, masses, n_contacts, n_periodic = _frame_fields(
+                    grid, frame, contact_frame, contact_keywords, width, cutoff, contact_mode
+                )
+                summary["contacts_used"] += n_contacts
+                summary["contacts_periodic_skipped"] += n_periodic
                 inside = grid.inside(positions)
                 summary["particles_outside_max"] = max(
                     summary["particles_outside_max"], int(np.count_nonzero(~inside)))  # fmt: skip

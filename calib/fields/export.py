@@ -4,11 +4,15 @@ HDF5 layout (all SI)::
 
     grid/x, grid/y, grid/z          cell centres (m); attrs lower, upper, spacing (m), shape
     timestep                        (n_frames,) int64, the LIGGGHTS timestep of each frame
-    fields/<name>                   (n_frames, nx, ny, nz[, 3[, 3]]) float64, attr ``units``
+    fields/<name>                   (n_frames, nx, ny, nz[, 3[, 3]]) float32, attr ``units``
     fields_mean/<name>              (nx, ny, nz[, 3[, 3]]) time average (only with averaging),
                                     attrs ``units``, ``n_frames``, ``timestep_first``,
                                     ``timestep_last``
     /                               attrs: kernel, width_m, cutoff_widths, width_factor, ...
+
+The fields are stored as float32 (seven significant digits: more than a kernel average of a few
+hundred particles resolves), gzip-compressed and byte-shuffled in chunks of one frame, so that the
+empty cells around a powder cost almost nothing.
 
 Vectors are ``(..., 3)`` (x, y, z), tensors ``(..., 3, 3)`` with ``[..., i, j] = sigma_ij``.  The
 velocity is NaN where there is no mass (HDF5 and VTK keep the NaN; the PNG shows it blank).
@@ -28,6 +32,10 @@ import h5py
 import numpy as np
 
 from .coarse_grain import FIELD_UNITS, Grid
+
+#: how the fields are stored (see the module docstring)
+DTYPE = "f4"
+COMPRESSION = {"compression": "gzip", "compression_opts": 4, "shuffle": True}
 
 
 class FieldsH5:
@@ -63,7 +71,8 @@ class FieldsH5:
                     shape=(0, *value.shape),
                     maxshape=(None, *value.shape),
                     chunks=(1, *value.shape),
-                    dtype="f8",
+                    dtype=DTYPE,
+                    **COMPRESSION,
                 )
                 ds.attrs["units"] = FIELD_UNITS.get(name, "")
             ds = self.fields[name]
@@ -74,7 +83,7 @@ class FieldsH5:
     def write_mean(self, fields: Mapping[str, np.ndarray], timesteps: list[int]) -> None:
         group = self.file.require_group("fields_mean")
         for name, value in fields.items():
-            ds = group.create_dataset(name, data=value)
+            ds = group.create_dataset(name, data=value, dtype=DTYPE, **COMPRESSION)
             ds.attrs["units"] = FIELD_UNITS.get(name, "")
             ds.attrs["n_frames"] = len(timesteps)
             ds.attrs["timestep_first"] = timesteps[0]

@@ -206,10 +206,11 @@ def test_every_field_equals_the_hdf5_values_at_every_point(exported):
             assert array.GetNumberOfComponents() == n_comp, name
             assert array.GetNumberOfTuples() == out.GetNumberOfPoints()
             got = vtk_to_numpy(array).reshape(out.GetNumberOfPoints(), n_comp)
-            # the HDF5 value at the point's own (i, j, k); a tensor's 9 components row-major
+            # the HDF5 value at the point's own (i, j, k); a tensor's 9 components row-major (the
+            # VTK file holds float64, the HDF5 file float32: equal to float32's precision)
             want = fields[name][ijk[0], ijk[1], ijk[2]].reshape(-1, n_comp)
             np.testing.assert_allclose(
-                got, want, rtol=1e-15, atol=0, equal_nan=True, err_msg=f"{filename} {name}"
+                got, want, rtol=2e-7, atol=0, equal_nan=True, err_msg=f"{filename} {name}"
             )
             assert np.isfinite(got).any(), name  # not an all-NaN or empty comparison
         # the tensor components are sigma_ij at 3 i + j: check on an asymmetric tensor
@@ -218,7 +219,8 @@ def test_every_field_equals_the_hdf5_values_at_every_point(exported):
         got = vtk_to_numpy(data.GetArray("contact_stress"))
         pid = int(np.argmax(np.abs(sigma[..., 0, 1] - sigma[..., 1, 0]).transpose(2, 1, 0).ravel()))
         i, j, k = ijk[0][pid], ijk[1][pid], ijk[2][pid]
-        assert got[pid, 1] == sigma[i, j, k, 0, 1] and got[pid, 3] == sigma[i, j, k, 1, 0]
+        assert got[pid, 1] == pytest.approx(sigma[i, j, k, 0, 1], rel=2e-7)
+        assert got[pid, 3] == pytest.approx(sigma[i, j, k, 1, 0], rel=2e-7)
         # pressure = -tr(sigma)/3 as calib states, in the file VTK reads
         stress = vtk_to_numpy(data.GetArray("stress"))
         np.testing.assert_allclose(

@@ -100,9 +100,8 @@ def dosing_run(
     log.liggghts, result.json, dosing_raw.txt (masses and forces over time), particles.dump (every
     particle, dump custom: id type mol mass radius x y z vx vy vz fx fy fz, one frame per output
     interval), contacts_pp.dump and contacts_pw.dump (particle-particle and particle-wall contacts,
-    dump local of compute pair/gran/local, the same frames) and final.dump.  Coarse-grain them with
-    calib cg RUN_DIR/particles.dump --contacts RUN_DIR/contacts_pp.dump --contacts
-    RUN_DIR/contacts_pw.dump -o fields.h5.
+    dump local of compute pair/gran/local, the same frames) and final.dump.  Coarse-grain a run
+    with calib cg RUN_DIR/particles.dump --contacts RUN_DIR/contacts_pp.dump -o fields.h5.
     """
     if (experiment_dir is None) == (material is None):
         raise CalibError(
