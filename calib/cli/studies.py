@@ -67,6 +67,7 @@ def twin_cmd(
     ] = None,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
 ) -> None:
     """A twin experiment: one simulation whose outputs become the measured data.
 
@@ -82,8 +83,17 @@ def twin_cmd(
         raise CalibError(f"must be a non-negative integer, got {seed}", field="--seed")
     values = draw_values(exp, exp.parse_set(set_ or []), seed)
     binary = find_liggghts(liggghts)
+    ws = workspace_of(workspace, exp.name)
+    echo(f"calib twin: {exp.name} into {out}, workspace {ws}")
     path, result = make_twin(
-        exp, out, values, workspace_of(workspace, exp.name), binary, insertion_seed=insertion_seed
+        exp,
+        out,
+        values,
+        ws,
+        binary,
+        insertion_seed=insertion_seed,
+        progress=not no_progress,
+        announce=echo,
     )
     labels = {n: label for n, (_, label) in exp.relative_tolerances.items()}
     units = exp.observable_units

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from ..config.experiment import Experiment, Measurement
@@ -27,10 +28,12 @@ def simulate(
     template_dir: Path | None = None,
     force: bool = False,
     progress: bool = False,
+    on_start: Callable[[Path, bool], None] | None = None,
 ) -> tuple[Path, dict]:
     """Run one simulation of a measurement's rig (default: the experiment's first) in
     ``workspace``, or reuse its finished result; with ``progress`` a status line on stderr follows
-    the run's stages (the rig's ``watch``)."""
+    the run's stages (the rig's ``watch``).  ``on_start`` is given the run directory and whether
+    its finished result is reused, before the run starts."""
     measurement = measurement or experiment.measurements[0]
     rig = measurement.rig
     spec = trial.spec(
@@ -45,6 +48,8 @@ def simulate(
     with ws:
         run_dir = ws.prepare(spec)
         done = read_result(run_dir)
+        if on_start is not None:
+            on_start(run_dir, done is not None and not force)
         if done is not None and not force:
             return run_dir, done
         ws.archive_result(run_dir)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -140,17 +140,30 @@ def _measurement_tables(
     binary: str,
     timeout_s: float | None,
     tmp: Path,
+    progress: bool = False,
+    announce: Callable[[str], None] | None = None,
 ) -> tuple[list[dict], dict]:
     """Each measurement's new measured table, and the trial's responses keyed like its columns."""
 
     tables, combined, run_ids, seen = [], {}, [], set()
-    for m, entry in zip(sample.measurements, experiment.raw["measurements"], strict=True):
+    total = len(sample.measurements)
+    for i, (m, entry) in enumerate(
+        zip(sample.measurements, experiment.raw["measurements"], strict=True), start=1
+    ):
         name = m.name
         run_dir, result = simulate(
-            sample, values, workspace, binary, measurement=m, timeout_s=timeout_s
+            sample,
+            values,
+            workspace,
+            binary,
+            measurement=m,
+            timeout_s=timeout_s,
+            progress=progress,
+            on_start=_starting(announce, i, total, name),
         )
+        _done(announce, i, total, result)
         if result.get("status") != "ok":
-            raise CalibError(
+            raise RunFailed(
                 f"the twin simulation of measurement {name} failed ({result.get('reason')}); try "
                 "another --seed",
                 path=run_dir,
@@ -187,6 +200,21 @@ def _measurement_tables(
     return tables, combined
 
 
+def _starting(announce: Callable[[str], None] | None, i: int, total: int, name: str | None):
+    def on_start(run_dir: Path, reused: bool) -> None:
+        if announce is not None:
+            what = f" (measurement {name})" if name else ""
+            how = "reused, finished earlier" if reused else "running"
+            announce(f"twin run {i}/{total}{what}: {run_dir} ({how})")
+
+    return on_start
+
+
+def _done(announce: Callable[[str], None] | None, i: int, total: int, result: dict) -> None:
+    if announce is not None:
+        announce(f"twin runs done {i}/{total} (the last one {result.get('status')})")
+
+
 def make_twin(
     experiment: Experiment,
     out: Path,
@@ -196,7 +224,13 @@ def make_twin(
     *,
     timeout_s: float | None = None,
     insertion_seed: int | None = None,
+    progress: bool = False,
+    announce: Callable[[str], None] | None = None,
 ) -> tuple[Path, dict]:
+    """Write the twin experiment ``out``: one simulation per measurement at ``values`` (its run
+    directories in ``workspace``), their outputs as its measured data.  ``progress``: each run's
+    status line on stderr; ``announce`` is given a line as each run starts (its run directory, runs
+    done / total) and ends."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise CalibError("the output directory exists and is not empty", path=out)
@@ -213,12 +247,21 @@ def make_twin(
     tmp.mkdir(parents=True)
     if "measurements" in experiment.raw:  # [[measurements]]: each one's measured table
         tables, result = _measurement_tables(
-            experiment, values, sample, workspace, binary, timeout_s, tmp
+            experiment, values, sample, workspace, binary, timeout_s, tmp, progress, announce
         )
         text = measurements_toml(experiment.path.read_text(), out.name, tables)
         main = tuple(k for k in result if k != "run_id")
     else:
-        run_dir, result = simulate(sample, values, workspace, binary, timeout_s=timeout_s)
+        run_dir, result = simulate(
+            sample,
+            values,
+            workspace,
+            binary,
+            timeout_s=timeout_s,
+            progress=progress,
+            on_start=_starting(announce, 1, 1, None),
+        )
+        _done(announce, 1, 1, result)
         if result.get("status") != "ok":
             shutil.rmtree(tmp)
             raise RunFailed(

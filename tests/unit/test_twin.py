@@ -204,7 +204,7 @@ def test_make_twin_writes_the_edited_experiment_and_truth(tmp_path, monkeypatch)
     }
     seen = {}
 
-    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
+    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None, **kw):
         seen["seed"] = sample.seed
         return run_dir, result
 
@@ -263,7 +263,7 @@ def test_a_twin_of_several_measurements_keeps_each_ones_keys(tmp_path, monkeypat
     }
     calls = []
 
-    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
+    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None, **kw):
         calls.append(sample.seed)
         return run_dir, result
 
@@ -337,7 +337,7 @@ def test_a_twin_of_a_curve_given_as_lists_writes_the_twins_curve(tmp_path, monke
         runs["cps"] / "compressibility.csv", index=False
     )
 
-    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None):
+    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None, **kw):
         if measurement.rig_name == "compressibility":
             return runs["cps"], {
                 "status": "ok",
@@ -358,3 +358,47 @@ def test_a_twin_of_a_curve_given_as_lists_writes_the_twins_curve(tmp_path, monke
     cps = next(m for m in made.measurements if m.name == "cps")
     assert cps.measured.values == {stress_key(1000.0): 4.0, stress_key(2000.0): 6.5}
     assert (out / "cps_compressibility.csv").is_file()
+
+
+def test_calib_twin_names_its_run_directory_and_counts_its_runs(tmp_path, monkeypatch, capsys):
+    """The run directory and runs done / total, shown as the twin's run starts and ends."""
+    import pandas as pd
+
+    from calib.cli import main
+    from calib.study import twin
+
+    cycle = Path(__file__).resolve().parents[2] / "experiments" / "quickstart_cycle"
+    run_dir = tmp_path / "ws" / "runs" / "0123456789abcdef"
+    run_dir.mkdir(parents=True)
+    pd.DataFrame(
+        {"height_mm": [11.0, 8.0, 5.0], "torque_mNm": [0.1, 0.2, 0.3], "force_N": [0.01] * 3}
+    ).to_csv(run_dir / "ft4.csv", index=False)
+    result = {
+        "status": "ok",
+        "run_id": "0123456789abcdef",
+        "bfe_mJ": 4.2,
+        "bulk_density_g_ml": 1.25,
+        "conditioned_bulk_density_g_ml": 1.31,
+        "specific_energy_mJ_g": 0.3,
+    }
+    lines_at_start = []
+
+    def fake_simulate(sample, values, workspace, binary, on_start=None, **kw):
+        on_start(run_dir, bool(lines_at_start))  # the measurements share one run
+        lines_at_start.append(capsys.readouterr().out)
+        return run_dir, result
+
+    monkeypatch.setattr(twin, "simulate", fake_simulate)
+    monkeypatch.setenv("CALIB_LIGGGHTS", "/bin/true")
+    out = tmp_path / "cycle-twin"
+    args = ["twin", str(cycle), "--out", str(out), "--workspace", str(tmp_path / "ws")]
+    assert main([*args, "--no-progress"]) == 0
+    assert lines_at_start[0].splitlines() == [
+        f"calib twin: quickstart_cycle into {out}, workspace {tmp_path / 'ws'}",
+        f"twin run 1/3 (measurement bfe): {run_dir} (running)",
+    ]
+    assert lines_at_start[1].splitlines() == [
+        "twin runs done 1/3 (the last one ok)",
+        f"twin run 2/3 (measurement se): {run_dir} (reused, finished earlier)",
+    ]
+    assert capsys.readouterr().out.startswith("twin runs done 3/3 (the last one ok)\n")
