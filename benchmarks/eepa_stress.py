@@ -1,20 +1,21 @@
-"""The stress set of the time-step rule: the runs that went unstable before, at the rule's step and
-at half of it.
+"""The stress set of the time-step rule: points that throw particles under a weaker rule (a damping
+bound on the normal direction only, sphere masses, 0.7 for bi-spheres), at the rule's step and at
+half of it.
 
     python benchmarks/eepa_stress.py [--scales 1 0.5] [--jobs 2] [--workspace DIR] [--only CASE ...]
                                      [--tangential-damping] [--csv FILE]
 
 Cases (every one a real LIGGGHTS FT4 run, tiny preset unless named):
 
-* ``failedN``: the five FT4 points that threw particles under the old rule (README, *Unstable
-  runs*; session-3 note), seed 1, their surface energy in SI and no pull-off force;
+* ``failedN``: the five FT4 points that throw particles under the weaker rule (README, *Unstable
+  runs*), seed 1, their surface energy in SI and no pull-off force;
 * ``pb1-rowK-sS`` / ``pb2-rowK-sS``: the 12 rows of each powder's Plackett-Burman design over its
   box (stress Bond numbers), insertion seeds 1 and 2.  Seed 1 is exactly what
   ``calib run plackett-burman`` runs (same run ids), so a workspace shared with it reuses them;
 * ``gamma10``, ``f0-0.3mN``, ``f0-1mN``: powder 2 at its centre with 10 J/m2 of surface energy, or
   a pull-off force of -0.3 / -1 mN (and no other adhesion);
 * ``hertz-quick``: the quickstart at friction 0.2, wall friction 0.1, rolling friction 0.02,
-  cohesion 1 J/m3, quick preset (it failed at 22 tip speeds under the old rule).
+  cohesion 1 J/m3, quick preset (it fails at 22 tip speeds under the weaker rule).
 
 Printed: per scale, runs, failures (and why), the fastest particle (m/s and tip speeds), wall time
 per run; then the step's effect (scale 1 against the smallest scale, same point and seed) against
@@ -45,7 +46,7 @@ from calib.study.trial import first_spec
 REPO = Path(__file__).resolve().parents[1]
 EXP = REPO / "experiments"
 ADHESION = ("surface_energy_bond", "pull_off_bond")
-# the five failed points of the old rule (surface energy was in mJ/m2 there)
+# the five points that fail under the weaker rule (surface energy in SI, J/m2)
 FAILED = [
     (
         "powder1_free_flowing",

@@ -23,7 +23,7 @@ best trial's distance from the truth and the posterior's 95 % band width, both i
 parameter's range (in its own scale: log parameters in log), and whether the truth is inside.
 
 The issue asks for twins in the two paper powders' EEPA boxes; those decks cost several times the
-quickstart's Hertz ones on every rig, so this script draws in the quickstart's Hertz space for now
+quickstart's Hertz ones on every rig, so this script draws in the quickstart's Hertz space
 (``--space`` names the experiment whose space and material it takes: only ``quickstart_cycle`` is
 wired).  Resumable: every calibration's workspace is kept under ``--out`` (``calib optimise``
 resumes), and a (twin, calibration) whose rows are in the table is not run again (``--again``

@@ -9,7 +9,8 @@ compared with what the run did (met every tolerance or not), for these surrogate
 runs of the iterations before the proposal's: the ``measured`` one gives the P the loop recorded
 when it ran with those replicates):
 
-* ``fitted``: white noise fitted to the runs, no widening (the loop until session 14);
+* ``fitted``: white noise fitted to the runs, no widening (the loop's surrogate without its
+  leave-one-out widening);
 * ``widened``: the same, latent variance widened by its leave-one-out factor (``loo_inflation``);
 * ``measured``: white noise fixed at the scatter of ``calib noise``'s replicates (``--noise``: a
   workspace with a ``noise.json``, such as the calibration benchmark's ``--noise-seeds`` one), their

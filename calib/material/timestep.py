@@ -35,8 +35,8 @@ bound is dt <= DAMPING_LIMIT / ((Z / 2) gamma / m_pair).  Each direction has its
   ``IMPACT_SPEED`` (Hertz damping grows with the overlap).
 
 ``DAMPING_LIMIT`` = 1 (half the explicit limit) with Z = 10 is the per-contact gamma dt / m* of
-0.2 that the first EEPA trials on this build found stable (../shared/liggghts-notes.md), now with
-the masses each direction really has.
+0.2 that EEPA trials on this LIGGGHTS build found stable (../shared/liggghts-notes.md), applied
+with the mass each direction has.
 """
 
 from __future__ import annotations

@@ -52,9 +52,9 @@ def test_a_run_planned_by_another_version_is_not_analysed_with_todays_plan(tmp_p
     (tmp_path / liggghts.SCREEN).write_text("CALIB done\n")
     with pytest.raises(
         CalibError, match="discharge"
-    ):  # today's plan: gets as far as the missing marker
+    ):  # the plan calib makes: gets as far as the missing marker
         analyse_run(tmp_path)
-    spec["plan"]["timestep_s"] = 1.3e-5  # what the old rule planned
+    spec["plan"]["timestep_s"] = 1.3e-5  # a step another time-step rule plans
     (tmp_path / "spec.json").write_text(json.dumps(spec))
     with pytest.raises(CalibError, match=r"planned by another calib version \(.*timestep_s"):
         analyse_run(tmp_path)
