@@ -51,11 +51,13 @@ def help_of(capsys, *command):
 
 
 def test_command_summaries_are_whole_sentences(capsys):
-    assert main(["--help"]) == 0
-    listing = capsys.readouterr().out.split("Commands:")[1]
-    for line in listing.strip().splitlines():
-        assert line.count("(") == line.count(")"), line
-    assert "cg Coarse-grain LIGGGHTS dumps" in " ".join(listing.split())
+    for group in ([], ["run"], ["dosing"]):
+        assert main([*group, "--help"]) == 0
+        listing = capsys.readouterr().out.split("Commands:")[1]
+        for line in listing.strip().splitlines():
+            assert line.count("(") == line.count(")"), line
+        if not group:
+            assert "cg Coarse-grain LIGGGHTS dumps" in " ".join(listing.split())
 
 
 def test_every_command_names_its_files_and_exit_codes(capsys):

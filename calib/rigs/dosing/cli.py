@@ -94,9 +94,9 @@ def dosing_run(
     cluster: ClusterOpt = None,
     cluster_config: ClusterConfigOpt = None,
 ) -> None:
-    """Run the dosing wheel (hopper, wheel with dose units, vibrating floor).
+    """Run the dosing wheel with a powder.
 
-    Writes a run directory per seed, WORKSPACE/runs/<run id>/: spec.json, in.liggghts,
+    The deck: a hopper, the wheel with its dose units, a vibrating floor.  Writes a run directory per seed, WORKSPACE/runs/<run id>/: spec.json, in.liggghts,
     log.liggghts, result.json, dosing_raw.txt (masses and forces over time), particles.dump (every
     particle, dump custom: id type mol mass radius x y z vx vy vz fx fy fz, one frame per output
     interval), contacts_pp.dump and contacts_pw.dump (particle-particle and particle-wall contacts,
