@@ -96,12 +96,13 @@ def dosing_run(
 ) -> None:
     """Run the dosing wheel with a powder.
 
-    The deck: a hopper, the wheel with its dose units, a vibrating floor.  Writes a run directory per seed, WORKSPACE/runs/<run id>/: spec.json, in.liggghts,
-    log.liggghts, result.json, dosing_raw.txt (masses and forces over time), particles.dump (every
-    particle, dump custom: id type mol mass radius x y z vx vy vz fx fy fz, one frame per output
-    interval), contacts_pp.dump and contacts_pw.dump (particle-particle and particle-wall contacts,
-    dump local of compute pair/gran/local, the same frames) and final.dump.  Coarse-grain a run
-    with calib cg RUN_DIR/particles.dump --contacts RUN_DIR/contacts_pp.dump -o fields.h5.
+    The deck: a hopper, the wheel with its dose units, a vibrating floor.  Writes a run directory
+    per seed, WORKSPACE/runs/<run id>/: spec.json, in.liggghts, log.liggghts, result.json,
+    dosing_raw.txt (masses and forces over time), particles.dump (every particle, dump custom: id
+    type mol mass radius x y z vx vy vz fx fy fz, one frame per output interval), contacts_pp.dump
+    and contacts_pw.dump (particle-particle and particle-wall contacts, dump local of compute
+    pair/gran/local, the same frames) and final.dump.  Coarse-grain a run with calib cg
+    RUN_DIR/particles.dump --contacts RUN_DIR/contacts_pp.dump -o fields.h5.
     """
     if (experiment_dir is None) == (material is None):
         raise CalibError(
