@@ -15,6 +15,7 @@ from typing import Annotated
 
 import typer
 
+from .. import __version__
 from ..errors import CalibError
 from ..rigs import rig_cli_modules
 from ..runner.interrupt import interrupted, interruptible
@@ -38,7 +39,13 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
-        typer.echo(f"calib {importlib.metadata.version('calib')}")
+        try:
+            version = importlib.metadata.version("calib")
+        except (
+            importlib.metadata.PackageNotFoundError
+        ):  # a source tree on PYTHONPATH, not installed
+            version = f"{__version__} (not installed)"
+        typer.echo(f"calib {version}")
         raise typer.Exit(0)
 
 

@@ -93,3 +93,14 @@ def test_a_failed_twin_simulation_exits_1(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert code == 1, err
     assert "the twin simulation failed (LIGGGHTS stopped)" in err
+
+
+def test_version_of_a_source_tree_that_is_not_installed(monkeypatch, capsys):
+    import calib
+
+    def missing(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", missing)
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out == f"calib {calib.__version__} (not installed)\n"
