@@ -8,11 +8,14 @@ module (``calib dosing ...``, ``calib bfe``).
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import signal
 import sys
+from typing import Annotated
 
 import typer
 
+from .. import __version__
 from ..errors import CalibError
 from ..rigs import rig_cli_modules
 from ..runner.interrupt import interrupted, interruptible
@@ -25,8 +28,39 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
-    help="Calibrate LIGGGHTS powder models against the FT4 rheometer, and run them.",
+    help=(
+        "Calibrate the DEM contact parameters of a powder in LIGGGHTS against the FT4 BFE test and "
+        "its test cycle, compressibility, shear cell and heap: screening (run plackett-burman), "
+        "calibration (optimise), posterior (posterior).  Then predict a dosing wheel with the "
+        "calibrated powder (dosing run) and coarse-grain its dumps into continuum fields (cg)."
+    ),
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        try:
+            version = importlib.metadata.version("calib")
+        except (
+            importlib.metadata.PackageNotFoundError
+        ):  # a source tree on PYTHONPATH, not installed
+            version = f"{__version__} (not installed)"
+        typer.echo(f"calib {version}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", is_eager=True, callback=_version, help="print calib's version and exit"
+        ),
+    ] = False,
+) -> None:
+    pass
+
+
 for group in (simulate, screening, calibrate, studies, fields):
     group.register(app)
 for module in rig_cli_modules():
@@ -43,8 +77,9 @@ def _stop(signum: int) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console entry point: CalibError -> one line on stderr, exit code 2; Ctrl-C, SIGTERM and
-    SIGHUP stop the running simulations and say how to resume (exit code 128 + the signal)."""
+    """Console entry point: CalibError -> one line on stderr, exit code 2 (1 for RunFailed, a
+    simulation the command needs failed); Ctrl-C, SIGTERM and SIGHUP stop the running simulations
+    and say how to resume (exit code 128 + the signal)."""
     with interruptible() as received:
         try:
             code = app(
@@ -54,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
             if received:
                 return _stop(received[0])
             typer.echo(f"calib: error: {exc}", err=True)
-            return 2
+            return getattr(exc, "exit_code", 2)
         except typer.Exit as exc:
             code = exc.exit_code
         except (typer.Abort, KeyboardInterrupt):
