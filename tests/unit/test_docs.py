@@ -6,6 +6,7 @@ exist), every relative link and image resolves, and the site builds with ``mkdoc
 from __future__ import annotations
 
 import html.parser
+import itertools
 import os
 import re
 import shlex
@@ -156,7 +157,7 @@ WORKSPACES = Path("calib-runs")
 def _shell_writes(words: list[str]) -> list[Path]:
     """What a page's non-calib command line creates: ``cp``'s and ``mkdir``'s targets, a
     redirection's file."""
-    out = [Path(w) for a, w in zip(words, words[1:]) if a in (">", ">>")]
+    out = [Path(w) for a, w in itertools.pairwise(words) if a in (">", ">>")]
     args = [w for w in words[1:] if not w.startswith("-")]
     if words[0] == "cp" and args:
         out.append(Path(args[-1]))
