@@ -29,33 +29,38 @@ EDGE = 1e-9
 
 def read_points(experiment: Experiment, path: Path) -> list[dict[str, float]]:
     """The points of a CSV with one column per parameter (the experiment's units), as SI values.
-    Other columns are kept by the caller's table and ignored here."""
+    A parameter's column is its name or its label (name and unit, as posterior.csv and design.csv
+    write it).  Other columns are kept by the caller's table and ignored here."""
     try:
         table = pd.read_csv(path)
     except FileNotFoundError:
         raise CalibError("no such file", path=path) from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise CalibError(f"not a CSV table: {str(exc).splitlines()[0]}", path=path) from None
-    missing = [n for n in experiment.space.names if n not in table.columns]
+    columns = {
+        p.name: next((c for c in (p.name, p.label) if c in table.columns), None)
+        for p in experiment.space
+    }
+    missing = [n for n, c in columns.items() if c is None]
     if missing:
         raise CalibError(
-            f"no column for {', '.join(missing)} (one column per parameter, "
-            "in the experiment's units)",
+            f"no column for {', '.join(missing)} (one column per parameter, named as the "
+            "parameter or with its unit as posterior.csv names it, in the experiment's units)",
             path=path,
             field=missing[0],
         )
     if not len(table):
         raise CalibError("no points (the table has a header and no rows)", path=path)
     points = []
-    for i, row in enumerate(table.itertuples(index=False), start=2):
+    for i, (_, row) in enumerate(table.iterrows(), start=2):
         values = {}
         for p in experiment.space:
             where = f"{p.name} (line {i})"
             try:
-                v = float(getattr(row, p.name))
+                v = float(row[columns[p.name]])
             except (TypeError, ValueError):
                 raise CalibError(
-                    f"{getattr(row, p.name)!r} is not a number", path=path, field=where
+                    f"{row[columns[p.name]]!r} is not a number", path=path, field=where
                 ) from None
             if not math.isfinite(v):
                 raise CalibError(f"{v} is not a finite number", path=path, field=where)

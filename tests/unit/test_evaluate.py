@@ -129,3 +129,14 @@ def test_the_command_refuses_bad_points_with_exit_2_and_writes_nothing(tmp_path,
     assert code == 2
     assert "points.csv" in err and "friction (line 2)" in err and "Traceback" not in err
     assert not (tmp_path / "ws").exists()
+
+
+def test_the_columns_of_posterior_csv_are_read_by_their_labels(tmp_path):
+    """posterior.csv names a parameter with a unit by its label (cohesion_energy_density_kJ_m3):
+    calib evaluate takes its samples as they are."""
+    exp = load_experiment(QUICKSTART)
+    rows = [{exp.space[n].label: v for n, v in row.items()} for row in _rows([0.5, 0.7])]
+    assert "cohesion_energy_density_kJ_m3" in rows[0]
+    points = read_points(exp, _points(tmp_path, rows, "posterior.csv"))
+    assert [p["friction"] for p in points] == [0.5, 0.7]
+    assert points[1]["cohesion_energy_density"] == pytest.approx(10e3)
