@@ -8,7 +8,8 @@
 Each twin is drawn uniformly in the experiment's parameter space (``--experiment``, default the
 quickstart's; ``experiments/powder1_free_flowing`` for an EEPA powder's) with the seed
 ``--seed + k`` (``calib twin``: one real tiny simulation at the drawn parameters, insertion seed 2,
-becomes the measured data), then calibrated as the README's worked example does:
+becomes the measured data), then calibrated as the quickstart tutorial
+(docs/tutorial/quickstart.md) does:
 ``calib optimise`` (jobs at once), ``calib noise --seeds 4 --at best`` (the replicate scatter the
 likelihood uses) and ``calib posterior`` (default steps), with the ``--strategy`` it is given
 (``[calibration] strategy``).  Per twin and parameter: the truth, the posterior's median and 90 %

@@ -7,8 +7,8 @@ half of it.
 
 Cases (every one a real LIGGGHTS FT4 run, tiny preset unless named):
 
-* ``failedN``: the five FT4 points that throw particles under the weaker rule (README, *Unstable
-  runs*), seed 1, their surface energy in SI and no pull-off force;
+* ``failedN``: the five FT4 points that throw particles under the weaker rule (docs/decisions.md,
+  the time-step rule), seed 1, their surface energy in SI and no pull-off force;
 * ``pb1-rowK-sS`` / ``pb2-rowK-sS``: the 12 rows of each powder's Plackett-Burman design over its
   box (stress Bond numbers), insertion seeds 1 and 2.  Seed 1 is exactly what
   ``calib run plackett-burman`` runs (same run ids), so a workspace shared with it reuses them;

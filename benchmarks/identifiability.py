@@ -11,7 +11,7 @@ specific energy, from one run), the heap of ``experiments/quickstart_heap``, the
 ``experiments/quickstart_shear_cell``, each with its own tolerances (their replicate scatter, in
 their files).  Each twin is drawn uniformly in the quickstart's parameter space with the seed
 ``--seed + k`` and simulated once (``calib twin``, insertion seed 2); it is then calibrated twice,
-as the README's worked example does (``calib optimise``, ``calib noise --seeds 4 --at best``,
+as the quickstart tutorial does (``calib optimise``, ``calib noise --seeds 4 --at best``,
 ``calib posterior``):
 
 - (a) ``bfe``: the FT4 BFE measurement alone (BFE, torque curve, poured bulk density);

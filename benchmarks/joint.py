@@ -7,7 +7,7 @@ bulk density, on the same deck.
 Each twin is drawn uniformly in ``experiments/quickstart_cycle``'s parameter space with the seed
 ``--seed + k`` and simulated once (``calib twin`` of that deck with a single ``[measured]``,
 insertion seed 2): its BFE curve, poured bulk density, conditioned bulk density and specific
-energy become the measured data.  It is then calibrated twice, as the README's worked example does
+energy become the measured data.  It is then calibrated twice, as the quickstart tutorial does
 (``calib optimise``, ``calib noise --seeds 4 --at best``, ``calib posterior``):
 
 - (a) ``bfe``: scored on the BFE, the torque curve and the poured bulk density (the paper's

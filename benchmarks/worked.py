@@ -1,4 +1,5 @@
-"""The README's worked example as one call, for the benchmarks that repeat it on many twins:
+"""The quickstart tutorial's calibration (docs/tutorial/quickstart.md) as one call, for the
+benchmarks that repeat it on many twins:
 ``calib optimise`` (jobs at once), ``calib noise --seeds 4 --at best`` (the replicate scatter the
 likelihood uses) and ``calib posterior`` (default steps), in one workspace."""
 

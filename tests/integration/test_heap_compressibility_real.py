@@ -33,8 +33,8 @@ def test_a_cohesionless_heap_steepens_with_sliding_and_rolling_friction(
 ):
     """Two heaps of the quickstart's powder without cohesion (1 kJ/m3, the range's floor), the
     cylinder lifted at 20 mm/s (half the shipped experiment's run time): low friction and rolling
-    friction slump flatter than high.  Measured over three insertion seeds each (README): 6.7 +- 0.4
-    deg against 15.3 +- 1.1 deg."""
+    friction slump flatter than high.  Measured over three insertion seeds each
+    (docs/rigs/heap.md): 6.7 +- 0.4 deg against 15.3 +- 1.1 deg."""
     exp = tmp_path / "heap"
     shutil.copytree(EXPERIMENTS / "quickstart_heap", exp)
     toml = (
@@ -116,8 +116,8 @@ def test_an_eepa_bed_holds_every_step_of_the_compressibility(
     liggghts_bin, eepa_compressibility, tmp_path, capsys
 ):
     """Powder 1's EEPA material at k2/k1 = 10 (friction 0.5), two of the nine stresses: at the
-    Hertz gain the piston chattered and no EEPA run held its steps (README); at the EEPA gains each
-    step holds its force within the 2 % the result checks."""
+    Hertz gain the piston chattered and no EEPA run held its steps (docs/rigs/compressibility.md);
+    at the EEPA gains each step holds its force within the 2 % the result checks."""
     exp = eepa_compressibility
     text = (exp / "experiment.toml").read_text()
     old = "normal_stresses_kPa = [0.5, 1, 2, 4, 6, 8, 10, 12, 15]"

@@ -224,7 +224,7 @@ def load_measured(path: Path, raw: Any, settings: FT4Settings | None = None) -> 
                 path,
                 f"measured.{key}",
                 f"the deck does not measure it: set ft4.{setting} "
-                "(see the README, The FT4's whole test cycle)",
+                "(docs/rigs/ft4.md, The whole test cycle)",
             )
         cycle[key] = value
     bulk = table.get("bulk_density_g_ml")
