@@ -40,7 +40,7 @@ PRESETS: dict[str, Preset] = {
         0.01,
         1.5,
         0.5,
-        "demo: the FT4 quick bed (12 mm, ~840 bi-spheres)",
+        "demo: the FT4 quick bed (12 mm, ~865 bi-spheres)",
     ),
     "paper": Preset(
         "paper",

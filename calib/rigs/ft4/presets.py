@@ -50,7 +50,7 @@ PRESETS: dict[str, Preset] = {
         0.005,
         0.02,
         1.5,
-        "demo and laptops: ~840 bi-spheres, 12 mm bed, 19.5 mm blade, minutes on one core",
+        "demo and laptops: ~865 bi-spheres, 12 mm bed, 19.5 mm blade, minutes on one core",
         min_blade_gap=1.1,
     ),
     "paper": Preset(

@@ -40,7 +40,7 @@ PRESETS: dict[str, Preset] = {
         0.02,
         1.5,
         2.0,
-        "demo: a 24 mm cylinder, ~1150 bi-spheres, minutes on one core",
+        "demo: a 24 mm cylinder, ~1040 bi-spheres, minutes on one core",
     ),
     "paper": Preset(
         "paper",
@@ -50,7 +50,7 @@ PRESETS: dict[str, Preset] = {
         0.02,
         2.0,
         3.0,
-        "the paper's particle size: a 32 mm cylinder, ~42000 bi-spheres, hours on one core",
+        "the paper's particle size: a 32 mm cylinder, ~38600 bi-spheres, hours on one core",
     ),
 }
 
