@@ -67,6 +67,8 @@ def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin, capsys
     assert float((flow["flow_rate_g_s"] * dt).sum()) == pytest.approx(
         summary["mass_out_g"], rel=1e-6
     )
+    # the run's summary and the analysis give one mean flow rate
+    assert result["mean_flow_rate_g_s"] == pytest.approx(summary["mean_flow_rate_g_s"], rel=1e-9)
     bins = pd.read_csv(run_dir / "analysis" / "bin_mass.csv")
     assert bins.iloc[0, 2:].min() > 0  # every dose unit holds powder at the start of discharge
     assert summary["floor_covered_area_mm2"] > 0

@@ -183,3 +183,14 @@ def test_compare_puts_both_powders_side_by_side_under_their_labels(tmp_path, png
         "x (a)",
         "x (b)",
     ]
+
+
+def test_outlet_flow_counts_the_first_interval_from_an_empty_outlet():
+    """A run's summary and calib dosing analyse give one mean flow rate: both take the first
+    sample as the end of the first output interval, from an empty outlet."""
+    raw = pd.DataFrame({"time_s": [0.1, 0.2, 0.3, 0.4], "outlet_mass_kg": [2e-4, 2e-4, 4e-4, 4e-4]})
+    flow = analysis.outlet_flow(raw, 0.1)
+    assert flow["time_s"].to_numpy() == pytest.approx([0.1, 0.2, 0.3, 0.4])
+    assert flow["flow_rate_g_s"].to_numpy() == pytest.approx([2.0, 0.0, 2.0, 0.0])
+    assert flow["flow_rate_g_s"].mean() == pytest.approx(1.0)  # 0.4 g in 0.4 s
+    assert len(analysis.outlet_flow(raw.iloc[:0], 0.1)) == 0

@@ -188,6 +188,16 @@ def flow_rate(time_s: np.ndarray, outlet_mass_kg: np.ndarray) -> pd.DataFrame:
     )
 
 
+def outlet_flow(raw: pd.DataFrame, output_interval: float) -> pd.DataFrame:
+    """The outlet's mass and flow rate of a run's raw samples (``read_raw``): the first sample
+    closes the first output interval, from an empty outlet, so every interval of the run counts
+    (the run's summary and ``calib dosing analyse`` both use it)."""
+    if not len(raw):
+        return flow_rate(np.empty(0), np.empty(0))
+    t0 = raw["time_s"].iloc[0] - output_interval
+    return flow_rate(np.r_[t0, raw["time_s"]] - t0, np.r_[0.0, raw["outlet_mass_kg"]])
+
+
 def peakiness(rate: np.ndarray) -> float:
     """Coefficient of variation std/mean of the flow rate (NaN when nothing flowed)."""
     r = np.asarray(rate, dtype=float)
@@ -360,9 +370,7 @@ def analyse_directory(
     raw_path = run_dir / RAW
     flow = flow_rate(np.empty(0), np.empty(0))
     if raw_path.is_file():
-        raw = read_raw(raw_path)
-        t0 = raw["time_s"].iloc[0] - plan.preset.output_interval if len(raw) else 0.0
-        flow = flow_rate(np.r_[t0, raw["time_s"]] - t0, np.r_[0.0, raw["outlet_mass_kg"]])
+        flow = outlet_flow(read_raw(raw_path), plan.preset.output_interval)
     flow.to_csv(out / "flow_rate.csv", index=False, float_format="%.9g")
     summary["mass_out_g"] = float(flow["outlet_mass_g"].iloc[-1]) if len(flow) else 0.0
     summary["mean_flow_rate_g_s"] = float(flow["flow_rate_g_s"].mean()) if len(flow) else math.nan

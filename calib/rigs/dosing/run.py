@@ -153,7 +153,7 @@ def parse(run_dir: Path, spec: dict) -> dict:
         df = read_raw(raw)
         result["samples"] = int(len(df))
         if len(df) >= 2:
-            flow = analysis.flow_rate(df["time_s"].to_numpy(), df["outlet_mass_kg"].to_numpy())
+            flow = analysis.outlet_flow(df, plan.preset.output_interval)
             result["mean_flow_rate_g_s"] = float(flow["flow_rate_g_s"].mean())
             vals = df.drop(columns=["time_s"]).to_numpy()
             if not np.all(np.isfinite(vals)):
