@@ -225,5 +225,5 @@ def dosing_compare(
         if not (d / "result.json").is_file():
             raise CalibError("not a finished dosing run directory (no result.json)", path=d)
     table = compare_runs(run_a, run_b, out, (label_a, label_b))
-    echo(table.to_string())
+    echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     echo(f"written to {out}")
