@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 
 def log_axes(samples: pd.DataFrame, experiment) -> pd.DataFrame:
@@ -120,6 +121,11 @@ def plot_profile(samples: pd.DataFrame, space, pair: tuple[str, str, float], pat
         ax.set_xscale("log")
     if b.scale == "log":
         ax.set_yscale("log")
+    for axis, p in ((ax.xaxis, a), (ax.yaxis, b)):
+        if p.scale == "log":  # plain numbers at 1-2-5 of each decade, no crowded minor labels
+            axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+            axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            axis.set_minor_formatter(NullFormatter())
     ax.set_title(f"the strongest compensation: correlation {pair[2]:+.2f}", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
