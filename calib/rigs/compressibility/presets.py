@@ -50,7 +50,7 @@ PRESETS: dict[str, Preset] = {
         0.01,
         2.0,
         1.0,
-        "the full 10 mL split at the paper's particle size: ~22000 bi-spheres, hours on one core",
+        "the full 10 mL split at the paper's particle size: ~22500 bi-spheres, hours on one core",
     ),
 }
 

@@ -60,7 +60,7 @@ PRESETS: dict[str, Preset] = {
         0.002,
         0.02,
         2.0,
-        "the full vessel at the meso scale: ~22000 bi-spheres, hours on one core",
+        "the full vessel at the meso scale: ~22500 bi-spheres, hours on one core",
     ),
 }
 
