@@ -322,3 +322,12 @@ def test_the_cli_page_names_every_command(site):
     assert {f"calib {name}" for name in listed} <= set(expected)
     missing = [p for p in expected if p.replace(" ", "-") not in refs.ids]
     assert missing == []
+
+
+def test_every_generated_reference_page_has_one_title(site):
+    """A help text or docstring rendered as markdown must not make headings of its own (a wrapped
+    line that starts with ``#`` becomes one and breaks the page's contents)."""
+    _, out = site
+    for page in sorted((out / "reference").glob("*/index.html")):
+        titles = re.findall(r"<h1[ >]", page.read_text())
+        assert len(titles) == 1, f"{page.relative_to(out)}: {len(titles)} <h1> headings"

@@ -57,9 +57,8 @@ def bfe(
     """Basic flowability energy of a torque and force curve, in mJ.
 
     Eq. 1 of the paper on a curve of height_mm, torque_mNm and force_N.  calib's own ft4.csv names
-    the blade it was simulated with (comment lines # blade_diameter_mm = ... and
-    # helix_angle_deg = ...); for a file that names none, the blade is assumed and said so.  Prints
-    the BFE; writes no file.
+    the blade it was simulated with (its comment lines blade_diameter_mm and helix_angle_deg); for
+    a file that names none, the blade is assumed and said so.  Prints the BFE; writes no file.
     """
 
     csv = path / CURVE if path.is_dir() else path
