@@ -1,4 +1,4 @@
-"""Checks of the values read from a TOML file: each mistake one :class:`~calib.errors.CalibError`
+"""Checks of the values read from a TOML file: each mistake one ``calib.errors.CalibError``
 naming the file and the field (``experiment.py`` and every rig's settings and measurements)."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The one error type for user mistakes.
 
-Anything the user can fix (a bad file, a bad value, a missing binary) raises :class:`CalibError`
+Anything the user can fix (a bad file, a bad value, a missing binary) raises ``CalibError``
 with one line that names the file, the field and what is wrong.  The CLI turns it into that line
 on stderr and exit code 2.  A simulation that ran and failed is *not* an error: it is data
 (``status`` and ``reason`` in its ``result.json``).

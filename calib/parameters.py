@@ -1,8 +1,8 @@
 """Calibration parameters: coded levels (-1 .. +1) to physical values and back.
 
-A :class:`Parameter` maps the coded interval [-1, +1] onto its physical bounds, linearly or on a
+A ``Parameter`` maps the coded interval [-1, +1] onto its physical bounds, linearly or on a
 log scale (the geometric mean is coded 0).  Values inside the code are SI; the unit named in the
-experiment file is converted once on the way in (see :mod:`calib.config.units`).
+experiment file is converted once on the way in (see ``calib.config.units``).
 """
 
 from __future__ import annotations

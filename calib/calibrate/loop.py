@@ -1,13 +1,13 @@
 """``calib optimise``: from the first runs to a calibrated material (paper, section 2.2, and
 beyond).
 
-The strategy runs its first trials (:mod:`calib.calibrate.strategies`: the Plackett-Burman
+The strategy runs its first trials (``calib.calibrate.strategies``: the Plackett-Burman
 screening, or a space-filling design); then, until a trial meets every target or the budget is
 spent, the strategy proposes the next ``--jobs`` trials from the finished ones and they are run.
 ``--identify N`` adds N trials after the match where they shrink the posterior most.  The whole
 state is in the workspace (``proposals.json`` and the run directories), so an interrupted
 calibration resumes to the same history.  The end (``history.csv``, ``calibrated.toml``, the plots)
-is :mod:`calib.calibrate.outcome`'s.
+is ``calib.calibrate.outcome``'s.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """What the loop minimises and how it judges a prediction: the residuals of a response model in
-units of tolerance, and the verdict (the trial's score, :func:`calib.study.trial.score`) on
+units of tolerance, and the verdict (the trial's score, ``calib.study.trial.score``) on
 predicted responses, from which P(a run meets every target) follows."""
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ estimate of each parameter's band, the notes, and the plots.
 
 The band is a screening estimate: a linear response model of the finished trials, weighted around
 the best one, gives each parameter's standard deviation in coded units from its sensitivities over
-the run-to-run noise (:func:`calib.calibrate.proposals.identifiability`); a parameter whose 95 %
+the run-to-run noise (``calib.calibrate.proposals.identifiability``); a parameter whose 95 %
 band covers more than half its range is not identified by these targets.  ``calib posterior``
 replaces it with the posterior's interval and verdict.
 """
@@ -50,7 +50,7 @@ class Calibration:
 
 
 def finish(loop) -> Calibration:
-    """Write what a calibration ends with (:class:`calib.calibrate.loop.Loop`) and return it."""
+    """Write what a calibration ends with (``calib.calibrate.loop.Loop``) and return it."""
     experiment, root, notes = loop.experiment, loop.root, loop.notes
     shrinking = loop.state.count("identify")
     if shrinking:

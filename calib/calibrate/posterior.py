@@ -597,7 +597,7 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
 
 def posterior_band(experiment: Experiment, result: PosteriorResult) -> Band:
     """The posterior's 90 % interval and median of every parameter (SI), and the parameters whose
-    interval spans more than :data:`NOT_IDENTIFIED_WIDTH` of their range."""
+    interval spans more than ``NOT_IDENTIFIED_WIDTH`` of their range."""
     phys = experiment.space.to_physical(result.coded)
     bounds = {
         p.name: (float(np.percentile(phys[:, j], 5)), float(np.percentile(phys[:, j], 95)))

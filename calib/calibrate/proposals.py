@@ -1,8 +1,8 @@
 """The pure parts of the calibration loop: a trust-region proposal from a weighted linear response
-model, the surrogates' proposals (:mod:`calib.calibrate.surrogate`), identifiability and an
+model, the surrogates' proposals (``calib.calibrate.surrogate``), identifiability and an
 uncertainty band.
 
-What is compared with what is the rig's (:class:`~calib.rigs.base.CalibratedRig`): its errors
+What is compared with what is the rig's (``calib.rigs.base.CalibratedRig``): its errors
 against the measured targets, their tolerances (the experiment's ``[targets]``) and the residual
 terms the proposals minimise.  A run meets the targets when every error is within its tolerance;
 its *score* is the largest error / tolerance (<= 1 means converged), the one number every search

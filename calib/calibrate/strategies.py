@@ -2,7 +2,7 @@
 
 Each strategy has one interface: its first runs (``design``), how it runs them (``screen``) and
 where the next ``n`` trials go once a model can be fitted (``propose``).  The loop itself (what is
-run, resumed, matched, identified) is the same for every strategy (:mod:`calib.calibrate.loop`).
+run, resumed, matched, identified) is the same for every strategy (``calib.calibrate.loop``).
 
 ``paper``          the 12-run Plackett-Burman screening, then the paper's first estimate (bounded
                    least squares on the screening's linear model), then the surrogates' least
@@ -40,7 +40,7 @@ class Strategy:
 
     def screen(self, loop, first: list[Trial]) -> list[Trial]:
         """Run the first trials (resumed where done) on the loop
-        (:class:`calib.calibrate.loop.Loop`); returns those the calibration keeps."""
+        (``calib.calibrate.loop.Loop``); returns those the calibration keeps."""
         loop.run(first, "screening", retry_failed=loop.retry_failed)
         return first
 

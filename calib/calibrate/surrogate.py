@@ -6,12 +6,12 @@ kernel, or that plus a linear trend (a screening's runs show a trend, as its mai
 long before they show curvature), whichever has the larger marginal likelihood, and a white-noise
 term for the run-to-run scatter: fitted, or fixed at the scatter ``calib noise`` measured (fitted
 to a dozen runs it runs to its lower bound and the GP interpolates every run).  The latent
-variance is widened until the leave-one-out errors fit it (:func:`loo_inflation`).
+variance is widened until the leave-one-out errors fit it (``loo_inflation``).
 
-The loop asks a :class:`Surrogate` (an emulator per response, in the responses' units) for one new
-run's predictive distribution; the posterior fits an :class:`Emulator` per likelihood term (an
+The loop asks a ``Surrogate`` (an emulator per response, in the responses' units) for one new
+run's predictive distribution; the posterior fits an ``Emulator`` per likelihood term (an
 observable's logarithm, a curve's principal component) and asks for its mean and latent spread.
-Both evaluate the fitted kernel in numpy (:meth:`Emulator.predict`): the loop's optimiser calls it
+Both evaluate the fitted kernel in numpy (``Emulator.predict``): the loop's optimiser calls it
 for one point at a time tens of thousands of times, where scikit-learn's ``predict`` validates
 its input and walks the kernel tree on every call; the tests compare the two.
 """
@@ -38,7 +38,7 @@ RESTARTS = 3  # optimiser restarts of each kernel's hyperparameters
 @dataclass
 class Emulator:
     """A fitted GP of one response: mean and latent standard deviation in the response's units;
-    the white noise it holds (the run-to-run scatter) apart, as :attr:`noise_std`."""
+    the white noise it holds (the run-to-run scatter) apart, as ``noise_std``."""
 
     gp: object
     centre: float
@@ -103,7 +103,7 @@ def fit_emulator(
     response's units) fixes the white noise at the measured scatter; ``min_runs`` (default: the
     parameters + 2) is the fewest finished runs it is fitted to.  The fit is deterministic, so the
     same inputs (a resumed calibration refitting what it fitted before) return the same emulator
-    from a cache of the last :data:`CACHED` fits."""
+    from a cache of the last ``CACHED`` fits."""
     X, y = np.ascontiguousarray(X, dtype=float), np.ascontiguousarray(y, dtype=float)
     key = hashlib.sha256(
         X.tobytes() + y.tobytes() + repr((X.shape, seed, noise_std, widen, min_runs)).encode()
@@ -118,7 +118,7 @@ def fit_emulator(
     return emulator
 
 
-#: how many fits :func:`fit_emulator` keeps (a loop's surrogates and a posterior's emulators are a
+#: how many fits ``fit_emulator`` keeps (a loop's surrogates and a posterior's emulators are a
 #: few dozen)
 CACHED = 256
 _FITTED: OrderedDict[bytes, Emulator] = OrderedDict()
@@ -201,7 +201,7 @@ def loo_inflation(gp) -> float:
 
 
 class Surrogate:
-    """The loop's response surfaces: an :class:`Emulator` per response (in its units), fitted to
+    """The loop's response surfaces: an ``Emulator`` per response (in its units), fitted to
     every finished run, each on the runs where it is finite (at least three).  ``noise`` fixes a
     response's white noise at its measured run-to-run scatter; ``widen`` (default) widens the
     latent variance by the leave-one-out factor."""

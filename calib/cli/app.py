@@ -1,6 +1,6 @@
 """The ``calib`` command line: parses arguments and calls the library, nothing else.
 
-Every user mistake is a :class:`~calib.errors.CalibError`: one line on stderr, exit code 2, no
+Every user mistake is a ``calib.errors.CalibError``: one line on stderr, exit code 2, no
 traceback.  Each command group is a module of this package, each rig's own commands its ``cli``
 module (``calib dosing ...``, ``calib bfe``).
 """

@@ -3,8 +3,8 @@
 One batch job is one Dask worker process owning ``cores`` cores (advertised as the worker
 resource ``cores``, so a run with ``mpi = N`` takes N of them); ``n_jobs`` such jobs are asked
 for.  ``mpirun`` is the MPI launcher the worker uses for runs with ``mpi > 1``; the job script
-exports it as ``CALIB_MPIRUN``.  Every bad field is a :class:`CalibError` naming the file and the
-field.  :func:`job_script` shows the batch script that would be submitted, without SLURM or PBS
+exports it as ``CALIB_MPIRUN``.  Every bad field is a ``CalibError`` naming the file and the
+field.  ``job_script`` shows the batch script that would be submitted, without SLURM or PBS
 installed and without starting a scheduler.
 """
 
@@ -92,7 +92,7 @@ class ClusterConfig:
 def parse_cluster_section(
     kind: str, section: Any, *, source: str | Path | None = None
 ) -> ClusterConfig:
-    """Validate one ``[cluster.<kind>]`` table (a dict) into a :class:`ClusterConfig`."""
+    """Validate one ``[cluster.<kind>]`` table (a dict) into a ``ClusterConfig``."""
     where = f"cluster.{kind}"
     if kind not in KINDS:
         raise CalibError(

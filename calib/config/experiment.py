@@ -1,6 +1,6 @@
-"""``experiments/<name>/experiment.toml`` -> a validated, frozen :class:`Experiment`.
+"""``experiments/<name>/experiment.toml`` -> a validated, frozen ``Experiment``.
 
-Every mistake in the file raises :class:`~calib.errors.CalibError` naming the file and the
+Every mistake in the file raises ``calib.errors.CalibError`` naming the file and the
 field.
 """
 

@@ -3,7 +3,7 @@
 The first calibration stage (paper, section 2.2) runs a 12-run Plackett–Burman design over up to
 11 contact parameters.  Columns of the design that no parameter uses are kept as *dummy factors*:
 their apparent effects are pure noise and give the standard error of an effect
-(:mod:`calib.doe.response`).
+(``calib.doe.response``).
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ TOLERANCE = 1e-12
 
 @dataclass(frozen=True)
 class Estimate:
-    """Result of :func:`first_estimate`.
+    """Result of ``first_estimate``.
 
     ``coded`` follows the order of the parameter space; ``values`` are SI; ``predicted`` holds
     every response of the model at the estimate; ``residuals`` are (predicted - target) / scale

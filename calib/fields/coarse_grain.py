@@ -10,7 +10,7 @@ exactly one and ``sum(rho) * cell_volume`` equals the mass of the particles insi
 rounding error: nothing is lost at the cut-off or at the grid boundary (the kernel of a particle
 near the boundary is renormalised over the cells inside the grid).  The truncated 1-D Gaussians make
 the product kernel cut on a cube of half-width ``cutoff * w`` rather than on a sphere.  Particles
-whose centre lies outside the box are ignored; :func:`count_outside` counts them (the command
+whose centre lies outside the box are ignored; ``count_outside`` counts them (the command
 reports it).
 A kernel narrower than the cells still conserves: the particle then falls on its own cell.
 
@@ -35,7 +35,7 @@ own part of the branch vector), which is what makes ``div sigma_c`` equal the co
 In ``'point'`` mode the whole ``-f (x) b`` is put at the contact point (faster, less smooth).
 Either way the sum over the grid of ``sigma_c * cell_volume`` is exactly ``-sum_c f_c (x) b_c``.
 
-Clumps (multisphere).  :func:`merge_clumps` groups the spheres by body id: the body's mass is the
+Clumps (multisphere).  ``merge_clumps`` groups the spheres by body id: the body's mass is the
 sum of its spheres', placed at their mass-weighted centre, with their mass-weighted mean velocity
 (the exact centre-of-mass velocity of a rigid body) and the sum of their volumes.
 
@@ -430,7 +430,7 @@ class FieldAverager:
 
 
 def time_average(frames: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """Time average of a list of frame fields (see :class:`FieldAverager`)."""
+    """Time average of a list of frame fields (see ``FieldAverager``)."""
     averager = FieldAverager()
     for fields in frames:
         averager.add(fields)

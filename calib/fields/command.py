@@ -2,7 +2,7 @@
 
 Particle dumps (``dump custom``) need the columns ``id x y z vx vy vz radius`` and ``mass`` (or
 ``density``, then ``mass = density * 4/3 pi r^3``).  With a body-id column (``id_multisphere``, else
-``mol``) the spheres are merged into clumps (see :func:`calib.fields.coarse_grain.merge_clumps`).
+``mol``) the spheres are merged into clumps (see ``calib.fields.coarse_grain.merge_clumps``).
 
 Contact dumps (``dump local`` of ``compute pair/gran/local``) are matched to particle frames by
 timestep.  Their columns are named ``c_ID[1] ... c_ID[n]`` by LIGGGHTS; the meaning follows the

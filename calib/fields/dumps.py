@@ -16,7 +16,7 @@ the pandas C tokenizer, which is what makes the reader fast (about 200 MB/s on o
 Odd files:
 
 * a missing file, a header that is not a LIGGGHTS dump, a frame cut short in the middle of a file,
-  or a requested column absent from a frame raise :class:`~calib.errors.CalibError` naming the file
+  or a requested column absent from a frame raise ``calib.errors.CalibError`` naming the file
   (and the column);
 * a truncated *last* frame (a run killed while dumping) is dropped with a ``warnings.warn`` naming
   the file, and the complete frames are returned; ``strict=True`` raises ``CalibError`` instead;
@@ -347,5 +347,5 @@ def read_dump(
     strict: bool = False,
 ) -> list[Frame]:
     """All complete frames of one dump file or of several files in time order (see
-    :func:`iter_dump`)."""
+    ``iter_dump``)."""
     return list(iter_dump(paths, columns=columns, strict=strict))

@@ -145,7 +145,7 @@ def write_vtr(path: Path, grid: Grid, fields: Mapping[str, np.ndarray]) -> Path:
 
 
 def read_vtr_array(path: Path, name: str) -> np.ndarray:
-    """Decode one DataArray of a file written by :func:`write_vtr` (flat, VTK order); for tests."""
+    """Decode one DataArray of a file written by ``write_vtr`` (flat, VTK order); for tests."""
     text = Path(path).read_text(encoding="ascii")
     start = text.index(f'Name="{name}"')
     body = text[text.index(">", start) + 1 : text.index("</DataArray>", start)]

@@ -2,10 +2,10 @@
 
 An experiment may give EEPA's pull-off force f0, EEPA's surface energy and sJKR2's cohesion energy
 density as dimensionless numbers (``pull_off_bond``, ``surface_energy_bond``, ``cohesion_bond``);
-calib turns them into SI values for the particle size of each preset (:func:`to_si`).
+calib turns them into SI values for the particle size of each preset (``to_si``).
 
 **What is kept.**  Each number is an adhesive force over ``sigma_ref d^2``, the force that a
-reference stress ``sigma_ref`` (:data:`REFERENCE_STRESS`, 1 kPa) puts on a particle of diameter
+reference stress ``sigma_ref`` (``REFERENCE_STRESS``, 1 kPa) puts on a particle of diameter
 d (the diameter of one sphere of the bi-sphere).  A coarser meso-particle in the same vessel
 carries contact forces that grow as d^2 at the same bulk stress (a bed's stresses are rho_b g H,
 whatever the particle size), so an adhesive force that grows as d^2 keeps the ratio of adhesion
@@ -25,7 +25,7 @@ The classic Bond number F_adh / (m g) is not kept: at one value, a paper-preset 
     force F_ref = sigma_ref d^2: loading k1 delta^dex = F_ref, plastic overlap lambda delta, a the
     radius of the lens at that overlap (``calculate_k_adh`` in src/normal_model_edinburgh.h);
     gamma = Bo F_ref / (1.5 pi a).  The number is that of the uncapped f_min: LIGGGHTS caps it at
-    k2 delta_p,max^dex / 2, which :func:`capped_fraction` reports.
+    k2 delta_p,max^dex / 2, which ``capped_fraction`` reports.
 ``cohesion_bond``
     sJKR2's force c A of two spheres loaded elastically to F_ref (Hertz), A = 2 pi R delta:
     c = Bo F_ref / (2 pi R delta).  (sJKR2's energy density is already a stress; the number
@@ -108,7 +108,7 @@ def to_si(name: str, bond: float, values: dict[str, float], model: str, radius: 
 
 
 def bond_of(name: str, values: dict[str, float], model: str, radius: float) -> float:
-    """The inverse of :func:`to_si`: the Bond number of the material's SI value."""
+    """The inverse of ``to_si``: the Bond number of the material's SI value."""
     unit = to_si(name, 1.0, values, model, radius)
     return values[BOND_TARGETS[name]] / unit + 0.0 if unit else 0.0  # (+ 0.0: no "-0.0" for f0 = 0)
 

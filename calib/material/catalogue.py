@@ -15,8 +15,8 @@ Two contact models:
     Hertz-Mindlin with the simplified JKR cohesion ``sjkr2`` (``cohesion_energy_density``,
     J/m3) and ``epsd2`` rolling friction: the robust alternative.
 
-The integration step is :mod:`calib.material.timestep`'s; the
-:class:`~calib.material.properties.Material` of a set of values is :mod:`calib.material.properties`.
+The integration step is ``calib.material.timestep``'s; the
+``calib.material.properties.Material`` of a set of values is ``calib.material.properties``.
 """
 
 from __future__ import annotations

@@ -265,7 +265,7 @@ def loading_force(delta: float, contact: Contact) -> float:
 
 def overlap_at_force(force: float, contact: Contact) -> float:
     """The overlap (m) at which first loading reaches ``force`` (N): the root of
-    :func:`loading_force` above the minimum of the curve, below the sphere radius."""
+    ``loading_force`` above the minimum of the curve, below the sphere radius."""
     from scipy.optimize import brentq, minimize_scalar
 
     r = contact.radius_i

@@ -50,7 +50,7 @@ MAX_SEED = (INT32_MAX - 1 - PRIME_GAP - _SEED_BASE - _STREAM_STEP * MAX_STREAM) 
 
 def prime_seed(seed: int, stream: int) -> int:
     """A prime above 10000 (LIGGGHTS requires one): the first prime at or above
-    10007 + 1000 stream + 7919 seed, below 2**31 - 1 for seeds up to :data:`MAX_SEED`.  Distinct
+    10007 + 1000 stream + 7919 seed, below 2**31 - 1 for seeds up to ``MAX_SEED``.  Distinct
     per stream of one seed, and per (seed, stream) for streams 0..7 (7 * 1000 < 7919)."""
     if not 0 <= stream <= MAX_STREAM:
         raise ValueError(f"seed stream {stream} outside 0..{MAX_STREAM}")

@@ -33,7 +33,7 @@ class Material:
         radius: float | None = None,
     ) -> Material:
         """The material of ``values`` (SI) over the model's defaults.  A stress Bond number
-        stays unresolved until the sphere ``radius`` (m) is known (here or :meth:`at_size`)."""
+        stays unresolved until the sphere ``radius`` (m) is known (here or ``at_size``)."""
         if model not in CONTACT_MODELS:
             raise CalibError(
                 f"contact_model must be one of {CONTACT_MODELS}, got {model!r}",

@@ -2,7 +2,7 @@
 
 Two bounds, each taken over both pairs of a deck (particle-particle and particle-wall, each with
 its own modulus, restitution and effective mass); the step is the smaller, times
-:attr:`Numerics.timestep_scale`, rounded to two significant figures.
+``Numerics.timestep_scale``, rounded to two significant figures.
 
 **Elastic bound.**  ``RAYLEIGH_FRACTION`` of the Rayleigh time of the sphere, shortened by the
 square root of how much stiffer than first loading the model's stiffest branch is: EEPA unloads
@@ -12,7 +12,7 @@ f_lim / (delta_p,max / 2)^1.5 with f_lim = k2 delta_p,max^1.5 / 2).  A wall cont
 over a particle pair's is sqrt(Y*_pw / (sqrt(2) Y*_pp)) (k ~ Y* sqrt(R*), on m against m/2): a
 wall stiffer than the particles (up to 2^(1/4) faster for a rigid one) shortens the bound by
 that.  A bi-sphere's contacts are slower, not faster: every sphere carries the body's mass and
-the body's tip is heavier in rotation than a lone sphere's surface (see :func:`body`), so the
+the body's tip is heavier in rotation than a lone sphere's surface (see ``body``), so the
 sphere's bound holds for it.
 
 **Damping bound.**  A dashpot force -gamma v integrated explicitly is stable while the summed

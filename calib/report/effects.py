@@ -1,6 +1,6 @@
 """Tables and plots of a study.
 
-Figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas, never through pyplot,
+Figures are built on ``matplotlib.figure.Figure`` with the Agg canvas, never through pyplot,
 so nothing global changes (a notebook keeps its backend) and no figure is left open.  A saved PNG
 is exactly ``figsize * DPI`` pixels.
 """
@@ -130,7 +130,7 @@ def plot_effects_pareto(
     """``effects.png``: |effect| per parameter as horizontal bars, largest on top, one panel per
     response; significant effects coloured, the noise (standard error of an effect) dashed.
 
-    ``ranking_df`` is the table of :func:`calib.doe.response.ranking`.
+    ``ranking_df`` is the table of ``calib.doe.response.ranking``.
     """
     order = list(dict.fromkeys(ranking_df["response"]))
     chosen = _pick(order, responses)

@@ -1,12 +1,12 @@
 """The rigs, found by name.
 
 A rig is a package: its ``rig`` module holds the module-level ``RIG`` (a
-:class:`~calib.rigs.base.Rig`), and an optional ``cli`` module adds its commands to ``calib``
+``calib.rigs.base.Rig``), and an optional ``cli`` module adds its commands to ``calib``
 (``register(app)``).  The built-in rigs are listed here; a rig in another package registers
 itself with an entry point in the group ``calib.rigs`` (``my_rig = "my_package.my_rig.rig"``, the
 module that holds its ``RIG``).
-Nothing outside ``calib.rigs`` imports a rig's package: the core asks :func:`get_rig`, the
-command line :func:`rig_cli_modules`.
+Nothing outside ``calib.rigs`` imports a rig's package: the core asks ``get_rig``, the
+command line ``rig_cli_modules``.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
-"""What every rig shares: the rig interface (the registry is in :mod:`calib.rigs`), a run's
+"""What every rig shares: the rig interface (the registry is in ``calib.rigs``), a run's
 outputs merged into ``result.json`` (written last, atomically), the deck's ``CALIB`` marker lines.
 
 A rig is one instrument or test (the FT4 BFE test, the dosing wheel).  The core (runs, designs,
-response models, the calibration loop, reports) knows a rig only through :class:`Rig` and
-:func:`get_rig`; no module outside ``calib.rigs`` imports a rig's package.
+response models, the calibration loop, reports) knows a rig only through ``Rig`` and
+``get_rig``; no module outside ``calib.rigs`` imports a rig's package.
 """
 
 from __future__ import annotations
@@ -221,7 +221,7 @@ def load_settings_table(path: Path, name: str, raw, keys: dict, cls, *, list_hin
     key to (the settings' attribute, its kind): ``None`` a string, ``bool``, ``int`` (positive),
     ``("list", factor)`` a list of positive numbers each times factor, or a number's factor to SI.
     The settings validate themselves; the contact model must be one calib knows.  Every mistake is
-    one :class:`~calib.errors.CalibError` naming the file and the field."""
+    one ``calib.errors.CalibError`` naming the file and the field."""
 
     table = ck.table(path, name, raw)
     ck.check_keys(path, name, table, keys)
@@ -277,8 +277,8 @@ class Rig:
     - ``progress_total(plan)``, ``watch(run_dir)``: optional, a finer status line of one run;
     - ``describe(result)``: optional, the lines ``calib simulate`` prints of a result.
 
-    :meth:`execute` (render, run LIGGGHTS, parse, write ``result.json`` last) is the same for every
-    rig.  A rig calibrated against measurements (:class:`CalibratedRig`) gives more.
+    ``execute`` (render, run LIGGGHTS, parse, write ``result.json`` last) is the same for every
+    rig.  A rig calibrated against measurements (``CalibratedRig``) gives more.
     """
 
     name: str = ""
@@ -329,7 +329,7 @@ class Rig:
         return []
 
     def progress_total(self, plan) -> int:
-        """How many steps of progress :meth:`watch` counts to (one: no finer progress)."""
+        """How many steps of progress ``watch`` counts to (one: no finer progress)."""
         return 1
 
     def watch(self, run_dir: Path) -> tuple[str, int]:
@@ -346,7 +346,7 @@ class Rig:
         mpi: int = 1,
         cancel=None,
     ) -> dict:
-        """Render, run and parse one run; ``result.json`` last (see :mod:`calib.runner.execute`)."""
+        """Render, run and parse one run; ``result.json`` last (see ``calib.runner.execute``)."""
         run_dir = Path(run_dir)
         started = time.time()
         plan = self.plan_from_spec(spec)
@@ -368,7 +368,7 @@ class CalibratedRig(Rig):
 
     - ``settings_table``: the experiment file's table of the rig's settings (``[ft4]``);
     - ``load_settings(path, table)`` and ``load_measurement(path, table)``: that table and the
-      ``[measured]`` one, checked (every mistake one :class:`~calib.errors.CalibError`);
+      ``[measured]`` one, checked (every mistake one ``calib.errors.CalibError``);
     - ``settings_keys``, ``measured_keys``: the keys those tables accept; ``settings_docs``,
       ``measured_docs``: what the reference says of each (meaning, unit, values allowed);
     - ``targets(measured, settings, preset)``: the measured numbers, keyed like the responses;
@@ -399,7 +399,7 @@ class CalibratedRig(Rig):
     #: the responses the screening's effect plots show
     plotted_responses: tuple[str, ...] = ()
     relative_tolerances: dict[str, tuple[str, str]] = {}
-    #: the settings table's keys as :func:`load_settings_table` reads them (TOML key -> the
+    #: the settings table's keys as ``load_settings_table`` reads them (TOML key -> the
     #: settings' attribute and its kind), and the reference's entry of each
     #: (``docs/reference/experiment-file.md``; ``tests/unit/test_docs.py`` checks every key has one)
     settings_keys: dict[str, tuple] = {}
@@ -408,7 +408,7 @@ class CalibratedRig(Rig):
     measured_keys: tuple[str, ...] = ()
     measured_docs: dict[str, ck.KeyDoc] = {}
     #: a settings table that switches on every optional measurement of the rig: the references of
-    #: the observables and of ``[targets]`` list what :meth:`configured` adds with it
+    #: the observables and of ``[targets]`` list what ``configured`` adds with it
     full_settings: dict = {}
 
     def load_settings(self, path: Path, table: dict):
@@ -445,7 +445,7 @@ class CalibratedRig(Rig):
 
     def errors(self, responses, targets) -> dict[str, float]:
         """Each error of one run's responses against the targets (a fraction; NaN where a
-        response or its target is missing): :meth:`errors_table` on one row."""
+        response or its target is missing): ``errors_table`` on one row."""
         rows = {k: np.array([float(v) if finite(v) else np.nan]) for k, v in responses.items()}
         return {k: float(v[0]) for k, v in self.errors_table(rows, targets, 1).items()}
 

@@ -3,10 +3,10 @@
 A preset is one scale of the meso-scale model: ``tiny`` (tests, twins, a first look), ``quick``
 (demos, laptops) and ``paper`` (the paper's particle size).  Each rig gives its own table of what a
 preset means for its deck (the FT4's bed height, blade and output interval in
-:mod:`calib.rigs.ft4.presets`).  The particle size is one per preset for every rig calibrated
+``calib.rigs.ft4.presets``).  The particle size is one per preset for every rig calibrated
 against measurements, so that one material calibrated on several rigs is the same particles on
 each, and so that stress Bond numbers convert to one SI value per preset
-(:mod:`calib.material.adhesion`); the experiment's ``preset`` names it.  The dosing wheel, which
+(``calib.material.adhesion``); the experiment's ``preset`` names it.  The dosing wheel, which
 runs a calibrated material rather than calibrating one, has its own sizes
 (``calib/rigs/dosing/deck.py``).
 """

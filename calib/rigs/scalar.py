@@ -2,7 +2,7 @@
 value by a relative error (the heap's angle of repose), and curves of numbers at fixed abscissae
 compared by a normalised RMS error (the compressibility at each normal stress).
 
-A rig built on :class:`ScalarRig` declares its :data:`Scalar` and :data:`CurveSet` tables and
+A rig built on ``ScalarRig`` declares its ``Scalar`` and ``CurveSet`` tables and
 gives what only it knows (settings, deck, parse, measured-table reading); the calibration-facing
 methods (targets, errors, residual terms, twin tables, the fingerprint's form) are these.  The FT4
 keeps its own: its curve is a file with its own Eq. 1.
@@ -80,7 +80,7 @@ SOURCE_DOC = ck.KeyDoc(
 
 
 def scalar_keys(scalars: dict[str, Scalar]) -> tuple[str, ...]:
-    """The keys a ``[measured]`` table of ``scalars`` takes (:func:`load_scalars`)."""
+    """The keys a ``[measured]`` table of ``scalars`` takes (``load_scalars``)."""
     return (*scalars, "source")
 
 

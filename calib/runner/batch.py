@@ -5,13 +5,13 @@ and is never run again.  A failed run is a result too (status ``failed`` and its
 not stop the others, and it is not run again unless asked (``retry_failed``: once, in this
 invocation; the earlier result is kept as ``result.failed-N.json``).  Whatever a backend's future
 raises for a run (a bug, a broken worker) is written as that run's failed ``result.json``; only a
-:class:`~calib.errors.SetupError` (no run can start here) stops the study.  On Ctrl-C, SIGTERM or
+``calib.errors.SetupError`` (no run can start here) stops the study.  On Ctrl-C, SIGTERM or
 SIGHUP the running LIGGGHTS processes are killed and no result is written for them, so the next
 invocation runs exactly those again; a process an earlier, killed calib left behind in a run
-directory is killed before the directory is used (:func:`calib.runs.liggghts.run` does it, and says
+directory is killed before the directory is used (``calib.runs.liggghts.run`` does it, and says
 so).
 
-Every count a command shows (its progress bar, its summary) is :func:`tally`'s: distinct
+Every count a command shows (its progress bar, its summary) is ``tally``'s: distinct
 simulations, one per run directory.  Two specs with the same run id (two rows of a design that
 coincide on the experiment's parameters) are one simulation, run once and counted once, as the run
 budget counts them.

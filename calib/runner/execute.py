@@ -1,13 +1,13 @@
 """One run, whatever its deck: dispatch to the deck's ``execute`` and make every failure a file.
 
 ``execute_spec`` is what every backend runs.  It looks the rig up by ``spec["deck"]``
-(:func:`calib.rigs.get_rig`) and calls its ``execute(run_dir, spec, binary, timeout_s=..., mpi=...,
+(``calib.rigs.get_rig``) and calls its ``execute(run_dir, spec, binary, timeout_s=..., mpi=...,
 cancel=...)``, which renders, runs LIGGGHTS and parses.  Whatever goes wrong inside (an exception
 in rendering, running or parsing: a bug, a cut-off output file, a full disk) ends as a failed
 ``result.json`` with the reason, and the traceback in ``calib_error.txt``: a run never stops a
 study and never stays without a result to be submitted again.  Two things are not a run's failure
-and are re-raised: :class:`Cancelled` (the study was interrupted: no result, the run is resumed)
-and :class:`~calib.errors.SetupError` (LIGGGHTS cannot start on this machine at all: the same for
+and are re-raised: ``Cancelled`` (the study was interrupted: no result, the run is resumed)
+and ``calib.errors.SetupError`` (LIGGGHTS cannot start on this machine at all: the same for
 every run).
 """
 

@@ -15,10 +15,10 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 class Terminated(KeyboardInterrupt):
-    """The study was interrupted by a signal (which one is in :data:`RECEIVED`)."""
+    """The study was interrupted by a signal (which one is in ``RECEIVED``)."""
 
 
-#: the signals received since :func:`interruptible` was entered, in order
+#: the signals received since ``interruptible`` was entered, in order
 RECEIVED: list[int] = []
 
 
@@ -34,8 +34,8 @@ def on_signal(signum, frame) -> None:
 
 @contextmanager
 def interruptible() -> Iterator[list[int]]:
-    """Handle :data:`SIGNALS` with :func:`on_signal` (in the main thread; a signal ignored when
-    calib starts, as under ``nohup``, stays ignored); yields :data:`RECEIVED`."""
+    """Handle ``SIGNALS`` with ``on_signal`` (in the main thread; a signal ignored when
+    calib starts, as under ``nohup``, stays ignored); yields ``RECEIVED``."""
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in SIGNALS:

@@ -10,7 +10,7 @@ No LIGGGHTS outlives calib.  Each process runs in its own process group and, on 
 parent-death signal (``PR_SET_PDEATHSIG`` = SIGKILL, kept across ``exec``): when the thread that
 launched it dies, however (``kill -9`` of calib included), the kernel kills it.  Each run
 directory also records its running process (``liggghts.pid``: pid, process group, host, boot,
-start time); before a directory is used again, :func:`reap_stale` kills a recorded process that
+start time); before a directory is used again, ``reap_stale`` kills a recorded process that
 is still alive (an ``mpirun`` rank the signal did not reach, a platform without it) and says so.
 """
 
@@ -199,9 +199,9 @@ def run(
     """Run LIGGGHTS in ``run_dir``; never raises for a failed simulation.
 
     ``cancel`` (set by another thread, e.g. on Ctrl-C) kills the process and raises
-    :class:`Cancelled`, so an interrupted run leaves no result behind.  With ``stall_s``, a run
+    ``Cancelled``, so an interrupted run leaves no result behind.  With ``stall_s``, a run
     during which no file of ``run_dir`` changed for that long is killed as hung (see
-    :func:`stall_limit`).
+    ``stall_limit``).
     """
     run_dir = Path(run_dir)
     if shutil.which(binary) is None:  # a path: an executable file; a name: one on PATH
@@ -301,7 +301,7 @@ if sys.platform.startswith("linux"):
 
 
 class _Launching:
-    """How deep the main thread is in :func:`launching` sections, and the exception a stop signal's
+    """How deep the main thread is in ``launching`` sections, and the exception a stop signal's
     handler deferred meanwhile."""
 
     depth = 0
@@ -318,7 +318,7 @@ def launching():
     threads, a Dask client's loop take it).  Inside a fork that bytecode can be in an at-fork hook
     (logging's ``_releaseLock``), where the handler's exception is swallowed, or in ``Popen`` after
     the fork, where it leaves the child running with no handle to kill it by.  calib's handler
-    (cli._on_signal) asks :func:`defer` first; a deferred exception is raised when the outermost
+    (cli._on_signal) asks ``defer`` first; a deferred exception is raised when the outermost
     section ends, once the caller knows its child and can stop it."""
     if threading.current_thread() is not threading.main_thread():
         yield  # a handler never runs in another thread
@@ -338,7 +338,7 @@ def launching():
 
 
 def defer(exc: BaseException) -> bool:
-    """For a signal handler: keep ``exc`` for the end of the :func:`launching` section the main
+    """For a signal handler: keep ``exc`` for the end of the ``launching`` section the main
     thread is in (True), or say that it is in none (False: raise it now)."""
     if _Launching.depth == 0:
         return False
@@ -454,7 +454,7 @@ def reap_stale(run_dir: Path) -> str | None:
     ``mpirun`` and its ranks, a LIGGGHTS and its ``orted``); say what was done.
 
     Returns None when the directory holds no live process of an earlier launch.  Raises
-    :class:`RunDirBusy` when the recorded run belongs to a calib that is still alive, or to another
+    ``RunDirBusy`` when the recorded run belongs to a calib that is still alive, or to another
     host (it cannot be checked from here): it must not be killed, nor run a second time beside
     it."""
     path = Path(run_dir) / PIDFILE

@@ -1,4 +1,4 @@
-"""A workspace of runs keyed by their spec (:mod:`calib.runs.spec` names each run directory).
+"""A workspace of runs keyed by their spec (``calib.runs.spec`` names each run directory).
 
 ``spec.json`` is written first,
 ``result.json`` last and atomically; a run is done exactly when ``result.json`` parses.  So an
@@ -51,7 +51,7 @@ def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temporary file in the same directory, then replace).
 
     The file gets the mode a plain ``open(path, "w")`` would give it (``0o666 & ~umask``), not the
-    0600 of :func:`tempfile.mkstemp`.
+    0600 of ``tempfile.mkstemp``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

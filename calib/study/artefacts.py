@@ -1,5 +1,5 @@
 """The files a study leaves in its workspace, each written and read here and nowhere else
-(``calibrated.toml`` has its own module, :mod:`calib.study.calibrated`):
+(``calibrated.toml`` has its own module, ``calib.study.calibrated``):
 
 ``design.csv``    the first runs: one row per trial, its id, coded and physical values
 ``history.csv``   every trial of a calibration in order: where it came from, its coded and physical

@@ -1,7 +1,7 @@
 """A trial: one parameter point, one run per measurement of the experiment.
 
-An experiment measures the powder with one or more rigs (:class:`~calib.config.experiment.
-Measurement`).  A trial's runs are ordinary runs (each its own hashed run directory: two trials,
+An experiment measures the powder with one or more rigs (``calib.config.experiment.
+Measurement``).  A trial's runs are ordinary runs (each its own hashed run directory: two trials,
 or two experiments, that ask for the same physics share it); its responses, targets, errors and
 tolerances are those of its measurements, each keyed as the experiment names it (``slow.bfe_mJ``;
 the unnamed measurement of a single ``[measured]`` table without a prefix).
@@ -195,7 +195,7 @@ def verdicts(
     """The score of each of ``rows`` rows of responses (``{response: array}``), inf where an error
     that has a target cannot be computed (a response no model predicts never counts as met); an
     error without a target (a measurement of the specific energy alone has no BFE) does not count,
-    as in :func:`score`."""
+    as in ``score``."""
     errs, targeted = {}, []
     for m in experiment.measurements:
         own = m.own(trial_targets)

@@ -1,5 +1,5 @@
 """The compressibility rig's presets: the particle size every calibration rig shares at a preset
-(:mod:`calib.rigs.presets`) and the bed, as the FT4 rig's (the same vessel and split height)."""
+(``calib.rigs.presets``) and the bed, as the FT4 rig's (the same vessel and split height)."""
 
 from __future__ import annotations
 

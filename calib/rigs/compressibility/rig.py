@@ -1,7 +1,7 @@
 """The FT4 compressibility test, as a rig: a servo piston presses the split bed through normal-
 stress steps; the compressibility at each is the bed's volume change in % of the split volume.
 
-Settings ``[compressibility]`` (:class:`~.deck.CompressibilitySettings`), deck (``deck``), spec
+Settings ``[compressibility]`` (``.deck.CompressibilitySettings``), deck (``deck``), spec
 (``spec``), parse (``parse``).  Responses: the compressibility (%) at each of the settings'
 normal stresses (``compressibility_pct_at_<stress>Pa``); error: the curve's NRMSE.  The rig is
 configured by its settings (the stresses name its responses).

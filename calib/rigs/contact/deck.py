@@ -7,9 +7,9 @@ default ``(1,)``) can add turning points on the way, e.g. ``(0.7, 0.3, 1)``: loa
 unload to 0.3 (into the adhesive branch when there is one), re-load past the first maximum to
 delta_max, then pull off.  Both bodies move by prescription
 (``fix move linear``; the still sphere has no integrator), gravity is off, so the contact sees
-exactly the overlap history and the normal velocity of :func:`imposed_history`.
+exactly the overlap history and the normal velocity of ``imposed_history``.
 
-The time step is calib's own rule (:func:`calib.material.timestep.stable_timestep`, derived for two
+The time step is calib's own rule (``calib.material.timestep.stable_timestep``, derived for two
 spheres of this radius).  The motion is prescribed, so no integration can go unstable here: the
 step only sets how finely the overlap history is resolved (the overlap changes by about
 1e-5 delta_max per step).

@@ -1,6 +1,6 @@
 """One contact pressed, unloaded and pulled off in LIGGGHTS, over calib's closed form, as a rig:
 the deck (``deck``), its spec, parse and comparison (``run``).  The closed forms themselves are the
-material's (:mod:`calib.material.contact`)."""
+material's (``calib.material.contact``)."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ plus a driver that reads a run directory and writes one CSV (units in the column
 PNG per analysis.
 
 1. Mass per dose unit (Figure 7): a body is in bin k when its centre lies in pocket k, the
-   pockets turning with the wheel (:func:`calib.rigs.dosing.geometry.pocket_index`); bins are
+   pockets turning with the wheel (``calib.rigs.dosing.geometry.pocket_index``); bins are
    numbered 1 (lowest) to n (highest) by the pockets' heights at the start of discharge.  The paper
    does not define its "reduction rate"; both figures here are signed like its Figure 7 (negative:
    the bin lost mass).  The *reduction rate* of a bin is its change over its first pass across

@@ -1,5 +1,5 @@
 """One dosing-wheel simulation: spec -> run directory -> ``result.json``; and the analyses of
-finished runs (:func:`analyse_run`, :func:`compare_runs`).  A failed simulation is data
+finished runs (``analyse_run``, ``compare_runs``).  A failed simulation is data
 (``status``/``reason`` in ``result.json``), never an exception.
 """
 

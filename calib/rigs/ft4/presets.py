@@ -1,5 +1,5 @@
 """The FT4 rig's presets.  A preset scales particle size (the one every rig shares at that
-preset, :mod:`calib.rigs.presets`), bed height and output interval, never the FT4 kinematics
+preset, ``calib.rigs.presets``), bed height and output interval, never the FT4 kinematics
 (tip speed and helix angle stay those of the experiment).
 
 The coarse presets also narrow the blade.  The FT4 leaves 0.75 mm between the 23.5 mm blade's tips

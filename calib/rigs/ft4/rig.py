@@ -7,7 +7,7 @@ the curves (``analysis``), the experiment file's ``[ft4]`` and ``[measured]`` ta
 Responses: the BFE (mJ), the poured bulk density (g/mL) and the torque at tenths of the traverse
 (mN·m).  Errors: the BFE's and the bulk density's relative errors, and the torque curve's NRMSE.
 With the FT4's whole test cycle on (``[ft4]`` conditioning, upward_traverse, test_cycles,
-flow_rate_speeds_mm_s) the rig configured by those settings (:meth:`FT4.configured`) also
+flow_rate_speeds_mm_s) the rig configured by those settings (``FT4.configured``) also
 measures the conditioned bulk density, the specific energy, the stability and flow rate indices,
 each with its relative error.
 """

@@ -1,5 +1,5 @@
 """One FT4 run's plan (every number of the deck, derived from its spec: the rig's ``spec``, in
-:class:`~calib.rigs.base.CalibratedRig`) and the files it writes."""
+``calib.rigs.base.CalibratedRig``) and the files it writes."""
 
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ until its lower edge is clear of the bed's top by two particle lengths; the powd
 heap, which settles.  The plate's rim (two particle lengths high, ``plate_ratio`` cylinder radii
 out) keeps the particles that roll away in the domain; a heap whose toe reaches it has spread
 over the whole plate, and the run fails rather than report a base-limited angle.  The final heap
-is written to ``heap.dump``; the angle is fitted to its silhouette (:mod:`.analysis`).
+is written to ``heap.dump``; the angle is fitted to its silhouette (``.analysis``).
 """
 
 from __future__ import annotations

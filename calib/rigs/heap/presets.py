@@ -1,5 +1,5 @@
 """The heap rig's presets: the particle size every calibration rig shares at a preset
-(:mod:`calib.rigs.presets`) and the cylinder's bore, which sets how many particles make the heap."""
+(``calib.rigs.presets``) and the cylinder's bore, which sets how many particles make the heap."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The angle of repose, as a rig: a heap formed by lifting a filled cylinder off a plate.
 
-Settings ``[heap]`` (:class:`~.deck.HeapSettings`), deck (``deck``), spec (``spec``), parse
+Settings ``[heap]`` (``.deck.HeapSettings``), deck (``deck``), spec (``spec``), parse
 (``parse``), the silhouette and its flanks (``analysis``).  Response: the angle of repose (deg),
 the heap's equivalent cone (``analysis``); its error is relative.
 """

@@ -4,7 +4,7 @@ The test (Freeman Technology's shear cell module, evaluated as ASTM D7891 does):
 blades under a flat plate sinks into the split bed under the pre-shear normal stress and turns
 until the shear stress is steady (pre-shear); then, at a lower normal stress, it turns until the
 bed fails (the peak of the shear stress: a shear point); each shear point follows its own
-pre-shear.  The shear points give the yield locus (:mod:`.analysis`).
+pre-shear.  The shear points give the yield locus (``.analysis``).
 
 Here: fill, settle and split as the compressibility rig does; the head is LIGGGHTS' servo wall
 (``mesh/surface/stress/servo``: force control along z, the compressibility rig's pressing gain).

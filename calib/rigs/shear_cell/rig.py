@@ -2,7 +2,7 @@
 lower ones, each after its own pre-shear; the yield locus from the shear points (ASTM D7891's
 evaluation).
 
-Settings ``[shear_cell]`` (:class:`~.deck.ShearCellSettings`), deck (``deck``), spec (``spec``),
+Settings ``[shear_cell]`` (``.deck.ShearCellSettings``), deck (``deck``), spec (``spec``),
 parse (``parse``), the yield locus (``analysis``).  Responses: each shear point's shear
 stress (kPa, ``shear_stress_kPa_at_<sigma>Pa``) and the pre-shear's steady shear stress
 (``preshear_shear_stress_kPa``), compared as one curve by its NRMSE.  The cohesion, the angle of

@@ -1,5 +1,5 @@
 """One shear cell run's plan (every number of the deck, derived from its spec: the rig's ``spec``,
-in :class:`~calib.rigs.base.CalibratedRig`)."""
+in ``calib.rigs.base.CalibratedRig``)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Runs on a Dask cluster: a running scheduler, a local cluster, or SLURM/PBS via dask-jobqueue.
 
-Like every backend this one only decides *where* :func:`calib.runner.execute.execute_spec` runs; the
+Like every backend this one only decides *where* ``calib.runner.execute.execute_spec`` runs; the
 workspace, resume and failure handling are the runner's.  The contract on the cluster:
 
 * **Shared filesystem.**  Workers read and write the run directories the client prepared.  At
@@ -16,7 +16,7 @@ workspace, resume and failure handling are the runner's.  The contract on the cl
   connected scheduler uses its own setting).  When it dies again the run is recorded as failed
   (``worker died twice: ...``) and its ``result.json`` is written by the client; the study goes
   on.  A LIGGGHTS process runs in its own session, so it would outlive a killed worker and race
-  the retry in the same directory: a reaper process per worker (:class:`LiggghtsReaper`) kills
+  the retry in the same directory: a reaper process per worker (``LiggghtsReaper``) kills
   them as soon as the worker is gone.
 * **Cancel (Ctrl-C).**  ``cancel()`` sets, on every worker, a worker-local ``threading.Event``
   named by this backend's token (``client.run``, no polling), which the running
@@ -108,7 +108,7 @@ def _sees_token(path: str, token: str) -> bool:
 def run_on_worker(
     run_dir: str, spec: dict, binary: str, timeout_s: float | None, mpi: int, token: str
 ) -> dict:
-    """The task: one run's :func:`calib.runner.execute.execute_spec`, on a worker."""
+    """The task: one run's ``calib.runner.execute.execute_spec``, on a worker."""
 
     path = Path(run_dir)
     if not _visible(path / SPEC):

@@ -1,7 +1,7 @@
 """Where a run's LIGGGHTS process executes.
 
 A backend only decides that: the workspace, the run directories, resume and failure handling are
-the runner's (:mod:`calib.runner.batch`) and the same for every backend.  ``LocalBackend`` keeps
+the runner's (``calib.runner.batch``) and the same for every backend.  ``LocalBackend`` keeps
 ``jobs`` LIGGGHTS processes going at once on this machine (threads that each wait on one
 process: the work is in the child processes, so threads are enough).
 """
