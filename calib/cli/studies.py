@@ -1,8 +1,10 @@
-"""``calib twin``, ``calib evaluate`` and ``calib noise``: a twin experiment, a table of points,
-the run-to-run scatter."""
+"""``calib twin``, ``calib evaluate``, ``calib noise`` and ``calib predict``: a twin experiment, a
+table of points, the run-to-run scatter, and a calibration's prediction of another process."""
 
 from __future__ import annotations
 
+import json
+import math
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -15,6 +17,7 @@ from ..runner.backends import make_backend
 from ..runs.liggghts import find_liggghts
 from ..study.evaluate import evaluate, read_points
 from ..study.noise import noise_study, point_at
+from ..study.predict import plan, predict
 from ..study.twin import draw_values, make_twin
 from .options import (
     BackendOpt,
@@ -40,6 +43,7 @@ def register(app: typer.Typer) -> None:
         epilog=exit_codes(failed="every point failed (a failed point is a row of the table)"),
     )(evaluate_cmd)
     app.command("noise", epilog=exit_codes(failed="fewer than two replicates finished"))(noise_cmd)
+    app.command("predict", epilog=exit_codes(failed="fewer than two samples finished"))(predict_cmd)
 
 
 def twin_cmd(
@@ -282,3 +286,142 @@ def noise_cmd(
     echo(f"written         {ws / 'noise.csv'}, {ws / 'noise.json'}")
     if ok < 2:
         raise typer.Exit(1)
+
+
+def predict_cmd(
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(
+            metavar="EXPERIMENT",
+            help="the calibrated experiment (its workspace holds posterior.csv)",
+        ),
+    ],
+    target_dir: Annotated[
+        Path,
+        typer.Argument(
+            metavar="TARGET",
+            help="the experiment to predict: its rig, settings and measured value (if any)",
+        ),
+    ],
+    samples: Annotated[
+        int, typer.Option(metavar="N", help="points drawn from the posterior (or the box)")
+    ] = 32,
+    replicates: Annotated[
+        int,
+        typer.Option(
+            metavar="K",
+            help="insertion seeds at the posterior median, for the runs' own scatter (0: none)",
+        ),
+    ] = 4,
+    prior: Annotated[
+        bool,
+        typer.Option(
+            "--prior", help="the prior predictive: N points uniform in the calibration's box"
+        ),
+    ] = False,
+    seed: Annotated[int, typer.Option(metavar="N", help="seed of the draw")] = 0,
+    preset: Annotated[
+        Literal["tiny", "quick", "paper"] | None,
+        typer.Option(help="particle size and bed of the target's runs (default: the target's)"),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            metavar="DIR",
+            help="the directory written (default: WORKSPACE/predict/<target name>)",
+        ),
+    ] = None,
+    workspace: WorkspaceOpt = None,
+    jobs: JobsOpt = None,
+    timeout: TimeoutOpt = None,
+    liggghts: LiggghtsOpt = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    backend_kind: BackendOpt = "local",
+    scheduler: SchedulerOpt = None,
+    cluster: ClusterOpt = None,
+    cluster_config: ClusterConfigOpt = None,
+) -> None:
+    """Predict another experiment's observables from a calibration's posterior.
+
+    Runs TARGET's rig with the calibrated material at N posterior points and K replicates at the
+    posterior median.  Writes to WORKSPACE/predict/<target name>/ (or --out): predictive.csv (a
+    row per point: its parameters and observables), replicates.csv, predictive.json (per
+    observable: median, 90 % interval, the runs' and the parameters' shares, the width's ratio to
+    the prior predictive's) and predictive.png; with --prior the same files named prior_*.  The
+    runs go to WORKSPACE/runs/.
+    """
+
+    source = load_experiment(experiment_dir)
+    target = load_experiment(target_dir)
+    ws = workspace_of(workspace, source.name)
+    p = plan(source, target, ws, samples=samples, seed=seed, prior=prior, preset=preset)
+    if replicates < 0 or replicates == 1:
+        raise CalibError(
+            f"needs 0 (no split) or at least 2 replicates, got {replicates}", field="--replicates"
+        )
+    binary = find_liggghts(liggghts)
+    kind = "prior predictive" if prior else "posterior predictive"
+    echo(
+        f"calib predict: {target.name} from {source.name}, {kind}, {len(p.points)} samples and "
+        f"{replicates} replicates, preset {p.preset}, workspace {ws}"
+    )
+    for note in p.notes:
+        echo(f"note            {note}")
+    backend = make_backend(
+        backend_kind,
+        jobs=jobs,
+        scheduler=scheduler,
+        cluster=cluster,
+        cluster_config=cluster_config,
+        workspace=ws,
+    )
+    try:
+        result = predict(
+            p,
+            ws,
+            replicates=replicates,
+            binary=binary,
+            out=out,
+            backend=backend,
+            timeout_s=timeout,
+            progress=not no_progress,
+        )
+    finally:
+        backend.close()
+    failed = result.table[result.table["status"] != "ok"]
+    echo(
+        f"samples         {len(result.table) - len(failed)} ok, {len(failed)} failed"
+        + "".join(f"\n  {r.run_id}: {r.reason}" for r in failed.itertuples())
+    )
+    ratio = {}
+    if result.written and result.written[2].is_file():
+        ratio = json.loads(result.written[2].read_text()).get("width_ratio_to_prior", {})
+    for name in target_responses(result):
+        e = result.summary[name]
+        s, unit = e["predictive"], e["unit"]
+        if not s.get("n"):
+            echo(f"  {name:<22} no finished sample")
+            continue
+        line = (
+            f"  {name:<22} median {s['median']:.4g} {unit}, 90 % [{s['low90']:.4g}, "
+            f"{s['high90']:.4g}]"
+        )
+        if math.isfinite(e["runs_share"]):
+            line += (
+                f"; runs' scatter {e['runs']['std']:.3g} {unit} (std), "
+                f"{e['runs_share'] * 100:.0f} % of the variance"
+            )
+        if "measured" in e:
+            line += f"; measured {e['measured']:.4g} {unit}"
+        if name in ratio:
+            line += f"; width / prior's {ratio[name]:.2f}"
+        echo(line)
+    echo(f"written         {', '.join(str(w) for w in result.written)}")
+    if len(result.table) - len(failed) < 2:
+        raise typer.Exit(1)
+
+
+def target_responses(result) -> list[str]:
+    """The observables a prediction prints: the target's plotted ones."""
+    return [n for n in result.plan.merged.plotted_responses if n in result.summary]
