@@ -86,6 +86,7 @@ nav:
       - Screening: guide/screening.md
       - Calibration: guide/calibration.md
       - Noise and posterior: guide/noise-and-posterior.md
+      - Prediction: guide/prediction.md
       - Twin experiments: guide/twins.md
       - Dosing: guide/dosing.md
       - Coarse graining: guide/coarse-graining.md

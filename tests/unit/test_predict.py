@@ -218,3 +218,46 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(
     assert code == 2, err
     assert message in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert (sorted(p.name for p in ws.iterdir()) if ws.exists() else None) == before
+
+
+class FT4Backend(HeapBackend):
+    """The FT4's responses from the friction (a BFE of 5 mJ per unit friction)."""
+
+    def submit(self, run_dir, spec, *, binary, timeout_s, mpi):
+        self.submitted += 1
+        mu = spec["material"]["friction"]
+        result = {
+            "status": "ok",
+            "reason": None,
+            "run_id": run_id(spec),
+            "bfe_mJ": 5.0 * mu + 0.1 * int(spec["seed"]),
+            "bulk_density_g_ml": 2.8,
+            "torque_curve": {f"torque_mNm_at_{10 * i}pct": 0.1 * i for i in range(1, 10)},
+        }
+        atomic_write_json(Path(run_dir) / RESULT, result)
+        fut: Future = Future()
+        fut.set_result(result)
+        return fut
+
+
+def test_an_eepa_powder_with_bond_numbers_predicts_its_own_ft4(tmp_path, binary):
+    """Powder 1 (EEPA, a pull-off Bond number among its parameters) predicting its own FT4 test:
+    every sample's Bond number becomes the SI property at the target's preset."""
+    powder = EXPERIMENTS / "powder1_free_flowing"
+    exp = load_experiment(powder)
+    ws = tmp_path / "ws"
+    ws.mkdir()
+    rows = {
+        p.label: [(p.low + (p.high - p.low) * f) / p.display_factor for f in (0.2, 0.5, 0.8)]
+        for p in exp.space
+    }
+    pd.DataFrame(rows).to_csv(ws / "posterior.csv", index=False)
+    p = plan(exp, exp, ws, samples=3, seed=0)
+    assert p.notes == [] and p.held == {}
+    result = predict(p, ws, replicates=2, binary=binary, backend=FT4Backend(), progress=False)
+    assert (result.table["status"] == "ok").all() and len(result.table) == 3
+    spec = json.loads((ws / "runs" / result.table["run_id"].iloc[0] / "spec.json").read_text())
+    assert spec["contact_model"] == "eepa" and "pull_off_bond" not in spec["material"]
+    e = result.summary["bfe_mJ"]
+    assert e["measured"] == pytest.approx(7.516978981827855)  # the stand-in curve's BFE
+    assert e["runs"]["std"] == pytest.approx(np.std([0.1, 0.2], ddof=1))
