@@ -3,7 +3,6 @@ table of points, the run-to-run scatter, and a calibration's prediction of anoth
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated, Literal
@@ -394,9 +393,7 @@ def predict_cmd(
         f"samples         {len(result.table) - len(failed)} ok, {len(failed)} failed"
         + "".join(f"\n  {r.run_id}: {r.reason}" for r in failed.itertuples())
     )
-    ratio = {}
-    if result.written and result.written[2].is_file():
-        ratio = json.loads(result.written[2].read_text()).get("width_ratio_to_prior", {})
+    ratio = result.ratio
     for name in target_responses(result):
         e = result.summary[name]
         s, unit = e["predictive"], e["unit"]

@@ -264,8 +264,11 @@ class Prediction:
     table: pd.DataFrame  # one row per point
     replicates: pd.DataFrame  # one row per replicate
     summary: dict  # observable -> its numbers
+    record: dict  # what predictive.json holds
     written: list[Path]
     failed: int
+    #: per observable, the posterior predictive's 90 % width over the prior's (when both exist)
+    ratio: dict = field(default_factory=dict)
 
 
 def _spread(values: np.ndarray) -> dict:
@@ -434,6 +437,7 @@ def predict(
         written = [directory / files["predictive"], directory / files["replicates"]]
         atomic_write_csv(written[0], table)
         atomic_write_csv(written[1], rep_table)
+        ratio = {}
         if other is not None:
             post, pri = (other, record) if p.prior else (record, other)
             ratio = ratios(post, pri)
@@ -457,7 +461,9 @@ def predict(
             title=f"{p.target.name} predicted from {p.source.name}",
         )
         written.append(plot_path)
-    return Prediction(p, table, rep_table, summary, list(dict.fromkeys(written)), record["failed"])
+    return Prediction(
+        p, table, rep_table, summary, record, list(dict.fromkeys(written)), record["failed"], ratio
+    )
 
 
 def _values(directory: Path, experiment: Experiment, *, prior: bool) -> pd.DataFrame | None:
