@@ -411,9 +411,12 @@ def predict_cmd(
             )
         if "measured" in e:
             line += f"; measured {e['measured']:.4g} {unit}"
-        if name in ratio:
-            line += f"; width / prior's {ratio[name]:.2f}"
         echo(line)
+    if ratio:
+        echo(
+            "width ratio     the posterior predictive's 90 % width over the prior predictive's: "
+            + ", ".join(f"{n} {ratio[n]:.2f}" for n in target_responses(result) if n in ratio)
+        )
     echo(f"written         {', '.join(str(w) for w in result.written)}")
     if len(result.table) - len(failed) < 2:
         raise typer.Exit(1)

@@ -291,8 +291,9 @@ def summarise(
 ) -> dict:
     """Per observable: the predictive median and 90 % interval over the points, the runs' scatter
     (standard deviation of the replicates, and the normal 90 % width it gives), and the shares of
-    the predictive's variance: the runs' (their variance over the points') and the parameters'
-    (the rest)."""
+    the predictive's variance: the runs' (their variance over the points', at most 1) and the
+    parameters' (the rest), with the parameters' part of the 90 % width (the predictive's width
+    times the square root of their share)."""
     units = experiment.observable_units
     ok = table[table["status"] == "ok"]
     rep_ok = replicates[replicates["status"] == "ok"] if len(replicates) else replicates
@@ -313,7 +314,7 @@ def summarise(
             runs_share = min(run_std**2 / var, 1.0)
             entry["runs_share"] = runs_share
             entry["parameters_share"] = 1.0 - runs_share
-            entry["parameters_width90"] = 2 * Z90 * math.sqrt(max(var - run_std**2, 0.0))
+            entry["parameters_width90"] = s["width90"] * math.sqrt(1.0 - runs_share)
         else:
             entry["runs_share"] = entry["parameters_share"] = math.nan
             entry["parameters_width90"] = math.nan

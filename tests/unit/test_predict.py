@@ -102,7 +102,10 @@ def test_the_predictive_is_split_into_the_parameters_and_the_runs_share(tmp_path
     var = np.var(expected, ddof=1)
     assert e["runs_share"] == pytest.approx(SEED_STEP**2 / var)
     assert e["parameters_share"] == pytest.approx(1 - SEED_STEP**2 / var)
-    assert e["parameters_width90"] == pytest.approx(2 * Z90 * np.sqrt(var - SEED_STEP**2))
+    assert e["parameters_width90"] == pytest.approx(
+        e["predictive"]["width90"] * np.sqrt(1 - SEED_STEP**2 / var)
+    )
+    assert e["runs"]["width90"] == pytest.approx(2 * Z90 * SEED_STEP)
     # the replicates are at the posterior median: friction 0.5
     assert record["median_point"]["friction"] == pytest.approx(0.5)
     assert reps["angle_of_repose_deg"].iloc[0] == pytest.approx(20.0)
