@@ -31,8 +31,9 @@ app = typer.Typer(
     help=(
         "Calibrate the DEM contact parameters of a powder in LIGGGHTS against the FT4 BFE test and "
         "its test cycle, compressibility, shear cell and heap: screening (run plackett-burman), "
-        "calibration (optimise), posterior (posterior).  Then predict a dosing wheel with the "
-        "calibrated powder (dosing run) and coarse-grain its dumps into continuum fields (cg)."
+        "calibration (optimise), posterior (posterior), and what the posterior predicts for "
+        "another experiment's rig (predict).  Then predict a dosing wheel with the calibrated "
+        "powder (dosing run) and coarse-grain its dumps into continuum fields (cg)."
     ),
 )
 

@@ -1,6 +1,7 @@
 """A real calib predict (never skipped in CI): a three-point posterior of the quickstart predicting
-the angle of repose of its heap with LIGGGHTS, tiny preset, the cylinder lifted at 20 mm/s (half
-the shipped experiment's run time)."""
+the angle of repose of its heap with LIGGGHTS, tiny preset; spheres in both (the quickstart's
+cheaper deck, ``sphere_quickstart``) and the cylinder lifted at 20 mm/s, for a fraction of the
+shipped heap's run time."""
 
 import json
 import shutil
@@ -15,14 +16,23 @@ pytestmark = pytest.mark.liggghts
 EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 
 
-def test_a_small_posterior_predicts_the_heaps_angle(liggghts_bin, tmp_path, capsys):
+def test_a_small_posterior_predicts_the_heaps_angle(
+    liggghts_bin, sphere_quickstart, tmp_path, capsys
+):
     """Two of three posterior points (the draw of seed 0 takes rows 1 and 2, and row 1 is the
     posterior's median in every parameter) and two replicates at the median: the first replicate
     is the run of row 1, so three runs in all.  A rerun simulates nothing."""
     target = tmp_path / "heap"
     shutil.copytree(EXPERIMENTS / "quickstart_heap", target)
     toml = target / "experiment.toml"
-    toml.write_text(toml.read_text().replace("lift_speed_mm_s = 10", "lift_speed_mm_s = 20"))
+    text = (
+        toml.read_text()
+        .replace("lift_speed_mm_s = 10", "lift_speed_mm_s = 20")
+        .replace('particle_shape = "bisphere"', 'particle_shape = "sphere"')
+        .replace("aspect_ratio = 1.25\n", "")
+    )
+    assert "lift_speed_mm_s = 20" in text and "aspect_ratio" not in text
+    toml.write_text(text)
     ws = tmp_path / "ws"
     ws.mkdir()
     pd.DataFrame(
@@ -35,7 +45,7 @@ def test_a_small_posterior_predicts_the_heaps_angle(liggghts_bin, tmp_path, caps
     ).to_csv(ws / "posterior.csv", index=False)
     argv = [
         "predict",
-        str(EXPERIMENTS / "quickstart"),
+        str(sphere_quickstart),
         str(target),
         "--workspace",
         str(ws),
