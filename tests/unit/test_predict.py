@@ -264,3 +264,19 @@ def test_an_eepa_powder_with_bond_numbers_predicts_its_own_ft4(tmp_path, binary)
     e = result.summary["bfe_mJ"]
     assert e["measured"] == pytest.approx(7.516978981827855)  # the stand-in curve's BFE
     assert e["runs"]["std"] == pytest.approx(np.std([0.1, 0.2], ddof=1))
+
+
+def test_the_prior_predictive_needs_no_posterior(tmp_path, binary):
+    ws = tmp_path / "ws"
+    result, backend = _run(ws, binary=binary, prior=True, samples=4, replicates=2)
+    out = ws / "predict" / "quickstart_heap"
+    assert sorted(p.name for p in out.iterdir()) == [
+        "predictive.png",
+        "prior_predictive.csv",
+        "prior_predictive.json",
+        "prior_replicates.csv",
+    ]
+    assert backend.submitted == 6 and result.ratio == {}
+    # the draw is the seed's: the same four points again
+    again, _ = _run(ws, binary=binary, prior=True, samples=4, replicates=2)
+    assert again.table["friction"].tolist() == result.table["friction"].tolist()
