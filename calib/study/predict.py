@@ -435,6 +435,8 @@ def predict(
         directory.mkdir(parents=True, exist_ok=True)
         other_path = directory / _json_name(not p.prior)
         other = json.loads(other_path.read_text()) if other_path.is_file() else None
+        if other is not None and other.get("preset") != p.preset:
+            other = None  # another preset's prediction: not comparable, and left as it is
         written = [directory / files["predictive"], directory / files["replicates"]]
         atomic_write_csv(written[0], table)
         atomic_write_csv(written[1], rep_table)
