@@ -168,9 +168,10 @@ def merge(source: Experiment, target: Experiment) -> tuple[Experiment, dict, dic
         if p.name in source.fixed:
             v = source.fixed[p.name]
             if not p.contains(v):
+                unit = "" if (p.display_unit or p.unit) == "-" else f" {p.display_unit or p.unit}"
                 raise CalibError(
-                    f"the calibrated material fixes {p.name} = {v / p.display_factor:g} "
-                    f"{p.display_unit or p.unit}, outside this range",
+                    f"the calibrated material fixes {p.name} = {v / p.display_factor:g}{unit}, "
+                    "outside this range",
                     path=t_path,
                     field=f"parameters.{p.name}",
                 )

@@ -166,6 +166,27 @@ def test_a_target_parameter_the_posterior_does_not_cover_is_held_at_its_centre(t
     assert np.isnan(record["observables"]["angle_of_repose_deg"]["runs_share"])
 
 
+def _restitution_target(tmp_path, low: float, high: float) -> Path:
+    """The heap with the restitution a parameter of its own, in [low, high]."""
+    target = tmp_path / "heap_restitution"
+    shutil.copytree(HEAP, target)
+    toml = target / "experiment.toml"
+    text = toml.read_text().replace("restitution = 0.5\n", "", 1)
+    toml.write_text(text + f"\n[parameters.restitution]\nlow = {low}\nhigh = {high}\n")
+    return target
+
+
+def test_a_target_parameter_the_calibration_fixes_takes_the_calibrated_value(tmp_path, binary):
+    ws = tmp_path / "ws"
+    _posterior(ws, [0.4, 0.5, 0.6])
+    result, _ = _run(
+        ws, binary=binary, target=_restitution_target(tmp_path, 0.3, 0.7), samples=2, replicates=0
+    )
+    assert result.plan.from_calibration == {"restitution": 0.5} and result.plan.held == {}
+    spec = json.loads((ws / "runs" / result.table["run_id"].iloc[0] / "spec.json").read_text())
+    assert spec["material"]["restitution"] == 0.5
+
+
 def _edited(tmp_path, old: str, new: str, source=HEAP) -> Path:
     target = tmp_path / "target"
     shutil.copytree(source, target)
@@ -187,6 +208,10 @@ def _edited(tmp_path, old: str, new: str, source=HEAP) -> Path:
         ("one sample", "--samples: needs at least 2 samples, got 1"),
         ("one replicate", "--replicates: needs 0 (no split) or at least 2 replicates, got 1"),
         ("outside", "friction (line 3): 0.95 lies outside the parameter's range [0.2, 0.8]"),
+        (
+            "restitution",
+            "parameters.restitution: the calibrated material fixes restitution = 0.5, outside",
+        ),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_nothing_written(
@@ -208,6 +233,8 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(
         target = _edited(tmp_path, 'particle_shape = "bisphere"', 'particle_shape = "sphere"')
         toml = target / "experiment.toml"
         toml.write_text(toml.read_text().replace("aspect_ratio = 1.25\n", ""))
+    elif case == "restitution":
+        target = _restitution_target(tmp_path, 0.6, 0.9)
     elif case == "one sample":
         extra = ["--samples", "1"]
     elif case == "one replicate":
