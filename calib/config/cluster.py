@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import re
 import shlex
+import signal
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -188,13 +190,9 @@ def load_cluster_config(path: Path, kind: str) -> ClusterConfig:
 def job_class(kind: str):
     """The dask-jobqueue job class of a cluster kind."""
     if kind == "slurm":
-        from dask_jobqueue.slurm import SLURMJob
-
-        return SLURMJob
+        return _jobqueue().slurm.SLURMJob
     if kind == "pbs":
-        from dask_jobqueue.pbs import PBSJob
-
-        return PBSJob
+        return _jobqueue().pbs.PBSJob
     raise CalibError(
         f"unknown cluster kind {kind!r}; expected one of {', '.join(KINDS)}", field="cluster"
     )
@@ -203,9 +201,24 @@ def job_class(kind: str):
 def cluster_class(kind: str):
     """The dask-jobqueue cluster class of a cluster kind."""
     job_class(kind)
-    import dask_jobqueue
+    jobqueue = _jobqueue()
+    return jobqueue.SLURMCluster if kind == "slurm" else jobqueue.PBSCluster
 
-    return dask_jobqueue.SLURMCluster if kind == "slurm" else dask_jobqueue.PBSCluster
+
+def _jobqueue():
+    """``dask_jobqueue``, imported without its side effect on Ctrl-C: importing it sets SIGINT's
+    handler to ``sys.exit()`` (for its runner), which would end calib with exit code 0 and leave
+    the study's jobs to run.  The handler calib had is put back."""
+    main = threading.current_thread() is threading.main_thread()
+    handler = signal.getsignal(signal.SIGINT) if main else None
+    try:
+        import dask_jobqueue
+        import dask_jobqueue.pbs
+        import dask_jobqueue.slurm
+    finally:
+        if handler is not None:
+            signal.signal(signal.SIGINT, handler)
+    return dask_jobqueue
 
 
 def job_script(config: ClusterConfig, scheduler: str = "tcp://SCHEDULER:8786") -> str:

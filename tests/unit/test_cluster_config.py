@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import shlex
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -123,3 +125,20 @@ def test_a_missing_section_or_file_or_bad_toml(tmp_path):
         load_cluster_config(tmp_path / "absent.toml", "slurm")
     with pytest.raises(CalibError, match="not valid TOML"):
         load_cluster_config(write(tmp_path, "[cluster.slurm\n"), "slurm")
+
+
+def test_importing_dask_jobqueue_keeps_calibs_ctrl_c_handler():
+    """dask_jobqueue sets SIGINT's handler to ``sys.exit()`` when imported (calib would exit 0 on
+    Ctrl-C and leave its jobs queued): calib puts its own handler back.  In a fresh interpreter,
+    where dask_jobqueue is not imported yet."""
+    code = (
+        "import signal\n"
+        "from calib.config.cluster import cluster_class\n"
+        "def mine(signum, frame): pass\n"
+        "signal.signal(signal.SIGINT, mine)\n"
+        "cluster_class('slurm')\n"
+        "import sys; assert 'dask_jobqueue.runner' in sys.modules\n"
+        "assert signal.getsignal(signal.SIGINT) is mine, signal.getsignal(signal.SIGINT)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
