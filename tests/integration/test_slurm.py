@@ -518,3 +518,62 @@ def gone(proc: psutil.Process, timeout_s: float) -> bool:
     except psutil.TimeoutExpired:
         return False
     return True
+
+
+def tree(root: Path) -> dict[str, float]:
+    return {str(p.relative_to(root)): p.stat().st_mtime for p in root.rglob("*")}
+
+
+@pytest.mark.parametrize(
+    ("case", "field", "message"),
+    [
+        ("queue", "cluster.slurm.queue", "no partition 'nope' on this cluster; sinfo lists calibq"),
+        ("unreachable", "cluster.slurm", "the SLURM controller is unreachable (sinfo: "),
+        ("no-sbatch", "cluster.slurm", "sbatch is not on PATH"),
+        ("walltime", "cluster.slurm.walltime", "00:00:05 is shorter than one run: run "),
+    ],
+)
+def test_bad_cluster_input_is_one_line_and_exit_2(
+    slurm, experiment, liggghts_bin, local_study, tmp_path, case, field, message
+):
+    """A partition that does not exist, a controller nobody answers for, no sbatch, a walltime
+    shorter than a run the workspace measured: one line naming the file and the field, exit
+    code 2, no job submitted, the workspace not created (or, when it has runs, unchanged)."""
+    env = dict(os.environ)
+    extra = {}
+    ws = tmp_path / "ws"
+    if case == "queue":
+        extra["queue"] = '"nope"'
+    elif case == "unreachable":
+        conf = tmp_path / "slurm.conf"
+        conf.write_text(
+            re.sub(r"SlurmctldPort=\d+", f"SlurmctldPort={_free_port()}", slurm.conf.read_text())
+        )
+        env["SLURM_CONF"] = str(conf)
+    elif case == "no-sbatch":
+        (tmp_path / "bin").mkdir()
+        env["PATH"] = str(tmp_path / "bin")
+    else:  # the local study's runs took some 10 s each
+        shutil.copytree(local_study, ws)
+        extra["walltime"] = '"00:00:05"'
+    before = tree(ws) if ws.exists() else None
+    config = cluster_file(tmp_path / "cluster.toml", **extra)
+    argv = calib_argv(
+        experiment,
+        ws,
+        liggghts_bin,
+        "--backend",
+        "dask",
+        "--cluster",
+        "slurm",
+        "--cluster-config",
+        str(config),
+    )
+    done = subprocess.run(argv, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stdout + done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert lines[0].startswith(f"calib: error: {config}: {field}: {message}"), lines[0]
+    assert slurm.jobs() == []
+    assert (tree(ws) if ws.exists() else None) == before
+    assert not (tmp_path / "job-logs").exists()

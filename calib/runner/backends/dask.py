@@ -51,6 +51,7 @@ from ...runs.liggghts import Cancelled
 from ...runs.spec import run_id
 from ...runs.workspace import RESULT, SPEC, atomic_write_json, read_result
 from ..execute import execute_spec
+from .cluster_checks import check_cluster
 from .local import Backend, LocalBackend, default_jobs
 
 ALLOWED_FAILURES = 1  # the scheduler retries a run once after its worker died
@@ -405,7 +406,9 @@ def make_backend(
                 f"--cluster {cluster} needs --cluster-config FILE with a "
                 f"[cluster.{cluster}] section"
             )
-        backend = DaskBackend.jobqueue(cluster, load_cluster_config(cluster_config, cluster))
+        config = load_cluster_config(cluster_config, cluster)
+        check_cluster(config, workspace)  # before anything is written or submitted
+        backend = DaskBackend.jobqueue(cluster, config)
     elif cluster_config is not None:
         raise CalibError("--cluster-config needs --cluster slurm|pbs")
     elif scheduler is not None:
