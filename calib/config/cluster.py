@@ -2,10 +2,12 @@
 
 One batch job is one Dask worker process owning ``cores`` cores (advertised as the worker
 resource ``cores``, so a run with ``mpi = N`` takes N of them); ``n_jobs`` such jobs are asked
-for.  ``mpirun`` is the MPI launcher the worker uses for runs with ``mpi > 1``; the job script
-exports it as ``CALIB_MPIRUN``.  Every bad field is a :class:`CalibError` naming the file and the
-field.  :func:`job_script` shows the batch script that would be submitted, without SLURM or PBS
-installed and without starting a scheduler.
+for.  ``mpi`` is the MPI processes per run of a deck that can use them (sphere decks; a bi-sphere
+deck runs serial whatever it says), at most ``cores``; ``mpirun`` is the MPI launcher the worker
+uses for runs with more than one process; the job script exports it as ``CALIB_MPIRUN``.  Every
+bad field is a :class:`CalibError` naming the file and the field.  :func:`job_script` shows the
+batch script that would be submitted, without SLURM or PBS installed and without starting a
+scheduler.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ _FIELDS = {
     "memory",
     "walltime",
     "mpirun",
+    "mpi",
     "n_jobs",
     "job_extra",
     "prologue",
@@ -56,6 +59,7 @@ class ClusterConfig:
     queue: str | None = None
     account: str | None = None
     mpirun: str = "mpirun"
+    mpi: int = 1
     n_jobs: int = 1
     job_extra: tuple[str, ...] = ()
     prologue: tuple[str, ...] = ()
@@ -151,9 +155,14 @@ def parse_cluster_section(
             raise ValueError("empty")
     except ValueError as exc:
         raise fail("mpirun", f"{mpirun!r} is not a command ({exc})") from None
+    cores = positive_int("cores", None)
+    mpi = positive_int("mpi", 1)
+    if mpi > cores:
+        raise fail("mpi", f"{mpi} processes per run do not fit in a job of cores = {cores}")
     return ClusterConfig(
         kind=kind,
-        cores=positive_int("cores", None),
+        cores=cores,
+        mpi=mpi,
         memory=text("memory", True, _MEMORY, 'a memory size such as "16GB" or "64GiB"'),
         walltime=text("walltime", True, _WALLTIME, 'a walltime such as "02:00:00" or "1-00:00:00"'),
         queue=text("queue"),

@@ -30,6 +30,8 @@ import pandas as pd
 import psutil
 import pytest
 
+from calib.config.experiment import load_experiment
+
 # one xdist worker for the module: the cluster is brought up once
 pytestmark = [pytest.mark.liggghts, pytest.mark.xdist_group("slurm")]
 
@@ -577,3 +579,53 @@ def test_bad_cluster_input_is_one_line_and_exit_2(
     assert slurm.jobs() == []
     assert (tree(ws) if ws.exists() else None) == before
     assert not (tmp_path / "job-logs").exists()
+
+
+def test_two_mpi_processes_per_run_through_the_job(
+    slurm, experiment, liggghts_bin, local_study, tmp_path
+):
+    """``mpi = 2`` in [cluster.slurm]: one job of two cores, each sphere run started with the job's
+    mpirun on two processes; the responses match the serial runs' within the deck's scatter (the
+    experiment's tolerances, which are the 90th percentiles of its replicate-to-replicate
+    differences), and the wall times are printed."""
+    ws = tmp_path / "ws"
+    config = cluster_file(tmp_path / "cluster.toml", cores="2", n_jobs="1", mpi="2", memory='"2GB"')
+    argv = calib_argv(
+        experiment,
+        ws,
+        liggghts_bin,
+        "--backend",
+        "dask",
+        "--cluster",
+        "slurm",
+        "--cluster-config",
+        str(config),
+    )
+    with Launches(ws) as launches:
+        done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert slurm.wait_no_jobs(15) == []
+    serial = {d.name: read_json(d / "result.json") for d in (local_study / "runs").iterdir()}
+    parallel = {d.name: read_json(d / "result.json") for d in (ws / "runs").iterdir()}
+    assert set(parallel) == set(serial)
+    # two LIGGGHTS processes per run, in the job
+    assert launches.per_run() == {run: 2 for run in parallel}, launches.per_run()
+    assert all(job is not None for _, job, _ in launches.seen.values())
+    tolerance = load_experiment(experiment).measurements[0].tolerances
+    lines = []
+    for run, result in parallel.items():
+        one = serial[run]
+        assert result["status"] == "ok" and result["mpi_ranks"] == 2
+        assert one["mpi_ranks"] == 1
+        bfe = result["bfe_mJ"] / one["bfe_mJ"] - 1
+        density = result["bulk_density_g_ml"] / one["bulk_density_g_ml"] - 1
+        lines.append(
+            f"{run}: BFE {one['bfe_mJ']:.4f} mJ serial, {result['bfe_mJ']:.4f} mJ on 2 processes "
+            f"({bfe:+.1%}); bulk density {one['bulk_density_g_ml']:.4f} / "
+            f"{result['bulk_density_g_ml']:.4f} g/mL ({density:+.2%}); wall "
+            f"{one['wall_time_s']:.1f} s / {result['wall_time_s']:.1f} s"
+            + (" (identical)" if result["bfe_mJ"] == one["bfe_mJ"] else "")
+        )
+        assert abs(bfe) <= tolerance["bfe"], lines[-1]
+        assert abs(density) <= tolerance["bulk_density"], lines[-1]
+    print("\nMPI through SLURM:\n" + "\n".join(lines))

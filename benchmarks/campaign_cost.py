@@ -1,0 +1,308 @@
+"""What a calibration campaign costs: one real run of each calibration rig at each of its presets,
+Hertz and EEPA, then CPU-hours per run and per calibration, and the wall time on N cores.
+
+    python benchmarks/campaign_cost.py [--rigs ft4 compressibility shear_cell heap]
+        [--presets tiny quick paper] [--models hertz eepa] [--paper-seconds 120]
+        [--cut-seconds S] [--jobs 2] [--cores 2 16 64 128] [--save FILE | --rows FILE]
+
+Each run is the rig's shipped quickstart experiment (bi-spheres) at the centre of its parameter
+space on one core: ``hertz`` its Hertz + SJKR cohesion material, ``eepa`` the same bed with an EEPA
+material (the EEPA material of the tests: k2/k1 and friction at the centre of their ranges).
+``--jobs`` runs go at once.  The memory of a run is the peak resident size of its LIGGGHTS process
+(sampled every 0.5 s).
+
+A paper run takes hours: it is cut after ``--paper-seconds`` (a tiny or quick run after
+``--cut-seconds``, when given) and its whole time extrapolated from the steps per second of the part
+that ran.  Its whole-run step count is the measured steps of the next smaller preset that finished,
+scaled by the ratio of the two decks' fixed ``run N`` stages (the fill and settle loops are not
+known before they run), so the figure is an estimate, and the steps per second of a bed still
+filling are higher than of a full one: rather a lower bound, marked ``~``.
+
+A calibration is the 12-run Plackett-Burman screening, then the loop's runs until the twin's
+tolerances are met: the median of those, over the twin targets of
+``benchmarks/results/calibration_strategies_seed{11,13,17}.txt`` (FT4 quickstart, tiny preset,
+``calib optimise`` at ``--jobs 2``: two runs per iteration), is used for every rig.  The wall time
+on N cores: the screening in ceil(12 / N) rounds of one run, then one round per iteration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import shutil
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import psutil
+
+from calib.config.experiment import load_experiment
+from calib.rigs import get_rig
+from calib.runs.liggghts import SCREEN, build_id, find_liggghts
+from calib.runs.workspace import Workspace
+from calib.study.trial import first_spec
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results"
+EXPERIMENTS = {
+    "ft4": "quickstart",
+    "compressibility": "quickstart_compressibility",
+    "shear_cell": "quickstart_shear_cell",
+    "heap": "quickstart_heap",
+}
+SCREENING = 12
+PRESET_ORDER = ("tiny", "quick", "paper")
+LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) atoms")
+THERMO = re.compile(r"^\s*(\d+)\s+(\d+)\s+\S+", re.MULTILINE)
+RUN = re.compile(r"^\s*run\s+(\d+)", re.MULTILINE)
+TWIN = re.compile(r"calib optimise (\d+|not within \d+)")
+EEPA_MATERIAL = """[material]
+youngs_modulus = { value = 5, unit = "MPa" }
+poisson_ratio = 0.3
+restitution = 0.5
+density = 2500
+friction_wall = 0.3
+rolling_friction = 0.1
+rolling_friction_wall = 0.1
+
+[parameters.plasticity_ratio]
+low = 1.5
+high = 10
+scale = "log"
+
+[parameters.friction]
+low = 0.2
+high = 0.8
+"""
+
+
+def experiment_dir(rig: str, model: str, tmp: Path) -> Path:
+    source = REPO / "experiments" / EXPERIMENTS[rig]
+    if model == "hertz":
+        return source
+    target = tmp / f"{EXPERIMENTS[rig]}_eepa"
+    if not target.exists():
+        shutil.copytree(source, target)
+        text = (target / "experiment.toml").read_text()
+        head = text[: text.index("[material]")].replace(
+            'contact_model = "hertz_sjkr2"', 'contact_model = "eepa"'
+        )
+        assert 'contact_model = "eepa"' in head, rig
+        (target / "experiment.toml").write_text(head + EEPA_MATERIAL)
+    return target
+
+
+def steps_done(run_dir: Path) -> int:
+    """The steps LIGGGHTS ran (its finished ``run`` commands, and the one it was cut in)."""
+    text = (run_dir / SCREEN).read_text(errors="replace")
+    steps = sum(int(n) for _, n, _ in LOOP.findall(text))
+    thermo = THERMO.findall(text)
+    if thermo and int(thermo[-1][0]) > steps:
+        steps = int(thermo[-1][0])
+    return steps
+
+
+def fixed_steps(deck: Path) -> int:
+    return sum(int(n) for n in RUN.findall(deck.read_text()))
+
+
+def peak_rss(run_dir: Path, stop: threading.Event, out: list) -> None:
+    """The largest resident size (bytes) of a LIGGGHTS process working in ``run_dir``."""
+    run_dir = run_dir.resolve()
+    peak = 0
+    while not stop.is_set():
+        for proc in psutil.process_iter(["name"]):
+            if "liggghts" not in (proc.info["name"] or ""):
+                continue
+            try:
+                if Path(proc.cwd()) == run_dir:
+                    peak = max(peak, proc.memory_info().rss)
+            except (psutil.Error, OSError):
+                continue
+        stop.wait(0.5)
+    out.append(peak)
+
+
+def one_run(ws: Workspace, rig_name: str, model: str, preset: str, tmp: Path, binary: str, cut):
+    exp = load_experiment(experiment_dir(rig_name, model, tmp))
+    spec = first_spec(exp, exp.values_at(), build=build_id(binary), preset=preset)
+    rig = get_rig(spec["deck"])
+    run_dir = ws.prepare(spec)
+    stop, rss = threading.Event(), []
+    watcher = threading.Thread(target=peak_rss, args=(run_dir, stop, rss), daemon=True)
+    watcher.start()
+    t0 = time.monotonic()
+    result = rig.execute(run_dir, spec, binary, timeout_s=cut)
+    wall = time.monotonic() - t0
+    stop.set()
+    watcher.join()
+    decks = sorted(run_dir.glob("in.*")) or sorted(run_dir.glob("*.liggghts"))
+    return {
+        "rig": rig_name,
+        "model": model,
+        "preset": preset,
+        "status": result["status"],
+        "reason": result.get("reason"),
+        "wall_s": wall,
+        "steps": steps_done(run_dir),
+        "fixed_steps": fixed_steps(decks[0]) if decks else 0,
+        "rss_MiB": (rss[0] if rss else 0) / 2**20,
+        "cut": cut is not None and result["status"] != "ok",
+    }
+
+
+def twin_iterations() -> tuple[float, int]:
+    """The median number of runs after the screening, over the twins of the calibration
+    benchmarks, and how many twins that is."""
+    after = []
+    for path in sorted(RESULTS.glob("calibration_strategies_seed1[137].txt")):
+        for line in path.read_text().splitlines():
+            if line.startswith("target ") and (m := TWIN.search(line)):
+                n = 24 if m.group(1).startswith("not") else int(m.group(1))
+                after.append(max(0, n - SCREENING))
+    if not after:
+        sys.exit("no calibration_strategies_seed*.txt under benchmarks/results")
+    return statistics.median(after), len(after)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rigs", nargs="+", default=list(EXPERIMENTS), choices=list(EXPERIMENTS))
+    ap.add_argument("--presets", nargs="+", default=["tiny", "quick", "paper"])
+    ap.add_argument("--models", nargs="+", default=["hertz", "eepa"], choices=["hertz", "eepa"])
+    ap.add_argument("--paper-seconds", type=float, default=120.0)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--cores", nargs="+", type=int, default=[2, 16, 64, 128])
+    ap.add_argument(
+        "--cut-seconds",
+        type=float,
+        default=None,
+        help="cut tiny and quick runs too after this long (s), extrapolated as a paper run is",
+    )
+    ap.add_argument("--save", metavar="FILE", help="write the measured runs to FILE (JSON)")
+    ap.add_argument("--rows", metavar="FILE", help="print the table of a --save FILE, run nothing")
+    args = ap.parse_args()
+    iterations, twins = twin_iterations()
+    if args.rows:  # the measured runs of an earlier --save: printed again, nothing run
+        saved = json.loads(Path(args.rows).read_text())
+        report(saved["rows"], saved["total_s"], saved["jobs"], args.cores, iterations, twins)
+        return
+    binary = find_liggghts()
+    cases = [(r, m, p) for r in args.rigs for m in args.models for p in args.presets]
+    with tempfile.TemporaryDirectory() as tmp:
+        ws = Workspace(Path(tmp) / "ws")
+        started = time.monotonic()
+        with ThreadPoolExecutor(args.jobs) as pool:
+            futures = [
+                pool.submit(
+                    one_run,
+                    ws,
+                    r,
+                    m,
+                    p,
+                    Path(tmp),
+                    binary,
+                    args.paper_seconds if p == "paper" else args.cut_seconds,
+                )
+                for r, m, p in cases
+            ]
+            rows = []
+            for fut, case in zip(futures, cases, strict=True):
+                try:
+                    rows.append(fut.result())
+                except Exception as exc:  # a rig that cannot take this material: said, not fatal
+                    rig, model, preset = case
+                    rows.append(
+                        {
+                            "rig": rig,
+                            "model": model,
+                            "preset": preset,
+                            "status": "error",
+                            "reason": f"{type(exc).__name__}: {exc}",
+                            "wall_s": math.nan,
+                            "steps": 0,
+                            "fixed_steps": 0,
+                            "rss_MiB": 0.0,
+                            "cut": False,
+                        }
+                    )
+                total = time.monotonic() - started
+                if args.save:  # after every run, so that a stopped benchmark keeps what it measured
+                    Path(args.save).write_text(
+                        json.dumps({"rows": rows, "total_s": total, "jobs": args.jobs}, indent=1)
+                    )
+    report(rows, total, args.jobs, args.cores, iterations, twins)
+
+
+def report(rows, total, jobs, cores_list, iterations, twins) -> None:
+    per_calibration = SCREENING + iterations
+    rounds_after = math.ceil(iterations / 2)
+    by = {(r["rig"], r["model"], r["preset"]): r for r in rows}
+    print(
+        f"one run per rig, model and preset on one core of this {psutil.cpu_count()}-core machine, "
+        f"{jobs} at once ({total / 60:.0f} min in all); a calibration = {SCREENING} "
+        f"screening runs + {iterations:g} (the median over {twins} FT4 twin targets of the runs "
+        f"after the screening), the later ones {rounds_after} round(s) of 2"
+    )
+    cores = "".join(f" {f'wall, {n} cores':>15}" for n in cores_list)
+    print(
+        f"{'rig':<16} {'model':<6} {'preset':<6} {'steps':>9} {'wall/run':>10} {'RSS':>8} "
+        f"{'CPU-h/run':>10} {'CPU-h/calib':>12}{cores}  note"
+    )
+    for (rig, model, preset), row in by.items():
+        note, mark, wall = row["status"], "", row["wall_s"]
+        if row["status"] != "ok" and not row["cut"]:
+            note = f"failed: {row['reason']}"
+        if row["cut"]:
+            ref = next(
+                (
+                    by[k]
+                    for k in ((rig, model, p) for p in PRESET_ORDER[::-1])
+                    if k in by
+                    and by[k]["status"] == "ok"
+                    and by[k]["fixed_steps"]
+                    and PRESET_ORDER.index(k[2]) < PRESET_ORDER.index(preset)
+                ),
+                None,
+            )
+            if ref is None or not row["steps"]:
+                note = f"cut after {row['wall_s']:.0f} s; no finished run to scale its steps from"
+                wall = math.nan
+            else:
+                steps = ref["steps"] * row["fixed_steps"] / ref["fixed_steps"]
+                rate = row["steps"] / row["wall_s"]
+                wall = steps / rate
+                mark = "~"
+                note = (
+                    f"cut after {row['steps']:,} steps ({row['wall_s']:.0f} s, "
+                    f"{rate:.0f} steps/s); "
+                    f"~{steps:,.0f} steps in all (from the {ref['preset']} run), extrapolated"
+                )
+        cpu_h = wall / 3600
+        walls = "".join(
+            f" {mark + hours((math.ceil(SCREENING / n) + rounds_after) * wall):>15}"
+            for n in cores_list
+        )
+        print(
+            f"{rig:<16} {model:<6} {preset:<6} {row['steps']:>9,} {mark + seconds(wall):>10} "
+            f"{row['rss_MiB']:>5.0f} MiB {mark + f'{cpu_h:.3g}':>10} "
+            f"{mark + f'{cpu_h * per_calibration:.3g}':>12}{walls}  {note}"
+        )
+
+
+def seconds(s: float) -> str:
+    return "n/a" if math.isnan(s) else f"{s:.0f} s" if s < 600 else f"{s / 3600:.2f} h"
+
+
+def hours(s: float) -> str:
+    return "n/a" if math.isnan(s) else f"{s / 60:.1f} min" if s < 3600 else f"{s / 3600:.1f} h"
+
+
+if __name__ == "__main__":
+    main()
