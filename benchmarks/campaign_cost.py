@@ -3,7 +3,7 @@ Hertz and EEPA, then CPU-hours per run and per calibration, and the wall time on
 
     python benchmarks/campaign_cost.py [--rigs ft4 compressibility shear_cell heap]
         [--presets tiny quick paper] [--models hertz eepa] [--paper-seconds 120]
-        [--cut-seconds S] [--jobs 2] [--cores 2 16 64 128] [--save FILE | --rows FILE]
+        [--cut-seconds S] [--jobs 2] [--cores 1 2 4 12] [--save FILE | --rows FILE]
 
 Each run is the rig's shipped quickstart experiment (bi-spheres) at the centre of its parameter
 space on one core: ``hertz`` its Hertz + SJKR cohesion material, ``eepa`` the same bed with an EEPA
@@ -12,11 +12,14 @@ material (the EEPA material of the tests: k2/k1 and friction at the centre of th
 (sampled every 0.5 s).
 
 A paper run takes hours: it is cut after ``--paper-seconds`` (a tiny or quick run after
-``--cut-seconds``, when given) and its whole time extrapolated from the steps per second of the part
-that ran.  Its whole-run step count is the measured steps of the next smaller preset that finished,
-scaled by the ratio of the two decks' fixed ``run N`` stages (the fill and settle loops are not
-known before they run), so the figure is an estimate, and the steps per second of a bed still
-filling are higher than of a full one: rather a lower bound, marked ``~``.
+``--cut-seconds``, when given) and its whole time extrapolated from the sphere-steps per second
+(spheres in the box times steps, which the cost of a step scales with) of the part that ran, for
+the whole run's steps at its full count of spheres.  The whole run's steps are its rig's simulated
+time at that preset over its timestep: the simulated time of a finished run at the same preset
+(the other contact model's), else of a finished run at a smaller preset scaled by the ratio of the
+decks' fixed ``run N`` stages (the fill and settle loops are not known before they run).  Such
+figures are estimates, marked ``~``; a cut run with nothing to scale from is marked ``>`` (at
+least the time it ran).
 
 A calibration is the 12-run Plackett-Burman screening, then the loop's runs until the twin's
 tolerances are met: the median of those, over the twin targets of
@@ -61,6 +64,7 @@ PRESET_ORDER = ("tiny", "quick", "paper")
 LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on \d+ procs for (\d+) steps with (\d+) atoms")
 THERMO = re.compile(r"^\s*(\d+)\s+(\d+)\s+\S+", re.MULTILINE)
 RUN = re.compile(r"^\s*run\s+(\d+)", re.MULTILINE)
+TIMESTEP = re.compile(r"^\s*timestep\s+(\S+)", re.MULTILINE)
 TWIN = re.compile(r"calib optimise (\d+|not within \d+)")
 EEPA_MATERIAL = """[material]
 youngs_modulus = { value = 5, unit = "MPa" }
@@ -98,18 +102,29 @@ def experiment_dir(rig: str, model: str, tmp: Path) -> Path:
     return target
 
 
-def steps_done(run_dir: Path) -> int:
-    """The steps LIGGGHTS ran (its finished ``run`` commands, and the one it was cut in)."""
+def steps_done(run_dir: Path) -> tuple[int, float]:
+    """The steps LIGGGHTS ran (to its last thermo line or finished ``run``) and the sphere-steps
+    (spheres in the box times steps, summed over thermo intervals): what the cost scales with."""
     text = (run_dir / SCREEN).read_text(errors="replace")
-    steps = sum(int(n) for _, n, _ in LOOP.findall(text))
-    thermo = THERMO.findall(text)
-    if thermo and int(thermo[-1][0]) > steps:
-        steps = int(thermo[-1][0])
-    return steps
+    rows = sorted({(int(s), int(a)) for s, a in THERMO.findall(text)})
+    steps, sphere_steps, last = 0, 0.0, 0
+    for step, atoms in rows:
+        if step > last:
+            sphere_steps += (step - last) * atoms
+            last = step
+    steps = max([last] + [0]) if rows else 0
+    loops = sum(int(n) for _, n, _ in LOOP.findall(text))
+    return max(steps, loops), sphere_steps
 
 
 def fixed_steps(deck: Path) -> int:
+    """The steps of the deck's ``run N`` commands with a number (its loops' are not known)."""
     return sum(int(n) for n in RUN.findall(deck.read_text()))
+
+
+def timestep(deck: Path) -> float:
+    m = TIMESTEP.search(deck.read_text())
+    return float(m.group(1)) if m else math.nan
 
 
 def peak_rss(run_dir: Path, stop: threading.Event, out: list) -> None:
@@ -142,7 +157,8 @@ def one_run(ws: Workspace, rig_name: str, model: str, preset: str, tmp: Path, bi
     wall = time.monotonic() - t0
     stop.set()
     watcher.join()
-    decks = sorted(run_dir.glob("in.*")) or sorted(run_dir.glob("*.liggghts"))
+    deck = run_dir / "in.liggghts"
+    steps, sphere_steps = steps_done(run_dir)
     return {
         "rig": rig_name,
         "model": model,
@@ -150,8 +166,11 @@ def one_run(ws: Workspace, rig_name: str, model: str, preset: str, tmp: Path, bi
         "status": result["status"],
         "reason": result.get("reason"),
         "wall_s": wall,
-        "steps": steps_done(run_dir),
-        "fixed_steps": fixed_steps(decks[0]) if decks else 0,
+        "steps": steps,
+        "sphere_steps": sphere_steps,
+        "spheres": rig.spheres(rig.plan_from_spec(spec)),
+        "dt_s": timestep(deck),
+        "fixed_steps": fixed_steps(deck),
         "rss_MiB": (rss[0] if rss else 0) / 2**20,
         "cut": cut is not None and result["status"] != "ok",
     }
@@ -178,7 +197,7 @@ def main() -> None:
     ap.add_argument("--models", nargs="+", default=["hertz", "eepa"], choices=["hertz", "eepa"])
     ap.add_argument("--paper-seconds", type=float, default=120.0)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--cores", nargs="+", type=int, default=[2, 16, 64, 128])
+    ap.add_argument("--cores", nargs="+", type=int, default=[1, 2, 4, 12])
     ap.add_argument(
         "--cut-seconds",
         type=float,
@@ -250,7 +269,7 @@ def report(rows, total, jobs, cores_list, iterations, twins) -> None:
         f"screening runs + {iterations:g} (the median over {twins} FT4 twin targets of the runs "
         f"after the screening), the later ones {rounds_after} round(s) of 2"
     )
-    cores = "".join(f" {f'wall, {n} cores':>15}" for n in cores_list)
+    cores = "".join(f" {f'wall, {n} core' + ('s' if n > 1 else ''):>15}" for n in cores_list)
     print(
         f"{'rig':<16} {'model':<6} {'preset':<6} {'steps':>9} {'wall/run':>10} {'RSS':>8} "
         f"{'CPU-h/run':>10} {'CPU-h/calib':>12}{cores}  note"
@@ -260,29 +279,18 @@ def report(rows, total, jobs, cores_list, iterations, twins) -> None:
         if row["status"] != "ok" and not row["cut"]:
             note = f"failed: {row['reason']}"
         if row["cut"]:
-            ref = next(
-                (
-                    by[k]
-                    for k in ((rig, model, p) for p in PRESET_ORDER[::-1])
-                    if k in by
-                    and by[k]["status"] == "ok"
-                    and by[k]["fixed_steps"]
-                    and PRESET_ORDER.index(k[2]) < PRESET_ORDER.index(preset)
-                ),
-                None,
-            )
-            if ref is None or not row["steps"]:
-                note = f"cut after {row['wall_s']:.0f} s; no finished run to scale its steps from"
-                wall = math.nan
+            simulated, source = simulated_time(by, rig, preset)
+            if simulated is None or not row["sphere_steps"]:
+                mark, note = ">", f"cut after {row['wall_s']:.0f} s; no finished run to scale from"
             else:
-                steps = ref["steps"] * row["fixed_steps"] / ref["fixed_steps"]
-                rate = row["steps"] / row["wall_s"]
-                wall = steps / rate
+                steps = simulated / row["dt_s"]
+                rate = row["sphere_steps"] / row["wall_s"]
+                wall = steps * row["spheres"] / rate
                 mark = "~"
                 note = (
-                    f"cut after {row['steps']:,} steps ({row['wall_s']:.0f} s, "
-                    f"{rate:.0f} steps/s); "
-                    f"~{steps:,.0f} steps in all (from the {ref['preset']} run), extrapolated"
+                    f"cut after {row['steps']:,} steps ({row['wall_s']:.0f} s, {rate:.3g} "
+                    f"sphere-steps/s); ~{steps:,.0f} steps of {row['spheres']:,} spheres in all "
+                    f"({source}), extrapolated"
                 )
         cpu_h = wall / 3600
         walls = "".join(
@@ -294,6 +302,26 @@ def report(rows, total, jobs, cores_list, iterations, twins) -> None:
             f"{row['rss_MiB']:>5.0f} MiB {mark + f'{cpu_h:.3g}':>10} "
             f"{mark + f'{cpu_h * per_calibration:.3g}':>12}{walls}  {note}"
         )
+
+
+def simulated_time(by: dict, rig: str, preset: str) -> tuple[float | None, str]:
+    """The simulated time (s) of a whole run of ``rig`` at ``preset``: a finished run's there
+    (Hertz first: the EEPA runs are the ones cut), else a finished run's at a smaller preset times
+    the ratio of the two decks' fixed ``run N`` stages in simulated time."""
+    for model in ("hertz", "eepa"):
+        row = by.get((rig, model, preset))
+        if row and row["status"] == "ok":
+            return row["steps"] * row["dt_s"], f"the simulated time of the {model} {preset} run"
+    for smaller in PRESET_ORDER[: PRESET_ORDER.index(preset)][::-1]:
+        for model in ("hertz", "eepa"):
+            row, this = by.get((rig, model, smaller)), by.get((rig, model, preset))
+            if row and this and row["status"] == "ok" and row["fixed_steps"]:
+                ratio = this["fixed_steps"] * this["dt_s"] / (row["fixed_steps"] * row["dt_s"])
+                return (
+                    row["steps"] * row["dt_s"] * ratio,
+                    f"the {model} {smaller} run's simulated time x {ratio:.2f}",
+                )
+    return None, ""
 
 
 def seconds(s: float) -> str:

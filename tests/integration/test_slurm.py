@@ -126,14 +126,15 @@ class Slurm:
                 pass
 
 
-def bring_up(root: Path) -> Slurm:
+def bring_up(cluster: Slurm) -> None:
+    """Start munged, slurmctld and slurmd of ``cluster`` and wait for its node to be idle."""
+    root = cluster.root
     missing = [n for n in DAEMONS + CLIENTS if shutil.which(n) is None]
     if missing:
         pytest.fail(
             f"SLURM is not installed ({', '.join(missing)} missing): `make test` installs "
             "slurm-wlm and munge through apt-get"
         )
-    cluster = Slurm(root)
     for sub in ("log", "state", f"spool/{NODE}", "munge", "key"):
         (root / sub).mkdir(parents=True, exist_ok=True)
     (root / "key").chmod(0o700)
@@ -201,7 +202,7 @@ PartitionName={PARTITION} Nodes={NODE} Default=YES MaxTime=INFINITE State=UP
         out = cluster.run("sinfo", "-h", "-N", "-o", "%t", check=False)
         state = out.stdout.strip()
         if out.returncode == 0 and state == "idle":
-            return cluster
+            return
         time.sleep(0.5)
     raise RuntimeError(f"the node is not idle after {UP_TIMEOUT_S:g} s (sinfo: {state!r})")
 
@@ -226,10 +227,9 @@ def slurm(request):
 
     request.addfinalizer(finish)
     try:
-        up = bring_up(root)
+        bring_up(cluster)  # what it started is stopped by the finalizer, also when it fails
     except Exception as exc:
         pytest.fail(f"SLURM did not come up: {exc}\n{cluster.logs()}")
-    cluster.procs = up.procs
     os.environ["SLURM_CONF"] = str(cluster.conf)
     return cluster
 
@@ -575,6 +575,7 @@ def test_bad_cluster_input_is_one_line_and_exit_2(
     assert done.returncode == 2, done.stdout + done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
+    print(f"\n{case}: {lines[0]}")
     assert lines[0].startswith(f"calib: error: {config}: {field}: {message}"), lines[0]
     assert slurm.jobs() == []
     assert (tree(ws) if ws.exists() else None) == before
