@@ -8,11 +8,13 @@ Hertz and EEPA, then CPU-hours per run and per calibration, and the wall time on
 Each run is the rig's shipped quickstart experiment (bi-spheres) at the centre of its parameter
 space on one core: ``hertz`` its Hertz + SJKR cohesion material, ``eepa`` the same bed with an EEPA
 material (the EEPA material of the tests: k2/k1 and friction at the centre of their ranges).
-``--jobs`` runs go at once.  The memory of a run is the peak resident size of its LIGGGHTS process
-(sampled every 0.5 s).
+``--jobs`` runs go at once.  The cost of a run is the CPU time its LIGGGHTS process used (user +
+system, sampled every 0.2 s), which does not depend on what else the machine runs; the wall time
+on N cores takes one quiet core per run.  The memory of a run is the peak resident size of its
+LIGGGHTS process.
 
 A paper run takes hours: it is cut after ``--paper-seconds`` (a tiny or quick run after
-``--cut-seconds``, when given) and its whole time extrapolated from the sphere-steps per second
+``--cut-seconds``, when given) and its whole time extrapolated from the sphere-steps per CPU-second
 (spheres in the box times steps, which the cost of a step scales with) of the part that ran, for
 the whole run's steps at its full count of spheres.  The whole run's steps are its rig's simulated
 time at that preset over its timestep: the simulated time of a finished run at the same preset
@@ -127,21 +129,29 @@ def timestep(deck: Path) -> float:
     return float(m.group(1)) if m else math.nan
 
 
-def peak_rss(run_dir: Path, stop: threading.Event, out: list) -> None:
-    """The largest resident size (bytes) of a LIGGGHTS process working in ``run_dir``."""
+def watch(run_dir: Path, stop: threading.Event, out: list) -> None:
+    """The largest resident size (bytes) of the LIGGGHTS process working in ``run_dir``, and the
+    CPU time (s, user + system) it had used at its last sample (every 0.2 s)."""
     run_dir = run_dir.resolve()
-    peak = 0
+    peak, cpu, proc = 0, 0.0, None
     while not stop.is_set():
-        for proc in psutil.process_iter(["name"]):
-            if "liggghts" not in (proc.info["name"] or ""):
-                continue
+        if proc is None:
+            for p in psutil.process_iter(["name"]):
+                try:
+                    if "liggghts" in (p.info["name"] or "") and Path(p.cwd()) == run_dir:
+                        proc = p
+                        break
+                except (psutil.Error, OSError):
+                    continue
+        if proc is not None:
             try:
-                if Path(proc.cwd()) == run_dir:
-                    peak = max(peak, proc.memory_info().rss)
+                peak = max(peak, proc.memory_info().rss)
+                times = proc.cpu_times()
+                cpu = max(cpu, times.user + times.system)
             except (psutil.Error, OSError):
-                continue
-        stop.wait(0.5)
-    out.append(peak)
+                pass
+        stop.wait(0.2)
+    out.extend([peak, cpu])
 
 
 def one_run(ws: Workspace, rig_name: str, model: str, preset: str, tmp: Path, binary: str, cut):
@@ -150,7 +160,7 @@ def one_run(ws: Workspace, rig_name: str, model: str, preset: str, tmp: Path, bi
     rig = get_rig(spec["deck"])
     run_dir = ws.prepare(spec)
     stop, rss = threading.Event(), []
-    watcher = threading.Thread(target=peak_rss, args=(run_dir, stop, rss), daemon=True)
+    watcher = threading.Thread(target=watch, args=(run_dir, stop, rss), daemon=True)
     watcher.start()
     t0 = time.monotonic()
     result = rig.execute(run_dir, spec, binary, timeout_s=cut)
@@ -171,7 +181,8 @@ def one_run(ws: Workspace, rig_name: str, model: str, preset: str, tmp: Path, bi
         "spheres": rig.spheres(rig.plan_from_spec(spec)),
         "dt_s": timestep(deck),
         "fixed_steps": fixed_steps(deck),
-        "rss_MiB": (rss[0] if rss else 0) / 2**20,
+        "rss_MiB": rss[0] / 2**20,
+        "cpu_s": rss[1] or wall,
         "cut": cut is not None and result["status"] != "ok",
     }
 
@@ -249,6 +260,10 @@ def main() -> None:
                             "fixed_steps": 0,
                             "rss_MiB": 0.0,
                             "cut": False,
+                            "cpu_s": math.nan,
+                            "sphere_steps": 0.0,
+                            "spheres": 0,
+                            "dt_s": math.nan,
                         }
                     )
                 total = time.monotonic() - started
@@ -271,26 +286,29 @@ def report(rows, total, jobs, cores_list, iterations, twins) -> None:
     )
     cores = "".join(f" {f'wall, {n} core' + ('s' if n > 1 else ''):>15}" for n in cores_list)
     print(
-        f"{'rig':<16} {'model':<6} {'preset':<6} {'steps':>9} {'wall/run':>10} {'RSS':>8} "
+        f"{'rig':<16} {'model':<6} {'preset':<6} {'steps':>9} {'CPU/run':>10} {'RSS':>8} "
         f"{'CPU-h/run':>10} {'CPU-h/calib':>12}{cores}  note"
     )
     for (rig, model, preset), row in by.items():
-        note, mark, wall = row["status"], "", row["wall_s"]
+        note, mark, wall = row["status"], "", row["cpu_s"]
         if row["status"] != "ok" and not row["cut"]:
             note = f"failed: {row['reason']}"
         if row["cut"]:
             simulated, source = simulated_time(by, rig, preset)
             if simulated is None or not row["sphere_steps"]:
-                mark, note = ">", f"cut after {row['wall_s']:.0f} s; no finished run to scale from"
+                mark, note = (
+                    ">",
+                    f"cut after {row['cpu_s']:.0f} CPU-s; nothing finished to scale from",
+                )
             else:
                 steps = simulated / row["dt_s"]
-                rate = row["sphere_steps"] / row["wall_s"]
+                rate = row["sphere_steps"] / row["cpu_s"]
                 wall = steps * row["spheres"] / rate
                 mark = "~"
                 note = (
-                    f"cut after {row['steps']:,} steps ({row['wall_s']:.0f} s, {rate:.3g} "
-                    f"sphere-steps/s); ~{steps:,.0f} steps of {row['spheres']:,} spheres in all "
-                    f"({source}), extrapolated"
+                    f"cut after {row['steps']:,} steps ({row['cpu_s']:.0f} CPU-s, {rate:.3g} "
+                    f"sphere-steps/CPU-s); ~{steps:,.0f} steps of {row['spheres']:,} spheres "
+                    f"in all ({source}), extrapolated"
                 )
         cpu_h = wall / 3600
         walls = "".join(

@@ -399,7 +399,7 @@ def interrupted_then_resumed(slurm, experiment, liggghts_bin, tmp_path_factory) 
         out["interrupt_code"] = proc.returncode
         out["jobs_after_interrupt"] = slurm.wait_no_jobs(15)
         out["liggghts_alive_after_interrupt"] = [
-            pid for pid, (_, _, p) in launches.seen.items() if p.is_running()
+            pid for pid, (_, _, p) in launches.seen.items() if alive(p)
         ]
         out["results_after_interrupt"] = sorted(
             p.parent.name for p in ws.glob("runs/*/result.json")
@@ -514,11 +514,20 @@ def read_json(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def gone(proc: psutil.Process, timeout_s: float) -> bool:
+def alive(proc: psutil.Process) -> bool:
+    """Running, and not a zombie (an exited process its parent has not reaped yet)."""
     try:
-        proc.wait(timeout=timeout_s)
-    except psutil.TimeoutExpired:
+        return proc.is_running() and proc.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
         return False
+
+
+def gone(proc: psutil.Process, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while alive(proc):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
     return True
 
 
