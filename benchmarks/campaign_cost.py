@@ -14,14 +14,14 @@ on N cores takes one quiet core per run.  The memory of a run is the peak reside
 LIGGGHTS process.
 
 A paper run takes hours: it is cut after ``--paper-seconds`` (a tiny or quick run after
-``--cut-seconds``, when given) and its whole time extrapolated from the sphere-steps per CPU-second
-(spheres in the box times steps, which the cost of a step scales with) of the part that ran, for
-the whole run's steps at its full count of spheres.  The whole run's steps are its rig's simulated
-time at that preset over its timestep: the simulated time of a finished run at the same preset
-(the other contact model's), else of a finished run at a smaller preset scaled by the ratio of the
-decks' fixed ``run N`` stages (the fill and settle loops are not known before they run).  Such
-figures are estimates, marked ``~``; a cut run with nothing to scale from is marked ``>`` (at
-least the time it ran).
+``--cut-seconds``, when given) and its whole time extrapolated: the CPU time it ran, plus the steps
+left at the sphere-steps per CPU-second (spheres in the box times steps, which the cost of a step
+scales with) of the part that ran, with the box holding the share of the inserted spheres that a
+finished run held.  The whole run's steps are its rig's simulated time at that preset over its
+timestep: the simulated time of a finished run at the same preset (the other contact model's),
+else of a finished run at a smaller preset scaled by the ratio of the decks' fixed ``run N``
+stages (the fill and settle loops are not known before they run).  Such figures are estimates,
+marked ``~``; a cut run with nothing to scale from is marked ``>`` (at least the time it ran).
 
 A calibration is the 12-run Plackett-Burman screening, then the loop's runs until the twin's
 tolerances are met: the median of those, over the twin targets of
@@ -294,7 +294,7 @@ def report(rows, total, jobs, cores_list, iterations, twins) -> None:
         if row["status"] != "ok" and not row["cut"]:
             note = f"failed: {row['reason']}"
         if row["cut"]:
-            simulated, source = simulated_time(by, rig, preset)
+            simulated, source, ref = simulated_time(by, rig, preset)
             if simulated is None or not row["sphere_steps"]:
                 mark, note = (
                     ">",
@@ -302,13 +302,17 @@ def report(rows, total, jobs, cores_list, iterations, twins) -> None:
                 )
             else:
                 steps = simulated / row["dt_s"]
+                # the spheres in the box over a whole run, as a share of those inserted: the
+                # finished run's (a cut run stopped while they were still falling in)
+                share = ref["sphere_steps"] / (ref["steps"] * ref["spheres"])
                 rate = row["sphere_steps"] / row["cpu_s"]
-                wall = steps * row["spheres"] / rate
+                left = max(0.0, steps - row["steps"])
+                wall = row["cpu_s"] + left * row["spheres"] * share / rate
                 mark = "~"
                 note = (
                     f"cut after {row['steps']:,} steps ({row['cpu_s']:.0f} CPU-s, {rate:.3g} "
-                    f"sphere-steps/CPU-s); ~{steps:,.0f} steps of {row['spheres']:,} spheres "
-                    f"in all ({source}), extrapolated"
+                    f"sphere-steps/CPU-s); ~{steps:,.0f} steps of ~{row['spheres'] * share:,.0f} "
+                    f"spheres in all ({source}), extrapolated"
                 )
         cpu_h = wall / 3600
         walls = "".join(
@@ -322,14 +326,14 @@ def report(rows, total, jobs, cores_list, iterations, twins) -> None:
         )
 
 
-def simulated_time(by: dict, rig: str, preset: str) -> tuple[float | None, str]:
+def simulated_time(by: dict, rig: str, preset: str) -> tuple[float | None, str, dict | None]:
     """The simulated time (s) of a whole run of ``rig`` at ``preset``: a finished run's there
     (Hertz first: the EEPA runs are the ones cut), else a finished run's at a smaller preset times
-    the ratio of the two decks' fixed ``run N`` stages in simulated time."""
+    the ratio of the two decks' fixed ``run N`` stages in simulated time; and that run."""
     for model in ("hertz", "eepa"):
         row = by.get((rig, model, preset))
         if row and row["status"] == "ok":
-            return row["steps"] * row["dt_s"], f"the simulated time of the {model} {preset} run"
+            return row["steps"] * row["dt_s"], f"as the {model} {preset} run", row
     for smaller in PRESET_ORDER[: PRESET_ORDER.index(preset)][::-1]:
         for model in ("hertz", "eepa"):
             row, this = by.get((rig, model, smaller)), by.get((rig, model, preset))
@@ -338,8 +342,9 @@ def simulated_time(by: dict, rig: str, preset: str) -> tuple[float | None, str]:
                 return (
                     row["steps"] * row["dt_s"] * ratio,
                     f"the {model} {smaller} run's simulated time x {ratio:.2f}",
+                    row,
                 )
-    return None, ""
+    return None, "", None
 
 
 def seconds(s: float) -> str:
