@@ -315,10 +315,8 @@ def report(rows, total, jobs, cores_list, iterations, twins) -> None:
                     f"spheres in all ({source}), extrapolated"
                 )
         cpu_h = wall / 3600
-        walls = "".join(
-            f" {mark + hours((math.ceil(SCREENING / n) + rounds_after) * wall):>15}"
-            for n in cores_list
-        )
+        rounds = {n: math.ceil(SCREENING / n) + rounds_after * math.ceil(2 / n) for n in cores_list}
+        walls = "".join(f" {mark + hours(rounds[n] * wall):>15}" for n in cores_list)
         print(
             f"{rig:<16} {model:<6} {preset:<6} {row['steps']:>9,} {mark + seconds(wall):>10} "
             f"{row['rss_MiB']:>5.0f} MiB {mark + f'{cpu_h:.3g}':>10} "
