@@ -29,7 +29,7 @@ def test_tiny_dosing_run_doses_and_conserves_mass(tmp_path, liggghts_bin, capsys
         preset="tiny",
         workspace=tmp_path,
         binary=liggghts_bin,
-        timeout_s=85,
+        timeout_s=600,  # a guard against a hung run, not a speed check (loaded: over 85 s)
     )
     dask = DaskBackend.local(n_workers=1, threads_per_worker=1)
     try:
