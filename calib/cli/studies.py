@@ -253,9 +253,14 @@ def noise_cmd(
     finally:
         backend.close()
     ok = len(rep.seeds) - len(rep.failed)
+    rate, low, high = rep.failure_rate
     echo(
         f"replicates      {ok} ok, {len(rep.failed)} failed"
         + "".join(f"\n  seed {s}: {r}" for s, r in rep.failed)
+    )
+    echo(
+        f"failure rate    {rate * 100:.0f} % of {len(rep.seeds)} "
+        f"(90 % interval {low * 100:.0f}-{high * 100:.0f} %)"
     )
     # a measurement sharing its runs with an earlier one repeats its rows: each is shown once
     for row in rep.table.itertuples():

@@ -9,7 +9,12 @@ likelihood's noise of a posterior.  Written to the workspace:
 ``noise.json``  the point (SI), where it came from, the seeds, the table, and the replicate-against-
                 replicate errors measured as the loop measures a run against its target (median and
                 90th percentile of every ordered pair), with the share of pairs meeting the
-                tolerances
+                tolerances; the replicates that failed, with their reasons, and the failure rate
+                with its 90 % (Clopper-Pearson) interval
+
+A failed replicate is a result, not a gap: a calibrated point whose runs sometimes fail is a point
+the user's own runs will sometimes lose, and eight clean seeds bound that rate (below 31 % at 90 %
+confidence) rather than show it to be zero.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.stats import binomtest
 
 from ..config.experiment import SEP, Experiment
 from ..errors import CalibError
@@ -45,6 +51,20 @@ class NoiseReport:
     pairs_meeting: float  # share of ordered pairs meeting every tolerance
     failed: list[tuple[int, str]] = field(default_factory=list)
     run_ids: list[str] = field(default_factory=list)
+
+    @property
+    def failure_rate(self) -> tuple[float, float, float]:
+        """The share of replicates that failed and its 90 % interval (lower, upper)."""
+        return failure_rate(len(self.failed), len(self.seeds))
+
+
+def failure_rate(failed: int, runs: int, confidence: float = 0.9) -> tuple[float, float, float]:
+    """``failed`` of ``runs`` as a rate, with its exact (Clopper-Pearson) two-sided interval at
+    ``confidence``: no failure in 8 runs still allows a rate up to 31 %."""
+    if runs < 1:
+        return math.nan, math.nan, math.nan
+    ci = binomtest(failed, runs).proportion_ci(confidence, method="exact")
+    return failed / runs, float(ci.low), float(ci.high)
 
 
 def point_at(
@@ -223,6 +243,9 @@ def noise_study(
                 "pair_errors": pair_errors.to_dict(orient="records"),
                 "pairs_meeting_all_tolerances": meets,
                 "failed": [{"seed": s, "reason": r} for s, r in failed],
+                "failure_rate": dict(
+                    zip(("rate", "low_90", "high_90"), out.failure_rate, strict=True)
+                ),
             },
             table,
         )

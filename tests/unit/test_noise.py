@@ -15,7 +15,7 @@ from calib.config.experiment import load_experiment
 from calib.errors import CalibError
 from calib.runs.spec import run_id
 from calib.runs.workspace import RESULT, atomic_write_json
-from calib.study.noise import noise_study, point_at
+from calib.study.noise import failure_rate, noise_study, point_at
 
 QUICKSTART = Path(__file__).resolve().parents[2] / "experiments" / "quickstart"
 BFE = {1: 10.0, 2: 11.0, 3: 12.0}  # by insertion seed
@@ -130,6 +130,22 @@ def test_a_failed_replicate_is_listed_and_not_counted(tmp_path, binary):
     t = rep.table.set_index("observable")
     assert t.loc["bfe_mJ", "replicates"] == 2 and t.loc["bfe_mJ", "mean"] == pytest.approx(11.0)
     assert t.loc["bfe_mJ", "std"] == pytest.approx(math.sqrt(2))
+    rate, low, high = rep.failure_rate
+    assert rate == pytest.approx(1 / 3) and 0 < low < 1 / 3 < high < 1
+    saved = json.loads((tmp_path / "ws" / "noise.json").read_text())
+    assert saved["failure_rate"] == pytest.approx({"rate": rate, "low_90": low, "high_90": high})
+    assert saved["failed"] == [{"seed": 2, "reason": "1 particles were lost during the descent"}]
+
+
+def test_the_failure_rate_interval_is_the_exact_binomial_one():
+    # no failure in n runs: the upper bound p solves (1 - p)^n = 0.05 (one side of a 90 % interval)
+    assert failure_rate(0, 8) == pytest.approx((0.0, 0.0, 1 - 0.05 ** (1 / 8)))
+    # all failed: the mirror image
+    assert failure_rate(8, 8) == pytest.approx((1.0, 0.05 ** (1 / 8), 1.0))
+    # one in four: P(X >= 1 | p_low) = 0.05 and P(X <= 1 | p_high) = 0.05
+    _, low, high = failure_rate(1, 4)
+    assert 1 - (1 - low) ** 4 == pytest.approx(0.05)
+    assert (1 - high) ** 4 + 4 * high * (1 - high) ** 3 == pytest.approx(0.05)
 
 
 def test_the_point(tmp_path):
