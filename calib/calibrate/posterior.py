@@ -21,8 +21,9 @@ with a scatter; the loop still scores it).
 
 Written to the workspace: ``posterior.csv`` (the samples, in the experiment's units),
 ``posterior.json`` (per parameter: median, 90 % interval, its width as a fraction of the range;
-the correlations; the sampler's diagnostics), ``posterior_corner.png`` and
-``posterior_predictive.png``, and a ``[posterior]`` table in ``calibrated.toml``.
+the correlations; the sampler's diagnostics; with ``calib posterior``, the width budget of
+``budget.py``: what limits each band), ``posterior_corner.png``, ``posterior_predictive.png`` and
+``posterior_budget.png``, and a ``[posterior]`` table in ``calibrated.toml``.
 """
 
 from __future__ import annotations
@@ -81,6 +82,7 @@ class PosteriorResult:
     curves: list = field(
         default_factory=list
     )  # per curve: its points, components kept, their share
+    terms: dict = field(default_factory=dict)  # likelihood term -> its Term
 
     @property
     def strongest_pair(self) -> tuple[str, str, float] | None:
@@ -92,14 +94,30 @@ class PosteriorResult:
         return self.names[i], self.names[j], float(c[i, j])
 
 
+#: the likelihood's sources of width that ``off`` can switch off (``budget.width_budget``): the
+#: emulators' own uncertainty, the target's scatter (a simulated target is one draw), the runs'
+#: run-to-run scatter
+SOURCES = ("emulators", "target", "runs")
+
+
 def log_posterior(
     emulators: dict[str, Emulator],
     targets: dict[str, float],
     noise: dict[str, float],
     simulated: set[str],
+    off: frozenset[str] = frozenset(),
+    floor: float = 0.0,
 ):
-    """The (vectorised) log-posterior over coded points: uniform prior on [-1, 1]^k."""
+    """The (vectorised) log-posterior over coded points: uniform prior on [-1, 1]^k.  Each term's
+    variance adds the emulator's latent variance, the runs' scatter and, for a simulated target,
+    its own scatter; ``off`` leaves out those of ``SOURCES`` it names, and ``floor`` is a standard
+    deviation (the terms' units) the variance never goes below."""
     names = list(emulators)
+    unknown = set(off) - set(SOURCES)
+    if unknown:
+        raise ValueError(f"unknown sources {sorted(unknown)}")
+    runs = 0.0 if "runs" in off else 1.0
+    own = 0.0 if "target" in off else 1.0
 
     def f(X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(X)
@@ -109,8 +127,10 @@ def log_posterior(
             return out
         total = np.zeros(int(inside.sum()))
         for name in names:
-            mean, latent = emulators[name].predict(X[inside])
-            var = latent**2 + noise[name] ** 2 * (2.0 if name in simulated else 1.0)
+            mean, latent = emulators[name].predict(X[inside], with_std="emulators" not in off)
+            var = noise[name] ** 2 * (runs + (own if name in simulated else 0.0)) + floor**2
+            if latent is not None:
+                var = var + latent**2
             total += -0.5 * (targets[name] - mean) ** 2 / var - 0.5 * np.log(2 * math.pi * var)
         out[inside] = total
         return out
@@ -129,16 +149,21 @@ def sample(
     steps: int = 10000,
     burn: int = 2000,
     seed: int = 0,
+    off: frozenset[str] = frozenset(),
+    floor: float = 0.0,
 ):
     """emcee draws: (coded samples, acceptance fraction, mean integrated autocorrelation time in
-    steps)."""
+    steps).  ``off`` and ``floor``: see ``log_posterior``."""
     import emcee
 
     walkers = walkers or max(32, 4 * k)
     rng = np.random.default_rng(seed)
     start = rng.uniform(-1.0, 1.0, size=(walkers, k))
     sampler = emcee.EnsembleSampler(
-        walkers, k, log_posterior(emulators, targets, noise, simulated), vectorize=True
+        walkers,
+        k,
+        log_posterior(emulators, targets, noise, simulated, off, floor),
+        vectorize=True,
     )
     sampler.random_state = np.random.RandomState(seed).get_state()
     sampler.run_mcmc(start, steps, progress=False)
@@ -509,6 +534,7 @@ def posterior(
         notes,
         emulators,
         [c.describe() for c in curves],
+        terms,
     )
 
 
@@ -546,8 +572,11 @@ def shrinking_points(
     return np.array(chosen) if chosen else np.empty((0, coded.shape[1]))
 
 
-def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorResult) -> list[Path]:
-    """The files of a posterior (see the module docstring); returns their paths."""
+def write_posterior(
+    experiment: Experiment, workspace: Path, result: PosteriorResult, budget=None
+) -> list[Path]:
+    """The files of a posterior (see the module docstring), with its width budget
+    (``budget.Budget``) when given; returns their paths."""
     workspace = Path(workspace)
     space = experiment.space
     phys = space.to_physical(result.coded)
@@ -581,6 +610,7 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
                 t: {"variance_factor": float(e.inflation)} for t, e in result.emulators.items()
             },
             "notes": result.notes,
+            **({} if budget is None else {"width_budget": budget.to_dict()}),
         },
     )
     plot_corner(log_axes(samples, experiment), written[2])
@@ -588,6 +618,11 @@ def write_posterior(experiment: Experiment, workspace: Path, result: PosteriorRe
     if pair is not None:
         written.append(workspace / "posterior_profile.png")
         plot_profile(samples, experiment.space, pair, written[-1])
+    if budget is not None:
+        from .budget import plot_budget
+
+        written.append(workspace / "posterior_budget.png")
+        plot_budget(budget, written[-1])
     calibrated = workspace / CALIBRATED
     if calibrated.is_file():
         replace_band(calibrated, experiment, posterior_band(experiment, result))

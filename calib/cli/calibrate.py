@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from ..calibrate.budget import Budget, width_budget
 from ..calibrate.loop import optimise
 from ..calibrate.posterior import posterior, write_posterior
 from ..config.experiment import load_experiment
@@ -167,13 +168,25 @@ def posterior_cmd(
         int, typer.Option(metavar="N", help="steps discarded at the start of each walker")
     ] = 2000,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the sampler")] = 0,
+    budget: Annotated[
+        bool,
+        typer.Option(
+            "--budget/--no-budget",
+            help=(
+                "sample again with the emulators, the target's and the runs' scatter each "
+                "switched off, to say what limits each band (five more samplings)"
+            ),
+        ),
+    ] = True,
 ) -> None:
     """The parameters' posterior from a finished calibration's runs.
 
     GP emulators of the runs, the replicate noise, and emcee.  Writes to WORKSPACE: posterior.csv
     (the samples), posterior.json, posterior_corner.png, posterior_predictive.png,
-    posterior_profile.png (when a pair of parameters correlates), and rewrites the [uncertainty]
-    table of calibrated.toml (when there is one) with the posterior's 90 % intervals.
+    posterior_profile.png (when a pair of parameters correlates), posterior_budget.png (what limits
+    each band: the widths with the emulators', the target's and the runs' scatter each switched
+    off), and rewrites the [uncertainty] table of calibrated.toml (when there is one) with the
+    posterior's 90 % intervals.
     """
 
     exp = load_experiment(experiment_dir)
@@ -185,7 +198,11 @@ def posterior_cmd(
     ws = workspace_of(workspace, exp.name)
     echo(f"calib posterior: {exp.name}, {len(exp.space)} parameters, workspace {ws}")
     result = posterior(exp, ws, steps=steps, burn=burn, seed=seed)
-    written = write_posterior(exp, ws, result)
+    widths = None
+    if budget:
+        echo("width budget    sampling with each source of width switched off ...")
+        widths = width_budget(result, steps=steps, burn=burn, seed=seed)
+    written = write_posterior(exp, ws, result, widths)
     echo(
         f"samples         {len(result.coded)} (acceptance {result.acceptance:.2f}, "
         f"autocorrelation {result.autocorr_steps:.0f} steps)"
@@ -206,6 +223,34 @@ def posterior_cmd(
             f"[{r.predictive_low90:.4g}, {r.predictive_high90:.4g}], {r.within_tolerance:.0%} "
             f"within tolerance; scatter {r.noise_cv:.1%} (CV) from {r.noise_from}"
         )
+    if widths is not None:
+        echo_budget(widths)
     for note in result.notes:
         echo(f"note: {note}")
     echo("written         " + ", ".join(str(w) for w in written))
+
+
+def echo_budget(budget: Budget) -> None:
+    """The width budget's table, each parameter's verdict and the directions the tests see."""
+    short = {
+        "as is": "as is",
+        "emulators exact": "emulators",
+        "target exact": "target",
+        "runs without scatter": "runs",
+        "every source off": "all off",
+        "linearised": "linearised",
+    }
+    echo(
+        "what limits each band: its 90 % width (share of the range) as is, with the emulators "
+        "exact, the target exact, the runs without scatter, every source off, and linearised:"
+    )
+    echo(f"  {'parameter':<26}" + "".join(f" {short[c]:>10}" for c in budget.widths.columns))
+    for name, row in budget.widths.iterrows():
+        echo(f"  {name:<26}" + "".join(f" {v:>10.0%}" for v in row))
+    for name, verdict in budget.verdicts.items():
+        echo(f"  {name}: {verdict}")
+    echo(f"directions seen {budget.seen} of {len(budget.widths)} (linearised)")
+    for d in budget.directions:
+        echo(f"  {d['combination']}: {d['width_over_prior']:.2f} of the prior's spread")
+    for note in budget.notes:
+        echo(f"note: {note}")

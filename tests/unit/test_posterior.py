@@ -189,6 +189,17 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path, png):
     assert predictive.share("C0", slice(462, None)) > 1e-4  # the bulk density's
     assert predictive.share("0.85") > 0.01
     assert png(ws / "posterior_profile.png", (5.5, 3.8), 110).share("C0") > 1e-3
+    # the width budget: the two unseen parameters stay wide with every source off, and the two
+    # directions the observables see are the first two parameters'
+    budget = data["width_budget"]
+    first, second, *unseen = exp.space.names
+    for name in unseen:
+        assert budget["verdicts"][name].startswith("structurally unidentified")
+        assert budget["widths"][name]["every source off"] > 0.8
+    assert budget["widths"][first]["every source off"] < budget["widths"][first]["as is"]
+    assert len(budget["directions_seen"]) == 2
+    assert {d["combination"].split()[1] for d in budget["directions_seen"]} == {first, second}
+    assert png(ws / "posterior_budget.png", (7.5, 1.2 + 0.9 * 4), 110).share("C0") > 1e-3
     import tomllib
 
     cal = tomllib.loads((ws / "calibrated.toml").read_text())
@@ -199,14 +210,11 @@ def test_replicates_set_the_noise_and_the_files_are_written(tmp_path, png):
     lo, hi = band[first]
     assert lo < band["median"][first] < hi
     assert set(band["not_identified"]) == set(exp.space.names[2:])
-    # twice: the table is replaced, not repeated
-    assert (
-        main(
-            ["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]
-        )
-        == 0
-    )
+    # twice: the table is replaced, not repeated (and without the budget's samplings)
+    argv = ["posterior", str(exp_dir), "--workspace", str(ws), "--steps", "1200", "--burn", "400"]
+    assert main([*argv, "--no-budget"]) == 0
     assert (ws / "calibrated.toml").read_text().count("[uncertainty]") == 1
+    assert "width_budget" not in json.loads((ws / "posterior.json").read_text())
 
 
 def test_without_a_calibration_it_is_one_line_and_exit_2(tmp_path, capsys):
