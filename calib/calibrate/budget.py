@@ -6,8 +6,9 @@ A posterior's 90 % interval is wide for one of four reasons, and each calls for 
   through a combination with others (two observables can pin at most two directions of four);
   only another test helps;
 * **the emulators**: a GP fitted to a few dozen runs is uncertain between them; more runs help;
-* **the target's scatter**: a simulated target (a twin, a stand-in) is one draw, not the mean;
-  a mean of replicates, or an instrument's average, helps;
+* **the target's own uncertainty**: a measurement's (``[measured.uncertainty]``), or a simulated
+  target's scatter (a twin, a stand-in: one draw, not the mean); a mean of replicates, or an
+  instrument's average, helps;
 * **the runs' scatter**: a tiny deck's run-to-run scatter; a finer preset or more replicates help.
 
 ``width_budget`` samples the posterior again with each of the last three switched off in turn
@@ -110,7 +111,7 @@ def fisher(result: PosteriorResult, at: np.ndarray, step: float = 1e-3) -> np.nd
             lo, _ = em.predict((at - e)[None], with_std=False)
             grad[j] = (hi[0] - lo[0]) / (2 * step)
         _, latent = em.predict(at[None])
-        var = latent[0] ** 2 + term.noise**2 * (2.0 if term.simulated else 1.0)
+        var = latent[0] ** 2 + term.variance
         rows.append(grad / math.sqrt(var))
     J = np.array(rows)
     return J.T @ J
@@ -159,7 +160,7 @@ def width_budget(
     terms = result.terms
     targets = {t: term.target for t, term in terms.items()}
     noise = {t: term.noise for t, term in terms.items()}
-    simulated = {t for t, term in terms.items() if term.simulated}
+    target_noise = {t: term.target_noise for t, term in terms.items()}
     notes = []
     columns = {}
     for label, off, floor in CASES:
@@ -170,7 +171,7 @@ def width_budget(
                 result.emulators,
                 targets,
                 noise,
-                simulated,
+                target_noise,
                 len(names),
                 walkers=walkers,
                 steps=steps,

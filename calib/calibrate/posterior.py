@@ -11,8 +11,10 @@ with a variance that adds
   widened until its leave-one-out errors fit it (``loo_inflation``),
 * the run-to-run scatter of the simulation (``calib noise`` replicates in the workspace when there
   are any, else the emulator's fitted white-noise term), and
-* that scatter once more when the target is itself a simulation (a twin target, a stand-in curve):
-  it is one draw, not the mean.
+* the target's own uncertainty: given in ``[measured.uncertainty]`` (an instrument's
+  repeatability, the standard error of repeated tests), else the runs' scatter once more when the
+  target is itself a simulation (a twin target, a stand-in curve: it is one draw, not the mean),
+  else none (a measurement without a stated uncertainty; a note says so).
 
 The prior is uniform over the experiment's box in its coded coordinates (so log-uniform for a
 log-scale parameter).  emcee's affine-invariant ensemble sampler draws from the posterior; the
@@ -95,8 +97,8 @@ class PosteriorResult:
 
 
 #: the likelihood's sources of width that ``off`` can switch off (``budget.width_budget``): the
-#: emulators' own uncertainty, the target's scatter (a simulated target is one draw), the runs'
-#: run-to-run scatter
+#: emulators' own uncertainty, the target's own uncertainty (a measurement's, or a simulated
+#: target's scatter: it is one draw), the runs' run-to-run scatter
 SOURCES = ("emulators", "target", "runs")
 
 
@@ -104,14 +106,15 @@ def log_posterior(
     emulators: dict[str, Emulator],
     targets: dict[str, float],
     noise: dict[str, float],
-    simulated: set[str],
+    target_noise: dict[str, float],
     off: frozenset[str] = frozenset(),
     floor: float = 0.0,
 ):
     """The (vectorised) log-posterior over coded points: uniform prior on [-1, 1]^k.  Each term's
-    variance adds the emulator's latent variance, the runs' scatter and, for a simulated target,
-    its own scatter; ``off`` leaves out those of ``SOURCES`` it names, and ``floor`` is a standard
-    deviation (the terms' units) the variance never goes below."""
+    variance adds the emulator's latent variance, the runs' scatter (``noise``) and the target's
+    own uncertainty (``target_noise``; standard deviations in the terms' units); ``off`` leaves
+    out those of ``SOURCES`` it names, and ``floor`` is a standard deviation the variance never
+    goes below."""
     names = list(emulators)
     unknown = set(off) - set(SOURCES)
     if unknown:
@@ -128,7 +131,7 @@ def log_posterior(
         total = np.zeros(int(inside.sum()))
         for name in names:
             mean, latent = emulators[name].predict(X[inside], with_std="emulators" not in off)
-            var = noise[name] ** 2 * (runs + (own if name in simulated else 0.0)) + floor**2
+            var = runs * noise[name] ** 2 + own * target_noise[name] ** 2 + floor**2
             if latent is not None:
                 var = var + latent**2
             total += -0.5 * (targets[name] - mean) ** 2 / var - 0.5 * np.log(2 * math.pi * var)
@@ -142,7 +145,7 @@ def sample(
     emulators: dict[str, Emulator],
     targets: dict[str, float],
     noise: dict[str, float],
-    simulated: set[str],
+    target_noise: dict[str, float],
     k: int,
     *,
     walkers: int | None = None,
@@ -162,7 +165,7 @@ def sample(
     sampler = emcee.EnsembleSampler(
         walkers,
         k,
-        log_posterior(emulators, targets, noise, simulated, off, floor),
+        log_posterior(emulators, targets, noise, target_noise, off, floor),
         vectorize=True,
     )
     sampler.random_state = np.random.RandomState(seed).get_state()
@@ -191,14 +194,23 @@ def simulated_targets(experiment: Experiment) -> set[str]:
 @dataclass
 class Term:
     """One term of the likelihood, independent of the others: an observable's logarithm, or one
-    principal component of a curve's logarithms; its emulator, the measured value and the
-    run-to-run scatter (standard deviation) in the same units."""
+    principal component of a curve's logarithms; its emulator, the measured value, the run-to-run
+    scatter and the target's own uncertainty (standard deviations) in the same units."""
 
     emulator: Emulator
     target: float
     noise: float
     noise_from: str
     simulated: bool
+    #: the target's own uncertainty: given in [measured.uncertainty], else the runs' scatter for
+    #: a simulated target (one draw), else none
+    target_noise: float = 0.0
+    target_noise_from: str = "none given"
+
+    @property
+    def variance(self) -> float:
+        """The scatter's share of the likelihood's variance (the runs' and the target's)."""
+        return self.noise**2 + self.target_noise**2
 
 
 @dataclass
@@ -281,19 +293,25 @@ CURVE_VARIANCE = 0.99
 
 
 def _term(
-    emulator: Emulator, target: float, scatter: float | None, measured: str, simulated: bool
+    emulator: Emulator,
+    target: float,
+    scatter: float | None,
+    measured: str,
+    simulated: bool,
+    given: float | None,
 ) -> Term:
     """A term whose scatter is ``scatter`` where replicates measured it (``measured`` says how),
-    else its emulator's white noise."""
-    if scatter is not None:
-        return Term(emulator, target, scatter, measured, simulated)
-    return Term(
-        emulator,
-        target,
-        max(emulator.noise_std, 1e-12),
-        "the emulator's white-noise term",
-        simulated,
-    )
+    else its emulator's white noise; its target's uncertainty is ``given`` ([measured.uncertainty],
+    log units), else the scatter when the target is a simulation, else none."""
+    if scatter is None:
+        scatter, measured = max(emulator.noise_std, 1e-12), "the emulator's white-noise term"
+    if given is not None:
+        own, own_from = given, "[measured.uncertainty]"
+    elif simulated:
+        own, own_from = scatter, "one simulation: the runs' scatter"
+    else:
+        own, own_from = 0.0, "none given"
+    return Term(emulator, target, scatter, measured, simulated, own, own_from)
 
 
 def likelihood_terms(
@@ -312,6 +330,7 @@ def likelihood_terms(
 
     reps = artefacts.replicate_responses(experiment, workspace)
     simulated = simulated_targets(experiment)
+    given = trials.target_uncertainty(experiment)
     relative = experiment.relative_tolerances
     groups: dict[str, list[str]] = {}
     for name in targets:
@@ -333,6 +352,7 @@ def likelihood_terms(
                 replicates.get(name),
                 "replicates (noise.json)",
                 name in simulated,
+                given.get(name),
             )
             continue
         Y = logs(ok, names)
@@ -369,14 +389,23 @@ def likelihood_terms(
             runs_outside=float(np.median(_outside(pca, k, Y[full]))),
             tolerance=math.log1p(experiment.tolerances.get(relative[names[0]][0], 0.0)),
         )
+        # the points' given uncertainties (log units; a point without one counts none) projected
+        # on each component, as independent errors of the points
+        points_given = np.array([given.get(n, 0.0) for n in names])
         for c, term in enumerate(curve.terms):
             s = float(spread[c]) if spread is not None and spread[c] > 0 else None
+            own = (
+                float(np.sqrt(np.sum((pca.components_[c] * points_given) ** 2)))
+                if any(n in given for n in names)
+                else None
+            )
             terms[term] = _term(
                 fit_emulator(X, scores[:, c], seed, s),
                 float(target[c]),
                 s,
                 "replicates projected on the component",
                 any(n in simulated for n in names),
+                own,
             )
         curves.append(curve)
     return terms, curves
@@ -426,6 +455,14 @@ def posterior(
         )
     for curve in curves:
         notes.extend(curve.notes())
+    bare = [t for t, term in terms.items() if term.target_noise_from == "none given"]
+    if bare:
+        notes.append(
+            "no uncertainty is given for the measured "
+            + ", ".join(bare)
+            + ": the posterior counts none of the target's own; give the instrument's "
+            "repeatability in [measured.uncertainty]"
+        )
     emulators = {t: term.emulator for t, term in terms.items()}
     wide = {t: e.inflation for t, e in emulators.items() if e.inflation > WIDE_INFLATION}
     if wide:
@@ -441,7 +478,7 @@ def posterior(
         emulators,
         {t: term.target for t, term in terms.items()},
         {t: term.noise for t, term in terms.items()},
-        {t for t, term in terms.items() if term.simulated},
+        {t: term.target_noise for t, term in terms.items()},
         len(names),
         walkers=walkers,
         steps=steps,
@@ -608,6 +645,16 @@ def write_posterior(
             # widening
             "emulators": {
                 t: {"variance_factor": float(e.inflation)} for t, e in result.emulators.items()
+            },
+            # per likelihood term: the runs' scatter and the target's own uncertainty (log units)
+            "scatter": {
+                t: {
+                    "runs": term.noise,
+                    "runs_from": term.noise_from,
+                    "target": term.target_noise,
+                    "target_from": term.target_noise_from,
+                }
+                for t, term in result.terms.items()
             },
             "notes": result.notes,
             **({} if budget is None else {"width_budget": budget.to_dict()}),

@@ -6,6 +6,7 @@ field.
 
 from __future__ import annotations
 
+import fnmatch
 import itertools
 import re
 import sys
@@ -188,6 +189,9 @@ class Measurement:
     settings: Any
     measured: Any
     tolerances: dict[str, float]
+    #: ``[measured.uncertainty]``: per response (its own key), the measured value's standard
+    #: uncertainty as ("cv", a fraction) or ("std", in the response's unit)
+    uncertainty: Mapping[str, tuple[str, float]] = field(default_factory=dict)
 
     @cached_property
     def rig(self) -> CalibratedRig:
@@ -472,6 +476,45 @@ def _settings_tables(raw: dict, deck: str) -> list[str]:
 PARTICLE_KEYS = ("contact_model", "particle_shape", "aspect_ratio")
 
 
+def measured_and_uncertainty(
+    path: Path, where: str, table: dict[str, Any], rig: CalibratedRig
+) -> tuple[dict[str, Any], dict[str, tuple[str, float]]]:
+    """A ``[measured]`` table without its ``uncertainty`` sub-table, and that sub-table checked:
+    each key a response of the rig (or a pattern of them, ``compressibility_pct_at_*``), each
+    value the measured value's standard uncertainty, a coefficient of variation (a number, or
+    ``{ cv = 0.05 }``) or a standard deviation in the response's unit (``{ std = 0.02 }``)."""
+    table = dict(table)
+    given = ck.table(path, f"{where}.uncertainty", table.pop("uncertainty", {}))
+    names = rig.response_names()
+    out: dict[str, tuple[str, float]] = {}
+    for key, value in given.items():
+        field_ = f"{where}.uncertainty.{key}"
+        matched = fnmatch.filter(names, key)
+        if not matched:
+            raise ck.fail(
+                path,
+                field_,
+                f"no response of the {rig.name} rig is called {key!r}; it has " + ", ".join(names),
+            )
+        if isinstance(value, dict):
+            ck.check_keys(path, field_, value, ("cv", "std"))
+            if len(value) != 1:
+                raise ck.fail(path, field_, "give one of cv (a fraction) or std (its unit)")
+            kind, number = next(iter(value.items()))
+        else:
+            kind, number = "cv", value
+        number = ck.number(
+            path, f"{field_}.{kind}" if isinstance(value, dict) else field_, number, positive=True
+        )
+        if kind == "cv" and number >= 1:
+            raise ck.fail(
+                path, field_, f"a coefficient of variation of {number:g} is not a fraction below 1"
+            )
+        for name in matched:
+            out[name] = (kind, number)
+    return table, out
+
+
 def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
     """``[[measurements]]``: each names its rig (default: ``deck``), overrides the rig's settings
     of the top-level table in its own (``[measurements.ft4]``), and holds its ``measured`` data and
@@ -524,9 +567,13 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
         try:
             settings = rig.load_settings(path, merged)
             rig = rig.configured(settings)
-            measured = rig.load_measurement(
-                path, ck.table(path, f"{where}.measured", entry.get("measured", {}))
+            measured_table, uncertainty = measured_and_uncertainty(
+                path,
+                f"{where}.measured",
+                ck.table(path, f"{where}.measured", entry.get("measured", {})),
+                rig,
             )
+            measured = rig.load_measurement(path, measured_table)
             own_targets = ck.table(path, f"{where}.targets", entry.get("targets", {}))
             # the file's [targets] holds the tolerances of every measurement: each takes its own
             known = {f"{k}_tolerance" for k in rig.default_tolerances}
@@ -539,7 +586,7 @@ def _measurements(path: Path, raw: dict, deck: str) -> tuple[Measurement, ...]:
             raise CalibError(
                 exc.detail, path=path, field=f"{where}.{exc.field}" if exc.field else where
             ) from None
-        out.append(Measurement(mname, rig_name, settings, measured, tolerances))
+        out.append(Measurement(mname, rig_name, settings, measured, tolerances, uncertainty))
     ck.check_keys(path, "targets", top_targets, sorted(known_anywhere))
     first = out[0].settings
     for m in out[1:]:
@@ -597,9 +644,12 @@ def load_experiment(location: str | Path) -> Experiment:
     fixed = _material(path, raw.get("material", {}), model)
     space = _space(path, raw.get("parameters", {}), model, fixed)
     if not measurements:  # the file's one [measured] table: the measurement without a name
-        measured = rig.load_measurement(path, ck.table(path, "measured", raw.get("measured", {})))
+        measured_table, uncertainty = measured_and_uncertainty(
+            path, "measured", ck.table(path, "measured", raw.get("measured", {})), rig
+        )
+        measured = rig.load_measurement(path, measured_table)
         tolerances = _tolerances(path, raw.get("targets", {}), rig.default_tolerances)
-        measurements = (Measurement("", deck, settings, measured, tolerances),)
+        measurements = (Measurement("", deck, settings, measured, tolerances, uncertainty),)
     cal = ck.table(path, "calibration", raw.get("calibration", {}))
     ck.check_keys(path, "calibration", cal, _CALIBRATION_KEYS)
     max_runs = ck.positive_int(path, "calibration.max_runs", cal.get("max_runs", DEFAULT_MAX_RUNS))

@@ -520,6 +520,12 @@ class CalibratedRig(Rig):
         """The targets that are themselves a simulation (they carry its run-to-run scatter)."""
         return set()
 
+    def default_uncertainty(self, measured) -> dict[str, float]:
+        """Each measured target's standard uncertainty (a coefficient of variation) when
+        ``[measured.uncertainty]`` gives none: the rig's documented assumption for a real
+        instrument's value (none for a simulated target, whose scatter is the runs')."""
+        return {}
+
     def plot_calibration(
         self, root: Path, history, best_dir: Path, measured, targets: dict, tol: dict
     ) -> None:

@@ -163,6 +163,25 @@ def targets(experiment: Experiment, preset: str | None = None) -> dict[str, floa
     }
 
 
+def target_uncertainty(experiment: Experiment, preset: str | None = None) -> dict[str, float]:
+    """Each target's standard uncertainty as a coefficient of variation (about the standard
+    deviation of its logarithm), keyed like the targets: ``[measured.uncertainty]``'s (a standard
+    deviation over the target's value), else the rig's default for a real instrument's value
+    (``default_uncertainty``); a target with neither has none here."""
+    all_targets = targets(experiment, preset)
+    out: dict[str, float] = {}
+    for m in experiment.measurements:
+        own = m.own(all_targets)
+        u = {k: v for k, v in m.rig.default_uncertainty(m.measured).items() if k in own}
+        for name, (kind, value) in m.uncertainty.items():
+            if kind == "cv":
+                u[name] = value
+            elif own.get(name):
+                u[name] = value / abs(own[name])
+        out.update(m.named(u))
+    return out
+
+
 def errors(experiment: Experiment, row: Mapping, trial_targets: Mapping) -> dict[str, float]:
     """Each error of a trial's responses against the targets (NaN where one cannot be computed)."""
     return {

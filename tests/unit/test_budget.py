@@ -22,15 +22,16 @@ def linear_result(simulated: bool, steps: int = 3000) -> PosteriorResult:
     nothing), measured at 0, each emulated from 40 exact runs: the emulators are all but exact."""
     rng = np.random.default_rng(5)
     X = rng.uniform(-1, 1, size=(40, 3))
+    own = RUNS if simulated else 0.0  # a simulated target is one draw: the runs' scatter
     terms = {
-        "A": Term(fit_emulator(X, SLOPE_A * X[:, 0], 0, 1e-4), 0.0, RUNS, "given", simulated),
-        "B": Term(fit_emulator(X, SLOPE_B * X[:, 1], 0, 1e-4), 0.0, RUNS, "given", simulated),
+        t: Term(fit_emulator(X, slope * X[:, j], 0, 1e-4), 0.0, RUNS, "given", simulated, own)
+        for j, (t, slope) in enumerate((("A", SLOPE_A), ("B", SLOPE_B)))
     }
     chain, acceptance, tau = sample(
         {t: term.emulator for t, term in terms.items()},
         {t: 0.0 for t in terms},
         {t: RUNS for t in terms},
-        {t for t in terms if simulated},
+        {t: own for t in terms},
         3,
         steps=steps,
         burn=min(500, steps // 2),

@@ -322,3 +322,57 @@ def test_a_measured_curve_outside_the_runs_shapes_and_a_dropped_run_are_said(tmp
     )
     assert "1 finished run(s) left out of the compressibility curve" in notes, notes
     assert result.curves[0]["runs_dropped"] == 1 and result.curves[0]["target_outside_rms"] > 0.3
+
+
+def test_the_given_uncertainty_is_the_targets_own_in_the_likelihood(tmp_path):
+    # the quickstart as a measurement (not a twin) with a stated BFE uncertainty: the BFE term's
+    # target noise is the one given, the bulk density's the FT4 default, each counted once
+    exp_dir = tmp_path / "exp"
+    shutil.copytree(QUICKSTART, exp_dir)
+    toml = exp_dir / "experiment.toml"
+    text = toml.read_text()
+    start = text.index("source = ")
+    end = text.index("\n", start)
+    text = text[:start] + 'source = "FT4 export"' + text[end:]
+    toml.write_text(text + "\n[measured.uncertainty]\nbfe_mJ = 0.07\n")
+    ws = tmp_path / "ws"
+    synthetic_history(ws, load_experiment(exp_dir))
+    result = posterior(load_experiment(exp_dir), ws, steps=600, burn=200)
+    bfe, bulk = result.terms["bfe_mJ"], result.terms["bulk_density_g_ml"]
+    assert (bfe.target_noise, bfe.target_noise_from) == (0.07, "[measured.uncertainty]")
+    assert bulk.target_noise == pytest.approx(0.01) and not bulk.simulated
+    assert bfe.variance == pytest.approx(bfe.noise**2 + 0.07**2)
+    # the twin as shipped: one simulation, its own scatter the runs'
+    result = posterior(load_experiment(QUICKSTART), ws, steps=600, burn=200)
+    for term in result.terms.values():
+        assert term.simulated and term.target_noise == term.noise
+
+
+def test_a_curves_points_uncertainty_is_projected_on_its_components(tmp_path):
+    # every point at the same CV: the components are orthonormal, so each carries that CV
+    exp_dir = tmp_path / "exp"
+    shutil.copytree(QUICKSTART.parent / "quickstart_compressibility", exp_dir)
+    toml = exp_dir / "experiment.toml"
+    toml.write_text(
+        toml.read_text().replace(
+            "[targets]", '[measured.uncertainty]\n"compressibility_pct_at_*" = 0.03\n\n[targets]', 1
+        )
+    )
+    exp = load_experiment(exp_dir)
+    names = exp.response_names
+    rng = np.random.default_rng(0)
+    ws = tmp_path / "ws"
+    ws.mkdir()
+    X = rng.uniform(-1, 1, size=(30, len(exp.space)))
+    t = trials.targets(exp)
+    table = pd.DataFrame({f"coded_{n}": X[:, j] for j, n in enumerate(exp.space.names)})
+    table["status"] = "ok"
+    for j, n in enumerate(names):
+        table[n] = t[n] * np.exp(0.3 * X[:, 0] + 0.05 * j * X[:, 1])
+    table.to_csv(ws / "history.csv", index=False)
+    result = posterior(exp, ws, steps=600, burn=200)
+    components = [term for name, term in result.terms.items() if "component" in name]
+    assert components
+    for term in components:
+        assert term.target_noise == pytest.approx(0.03, rel=1e-6)
+        assert term.target_noise_from == "[measured.uncertainty]"

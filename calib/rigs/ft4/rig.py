@@ -31,6 +31,18 @@ from .spec import CURVE, RESULT_VERSION, TRAVERSES, plan_from_spec
 
 TORQUE_PREFIX = analysis.TORQUE_PREFIX
 
+#: an FT4 export's standard uncertainties (coefficients of variation) when the experiment gives
+#: none: an assumption, not a measured figure (docs/rigs/ft4.md).  The flow energies at 5 %: the
+#: scatter of repeats of a conditioned bed on one instrument is of a few per cent, and a sample
+#: drawn again adds to it; the split vessel's densities at 1 %: a mass to 1 mg over a 25 mL
+#: volume is far finer, and the fill's packing is what varies.
+FT4_UNCERTAINTY = {
+    "bfe_mJ": 0.05,
+    "specific_energy_mJ_g": 0.05,
+    "bulk_density_g_ml": 0.01,
+    "conditioned_bulk_density_g_ml": 0.01,
+}
+
 #: the cycle's observables: unit, tolerance key, default tolerance, error name, label
 CYCLE = {
     "conditioned_bulk_density_g_ml": (
@@ -280,6 +292,13 @@ class FT4(CalibratedRig):
             "curve": f"{name}_ft4.csv",
             **{k: float(result[k]) for k in self.cycle_keys},
         }
+
+    def default_uncertainty(self, measured) -> dict[str, float]:
+        """An FT4 export's BFE and bulk densities without a stated uncertainty: ``FT4_UNCERTAINTY``
+        (an assumption, docs/rigs/ft4.md; give the instrument's repeats in
+        ``[measured.uncertainty]``).  None for what is a simulation (a twin's, a stand-in curve)."""
+        simulated = self.simulated_targets(measured)
+        return {k: cv for k, cv in FT4_UNCERTAINTY.items() if k not in simulated}
 
     def simulated_targets(self, measured) -> set[str]:
         """The targets that are themselves one simulation: all of a twin target's, the BFE of a
