@@ -44,9 +44,13 @@ from calib.study.trial import first_spec
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 EXPERIMENT = REPO / "experiments" / "quickstart_heap"
-FIXED = {"cohesion_energy_density": 1e3, "friction_wall": 0.3}  # SI: J/m3, -
-CENTRE = {"friction": 0.5, "rolling_friction": 0.1}
-LINES = {"friction": (0.2, 0.5, 0.8), "rolling_friction": (0.02, 0.1, 0.3)}
+FIXED = {"cohesion_energy_density": 1e3}  # SI: J/m3
+CENTRE = {"friction": 0.5, "rolling_friction": 0.1, "friction_wall": 0.3}
+LINES = {
+    "friction": (0.2, 0.5, 0.8),
+    "rolling_friction": (0.02, 0.1, 0.3),
+    "friction_wall": (0.1, 0.3, 0.6),
+}
 KEPT = (
     "status",
     "reason",
@@ -73,8 +77,7 @@ def points() -> list[dict]:
 
 
 def key(point: dict, seed: int) -> str:
-    mu, mur = point["friction"], point["rolling_friction"]
-    return f"friction={mu:g} rolling_friction={mur:g} seed={seed}"
+    return " ".join(f"{n}={point[n]:g}" for n in CENTRE) + f" seed={seed}"
 
 
 def spread(values: list[float]) -> tuple[float, float]:
@@ -92,19 +95,21 @@ def write_markdown(path: Path, store: dict, args, command: str) -> None:
         *[f"`{c}`  " for c in commands],
         "",
         f"The quickstart heap (`experiments/quickstart_heap`, Hertz bi-spheres, E = 5 MPa), preset "
-        f"`{args.preset}`, cohesion 1 kJ/m³, wall friction 0.3, insertion seeds "
+        f"`{args.preset}`, the plate's surface `{args.plate}`, cohesion 1 kJ/m³, insertion seeds "
         f"{', '.join(map(str, args.seeds))}; {args.jobs} runs at a time on a 2-core machine shared "
         "with other simulations. The angle of repose is the rig's observable (the slot's fitted "
         "flanks, the cylinder's equivalent cone); the other angle is its diagnostic (the slot's "
         "equivalent ridge, the cylinder's silhouette fit).",
         "",
-        "| friction | rolling friction | runs ok | angle of repose (deg) "
+        "| friction | rolling friction | wall friction | runs ok | angle of repose (deg) "
         "| the other angle (deg) | heap height (mm) |",
-        "|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|",
     ]
-    table: dict[tuple[float, float], dict] = {}
+    table: dict[tuple[float, ...], dict] = {}
     for p in points():
         rows = [runs.get(key(p, s)) for s in args.seeds]
+        if not any(rows):
+            continue
         ok = [r for r in rows if r and r["result"].get("status") == "ok"]
         stat = {
             name: spread([r["result"].get(name, math.nan) for r in ok])
@@ -120,10 +125,11 @@ def write_markdown(path: Path, store: dict, args, command: str) -> None:
         )
         stat["n"] = len(ok)
         stat["values"] = [r["result"]["angle_of_repose_deg"] for r in ok]
-        table[(p["friction"], p["rolling_friction"])] = stat
+        table[tuple(p[n] for n in CENTRE)] = stat
         a, e, h = (stat[n] for n in ("angle_of_repose_deg", "other", "heap_height_mm"))
         lines.append(
-            f"| {p['friction']:g} | {p['rolling_friction']:g} | {len(ok)}/{len(args.seeds)} | "
+            f"| {p['friction']:g} | {p['rolling_friction']:g} | {p['friction_wall']:g} | "
+            f"{len(ok)}/{len(args.seeds)} | "
             f"{a[0]:.1f} ± {a[1]:.1f} | {e[0]:.1f} ± {e[1]:.1f} | {h[0]:.1f} ± {h[1]:.1f} |"
         )
     sds = [s["angle_of_repose_deg"][1] for s in table.values() if s["n"] > 1]
@@ -132,8 +138,10 @@ def write_markdown(path: Path, store: dict, args, command: str) -> None:
     for name, levels in LINES.items():
         first = {**CENTRE, name: levels[0]}
         last = {**CENTRE, name: levels[-1]}
-        sa = table[(first["friction"], first["rolling_friction"])]
-        sb = table[(last["friction"], last["rolling_friction"])]
+        sa = table.get(tuple(first[n] for n in CENTRE))
+        sb = table.get(tuple(last[n] for n in CENTRE))
+        if sa is None or sb is None:
+            continue
         a, b = sa["angle_of_repose_deg"][0], sb["angle_of_repose_deg"][0]
         se = pooled * math.sqrt(1 / max(sa["n"], 1) + 1 / max(sb["n"], 1))
         lines.append(
@@ -174,22 +182,31 @@ def main() -> None:
     ap.add_argument("--workspace", type=Path, default=REPO / "calib-runs" / "heap_slope")
     ap.add_argument("--plot", type=Path, default=None)
     ap.add_argument("--ends-only", action="store_true")
-    ap.add_argument("--line", choices=tuple(LINES), default=None)
+    ap.add_argument("--line", choices=tuple(LINES), nargs="+", default=None)
+    ap.add_argument(
+        "--plate",
+        choices=("powder", "wall"),
+        default="powder",
+        help="the plate's surface ([heap] plate_friction); wall: its own store and page",
+    )
     args = ap.parse_args()
     command = "python benchmarks/heap_slope.py " + " ".join(sys.argv[1:])
     exp = load_experiment(EXPERIMENT)
+    if args.plate != "powder":
+        exp = with_plate(exp, args.plate)
     binary = find_liggghts()
     build = build_id(binary)
-    store_path = RESULTS / f"heap_slope_{args.preset}_runs.json"
+    tag = args.preset if args.plate == "powder" else f"{args.preset}_{args.plate}_plate"
+    store_path = RESULTS / f"heap_slope_{tag}_runs.json"
     store = json.loads(store_path.read_text()) if store_path.is_file() else {"runs": {}}
     store.setdefault("batches", [])
     todo: dict[str, dict] = {}
     for p in points():
         if args.ends_only and p == CENTRE:
             continue
-        if args.line and p[args.line] not in LINES[args.line]:
-            continue
-        if args.line and any(p[n] != CENTRE[n] for n in LINES if n != args.line):
+        if args.line and not any(
+            all(p[n] == CENTRE[n] for n in LINES if n != line) for line in args.line
+        ):
             continue
         for seed in args.seeds:
             spec = first_spec(
@@ -232,8 +249,15 @@ def main() -> None:
                 preset=args.preset,
             )
             plot_heap(ws.run_dir(centre), args.plot)
-    write_markdown(RESULTS / f"heap_slope_{args.preset}.md", store, args, command)
-    print((RESULTS / f"heap_slope_{args.preset}.md").read_text())
+    write_markdown(RESULTS / f"heap_slope_{tag}.md", store, args, command)
+    print((RESULTS / f"heap_slope_{tag}.md").read_text())
+
+
+def with_plate(exp, plate: str):
+    """The experiment with its heap's plate surface ``plate``."""
+    m = exp.measurements[0]
+    settings = dataclasses.replace(m.settings, plate_friction=plate)
+    return dataclasses.replace(exp, measurements=(dataclasses.replace(m, settings=settings),))
 
 
 if __name__ == "__main__":

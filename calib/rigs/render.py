@@ -124,3 +124,34 @@ def partials_context(
         "density": material["density"],
         "n_particles": n_particles,
     }
+
+
+#: a third wall type's pair values: a property's entry is "powder" (the powder-powder value: a
+#: roughened surface, the powder on itself) or a number as text ("0": a smooth one)
+THIRD_TYPE_SMOOTH = {"coefficientFriction": "0", "coefficientRollingFriction": "0"}
+THIRD_TYPE_POWDER = {"coefficientFriction": "powder", "coefficientRollingFriction": "powder"}
+
+
+def third_wall_type_lines(lines: list[str], overrides: dict[str, str]) -> list[str]:
+    """The material's property lines (two atom types: 1 the powder, 2 the walls) for three, where
+    type 3 is a wall like type 2 but for the properties in ``overrides`` (see ``THIRD_TYPE_SMOOTH``
+    and ``THIRD_TYPE_POWDER``)."""
+    out = []
+    for line in lines:
+        words = line.split()
+        if "peratomtype" in words:
+            k = words.index("peratomtype")
+            out.append(" ".join([*words[: k + 1], *words[k + 1 :], words[-1]]))
+        elif "peratomtypepair" in words:
+            k = words.index("peratomtypepair")
+            v11, v12, _, v22 = words[k + 2 :]
+            given = overrides.get(words[k - 1])
+            if given is None:
+                v13, v23, v33 = v12, v22, v22
+            else:
+                v13 = v23 = v33 = v11 if given == "powder" else given
+            matrix = [v11, v12, v13, v12, v22, v23, v13, v23, v33]
+            out.append(" ".join([*words[:k], "peratomtypepair", "3", *matrix]))
+        else:
+            out.append(line)
+    return out

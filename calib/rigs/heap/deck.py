@@ -32,7 +32,13 @@ from ...material.properties import Material
 from ...material.timestep import Numerics, stable_timestep
 from ..base import check_count
 from ..geometry import cup_mesh, write_stl
-from ..render import partials_context, render, template_version
+from ..render import (
+    THIRD_TYPE_POWDER,
+    partials_context,
+    render,
+    template_version,
+    third_wall_type_lines,
+)
 from .presets import Preset
 
 TEMPLATE = "heap.liggghts.j2"
@@ -40,6 +46,8 @@ PACKING_GUESS = 0.55
 INSERT_VOLUME_FRACTION = 0.2
 #: the plate's rim, in particle lengths
 RIM_LENGTHS = 2.0
+#: the plate's surfaces (``HeapSettings.plate_friction``)
+PLATE_FRICTIONS = ("powder", "wall")
 #: the tube rises until its lower edge is this many particle lengths above the bed's top
 LIFT_CLEARANCE_LENGTHS = 2.0
 
@@ -55,6 +63,10 @@ class HeapSettings:
     settle_speed: float = (
         2e-3  # m/s, rms speed under which the bed (and the heap) counts as settled
     )
+    #: what the plate's surface is to the powder: "powder" (roughened: the powder's own friction
+    #: and rolling friction, so the heap's base does not slide and its angle is the powder's) or
+    #: "wall" (the wall friction, a smooth plate)
+    plate_friction: str = "powder"
 
     def validate(self, where: str = "heap") -> None:
         check_particles(self.particle_shape, self.aspect_ratio, where)
@@ -72,6 +84,12 @@ class HeapSettings:
             raise CalibError(
                 f"plate_ratio must be in [1.5, 10], got {self.plate_ratio:g}",
                 field=f"{where}.plate_ratio",
+            )
+        if self.plate_friction not in PLATE_FRICTIONS:
+            raise CalibError(
+                f"plate_friction must be one of {', '.join(PLATE_FRICTIONS)}, "
+                f"got {self.plate_friction!r}",
+                field=f"{where}.plate_friction",
             )
         if not 0 < self.settle_speed <= 0.1:
             raise CalibError(
@@ -251,6 +269,20 @@ def context(plan: HeapPlan, user_templates: Path | None = None) -> dict:
     # the tube rises at most the insertion region's height (the bed's top is below it)
     top = plan.tube_height + plan.fill_top + plan.lift_clearance
     y_half = 0.5 * p.slot_width if plan.slot else plan.plate_radius + margin
+    materials = partials_context(
+        m,
+        shape=s.particle_shape,
+        sphere_radius=r,
+        aspect_ratio=s.aspect_ratio,
+        seed=plan.seed,
+        n_particles=plan.n_particles,
+        numerics=plan.numerics,
+    )
+    rough = s.plate_friction == "powder"
+    if rough:  # the plate is atom type 3: the powder's friction and rolling friction
+        materials["property_lines"] = third_wall_type_lines(
+            materials["property_lines"], THIRD_TYPE_POWDER
+        )
     return {
         "calib_version": __version__,
         "template_version": template_version(TEMPLATE, user_templates),
@@ -265,15 +297,9 @@ def context(plan: HeapPlan, user_templates: Path | None = None) -> dict:
         },
         "skin": 0.4 * r,
         "dt": plan.dt,
-        **partials_context(
-            m,
-            shape=s.particle_shape,
-            sphere_radius=r,
-            aspect_ratio=s.aspect_ratio,
-            seed=plan.seed,
-            n_particles=plan.n_particles,
-            numerics=plan.numerics,
-        ),
+        **materials,
+        "atom_types": 3 if rough else 2,
+        "plate_type": 3 if rough else 2,
         "slot": plan.slot,
         "fill": {
             "radius": plan.radius - 1.05 * plan.bounding_radius,

@@ -29,6 +29,7 @@ _KEYS = {
     "fill_ratio": ("fill_ratio", 1.0),
     "plate_ratio": ("plate_ratio", 1.0),
     "settle_speed_mm_s": ("settle_speed", 1e-3),
+    "plate_friction": ("plate_friction", None),
 }
 #: the reference's entry of each ``[heap]`` key (docs/reference/experiment-file.md)
 DOCS = {
@@ -44,6 +45,13 @@ DOCS = {
         "the rms particle speed under which the fill and the heap count as settled",
         "mm/s",
         "(0, 100]",
+    ),
+    "plate_friction": KeyDoc(
+        "the plate's surface: powder (roughened: the powder's own friction and rolling friction, "
+        "so the heap's base holds and its angle is the powder's) or wall (the wall friction: a "
+        "smooth plate the base can slide on)",
+        allowed=", ".join(deck.PLATE_FRICTIONS),
+        type="string",
     ),
 }
 

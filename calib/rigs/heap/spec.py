@@ -14,7 +14,8 @@ RESULT_VERSION = 5
 
 
 def plan_from_spec(spec: dict) -> deck.HeapPlan:
-    settings = deck.HeapSettings(**spec["heap"])
+    # a spec stored before the plate's surface was a setting is of a plate with the wall friction
+    settings = deck.HeapSettings(**{"plate_friction": "wall", **spec["heap"]})
     material = Material.build(spec["contact_model"], spec["material"])
     return deck.plan_heap(
         settings,

@@ -42,7 +42,7 @@ from ..compressibility.deck import PISTON_GAP, approach_time, check_servo, servo
 from ..ft4.bed import bed_context, plan_bed
 from ..ft4.geometry import FT4_SIZES, VesselSpec, vessel_mesh
 from ..geometry import write_stl
-from ..render import render
+from ..render import THIRD_TYPE_SMOOTH, render, third_wall_type_lines
 from .presets import Preset
 
 TEMPLATE = "shear_cell.liggghts.j2"
@@ -457,23 +457,7 @@ def frictionless_vessel_lines(lines: list[str]) -> list[str]:
     """The material's property lines for three atom types: 1 the powder, 2 the walls that take the
     wall friction (the head, the vanes), 3 the vessel, as type 2 but without sliding or rolling
     friction."""
-    out = []
-    for line in lines:
-        words = line.split()
-        if "peratomtype" in words:
-            k = words.index("peratomtype")
-            out.append(" ".join([*words[: k + 1], *words[k + 1 :], words[-1]]))
-        elif "peratomtypepair" in words:
-            k = words.index("peratomtypepair")
-            v11, v12, _, v22 = words[k + 2 :]
-            smooth = words[k - 1] in ("coefficientFriction", "coefficientRollingFriction")
-            v13 = "0" if smooth else v12
-            v23 = "0" if smooth else v22
-            matrix = [v11, v12, v13, v12, v22, v23, v13, v23, v23 if not smooth else "0"]
-            out.append(" ".join([*words[:k], "peratomtypepair", "3", *matrix]))
-        else:
-            out.append(line)
-    return out
+    return third_wall_type_lines(lines, THIRD_TYPE_SMOOTH)
 
 
 def context(plan: ShearCellPlan, user_templates: Path | None = None) -> dict:
