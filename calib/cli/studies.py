@@ -68,15 +68,27 @@ def twin_cmd(
             ),
         ),
     ] = None,
+    replicates: Annotated[
+        int,
+        typer.Option(
+            metavar="K",
+            help=(
+                "runs at the truth (insertion seeds S..S+K-1) averaged into the target, their "
+                "standard errors as [measured.uncertainty], as an instrument's average of K tests "
+                "(1: one run, the pessimistic case)"
+            ),
+        ),
+    ] = 1,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
     no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
 ) -> None:
-    """A twin experiment: one simulation whose outputs become the measured data.
+    """A twin experiment: one simulation (or the mean of K) whose outputs become the measured data.
 
     Writes the new experiment directory OUT: experiment.toml (the experiment with the simulated
-    data as [measured]), the measured table(s) it names (FT4: measured_ft4.csv) and truth.toml (the
-    parameters of the simulation); the simulation's run directory goes to WORKSPACE/runs/.
+    data as [measured]; with --replicates K, their mean and its standard errors as
+    [measured.uncertainty]), the measured table(s) it names (FT4: measured_ft4.csv) and truth.toml
+    (the parameters of the simulation); the simulations' run directories go to WORKSPACE/runs/.
     """
 
     exp = load_experiment(experiment_dir)
@@ -97,6 +109,7 @@ def twin_cmd(
         insertion_seed=insertion_seed,
         progress=not no_progress,
         announce=echo,
+        replicates=replicates,
     )
     labels = {n: label for n, (_, label) in exp.relative_tolerances.items()}
     units = exp.observable_units
@@ -105,7 +118,10 @@ def twin_cmd(
         for n in exp.main_responses
         if n in result
     )
-    echo(f"twin experiment {path}: {shown}")
+    echo(
+        f"twin experiment {path}: {shown}"
+        + (f" (the mean of {replicates} runs)" if replicates > 1 else "")
+    )
     for p in exp.space:
         echo(f"  {p.name:<28} {values[p.name] / p.display_factor:.4g} {p.display_unit or p.unit}")
 

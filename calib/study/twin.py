@@ -15,16 +15,24 @@ The twin run inserts its particles with another random seed than the experiment'
 experiment's seed + 1 unless given): a measured sample is another realisation of the powder than
 any simulation of it, and a calibration that found the truth must not reproduce the target's
 particle-for-particle noise.
+
+With ``replicates`` K > 1 the target is what an instrument's average would be: K runs at the
+truth, insertion seeds S, S + 1, ..., S + K - 1, their responses averaged (a curve point by point)
+and each response's standard error (the replicates' standard deviation over the root of K)
+written as ``[measured.uncertainty]``, so that the posterior counts that, not one run's scatter,
+as the target's own.  A single run (K = 1) is the pessimistic case: one draw.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import shutil
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import tomlkit
 from tomlkit.items import Comment, Table, Whitespace
 
@@ -132,6 +140,114 @@ def measurements_toml(text: str, name: str, measured: list[Mapping[str, object]]
     return tomlkit.dumps(doc)
 
 
+def _mean(values: list):
+    """The mean of the replicates' values of one key: numbers averaged over the finite ones,
+    tables key by key, anything else the first's."""
+    first = values[0]
+    if isinstance(first, dict):
+        return {k: _mean([v.get(k) for v in values if isinstance(v, dict)]) for k in first}
+    if isinstance(first, (int, float)) and not isinstance(first, bool):
+        finite = [float(v) for v in values if isinstance(v, (int, float)) and np.isfinite(v)]
+        return float(np.mean(finite)) if finite else math.nan
+    return first
+
+
+def mean_run(
+    rig, run_dirs: list[Path], results: list[dict], into: Path
+) -> tuple[Path, dict, dict[str, float]]:
+    """K replicate runs as one: a run directory ``into`` holding each CSV file they share averaged
+    row by row (the curves: the runs follow one prescribed motion or stress programme, so their
+    rows match; a curve of another length is refused), their results averaged (``_mean``), and
+    each response's standard error over the replicates."""
+    into.mkdir(parents=True, exist_ok=True)
+    for csv in sorted(Path(run_dirs[0]).glob("*.csv")):
+        frames = [pd.read_csv(Path(d) / csv.name, comment="#") for d in run_dirs]
+        if any(f.shape != frames[0].shape for f in frames):
+            raise CalibError(
+                "the replicates' curves differ in length; a mean curve needs the same rows",
+                path=csv,
+            )
+        numeric = frames[0].select_dtypes("number").columns
+        mean = frames[0].copy()
+        mean[numeric] = np.mean([f[numeric].to_numpy(float) for f in frames], axis=0)
+        mean.to_csv(into / csv.name, index=False, float_format="%.9g")
+    result = {k: _mean([r.get(k) for r in results]) for k in results[0]}
+    result["run_id"] = ", ".join(str(r["run_id"]) for r in results)
+    responses = [rig.responses_of(r) for r in results]
+    k = len(results)
+    errors = {}
+    for name in responses[0]:
+        v = np.array([r.get(name, math.nan) for r in responses], dtype=float)
+        v = v[np.isfinite(v)]
+        if len(v) >= 2:
+            errors[name] = float(np.std(v, ddof=1) / math.sqrt(len(v)))
+    if k < 2:
+        errors = {}
+    return into, result, errors
+
+
+def uncertainty_table(errors: Mapping[str, float]):
+    """``[measured.uncertainty]``: each response's standard error as ``{ std = ... }``."""
+    table = tomlkit.table()
+    for name, se in errors.items():
+        item = tomlkit.inline_table()
+        item.update({"std": float(f"{se:.6g}")})
+        table.add(name, item)
+    return table
+
+
+def _replicated(
+    sample: Experiment,
+    values: dict[str, float],
+    workspace: Path,
+    binary: str,
+    replicates: int,
+    tmp: Path,
+    *,
+    measurement=None,
+    timeout_s: float | None = None,
+    progress: bool = False,
+    on_start=None,
+) -> tuple[Path, dict, dict[str, float], list[dict]]:
+    """The twin's run of a measurement (``replicates`` of them, averaged: ``mean_run``); raises
+    RunFailed naming the first that failed."""
+    dirs, results = [], []
+    for i in range(replicates):
+        run_dir, result = simulate(
+            dataclasses.replace(sample, seed=sample.seed + i),
+            values,
+            workspace,
+            binary,
+            measurement=measurement,
+            timeout_s=timeout_s,
+            progress=progress,
+            on_start=on_start,
+        )
+        if result.get("status") != "ok":
+            raise RunFailed(
+                f"the twin simulation at insertion seed {sample.seed + i} failed "
+                f"({result.get('reason')}); try another --seed",
+                path=run_dir,
+            )
+        dirs.append(run_dir)
+        results.append(result)
+    if replicates == 1:
+        return dirs[0], results[0], {}, results
+    rig = (measurement or sample.measurements[0]).rig
+    name = measurement.name if measurement is not None and measurement.name else "measured"
+    mean_dir, mean, errors = mean_run(rig, dirs, results, tmp / f".mean_{name}")
+    return mean_dir, mean, errors, results
+
+
+def _source(experiment: Experiment, result: dict, replicates: int) -> str:
+    if replicates == 1:
+        return f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)"
+    return (
+        f"twin: calib twin of {experiment.name}, the mean of {replicates} runs "
+        f"({result['run_id']}) (truth.toml)"
+    )
+
+
 def _measurement_tables(
     experiment: Experiment,
     values: dict[str, float],
@@ -142,6 +258,7 @@ def _measurement_tables(
     tmp: Path,
     progress: bool = False,
     announce: Callable[[str], None] | None = None,
+    replicates: int = 1,
 ) -> tuple[list[dict], dict]:
     """Each measurement's new measured table, and the trial's responses keyed like its columns."""
 
@@ -151,23 +268,22 @@ def _measurement_tables(
         zip(sample.measurements, experiment.raw["measurements"], strict=True), start=1
     ):
         name = m.name
-        run_dir, result = simulate(
-            sample,
-            values,
-            workspace,
-            binary,
-            measurement=m,
-            timeout_s=timeout_s,
-            progress=progress,
-            on_start=_starting(announce, i, total, name),
-        )
-        _done(announce, i, total, result)
-        if result.get("status") != "ok":
-            raise RunFailed(
-                f"the twin simulation of measurement {name} failed ({result.get('reason')}); try "
-                "another --seed",
-                path=run_dir,
+        try:
+            run_dir, result, errors, _ = _replicated(
+                sample,
+                values,
+                workspace,
+                binary,
+                replicates,
+                tmp,
+                measurement=m,
+                timeout_s=timeout_s,
+                progress=progress,
+                on_start=_starting(announce, i, total, name),
             )
+        except RunFailed as exc:
+            raise RunFailed(f"measurement {name}: {exc.detail}", path=exc.path) from None
+        _done(announce, i, total, result)
         full = m.rig.twin_measurement(run_dir, result, tmp, name=name)
         had = [k for k in entry.get("measured", {}) if k != "source"]
         # one curve given in either form (a file, or its columns as lists) counts as the other form
@@ -184,10 +300,9 @@ def _measurement_tables(
                 (tmp / v).unlink()
         tables.append(
             {
-                "source": (
-                    f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)"
-                ),
+                "source": _source(experiment, result, replicates),
                 **kept,
+                **({"uncertainty": uncertainty_table(errors)} if errors else {}),
             }
         )
         for k in m.rig.main_responses:  # each response once: measurements sharing a run repeat it
@@ -226,6 +341,7 @@ def make_twin(
     insertion_seed: int | None = None,
     progress: bool = False,
     announce: Callable[[str], None] | None = None,
+    replicates: int = 1,
 ) -> tuple[Path, dict]:
     """Write the twin experiment ``out``: one simulation per measurement at ``values`` (its run
     directories in ``workspace``), their outputs as its measured data.  ``progress``: each run's
@@ -236,9 +352,13 @@ def make_twin(
         raise CalibError("the output directory exists and is not empty", path=out)
     insertion_seed = experiment.seed + 1 if insertion_seed is None else insertion_seed
     check_seed(insertion_seed, "insertion_seed")
-    if insertion_seed == experiment.seed:
+    if replicates < 1:
+        raise CalibError(f"must be at least 1, got {replicates}", field="--replicates")
+    if insertion_seed <= experiment.seed < insertion_seed + replicates:
         raise CalibError(
-            "the twin's insertion seed must differ from the experiment's seed", field="seed"
+            "the twin's insertion seeds must differ from the experiment's seed "
+            f"({experiment.seed}); give another --insertion-seed",
+            field="seed",
         )
     sample = dataclasses.replace(experiment, seed=insertion_seed)
     tmp = out.with_name(out.name + ".partial")
@@ -247,30 +367,40 @@ def make_twin(
     tmp.mkdir(parents=True)
     if "measurements" in experiment.raw:  # [[measurements]]: each one's measured table
         tables, result = _measurement_tables(
-            experiment, values, sample, workspace, binary, timeout_s, tmp, progress, announce
+            experiment,
+            values,
+            sample,
+            workspace,
+            binary,
+            timeout_s,
+            tmp,
+            progress,
+            announce,
+            replicates,
         )
         text = measurements_toml(experiment.path.read_text(), out.name, tables)
         main = tuple(k for k in result if k != "run_id")
     else:
-        run_dir, result = simulate(
-            sample,
-            values,
-            workspace,
-            binary,
-            timeout_s=timeout_s,
-            progress=progress,
-            on_start=_starting(announce, 1, 1, None),
-        )
-        _done(announce, 1, 1, result)
-        if result.get("status") != "ok":
-            shutil.rmtree(tmp)
-            raise RunFailed(
-                f"the twin simulation failed ({result.get('reason')}); try another --seed",
-                path=run_dir,
+        try:
+            run_dir, result, errors, _ = _replicated(
+                sample,
+                values,
+                workspace,
+                binary,
+                replicates,
+                tmp,
+                timeout_s=timeout_s,
+                progress=progress,
+                on_start=_starting(announce, 1, 1, None),
             )
+        except RunFailed:
+            shutil.rmtree(tmp)
+            raise
+        _done(announce, 1, 1, result)
         measured = {
-            "source": f"twin: calib twin of {experiment.name}, run {result['run_id']} (truth.toml)",
+            "source": _source(experiment, result, replicates),
             **experiment.measurements[0].rig.twin_measurement(run_dir, result, tmp),
+            **({"uncertainty": uncertainty_table(errors)} if errors else {}),
         }
         note = ("TWIN TARGET written by calib twin: a simulation at the parameters in truth.toml",)
         text = twin_experiment_toml(experiment.path.read_text(), out.name, measured, note)
@@ -280,6 +410,8 @@ def make_twin(
         tmp / "truth.toml",
         truth_toml(experiment.space, values, result, insertion_seed, experiment.seed, main),
     )
+    for mean_dir in tmp.glob(".mean_*"):  # the averaged runs' curves: their tables have them
+        shutil.rmtree(mean_dir)
     # copy any other file the experiment refers to (nothing else is needed for the twin)
     load_experiment(tmp)  # the new experiment must load
     if out.exists():

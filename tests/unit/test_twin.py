@@ -5,6 +5,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import pytest
+
 from calib.config.experiment import load_experiment
 from calib.parameters import Parameter, ParameterSpace
 from calib.resources import data_dir
@@ -402,3 +404,86 @@ def test_calib_twin_names_its_run_directory_and_counts_its_runs(tmp_path, monkey
         f"twin run 2/3 (measurement se): {run_dir} (reused, finished earlier)",
     ]
     assert capsys.readouterr().out.startswith("twin runs done 3/3 (the last one ok)\n")
+
+
+def test_a_twin_of_k_replicates_is_their_mean_with_its_standard_errors(tmp_path, monkeypatch):
+    import math
+
+    import numpy as np
+    import pandas as pd
+
+    from calib.study import trial, twin
+
+    source = _experiment_dir(
+        tmp_path, COMMENTED.replace('curve = "lab.csv"', 'curve = "measured_ft4.csv"')
+    )
+    exp = load_experiment(source)
+    torque = {2: [0.1, 0.2, 0.3], 3: [0.2, 0.4, 0.5], 4: [0.3, 0.3, 0.4]}
+    density = {2: 1.20, 3: 1.26, 4: 1.29}
+    seeds = []
+
+    def fake_simulate(sample, values, workspace, binary, measurement=None, timeout_s=None, **kw):
+        s = sample.seed
+        seeds.append(s)
+        run_dir = tmp_path / "ws" / "runs" / f"run{s}"
+        run_dir.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame(
+            {
+                "height_mm": [30.0, 20.0, 10.0],
+                "torque_mNm": torque[s],
+                "force_N": [0.01 * s, 0.02, 0.03],
+            }
+        ).to_csv(run_dir / "ft4.csv", index=False)
+        return run_dir, {
+            "status": "ok",
+            "run_id": f"run{s}",
+            "bfe_mJ": float(s),
+            "bulk_density_g_ml": density[s],
+        }
+
+    monkeypatch.setattr(twin, "simulate", fake_simulate)
+    out, result = twin.make_twin(
+        exp,
+        tmp_path / "mean-twin",
+        {"friction": 0.5, "cohesion_energy_density": 1e4},
+        tmp_path / "ws",
+        "liggghts",
+        replicates=3,
+    )
+    assert seeds == [2, 3, 4]
+    made = load_experiment(out)
+    m = made.measurements[0]
+    # the curve is the replicates' mean point by point, the bulk density their mean
+    assert m.measured.curve["torque_mNm"].tolist() == pytest.approx([0.2, 0.3, 0.4])
+    assert m.measured.bulk_density_g_ml == pytest.approx(1.25)
+    assert result["run_id"] == "run2, run3, run4" and "the mean of 3 runs" in m.measured.source
+    # each response's standard error: the replicates' standard deviation over sqrt(3)
+    se = np.std([1.20, 1.26, 1.29], ddof=1) / math.sqrt(3)
+    assert m.uncertainty["bulk_density_g_ml"] == ("std", pytest.approx(se, rel=1e-5))
+    assert m.uncertainty["bfe_mJ"] == ("std", pytest.approx(1 / math.sqrt(3), rel=1e-5))
+    u = trial.target_uncertainty(made)
+    assert u["bulk_density_g_ml"] == pytest.approx(se / 1.25, rel=1e-5)
+    text = (out / "experiment.toml").read_text()
+    assert "[measured.uncertainty]" in text and "# tolerances agreed with the client\n" in text
+    assert sorted(p.name for p in out.iterdir()) == [
+        "experiment.toml",
+        "measured_ft4.csv",
+        "truth.toml",
+    ]
+
+
+def test_replicate_seeds_that_reach_the_experiments_are_refused(tmp_path):
+    from calib.errors import CalibError
+    from calib.study import twin
+
+    exp = load_experiment(
+        _experiment_dir(
+            tmp_path, COMMENTED.replace('curve = "lab.csv"', 'curve = "measured_ft4.csv"')
+        )
+    )
+    with pytest.raises(CalibError, match="must differ from the experiment's seed"):
+        twin.make_twin(
+            exp, tmp_path / "t", {}, tmp_path / "ws", "x", insertion_seed=0, replicates=3
+        )
+    with pytest.raises(CalibError, match="at least 1"):
+        twin.make_twin(exp, tmp_path / "t", {}, tmp_path / "ws", "x", replicates=0)
