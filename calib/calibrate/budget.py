@@ -159,7 +159,7 @@ def width_budget(
     names = result.names
     terms = result.terms
     targets = {t: term.target for t, term in terms.items()}
-    noise = {t: term.noise for t, term in terms.items()}
+    noise = {t: term.runs_noise for t, term in terms.items()}
     target_noise = {t: term.target_noise for t, term in terms.items()}
     notes = []
     columns = {}

@@ -206,11 +206,20 @@ class Term:
     #: a simulated target (one draw), else none
     target_noise: float = 0.0
     target_noise_from: str = "none given"
+    #: whether the runs' scatter is a term of the likelihood: with common seeds every run shares
+    #: one bed realisation, whose offset the emulator cannot see; with per-trial seeds the runs
+    #: scatter independently and the emulator's latent variance holds what is left of it
+    runs_counted: bool = True
+
+    @property
+    def runs_noise(self) -> float:
+        """The runs' scatter as the likelihood counts it."""
+        return self.noise if self.runs_counted else 0.0
 
     @property
     def variance(self) -> float:
         """The scatter's share of the likelihood's variance (the runs' and the target's)."""
-        return self.noise**2 + self.target_noise**2
+        return self.runs_noise**2 + self.target_noise**2
 
 
 @dataclass
@@ -473,11 +482,14 @@ def posterior(
             "variance was widened by that factor: more runs there, or fewer parameters, "
             "before its interval means much"
         )
+    if experiment.seeds != "common":
+        for term in terms.values():
+            term.runs_counted = False
     noise = {t: (term.noise, term.noise_from) for t, term in terms.items()}
     chain, acceptance, tau = sample(
         emulators,
         {t: term.target for t, term in terms.items()},
-        {t: term.noise for t, term in terms.items()},
+        {t: term.runs_noise for t, term in terms.items()},
         {t: term.target_noise for t, term in terms.items()},
         len(names),
         walkers=walkers,
@@ -651,6 +663,8 @@ def write_posterior(
                 t: {
                     "runs": term.noise,
                     "runs_from": term.noise_from,
+                    # False with per-trial seeds: the emulator averages the runs' scatter
+                    "runs_counted": term.runs_counted,
                     "target": term.target_noise,
                     "target_from": term.target_noise_from,
                 }

@@ -57,7 +57,12 @@ SEP = "."  # between a measurement's name and its own key
 _NUMERICS_KEYS = ("timestep_scale", "tangential_damping")
 _PARAM_KEYS = ("low", "high", "unit", "scale", "description")
 _MATERIAL_TABLE_KEYS = ("value", "unit")
-_CALIBRATION_KEYS = ("max_runs", "smallest_design", "strategy")
+_CALIBRATION_KEYS = ("max_runs", "smallest_design", "strategy", "seeds")
+#: how a calibration's trials seed their particle insertion: "common" (every trial at the
+#: experiment's seed: common random numbers, one bed realisation's smooth surface) or "per-trial"
+#: (a seed derived from the experiment's seed and the trial's point: each trial another
+#: realisation, reproducible on resume)
+SEED_MODES = ("common", "per-trial")
 #: calib optimise's strategies: "paper" (the whole screening design, then the iterations),
 #: "feasibility" (the screening stopped once a match is likelier from the model than from the
 #: design's rest), "space-filling" (a Latin hypercube of k + 2 runs instead of the screening design,
@@ -153,6 +158,13 @@ KEY_DOCS: dict[str, dict[str, ck.KeyDoc]] = {
             "space-filling: a Latin hypercube of k + 2 runs, then the feasibility iterations",
             allowed=", ".join(STRATEGIES),
         ),
+        "seeds": ck.KeyDoc(
+            "common: every trial inserts its particles with the experiment's seed (one bed "
+            "realisation, whose offset the posterior counts as the runs' scatter); per-trial: a "
+            "seed derived from the seed and the trial's point, so that the emulators average the "
+            "realisations (the posterior then counts the runs' scatter through them)",
+            allowed=", ".join(SEED_MODES),
+        ),
     },
     "numerics": {
         "timestep_scale": ck.KeyDoc(
@@ -231,6 +243,7 @@ class Experiment:
     max_runs: int = DEFAULT_MAX_RUNS  # [calibration]: budget of calib optimise, screening included
     smallest_design: bool = False  # [calibration]: the smallest Plackett-Burman design, not 12 runs
     strategy: str = "paper"  # [calibration]: one of STRATEGIES
+    seeds: str = "common"  # [calibration]: one of SEED_MODES
     numerics: Numerics = (
         Numerics()
     )  # [numerics]: the solver settings (step scale, tangential damping)
@@ -655,6 +668,7 @@ def load_experiment(location: str | Path) -> Experiment:
     max_runs = ck.positive_int(path, "calibration.max_runs", cal.get("max_runs", DEFAULT_MAX_RUNS))
     smallest = ck.boolean(path, "calibration.smallest_design", cal.get("smallest_design", False))
     strategy = ck.choice(path, "calibration.strategy", cal.get("strategy", "paper"), STRATEGIES)
+    seeds = ck.choice(path, "calibration.seeds", cal.get("seeds", "common"), SEED_MODES)
     numerics = numerics_table(path, raw.get("numerics", {}))
 
     exp = Experiment(
@@ -672,6 +686,7 @@ def load_experiment(location: str | Path) -> Experiment:
         max_runs=max_runs,
         smallest_design=smallest,
         strategy=strategy,
+        seeds=seeds,
         numerics=numerics,
     )
     # the centre of the space (the fixed values alone when there are no parameters) must be a

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config.experiment import Experiment, Measurement
+from ..material.particles import MAX_SEED
 from ..rigs.presets import sphere_radius
 from ..runner.batch import RunReport, run_specs
 from ..runs.spec import run_id
@@ -116,11 +117,30 @@ def spec(
         measurement.settings,
         material,
         preset=preset,
-        seed=experiment.seed,
+        seed=insertion_seed(experiment, values),
         numerics=experiment.numerics,
         build=build,
         template_dir=template_dir,
     )
+
+
+#: a per-trial seed lies in [PER_TRIAL_BASE, MAX_SEED]: apart from the small seeds a user gives
+#: (the experiment's, a twin's, the replicates' next ones)
+PER_TRIAL_BASE = 1000
+
+
+def insertion_seed(experiment: Experiment, values: Mapping[str, float]) -> int:
+    """The particle insertion seed of a trial at ``values`` (SI): the experiment's seed
+    (``[calibration] seeds = "common"``), or one derived from it and the trial's parameter values
+    ("per-trial"): the same point and seed give the same seed on every resume, another point
+    another realisation of the bed, and the replicates of ``calib noise`` (seeds S, S + 1, ...)
+    at one point differ."""
+    if experiment.seeds == "common":
+        return experiment.seed
+    names = experiment.space.names
+    key = repr((experiment.seed, [(n, float(values[n]).hex()) for n in names]))
+    digest = hashlib.sha256(key.encode()).digest()
+    return PER_TRIAL_BASE + int.from_bytes(digest[:8], "big") % (MAX_SEED + 1 - PER_TRIAL_BASE)
 
 
 def trial_id(trial_specs: Sequence[dict]) -> str:

@@ -215,7 +215,9 @@ def test_unknown_key_lists_the_known_ones(tmp_path):
     path = write(tmp_path, BASE + "\n[calibration]\nzzz = 1\n")
     with pytest.raises(CalibError) as info:
         load_experiment(path)
-    assert info.value.detail == "unknown field 'zzz'; known: max_runs, smallest_design, strategy"
+    assert info.value.detail == (
+        "unknown field 'zzz'; known: max_runs, seeds, smallest_design, strategy"
+    )
 
 
 @pytest.mark.parametrize(
@@ -463,3 +465,19 @@ def test_shipped_experiments_load():
             }[exp.name]
         ), path
         exp.material(exp.values_at())
+
+
+def test_per_trial_seeds_differ_by_point_and_repeat_on_resume(tmp_path):
+    from calib.study.trial import PER_TRIAL_BASE, insertion_seed
+
+    common = load_experiment(write(tmp_path, BASE))
+    assert common.seeds == "common"
+    assert insertion_seed(common, common.values_at()) == common.seed
+    exp = load_experiment(write(tmp_path, BASE + '\n[calibration]\nseeds = "per-trial"\n'))
+    a, b = exp.values_at(), exp.values_at({"friction": 0.3})
+    sa, sb = insertion_seed(exp, a), insertion_seed(exp, b)
+    assert sa != sb and sa == insertion_seed(exp, dict(a)) and MAX_SEED >= sa >= PER_TRIAL_BASE
+    # calib noise's replicates at one point (seeds S, S + 1) are other realisations
+    assert insertion_seed(dataclasses.replace(exp, seed=2), a) != sa
+    with pytest.raises(CalibError, match="calibration.seeds"):
+        load_experiment(write(tmp_path, BASE + '\n[calibration]\nseeds = "each"\n'))

@@ -376,3 +376,50 @@ def test_a_curves_points_uncertainty_is_projected_on_its_components(tmp_path):
     for term in components:
         assert term.target_noise == pytest.approx(0.03, rel=1e-6)
         assert term.target_noise_from == "[measured.uncertainty]"
+
+
+@pytest.mark.parametrize("mode", ["common", "per-trial"])
+def test_each_noise_is_counted_once_in_each_seed_mode(tmp_path, mode):
+    """A log-linear model, log BFE = log t + x0 - x0*, log rho = log r + 0.5 (x1 - x1*), scatter
+    sigma (log units) measured by replicates, a twin target (one draw: its own scatter sigma).
+    Common seeds: every run carries the one realisation's offset, and the likelihood counts the
+    runs' sigma and the target's (2 sigma^2). Per-trial seeds: the runs scatter independently,
+    the emulator averages them (its latent variance holds what is left), and only the target's
+    sigma^2 is added. Either way the 90 % width of x0 is 1.645 sqrt(latent^2 + counted) / slope."""
+    exp_dir = tmp_path / "exp"
+    shutil.copytree(QUICKSTART, exp_dir)
+    toml = exp_dir / "experiment.toml"
+    toml.write_text(toml.read_text() + f'\n[calibration]\nseeds = "{mode}"\n')
+    exp = load_experiment(exp_dir)
+    t = trials.targets(exp)
+    sigma, n = 0.05, 160
+    rng = np.random.default_rng(11)
+    X = rng.uniform(-1, 1, size=(n, 4))
+    jitter = rng.normal(0, sigma, (n, 2)) if mode == "per-trial" else np.full((n, 2), 0.03)
+    slopes = np.array([1.0, 0.5])
+    logs = np.log([t["bfe_mJ"], t["bulk_density_g_ml"]]) + slopes * (X[:, :2] - TRUTH[:2]) + jitter
+    table = pd.DataFrame({f"coded_{name}": X[:, j] for j, name in enumerate(exp.space.names)})
+    table["status"] = "ok"
+    table["bfe_mJ"], table["bulk_density_g_ml"] = np.exp(logs[:, 0]), np.exp(logs[:, 1])
+    ws = tmp_path / "ws"
+    ws.mkdir()
+    table.to_csv(ws / "history.csv", index=False)
+    (ws / "noise.json").write_text(
+        json.dumps(
+            {
+                "observables": [
+                    {"observable": "bfe_mJ", "mean": 1.0, "std": sigma},
+                    {"observable": "bulk_density_g_ml", "mean": 1.0, "std": sigma},
+                ]
+            }
+        )
+    )
+    result = posterior(exp, ws, steps=4000, burn=1000)
+    counted = (2 if mode == "common" else 1) * sigma**2
+    s = result.summary.set_index("parameter")
+    for j, name in enumerate(["bfe_mJ", "bulk_density_g_ml"]):
+        _, latent = result.emulators[name].predict(TRUTH[None, :])
+        expected = 1.6449 * np.sqrt(latent[0] ** 2 + counted) / slopes[j]
+        width = s.loc[exp.space.names[j], "width_of_range"]
+        assert width == pytest.approx(expected, rel=0.15), (name, width, expected, latent[0])
+        assert result.terms[name].runs_counted == (mode == "common")
