@@ -207,10 +207,11 @@ def _replicated(
     measurement=None,
     timeout_s: float | None = None,
     progress: bool = False,
-    on_start=None,
+    on_start_of=None,
 ) -> tuple[Path, dict, dict[str, float], list[dict]]:
     """The twin's run of a measurement (``replicates`` of them, averaged: ``mean_run``); raises
-    RunFailed naming the first that failed."""
+    RunFailed naming the first that failed.  ``on_start_of(k)`` is the k-th replicate's
+    ``on_start`` (k from 1)."""
     dirs, results = [], []
     for i in range(replicates):
         run_dir, result = simulate(
@@ -221,7 +222,7 @@ def _replicated(
             measurement=measurement,
             timeout_s=timeout_s,
             progress=progress,
-            on_start=on_start,
+            on_start=None if on_start_of is None else on_start_of(i + 1),
         )
         if result.get("status") != "ok":
             raise RunFailed(
@@ -279,7 +280,9 @@ def _measurement_tables(
                 measurement=m,
                 timeout_s=timeout_s,
                 progress=progress,
-                on_start=_starting(announce, i, total, name),
+                on_start_of=lambda k, i=i, name=name: _starting(
+                    announce, i, total, name, k, replicates
+                ),
             )
         except RunFailed as exc:
             raise RunFailed(f"measurement {name}: {exc.detail}", path=exc.path) from None
@@ -315,12 +318,20 @@ def _measurement_tables(
     return tables, combined
 
 
-def _starting(announce: Callable[[str], None] | None, i: int, total: int, name: str | None):
+def _starting(
+    announce: Callable[[str], None] | None,
+    i: int,
+    total: int,
+    name: str | None,
+    replicate: int = 1,
+    replicates: int = 1,
+):
     def on_start(run_dir: Path, reused: bool) -> None:
         if announce is not None:
             what = f" (measurement {name})" if name else ""
+            which = f", replicate {replicate}/{replicates}" if replicates > 1 else ""
             how = "reused, finished earlier" if reused else "running"
-            announce(f"twin run {i}/{total}{what}: {run_dir} ({how})")
+            announce(f"twin run {i}/{total}{what}{which}: {run_dir} ({how})")
 
     return on_start
 
@@ -391,7 +402,7 @@ def make_twin(
                 tmp,
                 timeout_s=timeout_s,
                 progress=progress,
-                on_start=_starting(announce, 1, 1, None),
+                on_start_of=lambda k: _starting(announce, 1, 1, None, k, replicates),
             )
         except RunFailed:
             shutil.rmtree(tmp)
