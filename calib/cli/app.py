@@ -19,7 +19,7 @@ from .. import __version__
 from ..errors import CalibError
 from ..rigs import rig_cli_modules
 from ..runner.interrupt import interrupted, interruptible
-from . import calibrate, fields, screening, simulate, studies
+from . import archive, calibrate, fields, screening, simulate, studies
 
 # plain help (no rich markup: it would eat "[cluster.slurm]" and other bracketed words in help
 # texts)
@@ -62,7 +62,7 @@ def _options(
     pass
 
 
-for group in (simulate, screening, calibrate, studies, fields):
+for group in (simulate, screening, calibrate, studies, fields, archive):
     group.register(app)
 for module in rig_cli_modules():
     importlib.import_module(module).register(app)

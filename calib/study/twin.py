@@ -225,9 +225,9 @@ def _replicated(
             on_start=None if on_start_of is None else on_start_of(i + 1),
         )
         if result.get("status") != "ok":
+            which = f" at insertion seed {sample.seed + i}" if replicates > 1 else ""
             raise RunFailed(
-                f"the twin simulation at insertion seed {sample.seed + i} failed "
-                f"({result.get('reason')}); try another --seed",
+                f"the twin simulation{which} failed ({result.get('reason')}); try another --seed",
                 path=run_dir,
             )
         dirs.append(run_dir)
