@@ -20,7 +20,7 @@ def register(app: typer.Typer) -> None:
 
 def export_cmd(
     workspace: Annotated[Path, typer.Argument(metavar="WORKSPACE", help="the workspace to export")],
-    file: Annotated[Path, typer.Argument(metavar="FILE", help="the archive to write (.tar.gz)")],
+    out: Annotated[Path, typer.Argument(metavar="FILE", help="the archive to write (.tar.gz)")],
 ) -> None:
     """A workspace's finished runs as one compact file, to share, archive or resume elsewhere.
 
@@ -29,8 +29,8 @@ def export_cmd(
     a few kB a run.  Dumps, logs and decks stay behind.  `calib import FILE WORKSPACE` adds them to
     another workspace, where every command reuses them.
     """
-    runs, size = export_workspace(workspace, file)
-    echo(f"exported        {runs} finished runs of {workspace} to {file} ({size / 1024:.1f} kB)")
+    runs, size = export_workspace(workspace, out)
+    echo(f"exported        {runs} finished runs of {workspace} to {out} ({size / 1024:.1f} kB)")
 
 
 def import_cmd(
