@@ -125,14 +125,15 @@ def main() -> int:
     )
     args = ap.parse_args()
     workspaces = {}
-    for name in args.only:
-        preset, _ = CASES[name]
+    for name, (preset, _) in CASES.items():
+        # the others' rows come from their kept runs alone, so the page always shows them all
+        again = args.again or name not in args.only
         ws = args.workspace / f"{name}_{preset}"
-        if args.again and not archive(name, preset).is_file():
+        if again and not archive(name, preset).is_file():
             print(f"{name}: no kept runs ({archive(name, preset).name}); run it without --again")
             continue
-        print(f"== {name} ({preset})", flush=True)
-        screen(name, preset, ws, args.jobs, args.again)
+        print(f"== {name} ({preset}){' from its kept runs' if again else ''}", flush=True)
+        screen(name, preset, ws, args.jobs, again)
         workspaces[name] = ws
     rows, failures = table(workspaces)
     command = "python benchmarks/screening.py " + " ".join(sys.argv[1:])
