@@ -14,7 +14,7 @@ from ..calibrate.posterior import posterior, write_posterior
 from ..config.experiment import load_experiment
 from ..errors import CalibError
 from ..runner.backends import make_backend
-from ..runs.liggghts import find_liggghts
+from ..runs.liggghts import build_id, find_liggghts
 from .options import (
     BackendOpt,
     ClusterConfigOpt,
@@ -39,6 +39,7 @@ def register(app: typer.Typer) -> None:
         ),
     )(optimise_cmd)
     app.command("posterior", epilog=exit_codes())(posterior_cmd)
+    app.command("plan", epilog=exit_codes())(plan_cmd)
 
 
 def optimise_cmd(
@@ -254,3 +255,68 @@ def echo_budget(budget: Budget) -> None:
         echo(f"  {d['combination']}: {d['width_over_prior']:.2f} of the prior's spread")
     for note in budget.notes:
         echo(f"note: {note}")
+
+
+def plan_cmd(
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(metavar="EXPERIMENT", help="experiment directory (or its experiment.toml)"),
+    ],
+    workspace: WorkspaceOpt = None,
+    trials: Annotated[
+        int, typer.Option(metavar="N", help="the calibration's trials the widths are expected for")
+    ] = 24,
+    pinned: Annotated[
+        float,
+        typer.Option(
+            metavar="W", help="a parameter is pinned below this 90 % width (of its range)"
+        ),
+    ] = 0.3,
+    liggghts: LiggghtsOpt = None,
+) -> None:
+    """Which test pins which parameter, and at what cost: a linearised plan from the screening.
+
+    From the workspace's Plackett-Burman study (calib run plackett-burman) and replicates
+    (calib noise), per parameter and measurement: the largest sensitivity over the run-to-run
+    scatter, the 90 % width a posterior from that measurement alone is expected to have after
+    --trials trials, and from all together; the cost of a run of each; and the cheapest set of
+    measurements that pins each parameter below --pinned, or none.  With a posterior in the
+    workspace (calib posterior), its measured widths are printed beside the expected ones.
+    """
+    from ..study.plan import make_plan, measured_widths
+
+    exp = load_experiment(experiment_dir)
+    if trials < 1 or not 0 < pinned < 1:
+        raise CalibError("give --trials of at least 1 and --pinned in (0, 1)", field="--trials")
+    ws = workspace_of(workspace, exp.name)
+    build = build_id(find_liggghts(liggghts))
+    plan = make_plan(exp, ws, build, n_trials=trials, pinned=pinned)
+    echo(f"calib plan: {exp.name}, {len(plan.measurements)} measurements, workspace {ws}")
+    echo("cost of a run (median wall time of the screening's runs):")
+    for m, c in plan.cost_s.items():
+        echo(f"  {m:<12} {c:8.0f} s")
+    echo("largest sensitivity over the run-to-run scatter (per half range, in scatters):")
+    echo(f"  {'parameter':<26}" + "".join(f" {m:>10}" for m in plan.measurements))
+    for name, row in plan.signal.iterrows():
+        echo(f"  {name:<26}" + "".join(f" {v:>10.1f}" for v in row))
+    measured = measured_widths(ws)
+    cols = list(plan.widths.columns)
+    echo(
+        f"expected 90 % width (share of the range) after {trials} trials, each measurement alone "
+        "and all together" + ("; the posterior's measured width last" if measured else "") + ":"
+    )
+    head = "".join(f" {c[:10]:>10}" for c in cols) + (f" {'measured':>10}" if measured else "")
+    echo(f"  {'parameter':<26}{head}")
+    for name, row in plan.widths.iterrows():
+        tail = f" {measured[name]:>10.0%}" if name in measured else ""
+        echo(f"  {name:<26}" + "".join(f" {v:>10.0%}" for v in row) + tail)
+    for name, best in plan.cheapest.items():
+        if best is None:
+            echo(
+                f"  {name}: no set of these measurements pins it below {pinned:.0%} "
+                f"(all together: {plan.widths.loc[name, 'all']:.0%})"
+            )
+        else:
+            s, w = best
+            cost = sum(plan.cost_s[m] for m in s)
+            echo(f"  {name}: pinned by {' + '.join(s)} ({w:.0%}; {cost:.0f} s a trial)")

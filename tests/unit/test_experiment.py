@@ -422,13 +422,14 @@ def test_shipped_experiments_load():
         "quickstart_compressibility",
         "quickstart_cycle",
         "quickstart_heap",
+        "quickstart_joint",
         "quickstart_shear_cell",
         "quickstart_two_beds",
     ]
     # the heap's and the compressibility's tolerances are their decks' replicate scatter
     assert load_experiment(EXPERIMENTS[5].parent).tolerances == {"angle_of_repose": 0.15}
     assert load_experiment(EXPERIMENTS[3].parent).tolerances == {"compressibility_nrmse": 0.25}
-    assert load_experiment(EXPERIMENTS[6].parent).tolerances == {"shear_nrmse": 0.25}
+    assert load_experiment(EXPERIMENTS[7].parent).tolerances == {"shear_nrmse": 0.25}
     # the cycle's tolerances are its own deck's replicate scatter (see its [targets])
     cycle = {
         "bfe": 0.45,
@@ -439,9 +440,7 @@ def test_shipped_experiments_load():
     }
     for path in EXPERIMENTS:
         exp = load_experiment(path)
-        for name in (
-            [m.name for m in exp.measurements] if exp.measurements[0].rig_name == "ft4_bfe" else ()
-        ):
+        for name in [m.name for m in exp.measurements if m.rig_name == "ft4_bfe"]:
             prefix = f"{name}." if name else ""
             expected = (
                 cycle
@@ -460,6 +459,7 @@ def test_shipped_experiments_load():
                 "quickstart_heap": 4,
                 "quickstart_compressibility": 4,
                 "quickstart_shear_cell": 4,
+                "quickstart_joint": 4,
                 "powder1_free_flowing": 6,
                 "powder2_cohesive": 7,
             }[exp.name]
