@@ -185,18 +185,18 @@ def main() -> None:
     ap.add_argument("--line", choices=tuple(LINES), nargs="+", default=None)
     ap.add_argument(
         "--plate",
-        choices=("powder", "wall"),
-        default="powder",
+        choices=("rough", "wall"),
+        default="rough",
         help="the plate's surface ([heap] plate_friction); wall: its own store and page",
     )
     args = ap.parse_args()
     command = "python benchmarks/heap_slope.py " + " ".join(sys.argv[1:])
     exp = load_experiment(EXPERIMENT)
-    if args.plate != "powder":
+    if args.plate != "rough":
         exp = with_plate(exp, args.plate)
     binary = find_liggghts()
     build = build_id(binary)
-    tag = args.preset if args.plate == "powder" else f"{args.preset}_{args.plate}_plate"
+    tag = args.preset if args.plate == "rough" else f"{args.preset}_{args.plate}_plate"
     store_path = RESULTS / f"heap_slope_{tag}_runs.json"
     store = json.loads(store_path.read_text()) if store_path.is_file() else {"runs": {}}
     store.setdefault("batches", [])

@@ -126,10 +126,11 @@ def partials_context(
     }
 
 
-#: a third wall type's pair values: a property's entry is "powder" (the powder-powder value: a
-#: roughened surface, the powder on itself) or a number as text ("0": a smooth one)
+#: a third wall type's pair values: a property's entry is a number as text ("0": a smooth
+#: surface; "1": a rough one, on which a grain sticks before it slides) or "powder" (the
+#: powder-powder value)
 THIRD_TYPE_SMOOTH = {"coefficientFriction": "0", "coefficientRollingFriction": "0"}
-THIRD_TYPE_POWDER = {"coefficientFriction": "powder", "coefficientRollingFriction": "powder"}
+THIRD_TYPE_ROUGH = {"coefficientFriction": "1"}
 
 
 def third_wall_type_lines(lines: list[str], overrides: dict[str, str]) -> list[str]:

@@ -33,7 +33,7 @@ from ...material.timestep import Numerics, stable_timestep
 from ..base import check_count
 from ..geometry import cup_mesh, write_stl
 from ..render import (
-    THIRD_TYPE_POWDER,
+    THIRD_TYPE_ROUGH,
     partials_context,
     render,
     template_version,
@@ -47,7 +47,7 @@ INSERT_VOLUME_FRACTION = 0.2
 #: the plate's rim, in particle lengths
 RIM_LENGTHS = 2.0
 #: the plate's surfaces (``HeapSettings.plate_friction``)
-PLATE_FRICTIONS = ("powder", "wall")
+PLATE_FRICTIONS = ("rough", "wall")
 #: the tube rises until its lower edge is this many particle lengths above the bed's top
 LIFT_CLEARANCE_LENGTHS = 2.0
 
@@ -63,10 +63,10 @@ class HeapSettings:
     settle_speed: float = (
         2e-3  # m/s, rms speed under which the bed (and the heap) counts as settled
     )
-    #: what the plate's surface is to the powder: "powder" (roughened: the powder's own friction
-    #: and rolling friction, so the heap's base does not slide and its angle is the powder's) or
-    #: "wall" (the wall friction, a smooth plate)
-    plate_friction: str = "powder"
+    #: what the plate's surface is to the powder: "rough" (a sliding friction of 1: the heap's
+    #: base sticks, so its angle is the powder's, whatever the calibrated wall friction) or "wall"
+    #: (the wall friction: a plate the base can slide on)
+    plate_friction: str = "rough"
 
     def validate(self, where: str = "heap") -> None:
         check_particles(self.particle_shape, self.aspect_ratio, where)
@@ -278,10 +278,10 @@ def context(plan: HeapPlan, user_templates: Path | None = None) -> dict:
         n_particles=plan.n_particles,
         numerics=plan.numerics,
     )
-    rough = s.plate_friction == "powder"
-    if rough:  # the plate is atom type 3: the powder's friction and rolling friction
+    rough = s.plate_friction == "rough"
+    if rough:  # the plate is atom type 3: a sliding friction of 1, the wall's rolling friction
         materials["property_lines"] = third_wall_type_lines(
-            materials["property_lines"], THIRD_TYPE_POWDER
+            materials["property_lines"], THIRD_TYPE_ROUGH
         )
     return {
         "calib_version": __version__,

@@ -47,9 +47,9 @@ DOCS = {
         "(0, 100]",
     ),
     "plate_friction": KeyDoc(
-        "the plate's surface: powder (roughened: the powder's own friction and rolling friction, "
-        "so the heap's base holds and its angle is the powder's) or wall (the wall friction: a "
-        "smooth plate the base can slide on)",
+        "the plate's surface: rough (a sliding friction of 1: the heap's base sticks, so its angle "
+        "is the powder's whatever the wall friction) or wall (the wall friction: a plate the base "
+        "can slide on)",
         allowed=", ".join(deck.PLATE_FRICTIONS),
         type="string",
     ),
