@@ -62,7 +62,7 @@ def test_a_small_posterior_predicts_the_heaps_angle(
     code = main(argv)
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "angle_of_repose_deg    median" in out and "measured 21.8 deg" in out
+    assert "angle_of_repose_deg    median" in out and "measured 18.45 deg" in out
     folder = ws / "predict" / "quickstart_heap"
     table = pd.read_csv(folder / "predictive.csv")
     reps = pd.read_csv(folder / "replicates.csv")

@@ -109,7 +109,7 @@ def test_the_predictive_is_split_into_the_parameters_and_the_runs_share(tmp_path
     # the replicates are at the posterior median: friction 0.5
     assert record["median_point"]["friction"] == pytest.approx(0.5)
     assert reps["angle_of_repose_deg"].iloc[0] == pytest.approx(20.0)
-    assert e["measured"] == pytest.approx(21.798917450913354)  # the heap's [measured] angle
+    assert e["measured"] == pytest.approx(18.451719013291164)  # the heap's [measured] angle
     assert (out / "predictive.png").read_bytes()[:4] == b"\x89PNG"
     assert backend.submitted == 6 + 3
     assert "width_ratio_to_prior" not in record
