@@ -130,6 +130,7 @@ nav:
       - joint: benchmarks/joint.md
       - pmeet_replay: benchmarks/pmeet_replay.md
       - replicates: benchmarks/replicates.md
+      - screening: benchmarks/screening.md
       - runner: benchmarks/runner.md
       - shear_cell_friction: benchmarks/shear_cell_friction.md
   - Decisions: decisions.md
