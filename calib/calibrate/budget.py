@@ -21,14 +21,13 @@ variance of 1/3 in coded units) are the directions the observables see, each nam
 combination of parameters.
 
 Written by ``calib posterior`` into ``posterior.json`` (``width_budget``) and drawn in
-``posterior_budget.png``.
+``posterior_budget.png`` (``report.posterior.plot_budget``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -231,27 +230,3 @@ def verdicts(widths: pd.DataFrame) -> dict[str, str]:
                 f"{row['every source off']:.0%} of its range with all off (as is {now:.0%})"
             )
     return out
-
-
-def plot_budget(budget: Budget, path: Path) -> None:
-    """``posterior_budget.png``: per parameter, its 90 % width in each case."""
-    from matplotlib.figure import Figure
-
-    w = budget.widths
-    cases = [c for c, _, _ in CASES]
-    fig = Figure(figsize=(7.5, 1.2 + 0.9 * len(w)))
-    ax = fig.add_subplot()
-    height = 0.8 / len(cases)
-    y = np.arange(len(w))
-    for i, case in enumerate(cases):
-        ax.barh(y + (i - (len(cases) - 1) / 2) * height, w[case], height, label=case)
-    ax.axvline(NOT_IDENTIFIED_WIDTH, color="k", ls="--", lw=0.8)
-    ax.axvline(0.9, color="0.5", ls=":", lw=0.8)
-    ax.set_yticks(y, w.index)
-    ax.invert_yaxis()
-    ax.set_xlim(0, 1)
-    ax.set_xlabel("90 % interval, fraction of the parameter's range (prior: 0.9, dotted)")
-    ax.set_title("What limits each band (dashed: identified below)", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)

@@ -39,7 +39,13 @@ import pandas as pd
 
 from ..config.experiment import Experiment
 from ..errors import CalibError
-from ..report.posterior import log_axes, plot_corner, plot_predictive, plot_profile
+from ..report.posterior import (
+    log_axes,
+    plot_budget,
+    plot_corner,
+    plot_predictive,
+    plot_profile,
+)
 from ..runs.workspace import atomic_write_csv, atomic_write_json
 from ..study import artefacts
 from ..study import trial as trials
@@ -680,10 +686,8 @@ def write_posterior(
         written.append(workspace / "posterior_profile.png")
         plot_profile(samples, experiment.space, pair, written[-1])
     if budget is not None:
-        from .budget import plot_budget
-
         written.append(workspace / "posterior_budget.png")
-        plot_budget(budget, written[-1])
+        plot_budget(budget.widths, NOT_IDENTIFIED_WIDTH, written[-1])
     calibrated = workspace / CALIBRATED
     if calibrated.is_file():
         replace_band(calibrated, experiment, posterior_band(experiment, result))

@@ -15,6 +15,7 @@ from ..config.experiment import load_experiment
 from ..errors import CalibError
 from ..runner.backends import make_backend
 from ..runs.liggghts import build_id, find_liggghts
+from ..study.plan import make_plan, measured_widths
 from .options import (
     BackendOpt,
     ClusterConfigOpt,
@@ -283,8 +284,6 @@ def plan_cmd(
     measurements that pins each parameter below --pinned, or none.  With a posterior in the
     workspace (calib posterior), its measured widths are printed beside the expected ones.
     """
-    from ..study.plan import make_plan, measured_widths
-
     exp = load_experiment(experiment_dir)
     if trials < 1 or not 0 < pinned < 1:
         raise CalibError("give --trials of at least 1 and --pinned in (0, 1)", field="--trials")

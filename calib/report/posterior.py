@@ -130,3 +130,25 @@ def plot_profile(samples: pd.DataFrame, space, pair: tuple[str, str, float], pat
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
+
+
+def plot_budget(widths: pd.DataFrame, identified_below: float, path: Path) -> None:
+    """``posterior_budget.png``: per parameter (rows of ``widths``), its 90 % width in each case
+    (columns: the width budget's cases; a ``linearised`` column is left out)."""
+    cases = [c for c in widths.columns if c != "linearised"]
+    fig = Figure(figsize=(7.5, 1.2 + 0.9 * len(widths)))
+    ax = fig.add_subplot()
+    height = 0.8 / len(cases)
+    y = np.arange(len(widths))
+    for i, case in enumerate(cases):
+        ax.barh(y + (i - (len(cases) - 1) / 2) * height, widths[case], height, label=case)
+    ax.axvline(identified_below, color="k", ls="--", lw=0.8)
+    ax.axvline(0.9, color="0.5", ls=":", lw=0.8)
+    ax.set_yticks(y, widths.index)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("90 % interval, fraction of the parameter's range (prior: 0.9, dotted)")
+    ax.set_title("What limits each band (dashed: identified below)", fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)

@@ -41,6 +41,7 @@ from ..config.experiment import Experiment
 from ..doe.designs import dummies_from_table
 from ..doe.response import LinearResponseModel
 from ..errors import CalibError
+from ..runs.spec import run_id
 from ..runs.workspace import read_result
 from . import artefacts
 from . import trial as trials
@@ -112,7 +113,7 @@ def make_plan(
     pinned: float = 0.3,
 ) -> Plan:
     """The plan of ``experiment`` from the screening study in ``workspace`` (see the module)."""
-    from sklearn.decomposition import PCA
+    from sklearn.decomposition import PCA  # heavy: imported when a plan is made
 
     workspace = Path(workspace)
     command = f"calib run plackett-burman {experiment.directory} --workspace {workspace}"
@@ -232,8 +233,6 @@ def trials_id(specs: list[dict]) -> str:
 
 
 def _run_dir(workspace: Path, spec: dict) -> Path:
-    from ..runs.spec import run_id
-
     return Path(workspace) / "runs" / run_id(spec)
 
 
