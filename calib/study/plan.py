@@ -41,8 +41,7 @@ from ..config.experiment import Experiment
 from ..doe.designs import dummies_from_table
 from ..doe.response import LinearResponseModel
 from ..errors import CalibError
-from ..runs.spec import run_id
-from ..runs.workspace import read_result
+from ..runs.workspace import Workspace, read_result
 from . import artefacts
 from . import trial as trials
 from .screening import pb_design, specs_for
@@ -126,7 +125,7 @@ def make_plan(
     design = pd.read_csv(design_path)
     table = pb_design(experiment)
     specs = specs_for(experiment, table, build)
-    expected = [trials_id(s) for s in specs]
+    expected = [trials.trial_id(s) for s in specs]
     if list(design.get("run_id", [])) != expected:
         raise CalibError(
             f"this workspace's screening is not of {experiment.name} (its design's runs differ); "
@@ -134,6 +133,7 @@ def make_plan(
             path=design_path,
         )
     responses = pd.read_csv(responses_path)
+    runs = Workspace(workspace)
     X = design[artefacts.coded_columns(experiment)].to_numpy(float)
     D = dummies_from_table(design)
     given = trials.target_uncertainty(experiment)
@@ -151,9 +151,7 @@ def make_plan(
                 f"run `{command}`",
                 path=responses_path,
             )
-        walls = [
-            (read_result(_run_dir(workspace, row[j])) or {}).get("wall_time_s") for row in specs
-        ]
+        walls = [(read_result(runs.run_dir(row[j])) or {}).get("wall_time_s") for row in specs]
         walls = [w for w in walls if isinstance(w, (int, float)) and math.isfinite(w)]
         costs[m.name or m.rig.name] = float(np.median(walls)) if walls else math.nan
         groups: dict[str, list[str]] = {}
@@ -226,14 +224,6 @@ def make_plan(
                 plan.cheapest[name] = (s, float(w))
                 break
     return plan
-
-
-def trials_id(specs: list[dict]) -> str:
-    return trials.trial_id(specs)
-
-
-def _run_dir(workspace: Path, spec: dict) -> Path:
-    return Path(workspace) / "runs" / run_id(spec)
 
 
 def measured_widths(workspace: Path) -> dict[str, float]:
