@@ -3,6 +3,7 @@ plain output.  (A rig's ``cli`` module adds its own commands with these.)"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -89,3 +90,25 @@ def exit_codes(*, failed: str | None = None, budget: str | None = None) -> str:
         codes.append(f"3 {budget}")
     codes.append("128+N interrupted by signal N (130: Ctrl-C, 143: SIGTERM)")
     return "Exit codes: " + "; ".join(codes) + "."
+
+
+def predictive_line(name: str, e: dict) -> str:
+    """One observable of a prediction (``calib predict``, ``calib dosing predict``): its median
+    and 90 % interval, the runs' share of the spread and the measured value, with units."""
+    s, unit = e["predictive"], e["unit"]
+    if not s.get("n"):
+        if e["runs"]["replicates"]:
+            r = e["runs"]
+            return f"  {name:<22} replicates' median {r['median']:.4g} {unit}, std {r['std']:.3g}"
+        return f"  {name:<22} no finished sample"
+    line = (
+        f"  {name:<22} median {s['median']:.4g} {unit}, 90 % [{s['low90']:.4g}, {s['high90']:.4g}]"
+    )
+    if math.isfinite(e["runs_share"]):
+        line += (
+            f"; runs' scatter {e['runs']['std']:.3g} {unit} (std), "
+            f"{e['runs_share'] * 100:.0f} % of the variance"
+        )
+    if "measured" in e:
+        line += f"; measured {e['measured']:.4g} {unit}"
+    return line

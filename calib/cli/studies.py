@@ -3,7 +3,6 @@ table of points, the run-to-run scatter, and a calibration's prediction of anoth
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -29,6 +28,7 @@ from .options import (
     WorkspaceOpt,
     echo,
     exit_codes,
+    predictive_line,
     workspace_of,
 )
 
@@ -416,23 +416,7 @@ def predict_cmd(
     )
     ratio = result.ratio
     for name in target_responses(result):
-        e = result.summary[name]
-        s, unit = e["predictive"], e["unit"]
-        if not s.get("n"):
-            echo(f"  {name:<22} no finished sample")
-            continue
-        line = (
-            f"  {name:<22} median {s['median']:.4g} {unit}, 90 % [{s['low90']:.4g}, "
-            f"{s['high90']:.4g}]"
-        )
-        if math.isfinite(e["runs_share"]):
-            line += (
-                f"; runs' scatter {e['runs']['std']:.3g} {unit} (std), "
-                f"{e['runs_share'] * 100:.0f} % of the variance"
-            )
-        if "measured" in e:
-            line += f"; measured {e['measured']:.4g} {unit}"
-        echo(line)
+        echo(predictive_line(name, result.summary[name]))
     if ratio:
         echo(
             "width ratio     the posterior predictive's 90 % width over the prior predictive's: "

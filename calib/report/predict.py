@@ -49,24 +49,46 @@ def plot_predict(
     """``predictive.png``: one panel per observable; the prior predictive's points (grey, left)
     and the posterior predictive's (blue, right), each with its median and 90 % interval, and the
     measured value (dashed)."""
+    plot_groups(
+        [
+            ("prior predictive", prior, PRIOR_COLOUR),
+            ("posterior predictive", posterior, POSTERIOR_COLOUR),
+        ],
+        observables,
+        units,
+        measured,
+        path,
+        title=title,
+    )
+
+
+def plot_groups(
+    groups: Sequence[tuple[str, pd.DataFrame | None, str]],
+    observables: Sequence[str],
+    units: Mapping[str, str],
+    measured: Mapping[str, float],
+    path: Path,
+    *,
+    title: str = "",
+) -> None:
+    """One panel per observable, one column of points per group ``(label, table, colour)`` (a
+    None table is left out), each with its median and 90 % interval; the measured value dashed.
+    The tick under a column is its label's first word."""
     names = list(observables)
     fig = Figure(figsize=(PANEL[0] * len(names), PANEL[1]), dpi=DPI)
     for i, name in enumerate(names):
         ax = fig.add_subplot(1, len(names), i + 1)
         ticks, labels = [], []
-        for x, table, colour, label in (
-            (0.0, prior, PRIOR_COLOUR, "prior predictive"),
-            (1.0, posterior, POSTERIOR_COLOUR, "posterior predictive"),
-        ):
+        for x, (label, table, colour) in enumerate(groups):
             if table is not None and name in table:
-                _column(ax, x, table[name].to_numpy(dtype=float), colour, label)
-                ticks.append(x)
+                _column(ax, float(x), table[name].to_numpy(dtype=float), colour, label)
+                ticks.append(float(x))
                 labels.append(label.split()[0])
         target = measured.get(name)
         if target is not None and math.isfinite(target):
             ax.axhline(target, color="k", ls="--", label="measured")
         ax.set_xticks(ticks, labels)
-        ax.set_xlim(-0.5, 1.6)
+        ax.set_xlim(-0.5, len(groups) - 0.4)
         unit = units.get(name, "")
         ax.set_ylabel(f"{name} ({unit})" if unit else name)
         ax.legend(fontsize=7)

@@ -206,7 +206,8 @@ def draw(
     prior: bool,
 ) -> tuple[list[dict[str, float]], list[int], dict[str, float]]:
     """The points (SI), their rows and the median point: ``samples`` rows of the workspace's
-    posterior.csv drawn without replacement with ``seed`` (all of them when it has fewer), or
+    posterior.csv drawn without replacement with ``seed`` (all of them when it has fewer; the
+    rows of a smaller ``samples`` are among a larger one's), or
     (``prior``) as many points uniform in the coded box; the median is the posterior's (over
     every row) or the box's centre."""
     rng = np.random.default_rng(seed)
@@ -222,7 +223,9 @@ def draw(
         )
     every = read_points(source, path)
     n = min(samples, len(every))
-    rows = sorted(int(i) for i in rng.choice(len(every), size=n, replace=False))
+    # the first n of one permutation: a larger --samples adds rows to a smaller one's (and
+    # reuses its runs)
+    rows = sorted(int(i) for i in rng.permutation(len(every))[:n])
     table = np.array([[pt[p] for p in source.space.names] for pt in every])
     median = source.space.as_dict(np.median(table, axis=0))
     return [every[i] for i in rows], rows, median
@@ -290,16 +293,28 @@ def _spread(values: np.ndarray) -> dict:
 def summarise(
     experiment: Experiment, table: pd.DataFrame, replicates: pd.DataFrame, targets: dict
 ) -> dict:
-    """Per observable: the predictive median and 90 % interval over the points, the runs' scatter
-    (standard deviation of the replicates, and the normal 90 % width it gives), and the shares of
-    the predictive's variance: the runs' (their variance over the points', at most 1) and the
-    parameters' (the rest), with the parameters' part of the 90 % width (the predictive's width
-    times the square root of their share)."""
-    units = experiment.observable_units
-    ok = table[table["status"] == "ok"]
+    """``summarise_columns`` over the experiment's observables."""
+    return summarise_columns(
+        experiment.response_names, experiment.observable_units, table, replicates, targets
+    )
+
+
+def summarise_columns(
+    columns: list[str],
+    units: dict[str, str],
+    table: pd.DataFrame,
+    replicates: pd.DataFrame,
+    targets: dict,
+) -> dict:
+    """Per observable (a column of the tables): the predictive median and 90 % interval over the
+    points, the runs' scatter (standard deviation of the replicates, and the normal 90 % width it
+    gives), and the shares of the predictive's variance: the runs' (their variance over the
+    points', at most 1) and the parameters' (the rest), with the parameters' part of the 90 %
+    width (the predictive's width times the square root of their share)."""
+    ok = table[table["status"] == "ok"] if len(table) else table
     rep_ok = replicates[replicates["status"] == "ok"] if len(replicates) else replicates
     out = {}
-    for name in experiment.response_names:
+    for name in columns:
         s = _spread(ok[name].to_numpy(dtype=float)) if name in ok else {"n": 0}
         entry = {"unit": units.get(name, ""), "predictive": s}
         r = _spread(rep_ok[name].to_numpy(dtype=float)) if name in rep_ok else {"n": 0}

@@ -1,6 +1,7 @@
 """A real tiny dosing-wheel run (about 25 s on one core)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -13,6 +14,8 @@ from calib.rigs.dosing.analysis import read_raw
 from calib.rigs.dosing.run import analyse_run, max_speed, plan_from_spec
 from calib.study.calibrated import load_material_toml, material_source
 from calib.study.dosing import run_dosing
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 
 
 @pytest.mark.liggghts
@@ -168,3 +171,89 @@ def test_dosing_seed_is_the_insertion_seed_and_is_checked(tmp_path, monkeypatch,
     )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--replicates" in err[0]
+
+
+@pytest.mark.liggghts
+def test_dosing_predict_runs_posterior_points_and_resumes(tmp_path, liggghts_bin, capsys):
+    """``calib dosing predict`` on a three-row posterior of the quickstart: two samples (rows 1 and
+    2 with seed 0; row 1 is the median in every parameter) and two replicates at the median, the
+    first of which is row 1's run: three real dosing runs, each analysed.  A rerun simulates
+    nothing."""
+    ws = tmp_path / "ws"
+    ws.mkdir()
+    pd.DataFrame(
+        {
+            "friction": [0.5, 0.6, 0.7],
+            "friction_wall": [0.25, 0.3, 0.35],
+            "rolling_friction": [0.08, 0.1, 0.12],
+            "cohesion_energy_density_kJ_m3": [12.0, 15.0, 18.0],
+        }
+    ).to_csv(ws / "posterior.csv", index=False)
+    argv = [
+        "dosing",
+        "predict",
+        str(EXPERIMENTS / "quickstart"),
+        "--workspace",
+        str(ws),
+        "--samples",
+        "2",
+        "--replicates",
+        "2",
+        "--time-s",
+        "0.5",
+        "--jobs",
+        "2",
+        "--liggghts",
+        liggghts_bin,
+        "--no-progress",
+    ]
+    capsys.readouterr()
+    code = main(argv)
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "samples         2 ok, 0 failed" in out and "bodies_out             median" in out
+    folder = ws / "predict" / "dosing_tiny"
+    table = pd.read_csv(folder / "predictive.csv")
+    reps = pd.read_csv(folder / "replicates.csv")
+    assert list(table["posterior_row"]) == [1, 2] and (table["status"] == "ok").all()
+    assert list(reps["insertion_seed"]) == [1, 2] and (reps["status"] == "ok").all()
+    assert reps["run_id"].iloc[0] == table["run_id"].iloc[0]
+    assert len(list((ws / "runs").iterdir())) == 3
+    for row in table.itertuples():
+        run = ws / "runs" / row.run_id
+        spec = json.loads((run / "spec.json").read_text())
+        assert spec["dosing"]["time_s"] == 0.5
+        # the table's figures are the run's own analysis and result
+        assert row.bodies_out == json.loads((run / "result.json").read_text())["particles_out"]
+        flow = pd.read_csv(run / "analysis" / "flow_rate.csv")
+        assert row.mass_out_g == pytest.approx(flow["outlet_mass_g"].iloc[-1], rel=1e-9)
+        assert row.bodies_out > 0 and row.floor_covered_area_mm2 >= 0
+    spec = json.loads((ws / "runs" / table["run_id"].iloc[1] / "spec.json").read_text())
+    assert spec["material"]["friction"] == pytest.approx(0.7)
+    record = json.loads((folder / "predictive.json").read_text())
+    assert record["target"] == "dosing_wheel" and record["preset"] == "tiny"
+    e = record["observables"]["bodies_out"]
+    assert e["predictive"]["n"] == 2 and e["runs"]["replicates"] == 2
+    assert (folder / "predictive.png").is_file()
+    before = sorted(p.name for p in (ws / "runs").iterdir())
+    assert main(argv) == 0
+    assert sorted(p.name for p in (ws / "runs").iterdir()) == before
+    assert pd.read_csv(folder / "predictive.csv").equals(table)
+
+
+def test_dosing_predict_refuses_bad_input_before_running(tmp_path, capsys):
+    """No posterior, one sample, nothing to run: one line naming what is wrong, exit 2, nothing
+    written."""
+    ws = tmp_path / "ws"
+    base = ["dosing", "predict", str(EXPERIMENTS / "quickstart"), "--workspace", str(ws)]
+    for extra, what in (
+        ([], "posterior.csv"),
+        (["--samples", "1"], "--samples"),
+        (["--samples", "0", "--replicates", "0"], "nothing to run"),
+        (["--replicates", "1"], "--replicates"),
+    ):
+        capsys.readouterr()
+        assert main([*base, *extra, "--liggghts", "/bin/true"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert what in err and "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert not (ws / "predict").exists() and not (ws / "runs").exists()

@@ -126,6 +126,17 @@ def test_a_rerun_resumes_the_same_draw_and_another_seed_draws_other_rows(tmp_pat
     assert list(other.table["posterior_row"]) != list(first.table["posterior_row"])
 
 
+def test_more_samples_keep_the_rows_and_runs_of_fewer(tmp_path, binary):
+    """The rows of --samples 3 are among those of --samples 6 with the same seed, so the larger
+    prediction runs only the new rows."""
+    ws = tmp_path / "ws"
+    _posterior(ws, np.linspace(0.3, 0.7, 40))
+    few, _ = _run(ws, binary=binary, samples=3, replicates=0, seed=5)
+    more, backend = _run(ws, binary=binary, samples=6, replicates=0, seed=5)
+    assert set(few.table["posterior_row"]) < set(more.table["posterior_row"])
+    assert backend.submitted == 3
+
+
 def test_the_prior_predictive_and_the_width_ratio(tmp_path, binary):
     ws = tmp_path / "ws"
     _posterior(ws, np.linspace(0.45, 0.55, 20))  # a narrow posterior: the ratio is small

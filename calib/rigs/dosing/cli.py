@@ -14,17 +14,29 @@ from ...cli.options import (
     BackendOpt,
     ClusterConfigOpt,
     ClusterOpt,
+    JobsOpt,
     LiggghtsOpt,
     SchedulerOpt,
+    TimeoutOpt,
+    WorkspaceOpt,
     echo,
     exit_codes,
+    predictive_line,
+    workspace_of,
 )
+from ...config.experiment import load_experiment
 from ...errors import CalibError
 from ...material.particles import MAX_SEED, check_seed
 from ...runner.backends import make_backend
 from ...runs.liggghts import find_liggghts
 from ...study.calibrated import material_source
-from ...study.dosing import run_dosing
+from ...study.dosing import (
+    PLOTTED,
+    compare_predictions,
+    is_prediction,
+    predict_dosing,
+    run_dosing,
+)
 from .run import analyse_run, compare_runs
 
 dosing_app = typer.Typer(
@@ -199,31 +211,201 @@ def dosing_analyse(
 
 @dosing_app.command("compare", epilog=exit_codes())
 def dosing_compare(
-    run_a: Annotated[Path, typer.Argument(metavar="RUN_DIR_A", help="first dosing run directory")],
-    run_b: Annotated[Path, typer.Argument(metavar="RUN_DIR_B", help="second dosing run directory")],
+    run_a: Annotated[
+        Path,
+        typer.Argument(
+            metavar="A", help="first dosing run directory, or a dosing prediction's directory"
+        ),
+    ],
+    run_b: Annotated[
+        Path, typer.Argument(metavar="B", help="second one, of the same kind as the first")
+    ],
     out: Annotated[Path, typer.Option("--out", metavar="DIR", help="output directory")] = Path(
         "dosing-compare"
     ),
     label_a: Annotated[
         str | None,
         typer.Option(
-            "--label-a", metavar="TEXT", help="name of the first powder (default: its run id)"
+            "--label-a",
+            metavar="TEXT",
+            help="name of the first powder (default: its run id, or its experiment's name)",
         ),
     ] = None,
     label_b: Annotated[
         str | None,
         typer.Option(
-            "--label-b", metavar="TEXT", help="name of the second powder (default: its run id)"
+            "--label-b",
+            metavar="TEXT",
+            help="name of the second powder (default: its run id, or its experiment's name)",
         ),
     ] = None,
 ) -> None:
     """Two powders side by side: one table and overlaid plots.
 
-    Writes the table (CSV) and the plots (PNG) to --out.
+    Of two run directories: their analyses in one table (compare.csv) and overlaid plots.  Of two
+    directories calib dosing predict wrote (WORKSPACE/predict/dosing_<preset>): per figure, each
+    powder's median and 90 % interval over its posterior samples and its deck's own scatter,
+    whether the intervals overlap, and a permutation test of the difference (p-value; differ at
+    p < 0.05), in compare.csv and compare_predictive.png.  Written to --out.
     """
+    predictions = [is_prediction(d) for d in (run_a, run_b)]
+    if any(predictions):
+        if not all(predictions):
+            bad = run_b if predictions[0] else run_a
+            raise CalibError(
+                "is not a dosing prediction, the other is: compare two predictions or two runs",
+                path=bad,
+            )
+        table = compare_predictions(run_a, run_b, out, (label_a, label_b))
+        la, lb = (c[: -len(" median")] for c in table.columns if c.endswith(" median"))
+        echo(
+            f"{'figure':<24}{'unit':<6}{la + ': median [90 %]':<32}{lb + ': median [90 %]':<32}"
+            f"{'overlap':<9}{'p':<8}differ"
+        )
+
+        def band(r, label: str) -> str:
+            lo, hi = r[label + " low90"], r[label + " high90"]
+            return f"{r[label + ' median']:.4g} [{lo:.4g}, {hi:.4g}]"
+
+        for r in table.to_dict("records"):
+            verdict = "-" if r["differ"] is None else ("yes" if r["differ"] else "no")
+            overlap = "-" if r["overlap90"] is None else ("yes" if r["overlap90"] else "no")
+            echo(
+                f"{r['metric']:<24}{r['unit']:<6}{band(r, la):<32}{band(r, lb):<32}"
+                f"{overlap:<9}{r['p_value']:<8.3g}{verdict}"
+            )
+        echo(f"written to {out}")
+        return
     for d in (run_a, run_b):
         if not (d / "result.json").is_file():
-            raise CalibError("not a finished dosing run directory (no result.json)", path=d)
+            raise CalibError(
+                "not a finished dosing run directory (no result.json) nor a dosing prediction",
+                path=d,
+            )
     table = compare_runs(run_a, run_b, out, (label_a, label_b))
     echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     echo(f"written to {out}")
+
+
+@dosing_app.command(
+    "predict", epilog=exit_codes(failed="fewer than two samples (or replicates) finished")
+)
+def dosing_predict(
+    experiment_dir: Annotated[
+        Path,
+        typer.Argument(
+            metavar="EXPERIMENT",
+            help="the calibrated experiment (its workspace holds posterior.csv)",
+        ),
+    ],
+    samples: Annotated[
+        int,
+        typer.Option(
+            metavar="N", help="points drawn from the posterior (or the box); 0: replicates only"
+        ),
+    ] = 8,
+    replicates: Annotated[
+        int,
+        typer.Option(
+            metavar="K",
+            help="insertion seeds at the posterior median, for the deck's own scatter (0: none)",
+        ),
+    ] = 2,
+    prior: Annotated[
+        bool,
+        typer.Option(
+            "--prior", help="the prior predictive: N points uniform in the calibration's box"
+        ),
+    ] = False,
+    seed: Annotated[int, typer.Option(metavar="N", help="seed of the draw")] = 0,
+    preset: Annotated[
+        Literal["tiny", "quick", "paper"], typer.Option(help="size of the dosing deck")
+    ] = "tiny",
+    speed_rpm: Annotated[
+        float | None, typer.Option(metavar="RPM", help="wheel speed (rpm; default: the preset's)")
+    ] = None,
+    time_s: Annotated[
+        float | None,
+        typer.Option(metavar="SECONDS", help="physical time of dosing (s; default: the preset's)"),
+    ] = None,
+    workspace: WorkspaceOpt = None,
+    jobs: JobsOpt = None,
+    timeout: TimeoutOpt = None,
+    liggghts: LiggghtsOpt = None,
+    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    backend_kind: BackendOpt = "local",
+    scheduler: SchedulerOpt = None,
+    cluster: ClusterOpt = None,
+    cluster_config: ClusterConfigOpt = None,
+) -> None:
+    """The dosing wheel with a calibrated powder at N points of its posterior.
+
+    Each point's material is the calibrated experiment's with the point's parameters; each run
+    is analysed as calib dosing analyse does.  Writes to WORKSPACE/predict/dosing_<preset>/:
+    predictive.csv (a row per point: its parameters, bodies dosed, flow rate and its CV, floor
+    area, each dose unit's first-pass change, the force per mass by layer), replicates.csv (K
+    insertion seeds at the posterior median: the deck's own scatter), predictive.json (per
+    figure: median, 90 % interval, the runs' and the parameters' shares) and predictive.png;
+    with --prior the same files named prior_*.  Compare two powders' predictions with calib
+    dosing compare DIR_A DIR_B.
+    """
+    if speed_rpm is not None and not speed_rpm > 0:
+        raise CalibError("must be positive", field="--speed-rpm")
+    if time_s is not None and not time_s > 0:
+        raise CalibError("must be positive", field="--time-s")
+    source = load_experiment(experiment_dir)
+    ws = workspace_of(workspace, source.name)
+    binary = find_liggghts(liggghts)
+    kind = "prior predictive" if prior else "posterior predictive"
+    echo(
+        f"calib dosing predict: {source.name}, {kind}, {samples} samples and {replicates} "
+        f"replicates, dosing preset {preset}, workspace {ws}"
+    )
+    backend = make_backend(
+        backend_kind,
+        jobs=jobs,
+        scheduler=scheduler,
+        cluster=cluster,
+        cluster_config=cluster_config,
+        workspace=ws,
+    )
+    try:
+        result = predict_dosing(
+            source,
+            ws,
+            samples=samples,
+            replicates=replicates,
+            binary=binary,
+            seed=seed,
+            prior=prior,
+            preset=preset,
+            speed_rpm=speed_rpm,
+            time_s=time_s,
+            backend=backend,
+            timeout_s=timeout,
+            progress=not no_progress,
+        )
+    finally:
+        backend.close()
+    for label, table in (("samples", result.table), ("replicates", result.replicates)):
+        if not len(table):
+            continue
+        bad = table[table["status"] != "ok"]
+        echo(
+            f"{label:<16}{len(table) - len(bad)} ok, {len(bad)} failed"
+            + "".join(f"\n  {r.run_id}: {r.reason}" for r in bad.itertuples())
+        )
+    for name in PLOTTED:
+        echo(predictive_line(name, result.record["observables"][name]))
+    if result.ratio:
+        echo(
+            "width ratio     the posterior predictive's 90 % width over the prior predictive's: "
+            + ", ".join(f"{n} {result.ratio[n]:.2f}" for n in PLOTTED if n in result.ratio)
+        )
+    echo(f"written         {', '.join(str(w) for w in result.written)}")
+    ok = max(
+        int((result.table["status"] == "ok").sum()) if len(result.table) else 0,
+        int((result.replicates["status"] == "ok").sum()) if len(result.replicates) else 0,
+    )
+    if ok < 2:
+        raise typer.Exit(1)

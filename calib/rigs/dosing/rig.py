@@ -5,19 +5,39 @@ other."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import pandas as pd
+
+from ...errors import CalibError
 from ...material.properties import Material
 from ...material.timestep import Numerics
+from ...runs.workspace import atomic_write_csv
 from ..base import Rig
 from . import deck
-from .run import OUTPUTS, dosing_spec, parse, plan_from_spec
+from .run import OUTPUTS, analyse_run, dosing_spec, parse, plan_from_spec
+
+#: the file of a run's figures (``Dosing.metrics``), beside its result.json
+METRICS_FILE = "dosing_metrics.csv"
+#: the paper's analyses of one run as flat figures (``Dosing.metrics``) and their units: bodies
+#: dosed, the flow's steadiness, the floor footprint, each dose unit's first-pass change
+#: (bins 1 bottom to 4 top) and the compressive force per mass in each layer (H1 bottom to H4 top)
+METRICS = {
+    "bodies_out": "-",
+    "mass_out_g": "g",
+    "mean_flow_rate_g_s": "g/s",
+    "flow_peakiness_cv": "-",
+    "floor_covered_area_mm2": "mm2",
+    **{f"bin_{k}_reduction_pct": "%" for k in range(1, 5)},
+    **{f"force_per_mass_H{k}_N_kg": "N/kg" for k in range(1, 5)},
+}
 
 
 class Dosing(Rig):
     name = "dosing_wheel"
     label = "dosing"
-    outputs = OUTPUTS
+    outputs = (*OUTPUTS, METRICS_FILE)  # the kept figures go with the dumps they come from
     presets = deck.PRESETS
     observables = {
         "mass_out_g": "g",
@@ -70,6 +90,38 @@ class Dosing(Rig):
 
     def parse(self, run_dir: Path, spec: dict, plan=None) -> dict:
         return parse(run_dir, spec)
+
+    metrics_units = METRICS
+
+    def metrics(self, run_dir: Path, result: dict) -> dict[str, float]:
+        """The paper's analyses of a finished run (``calib dosing analyse``, its files written to
+        ``run_dir/analysis``) as the flat figures of ``METRICS``, NaN where a run has none (a bin
+        that never passed the outlet).  They are kept beside the result in ``METRICS_FILE``, so
+        that a run exported without its dumps (``calib export``) still gives them."""
+        run_dir = Path(run_dir)
+        kept = run_dir / METRICS_FILE
+        if not (run_dir / "particles.dump").is_file():
+            if kept.is_file():
+                row = pd.read_csv(kept).iloc[0]
+                return {k: float(row[k]) if k in row else math.nan for k in METRICS}
+            raise CalibError(
+                "has neither its dumps nor its kept figures: run it again to analyse it",
+                path=run_dir,
+            )
+        s = analyse_run(run_dir)
+        out = {
+            "bodies_out": result.get("particles_out", math.nan),
+            "mass_out_g": s["mass_out_g"],
+            "mean_flow_rate_g_s": s["mean_flow_rate_g_s"],
+            "flow_peakiness_cv": s["flow_peakiness_cv"],
+            "floor_covered_area_mm2": s["floor_covered_area_mm2"],
+        }
+        for k in range(1, 5):
+            out[f"bin_{k}_reduction_pct"] = s["bin_reduction_rate_pct"].get(f"bin_{k}", math.nan)
+            out[f"force_per_mass_H{k}_N_kg"] = s["layer_force_per_mass_N_kg"].get(f"H{k}", math.nan)
+        out = {k: math.nan if v is None else float(v) for k, v in out.items()}
+        atomic_write_csv(kept, pd.DataFrame([out]))
+        return out
 
 
 RIG = Dosing()

@@ -1,0 +1,226 @@
+"""The paper's two powders in the dosing wheel through their posteriors: do they dose differently
+beyond what their calibrations leave open, and which of the paper's four findings show?
+
+    python benchmarks/dosing_posterior.py [--preset tiny] [--samples 8] [--replicates 2]
+                                          [--jobs 2] [--root DIR] [--again]
+
+For each of ``experiments/powder1_free_flowing`` and ``experiments/powder2_cohesive`` (EEPA
+bi-spheres, FT4 BFE and bulk density, tiny calibration preset), in the workspace ROOT/<powder>:
+
+1. the calibration, ``calib optimise``; the replicate noise at its best point, ``calib noise
+   --seeds 8 --at best``; the posterior, ``calib posterior`` (each skipped when its file exists);
+2. ``calib dosing predict --samples N --replicates K --preset P``: the dosing wheel at N points of
+   the posterior (seed 0) and K insertion seeds at its median, every run analysed as ``calib
+   dosing analyse`` does;
+3. ``calib dosing compare`` of the two predictions: per figure, each powder's median and 90 %
+   interval over its samples, the deck's own scatter (the replicates' standard deviation), whether
+   the intervals overlap, and a permutation test of the difference of the means (differ at
+   p < 0.05).
+
+The paper's four findings (section 3) are then read off the comparison: the cohesive powder's
+bottom dose unit loses less of its mass on its first pass (-21.9 % against -26.6 %), its flow is
+more abrupt (a higher coefficient of variation of the outlet's flow rate), it covers a larger floor
+area, and its compressive force per mass is higher in the top layer H4.  A finding is
+*reproduced* when the two powders differ in its sense, *refuted* when they differ the other way,
+*not resolved* when they do not differ, and *beyond this scale* when every dose unit of both
+powders empties on its first pass (the tiny deck's pockets hold a few bodies).
+
+Each powder's workspace is kept as ``benchmarks/results/dosing_posterior_<powder>.tar.gz``
+(``calib export``: the calibration's and the dosing runs' specs, results, curves and figures, no
+dumps), imported first into a workspace without runs; the predictions' tables are kept in
+``benchmarks/results/dosing_posterior/<preset>/<powder>/``.  ``--again`` rebuilds the comparison
+and the page from those tables alone, without LIGGGHTS.  Written:
+``benchmarks/results/dosing_posterior_<preset>.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+from pathlib import Path
+
+import pandas as pd
+
+from calib.cli import main as calib
+from calib.study.dosing import compare_predictions, prediction_dir
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results"
+FREE, COHESIVE = "powder1_free_flowing", "powder2_cohesive"
+KEPT = ("predictive.csv", "replicates.csv", "predictive.json")
+#: the paper's findings: figure, the sense in which the cohesive powder's exceeds the free-flowing
+#: one's (+1: higher), what the paper says
+FINDINGS = [
+    (
+        "bin_1_reduction_pct",
+        +1,
+        "bottom dose unit (bin 1) loses less on its first pass: -21.9 % cohesive, -26.6 % free",
+    ),
+    ("flow_peakiness_cv", +1, "cohesive flow more abrupt: higher peaks in the outlet's flow rate"),
+    ("floor_covered_area_mm2", +1, "cohesive powder covers a much larger floor area"),
+    (
+        "force_per_mass_H4_N_kg",
+        +1,
+        "cohesive force per mass higher in the top layer H4",
+    ),
+]
+
+
+def step(argv: list[str], what: str) -> None:
+    code = calib(argv)
+    if code != 0:
+        raise SystemExit(f"{what} ended with exit code {code}: {' '.join(argv)}")
+
+
+def predict(powder: str, ws: Path, args) -> None:
+    """The calibration, its noise and posterior, and the dosing prediction, each resumed."""
+    exp = str(REPO / "experiments" / powder)
+    kept = RESULTS / f"dosing_posterior_{powder}.tar.gz"
+    if kept.is_file() and not (ws / "runs").is_dir():
+        step(["import", str(kept), str(ws)], "import")
+    common = ["--workspace", str(ws)]
+    runs = [*common, "--jobs", str(args.jobs), "--no-progress"]
+    if not (ws / "calibrated.toml").is_file():
+        step(["optimise", exp, *runs], "calib optimise")
+    if not (ws / "noise.json").is_file():
+        step(["noise", exp, "--seeds", "8", "--at", "best", *runs], "calib noise")
+    if not (ws / "posterior.csv").is_file():
+        step(["posterior", exp, *common], "calib posterior")
+    step(
+        [
+            "dosing",
+            "predict",
+            exp,
+            "--samples",
+            str(args.samples),
+            "--replicates",
+            str(args.replicates),
+            "--preset",
+            args.preset,
+            *runs,
+        ],
+        "calib dosing predict",
+    )
+    step(["export", str(ws), str(kept)], "calib export")
+    to = RESULTS / "dosing_posterior" / args.preset / powder
+    to.mkdir(parents=True, exist_ok=True)
+    for name in KEPT:
+        shutil.copy2(prediction_dir(ws, args.preset) / name, to / name)
+
+
+def verdict(row: pd.Series, sense: int, everything_emptied: bool) -> str:
+    if everything_emptied:
+        return "beyond this scale"
+    if row["differ"] is None or (isinstance(row["differ"], float) and math.isnan(row["differ"])):
+        return "not measured"
+    if not row["differ"]:
+        return "not resolved"
+    up = row[f"{COHESIVE} median"] > row[f"{FREE} median"]
+    return "reproduced" if up == (sense > 0) else "refuted"
+
+
+def page(preset: str, table: pd.DataFrame, kept: Path) -> str:
+    t = table.set_index("metric")
+    records = {p: json.loads((kept / p / "predictive.json").read_text()) for p in (FREE, COHESIVE)}
+    samples = {p: pd.read_csv(kept / p / "predictive.csv") for p in (FREE, COHESIVE)}
+    reps = {p: pd.read_csv(kept / p / "replicates.csv") for p in (FREE, COHESIVE)}
+    r = records[FREE]
+    lines = [
+        f"`python benchmarks/dosing_posterior.py --preset {preset} --samples {r['samples']} "
+        f"--replicates {len(r['replicate_seeds'])}`: each powder calibrated on the FT4 (tiny "
+        "preset, `calib optimise`, `calib noise --seeds 8 --at best`, `calib posterior`), then "
+        f"the dosing wheel ({preset} preset, {r['speed_rpm']:g} rpm for {r['time_s']:g} s) at "
+        f"{r['samples']} points of its posterior (draw seed 0) and {len(r['replicate_seeds'])} "
+        "insertion seeds at its median, on the shared 2-core machine. `--again` rebuilds this "
+        f"page from `benchmarks/results/dosing_posterior/{preset}/`.",
+        "",
+        "## Runs",
+        "",
+        "| powder | samples ok | replicates ok | CPU time a run (median) | posterior median |",
+        "|---|---|---|---|---|",
+    ]
+    for p in (FREE, COHESIVE):
+        s, k = samples[p], reps[p]
+        wall = pd.concat([s["wall_time_s"], k["wall_time_s"]]).median()
+        med = ", ".join(f"{n} {v:.3g}" for n, v in records[p]["median_point"].items())
+        lines.append(
+            f"| {p} | {(s['status'] == 'ok').sum()} of {len(s)} | {(k['status'] == 'ok').sum()} "
+            f"of {len(k)} | {wall:.0f} s | {med} |"
+        )
+    for p in (FREE, COHESIVE):
+        for row in pd.concat([samples[p], reps[p]]).itertuples():
+            if row.status != "ok":
+                lines.append(f"\n- {p}, run {row.run_id} failed: {row.reason}")
+    lines += [
+        "",
+        "## The figures, powder by powder",
+        "",
+        "Median and 90 % interval over the posterior samples; the deck's own scatter is the "
+        "standard deviation of the replicates at the posterior median; p is the permutation "
+        "test's two-sided p-value of the difference of the means.",
+        "",
+        f"| figure | unit | {FREE} | its deck's std | {COHESIVE} | its deck's std | intervals "
+        "overlap | p | differ |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+
+    def band(row, p):
+        return f"{row[p + ' median']:.4g} [{row[p + ' low90']:.4g}, {row[p + ' high90']:.4g}]"
+
+    def yes(v) -> str:
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            return "–"
+        return "yes" if v else "no"
+
+    for name, row in t.iterrows():
+        lines.append(
+            f"| {name} | {row['unit']} | {band(row, FREE)} | {row[FREE + ' runs_std']:.3g} | "
+            f"{band(row, COHESIVE)} | {row[COHESIVE + ' runs_std']:.3g} | {yes(row['overlap90'])} "
+            f"| {row['p_value']:.3g} | {yes(row['differ'])} |"
+        )
+    bins = [f"bin_{k}_reduction_pct" for k in range(1, 5)]
+    emptied = all((s.loc[s["status"] == "ok", bins] <= -99.5).all().all() for s in samples.values())
+    lines += [
+        "",
+        "## The paper's four findings",
+        "",
+        "| finding (paper) | free-flowing | cohesive | p | here |",
+        "|---|---|---|---|---|",
+    ]
+    for name, sense, text in FINDINGS:
+        row = t.loc[name]
+        lines.append(
+            f"| {text} | {band(row, FREE)} | {band(row, COHESIVE)} | {row['p_value']:.3g} | "
+            f"{verdict(row, sense, emptied and name.startswith('bin_'))} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--preset", default="tiny", choices=["tiny", "quick", "paper"])
+    ap.add_argument("--samples", type=int, default=8)
+    ap.add_argument("--replicates", type=int, default=2)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--root", type=Path, default=REPO / "calib-runs" / "bench-dosing")
+    ap.add_argument("--again", action="store_true", help="from the kept tables, no LIGGGHTS")
+    args = ap.parse_args(argv)
+    kept = RESULTS / "dosing_posterior" / args.preset
+    if not args.again:
+        for powder in (FREE, COHESIVE):
+            predict(powder, args.root / powder, args)
+    for p in (FREE, COHESIVE):
+        if not (kept / p / "predictive.csv").is_file():
+            raise SystemExit(f"no kept prediction of {p} in {kept}: run without --again")
+    table = compare_predictions(kept / FREE, kept / COHESIVE, kept / "compare", (FREE, COHESIVE))
+    text = page(args.preset, table, kept)
+    out = RESULTS / f"dosing_posterior_{args.preset}.md"
+    out.write_text(text)
+    print(text)
+    print(f"written {out}")
+
+
+if __name__ == "__main__":
+    run()
