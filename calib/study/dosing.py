@@ -23,9 +23,9 @@ from ..rigs import get_rig
 from ..runner.backends.local import Backend
 from ..runner.batch import run_specs
 from ..runs.liggghts import build_id
-from ..runs.workspace import Workspace, atomic_write_csv, atomic_write_json
+from ..runs.workspace import Workspace, atomic_write_csv
 from .calibrated import MaterialSource
-from .predict import check_workspace, draw, names, ratios, summarise_columns
+from .predict import check_workspace, draw, finished, names, summarise_columns, write_tables
 
 DOSING = "dosing_wheel"
 
@@ -255,35 +255,11 @@ def predict_dosing(
             "replicate_seeds": seeds,
             "observables": summary,
         }
-        directory.mkdir(parents=True, exist_ok=True)
-        written = [directory / files["predictive"], directory / files["replicates"]]
-        atomic_write_csv(written[0], table)
-        atomic_write_csv(written[1], reps)
-        other_path = directory / names(not prior)["predictive_json"]
-        other = json.loads(other_path.read_text()) if other_path.is_file() else None
-        ratio = {}
-        if other is not None:
-            post, pri = (other, record) if prior else (record, other)
-            ratio = ratios(post, pri)
-            if prior:
-                atomic_write_json(other_path, {**other, "width_ratio_to_prior": ratio})
-                written.append(other_path)
-            else:
-                record["width_ratio_to_prior"] = ratio
-        atomic_write_json(directory / files["predictive_json"], record)
-        written.insert(2, directory / files["predictive_json"])
-
-        def ok_rows(name: str) -> pd.DataFrame | None:
-            path = directory / name
-            if not path.is_file():
-                return None
-            t = pd.read_csv(path)
-            return t[t["status"] == "ok"]
-
+        written, ratio, _ = write_tables(directory, prior, table, reps, record)
         plot = directory / files["plot"]
         plot_predict(
-            ok_rows(names(False)["predictive"]),
-            ok_rows(names(True)["predictive"]),
+            finished(directory, prior=False),
+            finished(directory, prior=True),
             PLOTTED,
             rig.metrics_units,
             {},

@@ -448,31 +448,13 @@ def predict(
             "notes": p.notes,
             "observables": summary,
         }
-        directory.mkdir(parents=True, exist_ok=True)
-        other_path = directory / _json_name(not p.prior)
-        other = json.loads(other_path.read_text()) if other_path.is_file() else None
-        if other is not None and other.get("preset") != p.preset:
-            other = None  # another preset's prediction: not comparable, and left as it is
-        written = [directory / files["predictive"], directory / files["replicates"]]
-        atomic_write_csv(written[0], table)
-        atomic_write_csv(written[1], rep_table)
-        ratio = {}
-        if other is not None:
-            post, pri = (other, record) if p.prior else (record, other)
-            ratio = ratios(post, pri)
-            if p.prior:  # the posterior's file gains the ratio
-                atomic_write_json(other_path, {**other, "width_ratio_to_prior": ratio})
-                written.append(other_path)
-            else:
-                record["width_ratio_to_prior"] = ratio
-        atomic_write_json(directory / files["predictive_json"], record)
-        written.insert(2, directory / files["predictive_json"])
+        written, ratio, other = write_tables(directory, p.prior, table, rep_table, record)
         plot_path = directory / files["plot"]
         post_rec = record if not p.prior else other
         prior_rec = record if p.prior else other
         plot_predict(
-            _values(directory, exp, prior=False) if post_rec else None,
-            _values(directory, exp, prior=True) if prior_rec else None,
+            finished(directory, prior=False) if post_rec else None,
+            finished(directory, prior=True) if prior_rec else None,
             [n for n in exp.plotted_responses],
             exp.observable_units,
             measured,
@@ -485,8 +467,39 @@ def predict(
     )
 
 
-def _values(directory: Path, experiment: Experiment, *, prior: bool) -> pd.DataFrame | None:
-    """The finished points' observables of the prediction in ``directory``."""
+def write_tables(
+    directory: Path, prior: bool, table: pd.DataFrame, replicates: pd.DataFrame, record: dict
+) -> tuple[list[Path], dict, dict | None]:
+    """Write a prediction's predictive.csv, replicates.csv and predictive.json (``prior_`` before
+    each for the prior predictive) to ``directory``.  When the other kind's predictive.json is
+    there, of the same preset, each observable's width ratio goes into the posterior's record
+    (this one, or the other file).  The files written, the ratios and the other kind's record."""
+    files = names(prior)
+    directory.mkdir(parents=True, exist_ok=True)
+    other_path = directory / _json_name(not prior)
+    other = json.loads(other_path.read_text()) if other_path.is_file() else None
+    if other is not None and other.get("preset") != record.get("preset"):
+        other = None  # another preset's prediction: not comparable, and left as it is
+    written = [directory / files["predictive"], directory / files["replicates"]]
+    atomic_write_csv(written[0], table)
+    atomic_write_csv(written[1], replicates)
+    ratio = {}
+    if other is not None:
+        post, pri = (other, record) if prior else (record, other)
+        ratio = ratios(post, pri)
+        if prior:  # the posterior's file gains the ratio
+            other = {**other, "width_ratio_to_prior": ratio}
+            atomic_write_json(other_path, other)
+            written.append(other_path)
+        else:
+            record["width_ratio_to_prior"] = ratio
+    atomic_write_json(directory / files["predictive_json"], record)
+    written.insert(2, directory / files["predictive_json"])
+    return written, ratio, other
+
+
+def finished(directory: Path, *, prior: bool) -> pd.DataFrame | None:
+    """The finished points of the prediction in ``directory`` (None: there is none)."""
     path = directory / names(prior)["predictive"]
     if not path.is_file():
         return None
