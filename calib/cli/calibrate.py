@@ -21,6 +21,7 @@ from .options import (
     ClusterConfigOpt,
     ClusterOpt,
     LiggghtsOpt,
+    NoProgressOpt,
     RetryOpt,
     SchedulerOpt,
     TimeoutOpt,
@@ -61,7 +62,7 @@ def optimise_cmd(
     ] = None,
     timeout: TimeoutOpt = None,
     liggghts: LiggghtsOpt = None,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
     retry_failed: RetryOpt = False,
     identify: Annotated[
         int,

@@ -62,6 +62,7 @@ JobsOpt = Annotated[
     int | None,
     typer.Option("--jobs", metavar="N", help="runs at once (default: the number of cores)"),
 ]
+NoProgressOpt = Annotated[bool, typer.Option("--no-progress", help="no progress display")]
 TimeoutOpt = Annotated[
     float | None, typer.Option("--timeout", metavar="SECONDS", help="time-out per run (s)")
 ]

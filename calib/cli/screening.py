@@ -17,6 +17,7 @@ from .options import (
     ClusterConfigOpt,
     ClusterOpt,
     LiggghtsOpt,
+    NoProgressOpt,
     RetryOpt,
     SchedulerOpt,
     WorkspaceOpt,
@@ -69,7 +70,7 @@ def plackett_burman(
     templates: Annotated[
         Path | None, typer.Option(metavar="DIR", help="user template directory")
     ] = None,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
     retry_failed: RetryOpt = False,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,

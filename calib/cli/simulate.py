@@ -12,6 +12,7 @@ from ..runs.liggghts import find_liggghts
 from ..study.simulate import simulate as run_one
 from .options import (
     LiggghtsOpt,
+    NoProgressOpt,
     WorkspaceOpt,
     echo,
     exit_codes,
@@ -55,7 +56,7 @@ def simulate(
         ),
     ] = None,
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
 ) -> None:
     """Render, run and parse one simulation of the experiment's rig.
 

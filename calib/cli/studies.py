@@ -23,6 +23,7 @@ from .options import (
     ClusterOpt,
     JobsOpt,
     LiggghtsOpt,
+    NoProgressOpt,
     SchedulerOpt,
     TimeoutOpt,
     WorkspaceOpt,
@@ -81,7 +82,7 @@ def twin_cmd(
     ] = 1,
     workspace: WorkspaceOpt = None,
     liggghts: LiggghtsOpt = None,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
 ) -> None:
     """A twin experiment: one simulation (or the mean of K) whose outputs become the measured data.
 
@@ -148,7 +149,7 @@ def evaluate_cmd(
     jobs: JobsOpt = None,
     timeout: TimeoutOpt = None,
     liggghts: LiggghtsOpt = None,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,
@@ -224,7 +225,7 @@ def noise_cmd(
     jobs: JobsOpt = None,
     timeout: TimeoutOpt = None,
     liggghts: LiggghtsOpt = None,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,
@@ -356,7 +357,7 @@ def predict_cmd(
     jobs: JobsOpt = None,
     timeout: TimeoutOpt = None,
     liggghts: LiggghtsOpt = None,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,

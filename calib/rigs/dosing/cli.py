@@ -16,6 +16,7 @@ from ...cli.options import (
     ClusterOpt,
     JobsOpt,
     LiggghtsOpt,
+    NoProgressOpt,
     SchedulerOpt,
     TimeoutOpt,
     WorkspaceOpt,
@@ -39,11 +40,30 @@ from ...study.dosing import (
 )
 from .run import analyse_run, compare_runs
 
+SpeedOpt = Annotated[
+    float | None, typer.Option(metavar="RPM", help="wheel speed (rpm; default: the preset's)")
+]
+DosingTimeOpt = Annotated[
+    float | None,
+    typer.Option(metavar="SECONDS", help="physical time of dosing (s; default: the preset's)"),
+]
+DosingPresetOpt = Annotated[
+    Literal["tiny", "quick", "paper"], typer.Option(help="size of the dosing deck")
+]
+
+
 dosing_app = typer.Typer(
     no_args_is_help=True,
     rich_markup_mode=None,
     help="The dosing-wheel deck with a (calibrated) powder, and its analyses.",
 )
+
+
+def check_speed_and_time(speed_rpm: float | None, time_s: float | None) -> None:
+    """``--speed-rpm`` and ``--time-s``: positive when given."""
+    for value, option in ((speed_rpm, "--speed-rpm"), (time_s, "--time-s")):
+        if value is not None and not value > 0:
+            raise CalibError("must be positive", field=option)
 
 
 def register(app: typer.Typer) -> None:
@@ -62,16 +82,9 @@ def dosing_run(
             "--material", metavar="FILE", help="calibrated.toml (contact_model and [material])"
         ),
     ] = None,
-    speed_rpm: Annotated[
-        float | None, typer.Option(metavar="RPM", help="wheel speed (rpm; default: the preset's)")
-    ] = None,
-    time_s: Annotated[
-        float | None,
-        typer.Option(metavar="SECONDS", help="physical time of dosing (s; default: the preset's)"),
-    ] = None,
-    preset: Annotated[
-        Literal["tiny", "quick", "paper"], typer.Option(help="size of the dosing deck")
-    ] = "tiny",
+    speed_rpm: SpeedOpt = None,
+    time_s: DosingTimeOpt = None,
+    preset: DosingPresetOpt = "tiny",
     workspace: Annotated[Path, typer.Option(metavar="DIR", help="workspace directory")] = Path(
         "calib-runs/dosing"
     ),
@@ -100,7 +113,7 @@ def dosing_run(
         typer.Option(metavar="N", help="LIGGGHTS processes at once (default: the number of cores)"),
     ] = None,
     force: Annotated[bool, typer.Option(help="re-run even when a finished result exists")] = False,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,
@@ -121,10 +134,7 @@ def dosing_run(
             "give an EXPERIMENT_DIR or --material calibrated.toml (one of them)",
             field="EXPERIMENT_DIR/--material",
         )
-    if speed_rpm is not None and not speed_rpm > 0:
-        raise CalibError("must be positive", field="--speed-rpm")
-    if time_s is not None and not time_s > 0:
-        raise CalibError("must be positive", field="--time-s")
+    check_speed_and_time(speed_rpm, time_s)
     if replicates < 1:
         raise CalibError(f"must be at least 1, got {replicates}", field="--replicates")
     if seed is not None:
@@ -318,21 +328,14 @@ def dosing_predict(
         ),
     ] = False,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the draw")] = 0,
-    preset: Annotated[
-        Literal["tiny", "quick", "paper"], typer.Option(help="size of the dosing deck")
-    ] = "tiny",
-    speed_rpm: Annotated[
-        float | None, typer.Option(metavar="RPM", help="wheel speed (rpm; default: the preset's)")
-    ] = None,
-    time_s: Annotated[
-        float | None,
-        typer.Option(metavar="SECONDS", help="physical time of dosing (s; default: the preset's)"),
-    ] = None,
+    preset: DosingPresetOpt = "tiny",
+    speed_rpm: SpeedOpt = None,
+    time_s: DosingTimeOpt = None,
     workspace: WorkspaceOpt = None,
     jobs: JobsOpt = None,
     timeout: TimeoutOpt = None,
     liggghts: LiggghtsOpt = None,
-    no_progress: Annotated[bool, typer.Option("--no-progress", help="no progress display")] = False,
+    no_progress: NoProgressOpt = False,
     backend_kind: BackendOpt = "local",
     scheduler: SchedulerOpt = None,
     cluster: ClusterOpt = None,
@@ -349,10 +352,7 @@ def dosing_predict(
     with --prior the same files named prior_*.  Compare two powders' predictions with calib
     dosing compare DIR_A DIR_B.
     """
-    if speed_rpm is not None and not speed_rpm > 0:
-        raise CalibError("must be positive", field="--speed-rpm")
-    if time_s is not None and not time_s > 0:
-        raise CalibError("must be positive", field="--time-s")
+    check_speed_and_time(speed_rpm, time_s)
     source = load_experiment(experiment_dir)
     ws = workspace_of(workspace, source.name)
     binary = find_liggghts(liggghts)
