@@ -176,7 +176,7 @@ def test_dosing_seed_is_the_insertion_seed_and_is_checked(tmp_path, monkeypatch,
 @pytest.mark.liggghts
 def test_dosing_predict_runs_posterior_points_and_resumes(tmp_path, liggghts_bin, capsys):
     """``calib dosing predict`` on a three-row posterior of the quickstart: two samples (rows 1 and
-    2 with seed 0; row 1 is the median in every parameter) and two replicates at the median, the
+    2 with seed 3; row 1 is the median in every parameter) and two replicates at the median, the
     first of which is row 1's run: three real dosing runs, each analysed.  A rerun simulates
     nothing."""
     ws = tmp_path / "ws"
@@ -197,6 +197,8 @@ def test_dosing_predict_runs_posterior_points_and_resumes(tmp_path, liggghts_bin
         str(ws),
         "--samples",
         "2",
+        "--seed",
+        "3",
         "--replicates",
         "2",
         "--time-s",
@@ -224,7 +226,8 @@ def test_dosing_predict_runs_posterior_points_and_resumes(tmp_path, liggghts_bin
         spec = json.loads((run / "spec.json").read_text())
         assert spec["dosing"]["time_s"] == 0.5
         # the table's figures are the run's own analysis and result
-        assert row.bodies_out == json.loads((run / "result.json").read_text())["particles_out"]
+        result = json.loads((run / "result.json").read_text())
+        assert row.bodies_out == pytest.approx(result["particles_out"], abs=1e-6)
         flow = pd.read_csv(run / "analysis" / "flow_rate.csv")
         assert row.mass_out_g == pytest.approx(flow["outlet_mass_g"].iloc[-1], rel=1e-9)
         assert row.bodies_out > 0 and row.floor_covered_area_mm2 >= 0

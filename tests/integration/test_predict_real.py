@@ -19,7 +19,7 @@ EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 def test_a_small_posterior_predicts_the_heaps_angle(
     liggghts_bin, sphere_quickstart, tmp_path, capsys
 ):
-    """Two of three posterior points (the draw of seed 0 takes rows 1 and 2, and row 1 is the
+    """Two of three posterior points (the draw of seed 3 takes rows 1 and 2, and row 1 is the
     posterior's median in every parameter) and two replicates at the median: the first replicate
     is the run of row 1, so three runs in all.  A rerun simulates nothing."""
     target = tmp_path / "heap"
@@ -51,6 +51,8 @@ def test_a_small_posterior_predicts_the_heaps_angle(
         str(ws),
         "--samples",
         "2",
+        "--seed",
+        "3",
         "--replicates",
         "2",
         "--jobs",

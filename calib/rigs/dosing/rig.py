@@ -110,7 +110,8 @@ class Dosing(Rig):
             )
         s = analyse_run(run_dir)
         out = {
-            "bodies_out": result.get("particles_out", math.nan),
+            # a count LIGGGHTS prints as a float (39.00000000000001)
+            "bodies_out": round(result["particles_out"]) if "particles_out" in result else None,
             "mass_out_g": s["mass_out_g"],
             "mean_flow_rate_g_s": s["mean_flow_rate_g_s"],
             "flow_peakiness_cv": s["flow_peakiness_cv"],
