@@ -11,7 +11,8 @@ bi-spheres, FT4 BFE and bulk density, tiny calibration preset), in the workspace
    --seeds 8 --at best``; the posterior, ``calib posterior`` (each skipped when its file exists);
 2. ``calib dosing predict --samples N --replicates K --preset P``: the dosing wheel at N points of
    the posterior (seed 0) and K insertion seeds at its median, every run analysed as ``calib
-   dosing analyse`` does;
+   dosing analyse`` does; and with ``--prior --samples M`` (``--prior-samples``), M points
+   uniform in the experiment's box, whose spread the posterior's is measured against;
 3. ``calib dosing compare`` of the two predictions: per figure, each powder's median and 90 %
    interval over its samples, the deck's own scatter (the replicates' standard deviation), whether
    the intervals overlap, and a permutation test of the difference of the means (differ at
@@ -50,6 +51,7 @@ REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 FREE, COHESIVE = "powder1_free_flowing", "powder2_cohesive"
 KEPT = ("predictive.csv", "replicates.csv", "predictive.json")
+PRIOR_KEPT = ("prior_predictive.csv", "prior_predictive.json")
 #: the paper's findings: figure, the sense in which the cohesive powder's exceeds the free-flowing
 #: one's (+1: higher), what the paper says
 FINDINGS = [
@@ -103,10 +105,13 @@ def predict(powder: str, ws: Path, args) -> None:
         ],
         "calib dosing predict",
     )
+    if args.prior_samples:
+        prior = ["dosing", "predict", exp, "--prior", "--samples", str(args.prior_samples)]
+        step([*prior, "--replicates", "0", "--preset", args.preset, *runs], "the prior predictive")
     step(["export", str(ws), str(kept)], "calib export")
     to = RESULTS / "dosing_posterior" / args.preset / powder
     to.mkdir(parents=True, exist_ok=True)
-    for name in KEPT:
+    for name in (*KEPT, *(PRIOR_KEPT if args.prior_samples else ())):
         shutil.copy2(prediction_dir(ws, args.preset) / name, to / name)
 
 
@@ -180,6 +185,21 @@ def page(preset: str, table: pd.DataFrame, kept: Path) -> str:
             f"{band(row, COHESIVE)} | {row[COHESIVE + ' runs_std']:.3g} | {yes(row['overlap90'])} "
             f"| {row['p_value']:.3g} | {yes(row['differ'])} |"
         )
+    ratios = {p: records[p].get("width_ratio_to_prior", {}) for p in (FREE, COHESIVE)}
+    if any(ratios.values()):
+        lines += [
+            "",
+            "How much each calibration narrowed the dosing prediction: the posterior predictive's "
+            "90 % width over the prior predictive's (the same number of points drawn uniformly "
+            "from the experiment's box, `calib dosing predict --prior`; below 1: narrowed).",
+            "",
+            f"| figure | {FREE} | {COHESIVE} |",
+            "|---|---|---|",
+        ]
+        for name in t.index:
+            cells = [ratios[p].get(name) for p in (FREE, COHESIVE)]
+            shown = ["–" if c is None else f"{c:.2f}" for c in cells]
+            lines.append(f"| {name} | {shown[0]} | {shown[1]} |")
     bins = [f"bin_{k}_reduction_pct" for k in range(1, 5)]
     emptied = all((s.loc[s["status"] == "ok", bins] <= -99.5).all().all() for s in samples.values())
     lines += [
@@ -203,6 +223,9 @@ def run(argv: list[str] | None = None) -> None:
     ap.add_argument("--preset", default="tiny", choices=["tiny", "quick", "paper"])
     ap.add_argument("--samples", type=int, default=8)
     ap.add_argument("--replicates", type=int, default=2)
+    ap.add_argument(
+        "--prior-samples", type=int, default=8, help="points of the prior predictive (0: none)"
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--root", type=Path, default=REPO / "calib-runs" / "bench-dosing")
     ap.add_argument("--again", action="store_true", help="from the kept tables, no LIGGGHTS")
