@@ -96,7 +96,8 @@ def write_markdown(path: Path, store: dict, args, command: str) -> None:
         "",
         f"The quickstart heap (`experiments/quickstart_heap`, Hertz bi-spheres, E = 5 MPa), preset "
         f"`{args.preset}`, the plate's surface `{args.plate}`, cohesion 1 kJ/m³, insertion seeds "
-        f"{', '.join(map(str, args.seeds))}; {args.jobs} runs at a time on a 2-core machine shared "
+        f"{', '.join(map(str, args.seeds))} (a row's runs: those its commands ran); "
+        f"{args.jobs} runs at a time on a 2-core machine shared "
         "with other simulations. The angle of repose is the rig's observable (the slot's fitted "
         "flanks, the cylinder's equivalent cone); the other angle is its diagnostic (the slot's "
         "equivalent ridge, the cylinder's silhouette fit).",
@@ -129,7 +130,7 @@ def write_markdown(path: Path, store: dict, args, command: str) -> None:
         a, e, h = (stat[n] for n in ("angle_of_repose_deg", "other", "heap_height_mm"))
         lines.append(
             f"| {p['friction']:g} | {p['rolling_friction']:g} | {p['friction_wall']:g} | "
-            f"{len(ok)}/{len(args.seeds)} | "
+            f"{len(ok)}/{sum(1 for r in rows if r)} | "
             f"{a[0]:.1f} ± {a[1]:.1f} | {e[0]:.1f} ± {e[1]:.1f} | {h[0]:.1f} ± {h[1]:.1f} |"
         )
     sds = [s["angle_of_repose_deg"][1] for s in table.values() if s["n"] > 1]
