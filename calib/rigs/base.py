@@ -381,7 +381,8 @@ class CalibratedRig(Rig):
       is relative (the loop compares their run-to-run scatter with the tolerance);
     - ``fingerprint(settings)``: the rig's settings, for the calibration's fingerprint;
     - ``twin_measurement(run_dir, result, out_dir)``: a run as a twin experiment's ``[measured]``
-      table (files it names written to ``out_dir``);
+      table (files it names written to ``out_dir``); ``twin_curves``: the run's CSV files it
+      reads (a twin of K replicates averages these row by row);
     - ``simulated_targets(measured)``: the targets that are themselves one simulation;
     - ``plot_calibration(root, history, best_dir, measured, targets, tol)``: the rig's plots of
       a calibration (the best run over the measured data).
@@ -398,6 +399,9 @@ class CalibratedRig(Rig):
     main_responses: tuple[str, ...] = ()
     #: the responses the screening's effect plots show
     plotted_responses: tuple[str, ...] = ()
+    #: the CSV files of a run that ``twin_measurement`` reads (curves of the rig's prescribed
+    #: programme, the same rows in every replicate)
+    twin_curves: tuple[str, ...] = ()
     relative_tolerances: dict[str, tuple[str, str]] = {}
     #: the settings table's keys as ``load_settings_table`` reads them (TOML key -> the
     #: settings' attribute and its kind), and the reference's entry of each

@@ -155,13 +155,15 @@ def _mean(values: list):
 def mean_run(
     rig, run_dirs: list[Path], results: list[dict], into: Path
 ) -> tuple[Path, dict, dict[str, float]]:
-    """K replicate runs as one: a run directory ``into`` holding each CSV file they share averaged
-    row by row (the curves: the runs follow one prescribed motion or stress programme, so their
-    rows match; a curve of another length is refused), their results averaged (``_mean``), and
-    each response's standard error over the replicates."""
+    """K replicate runs as one: a run directory ``into`` holding each of the rig's twin curves
+    averaged row by row (the runs follow one prescribed motion or stress programme, so their
+    rows match; a curve of another length is refused; a run's other CSV files, such as a
+    velocity profile over a bed of its own height, are not the twin's and are left out), their
+    results averaged (``_mean``), and each response's standard error over the replicates."""
     into.mkdir(parents=True, exist_ok=True)
-    for csv in sorted(Path(run_dirs[0]).glob("*.csv")):
-        frames = [pd.read_csv(Path(d) / csv.name, comment="#") for d in run_dirs]
+    for name in rig.twin_curves:
+        csv = Path(run_dirs[0]) / name
+        frames = [pd.read_csv(Path(d) / name, comment="#") for d in run_dirs]
         if any(f.shape != frames[0].shape for f in frames):
             raise CalibError(
                 "the replicates' curves differ in length; a mean curve needs the same rows",

@@ -487,3 +487,32 @@ def test_replicate_seeds_that_reach_the_experiments_are_refused(tmp_path):
         )
     with pytest.raises(CalibError, match="at least 1"):
         twin.make_twin(exp, tmp_path / "t", {}, tmp_path / "ws", "x", replicates=0)
+
+
+def test_a_mean_run_averages_the_rigs_twin_curves_and_leaves_the_others(tmp_path):
+    """The rig's twin curves are averaged row by row (one of another length is refused); another
+    CSV of a run, a profile over a bed of its own height, is not the twin's and is left out."""
+    import pandas as pd
+
+    from calib.errors import CalibError
+    from calib.rigs import get_rig
+    from calib.study.twin import mean_run
+
+    rig = get_rig("compressibility")
+    (curve,) = rig.twin_curves
+    dirs = []
+    for k, rows in enumerate((3, 5)):
+        d = tmp_path / f"run{k}"
+        d.mkdir()
+        pd.DataFrame({"stress": [1.0, 2.0], "pct": [1.0 + k, 2.0 + k]}).to_csv(
+            d / curve, index=False
+        )
+        pd.DataFrame({"z": range(rows)}).to_csv(d / "profile.csv", index=False)
+        dirs.append(d)
+    results = [{"run_id": f"r{k}", "status": "ok"} for k in range(2)]
+    into, _, _ = mean_run(rig, dirs, results, tmp_path / "mean")
+    assert pd.read_csv(into / curve)["pct"].tolist() == [1.5, 2.5]
+    assert not (into / "profile.csv").exists()
+    pd.DataFrame({"stress": [1.0], "pct": [1.0]}).to_csv(dirs[1] / curve, index=False)
+    with pytest.raises(CalibError, match="differ in length"):
+        mean_run(rig, dirs, results, tmp_path / "mean2")

@@ -135,6 +135,7 @@ class Compressibility(ScalarRig):
     name = "compressibility"
     label = "compressibility"
     outputs = ("split.dump", deck.RAW, CURVE)
+    twin_curves = (CURVE,)
     settings_table = "compressibility"
     result_version = RESULT_VERSION
     template = deck.TEMPLATE

@@ -70,6 +70,7 @@ class FT4(CalibratedRig):
     name = "ft4_bfe"
     label = "FT4"
     outputs = ("ft4_raw*.txt", "ft4_speed*.txt", CURVE, TRAVERSES, "split.dump", "poured.dump")
+    twin_curves = (CURVE,)
     settings_table = "ft4"
     result_version = RESULT_VERSION
     template = deck.TEMPLATE
