@@ -87,7 +87,7 @@ def plot_groups(
         target = measured.get(name)
         if target is not None and math.isfinite(target):
             ax.axhline(target, color="k", ls="--", label="measured")
-        ax.set_xticks(ticks, labels)
+        ax.set_xticks(ticks, labels, fontsize=7 if max(map(len, labels), default=0) > 12 else None)
         ax.set_xlim(-0.5, len(groups) - 0.4)
         unit = units.get(name, "")
         ax.set_ylabel(f"{name} ({unit})" if unit else name)

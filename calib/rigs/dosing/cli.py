@@ -268,21 +268,27 @@ def dosing_compare(
             )
         table = compare_predictions(run_a, run_b, out, (label_a, label_b))
         la, lb = (c[: -len(" median")] for c in table.columns if c.endswith(" median"))
-        echo(
-            f"{'figure':<24}{'unit':<6}{la + ': median [90 %]':<32}{lb + ': median [90 %]':<32}"
-            f"{'overlap':<9}{'p':<8}differ"
-        )
 
         def band(r, label: str) -> str:
             lo, hi = r[label + " low90"], r[label + " high90"]
             return f"{r[label + ' median']:.4g} [{lo:.4g}, {hi:.4g}]"
 
-        for r in table.to_dict("records"):
-            verdict = "-" if r["differ"] is None else ("yes" if r["differ"] else "no")
-            overlap = "-" if r["overlap90"] is None else ("yes" if r["overlap90"] else "no")
+        def yes(v) -> str:
+            return "-" if v is None else ("yes" if v else "no")
+
+        records = table.to_dict("records")
+        heads = [f"{la}: median [90 %]", f"{lb}: median [90 %]"]
+        wa, wb = (
+            max(len(h), *(len(band(r, x)) for r in records)) + 2
+            for h, x in zip(heads, (la, lb), strict=True)
+        )
+        echo(
+            f"{'figure':<24}{'unit':<6}{heads[0]:<{wa}}{heads[1]:<{wb}}{'overlap':<9}{'p':<9}differ"
+        )
+        for r in records:
             echo(
-                f"{r['metric']:<24}{r['unit']:<6}{band(r, la):<32}{band(r, lb):<32}"
-                f"{overlap:<9}{r['p_value']:<8.3g}{verdict}"
+                f"{r['metric']:<24}{r['unit']:<6}{band(r, la):<{wa}}{band(r, lb):<{wb}}"
+                f"{yes(r['overlap90']):<9}{r['p_value']:<9.3g}{yes(r['differ'])}"
             )
         echo(f"written to {out}")
         return
