@@ -176,15 +176,12 @@ def mean_run(
     result = {k: _mean([r.get(k) for r in results]) for k in results[0]}
     result["run_id"] = ", ".join(str(r["run_id"]) for r in results)
     responses = [rig.responses_of(r) for r in results]
-    k = len(results)
     errors = {}
     for name in responses[0]:
         v = np.array([r.get(name, math.nan) for r in responses], dtype=float)
         v = v[np.isfinite(v)]
         if len(v) >= 2:
             errors[name] = float(np.std(v, ddof=1) / math.sqrt(len(v)))
-    if k < 2:
-        errors = {}
     return into, result, errors
 
 
