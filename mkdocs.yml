@@ -118,6 +118,7 @@ nav:
       - coarse_grain: benchmarks/coarse_grain.md
       - coverage: benchmarks/coverage.md
       - dosing: benchmarks/dosing.md
+      - dosing_posterior: benchmarks/dosing_posterior.md
       - eepa_settings: benchmarks/eepa_settings.md
       - eepa_stress: benchmarks/eepa_stress.md
       - faults: benchmarks/faults.md

@@ -96,20 +96,19 @@ def exit_codes(*, failed: str | None = None, budget: str | None = None) -> str:
 def predictive_line(name: str, e: dict) -> str:
     """One observable of a prediction (``calib predict``, ``calib dosing predict``): its median
     and 90 % interval, the runs' share of the spread and the measured value, with units."""
-    s, unit = e["predictive"], e["unit"]
+    s = e["predictive"]
+    u = "" if e["unit"] in ("", "-") else f" {e['unit']}"  # none for a count or a ratio
     if not s.get("n"):
         if e["runs"]["replicates"]:
             r = e["runs"]
-            return f"  {name:<22} replicates' median {r['median']:.4g} {unit}, std {r['std']:.3g}"
+            return f"  {name:<22} replicates' median {r['median']:.4g}{u}, std {r['std']:.3g}{u}"
         return f"  {name:<22} no finished sample"
-    line = (
-        f"  {name:<22} median {s['median']:.4g} {unit}, 90 % [{s['low90']:.4g}, {s['high90']:.4g}]"
-    )
+    line = f"  {name:<22} median {s['median']:.4g}{u}, 90 % [{s['low90']:.4g}, {s['high90']:.4g}]"
     if math.isfinite(e["runs_share"]):
         line += (
-            f"; runs' scatter {e['runs']['std']:.3g} {unit} (std), "
+            f"; runs' scatter {e['runs']['std']:.3g}{u} (std), "
             f"{e['runs_share'] * 100:.0f} % of the variance"
         )
     if "measured" in e:
-        line += f"; measured {e['measured']:.4g} {unit}"
+        line += f"; measured {e['measured']:.4g}{u}"
     return line
