@@ -58,3 +58,23 @@ def test_a_run_planned_by_another_version_is_not_analysed_with_todays_plan(tmp_p
     (tmp_path / "spec.json").write_text(json.dumps(spec))
     with pytest.raises(CalibError, match=r"planned by another calib version \(.*timestep_s"):
         analyse_run(tmp_path)
+
+
+def test_a_plan_that_differs_in_the_twelfth_digit_only_is_todays(tmp_path):
+    """A plan derived again from a spec's rounded material may differ from the stored one in its
+    twelfth significant digit (a damping bound, 6.99625703122e-06 against ...121e-06): the same
+    plan, analysed."""
+    import pytest
+
+    from calib.errors import CalibError
+    from calib.rigs.dosing.run import analyse_run
+    from calib.runs.spec import normalise
+
+    spec = normalise(fake_run(tmp_path, [0.3]))
+    step = spec["plan"]["timestep_s"]
+    spec["plan"]["timestep_s"] = float(f"{step * (1 + 1e-11):.12g}")
+    assert spec["plan"]["timestep_s"] != step
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    (tmp_path / liggghts.SCREEN).write_text("CALIB done\n")
+    with pytest.raises(CalibError, match="discharge"):  # past the plan's check
+        analyse_run(tmp_path)

@@ -187,6 +187,18 @@ def load_spec(run_dir: Path) -> dict:
     return spec
 
 
+def _same(a, b) -> bool:
+    """Two stored plans (or values of one) alike up to the spec's 12 significant digits: a plan
+    derived again from a spec's rounded material can differ from the stored one in the last."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=0.0)
+    return a == b
+
+
 def analyse_run(run_dir: Path) -> dict:
     """Run the paper's four analyses on a finished run; CSVs and PNGs go to ``run_dir/analysis``."""
     run_dir = Path(run_dir)
@@ -194,8 +206,10 @@ def analyse_run(run_dir: Path) -> dict:
     plan = plan_from_spec(spec)
     stored = spec.get("plan")
     derived = normalise(plan.summary())  # spec.json holds the spec in its hashed form
-    if stored is not None and stored != derived:
-        changed = sorted(k for k in set(stored) | set(derived) if stored.get(k) != derived.get(k))
+    if stored is not None and not _same(stored, derived):
+        changed = sorted(
+            k for k in set(stored) | set(derived) if not _same(stored.get(k), derived.get(k))
+        )
         raise CalibError(
             f"this run was planned by another calib version ({', '.join(changed)} differ from what "
             "this one derives, e.g. the time step); analyse it with the version that ran it",
