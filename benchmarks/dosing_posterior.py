@@ -23,15 +23,17 @@ bottom dose unit loses less of its mass on its first pass (-21.9 % against -26.6
 more abrupt (a higher coefficient of variation of the outlet's flow rate), it covers a larger floor
 area, and its compressive force per mass is higher in the top layer H4.  A finding is
 *reproduced* when the two powders differ in its sense, *refuted* when they differ the other way,
-*not resolved* when they do not differ, and *beyond this scale* when every dose unit of both
-powders empties on its first pass (the tiny deck's pockets hold a few bodies).
+*not resolved* when they do not differ, and *beyond this scale* when the dose unit of a
+finding empties on its first pass in every sample of both powders (the tiny deck's pockets hold a
+few bodies).
 
 Each powder's workspace is kept as ``benchmarks/results/dosing_posterior_<powder>.tar.gz``
 (``calib export``: the calibration's and the dosing runs' specs, results, curves and figures, no
 dumps), imported first into a workspace without runs; the predictions' tables are kept in
 ``benchmarks/results/dosing_posterior/<preset>/<powder>/``.  ``--again`` rebuilds the comparison
 and the page from those tables alone, without LIGGGHTS.  Written:
-``benchmarks/results/dosing_posterior_<preset>.md``.
+``benchmarks/results/dosing_posterior_<preset>.md`` and its figure,
+``docs/images/benchmarks/dosing_posterior_<preset>.png``.
 """
 
 from __future__ import annotations
@@ -200,8 +202,13 @@ def page(preset: str, table: pd.DataFrame, kept: Path) -> str:
             cells = [ratios[p].get(name) for p in (FREE, COHESIVE)]
             shown = ["–" if c is None else f"{c:.2f}" for c in cells]
             lines.append(f"| {name} | {shown[0]} | {shown[1]} |")
-    bins = [f"bin_{k}_reduction_pct" for k in range(1, 5)]
-    emptied = all((s.loc[s["status"] == "ok", bins] <= -99.5).all().all() for s in samples.values())
+
+    def emptied(name: str) -> bool:
+        """Every sample of both powders lost the whole dose unit on its first pass."""
+        return name.startswith("bin_") and all(
+            (s.loc[s["status"] == "ok", name] <= -99.5).all() for s in samples.values()
+        )
+
     lines += [
         "",
         "## The paper's four findings",
@@ -213,7 +220,7 @@ def page(preset: str, table: pd.DataFrame, kept: Path) -> str:
         row = t.loc[name]
         lines.append(
             f"| {text} | {band(row, FREE)} | {band(row, COHESIVE)} | {row['p_value']:.3g} | "
-            f"{verdict(row, sense, emptied and name.startswith('bin_'))} |"
+            f"{verdict(row, sense, emptied(name))} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -238,6 +245,10 @@ def run(argv: list[str] | None = None) -> None:
         if not (kept / p / "predictive.csv").is_file():
             raise SystemExit(f"no kept prediction of {p} in {kept}: run without --again")
     table = compare_predictions(kept / FREE, kept / COHESIVE, kept / "compare", (FREE, COHESIVE))
+    # the figure goes to the docs' images, the table stays with the kept predictions
+    figure = REPO / "docs" / "images" / "benchmarks" / f"dosing_posterior_{args.preset}.png"
+    figure.parent.mkdir(parents=True, exist_ok=True)
+    shutil.move(kept / "compare" / "compare_predictive.png", figure)
     text = page(args.preset, table, kept)
     out = RESULTS / f"dosing_posterior_{args.preset}.md"
     out.write_text(text)
