@@ -237,3 +237,27 @@ class Surrogate:
         uncertainty (widened) and its white noise (the run-to-run scatter) together."""
         out = [self.models_[n].predict_run(X) for n in names]
         return np.column_stack([m for m, _ in out]), np.column_stack([s for _, s in out])
+
+
+def sobol_indices(
+    emulator: Emulator, k: int, *, n: int = 1024, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Global (Sobol') sensitivity indices of the emulator's mean over the coded box [-1, 1]^k:
+    each parameter's first-order index (the share of the mean's variance it explains alone) and
+    total index (alone and with the others), by SALib's Saltelli scheme on ``n`` base points
+    (``n (k + 2)`` predictions); and the mean's standard deviation over the box, to weigh the
+    indices against the runs' scatter: a mean that varies less than one run scatters is noise
+    fitted, and its indices mean nothing.  A flat mean gives zeros."""
+    from SALib.analyze import sobol as analyse  # imported when asked for
+    from SALib.sample import sobol as sample
+
+    problem = {"num_vars": k, "names": [f"x{j}" for j in range(k)], "bounds": [[-1.0, 1.0]] * k}
+    points = sample.sample(problem, n, calc_second_order=False, seed=seed)
+    mean, _ = emulator.predict(points, with_std=False)
+    spread = float(np.std(mean))
+    if not spread > 0:
+        return np.zeros(k), np.zeros(k), 0.0
+    result = analyse.analyze(
+        problem, mean, calc_second_order=False, seed=seed, print_to_console=False
+    )
+    return np.clip(result["S1"], 0.0, 1.0), np.clip(result["ST"], 0.0, 1.0), spread

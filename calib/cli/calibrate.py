@@ -299,6 +299,18 @@ def plan_cmd(
     echo(f"  {'parameter':<26}" + "".join(f" {m:>10}" for m in plan.measurements))
     for name, row in plan.signal.iterrows():
         echo(f"  {name:<26}" + "".join(f" {v:>10.1f}" for v in row))
+    echo(
+        "global Sobol' indices over each term's emulator (first order / total: the share of its "
+        "variance across the box a parameter explains alone / with the others):"
+    )
+    terms = [t for t in plan.terms if len(t.sobol_first)]
+    width = max([len(f"{t.measurement}: {t.label}") for t in terms] + [10])
+    echo(f"  {'term':<{width}}" + "".join(f" {n[:16]:>16}" for n in plan.names))
+    for t in terms:
+        pairs = zip(t.sobol_first, t.sobol_total, strict=True)
+        shown = [f"{a:.2f} / {b:.2f}" if math.isfinite(a) else "below scatter" for a, b in pairs]
+        cells = "".join(f" {c:>16}" for c in shown)
+        echo(f"  {f'{t.measurement}: {t.label}':<{width}}{cells}")
     measured = measured_widths(ws)
     cols = list(plan.widths.columns)
     echo(

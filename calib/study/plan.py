@@ -14,7 +14,14 @@ screening study says what each test can tell.  For every measurement of the expe
   2 sigma / sqrt(N) for N runs, so sigma = e sqrt(N) / 2);
 * the target's own uncertainty: ``[measured.uncertainty]``, else that scatter for a twin target,
   else the rig's default (``study.trial.target_uncertainty``);
-* the **cost** of one run: the median wall time of the measurement's screening runs.
+* the **cost** of one run: the median wall time of the measurement's screening runs;
+* each term's **global Sobol' indices** (SALib) over its emulator, a GP of the screening runs
+  (``calibrate.surrogate``): the share of the term's variance across the whole box that each
+  parameter explains alone (first order) and with the others (total).  The linear analysis
+  below assumes the effects are straight; the indices say where they are not (a total index
+  well above the first order: an interaction).  A term whose emulated mean varies less across
+  the box than a fit of n runs errs (the scatter times sqrt(p / n), p = k + 1) has none: it is
+  noise fitted.
 
 The expected posterior: the information of a set of measurements is the sum over their terms of
 ``c c^T / (sigma^2 (1 + p / n) + u^2)``, c the sensitivities, u the target's uncertainty, and
@@ -50,6 +57,8 @@ from .screening import pb_design, specs_for
 CURVE_VARIANCE = 0.99
 #: the uniform prior's precision on [-1, 1]
 PRIOR_PRECISION = 3.0
+#: the seed of the Sobol' sampling (a plan is reproducible)
+SOBOL_SEED = 0
 Z90 = 1.6449
 
 
@@ -61,6 +70,11 @@ class Term:
     scatter: float  # one run's, log units
     scatter_from: str
     target: float  # the target's own uncertainty, log units
+    #: per coded parameter, global Sobol' indices over the term's emulator (a GP of the screening
+    #: runs): first order and total; NaN when the emulator's mean varies over the box less than a
+    #: fit of the runs errs (``scatter`` sqrt(p / n))
+    sobol_first: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sobol_total: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -113,6 +127,8 @@ def make_plan(
 ) -> Plan:
     """The plan of ``experiment`` from the screening study in ``workspace`` (see the module)."""
     from sklearn.decomposition import PCA  # heavy: imported when a plan is made
+
+    from ..calibrate.surrogate import fit_emulator, sobol_indices
 
     workspace = Path(workspace)
     command = f"calib run plackett-burman {experiment.directory} --workspace {workspace}"
@@ -191,8 +207,23 @@ def make_plan(
                     target = scatter
                 else:
                     target = 0.0
+                emulator = fit_emulator(X[ok], scores[:, c])
+                first, total, spread = sobol_indices(emulator, X.shape[1], seed=SOBOL_SEED)
+                # the emulated mean varies across the box less than a fit of these runs errs
+                # (scatter sqrt(p / n), p = k + 1 coefficients): its indices are noise fitted
+                if spread < scatter * math.sqrt((X.shape[1] + 1) / ok.sum()):
+                    first, total = np.full(X.shape[1], np.nan), np.full(X.shape[1], np.nan)
                 terms.append(
-                    Term(m.name or m.rig.name, label, model.coef_[c], scatter, source, target)
+                    Term(
+                        m.name or m.rig.name,
+                        label,
+                        model.coef_[c],
+                        scatter,
+                        source,
+                        target,
+                        first,
+                        total,
+                    )
                 )
     names = experiment.space.names
     labels = [m.name or m.rig.name for m in experiment.measurements]

@@ -66,6 +66,14 @@ def test_the_expected_widths_are_the_closed_form_of_the_screenings_sensitivities
     assert all(plan.widths["all, n=inf"] <= plan.widths["all"] + 1e-12)
     # the largest sensitivity over the scatter, per parameter: the BFE's 1.2 / 0.05 for friction
     assert plan.signal.iloc[0, 0] == pytest.approx(1.2 / SIGMA, rel=1e-6)
+    # global Sobol' indices over the BFE's emulator of its 12 runs: a linear log BFE on the
+    # uniform box has first-order indices c_j^2 / sum c^2 and no interaction (total = first)
+    c2 = np.array([1.2, 0.8, 0.3, 0.6]) ** 2
+    assert bfe.sobol_first == pytest.approx(c2 / c2.sum(), abs=0.05)
+    assert bfe.sobol_total == pytest.approx(bfe.sobol_first, abs=0.05)
+    # the bulk density's mean varies across the box by sqrt((0.02^2 + 0.03^2 + 0.04^2) / 3) =
+    # 0.031, under what a fit of 12 runs errs at 5 % scatter (0.05 sqrt(5 / 12) = 0.032): none
+    assert np.isnan(rho.sobol_first).all() and np.isnan(rho.sobol_total).all()
     # one measurement: the cheapest set that pins a parameter is it, where its width is below 30 %
     for name, best in plan.cheapest.items():
         j = exp.space.names.index(name)
