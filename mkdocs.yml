@@ -134,4 +134,5 @@ nav:
       - screening: benchmarks/screening.md
       - runner: benchmarks/runner.md
       - shear_cell_friction: benchmarks/shear_cell_friction.md
+      - validation: benchmarks/validation.md
   - Decisions: decisions.md

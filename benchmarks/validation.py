@@ -190,10 +190,17 @@ def page(table: pd.DataFrame) -> str:
     ]
     for (rig, obs), g in table.groupby(["rig", "observable"], sort=False):
         ratio = g["width_ratio_to_prior"].median() if "width_ratio_to_prior" in g else math.nan
+        shown = f"{ratio:.2f}" if math.isfinite(ratio) else "–"
         lines.append(
             f"| {rig}: {obs} | {len(g)} | {int(g['inside'].sum())} | "
-            f"{int(g['inside_widened'].sum())} | {ratio:.2f} |"
+            f"{int(g['inside_widened'].sum())} | {shown} |"
         )
+    truths = [c for c in table.columns if c.startswith("truth_")]
+    lines += ["", "The twins' truths (the quickstart's units):", ""]
+    lines.append("| twin | " + " | ".join(c[len("truth_") :] for c in truths) + " |")
+    lines.append("|---" * (len(truths) + 1) + "|")
+    for twin, g in table.groupby("twin"):
+        lines.append(f"| {twin} | " + " | ".join(f"{g[c].iloc[0]:.4g}" for c in truths) + " |")
     lines += [
         "",
         "Per pair:",
