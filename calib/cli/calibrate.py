@@ -10,12 +10,12 @@ import typer
 
 from ..calibrate.budget import Budget, width_budget
 from ..calibrate.loop import optimise
+from ..calibrate.plan import make_plan, measured_widths
 from ..calibrate.posterior import posterior, write_posterior
 from ..config.experiment import load_experiment
 from ..errors import CalibError
 from ..runner.backends import make_backend
 from ..runs.liggghts import build_id, find_liggghts
-from ..study.plan import make_plan, measured_widths
 from .options import (
     BackendOpt,
     ClusterConfigOpt,

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from rich.console import Console
 
+from calib.calibrate.plan import make_plan
 from calib.cli import main
 from calib.config.experiment import load_experiment
-from calib.study.plan import make_plan
 from calib.study.screening import run_plackett_burman
 
 SIGMA = 0.05  # the replicates' coefficient of variation of both observables

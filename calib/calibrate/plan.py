@@ -16,7 +16,7 @@ screening study says what each test can tell.  For every measurement of the expe
   else the rig's default (``study.trial.target_uncertainty``);
 * the **cost** of one run: the median wall time of the measurement's screening runs;
 * each term's **global Sobol' indices** (SALib) over its emulator, a GP of the screening runs
-  (``calibrate.surrogate``): the share of the term's variance across the whole box that each
+  (``surrogate``): the share of the term's variance across the whole box that each
   parameter explains alone (first order) and with the others (total).  The linear analysis
   below assumes the effects are straight; the indices say where they are not (a total index
   well above the first order: an interaction).  A term whose emulated mean varies less across
@@ -49,9 +49,10 @@ from ..doe.designs import dummies_from_table
 from ..doe.response import LinearResponseModel
 from ..errors import CalibError
 from ..runs.workspace import Workspace, read_result
-from . import artefacts
-from . import trial as trials
-from .screening import pb_design, specs_for
+from ..study import artefacts
+from ..study import trial as trials
+from ..study.screening import pb_design, specs_for
+from .surrogate import fit_emulator, sobol_indices
 
 #: a curve keeps the fewest principal components that carry this share of its variance
 CURVE_VARIANCE = 0.99
@@ -127,8 +128,6 @@ def make_plan(
 ) -> Plan:
     """The plan of ``experiment`` from the screening study in ``workspace`` (see the module)."""
     from sklearn.decomposition import PCA  # heavy: imported when a plan is made
-
-    from ..calibrate.surrogate import fit_emulator, sobol_indices
 
     workspace = Path(workspace)
     command = f"calib run plackett-burman {experiment.directory} --workspace {workspace}"
