@@ -25,7 +25,15 @@ from ..runner.batch import run_specs
 from ..runs.liggghts import build_id
 from ..runs.workspace import Workspace, atomic_write_csv
 from .calibrated import MaterialSource
-from .predict import check_workspace, draw, finished, names, summarise_columns, write_tables
+from .predict import (
+    check_workspace,
+    draw,
+    finished,
+    names,
+    spread,
+    summarise_columns,
+    write_tables,
+)
 
 DOSING = "dosing_wheel"
 
@@ -330,10 +338,7 @@ def compare_predictions(
     la, lb = (label or _source_name(d) for label, d in zip(labels, dirs, strict=True))
     if la == lb:
         la, lb = f"{la} (a)", f"{lb} (b)"
-    tables = []
-    for d in dirs:
-        t = pd.read_csv(d / names(False)["predictive"])
-        tables.append(t[t["status"] == "ok"])
+    tables = [finished(d, prior=False) for d in dirs]
     reps = []
     for d in dirs:
         path = d / names(False)["replicates"]
@@ -345,13 +350,12 @@ def compare_predictions(
         a, b = a[np.isfinite(a)], b[np.isfinite(b)]
         row = {"metric": name, "unit": unit}
         for label, v, r in ((la, a, reps[0]), (lb, b, reps[1])):
-            row[f"{label} n"] = len(v)
-            row[f"{label} median"] = float(np.median(v)) if len(v) else math.nan
-            row[f"{label} low90"] = float(np.percentile(v, 5)) if len(v) else math.nan
-            row[f"{label} high90"] = float(np.percentile(v, 95)) if len(v) else math.nan
-            rv = r[name].to_numpy(dtype=float) if name in r else np.empty(0)
-            rv = rv[np.isfinite(rv)]
-            row[f"{label} runs_std"] = float(rv.std(ddof=1)) if len(rv) >= 2 else math.nan
+            s_v = spread(v)
+            row[f"{label} n"] = s_v["n"]
+            for key in ("median", "low90", "high90"):
+                row[f"{label} {key}"] = s_v.get(key, math.nan)
+            runs = spread(r[name].to_numpy(dtype=float) if name in r else np.empty(0))
+            row[f"{label} runs_std"] = runs.get("std", math.nan)
         if len(a) >= 2 and len(b) >= 2:
             row["overlap90"] = bool(
                 row[f"{la} low90"] <= row[f"{lb} high90"]

@@ -275,7 +275,9 @@ class Prediction:
     ratio: dict = field(default_factory=dict)
 
 
-def _spread(values: np.ndarray) -> dict:
+def spread(values: np.ndarray) -> dict:
+    """The finite values' count, median, 90 % interval (``LOW``-``HIGH`` percentiles), its width
+    and standard deviation (NaN for fewer than two)."""
     v = values[np.isfinite(values)]
     if not len(v):
         return {"n": 0}
@@ -315,9 +317,9 @@ def summarise_columns(
     rep_ok = replicates[replicates["status"] == "ok"] if len(replicates) else replicates
     out = {}
     for name in columns:
-        s = _spread(ok[name].to_numpy(dtype=float)) if name in ok else {"n": 0}
+        s = spread(ok[name].to_numpy(dtype=float)) if name in ok else {"n": 0}
         entry = {"unit": units.get(name, ""), "predictive": s}
-        r = _spread(rep_ok[name].to_numpy(dtype=float)) if name in rep_ok else {"n": 0}
+        r = spread(rep_ok[name].to_numpy(dtype=float)) if name in rep_ok else {"n": 0}
         run_std = r.get("std", math.nan)
         entry["runs"] = {
             "replicates": r["n"],
