@@ -2,7 +2,8 @@
 beyond what their calibrations leave open, and which of the paper's four findings show?
 
     python benchmarks/dosing_posterior.py [--preset tiny] [--samples 8] [--replicates 2]
-                                          [--jobs 2] [--root DIR] [--again]
+                                          [--sphere-radius-mm R] [--jobs 2] [--root DIR]
+                                          [--again]
 
 For each of ``experiments/powder1_free_flowing`` and ``experiments/powder2_cohesive`` (EEPA
 bi-spheres, FT4 BFE and bulk density, tiny calibration preset), in the workspace ROOT/<powder>:
@@ -27,6 +28,15 @@ area, and its compressive force per mass is higher in the top layer H4.  A findi
 finding empties on its first pass in every sample of both powders (the tiny deck's pockets hold a
 few bodies).
 
+With ``--samples 0`` (the quick preset, whose EEPA runs cost tens of CPU-minutes each) only the
+replicates at each posterior median run, and the powders are compared over the insertion seeds
+alone: per figure, each powder's seeds, their mean and standard deviation, and a two-sample t-test
+(pooled variance) of the difference, counted as beyond the seeds' scatter at p < 0.05.  With
+``--sphere-radius-mm R`` the dosing wheel runs spheres of R mm instead of the preset's (the wheel
+the same, the powder's volume the same); its tables are kept beside the preset's own
+(``<preset>_r<R>mm``), and the page then compares, powder by powder, the figures at the two sizes
+the same way.
+
 Each powder's workspace is kept as ``benchmarks/results/dosing_posterior_<powder>.tar.gz``
 (``calib export``: the calibration's and the dosing runs' specs, results, curves and figures, no
 dumps), imported first into a workspace without runs; the predictions' tables are kept in
@@ -44,7 +54,9 @@ import math
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+from scipy import stats
 
 from calib.cli import main as calib
 from calib.study.dosing import compare_predictions, prediction_dir
@@ -92,6 +104,11 @@ def predict(powder: str, ws: Path, args) -> None:
         step(["noise", exp, "--seeds", "8", "--at", "best", *runs], "calib noise")
     if not (ws / "posterior.csv").is_file():
         step(["posterior", exp, *common], "calib posterior")
+    size = (
+        []
+        if args.sphere_radius_mm is None
+        else ["--sphere-radius-mm", f"{args.sphere_radius_mm:g}"]
+    )
     step(
         [
             "dosing",
@@ -103,18 +120,136 @@ def predict(powder: str, ws: Path, args) -> None:
             str(args.replicates),
             "--preset",
             args.preset,
+            *size,
             *runs,
         ],
         "calib dosing predict",
     )
     if args.prior_samples:
         prior = ["dosing", "predict", exp, "--prior", "--samples", str(args.prior_samples)]
-        step([*prior, "--replicates", "0", "--preset", args.preset, *runs], "the prior predictive")
+        prior += ["--replicates", "0", "--preset", args.preset, *size, *runs]
+        step(prior, "the prior predictive")
     step(["export", str(ws), str(kept)], "calib export")
-    to = RESULTS / "dosing_posterior" / args.preset / powder
+    radius = None if args.sphere_radius_mm is None else args.sphere_radius_mm * 1e-3
+    made = prediction_dir(ws, args.preset, radius)
+    to = RESULTS / "dosing_posterior" / made.name.removeprefix("dosing_") / powder
     to.mkdir(parents=True, exist_ok=True)
     for name in (*KEPT, *(PRIOR_KEPT if args.prior_samples else ())):
-        shutil.copy2(prediction_dir(ws, args.preset) / name, to / name)
+        shutil.copy2(made / name, to / name)
+
+
+def seeds_compared(a: pd.DataFrame, b: pd.DataFrame, labels: tuple[str, str]) -> pd.DataFrame:
+    """Two sets of replicate runs figure by figure: each one's seeds, mean and standard deviation,
+    and a two-sample t-test (pooled variance) of the difference of the means; ``beyond`` when
+    p < ALPHA (NaN where a figure is constant or a set has fewer than two finished runs)."""
+    from calib.rigs import get_rig
+    from calib.study.dosing import ALPHA
+
+    rows = []
+    sets = [t[t["status"] == "ok"] for t in (a, b)]
+    for name, unit in get_rig("dosing_wheel").metrics_units.items():
+        row: dict = {"metric": name, "unit": unit}
+        values = []
+        for label, t in zip(labels, sets, strict=True):
+            v = t[name].to_numpy(dtype=float)
+            v = v[np.isfinite(v)]
+            values.append(v)
+            row[f"{label} seeds"] = " / ".join(f"{x:.4g}" for x in v)
+            row[f"{label} mean"] = float(v.mean()) if len(v) else math.nan
+            row[f"{label} std"] = float(v.std(ddof=1)) if len(v) > 1 else math.nan
+        va, vb = values
+        # a t-test needs two runs a set and some scatter within them (a figure every seed of both
+        # sets shares, such as a dose unit emptied on every pass, has none)
+        within = len(va) >= 2 and len(vb) >= 2 and (np.ptp(va) > 0 or np.ptp(vb) > 0)
+        if within:
+            row["p_value"] = float(stats.ttest_ind(va, vb, equal_var=True).pvalue)
+            row["beyond"] = bool(row["p_value"] < ALPHA)
+        else:
+            row["p_value"], row["beyond"] = math.nan, None
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def seeds_page(preset: str, kept: Path) -> str:
+    """The page of a replicates-only run: the powders at the preset's particle size, and each
+    powder at the other sizes kept beside it."""
+    here = kept / preset
+    reps = {p: pd.read_csv(here / p / "replicates.csv") for p in (FREE, COHESIVE)}
+    records = {p: json.loads((here / p / "predictive.json").read_text()) for p in (FREE, COHESIVE)}
+    r = records[FREE]
+    k = len(r["replicate_seeds"])
+    lines = [
+        f"`python benchmarks/dosing_posterior.py --preset {preset} --samples 0 --replicates {k} "
+        "--prior-samples 0`: each powder calibrated on the FT4 (tiny preset, `calib optimise`, "
+        "`calib noise --seeds 8 --at best`, `calib posterior`), then the dosing wheel "
+        f"({preset} preset, {r['speed_rpm']:g} rpm for {r['time_s']:g} s, spheres of "
+        f"{r.get('sphere_radius_mm', math.nan):g} mm radius) at its posterior median with "
+        f"{k} insertion seeds, one run per core of the shared 2-core machine.  p is a two-sample "
+        "t-test (pooled variance) of the difference of the means over the seeds; beyond: p < "
+        "0.05.  `--again` rebuilds this page from "
+        f"`benchmarks/results/dosing_posterior/{preset}*/`.",
+        "",
+        "## Runs",
+        "",
+        "| powder | sphere radius | seeds ok | bodies | CPU time a run | posterior median |",
+        "|---|---|---|---|---|---|",
+    ]
+    sizes = sorted(
+        d for d in kept.glob(f"{preset}_r*mm") if (d / FREE).is_dir() or (d / COHESIVE).is_dir()
+    )
+    for d in [here, *sizes]:
+        for p in (FREE, COHESIVE):
+            if not (d / p / "replicates.csv").is_file():
+                continue
+            t = pd.read_csv(d / p / "replicates.csv")
+            rec = json.loads((d / p / "predictive.json").read_text())
+            med = ", ".join(f"{n} {v:.3g}" for n, v in rec["median_point"].items())
+            lines.append(
+                f"| {p} | {rec.get('sphere_radius_mm', math.nan):g} mm | "
+                f"{(t['status'] == 'ok').sum()} of {len(t)} | {t['bodies_out'].median():.0f} "
+                f"dosed | {t['wall_time_s'].median() / 60:.0f} min | {med} |"
+            )
+            for row in t.itertuples():
+                if row.status != "ok":
+                    lines.append(f"\n- {p}, seed {row.insertion_seed} failed: {row.reason}")
+
+    def table(c: pd.DataFrame, la: str, lb: str) -> list[str]:
+        out = [
+            f"| figure | unit | {la}: seeds | mean ± std | {lb}: seeds | mean ± std | p | beyond |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for d in c.to_dict("records"):
+            beyond = (
+                "–"
+                if d["beyond"] is None or d["beyond"] != d["beyond"]
+                else ("yes" if d["beyond"] else "no")
+            )
+            out.append(
+                f"| {d['metric']} | {d['unit']} | {d[la + ' seeds']} | {d[la + ' mean']:.4g} ± "
+                f"{d[la + ' std']:.2g} | {d[lb + ' seeds']} | {d[lb + ' mean']:.4g} ± "
+                f"{d[lb + ' std']:.2g} | {d['p_value']:.2g} | {beyond} |"
+            )
+        return out
+
+    powders = seeds_compared(reps[FREE], reps[COHESIVE], (FREE, COHESIVE))
+    powders.to_csv(here / "compare_seeds.csv", index=False)
+    lines += [
+        "",
+        "## The two powders at their posterior medians",
+        "",
+        *table(powders, FREE, COHESIVE),
+    ]
+    for d in sizes:
+        for p in (FREE, COHESIVE):
+            if not (d / p / "replicates.csv").is_file():
+                continue
+            a = json.loads((here / p / "predictive.json").read_text()).get("sphere_radius_mm")
+            b = json.loads((d / p / "predictive.json").read_text()).get("sphere_radius_mm")
+            la, lb = f"{a:g} mm", f"{b:g} mm"
+            c = seeds_compared(reps[p], pd.read_csv(d / p / "replicates.csv"), (la, lb))
+            c.to_csv(d / p / "compare_sizes.csv", index=False)
+            lines += ["", f"## {p} at two particle sizes", "", *table(c, la, lb)]
+    return "\n".join(lines) + "\n"
 
 
 def verdict(row: pd.Series, sense: int, everything_emptied: bool) -> str:
@@ -233,6 +368,9 @@ def run(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--prior-samples", type=int, default=8, help="points of the prior predictive (0: none)"
     )
+    ap.add_argument(
+        "--sphere-radius-mm", type=float, default=None, help="the dosing spheres' radius (mm)"
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--root", type=Path, default=REPO / "calib-runs" / "bench-dosing")
     ap.add_argument("--again", action="store_true", help="from the kept tables, no LIGGGHTS")
@@ -244,13 +382,19 @@ def run(argv: list[str] | None = None) -> None:
     for p in (FREE, COHESIVE):
         if not (kept / p / "predictive.csv").is_file():
             raise SystemExit(f"no kept prediction of {p} in {kept}: run without --again")
+    out = RESULTS / f"dosing_posterior_{args.preset}.md"
+    if json.loads((kept / FREE / "predictive.json").read_text())["samples"] == 0:
+        text = seeds_page(args.preset, kept.parent)
+        out.write_text(text)
+        print(text)
+        print(f"written {out}")
+        return
     table = compare_predictions(kept / FREE, kept / COHESIVE, kept / "compare", (FREE, COHESIVE))
     # the figure goes to the docs' images, the table stays with the kept predictions
     figure = REPO / "docs" / "images" / "benchmarks" / f"dosing_posterior_{args.preset}.png"
     figure.parent.mkdir(parents=True, exist_ok=True)
     shutil.move(kept / "compare" / "compare_predictive.png", figure)
     text = page(args.preset, table, kept)
-    out = RESULTS / f"dosing_posterior_{args.preset}.md"
     out.write_text(text)
     print(text)
     print(f"written {out}")

@@ -46,6 +46,7 @@ def run_dosing(
     binary: str,
     speed_rpm: float | None = None,
     time_s: float | None = None,
+    sphere_radius: float | None = None,
     timeout_s: float | None = None,
     seed: int | None = None,
     replicates: int = 1,
@@ -56,8 +57,9 @@ def run_dosing(
     """Run the dosing wheel in ``workspace`` (or reuse its finished results): one run per insertion
     seed ``seed``, ``seed + 1``, ... (``replicates`` of them, differing only in the seed).
 
-    ``speed_rpm`` and ``time_s`` of None take the preset's values (tiny: 60 rpm for 1 s); the first
-    insertion seed is ``seed``, else the source's.  The runs go through the runner on ``backend``
+    ``speed_rpm``, ``time_s`` and ``sphere_radius`` (m) of None take the preset's values (tiny:
+    60 rpm for 1 s, spheres of 1 mm radius); the first insertion seed is ``seed``, else the
+    source's.  The runs go through the runner on ``backend``
     (default: local processes): resumed, locked, shown with progress, on Dask when asked.  With
     ``force`` a finished result is archived and the run made again.
     """
@@ -72,7 +74,7 @@ def run_dosing(
             field="--replicates",
         )
     rig = get_rig(DOSING)
-    settings = rig.settings(preset, speed_rpm=speed_rpm, time_s=time_s)
+    settings = rig.settings(preset, speed_rpm=speed_rpm, time_s=time_s, sphere_radius=sphere_radius)
     build = build_id(binary)
     specs = [
         rig.spec(
@@ -114,10 +116,12 @@ class DosingPrediction:
     ratio: dict = field(default_factory=dict)
 
 
-def prediction_dir(workspace: Path, preset: str) -> Path:
-    """Where a dosing prediction at ``preset`` is written: one directory per preset, as the
-    presets' decks differ in size and their figures are not comparable."""
-    return Path(workspace) / "predict" / f"dosing_{preset}"
+def prediction_dir(workspace: Path, preset: str, sphere_radius: float | None = None) -> Path:
+    """Where a dosing prediction at ``preset`` is written: one directory per preset and particle
+    size (``sphere_radius`` in m, None: the preset's), as their decks differ and their figures
+    are not comparable."""
+    size = "" if sphere_radius is None else f"_r{sphere_radius * 1e3:g}mm"
+    return Path(workspace) / "predict" / f"dosing_{preset}{size}"
 
 
 def predict_dosing(
@@ -132,6 +136,7 @@ def predict_dosing(
     preset: str = "tiny",
     speed_rpm: float | None = None,
     time_s: float | None = None,
+    sphere_radius: float | None = None,
     backend: Backend | None = None,
     timeout_s: float | None = None,
     progress: bool = True,
@@ -143,7 +148,8 @@ def predict_dosing(
     dosing analyse`` does; the spread of each figure over the points is the predictive, the
     replicates' its share from the deck's own scatter.  Writes predictive.csv, replicates.csv,
     predictive.json and predictive.png (``prior_`` before the first three for the prior) to
-    ``prediction_dir(workspace, preset)``."""
+    ``prediction_dir(workspace, preset, sphere_radius)``; ``sphere_radius`` (m) of None runs the
+    preset's particle size."""
     if isinstance(samples, bool) or samples < 0 or samples == 1:
         raise CalibError(
             f"needs 0 (the median's replicates only) or at least 2 samples, got {samples}",
@@ -173,7 +179,7 @@ def predict_dosing(
     points, rows, median = draw(source, workspace, max(samples, 2), seed, prior)
     if samples == 0:
         points, rows = [], []
-    settings = rig.settings(preset, speed_rpm=speed_rpm, time_s=time_s)
+    settings = rig.settings(preset, speed_rpm=speed_rpm, time_s=time_s, sphere_radius=sphere_radius)
     build = build_id(binary)
 
     def spec(values: dict[str, float], insertion_seed: int) -> dict:
@@ -190,7 +196,7 @@ def predict_dosing(
     seeds = [first + k for k in range(replicates)]
     rep_specs = [spec(median, s) for s in seeds]
     columns = list(rig.metrics_units)
-    directory = prediction_dir(workspace, preset)
+    directory = prediction_dir(workspace, preset, sphere_radius)
     files = names(prior)
     with Workspace(workspace) as ws:
         report = run_specs(
@@ -257,6 +263,7 @@ def predict_dosing(
             "preset": preset,
             "speed_rpm": settings.speed_rpm,
             "time_s": settings.time_s,
+            "sphere_radius_mm": settings.radius(rig.presets[preset]) * 1e3,
             "samples": len(points),
             "failed": failed,
             "median_point": {q.label: median[q.name] / q.display_factor for q in source.space},
@@ -333,6 +340,13 @@ def compare_predictions(
         raise CalibError(
             f"the predictions are of the {records[0].get('preset')} and the "
             f"{records[1].get('preset')} dosing presets: their figures are not comparable",
+            path=dirs[1],
+        )
+    sizes = [r.get("sphere_radius_mm") for r in records]
+    if None not in sizes and sizes[0] != sizes[1]:
+        raise CalibError(
+            f"the predictions are of spheres of {sizes[0]:g} and {sizes[1]:g} mm radius: their "
+            "figures are not comparable",
             path=dirs[1],
         )
     la, lb = (label or _source_name(d) for label, d in zip(labels, dirs, strict=True))

@@ -3,7 +3,10 @@ fall in the deck fails, with the reason."""
 
 import json
 
+import pytest
+
 from calib.material.properties import Material
+from calib.material.timestep import Numerics
 from calib.rigs.dosing.run import RAW, dosing_spec, max_speed, parse, plan_from_spec
 from calib.runs import liggghts
 
@@ -78,3 +81,51 @@ def test_a_plan_that_differs_in_the_twelfth_digit_only_is_todays(tmp_path):
     (tmp_path / liggghts.SCREEN).write_text("CALIB done\n")
     with pytest.raises(CalibError, match="discharge"):  # past the plan's check
         analyse_run(tmp_path)
+
+
+def test_another_particle_size_keeps_the_powder_volume_and_converts_bonds_at_that_size():
+    """``--sphere-radius-mm``: the quick wheel with the calibration rigs' 1 mm spheres inserts the
+    preset's powder volume in fewer bodies, and a stress Bond number becomes its SI value at the
+    size the run's particles have; the preset's own size keeps the spec it always had."""
+    from calib.rigs import get_rig
+
+    rig = get_rig("dosing_wheel")
+    material = Material.build("eepa", {"pull_off_bond": 0.1})
+
+    def spec(radius):
+        s = rig.settings("quick", sphere_radius=radius)
+        return rig.spec(s, material, preset="quick", seed=1, numerics=Numerics(), build="fake")
+
+    own, big = spec(None), spec(1.0e-3)
+    assert "sphere_radius" not in own["dosing"]  # the preset's size: the id it always had
+    assert big["dosing"]["sphere_radius"] == 1.0e-3
+    p_own, p_big = plan_from_spec(own), plan_from_spec(big)
+    assert p_own.n_particles == 3000 and p_own.sphere_radius == 0.7e-3
+    # (0.7 / 1)^3 of the bodies, each (1 / 0.7)^3 the volume: the same powder volume
+    assert p_big.n_particles == round(3000 * 0.7**3)
+    assert (
+        abs(p_big.n_particles * p_big.particle_volume / (3000 * p_own.particle_volume) - 1) < 1e-3
+    )
+    assert p_big.summary()["sphere_radius_mm"] == 1.0
+    # the pull-off force scales with the particle's area: (1 / 0.7)^2 between the two sizes
+    f_own, f_big = (p.material["pull_off_force"] for p in (p_own, p_big))
+    assert f_big / f_own == pytest.approx((1 / 0.7) ** 2, rel=1e-9)
+
+
+def test_a_particle_size_out_of_range_is_refused_in_one_line(tmp_path, capsys):
+    from calib.cli import main
+
+    code = main(
+        [
+            "dosing",
+            "run",
+            "experiments/quickstart",
+            "--sphere-radius-mm",
+            "0",
+            "--workspace",
+            str(tmp_path / "ws"),
+        ]
+    )
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "--sphere-radius-mm" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "ws").exists()

@@ -50,6 +50,16 @@ DosingTimeOpt = Annotated[
 DosingPresetOpt = Annotated[
     Literal["tiny", "quick", "paper"], typer.Option(help="size of the dosing deck")
 ]
+SphereRadiusOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--sphere-radius-mm",
+        metavar="MM",
+        help="each sphere's radius (mm; default: the preset's, tiny 1, quick 0.7); the wheel "
+        "stays the preset's and the bodies keep its powder volume. 1 is the calibration rigs' "
+        "size at tiny and quick",
+    ),
+]
 
 
 dosing_app = typer.Typer(
@@ -59,11 +69,21 @@ dosing_app = typer.Typer(
 )
 
 
-def check_speed_and_time(speed_rpm: float | None, time_s: float | None) -> None:
-    """``--speed-rpm`` and ``--time-s``: positive when given."""
+def check_speed_and_time(
+    speed_rpm: float | None, time_s: float | None, sphere_radius_mm: float | None = None
+) -> float | None:
+    """``--speed-rpm``, ``--time-s`` and ``--sphere-radius-mm``: positive when given (the
+    radius within 0.01-10 mm).  Returns the radius in m, None when not given."""
     for value, option in ((speed_rpm, "--speed-rpm"), (time_s, "--time-s")):
         if value is not None and not value > 0:
             raise CalibError("must be positive", field=option)
+    if sphere_radius_mm is None:
+        return None
+    if not 0.01 <= sphere_radius_mm <= 10:
+        raise CalibError(
+            f"must be in [0.01, 10] mm, got {sphere_radius_mm:g}", field="--sphere-radius-mm"
+        )
+    return sphere_radius_mm * 1e-3
 
 
 def register(app: typer.Typer) -> None:
@@ -85,6 +105,7 @@ def dosing_run(
     speed_rpm: SpeedOpt = None,
     time_s: DosingTimeOpt = None,
     preset: DosingPresetOpt = "tiny",
+    sphere_radius_mm: SphereRadiusOpt = None,
     workspace: Annotated[Path, typer.Option(metavar="DIR", help="workspace directory")] = Path(
         "calib-runs/dosing"
     ),
@@ -134,7 +155,7 @@ def dosing_run(
             "give an EXPERIMENT_DIR or --material calibrated.toml (one of them)",
             field="EXPERIMENT_DIR/--material",
         )
-    check_speed_and_time(speed_rpm, time_s)
+    radius = check_speed_and_time(speed_rpm, time_s, sphere_radius_mm)
     if replicates < 1:
         raise CalibError(f"must be at least 1, got {replicates}", field="--replicates")
     if seed is not None:
@@ -157,6 +178,7 @@ def dosing_run(
             material_source(experiment_dir or material),
             speed_rpm=speed_rpm,
             time_s=time_s,
+            sphere_radius=radius,
             preset=preset,
             workspace=workspace,
             binary=binary,
@@ -335,6 +357,7 @@ def dosing_predict(
     ] = False,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the draw")] = 0,
     preset: DosingPresetOpt = "tiny",
+    sphere_radius_mm: SphereRadiusOpt = None,
     speed_rpm: SpeedOpt = None,
     time_s: DosingTimeOpt = None,
     workspace: WorkspaceOpt = None,
@@ -350,15 +373,16 @@ def dosing_predict(
     """The dosing wheel with a calibrated powder at N points of its posterior.
 
     Each point's material is the calibrated experiment's with the point's parameters; each run
-    is analysed as calib dosing analyse does.  Writes to WORKSPACE/predict/dosing_<preset>/:
-    predictive.csv (a row per point: its parameters, bodies dosed, flow rate and its CV, floor
-    area, each dose unit's first-pass change, the force per mass by layer), replicates.csv (K
-    insertion seeds at the posterior median: the deck's own scatter), predictive.json (per
-    figure: median, 90 % interval, the runs' and the parameters' shares) and predictive.png;
-    with --prior the same files named prior_*.  Compare two powders' predictions with calib
+    is analysed as calib dosing analyse does.  Writes to WORKSPACE/predict/dosing_<preset>/
+    (dosing_<preset>_r<R>mm with --sphere-radius-mm R): predictive.csv (a row per point: its
+    parameters, bodies dosed, flow rate and its CV, floor area, each dose unit's first-pass
+    change, the force per mass by layer), replicates.csv (K insertion seeds at the posterior
+    median: the deck's own scatter), predictive.json (per figure: median, 90 % interval, the
+    runs' and the parameters' shares) and predictive.png; with --prior the same files named
+    prior_*.  Compare two powders' predictions with calib
     dosing compare DIR_A DIR_B.
     """
-    check_speed_and_time(speed_rpm, time_s)
+    radius = check_speed_and_time(speed_rpm, time_s, sphere_radius_mm)
     source = load_experiment(experiment_dir)
     ws = workspace_of(workspace, source.name)
     binary = find_liggghts(liggghts)
@@ -387,6 +411,7 @@ def dosing_predict(
             preset=preset,
             speed_rpm=speed_rpm,
             time_s=time_s,
+            sphere_radius=radius,
             backend=backend,
             timeout_s=timeout,
             progress=not no_progress,

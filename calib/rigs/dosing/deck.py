@@ -114,6 +114,10 @@ class DosingSettings:
     vibration_amplitude: float = 0.2e-3  # m, floor wiggle in z
     vibration_frequency: float = 50.0  # Hz
     settle_speed: float = 5e-3  # m/s rms under which the bed counts as settled
+    #: m, each sphere's radius; None: the preset's.  Another size keeps the preset's wheel and the
+    #: powder's volume (the bodies scale with the cube of the size ratio), so that a material runs
+    #: at the particle size it was calibrated at
+    sphere_radius: float | None = None
 
     def validate(self) -> None:
         if not 0 < self.speed_rpm <= 600:
@@ -132,6 +136,27 @@ class DosingSettings:
             raise CalibError(
                 "vibration amplitude must be >= 0 and frequency > 0", field="vibration"
             )
+        if self.sphere_radius is not None and not 1e-5 <= self.sphere_radius <= 1e-2:
+            raise CalibError(
+                f"must be in [0.01, 10] mm, got {self.sphere_radius * 1e3:g}",
+                field="sphere_radius_mm",
+            )
+
+    def radius(self, preset: DosingPreset) -> float:
+        """Each sphere's radius (m) in a run at ``preset``."""
+        return preset.sphere_radius if self.sphere_radius is None else self.sphere_radius
+
+    def bodies(self, preset: DosingPreset) -> int:
+        """The bodies a run at ``preset`` inserts: the preset's, scaled to its powder volume."""
+        return int(round(preset.n_particles * (preset.sphere_radius / self.radius(preset)) ** 3))
+
+    def as_spec(self) -> dict:
+        """The settings as a spec holds them; the preset's own size is left out, so that a run at
+        it keeps the id it had before sizes could be chosen."""
+        out = asdict(self)
+        if out["sphere_radius"] is None:
+            del out["sphere_radius"]
+        return out
 
 
 @dataclass(frozen=True)
@@ -155,6 +180,11 @@ class DosingPlan:
         return self.n_hopper + self.n_per_pocket * self.geometry.n_pockets
 
     @property
+    def sphere_radius(self) -> float:
+        """Each sphere's radius (m)."""
+        return self.settings.radius(self.preset)
+
+    @property
     def period(self) -> float:
         return 60.0 / self.settings.speed_rpm
 
@@ -168,7 +198,7 @@ class DosingPlan:
             "speed_rpm": self.settings.speed_rpm,
             "rotation_time_s": self.settings.time_s,
             "particle_shape": self.settings.particle_shape,
-            "sphere_radius_mm": self.preset.sphere_radius * 1e3,
+            "sphere_radius_mm": self.sphere_radius * 1e3,
             "particles_planned": self.n_particles,
             "particles_per_pocket": self.n_per_pocket,
             "contact_model": self.material.model,
@@ -192,7 +222,7 @@ def plan_dosing(
     numerics = numerics or Numerics()
     g = geometry or DosingGeometry().scaled(preset.geometry_scale)
     g.validate()
-    r = preset.sphere_radius
+    r = settings.radius(preset)
     shape = settings.particle_shape
     v_p = particle_volume(shape, r, settings.aspect_ratio)
     bounding = r if shape == "sphere" else r + 0.5 * bisphere_offsets(r, settings.aspect_ratio)
@@ -203,10 +233,11 @@ def plan_dosing(
             field="preset",
         )
     n_pocket = int(POCKET_FILL_FRACTION * g.pocket_volume / v_p)
-    n_hopper = preset.n_particles - n_pocket * g.n_pockets
+    n_bodies = settings.bodies(preset)
+    n_hopper = n_bodies - n_pocket * g.n_pockets
     if n_hopper < 0:
         raise CalibError(
-            f"preset {preset.name}: {preset.n_particles} particles do not fill the pockets",
+            f"preset {preset.name}: {n_bodies} particles do not fill the pockets",
             field="preset",
         )
     room = (g.hopper_top_x - 2 * bounding) * (g.hopper_top_y - 2 * bounding)
@@ -262,7 +293,7 @@ def _pocket_regions(g: DosingGeometry, seed: int) -> list[dict]:
 def context(plan: DosingPlan, user_templates: Path | None = None) -> dict:
     s, p, g, m = plan.settings, plan.preset, plan.geometry, plan.material
     dt = plan.timestep["timestep_s"]
-    r = p.sphere_radius
+    r = plan.sphere_radius
     margin = 4 * plan.bounding_radius
     sx, sy = sink_half_extent(g)
     check_every = settle_check_steps(plan)

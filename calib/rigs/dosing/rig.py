@@ -47,14 +47,23 @@ class Dosing(Rig):
     }
 
     def settings(
-        self, preset: str, *, speed_rpm: float | None = None, time_s: float | None = None
+        self,
+        preset: str,
+        *,
+        speed_rpm: float | None = None,
+        time_s: float | None = None,
+        sphere_radius: float | None = None,
     ) -> deck.DosingSettings:
-        """The run's settings: the preset's wheel speed and dosing time unless given."""
+        """The run's settings: the preset's wheel speed, dosing time and particle size unless
+        given (``sphere_radius`` in m)."""
         p = deck.get_preset(preset)
-        return deck.DosingSettings(
+        settings = deck.DosingSettings(
             speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
             time_s=p.time_s if time_s is None else time_s,
+            sphere_radius=sphere_radius,
         )
+        settings.validate()
+        return settings
 
     def spec(
         self,

@@ -52,18 +52,20 @@ def dosing_spec(
     base = settings or DosingSettings()
     s = DosingSettings(**{**asdict(base), "speed_rpm": float(speed_rpm), "time_s": float(time_s)})
     s.validate()
+    # a stress Bond number becomes its SI value at the size the run's particles have
+    radius = s.radius(get_preset(preset))
     return run_spec(
         material,
         deck="dosing_wheel",
         result_version=RESULT_VERSION,
         template=TEMPLATE,
         settings_key="dosing",
-        settings=asdict(s),
+        settings=s.as_spec(),
         build=build,
         preset=preset,
         seed=int(seed),
         numerics=numerics or Numerics(),
-        sphere_radius=get_preset(preset).sphere_radius,
+        sphere_radius=radius,
         template_dir=template_dir,
         plan_of=plan_from_spec,
         meshes_of=lambda plan: meshes(plan.geometry).values(),
