@@ -14,7 +14,6 @@ from ..calibrate.plan import make_plan, measured_widths
 from ..calibrate.posterior import posterior, write_posterior
 from ..config.experiment import load_experiment
 from ..errors import CalibError
-from ..runner.backends import make_backend
 from ..runs.liggghts import build_id, find_liggghts
 from .options import (
     BackendOpt,
@@ -28,6 +27,7 @@ from .options import (
     WorkspaceOpt,
     echo,
     exit_codes,
+    open_backend,
     workspace_of,
 )
 
@@ -95,15 +95,7 @@ def optimise_cmd(
         f"calib optimise: {exp.name}, {len(exp.space)} parameters, "
         f"preset {exp.preset}, workspace {ws}"
     )
-    backend = make_backend(
-        backend_kind,
-        jobs=jobs,
-        scheduler=scheduler,
-        cluster=cluster,
-        cluster_config=cluster_config,
-        workspace=ws,
-    )
-    try:
+    with open_backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws) as backend:
         cal = optimise(
             exp,
             ws,
@@ -116,8 +108,6 @@ def optimise_cmd(
             retry_failed=retry_failed,
             identify=identify,
         )
-    finally:
-        backend.close()
     h = cal.history
     n = h["run_id"].nunique()
     tol = cal.tolerances

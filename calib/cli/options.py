@@ -4,10 +4,13 @@ plain output.  (A rig's ``cli`` module adds its own commands with these.)"""
 from __future__ import annotations
 
 import math
+from contextlib import closing
 from pathlib import Path
 from typing import Annotated, Literal
 
 import typer
+
+from ..runner.backends import Backend, make_backend
 
 LiggghtsOpt = Annotated[
     Path | None,
@@ -42,6 +45,31 @@ ClusterConfigOpt = Annotated[
         help="TOML file with a [cluster.slurm] / [cluster.pbs] section",
     ),
 ]
+
+
+def open_backend(
+    kind: str,
+    jobs: int | None,
+    scheduler: str | None,
+    cluster: str | None,
+    cluster_config: Path | None,
+    workspace: Path,
+) -> closing[Backend]:
+    """The backend that ``--backend``, ``--jobs``, ``--scheduler``, ``--cluster`` and
+    ``--cluster-config`` ask for, closed when its ``with`` block ends (an error or Ctrl-C
+    included), so that no command leaves a pool or a cluster's jobs behind."""
+    return closing(
+        make_backend(
+            kind,
+            jobs=jobs,
+            scheduler=scheduler,
+            cluster=cluster,
+            cluster_config=cluster_config,
+            workspace=workspace,
+        )
+    )
+
+
 RetryOpt = Annotated[
     bool,
     typer.Option(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -9,7 +10,6 @@ import typer
 
 from ..config.experiment import load_experiment
 from ..errors import CalibError
-from ..runner.backends import make_backend
 from ..runs.liggghts import find_liggghts
 from ..study.screening import run_plackett_burman
 from .options import (
@@ -23,6 +23,7 @@ from .options import (
     WorkspaceOpt,
     echo,
     exit_codes,
+    open_backend,
     workspace_of,
 )
 
@@ -92,24 +93,17 @@ def plackett_burman(
         raise CalibError("must be at least 1", field="--mpi")
     binary = None if dry_run else find_liggghts(liggghts)
     ws = workspace_of(workspace, exp.name)
-    backend = (
-        None
+    opened = (
+        nullcontext()
         if dry_run
-        else make_backend(
-            backend_kind,
-            jobs=jobs,
-            scheduler=scheduler,
-            cluster=cluster,
-            cluster_config=cluster_config,
-            workspace=ws,
+        else open_backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws)
+    )
+    with opened as backend:
+        echo(
+            f"calib run plackett-burman: {exp.name}, {len(exp.space)} parameters, "
+            f"preset {preset or exp.preset}, "
+            f"workspace {ws}" + ("" if dry_run else f", {backend.jobs} job(s) at once")
         )
-    )
-    echo(
-        f"calib run plackett-burman: {exp.name}, {len(exp.space)} parameters, "
-        f"preset {preset or exp.preset}, "
-        f"workspace {ws}" + ("" if dry_run else f", {backend.jobs} job(s) at once")
-    )
-    try:
         study = run_plackett_burman(
             exp,
             ws,
@@ -123,9 +117,6 @@ def plackett_burman(
             progress=not no_progress,
             retry_failed=retry_failed,
         )
-    finally:
-        if backend is not None:
-            backend.close()
     _print_study(study, exp)
     if study.report is not None and study.report.tally.failed:
         raise typer.Exit(1)

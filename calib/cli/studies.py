@@ -11,7 +11,6 @@ import typer
 from ..config.experiment import load_experiment
 from ..errors import CalibError
 from ..material.particles import check_seed
-from ..runner.backends import make_backend
 from ..runs.liggghts import find_liggghts
 from ..study.evaluate import evaluate, read_points
 from ..study.noise import noise_study, point_at
@@ -29,6 +28,7 @@ from .options import (
     WorkspaceOpt,
     echo,
     exit_codes,
+    open_backend,
     predictive_line,
     workspace_of,
 )
@@ -166,15 +166,7 @@ def evaluate_cmd(
     ws = workspace_of(workspace, exp.name)
     binary = find_liggghts(liggghts)
     echo(f"calib evaluate: {exp.name}, {len(values)} points from {points}, workspace {ws}")
-    backend = make_backend(
-        backend_kind,
-        jobs=jobs,
-        scheduler=scheduler,
-        cluster=cluster,
-        cluster_config=cluster_config,
-        workspace=ws,
-    )
-    try:
+    with open_backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws) as backend:
         table = evaluate(
             exp,
             ws,
@@ -185,8 +177,6 @@ def evaluate_cmd(
             progress=not no_progress,
             out=out,
         )
-    finally:
-        backend.close()
     failed = table[table["status"] != "ok"]
     echo(
         f"points          {len(table) - len(failed)} ok, {len(failed)} failed, "
@@ -245,15 +235,7 @@ def noise_cmd(
         f"calib noise: {exp.name} at {where}, preset {preset or exp.preset}, "
         f"{seeds} replicates, workspace {ws}"
     )
-    backend = make_backend(
-        backend_kind,
-        jobs=jobs,
-        scheduler=scheduler,
-        cluster=cluster,
-        cluster_config=cluster_config,
-        workspace=ws,
-    )
-    try:
+    with open_backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws) as backend:
         rep = noise_study(
             exp,
             ws,
@@ -267,8 +249,6 @@ def noise_cmd(
             timeout_s=timeout,
             progress=not no_progress,
         )
-    finally:
-        backend.close()
     ok = len(rep.seeds) - len(rep.failed)
     rate, low, high = rep.failure_rate
     echo(
@@ -389,15 +369,7 @@ def predict_cmd(
     )
     for note in p.notes:
         echo(f"note            {note}")
-    backend = make_backend(
-        backend_kind,
-        jobs=jobs,
-        scheduler=scheduler,
-        cluster=cluster,
-        cluster_config=cluster_config,
-        workspace=ws,
-    )
-    try:
+    with open_backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws) as backend:
         result = predict(
             p,
             ws,
@@ -408,8 +380,6 @@ def predict_cmd(
             timeout_s=timeout,
             progress=not no_progress,
         )
-    finally:
-        backend.close()
     failed = result.table[result.table["status"] != "ok"]
     echo(
         f"samples         {len(result.table) - len(failed)} ok, {len(failed)} failed"

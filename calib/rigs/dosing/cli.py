@@ -22,13 +22,13 @@ from ...cli.options import (
     WorkspaceOpt,
     echo,
     exit_codes,
+    open_backend,
     predictive_line,
     workspace_of,
 )
 from ...config.experiment import load_experiment
 from ...errors import CalibError
 from ...material.particles import MAX_SEED, check_seed
-from ...runner.backends import make_backend
 from ...runs.liggghts import find_liggghts
 from ...study.calibrated import material_source
 from ...study.dosing import (
@@ -165,15 +165,7 @@ def dosing_run(
                 f"the last seed, {seed + replicates - 1}, is above {MAX_SEED}", field="--replicates"
             )
     binary = find_liggghts(liggghts)
-    backend = make_backend(
-        backend_kind,
-        jobs=jobs,
-        scheduler=scheduler,
-        cluster=cluster,
-        cluster_config=cluster_config,
-        workspace=workspace,
-    )
-    try:
+    with open_backend(backend_kind, jobs, scheduler, cluster, cluster_config, workspace) as backend:
         runs = run_dosing(
             material_source(experiment_dir or material),
             speed_rpm=speed_rpm,
@@ -189,8 +181,6 @@ def dosing_run(
             backend=backend,
             progress=not no_progress,
         )
-    finally:
-        backend.close()
     shown = (
         ("status", "status", "{}", ""),
         ("reason", "reason", "{}", ""),
@@ -391,15 +381,7 @@ def dosing_predict(
         f"calib dosing predict: {source.name}, {kind}, {samples} samples and {replicates} "
         f"replicates, dosing preset {preset}, workspace {ws}"
     )
-    backend = make_backend(
-        backend_kind,
-        jobs=jobs,
-        scheduler=scheduler,
-        cluster=cluster,
-        cluster_config=cluster_config,
-        workspace=ws,
-    )
-    try:
+    with open_backend(backend_kind, jobs, scheduler, cluster, cluster_config, ws) as backend:
         result = predict_dosing(
             source,
             ws,
@@ -416,8 +398,6 @@ def dosing_predict(
             timeout_s=timeout,
             progress=not no_progress,
         )
-    finally:
-        backend.close()
     for label, table in (("samples", result.table), ("replicates", result.replicates)):
         if not len(table):
             continue
