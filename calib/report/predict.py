@@ -91,7 +91,8 @@ def plot_groups(
         ax.set_xlim(-0.5, len(groups) - 0.4)
         unit = units.get(name, "")
         ax.set_ylabel(f"{name} ({unit})" if unit else name)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()

@@ -272,15 +272,21 @@ def predict_dosing(
         }
         written, ratio, _ = write_tables(directory, prior, table, reps, record)
         plot = directory / files["plot"]
-        plot_predict(
-            finished(directory, prior=False),
-            finished(directory, prior=True),
-            PLOTTED,
-            rig.metrics_units,
-            {},
-            plot,
-            title=f"dosing wheel ({preset}) predicted from {source.name}",
-        )
+        title = f"dosing wheel ({preset}) predicted from {source.name}"
+        if points:
+            plot_predict(
+                finished(directory, prior=False),
+                finished(directory, prior=True),
+                PLOTTED,
+                rig.metrics_units,
+                {},
+                plot,
+                title=title,
+            )
+        else:  # the median's replicates alone
+            ok = reps[reps["status"] == "ok"]
+            group = [(f"seeds {', '.join(map(str, seeds))} at the median", ok, "tab:blue")]
+            plot_groups(group, PLOTTED, rig.metrics_units, {}, plot, title=title)
         written.append(plot)
     return DosingPrediction(table, reps, record, written, failed, ratio)
 
