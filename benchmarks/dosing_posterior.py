@@ -31,11 +31,11 @@ few bodies).
 With ``--samples 0`` (the quick preset, whose EEPA runs cost tens of CPU-minutes each) only the
 replicates at each posterior median run, and the powders are compared over the insertion seeds
 alone: per figure, each powder's seeds, their mean and standard deviation, and a two-sample t-test
-(pooled variance) of the difference, counted as beyond the seeds' scatter at p < 0.05.  With
-``--sphere-radius-mm R`` the dosing wheel runs spheres of R mm instead of the preset's (the wheel
-the same, the powder's volume the same); its tables are kept beside the preset's own
-(``<preset>_r<R>mm``), and the page then compares, powder by powder, the figures at the two sizes
-the same way.
+(pooled variance) of the difference, counted as beyond the seeds' scatter at p < 0.05.  The
+dosing wheel runs the calibration's particle size (1 mm spheres) unless ``--sphere-radius-mm R``
+says otherwise (0.7 is the quick preset's own, its 3000 bodies); each size's tables are kept
+apart (``<preset>`` for the preset's size, ``<preset>_r<R>mm`` for another), and the page
+compares the powders at every size kept and, powder by powder, each size against the preset's.
 
 Each powder's workspace is kept as ``benchmarks/results/dosing_posterior_<powder>.tar.gz``
 (``calib export``: the calibration's and the dosing runs' specs, results, curves and figures, no
@@ -52,6 +52,7 @@ import argparse
 import json
 import math
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -59,11 +60,14 @@ import pandas as pd
 from scipy import stats
 
 from calib.cli import main as calib
-from calib.study.dosing import compare_predictions, prediction_dir
+from calib.rigs import get_rig
+from calib.rigs.presets import sphere_radius
+from calib.study.dosing import ALPHA, compare_predictions
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
 FREE, COHESIVE = "powder1_free_flowing", "powder2_cohesive"
+TINY = "tiny"  # both powders' calibration preset
 KEPT = ("predictive.csv", "replicates.csv", "predictive.json")
 PRIOR_KEPT = ("prior_predictive.csv", "prior_predictive.json")
 #: the paper's findings: figure, the sense in which the cohesive powder's exceeds the free-flowing
@@ -82,6 +86,15 @@ FINDINGS = [
         "cohesive force per mass higher in the top layer H4",
     ),
 ]
+
+
+def size_dir(preset: str, sphere_radius_mm: float | None) -> str:
+    """The name of a prediction's directory, as ``calib dosing predict`` names it: the preset's,
+    with ``_r<R>mm`` when its spheres are not the preset's own (by default they are the
+    calibration's, 1 mm)."""
+    radius = 1e3 * sphere_radius(TINY) if sphere_radius_mm is None else sphere_radius_mm
+    own = 1e3 * get_rig("dosing_wheel").presets[preset].sphere_radius
+    return preset if math.isclose(radius, own) else f"{preset}_r{radius:g}mm"
 
 
 def step(argv: list[str], what: str) -> None:
@@ -130,9 +143,9 @@ def predict(powder: str, ws: Path, args) -> None:
         prior += ["--replicates", "0", "--preset", args.preset, *size, *runs]
         step(prior, "the prior predictive")
     step(["export", str(ws), str(kept)], "calib export")
-    radius = None if args.sphere_radius_mm is None else args.sphere_radius_mm * 1e-3
-    made = prediction_dir(ws, args.preset, radius)
-    to = RESULTS / "dosing_posterior" / made.name.removeprefix("dosing_") / powder
+    name = size_dir(args.preset, args.sphere_radius_mm)
+    made = ws / "predict" / f"dosing_{name}"
+    to = RESULTS / "dosing_posterior" / name / powder
     to.mkdir(parents=True, exist_ok=True)
     for name in (*KEPT, *(PRIOR_KEPT if args.prior_samples else ())):
         shutil.copy2(made / name, to / name)
@@ -142,9 +155,6 @@ def seeds_compared(a: pd.DataFrame, b: pd.DataFrame, labels: tuple[str, str]) ->
     """Two sets of replicate runs figure by figure: each one's seeds, mean and standard deviation,
     and a two-sample t-test (pooled variance) of the difference of the means; ``beyond`` when
     p < ALPHA (NaN where a figure is constant or a set has fewer than two finished runs)."""
-    from calib.rigs import get_rig
-    from calib.study.dosing import ALPHA
-
     rows = []
     sets = [t[t["status"] == "ok"] for t in (a, b)]
     for name, unit in get_rig("dosing_wheel").metrics_units.items():
@@ -162,7 +172,9 @@ def seeds_compared(a: pd.DataFrame, b: pd.DataFrame, labels: tuple[str, str]) ->
         # sets shares, such as a dose unit emptied on every pass, has none)
         within = len(va) >= 2 and len(vb) >= 2 and (np.ptp(va) > 0 or np.ptp(vb) > 0)
         if within:
-            row["p_value"] = float(stats.ttest_ind(va, vb, equal_var=True).pvalue)
+            with warnings.catch_warnings():  # nearly equal seeds: scipy's precision note
+                warnings.simplefilter("ignore", RuntimeWarning)
+                row["p_value"] = float(stats.ttest_ind(va, vb, equal_var=True).pvalue)
             row["beyond"] = bool(row["p_value"] < ALPHA)
         else:
             row["p_value"], row["beyond"] = math.nan, None
@@ -170,50 +182,69 @@ def seeds_compared(a: pd.DataFrame, b: pd.DataFrame, labels: tuple[str, str]) ->
     return pd.DataFrame(rows)
 
 
+#: figures that change with the particle size by their construction, not by the powder's flow: a
+#: count of bodies (the powder's volume is kept, so (r_a / r_b)^3 of them), the floor area (grid
+#: cells one particle diameter wide: a scattered deposit of one mass covers an area ~ 1 / d) and
+#: the force per mass by layer (a layer's contact forces sum to about sigma V / d at a stress sigma,
+#: so ~ 1 / d per mass)
+SIZE_BOUND = {
+    "bodies_out": "a count: scales with the cube of the size ratio",
+    "floor_covered_area_mm2": "cells one diameter wide: scales with the size",
+    **{
+        f"force_per_mass_H{k}_N_kg": "a sum of contact forces: ~ 1/d at one stress"
+        for k in range(1, 5)
+    },
+}
+
+
 def seeds_page(preset: str, kept: Path) -> str:
-    """The page of a replicates-only run: the powders at the preset's particle size, and each
-    powder at the other sizes kept beside it."""
-    here = kept / preset
-    reps = {p: pd.read_csv(here / p / "replicates.csv") for p in (FREE, COHESIVE)}
-    records = {p: json.loads((here / p / "predictive.json").read_text()) for p in (FREE, COHESIVE)}
-    r = records[FREE]
-    k = len(r["replicate_seeds"])
+    """The page of replicates-only runs: the powders at each particle size kept (the preset's own,
+    ``<preset>``, and others, ``<preset>_r<R>mm``), and each powder at each other size against
+    the preset's."""
+    dirs = [kept / preset, *sorted(kept.glob(f"{preset}_r*mm"))]
+    dirs = [d for d in dirs if any((d / p / "replicates.csv").is_file() for p in (FREE, COHESIVE))]
+
+    def load(d: Path, p: str) -> tuple[pd.DataFrame, dict] | None:
+        if not (d / p / "replicates.csv").is_file():
+            return None
+        return pd.read_csv(d / p / "replicates.csv"), json.loads(
+            (d / p / "predictive.json").read_text()
+        )
+
+    first = next(r for d in dirs for p in (FREE, COHESIVE) if (r := load(d, p)))[1]
+    k = len(first["replicate_seeds"])
     lines = [
         f"`python benchmarks/dosing_posterior.py --preset {preset} --samples 0 --replicates {k} "
-        "--prior-samples 0`: each powder calibrated on the FT4 (tiny preset, `calib optimise`, "
-        "`calib noise --seeds 8 --at best`, `calib posterior`), then the dosing wheel "
-        f"({preset} preset, {r['speed_rpm']:g} rpm for {r['time_s']:g} s, spheres of "
-        f"{r.get('sphere_radius_mm', math.nan):g} mm radius) at its posterior median with "
-        f"{k} insertion seeds, one run per core of the shared 2-core machine.  p is a two-sample "
-        "t-test (pooled variance) of the difference of the means over the seeds; beyond: p < "
-        "0.05.  `--again` rebuilds this page from "
+        "--prior-samples 0 [--sphere-radius-mm R]`: each powder calibrated on the FT4 (tiny "
+        "preset, 1 mm spheres; `calib optimise`, `calib noise --seeds 8 --at best`, `calib "
+        f"posterior`), then the dosing wheel ({preset} preset, {first['speed_rpm']:g} rpm for "
+        f"{first['time_s']:g} s) at its posterior median with {k} insertion seeds, at each "
+        "sphere radius below (the powder's volume the same), one run per core of the shared "
+        "2-core machine.  p is a two-sample t-test (pooled variance) of the difference of the "
+        "means over the seeds; beyond: p < 0.05.  `--again` rebuilds this page from "
         f"`benchmarks/results/dosing_posterior/{preset}*/`.",
         "",
         "## Runs",
         "",
-        "| powder | sphere radius | seeds ok | bodies | CPU time a run | posterior median |",
+        "| powder | sphere radius | seeds ok | bodies dosed | CPU time a run | posterior median |",
         "|---|---|---|---|---|---|",
     ]
-    sizes = sorted(
-        d for d in kept.glob(f"{preset}_r*mm") if (d / FREE).is_dir() or (d / COHESIVE).is_dir()
-    )
-    for d in [here, *sizes]:
+    for d in dirs:
         for p in (FREE, COHESIVE):
-            if not (d / p / "replicates.csv").is_file():
+            if not (got := load(d, p)):
                 continue
-            t = pd.read_csv(d / p / "replicates.csv")
-            rec = json.loads((d / p / "predictive.json").read_text())
+            t, rec = got
             med = ", ".join(f"{n} {v:.3g}" for n, v in rec["median_point"].items())
             lines.append(
-                f"| {p} | {rec.get('sphere_radius_mm', math.nan):g} mm | "
-                f"{(t['status'] == 'ok').sum()} of {len(t)} | {t['bodies_out'].median():.0f} "
-                f"dosed | {t['wall_time_s'].median() / 60:.0f} min | {med} |"
+                f"| {p} | {rec['sphere_radius_mm']:g} mm | {(t['status'] == 'ok').sum()} of "
+                f"{len(t)} | {t['bodies_out'].median():.0f} | "
+                f"{t['wall_time_s'].median() / 60:.0f} min | {med} |"
             )
             for row in t.itertuples():
                 if row.status != "ok":
                     lines.append(f"\n- {p}, seed {row.insertion_seed} failed: {row.reason}")
 
-    def table(c: pd.DataFrame, la: str, lb: str) -> list[str]:
+    def table(c: pd.DataFrame, la: str, lb: str, bound: dict[str, str] | None = None) -> list[str]:
         out = [
             f"| figure | unit | {la}: seeds | mean ± std | {lb}: seeds | mean ± std | p | beyond |",
             "|---|---|---|---|---|---|---|---|",
@@ -224,6 +255,8 @@ def seeds_page(preset: str, kept: Path) -> str:
                 if d["beyond"] is None or d["beyond"] != d["beyond"]
                 else ("yes" if d["beyond"] else "no")
             )
+            if bound and d["metric"] in bound:
+                beyond = f"not comparable ({bound[d['metric']]})"
             out.append(
                 f"| {d['metric']} | {d['unit']} | {d[la + ' seeds']} | {d[la + ' mean']:.4g} ± "
                 f"{d[la + ' std']:.2g} | {d[lb + ' seeds']} | {d[lb + ' mean']:.4g} ± "
@@ -231,24 +264,24 @@ def seeds_page(preset: str, kept: Path) -> str:
             )
         return out
 
-    powders = seeds_compared(reps[FREE], reps[COHESIVE], (FREE, COHESIVE))
-    powders.to_csv(here / "compare_seeds.csv", index=False)
-    lines += [
-        "",
-        "## The two powders at their posterior medians",
-        "",
-        *table(powders, FREE, COHESIVE),
-    ]
-    for d in sizes:
-        for p in (FREE, COHESIVE):
-            if not (d / p / "replicates.csv").is_file():
+    for d in dirs:
+        a, b = load(d, FREE), load(d, COHESIVE)
+        if not (a and b):
+            continue
+        c = seeds_compared(a[0], b[0], (FREE, COHESIVE))
+        c.to_csv(d / "compare_seeds.csv", index=False)
+        size = a[1]["sphere_radius_mm"]
+        lines += ["", f"## The two powders at their posterior medians, {size:g} mm spheres", ""]
+        lines += table(c, FREE, COHESIVE)
+    for p in (FREE, COHESIVE):
+        base = load(dirs[0], p) if dirs and dirs[0].name == preset else None
+        for d in dirs[1:] if base else []:
+            if not (other := load(d, p)):
                 continue
-            a = json.loads((here / p / "predictive.json").read_text()).get("sphere_radius_mm")
-            b = json.loads((d / p / "predictive.json").read_text()).get("sphere_radius_mm")
-            la, lb = f"{a:g} mm", f"{b:g} mm"
-            c = seeds_compared(reps[p], pd.read_csv(d / p / "replicates.csv"), (la, lb))
+            la, lb = (f"{r['sphere_radius_mm']:g} mm" for r in (base[1], other[1]))
+            c = seeds_compared(base[0], other[0], (la, lb))
             c.to_csv(d / p / "compare_sizes.csv", index=False)
-            lines += ["", f"## {p} at two particle sizes", "", *table(c, la, lb)]
+            lines += ["", f"## {p} at two particle sizes", "", *table(c, la, lb, SIZE_BOUND)]
     return "\n".join(lines) + "\n"
 
 
@@ -375,7 +408,7 @@ def run(argv: list[str] | None = None) -> None:
     ap.add_argument("--root", type=Path, default=REPO / "calib-runs" / "bench-dosing")
     ap.add_argument("--again", action="store_true", help="from the kept tables, no LIGGGHTS")
     args = ap.parse_args(argv)
-    kept = RESULTS / "dosing_posterior" / args.preset
+    kept = RESULTS / "dosing_posterior" / size_dir(args.preset, args.sphere_radius_mm)
     if not args.again:
         for powder in (FREE, COHESIVE):
             predict(powder, args.root / powder, args)

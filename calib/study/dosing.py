@@ -20,6 +20,7 @@ from ..material.particles import MAX_SEED, check_seed
 from ..material.properties import Material
 from ..report.predict import plot_groups, plot_predict
 from ..rigs import get_rig
+from ..rigs.presets import sphere_radius as calibration_radius
 from ..runner.backends.local import Backend
 from ..runner.batch import run_specs
 from ..runs.liggghts import build_id
@@ -148,8 +149,10 @@ def predict_dosing(
     dosing analyse`` does; the spread of each figure over the points is the predictive, the
     replicates' its share from the deck's own scatter.  Writes predictive.csv, replicates.csv,
     predictive.json and predictive.png (``prior_`` before the first three for the prior) to
-    ``prediction_dir(workspace, preset, sphere_radius)``; ``sphere_radius`` (m) of None runs the
-    preset's particle size."""
+    ``prediction_dir(workspace, preset, sphere_radius)``.  ``sphere_radius`` (m) of None runs
+    the calibration's particle size (its experiment's preset's: 1 mm at tiny and quick), as the
+    calibrated parameters hold at that size only: the dosed mass and the force per mass by layer
+    change with it (benchmarks/dosing_posterior.py, quick preset)."""
     if isinstance(samples, bool) or samples < 0 or samples == 1:
         raise CalibError(
             f"needs 0 (the median's replicates only) or at least 2 samples, got {samples}",
@@ -179,6 +182,8 @@ def predict_dosing(
     points, rows, median = draw(source, workspace, max(samples, 2), seed, prior)
     if samples == 0:
         points, rows = [], []
+    if sphere_radius is None:
+        sphere_radius = calibration_radius(source.preset)
     settings = rig.settings(preset, speed_rpm=speed_rpm, time_s=time_s, sphere_radius=sphere_radius)
     build = build_id(binary)
 
@@ -196,7 +201,7 @@ def predict_dosing(
     seeds = [first + k for k in range(replicates)]
     rep_specs = [spec(median, s) for s in seeds]
     columns = list(rig.metrics_units)
-    directory = prediction_dir(workspace, preset, sphere_radius)
+    directory = prediction_dir(workspace, preset, settings.sphere_radius)
     files = names(prior)
     with Workspace(workspace) as ws:
         report = run_specs(

@@ -129,3 +129,21 @@ def test_a_particle_size_out_of_range_is_refused_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 2 and "--sphere-radius-mm" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "ws").exists()
+
+
+def test_the_presets_own_size_is_the_presets_run_and_a_prediction_has_a_directory_per_size():
+    """Asked for by its value, a preset's own sphere size is the preset's run (the same spec and
+    run id, the same prediction directory); another size gets a directory of its own, so that a
+    prediction at the calibration's 1 mm and one at the quick preset's 0.7 mm never mix."""
+    from pathlib import Path
+
+    from calib.rigs import get_rig
+    from calib.study.dosing import prediction_dir
+
+    rig = get_rig("dosing_wheel")
+    assert rig.settings("tiny", sphere_radius=1.0e-3).sphere_radius is None
+    assert rig.settings("quick", sphere_radius=0.7e-3).sphere_radius is None
+    assert rig.settings("quick", sphere_radius=1.0e-3).sphere_radius == 1.0e-3
+    ws = Path("ws")
+    assert prediction_dir(ws, "quick") == ws / "predict" / "dosing_quick"
+    assert prediction_dir(ws, "quick", 1.0e-3) == ws / "predict" / "dosing_quick_r1mm"

@@ -60,6 +60,16 @@ SphereRadiusOpt = Annotated[
         "size at tiny and quick",
     ),
 ]
+CalibrationRadiusOpt = Annotated[
+    float | None,
+    typer.Option(
+        "--sphere-radius-mm",
+        metavar="MM",
+        help="each sphere's radius (mm; default: the calibration's, 1 at tiny and quick, which "
+        "the calibrated parameters hold for); the wheel stays the preset's and the bodies keep "
+        "its powder volume",
+    ),
+]
 
 
 dosing_app = typer.Typer(
@@ -347,7 +357,7 @@ def dosing_predict(
     ] = False,
     seed: Annotated[int, typer.Option(metavar="N", help="seed of the draw")] = 0,
     preset: DosingPresetOpt = "tiny",
-    sphere_radius_mm: SphereRadiusOpt = None,
+    sphere_radius_mm: CalibrationRadiusOpt = None,
     speed_rpm: SpeedOpt = None,
     time_s: DosingTimeOpt = None,
     workspace: WorkspaceOpt = None,
@@ -413,6 +423,7 @@ def dosing_predict(
             "width ratio     the posterior predictive's 90 % width over the prior predictive's: "
             + ", ".join(f"{n} {result.ratio[n]:.2f}" for n in PLOTTED if n in result.ratio)
         )
+    echo(f"sphere radius   {result.record['sphere_radius_mm']:g} mm")
     echo(f"written         {', '.join(str(w) for w in result.written)}")
     ok = max(
         int((result.table["status"] == "ok").sum()) if len(result.table) else 0,

@@ -60,7 +60,10 @@ class Dosing(Rig):
         settings = deck.DosingSettings(
             speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
             time_s=p.time_s if time_s is None else time_s,
-            sphere_radius=sphere_radius,
+            # the preset's own size is the preset's run, whichever way it was asked for
+            sphere_radius=None
+            if sphere_radius is None or math.isclose(sphere_radius, p.sphere_radius)
+            else sphere_radius,
         )
         settings.validate()
         return settings
