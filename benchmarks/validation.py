@@ -2,7 +2,8 @@
 compressibility test, and count how often the twin's own values fall inside the prediction.
 
     python benchmarks/validation.py [--twins 6] [--seed 500] [--samples 8] [--replicates 4]
-                                    [--jobs 2] [--root DIR] [--only SEED ...] [--again]
+                                    [--jobs 2] [--root DIR] [--only SEED ...] [--with-shear]
+                                    [--no-prior] [--again]
 
 Twin k (seed ``--seed + k``) draws a truth uniformly in the quickstart's box (Hertz bi-spheres:
 friction, wall friction, rolling friction, cohesion) and measures it on every rig: ``calib twin``
@@ -21,6 +22,11 @@ experiments/quickstart <rig> --prior``, N points uniform in the box): the ratio 
 says how much the FT4 calibration told about each held-out observable.  Goal: 80-98 % of the
 pairs inside.
 
+``--with-shear`` adds the variant: each twin calibrated on its FT4 and shear-cell measurements
+together (one experiment of two ``[[measurements]]``, as ``experiments/quickstart_joint`` is
+written), predicting the heap; the page sets its heap interval beside the FT4-alone one, with the
+ratio of their widths: does adding a test narrow the prediction of another?
+
 Resumable across sittings: each twin's workspace is exported after every stage to
 ``benchmarks/results/validation/ws_<seed>.tar.gz`` (``calib export``: specs, results and curves)
 and imported into a workspace without runs, so a later call, on this machine or a fresh clone,
@@ -36,10 +42,11 @@ import math
 from pathlib import Path
 
 import pandas as pd
+import tomlkit
 import tomllib
 
 from calib.cli import main as calib
-from calib.runs.workspace import atomic_write_csv
+from calib.runs.workspace import atomic_write_csv, atomic_write_text
 from calib.study.predict import Z90
 
 REPO = Path(__file__).resolve().parents[1]
@@ -59,6 +66,7 @@ OBSERVABLES = {
     ),
 }
 HELD_OUT = tuple(OBSERVABLES)
+SHEAR, HEAP = "quickstart_shear_cell", "quickstart_heap"
 
 
 def step(argv: list[str], what: str) -> None:
@@ -67,9 +75,10 @@ def step(argv: list[str], what: str) -> None:
         raise SystemExit(f"{what} ended with exit code {code}: {' '.join(map(str, argv))}")
 
 
-def keep(ws: Path, seed: int) -> None:
+def keep(ws: Path, name) -> None:
+    """Export the workspace to ``KEPT/ws_<name>.tar.gz``."""
     KEPT.mkdir(parents=True, exist_ok=True)
-    step(["export", ws, KEPT / f"ws_{seed}.tar.gz"], "calib export")
+    step(["export", ws, KEPT / f"ws_{name}.tar.gz"], "calib export")
 
 
 def truth_sets(twin: Path) -> list[str]:
@@ -81,7 +90,9 @@ def truth_sets(twin: Path) -> list[str]:
     return out
 
 
-def one_twin(seed: int, args) -> list[dict]:
+def measure_twins(seed: int, args) -> Path:
+    """The twins of ``seed`` on every rig (each resumed from the kept archive); returns the
+    directory that holds them."""
     root = args.root
     ws, twins = root / f"ws_{seed}", root / f"twin_{seed}"
     kept = KEPT / f"ws_{seed}.tar.gz"
@@ -104,23 +115,55 @@ def one_twin(seed: int, args) -> list[dict]:
                 f"twin of {name}",
             )
             keep(ws, seed)
+    return twins
+
+
+def one_twin(seed: int, args) -> list[dict]:
+    """Calibration on the FT4 alone, predicting every held-out rig."""
+    twins = measure_twins(seed, args)
+    return calibrate_and_predict(
+        seed, twins / SOURCE, args.root / f"ws_{seed}", HELD_OUT, "ft4", args
+    )
+
+
+def with_shear(seed: int, args) -> list[dict]:
+    """The variant: calibration on the FT4 and the shear cell together, predicting the heap (its
+    own workspace and archive, ``ws_<seed>_shear``)."""
+    twins = measure_twins(seed, args)
+    ws = args.root / f"ws_{seed}_shear"
+    kept = KEPT / f"ws_{seed}_shear.tar.gz"
+    if kept.is_file() and not (ws / "runs").is_dir():
+        step(["import", kept, ws], "calib import")
+    exp = ft4_and_shear(twins, args.root / f"ft4_shear_{seed}")
+    return calibrate_and_predict(seed, exp, ws, (HEAP,), "ft4+shear", args)
+
+
+def calibrate_and_predict(
+    seed: int, exp: Path, ws: Path, held_out: tuple[str, ...], label: str, args
+) -> list[dict]:
+    """Calibrate the experiment ``exp`` in ``ws`` as the quickstart tutorial does, then predict
+    each ``held_out`` twin of ``seed``: one row per (held-out observable), its calibration
+    ``label``ed.  Each stage is kept in ``ws``'s archive as it ends."""
+    twins = args.root / f"twin_{seed}"
+    common = ["--workspace", ws, "--no-progress"]
     jobs = ["--jobs", args.jobs]
+    name = ws.name.removeprefix("ws_")
     if not (ws / "calibrated.toml").is_file():
-        step(["optimise", ft4, *jobs, *common], "calib optimise")
-        keep(ws, seed)
+        step(["optimise", exp, *jobs, *common], "calib optimise")
+        keep(ws, name)
     if not (ws / "noise.json").is_file():
-        step(["noise", ft4, "--seeds", 4, "--at", "best", *jobs, *common], "calib noise")
-        keep(ws, seed)
+        step(["noise", exp, "--seeds", 4, "--at", "best", *jobs, *common], "calib noise")
+        keep(ws, name)
     if not (ws / "posterior.csv").is_file():
-        step(["posterior", ft4, "--workspace", ws], "calib posterior")
+        step(["posterior", exp, "--workspace", ws], "calib posterior")
     rows = []
-    truth = tomllib.loads((ft4 / "truth.toml").read_text())["parameters"]
-    for name in HELD_OUT:
-        argv = ["predict", ft4, twins / name, "--samples", args.samples, "--replicates", 2]
-        step([*argv, *jobs, *common], f"calib predict {name}")
-        keep(ws, seed)
-        record = json.loads((ws / "predict" / name / "predictive.json").read_text())
-        for obs in OBSERVABLES[name]:
+    truth = tomllib.loads((twins / SOURCE / "truth.toml").read_text())["parameters"]
+    for target in held_out:
+        argv = ["predict", exp, twins / target, "--samples", args.samples, "--replicates", 2]
+        step([*argv, *jobs, *common], f"calib predict {target}")
+        keep(ws, name)
+        record = json.loads((ws / "predict" / target / "predictive.json").read_text())
+        for obs in OBSERVABLES[target]:
             e = record["observables"][obs]
             if "measured" not in e or not e["predictive"].get("n"):
                 continue
@@ -131,8 +174,9 @@ def one_twin(seed: int, args) -> list[dict]:
             rows.append(
                 {
                     "twin": seed,
+                    "calibration": label,
                     **{f"truth_{n}": v for n, v in truth.items()},
-                    "rig": name,
+                    "rig": target,
                     "observable": obs,
                     "unit": e["unit"],
                     "measured": e["measured"],
@@ -146,6 +190,39 @@ def one_twin(seed: int, args) -> list[dict]:
                 }
             )
     return rows
+
+
+def ft4_and_shear(twins: Path, out: Path) -> Path:
+    """The twin's FT4 and shear-cell measurements as one experiment of two ``[[measurements]]``
+    (as ``experiments/quickstart_joint`` is written): the variant's calibration.  Its box,
+    material and FT4 settings are the FT4 twin's; the shear cell's settings, data, uncertainty
+    and tolerance come from the shear cell's twin."""
+    doc = tomlkit.parse((twins / SOURCE / "experiment.toml").read_text())
+    shear = tomlkit.parse((twins / SHEAR / "experiment.toml").read_text())
+    out.mkdir(parents=True, exist_ok=True)
+    doc["name"] = f"{doc['name']}_ft4_shear"
+    doc["description"] = "A validation twin calibrated on its FT4 and shear-cell measurements"
+    measurements = tomlkit.aot()
+    for name, source, rig in (("ft4", doc, None), ("shear", shear, "shear_cell")):
+        m = tomlkit.table()
+        m["name"] = name
+        if rig:
+            m["rig"] = rig
+            m[rig] = source[rig]
+        measured = source["measured"]
+        if "curve" in measured:
+            curve = f"{name}_{measured['curve']}"
+            src = twins / (SOURCE if rig is None else SHEAR) / str(measured["curve"])
+            (out / curve).write_bytes(src.read_bytes())
+            measured["curve"] = curve
+        m["measured"] = measured
+        if rig:
+            m["targets"] = source["targets"]
+        measurements.append(m)
+    del doc["measured"]
+    doc["measurements"] = measurements
+    atomic_write_text(out / "experiment.toml", tomlkit.dumps(doc))
+    return out
 
 
 def prior_widths(args) -> dict[tuple[str, str], float]:
@@ -168,7 +245,10 @@ def prior_widths(args) -> dict[tuple[str, str], float]:
     return out
 
 
-def page(table: pd.DataFrame) -> str:
+def page(everything: pd.DataFrame) -> str:
+    if "calibration" not in everything:
+        everything = everything.assign(calibration="ft4")
+    table = everything[everything["calibration"] == "ft4"]
     n = len(table)
     twins = sorted(table["twin"].unique())
     lines = [
@@ -213,6 +293,36 @@ def page(table: pd.DataFrame) -> str:
             f"| {r.twin} | {r.observable} | {r.measured:.4g} {r.unit} | {r.median:.4g} "
             f"[{r.low90:.4g}, {r.high90:.4g}] | {'yes' if r.inside else 'no'} |"
         )
+    both = everything[everything["rig"] == HEAP].pivot_table(
+        index="twin",
+        columns="calibration",
+        values=["low90", "high90", "measured", "inside"],
+        aggfunc="first",
+    )
+    if "ft4+shear" in everything["calibration"].values:
+        lines += [
+            "",
+            "## Does adding the shear cell narrow the heap's prediction?",
+            "",
+            "`--with-shear`: the same twins calibrated on the FT4 and the shear cell together "
+            "(`calib optimise` of one experiment with both measurements, `calib noise --seeds 4 "
+            "--at best`, `calib posterior`), predicting the heap's angle.",
+            "",
+            "| twin | measured | FT4 alone: 90 % | inside | FT4 + shear cell: 90 % | inside | "
+            "width ratio |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for twin, r in both.iterrows():
+            if pd.isna(r.get(("low90", "ft4+shear"))) or pd.isna(r.get(("low90", "ft4"))):
+                continue
+            w = {c: r[("high90", c)] - r[("low90", c)] for c in ("ft4", "ft4+shear")}
+            lines.append(
+                f"| {twin} | {r[('measured', 'ft4')]:.4g} | [{r[('low90', 'ft4')]:.4g}, "
+                f"{r[('high90', 'ft4')]:.4g}] | {'yes' if r[('inside', 'ft4')] else 'no'} | "
+                f"[{r[('low90', 'ft4+shear')]:.4g}, {r[('high90', 'ft4+shear')]:.4g}] | "
+                f"{'yes' if r[('inside', 'ft4+shear')] else 'no'} | "
+                f"{w['ft4+shear'] / w['ft4']:.2f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -226,17 +336,31 @@ def run(argv: list[str] | None = None) -> None:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--root", type=Path, default=REPO / "calib-runs" / "validation")
     ap.add_argument("--no-prior", action="store_true", help="leave the prior predictive out")
+    ap.add_argument(
+        "--with-shear",
+        action="store_true",
+        help="also calibrate each twin on the FT4 and the shear cell, and predict its heap",
+    )
     ap.add_argument("--again", action="store_true", help="the page from the kept table, no runs")
     args = ap.parse_args(argv)
     table = pd.read_csv(TABLE) if TABLE.is_file() else pd.DataFrame()
+    if len(table) and "calibration" not in table:
+        table.insert(1, "calibration", "ft4")  # the table before the variant: FT4 alone
     if not args.again:
         seeds = args.only or [args.seed + k for k in range(args.twins)]
+        stages = [("ft4", one_twin)] + ([("ft4+shear", with_shear)] if args.with_shear else [])
         for seed in seeds:
-            if len(table) and seed in set(table["twin"]):
-                continue
-            rows = pd.DataFrame(one_twin(seed, args))
-            table = pd.concat([table, rows], ignore_index=True)
-            atomic_write_csv(TABLE, table)
+            for label, stage in stages:
+                done = (
+                    set(zip(table["twin"], table["calibration"], strict=True))
+                    if len(table)
+                    else set()
+                )
+                if (seed, label) in done:
+                    continue
+                rows = pd.DataFrame(stage(seed, args))
+                table = pd.concat([table, rows], ignore_index=True)
+                atomic_write_csv(TABLE, table)
         if not args.no_prior:
             widths = prior_widths(args)
             table["prior_width90"] = [
