@@ -221,6 +221,9 @@ def ft4_and_shear(twins: Path, out: Path) -> Path:
         measurements.append(m)
     del doc["measured"]
     doc["measurements"] = measurements
+    # a trial runs both decks, each under the experiment's one time-out: the longer of the two
+    if "timeout_s" in doc or "timeout_s" in shear:
+        doc["timeout_s"] = max(float(t.get("timeout_s", 0)) for t in (doc, shear))
     atomic_write_text(out / "experiment.toml", tomlkit.dumps(doc))
     return out
 
