@@ -235,6 +235,8 @@ def test_dosing_predict_runs_posterior_points_and_resumes(tmp_path, liggghts_bin
     assert spec["material"]["friction"] == pytest.approx(0.7)
     record = json.loads((folder / "predictive.json").read_text())
     assert record["target"] == "dosing_wheel" and record["preset"] == "tiny"
+    # the calibration's particle size (the tiny calibration preset's 1 mm), the tiny wheel's own
+    assert record["sphere_radius_mm"] == 1.0 and "sphere_radius" not in spec["dosing"]
     e = record["observables"]["bodies_out"]
     assert e["predictive"]["n"] == 2 and e["runs"]["replicates"] == 2
     assert (folder / "predictive.png").is_file()
