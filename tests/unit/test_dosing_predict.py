@@ -95,3 +95,16 @@ def test_predictions_of_two_presets_or_a_run_and_a_prediction_are_refused(tmp_pa
     err = capsys.readouterr().err.strip()
     assert "is not a dosing prediction" in err and str(run) in err and len(err.splitlines()) == 1
     assert not (tmp_path / "o2").exists()
+
+
+def test_predictions_of_two_particle_sizes_are_refused(tmp_path):
+    """The force per mass goes as 1/d and the floor area is counted in cells one diameter wide:
+    two sizes' figures are not comparable, so their predictions are not compared."""
+    a = _prediction(tmp_path / "a", [1.0, 2.0])
+    b = _prediction(tmp_path / "b", [1.0, 2.0])
+    for d, size in ((a, 1.0), (b, 0.7)):
+        record = json.loads((d / "predictive.json").read_text())
+        (d / "predictive.json").write_text(json.dumps({**record, "sphere_radius_mm": size}))
+    with pytest.raises(CalibError, match="spheres of 1 and 0.7 mm radius"):
+        compare_predictions(a, b, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
