@@ -62,7 +62,7 @@ from scipy import stats
 from calib.cli import main as calib
 from calib.rigs import get_rig
 from calib.rigs.presets import sphere_radius
-from calib.study.dosing import ALPHA, compare_predictions
+from calib.study.dosing import ALPHA, compare_predictions, prediction_dir
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
@@ -92,9 +92,9 @@ def size_dir(preset: str, sphere_radius_mm: float | None) -> str:
     """The name of a prediction's directory, as ``calib dosing predict`` names it: the preset's,
     with ``_r<R>mm`` when its spheres are not the preset's own (by default they are the
     calibration's, 1 mm)."""
-    radius = 1e3 * sphere_radius(TINY) if sphere_radius_mm is None else sphere_radius_mm
-    own = 1e3 * get_rig("dosing_wheel").presets[preset].sphere_radius
-    return preset if math.isclose(radius, own) else f"{preset}_r{radius:g}mm"
+    radius = sphere_radius(TINY) if sphere_radius_mm is None else 1e-3 * sphere_radius_mm
+    settings = get_rig("dosing_wheel").settings(preset, sphere_radius=radius)
+    return prediction_dir(Path(), preset, settings.sphere_radius).name.removeprefix("dosing_")
 
 
 def step(argv: list[str], what: str) -> None:

@@ -57,7 +57,7 @@ class Dosing(Rig):
         """The run's settings: the preset's wheel speed, dosing time and particle size unless
         given (``sphere_radius`` in m)."""
         p = deck.get_preset(preset)
-        settings = deck.DosingSettings(
+        return deck.DosingSettings(
             speed_rpm=p.speed_rpm if speed_rpm is None else speed_rpm,
             time_s=p.time_s if time_s is None else time_s,
             # the preset's own size is the preset's run, whichever way it was asked for
@@ -65,8 +65,6 @@ class Dosing(Rig):
             if sphere_radius is None or math.isclose(sphere_radius, p.sphere_radius)
             else sphere_radius,
         )
-        settings.validate()
-        return settings
 
     def spec(
         self,
